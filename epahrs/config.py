@@ -1,0 +1,196 @@
+"""Estimator configuration, its two presets and its runtime parameter vector.
+
+The objective of eq. 19 (DESIGN §3), with every residual made dimensionless::
+
+    f(x) = ½ μ [ w_acc² ‖(C(q)(a − g) − y_A)/|g|‖² + w_mag² ‖C(q) h − y_M‖²
+                 + w_head² ‖e_head(q, y_M)‖² ]
+         + ½ (1 − μ) [ p_q² ‖q̂ − q‖² + p_a² ‖(â − a)/|g|‖² ]
+
+``h`` and ``y_M`` are unit vectors (only the field's direction and dip matter) and
+``e_head`` is the heading-only magnetometer residual (DESIGN §4a). Only ratios
+matter; for small corrections the per-sample tilt gain is about
+``k = μ w_acc² / (μ w_acc² + (1 − μ) p_q² / 4)``, a tilt time constant of
+``Δt / k`` (see :meth:`Config.time_constants`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .symbolic.sensors import FRAMES, G0, gravity, magnetic_field
+
+PREDICTIONS = ("gyro", "spline", "gyro+spline")
+
+#: Names of the runtime parameter vector, in order (the generated C config struct
+#: has the same fields). Structural settings (spline length, Newton iterations) are
+#: fixed when the CasADi Functions are built.
+PARAM_NAMES = (
+    "mu", "w_acc", "w_mag", "w_head", "p_q", "p_a",
+    "g_x", "g_y", "g_z", "h_x", "h_y", "h_z",
+    "spline_q", "spline_a", "accel_rate",
+    "bias_gain", "bias_rate",
+    "rest_on", "rest_gyr_th", "rest_acc_th", "rest_bias_max", "rest_time", "rest_lp_rate",
+)
+PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
+
+
+def _rate(tau):
+    """``1/τ`` with ``τ = inf`` → 0 (no decay)."""
+    return 0.0 if math.isinf(tau) else 1.0 / tau
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Settings of the estimation-prediction AHRS (DESIGN §3-4).
+
+    Attributes:
+        frame: navigation frame, ``"NED"`` or ``"ENU"``; fixes the gravity vector.
+        g0: gravity magnitude in m/s².
+        mag_dip_deg: dip of the reference field (positive down); ``None`` estimates
+            it from the first accelerometer/magnetometer sample at ``init``.
+        mu: trade-off μ ∈ (0, 1) of eq. 19 between measurements and prediction.
+        w_acc, w_mag, w_head: weights W of the accelerometer, full magnetometer and
+            heading-only magnetometer residuals (dimensionless, ≥ 0).
+        p_q, p_a: weights P of the quaternion and acceleration prior (> 0).
+        prediction: ``"gyro"`` (quaternion by kinematics, acceleration held and
+            decayed with ``accel_tau``), ``"spline"`` (whole state by the natural
+            spline, the paper's literal reading) or ``"gyro+spline"`` (quaternion
+            by kinematics, acceleration by spline).
+        spline_n: number of past estimates the spline runs through (≥ 3).
+        accel_tau: s, decay of the held acceleration in ``gyro`` mode
+            (``inf``: held; ``0``: predicted as zero).
+        bias_gain: 1/s, gain of the correction-driven bias observer (DESIGN §4).
+        bias_tau: s, Gauss-Markov decay of the bias estimate (eq. 16; ``inf``: none).
+        rest_bias: estimate the gyro bias from rest detection (DESIGN §4a).
+        rest_gyr_th: rad/s, max deviation of the gyro from its low-pass at rest.
+        rest_acc_th: m/s², max deviation of the accelerometer from its low-pass.
+        rest_bias_max: rad/s, largest low-passed gyro taken as a bias at rest.
+        rest_time: s, how long both must hold before the bias is taken.
+        rest_lp_tau: s, time constant of the rest-detection low-pass filters.
+    """
+
+    frame: str = "NED"
+    g0: float = G0
+    mag_dip_deg: float | None = None
+    mu: float = 2e-4
+    w_acc: float = 1.0
+    w_mag: float = 0.0
+    w_head: float = 1.0
+    p_q: float = 1.0
+    p_a: float = 1.0
+    prediction: str = "gyro"
+    spline_n: int = 4
+    accel_tau: float = 0.05
+    bias_gain: float = 0.01
+    bias_tau: float = math.inf
+    rest_bias: bool = True
+    rest_gyr_th: float = math.radians(2.0)
+    rest_acc_th: float = 0.5
+    rest_bias_max: float = math.radians(5.0)
+    rest_time: float = 1.5
+    rest_lp_tau: float = 0.5
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self):
+        """Raise ``ValueError`` naming the first field out of range."""
+        if self.frame not in FRAMES:
+            raise ValueError(f"Config.frame must be one of {FRAMES}, got {self.frame!r}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"Config.prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
+        checks = {
+            "g0": self.g0 > 0,
+            "mu": 0 < self.mu < 1,
+            "w_acc": self.w_acc >= 0,
+            "w_mag": self.w_mag >= 0,
+            "w_head": self.w_head >= 0,
+            "p_q": self.p_q > 0,
+            "p_a": self.p_a > 0,
+            "spline_n": isinstance(self.spline_n, int) and self.spline_n >= 3,
+            "accel_tau": self.accel_tau >= 0,
+            "bias_gain": self.bias_gain >= 0,
+            "bias_tau": self.bias_tau > 0,
+            "rest_gyr_th": self.rest_gyr_th > 0,
+            "rest_acc_th": self.rest_acc_th > 0,
+            "rest_bias_max": self.rest_bias_max > 0,
+            "rest_time": self.rest_time >= 0,
+            "rest_lp_tau": self.rest_lp_tau > 0,
+        }
+        for name, ok in checks.items():
+            value = getattr(self, name)
+            if not ok or (isinstance(value, float) and math.isnan(value)):
+                raise ValueError(f"Config.{name} out of range: {value!r}")
+        if self.mag_dip_deg is not None and not -90 < self.mag_dip_deg < 90:
+            raise ValueError(f"Config.mag_dip_deg out of range: {self.mag_dip_deg!r}")
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+    def gravity(self):
+        """Gravity vector in N."""
+        return gravity(self.frame, self.g0)
+
+    def field(self, dip_deg):
+        """Unit reference magnetic field in N for a dip in degrees."""
+        return magnetic_field(self.frame, dip_deg)
+
+    def params(self, h):
+        """The runtime parameter vector (order of :data:`PARAM_NAMES`), given the
+        unit reference field ``h`` in N."""
+        g = self.gravity()
+        spline_q = 1.0 if self.prediction == "spline" else 0.0
+        spline_a = 0.0 if self.prediction == "gyro" else 1.0
+        accel_rate = math.inf if self.accel_tau == 0 else _rate(self.accel_tau)
+        values = dict(
+            mu=self.mu, w_acc=self.w_acc, w_mag=self.w_mag, w_head=self.w_head,
+            p_q=self.p_q, p_a=self.p_a,
+            g_x=g[0], g_y=g[1], g_z=g[2], h_x=h[0], h_y=h[1], h_z=h[2],
+            spline_q=spline_q, spline_a=spline_a, accel_rate=min(accel_rate, 1e30),
+            bias_gain=self.bias_gain, bias_rate=_rate(self.bias_tau),
+            rest_on=float(self.rest_bias), rest_gyr_th=self.rest_gyr_th,
+            rest_acc_th=self.rest_acc_th, rest_bias_max=self.rest_bias_max, rest_time=self.rest_time,
+            rest_lp_rate=_rate(self.rest_lp_tau),
+        )
+        return np.array([values[n] for n in PARAM_NAMES], dtype=float)
+
+    def time_constants(self, rate_hz):
+        """Approximate tilt and heading time constants (s) at a sample rate.
+
+        From the small-correction gains ``k = μ w² / (μ w² + (1 − μ) p_q²/4)``
+        (acceleration held); ``inf`` where the weight is zero.
+        """
+        def tau(w2):
+            if w2 == 0:
+                return math.inf
+            k = self.mu * w2 / (self.mu * w2 + (1 - self.mu) * self.p_q**2 / 4)
+            return 1.0 / (k * rate_hz)
+
+        return {"tilt_s": tau(self.w_acc**2), "heading_s": tau(self.w_head**2 + self.w_mag**2)}
+
+
+#: The seed's method taken literally: fixed weights, the whole state predicted by
+#: the natural spline, the correction-driven bias observer with the Gauss-Markov
+#: decay of eq. 16, the full magnetometer vector, no rest detection.
+PAPER = Config(
+    mu=0.01, w_acc=1.0, w_mag=1.0, w_head=0.0, p_q=1.0, p_a=1.0,
+    prediction="spline", spline_n=4, bias_gain=0.01, bias_tau=100.0,
+    rest_bias=False,
+)
+
+#: Tuned and extended (DESIGN §4a): gyro prediction with the acceleration decaying
+#: to zero, the magnetometer for heading only, rest detection for the bias.
+DEFAULT = Config()
+
+PRESETS = {"default": DEFAULT, "paper": PAPER}
+
+
+def preset(name, **changes):
+    """A preset by name (``"default"`` or ``"paper"``), optionally with changes."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name].replace(**changes)

@@ -1,0 +1,232 @@
+"""The estimation-prediction AHRS as a Python object (DESIGN §3-4).
+
+>>> from epahrs import Estimator
+>>> est = Estimator("default", solver="newton")
+>>> est.init(acc=acc0, mag=mag0)                              # doctest: +SKIP
+>>> q = est.update(gyr, acc, mag, dt)[0:4]                    # doctest: +SKIP
+
+``solver="ipopt"`` solves eq. 19 with IPOPT at every sample (the reference);
+``solver="newton"`` runs the embedded update, the CasADi Function exported to C.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import casadi as ca
+import numpy as np
+
+from .config import PRESETS, Config, preset
+from .symbolic import quaternion as quat
+from .symbolic.dynamics import correct_function, predict_function, state_layout, update_function
+from .symbolic.problem import NX, ipopt_solver
+
+SOLVERS = ("ipopt", "newton")
+#: Newton-KKT iterations of the embedded solver (measured: see README).
+NEWTON_ITERATIONS = 3
+
+
+def check_vector(value, field, index=None, size=3, nonzero=False):
+    """``value`` as a finite float vector of ``size``, or ``ValueError`` naming it."""
+    where = f"sample {index}: " if index is not None else ""
+    arr = np.asarray(value, dtype=float).ravel()
+    if arr.shape != (size,):
+        raise ValueError(f"{where}{field} must have {size} components, got shape {np.shape(value)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{where}{field} is not finite: {arr.tolist()}")
+    if nonzero and not np.linalg.norm(arr) > 0:
+        raise ValueError(f"{where}{field} is a zero vector")
+    return arr
+
+
+def check_dt(dt, index=None):
+    where = f"sample {index}: " if index is not None else ""
+    dt = float(dt)
+    if not np.isfinite(dt) or dt <= 0:
+        raise ValueError(f"{where}dt must be finite and > 0, got {dt}")
+    return dt
+
+
+def triad(acc, mag, config, h):
+    """Attitude from one accelerometer/magnetometer pair (TRIAD), body → N."""
+    up_b = acc / np.linalg.norm(acc)
+    up_n = -config.gravity() / config.g0
+
+    def frame(up, m):
+        east = np.cross(m, up)
+        if np.linalg.norm(east) < 1e-9:
+            raise ValueError("acc and mag are parallel: heading is undefined")
+        east /= np.linalg.norm(east)
+        return np.column_stack([up, east, np.cross(up, east)])
+
+    return quat.from_matrix(frame(up_n, h) @ frame(up_b, mag / np.linalg.norm(mag)).T)
+
+
+def dip_from_sample(acc, mag):
+    """Dip (deg, positive down) of the field seen in one accelerometer/magnetometer pair."""
+    up = acc / np.linalg.norm(acc)
+    m = mag / np.linalg.norm(mag)
+    return float(np.degrees(np.arcsin(np.clip(-np.dot(up, m), -1, 1))))
+
+
+@dataclasses.dataclass
+class RunResult:
+    """Estimates of a batch run, one row per sample."""
+
+    q: np.ndarray  #: (N, 4) estimated quaternion, body → N
+    a: np.ndarray  #: (N, 3) estimated inertial acceleration in N, m/s²
+    bias: np.ndarray  #: (N, 3) gyro bias estimate, rad/s
+    xhat: np.ndarray  #: (N, 7) prediction [q̂, â] used at each sample
+
+
+class Estimator:
+    """Estimation-prediction AHRS: prediction, eq. 19 solved per sample, bias observer.
+
+    Args:
+        config: a :class:`Config` or a preset name (``"default"``, ``"paper"``).
+        solver: ``"ipopt"`` (reference) or ``"newton"`` (embedded, exported to C).
+        newton_iterations: iterations of the embedded Newton-KKT solver.
+    """
+
+    def __init__(self, config="default", solver="ipopt", newton_iterations=NEWTON_ITERATIONS):
+        if isinstance(config, str):
+            config = preset(config)
+        if not isinstance(config, Config):
+            raise ValueError(f"config must be a Config or one of {sorted(PRESETS)}, got {config!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        if not isinstance(newton_iterations, int) or newton_iterations < 1:
+            raise ValueError(f"newton_iterations must be an int >= 1, got {newton_iterations!r}")
+        self.config = config
+        self.solver = solver
+        self.newton_iterations = newton_iterations
+        self.layout, self.state_size = state_layout(config.spline_n)
+        self._predict = predict_function(config.spline_n)
+        self._correct = correct_function(config.spline_n)
+        self._update = update_function(config.spline_n, newton_iterations)
+        self._ipopt = ipopt_solver() if solver == "ipopt" else None
+        self.state = None
+        self.params = None
+        self.prediction = None
+        self.samples = 0
+        self.ipopt_failures = 0
+
+    # ----------------------------------------------------------------- set-up
+    def init(self, q=None, acc=None, mag=None, gyr=None, a=None, bias=None, h=None):
+        """Start the estimator.
+
+        Args:
+            q: initial quaternion (body → N); default: TRIAD from ``acc`` and ``mag``.
+            acc, mag: a first accelerometer/magnetometer sample (needed when ``q``
+                or the field's dip is not given).
+            gyr: a first gyro sample (seeds the rest detector's low-pass).
+            a: initial acceleration in N (default zero); bias: initial gyro bias.
+            h: reference field in N (any norm); default: from ``config.mag_dip_deg``
+                or the dip seen in ``acc``/``mag``.
+        """
+        cfg = self.config
+        acc = None if acc is None else check_vector(acc, "acc", nonzero=True)
+        mag = None if mag is None else check_vector(mag, "mag", nonzero=True)
+        if h is not None:
+            h = check_vector(h, "h", nonzero=True)
+            h = h / np.linalg.norm(h)
+        elif cfg.mag_dip_deg is not None:
+            h = cfg.field(cfg.mag_dip_deg)
+        elif acc is not None and mag is not None:
+            h = cfg.field(dip_from_sample(acc, mag))
+        else:
+            raise ValueError("init needs h, config.mag_dip_deg or an acc and mag sample")
+        if q is not None:
+            q = check_vector(q, "q", size=4, nonzero=True)
+            q = q / np.linalg.norm(q)
+        elif acc is not None and mag is not None:
+            q = triad(acc, mag, cfg, h)
+        else:
+            raise ValueError("init needs q or an acc and mag sample")
+        a = np.zeros(3) if a is None else check_vector(a, "a")
+        bias = np.zeros(3) if bias is None else check_vector(bias, "bias")
+        gyr = bias if gyr is None else check_vector(gyr, "gyr")
+        acc_lp = acc if acc is not None else quat.rotate_to_body(q, -cfg.gravity())
+        x0 = np.concatenate([q, a])
+        self.state = np.concatenate([np.tile(x0, cfg.spline_n), bias, gyr, acc_lp, [0.0]])
+        self.params = cfg.params(h)
+        self.prediction = x0.copy()
+        self.samples = 0
+        self.ipopt_failures = 0
+        return self
+
+    # ----------------------------------------------------------------- update
+    def update(self, gyr, acc, mag, dt):
+        """Process one sample; returns the estimate ``x = [q, a]``.
+
+        Raises ``ValueError`` naming the sample and the field for non-finite or
+        zero vectors and ``dt <= 0``; the state is then left exactly as it was.
+        """
+        if self.state is None:
+            raise RuntimeError("call init() before update()")
+        k = self.samples
+        gyr = check_vector(gyr, "gyr", k)
+        acc = check_vector(acc, "acc", k, nonzero=True)
+        mag = check_vector(mag, "mag", k, nonzero=True)
+        dt = check_dt(dt, k)
+        if self.solver == "newton":
+            state, xhat = self._update(self.state, gyr, acc, mag, dt, self.params)
+        else:
+            xhat, q_prop, y = self._predict(self.state, gyr, acc, mag, dt, self.params)
+            x = self.solve_ipopt(xhat, y)
+            state = self._correct(self.state, x, q_prop, gyr, acc, dt, self.params)
+        self.state = np.array(state, dtype=float).ravel()
+        self.prediction = np.array(xhat, dtype=float).ravel()
+        self.samples += 1
+        return self.estimate
+
+    def solve_ipopt(self, xhat, y):
+        """The reference solve of eq. 19 at one sample, started at ``x̂``."""
+        sol = self._ipopt(x0=xhat, p=ca.vertcat(xhat, y, self.params), lbg=0, ubg=0)
+        if not self._ipopt.stats()["success"]:
+            self.ipopt_failures += 1
+        return sol["x"]
+
+    def run(self, gyr, acc, mag, dt, progress=None):
+        """Process a batch (arrays of N rows; ``dt`` a scalar or N values).
+
+        The estimator must have been started with :meth:`init`. ``progress`` is an
+        optional callable taking the number of samples done (called every 100).
+        """
+        gyr, acc, mag = (np.asarray(v, dtype=float) for v in (gyr, acc, mag))
+        n = len(gyr)
+        for name, arr in (("gyr", gyr), ("acc", acc), ("mag", mag)):
+            if arr.ndim != 2 or arr.shape != (n, 3):
+                raise ValueError(f"{name} must be an (N, 3) array with N = {n}, got {arr.shape}")
+        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+        out = RunResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, NX)))
+        for i in range(n):
+            x = self.update(gyr[i], acc[i], mag[i], dts[i])
+            out.q[i], out.a[i], out.bias[i], out.xhat[i] = x[0:4], x[4:7], self.bias, self.prediction
+            if progress is not None and (i + 1) % 100 == 0:
+                progress(i + 1)
+        return out
+
+    # ---------------------------------------------------------------- getters
+    @property
+    def estimate(self):
+        """Current estimate ``x = [q, a]``."""
+        n = self.config.spline_n
+        return self.state[self.layout["hist"]][NX * (n - 1):].copy()
+
+    @property
+    def quaternion(self):
+        return self.estimate[0:4]
+
+    @property
+    def acceleration(self):
+        return self.estimate[4:7]
+
+    @property
+    def bias(self):
+        return self.state[self.layout["bias"]].copy()
+
+    @property
+    def euler(self):
+        """ZYX Euler angles (roll, pitch, yaw) in rad."""
+        return quat.to_euler(self.quaternion)

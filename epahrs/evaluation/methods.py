@@ -1,0 +1,63 @@
+"""Running each method (the project's estimator, MEKF, AEKF) on a scenario."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..estimator import Estimator
+from ..symbolic.baselines import aekf_function, mekf_function
+
+
+@dataclasses.dataclass
+class Estimates:
+    """A method's output on a recording: one row per sample (row 0 = the start)."""
+
+    q: np.ndarray
+    bias: np.ndarray
+    a: np.ndarray | None = None
+    xhat: np.ndarray | None = None
+    ipopt_failures: int = 0
+
+
+def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
+    """The estimation-prediction AHRS on a scenario, started at ``scn.q0_est``."""
+    rec = scn.recording
+    est = Estimator(config, solver=solver, **kwargs)
+    est.init(q=scn.q0_est, h=rec.h, gyr=rec.gyr[0], acc=rec.acc[0])
+    x0 = est.estimate
+    res = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt, progress=progress)
+    return Estimates(
+        q=np.vstack([x0[0:4], res.q]),
+        bias=np.vstack([np.zeros(3), res.bias]),
+        a=np.vstack([x0[4:7], res.a]),
+        xhat=np.vstack([x0, res.xhat]),
+        ipopt_failures=est.ipopt_failures,
+    )
+
+
+def ekf_noise(rec):
+    """The EKFs' noise vector from the simulator's settings (same as the truth)."""
+    nz = rec.noise
+    return np.array([nz.gyr, nz.acc, nz.mag, nz.bias_drive * math.sqrt(rec.dt), 1.0 / nz.bias_tau])
+
+
+def run_ekf(scn, kind, sigma_att0=math.pi / 2, sigma_bias0=0.05):
+    """MEKF (``kind="mekf"``) or AEKF (``"aekf"``) on a scenario."""
+    rec = scn.recording
+    f = {"mekf": mekf_function, "aekf": aekf_function}[kind]()
+    if kind == "mekf":
+        P = np.diag([sigma_att0**2] * 3 + [sigma_bias0**2] * 3)
+    else:
+        P = np.diag([(sigma_att0 / 2) ** 2] * 4 + [sigma_bias0**2] * 3)
+    q, b = scn.q0_est.copy(), np.zeros(3)
+    noise = ekf_noise(rec)
+    n = len(rec.t)
+    qs, bs = np.empty((n, 4)), np.empty((n, 3))
+    qs[0], bs[0] = q, b
+    for k in range(1, n):
+        q, b, P = f(q, b, P, rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt, rec.g, rec.h, noise)
+        qs[k], bs[k] = np.array(q).ravel(), np.array(b).ravel()
+    return Estimates(q=qs, bias=bs)

@@ -1,0 +1,83 @@
+"""Simulator of the sensor models of DESIGN §2 (paper eqs. 15-18).
+
+The true body rate is held constant over each sample interval, so the truth is
+propagated with the exact step of eq. 9 and a gyro sample describes exactly the
+motion since the previous one (up to bias and noise). Everything is seeded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..symbolic import kinematics, quaternion as quat
+from ..symbolic.sensors import gauss_markov, gravity, magnetic_field
+
+
+@dataclasses.dataclass(frozen=True)
+class Noise:
+    """Sensor noise and bias settings (per-sample standard deviations)."""
+
+    gyr: float = 0.003  #: rad/s
+    acc: float = 0.05  #: m/s²
+    mag: float = 0.005  #: unit field
+    bias0: tuple = (0.02, -0.015, 0.01)  #: rad/s, initial gyro bias υ(0)
+    bias_tau: float = 100.0  #: s, Gauss-Markov time constant τ (eq. 16)
+    bias_drive: float = 1e-5  #: rad/s/√s, spectral density of η_υ
+
+
+@dataclasses.dataclass
+class Recording:
+    """A simulated (or real) run: truth and measurements, one row per sample."""
+
+    t: np.ndarray  #: (N,) s
+    dt: float  #: s
+    q: np.ndarray  #: (N, 4) true attitude, body → N
+    a: np.ndarray  #: (N, 3) true inertial acceleration in N
+    omega: np.ndarray  #: (N, 3) true body rate over the interval ending at each sample
+    bias: np.ndarray  #: (N, 3) true gyro bias
+    gyr: np.ndarray  #: (N, 3) rad/s
+    acc: np.ndarray  #: (N, 3) m/s²
+    mag: np.ndarray  #: (N, 3) unit field
+    g: np.ndarray  #: gravity in N
+    h: np.ndarray  #: unit field in N
+    frame: str = "NED"
+    noise: Noise = dataclasses.field(default_factory=Noise)
+
+
+def simulate(omega_fn, accel_fn, duration, rate, q0=(1.0, 0.0, 0.0, 0.0), noise=Noise(),
+             frame="NED", dip_deg=60.0, acc_offset_fn=None, seed=0):
+    """Simulate gyro, accelerometer and magnetometer along a trajectory.
+
+    Args:
+        omega_fn: ``t → ω`` body rate (rad/s), evaluated at interval midpoints.
+        accel_fn: ``t → a`` inertial acceleration in N (m/s²).
+        duration, rate: s and Hz. ``q0``: true attitude at ``t = 0``.
+        acc_offset_fn: optional ``t → offset`` added to the accelerometer channels
+            (body frame), as in the paper's experiment.
+    """
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / rate
+    n = int(round(duration * rate)) + 1
+    t = np.arange(n) * dt
+    g, h = gravity(frame), magnetic_field(frame, dip_deg)
+    phi, sigma_b = gauss_markov(noise.bias_tau, dt, noise.bias_drive)
+    q = np.empty((n, 4))
+    omega = np.empty((n, 3))
+    bias = np.empty((n, 3))
+    q[0] = quat.normalize(q0)
+    omega[0] = omega_fn(0.0)
+    bias[0] = noise.bias0
+    for k in range(1, n):
+        omega[k] = omega_fn(t[k] - dt / 2)
+        q[k] = kinematics.step(q[k - 1], omega[k], dt)
+        bias[k] = phi * bias[k - 1] + sigma_b * rng.standard_normal(3)
+    a = np.array([accel_fn(tk) for tk in t])
+    C = np.array([quat.dcm(qk) for qk in q])
+    acc = np.einsum("nij,nj->ni", C, a - g) + noise.acc * rng.standard_normal((n, 3))
+    if acc_offset_fn is not None:
+        acc += np.array([acc_offset_fn(tk) for tk in t])
+    mag = np.einsum("nij,j->ni", C, h) + noise.mag * rng.standard_normal((n, 3))
+    gyr = omega + bias + noise.gyr * rng.standard_normal((n, 3))
+    return Recording(t, dt, q, a, omega, bias, gyr, acc, mag, g, h, frame, noise)

@@ -1,0 +1,120 @@
+"""Prediction (paper §4), bias observer and the whole update as CasADi Functions.
+
+Estimator state, one flat vector (``state_layout`` gives the slices)::
+
+    hist   7n   the last n estimates x = [q, a], oldest first (hist[-1] is x_k)
+    bias   3    gyro bias estimate υ, rad/s
+    gyr_lp 3    low-passed gyro (rest detection)
+    acc_lp 3    low-passed accelerometer (rest detection)
+    rest_t 1    s, time the sensor has been still
+
+One update is ``predict`` → solve eq. 19 (IPOPT or Newton) → ``correct``; the
+embedded update :func:`update_function` is the three in one Function.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+
+from .kinematics import step as kinematic_step
+from .problem import NP, NX, newton_function, param
+from .quaternion import conjugate, normalize, product
+from .spline import extrapolation_coefficients
+
+
+def state_layout(n):
+    """Slices of the state vector for spline length ``n``, and its size."""
+    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1)]
+    out, start = {}, 0
+    for name, size in sizes:
+        out[name] = slice(start, start + size)
+        start += size
+    return out, start
+
+
+def _inputs(n):
+    layout, ns = state_layout(n)
+    s = ca.SX.sym("state", ns)
+    return layout, s, ca.SX.sym("gyr", 3), ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("dt"), ca.SX.sym("p", NP)
+
+
+def _predict(layout, n, s, gyr, acc, mag, dt, p):
+    hist = ca.reshape(s[layout["hist"]], NX, n)
+    x_k = hist[:, n - 1]
+    q_k, a_k = x_k[0:4], x_k[4:7]
+    # Kinematic propagation with the bias-corrected gyro (eq. 9, exact step).
+    q_prop = kinematic_step(q_k, gyr - s[layout["bias"]], dt)
+    # Natural-spline extrapolation: a fixed FIR over the last n estimates.
+    spline = hist @ ca.DM(extrapolation_coefficients(n))
+    s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
+    q_hat = normalize(s_q * normalize(spline[0:4]) + (1 - s_q) * q_prop)
+    a_held = ca.exp(-dt * param(p, "accel_rate")) * a_k
+    a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
+    y = ca.vertcat(acc, mag / ca.norm_2(mag))
+    return ca.vertcat(q_hat, a_hat), q_prop, y
+
+
+def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
+    hist = s[layout["hist"]]
+    bias = s[layout["bias"]]
+    # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
+    # integrator, with the Gauss-Markov decay of eq. 16.
+    q_e = product(conjugate(q_prop), x_new[0:4])
+    e = 2 * ca.sign(q_e[0] + 1e-300) * q_e[1:4]
+    bias_obs = ca.exp(-dt * param(p, "bias_rate")) * bias - param(p, "bias_gain") * e
+    # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
+    # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
+    alpha = 1 - ca.exp(-dt * param(p, "rest_lp_rate"))
+    gyr_lp = s[layout["gyr_lp"]] + alpha * (gyr - s[layout["gyr_lp"]])
+    acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
+    still = ca.logic_and(
+        ca.logic_and(
+            ca.norm_2(gyr - gyr_lp) < param(p, "rest_gyr_th"),
+            ca.norm_2(acc - acc_lp) < param(p, "rest_acc_th"),
+        ),
+        ca.norm_2(gyr_lp) < param(p, "rest_bias_max"),
+    )
+    rest_t = ca.if_else(still, s[layout["rest_t"]] + dt, 0)
+    at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
+    bias_new = ca.if_else(at_rest, gyr_lp, bias_obs)
+    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t)
+
+
+@functools.lru_cache(maxsize=None)
+def predict_function(n):
+    """``(x̂, q_prop, y) = predict(state, gyr, acc, mag, dt, p)``."""
+    layout, s, gyr, acc, mag, dt, p = _inputs(n)
+    out = _predict(layout, n, s, gyr, acc, mag, dt, p)
+    return ca.Function(
+        "epahrs_predict", [s, gyr, acc, mag, dt, p], list(out),
+        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y"],
+    )
+
+
+@functools.lru_cache(maxsize=None)
+def correct_function(n):
+    """``state⁺ = correct(state, x̃, q_prop, gyr, acc, dt, p)``."""
+    layout, s, gyr, acc, _, dt, p = _inputs(n)
+    x_new, q_prop = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4)
+    out = _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p)
+    return ca.Function(
+        "epahrs_correct", [s, x_new, q_prop, gyr, acc, dt, p], [out],
+        ["state", "x", "q_prop", "gyr", "acc", "dt", "p"], ["state_next"],
+    )
+
+
+@functools.lru_cache(maxsize=None)
+def update_function(n, iterations):
+    """The embedded update ``(state⁺, x̂) = update(state, gyr, acc, mag, dt, p)``:
+    prediction, ``iterations`` Newton-KKT steps and correction, in one Function."""
+    layout, s, gyr, acc, mag, dt, p = _inputs(n)
+    x_hat, q_prop, y = _predict(layout, n, s, gyr, acc, mag, dt, p)
+    x_new = newton_function(iterations)(x_hat, y, p)
+    out = _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p)
+    return ca.Function(
+        "epahrs_update", [s, gyr, acc, mag, dt, p], [out, x_hat],
+        ["state", "gyr", "acc", "mag", "dt", "p"], ["state_next", "xhat"],
+    )
+

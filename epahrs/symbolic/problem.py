@@ -1,0 +1,156 @@
+"""The per-sample estimation problem (paper eqs. 19-21, DESIGN §3) and its solvers.
+
+Decision variable ``x = [q0, q1, q2, q3, a_x, a_y, a_z]``; given the prediction
+``x̂`` and the measurement ``y = [b_A; b_M/|b_M|]``::
+
+    x̃ = argmin_x f(x; x̂, y, p)   s.t.   qᵀq = 1                  (eq. 19)
+
+with ``f`` documented in :mod:`epahrs.config`. Two solvers of the same problem:
+
+- :func:`ipopt_solver`: IPOPT through ``casadi.nlpsol``, tight tolerance, started at
+  ``x̂``: the reference.
+- :func:`newton_function`: a fixed number of Newton iterations on the KKT system
+  of the Lagrangian ``f + λ (qᵀq − 1)`` (the Hessian blocks of eqs. 20-21), started
+  at ``x̂`` with the least-squares multiplier: a pure CasADi Function, exported to C.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+
+from ..config import PARAM_INDEX
+from .quaternion import rotate_to_body, rotate_to_nav
+
+NX = 7  #: size of the decision variable [q, a]
+NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
+NP = len(PARAM_INDEX)  #: size of the runtime parameter vector
+
+
+def param(p, name):
+    """Entry ``name`` of the runtime parameter vector ``p`` (see ``PARAM_NAMES``)."""
+    return p[PARAM_INDEX[name]]
+
+
+def gravity_vector(p):
+    return ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
+
+
+def field_vector(p):
+    return ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
+
+
+def horizontal(v, up):
+    """Component of ``v`` orthogonal to the unit vector ``up``."""
+    return v - ca.dot(v, up) * up
+
+
+def heading_residual(q, y_mag, p):
+    """Heading-only magnetometer residual (DESIGN §4a).
+
+    The measured field taken to N by the estimate and the reference field, both
+    projected onto the horizontal plane and normalised, so that only heading, not
+    the dip or a vertical disturbance, is corrected:
+    ``m_h/|m_h| − h_h/|h_h|`` with ``m = C(q)ᵀ y_M``.
+    """
+    g = gravity_vector(p)
+    up = g / ca.norm_2(g)
+    m_h = horizontal(rotate_to_nav(q, y_mag), up)
+    h_h = horizontal(field_vector(p), up)
+    return m_h / ca.norm_2(m_h) - h_h / ca.norm_2(h_h)
+
+
+def measurement_model(x, p):
+    """``MS(x) = [C(q)(a − g); C(q) h_M]`` (eq. 19's predicted measurements)."""
+    q, a = x[0:4], x[4:7]
+    return ca.vertcat(rotate_to_body(q, a - gravity_vector(p)), rotate_to_body(q, field_vector(p)))
+
+
+def objective(x, xhat, y, p):
+    """Objective ``f`` of eq. 19 with dimensionless residuals (see ``config``).
+
+    Divided by ``(1 − μ) p_q² + μ w_acc²`` so its Hessian is of order one whatever
+    the ratios: the minimiser is unchanged and IPOPT's tolerances stay meaningful.
+    """
+    mu = param(p, "mu")
+    g0 = ca.norm_2(gravity_vector(p))
+    ms = measurement_model(x, p)
+    r_acc = (ms[0:3] - y[0:3]) / g0
+    r_mag = ms[3:6] - y[3:6]
+    r_head = heading_residual(x[0:4], y[3:6], p)
+    w_acc, w_mag, w_head = param(p, "w_acc"), param(p, "w_mag"), param(p, "w_head")
+    p_q, p_a = param(p, "p_q"), param(p, "p_a")
+    fit = w_acc**2 * ca.sumsqr(r_acc) + w_mag**2 * ca.sumsqr(r_mag) + w_head**2 * ca.sumsqr(r_head)
+    prior = p_q**2 * ca.sumsqr(xhat[0:4] - x[0:4]) + p_a**2 * ca.sumsqr((xhat[4:7] - x[4:7]) / g0)
+    scale = (1 - mu) * p_q**2 + mu * w_acc**2
+    return 0.5 * (mu * fit + (1 - mu) * prior) / scale
+
+
+def constraint(x):
+    """Unit-norm constraint ``qᵀq − 1 = 0``."""
+    return ca.sumsqr(x[0:4]) - 1
+
+
+def _symbols():
+    return ca.SX.sym("x", NX), ca.SX.sym("xhat", NX), ca.SX.sym("y", NY), ca.SX.sym("p", NP)
+
+
+@functools.lru_cache(maxsize=None)
+def problem_functions():
+    """CasADi Functions of the problem: ``f``, ``∇ₓL``, ``c``; for checks and tests."""
+    x, xhat, y, p = _symbols()
+    lam = ca.SX.sym("lam")
+    f = objective(x, xhat, y, p)
+    grad_l = ca.gradient(f + lam * constraint(x), x)
+    return {
+        "f": ca.Function("f", [x, xhat, y, p], [f]),
+        "grad_lagrangian": ca.Function("grad_l", [x, lam, xhat, y, p], [grad_l]),
+        "c": ca.Function("c", [x], [constraint(x)]),
+    }
+
+
+IPOPT_OPTIONS = {
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "print_time": False,
+    "ipopt.tol": 1e-14,
+    "ipopt.acceptable_tol": 1e-12,
+    "ipopt.acceptable_iter": 0,
+    "ipopt.mu_strategy": "adaptive",
+}
+
+
+def ipopt_solver():
+    """The reference solver: ``nlpsol`` with parameters ``[x̂; y; p]``.
+
+    Call it with ``x0=x̂, p=ca.vertcat(x̂, y, p), lbg=0, ubg=0``.
+    """
+    x, xhat, y, p = _symbols()
+    nlp = {"x": x, "p": ca.vertcat(xhat, y, p), "f": objective(x, xhat, y, p), "g": constraint(x)}
+    return ca.nlpsol("epahrs_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
+
+
+def newton_function(iterations):
+    """``x̃ = newton(x̂, y, p)``: ``iterations`` unrolled Newton-KKT steps from ``x̂``.
+
+    Each step solves ``[∇²L  ∇c; ∇cᵀ 0] [Δx; Δλ] = −[∇L; c]`` (eqs. 20-21); the
+    multiplier starts at its least-squares value ``λ = −(q·∇_q f)/(2 qᵀq)``.
+    """
+    x, xhat, y, p = _symbols()
+    lam = ca.SX.sym("lam")
+    f = objective(x, xhat, y, p)
+    c = constraint(x)
+    grad_f = ca.gradient(f, x)
+    grad_c = ca.gradient(c, x)
+    grad_l = grad_f + lam * grad_c
+    hess_l = ca.hessian(f + lam * c, x)[0]
+    kkt = ca.blockcat([[hess_l, grad_c], [grad_c.T, ca.SX.zeros(1, 1)]])
+    dz = -ca.solve(kkt, ca.vertcat(grad_l, c))
+    kkt_step = ca.Function("kkt_step", [x, lam, xhat, y, p], [x + dz[0:NX], lam + dz[NX]])
+    lam0 = ca.Function("lam0", [x, xhat, y, p], [-ca.dot(x[0:4], grad_f[0:4]) / (2 * ca.sumsqr(x[0:4]))])
+
+    xs, lams = xhat, lam0(xhat, xhat, y, p)
+    for _ in range(iterations):
+        xs, lams = kkt_step(xs, lams, xhat, y, p)
+    return ca.Function("epahrs_newton", [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])

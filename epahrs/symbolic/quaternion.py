@@ -1,0 +1,192 @@
+"""Quaternion algebra (paper eqs. 1-8, 13-14) in the convention of DESIGN §1.
+
+``q = [q0, q1, q2, q3]``, scalar first, Hamilton product, unit norm.
+A vector ``r`` given in the navigation frame N has body coordinates
+``b = q̄ ⊗ r ⊗ q = C(q) r`` (eqs. 3, 5, 14); ``q`` rotates body vectors into N.
+
+Every function accepts CasADi ``SX``/``MX``/``DM`` expressions, in which case it
+returns an expression of the same kind, or plain numbers (lists, numpy arrays), in
+which case it returns numpy arrays.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+
+def numeric(fn):
+    """Let a CasADi-expression function also take and return numpy values."""
+
+    @functools.wraps(fn)
+    def wrapper(*args):
+        if any(isinstance(a, (ca.SX, ca.MX, ca.DM)) for a in args):
+            return fn(*args)
+        out = fn(*(ca.DM(np.asarray(a, dtype=float)) for a in args))
+        arr = np.array(ca.DM(out), dtype=float)
+        return arr.ravel() if arr.shape[1] == 1 else arr
+
+    return wrapper
+
+
+def _vec(q):
+    return q[1:4]
+
+
+@numeric
+def skew(v):
+    """Cross-product matrix ``[v×]`` so that ``[v×] u = v × u``."""
+    return ca.vertcat(
+        ca.horzcat(0, -v[2], v[1]),
+        ca.horzcat(v[2], 0, -v[0]),
+        ca.horzcat(-v[1], v[0], 0),
+    )
+
+
+@numeric
+def product(p, q):
+    """Hamilton product ``p ⊗ q`` (eq. 1)."""
+    p0, pv = p[0], _vec(p)
+    q0, qv = q[0], _vec(q)
+    return ca.vertcat(p0 * q0 - ca.dot(pv, qv), p0 * qv + q0 * pv + ca.cross(pv, qv))
+
+
+@numeric
+def conjugate(q):
+    """Conjugate ``q̄ = [q0, −qv]`` (eq. 2); the inverse of a unit quaternion."""
+    return ca.vertcat(q[0], -_vec(q))
+
+
+@numeric
+def pure(v):
+    """The pure quaternion ``[0, v]`` of a 3-vector."""
+    return ca.vertcat(0, v)
+
+
+@numeric
+def normalize(q):
+    """``q / |q|``."""
+    return q / ca.norm_2(q)
+
+
+@numeric
+def dcm(q):
+    """``C(q) = (q0² − qvᵀqv) I + 2 qv qvᵀ − 2 q0 [qv×]`` (eqs. 5, 14): N → body."""
+    q0, qv = q[0], _vec(q)
+    return (q0**2 - ca.dot(qv, qv)) * ca.DM.eye(3) + 2 * (qv @ qv.T) - 2 * q0 * skew(qv)
+
+
+@numeric
+def rotate_to_body(q, r):
+    """Body coordinates ``C(q) r`` of a vector ``r`` given in N (eq. 3)."""
+    return dcm(q) @ r
+
+
+@numeric
+def rotate_to_nav(q, b):
+    """Navigation coordinates ``C(q)ᵀ b = q ⊗ b ⊗ q̄`` of a body vector."""
+    return dcm(q).T @ b
+
+
+@numeric
+def xi(q):
+    """``Ξ(q)`` (eq. 13), the 4×3 matrix with ``q ⊗ [0, ω] = Ξ(q) ω``.
+
+    It satisfies ``Ξᵀ q = 0``, ``Ξᵀ Ξ = |q|² I₃`` and ``Ξ Ξᵀ = |q|² I₄ − q qᵀ``.
+    """
+    q0, qv = q[0], _vec(q)
+    return ca.vertcat(-qv.T, q0 * ca.DM.eye(3) + skew(qv))
+
+
+@numeric
+def error(q1, q2):
+    """Error quaternion ``q_e = q1 ⊗ q̄2`` (eq. 8)."""
+    return product(q1, conjugate(q2))
+
+
+@numeric
+def angle(q):
+    """Rotation angle ``2·acos(|q0|)`` of a unit quaternion, in [0, π]."""
+    return 2 * ca.acos(ca.fmin(ca.fabs(q[0]), 1))
+
+
+@numeric
+def exp(v):
+    """``exp([0, v]) = [cos|v|, sin|v| v/|v|]``: the rotation by angle ``2|v|``.
+
+    Written with the series of ``sin(x)/x`` near zero so it is smooth (and
+    differentiable) at ``v = 0``.
+    """
+    n2 = ca.dot(v, v)
+    n = ca.sqrt(n2 + 1e-300)
+    small = n2 < 1e-8
+    sinc = ca.if_else(small, 1 - n2 / 6 + n2**2 / 120, ca.sin(n) / n)
+    cos = ca.if_else(small, 1 - n2 / 2 + n2**2 / 24, ca.cos(n))
+    return ca.vertcat(cos, sinc * v)
+
+
+@numeric
+def log(q):
+    """Inverse of :func:`exp` for a unit quaternion: ``v`` with ``exp(v) = q``."""
+    qv = _vec(q)
+    s = ca.norm_2(qv)
+    half = ca.atan2(s, q[0])
+    return ca.if_else(s < 1e-12, 1 / q[0], half / (s + 1e-300)) * qv
+
+
+@numeric
+def from_rotvec(v):
+    """The unit quaternion rotating by angle ``|v|`` about ``v/|v|``."""
+    return exp(v / 2)
+
+
+@numeric
+def to_rotvec(q):
+    """Rotation vector ``2 log(q)`` (angle times axis)."""
+    return 2 * log(q)
+
+
+@numeric
+def to_matrix(q):
+    """Rotation matrix body → N, ``R(q) = C(q)ᵀ``."""
+    return dcm(q).T
+
+
+def from_matrix(R):
+    """Unit quaternion (``q0 ≥ 0``) whose body → N rotation matrix is ``R``.
+
+    Numeric only (Shepperd's method picks the best-conditioned branch).
+    """
+    R = np.asarray(R, dtype=float)
+    tr = np.trace(R)
+    cands = np.array([tr, R[0, 0], R[1, 1], R[2, 2]])
+    i = int(np.argmax(cands))
+    if i == 0:
+        q = np.array([1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    elif i == 1:
+        q = np.array([R[2, 1] - R[1, 2], 1 + 2 * R[0, 0] - tr, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]])
+    elif i == 2:
+        q = np.array([R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 + 2 * R[1, 1] - tr, R[1, 2] + R[2, 1]])
+    else:
+        q = np.array([R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 + 2 * R[2, 2] - tr])
+    q = q / np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def from_euler(roll, pitch, yaw):
+    """Unit quaternion of ZYX Euler angles (rad): ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
+    qx = from_rotvec([roll, 0.0, 0.0])
+    qy = from_rotvec([0.0, pitch, 0.0])
+    qz = from_rotvec([0.0, 0.0, yaw])
+    return product(qz, product(qy, qx))
+
+
+def to_euler(q):
+    """ZYX Euler angles ``(roll, pitch, yaw)`` in rad of a unit quaternion (numeric)."""
+    q0, q1, q2, q3 = np.asarray(q, dtype=float)
+    roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1**2 + q2**2))
+    pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1.0, 1.0))
+    yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2**2 + q3**2))
+    return np.array([roll, pitch, yaw])
