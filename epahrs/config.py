@@ -28,11 +28,11 @@ PREDICTIONS = ("gyro", "spline", "gyro+spline")
 #: has the same fields). Structural settings (spline length, Newton iterations) are
 #: fixed when the CasADi Functions are built.
 PARAM_NAMES = (
-    "mu", "w_acc", "w_mag", "w_head", "p_q", "p_a",
+    "mu", "mu_start", "start_time", "w_acc", "w_mag", "w_head", "p_q", "p_a",
     "g_x", "g_y", "g_z", "h_x", "h_y", "h_z",
     "spline_q", "spline_a", "accel_rate",
     "bias_gain", "bias_rate",
-    "rest_on", "rest_gyr_th", "rest_acc_th", "rest_bias_max", "rest_time", "rest_lp_rate",
+    "rest_on", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time", "rest_lp_rate",
 )
 PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
 
@@ -52,6 +52,9 @@ class Config:
         mag_dip_deg: dip of the reference field (positive down); ``None`` estimates
             it from the first accelerometer/magnetometer sample at ``init``.
         mu: trade-off μ ∈ (0, 1) of eq. 19 between measurements and prediction.
+        mu_start: μ right after ``init`` (``None``: ``mu``), ramped linearly down to ``mu`` over
+            ``start_time`` seconds, so an arbitrary start converges quickly.
+        start_time: s, length of that start-up ramp (0: none).
         w_acc, w_mag, w_head: weights W of the accelerometer, full magnetometer and
             heading-only magnetometer residuals (dimensionless, ≥ 0).
         p_q, p_a: weights P of the quaternion and acceleration prior (> 0).
@@ -67,7 +70,8 @@ class Config:
         rest_bias: estimate the gyro bias from rest detection (DESIGN §4a).
         rest_gyr_th: rad/s, max deviation of the gyro from its low-pass at rest.
         rest_acc_th: m/s², max deviation of the accelerometer from its low-pass.
-        rest_bias_max: rad/s, largest low-passed gyro taken as a bias at rest.
+        bias_max: rad/s, largest plausible gyro bias: the estimate is clamped to
+            ±bias_max per axis and rest is not detected above it.
         rest_time: s, how long both must hold before the bias is taken.
         rest_lp_tau: s, time constant of the rest-detection low-pass filters.
     """
@@ -75,21 +79,23 @@ class Config:
     frame: str = "NED"
     g0: float = G0
     mag_dip_deg: float | None = None
-    mu: float = 2e-4
+    mu: float = 1e-3
+    mu_start: float | None = 0.2
+    start_time: float = 2.0
     w_acc: float = 1.0
-    w_mag: float = 0.0
+    w_mag: float = 1.0
     w_head: float = 1.0
     p_q: float = 1.0
     p_a: float = 1.0
     prediction: str = "gyro"
     spline_n: int = 4
     accel_tau: float = 0.05
-    bias_gain: float = 0.01
+    bias_gain: float = 0.2
     bias_tau: float = math.inf
     rest_bias: bool = True
     rest_gyr_th: float = math.radians(2.0)
     rest_acc_th: float = 0.5
-    rest_bias_max: float = math.radians(5.0)
+    bias_max: float = math.radians(5.0)
     rest_time: float = 1.5
     rest_lp_tau: float = 0.5
 
@@ -105,6 +111,8 @@ class Config:
         checks = {
             "g0": self.g0 > 0,
             "mu": 0 < self.mu < 1,
+            "mu_start": self.mu_start is None or 0 < self.mu_start < 1,
+            "start_time": self.start_time >= 0,
             "w_acc": self.w_acc >= 0,
             "w_mag": self.w_mag >= 0,
             "w_head": self.w_head >= 0,
@@ -116,7 +124,7 @@ class Config:
             "bias_tau": self.bias_tau > 0,
             "rest_gyr_th": self.rest_gyr_th > 0,
             "rest_acc_th": self.rest_acc_th > 0,
-            "rest_bias_max": self.rest_bias_max > 0,
+            "bias_max": self.bias_max > 0,
             "rest_time": self.rest_time >= 0,
             "rest_lp_tau": self.rest_lp_tau > 0,
         }
@@ -147,13 +155,13 @@ class Config:
         spline_a = 0.0 if self.prediction == "gyro" else 1.0
         accel_rate = math.inf if self.accel_tau == 0 else _rate(self.accel_tau)
         values = dict(
-            mu=self.mu, w_acc=self.w_acc, w_mag=self.w_mag, w_head=self.w_head,
+            mu=self.mu, mu_start=self.mu if self.mu_start is None else self.mu_start, start_time=self.start_time, w_acc=self.w_acc, w_mag=self.w_mag, w_head=self.w_head,
             p_q=self.p_q, p_a=self.p_a,
             g_x=g[0], g_y=g[1], g_z=g[2], h_x=h[0], h_y=h[1], h_z=h[2],
             spline_q=spline_q, spline_a=spline_a, accel_rate=min(accel_rate, 1e30),
             bias_gain=self.bias_gain, bias_rate=_rate(self.bias_tau),
             rest_on=float(self.rest_bias), rest_gyr_th=self.rest_gyr_th,
-            rest_acc_th=self.rest_acc_th, rest_bias_max=self.rest_bias_max, rest_time=self.rest_time,
+            rest_acc_th=self.rest_acc_th, bias_max=self.bias_max, rest_time=self.rest_time,
             rest_lp_rate=_rate(self.rest_lp_tau),
         )
         return np.array([values[n] for n in PARAM_NAMES], dtype=float)
@@ -173,17 +181,23 @@ class Config:
         return {"tilt_s": tau(self.w_acc**2), "heading_s": tau(self.w_head**2 + self.w_mag**2)}
 
 
-#: The seed's method taken literally: fixed weights, the whole state predicted by
-#: the natural spline, the correction-driven bias observer with the Gauss-Markov
-#: decay of eq. 16, the full magnetometer vector, no rest detection.
+#: The seed's method taken literally: μ = ½ and identity weights W = I, P = I on the
+#: residuals in SI units (m/s² and unit field; in the dimensionless form above that
+#: is w_mag = p_q = 1/|g|), the whole state predicted by the natural spline, the
+#: correction-driven bias observer with the Gauss-Markov decay of eq. 16, the full
+#: magnetometer vector, no start-up schedule and no rest detection.
 PAPER = Config(
-    mu=0.01, w_acc=1.0, w_mag=1.0, w_head=0.0, p_q=1.0, p_a=1.0,
-    prediction="spline", spline_n=4, bias_gain=0.01, bias_tau=100.0,
+    mu=0.5, mu_start=None, start_time=0.0,
+    w_acc=1.0, w_mag=1.0 / G0, w_head=0.0, p_q=1.0 / G0, p_a=1.0,
+    prediction="spline", spline_n=4, bias_gain=0.1, bias_tau=100.0,
     rest_bias=False,
 )
 
-#: Tuned and extended (DESIGN §4a): gyro prediction with the acceleration decaying
-#: to zero, the magnetometer for heading only, rest detection for the bias.
+#: Tuned on the paper's scenarios and extended (DESIGN §4a): gyro prediction with
+#: the acceleration decaying to zero (τ = 50 ms), the full magnetometer plus a
+#: heading-only term of equal weight, a start-up schedule (μ from 0.2 down to
+#: 1e-3 over 2 s; then a tilt time constant of 2.5 s at 100 Hz), a bias observer
+#: that starts after it, and rest detection for the bias.
 DEFAULT = Config()
 
 PRESETS = {"default": DEFAULT, "paper": PAPER}

@@ -16,14 +16,14 @@ import dataclasses
 import casadi as ca
 import numpy as np
 
-from .config import PRESETS, Config, preset
+from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic.dynamics import correct_function, predict_function, state_layout, update_function
-from .symbolic.problem import NX, ipopt_solver
+from .symbolic.problem import NX, ipopt_solver, newton_function
 
 SOLVERS = ("ipopt", "newton")
 #: Newton-KKT iterations of the embedded solver (measured: see README).
-NEWTON_ITERATIONS = 3
+NEWTON_ITERATIONS = 4
 
 
 def check_vector(value, field, index=None, size=3, nonzero=False):
@@ -86,9 +86,13 @@ class Estimator:
         config: a :class:`Config` or a preset name (``"default"``, ``"paper"``).
         solver: ``"ipopt"`` (reference) or ``"newton"`` (embedded, exported to C).
         newton_iterations: iterations of the embedded Newton-KKT solver.
+        check_newton: with ``solver="ipopt"``, also run the embedded solver on every
+            sample's problem (same prediction, measurement and parameters) and keep
+            the largest difference in ``max_newton_diff``.
     """
 
-    def __init__(self, config="default", solver="ipopt", newton_iterations=NEWTON_ITERATIONS):
+    def __init__(self, config="default", solver="ipopt", newton_iterations=NEWTON_ITERATIONS,
+                 check_newton=False):
         if isinstance(config, str):
             config = preset(config)
         if not isinstance(config, Config):
@@ -105,11 +109,13 @@ class Estimator:
         self._correct = correct_function(config.spline_n)
         self._update = update_function(config.spline_n, newton_iterations)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
+        self._newton = newton_function(newton_iterations) if check_newton and self._ipopt else None
         self.state = None
         self.params = None
         self.prediction = None
         self.samples = 0
         self.ipopt_failures = 0
+        self.max_newton_diff = 0.0
 
     # ----------------------------------------------------------------- set-up
     def init(self, q=None, acc=None, mag=None, gyr=None, a=None, bias=None, h=None):
@@ -148,11 +154,12 @@ class Estimator:
         gyr = bias if gyr is None else check_vector(gyr, "gyr")
         acc_lp = acc if acc is not None else quat.rotate_to_body(q, -cfg.gravity())
         x0 = np.concatenate([q, a])
-        self.state = np.concatenate([np.tile(x0, cfg.spline_n), bias, gyr, acc_lp, [0.0]])
+        self.state = np.concatenate([np.tile(x0, cfg.spline_n), bias, gyr, acc_lp, [0.0, 0.0]])
         self.params = cfg.params(h)
         self.prediction = x0.copy()
         self.samples = 0
         self.ipopt_failures = 0
+        self.max_newton_diff = 0.0
         return self
 
     # ----------------------------------------------------------------- update
@@ -172,17 +179,20 @@ class Estimator:
         if self.solver == "newton":
             state, xhat = self._update(self.state, gyr, acc, mag, dt, self.params)
         else:
-            xhat, q_prop, y = self._predict(self.state, gyr, acc, mag, dt, self.params)
-            x = self.solve_ipopt(xhat, y)
+            xhat, q_prop, y, p_eff = self._predict(self.state, gyr, acc, mag, dt, self.params)
+            x = self.solve_ipopt(xhat, y, p_eff)
+            if self._newton is not None:
+                diff = float(np.abs(np.array(self._newton(xhat, y, p_eff) - x)).max())
+                self.max_newton_diff = max(self.max_newton_diff, diff)
             state = self._correct(self.state, x, q_prop, gyr, acc, dt, self.params)
         self.state = np.array(state, dtype=float).ravel()
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.samples += 1
         return self.estimate
 
-    def solve_ipopt(self, xhat, y):
+    def solve_ipopt(self, xhat, y, p):
         """The reference solve of eq. 19 at one sample, started at ``x̂``."""
-        sol = self._ipopt(x0=xhat, p=ca.vertcat(xhat, y, self.params), lbg=0, ubg=0)
+        sol = self._ipopt(x0=xhat, p=ca.vertcat(xhat, y, p), lbg=0, ubg=0)
         if not self._ipopt.stats()["success"]:
             self.ipopt_failures += 1
         return sol["x"]
@@ -225,6 +235,11 @@ class Estimator:
     @property
     def bias(self):
         return self.state[self.layout["bias"]].copy()
+
+    @property
+    def reference_field(self):
+        """Unit reference magnetic field ``h_M`` in N in use."""
+        return self.params[[PARAM_INDEX[n] for n in ("h_x", "h_y", "h_z")]].copy()
 
     @property
     def euler(self):

@@ -20,6 +20,7 @@ class Estimates:
     a: np.ndarray | None = None
     xhat: np.ndarray | None = None
     ipopt_failures: int = 0
+    max_newton_diff: float | None = None  #: per-sample |Newton − IPOPT|, same problem
 
 
 def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
@@ -35,6 +36,7 @@ def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
         a=np.vstack([x0[4:7], res.a]),
         xhat=np.vstack([x0, res.xhat]),
         ipopt_failures=est.ipopt_failures,
+        max_newton_diff=est.max_newton_diff if solver == "ipopt" and kwargs.get("check_newton") else None,
     )
 
 

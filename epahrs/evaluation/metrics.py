@@ -24,10 +24,13 @@ def _error_quaternions(q_est, q_ref):
 def error_angles(q_est, q_ref):
     """``(total, inclination, heading)`` error angles in degrees, per sample."""
     qe = _error_quaternions(q_est, q_ref)
+    qe /= np.linalg.norm(qe, axis=1, keepdims=True)
     w, z = np.abs(qe[:, 0]), np.abs(qe[:, 3])
-    total = 2 * np.arccos(np.clip(w, 0, 1))
+    # 2·acos(|w|) and 2·acos(√(w² + z²)) of the BROAD metric, written with atan2
+    # (equal for a unit q_e, and accurate for small errors).
+    total = 2 * np.arctan2(np.linalg.norm(qe[:, 1:], axis=1), w)
     heading = 2 * np.arctan2(z, w)
-    incl = 2 * np.arccos(np.clip(np.sqrt(w**2 + z**2), 0, 1))
+    incl = 2 * np.arctan2(np.hypot(qe[:, 1], qe[:, 2]), np.hypot(w, z))
     return np.degrees(total), np.degrees(incl), np.degrees(heading)
 
 

@@ -74,15 +74,17 @@ def exp_rate(t):
     return np.zeros(3)
 
 
-def paper_exp(duration=40.0, seed=2, noise=Noise()):
-    """The ``paper-exp`` scenario."""
+def paper_exp(duration=40.0, seed=2, noise=Noise(), offset=2.0, sine=1.0):
+    """The ``paper-exp`` scenario: ``[offset, sine·sin(2π f_a t), 0]`` m/s² on the
+    accelerometer channels."""
     rec = simulate(
         exp_rate, lambda t: np.zeros(3), duration, RATE_HZ, noise=noise, seed=seed,
-        acc_offset_fn=lambda t: np.array([2.0, math.sin(2 * math.pi * F_A_HZ * t), 0.0]),
+        acc_offset_fn=lambda t: np.array([offset, sine * math.sin(2 * math.pi * F_A_HZ * t), 0.0]),
     )
     return Scenario(
         "paper-exp", rec, rec.q[0].copy(), score_from=25.0,
-        description="still, 60° away and back, [2, sin(2π·0.5 t), 0] m/s² on the accelerometer",
+        description=f"still, 60° away and back, [{offset:g}, {sine:g} sin(2π·{F_A_HZ:g} t), 0] m/s² "
+                    "on the accelerometer",
     )
 
 

@@ -7,6 +7,7 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     gyr_lp 3    low-passed gyro (rest detection)
     acc_lp 3    low-passed accelerometer (rest detection)
     rest_t 1    s, time the sensor has been still
+    time   1    s, time since init (drives the start-up gain schedule)
 
 One update is ``predict`` → solve eq. 19 (IPOPT or Newton) → ``correct``; the
 embedded update :func:`update_function` is the three in one Function.
@@ -19,6 +20,7 @@ import functools
 import casadi as ca
 
 from .kinematics import step as kinematic_step
+from ..config import PARAM_NAMES
 from .problem import NP, NX, newton_function, param
 from .quaternion import conjugate, normalize, product
 from .spline import extrapolation_coefficients
@@ -26,7 +28,7 @@ from .spline import extrapolation_coefficients
 
 def state_layout(n):
     """Slices of the state vector for spline length ``n``, and its size."""
-    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1)]
+    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -53,7 +55,29 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     a_held = ca.exp(-dt * param(p, "accel_rate")) * a_k
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
     y = ca.vertcat(acc, mag / ca.norm_2(mag))
-    return ca.vertcat(q_hat, a_hat), q_prop, y
+    return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]])
+
+
+def startup_ramp(p, time):
+    """1 at init, falling linearly to 0 at ``start_time`` (always 0 when it is 0)."""
+    t_start = param(p, "start_time")
+    return ca.if_else(t_start > 0, ca.fmax(0, 1 - time / ca.fmax(t_start, 1e-12)), 0)
+
+
+def schedule(p, time):
+    """The parameters on the start-up schedule (an extension of the paper):
+    ``μ_eff = μ + (μ_start − μ) · max(0, 1 − t/T_start)``, a high gain while the
+    estimate converges from an arbitrary start, then the nominal one; and no
+    heading-only term until the ramp ends."""
+    ramp = startup_ramp(p, time)
+    mu = param(p, "mu")
+    values = {
+        "mu": mu + (param(p, "mu_start") - mu) * ramp,
+        # Heading-only term off during start-up: alone, the vector terms form a
+        # Wahba problem, whose only local minimum is the global one.
+        "w_head": ca.if_else(ramp > 0, 0, param(p, "w_head")),
+    }
+    return ca.vertcat(*[values.get(name, p[i]) for i, name in enumerate(PARAM_NAMES)])
 
 
 def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
@@ -63,9 +87,13 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
     # integrator, with the Gauss-Markov decay of eq. 16.
     q_e = product(conjugate(q_prop), x_new[0:4])
     e = 2 * ca.sign(q_e[0] + 1e-300) * q_e[1:4]
-    bias_obs = ca.exp(-dt * param(p, "bias_rate")) * bias - param(p, "bias_gain") * e
+    # The observer waits for the start-up ramp to end: large corrections of the
+    # initial convergence are not gyro bias.
+    gain = ca.if_else(startup_ramp(p, s[layout["time"]]) > 0, 0, param(p, "bias_gain"))
+    bias_obs = ca.exp(-dt * param(p, "bias_rate")) * bias - gain * e
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
+    # Either estimate is clamped to the plausible range ±bias_max per axis.
     alpha = 1 - ca.exp(-dt * param(p, "rest_lp_rate"))
     gyr_lp = s[layout["gyr_lp"]] + alpha * (gyr - s[layout["gyr_lp"]])
     acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
@@ -74,22 +102,24 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
             ca.norm_2(gyr - gyr_lp) < param(p, "rest_gyr_th"),
             ca.norm_2(acc - acc_lp) < param(p, "rest_acc_th"),
         ),
-        ca.norm_2(gyr_lp) < param(p, "rest_bias_max"),
+        ca.norm_2(gyr_lp) < param(p, "bias_max"),
     )
     rest_t = ca.if_else(still, s[layout["rest_t"]] + dt, 0)
     at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
-    bias_new = ca.if_else(at_rest, gyr_lp, bias_obs)
-    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t)
+    bias_max = param(p, "bias_max")
+    bias_new = ca.fmin(ca.fmax(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max), bias_max)
+    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt)
 
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y) = predict(state, gyr, acc, mag, dt, p)``."""
+    """``(x̂, q_prop, y, p_eff) = predict(state, gyr, acc, mag, dt, p)``; ``p_eff`` is
+    ``p`` on the start-up schedule, the parameters the solve of eq. 19 takes."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     out = _predict(layout, n, s, gyr, acc, mag, dt, p)
     return ca.Function(
         "epahrs_predict", [s, gyr, acc, mag, dt, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y"],
+        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y", "p_eff"],
     )
 
 
@@ -110,8 +140,8 @@ def update_function(n, iterations):
     """The embedded update ``(state⁺, x̂) = update(state, gyr, acc, mag, dt, p)``:
     prediction, ``iterations`` Newton-KKT steps and correction, in one Function."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
-    x_hat, q_prop, y = _predict(layout, n, s, gyr, acc, mag, dt, p)
-    x_new = newton_function(iterations)(x_hat, y, p)
+    x_hat, q_prop, y, p_eff = _predict(layout, n, s, gyr, acc, mag, dt, p)
+    x_new = newton_function(iterations)(x_hat, y, p_eff)
     out = _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p)
     return ca.Function(
         "epahrs_update", [s, gyr, acc, mag, dt, p], [out, x_hat],

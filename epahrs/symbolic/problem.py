@@ -21,11 +21,12 @@ import functools
 import casadi as ca
 
 from ..config import PARAM_INDEX
-from .quaternion import rotate_to_body, rotate_to_nav
+from .quaternion import exp, normalize, product, rotate_to_body, rotate_to_nav
 
 NX = 7  #: size of the decision variable [q, a]
 NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
 NP = len(PARAM_INDEX)  #: size of the runtime parameter vector
+GN_ITERATIONS = 3  #: Gauss-Newton steps before the Newton-KKT steps (see newton_function)
 
 
 def param(p, name):
@@ -67,24 +68,33 @@ def measurement_model(x, p):
     return ca.vertcat(rotate_to_body(q, a - gravity_vector(p)), rotate_to_body(q, field_vector(p)))
 
 
-def objective(x, xhat, y, p):
-    """Objective ``f`` of eq. 19 with dimensionless residuals (see ``config``).
-
-    Divided by ``(1 − μ) p_q² + μ w_acc²`` so its Hessian is of order one whatever
-    the ratios: the minimiser is unchanged and IPOPT's tolerances stay meaningful.
-    """
+def residuals(x, xhat, y, p):
+    """The stacked, weighted residual ``r`` with ``f = ½ ‖r‖² / scale`` (see
+    :func:`objective`): measurement part times ``√μ``, prior part times ``√(1 − μ)``."""
     mu = param(p, "mu")
     g0 = ca.norm_2(gravity_vector(p))
     ms = measurement_model(x, p)
-    r_acc = (ms[0:3] - y[0:3]) / g0
-    r_mag = ms[3:6] - y[3:6]
-    r_head = heading_residual(x[0:4], y[3:6], p)
-    w_acc, w_mag, w_head = param(p, "w_acc"), param(p, "w_mag"), param(p, "w_head")
-    p_q, p_a = param(p, "p_q"), param(p, "p_a")
-    fit = w_acc**2 * ca.sumsqr(r_acc) + w_mag**2 * ca.sumsqr(r_mag) + w_head**2 * ca.sumsqr(r_head)
-    prior = p_q**2 * ca.sumsqr(xhat[0:4] - x[0:4]) + p_a**2 * ca.sumsqr((xhat[4:7] - x[4:7]) / g0)
-    scale = (1 - mu) * p_q**2 + mu * w_acc**2
-    return 0.5 * (mu * fit + (1 - mu) * prior) / scale
+    fit = ca.vertcat(
+        param(p, "w_acc") * (ms[0:3] - y[0:3]) / g0,
+        param(p, "w_mag") * (ms[3:6] - y[3:6]),
+        param(p, "w_head") * heading_residual(x[0:4], y[3:6], p),
+    )
+    prior = ca.vertcat(param(p, "p_q") * (xhat[0:4] - x[0:4]), param(p, "p_a") * (xhat[4:7] - x[4:7]) / g0)
+    return ca.vertcat(ca.sqrt(mu) * fit, ca.sqrt(1 - mu) * prior)
+
+
+def objective_scale(p):
+    """``(1 − μ) p_q² + μ w_acc²``: makes the objective's Hessian of order one."""
+    mu = param(p, "mu")
+    return (1 - mu) * param(p, "p_q") ** 2 + mu * param(p, "w_acc") ** 2
+
+
+def objective(x, xhat, y, p):
+    """Objective ``f`` of eq. 19 with dimensionless residuals (see ``config``):
+    ``½ ‖residuals‖²``, divided by :func:`objective_scale` so its Hessian is of order
+    one whatever the ratios (the minimiser is unchanged, IPOPT's tolerances stay
+    meaningful)."""
+    return 0.5 * ca.sumsqr(residuals(x, xhat, y, p)) / objective_scale(p)
 
 
 def constraint(x):
@@ -131,11 +141,31 @@ def ipopt_solver():
     return ca.nlpsol("epahrs_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
 
 
-def newton_function(iterations):
-    """``x̃ = newton(x̂, y, p)``: ``iterations`` unrolled Newton-KKT steps from ``x̂``.
+def gauss_newton_step():
+    """One Gauss-Newton step on the quaternion manifold (DESIGN §3's alternative):
+    ``q⁺ = q ⊗ exp(½ δ)``, ``a⁺ = a + δa`` with ``[δ; δa] = −(JᵀJ)⁻¹ Jᵀ r``, a 6×6
+    positive-definite system. It keeps ``|q| = 1`` and is a descent step from far
+    away, where a pure Newton-KKT step may not be."""
+    x, xhat, y, p = _symbols()
+    d = ca.SX.sym("d", 6)
+    q_new = product(x[0:4], exp(0.5 * d[0:3]))
+    r = residuals(ca.vertcat(q_new, x[4:7] + d[3:6]), xhat, y, p)
+    J = ca.substitute(ca.jacobian(r, d), d, ca.SX.zeros(6))
+    r0 = ca.substitute(r, d, ca.SX.zeros(6))
+    step = -ca.solve(J.T @ J, J.T @ r0)
+    x_new = ca.vertcat(normalize(product(x[0:4], exp(0.5 * step[0:3]))), x[4:7] + step[3:6])
+    return ca.Function("gn_step", [x, xhat, y, p], [x_new])
 
-    Each step solves ``[∇²L  ∇c; ∇cᵀ 0] [Δx; Δλ] = −[∇L; c]`` (eqs. 20-21); the
-    multiplier starts at its least-squares value ``λ = −(q·∇_q f)/(2 qᵀq)``.
+
+def newton_function(iterations, gn_iterations=GN_ITERATIONS):
+    """``x̃ = newton(x̂, y, p)``: ``gn_iterations`` Gauss-Newton steps on the manifold
+    from ``x̂``, then ``iterations`` unrolled Newton-KKT steps, all in one Function.
+
+    Each Newton-KKT step solves ``[∇²L  ∇c; ∇cᵀ 0] [Δx; Δλ] = −[∇L; c]`` (the
+    Hessian blocks of eqs. 20-21); the multiplier starts at its least-squares value
+    ``λ = −(q·∇_q f)/(2 qᵀq)``. Gauss-Newton brings the iterate into Newton's basin
+    when the measurement pulls far from the prediction; Newton reaches the exact
+    optimum of eq. 19 (Gauss-Newton alone stops short of it where residuals remain).
     """
     x, xhat, y, p = _symbols()
     lam = ca.SX.sym("lam")
@@ -149,8 +179,12 @@ def newton_function(iterations):
     dz = -ca.solve(kkt, ca.vertcat(grad_l, c))
     kkt_step = ca.Function("kkt_step", [x, lam, xhat, y, p], [x + dz[0:NX], lam + dz[NX]])
     lam0 = ca.Function("lam0", [x, xhat, y, p], [-ca.dot(x[0:4], grad_f[0:4]) / (2 * ca.sumsqr(x[0:4]))])
+    gn = gauss_newton_step()
 
-    xs, lams = xhat, lam0(xhat, xhat, y, p)
+    xs = xhat
+    for _ in range(gn_iterations):
+        xs = gn(xs, xhat, y, p)
+    lams = lam0(xs, xhat, y, p)
     for _ in range(iterations):
         xs, lams = kkt_step(xs, lams, xhat, y, p)
     return ca.Function("epahrs_newton", [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])

@@ -108,8 +108,9 @@ def error(q1, q2):
 
 @numeric
 def angle(q):
-    """Rotation angle ``2·acos(|q0|)`` of a unit quaternion, in [0, π]."""
-    return 2 * ca.acos(ca.fmin(ca.fabs(q[0]), 1))
+    """Rotation angle ``2·acos(|q0|)`` of a unit quaternion, in [0, π], computed as
+    ``2·atan2(|qv|, |q0|)`` (the same for unit q, and accurate near zero)."""
+    return 2 * ca.atan2(ca.norm_2(_vec(q)), ca.fabs(q[0]))
 
 
 @numeric
@@ -184,7 +185,10 @@ def from_euler(roll, pitch, yaw):
 
 
 def to_euler(q):
-    """ZYX Euler angles ``(roll, pitch, yaw)`` in rad of a unit quaternion (numeric)."""
+    """ZYX Euler angles ``(roll, pitch, yaw)`` in rad of a unit quaternion (numeric).
+
+    Singular at pitch = ±90° (gimbal lock), where only roll ∓ yaw is defined.
+    """
     q0, q1, q2, q3 = np.asarray(q, dtype=float)
     roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1**2 + q2**2))
     pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1.0, 1.0))

@@ -1,0 +1,42 @@
+"""The ``epahrs`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _demo(args):
+    from .evaluation.demo import format_tables, run_demo, write_json
+
+    results = run_demo(args.out, show_progress=not args.quiet)
+    print(format_tables(results))
+    print(f"\nplots: {', '.join(e['plot'] for e in results['scenarios'].values())}")
+    if args.json:
+        write_json(results, args.json)
+        print(f"json: {args.json}")
+    return 0
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run the paper's scenarios for every method: table, plots, JSON")
+    demo.add_argument("--out", default="out", help="folder for the PNG plots (default: out)")
+    demo.add_argument("--json", metavar="FILE", help="also write the table's figures as JSON")
+    demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.set_defaults(func=_demo)
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (OSError, ValueError) as exc:
+        print(f"epahrs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,141 @@
+"""``epahrs demo``: the paper's scenarios for every method, a table, JSON and plots."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from . import metrics, plots, scenarios
+from .methods import run_ekf, run_epahrs
+
+#: (label, preset, solver) of the project's estimator; the EKFs are added by name.
+EPAHRS_METHODS = (
+    ("epahrs/ipopt", "default", "ipopt"),
+    ("epahrs/newton", "default", "newton"),
+    ("epahrs-paper/ipopt", "paper", "ipopt"),
+    ("epahrs-paper/newton", "paper", "newton"),
+)
+EKF_METHODS = ("mekf", "aekf")
+EXTREME_ERRORS_DEG = (90.0, 180.0)
+
+
+def _progress(label, total):
+    bar = tqdm(total=total, desc=label, unit="sample", leave=False, mininterval=1.0)
+    done = [0]
+
+    def step(n):
+        bar.update(n - done[0])
+        done[0] = n
+
+    return bar, step
+
+
+def run_methods(scn, ipopt=True, show_progress=True):
+    """All methods on one scenario: ``{label: Estimates}``."""
+    out = {}
+    for label, preset, solver in EPAHRS_METHODS:
+        if solver == "ipopt" and not ipopt:
+            continue
+        bar, step = _progress(f"{scn.name} {label}", len(scn.recording.t) - 1) if show_progress else (None, None)
+        out[label] = run_epahrs(scn, preset, solver, progress=step, check_newton=solver == "ipopt")
+        if bar is not None:
+            bar.close()
+    for kind in EKF_METHODS:
+        out[kind] = run_ekf(scn, kind)
+    return out
+
+
+def newton_ipopt_diff(estimates, preset_label):
+    """Max |x_newton − x_ipopt| over two whole runs (quaternion and acceleration)."""
+    ip, nt = estimates[f"{preset_label}/ipopt"], estimates[f"{preset_label}/newton"]
+    return float(max(np.abs(ip.q - nt.q).max(), np.abs(ip.a - nt.a).max()))
+
+
+def run_demo(outdir="out", show_progress=True):
+    """Run everything; returns the results dict (also what ``--json`` writes)."""
+    os.makedirs(outdir, exist_ok=True)
+    results = {"scenarios": {}, "extreme_initial_errors": {}}
+    figures = {"paper-sim": "fig2_paper_sim.png", "paper-exp": "fig4_paper_exp.png"}
+    for name in ("paper-sim", "paper-exp"):
+        scn = scenarios.scenario(name)
+        rec = scn.recording
+        t0 = time.perf_counter()
+        est = run_methods(scn, show_progress=show_progress)
+        entry = {
+            "description": scn.description,
+            "score_from_s": scn.score_from,
+            "samples": len(rec.t),
+            "methods": {k: metrics.summary(rec.t, e.q, rec.q, scn.score_from) for k, e in est.items()},
+            "max_newton_ipopt_diff_by_preset": {
+                p: newton_ipopt_diff(est, p) for p in ("epahrs", "epahrs-paper")
+            },
+            "max_newton_ipopt_diff_per_sample_by_preset": {
+                p: est[f"{p}/ipopt"].max_newton_diff for p in ("epahrs", "epahrs-paper")
+            },
+            "ipopt_failures": sum(e.ipopt_failures for e in est.values()),
+            "final_bias_error_rad_s": {
+                k: float(np.linalg.norm(e.bias[-1] - rec.bias[-1])) for k, e in est.items()
+            },
+            "seconds": time.perf_counter() - t0,
+        }
+        entry["max_newton_ipopt_diff"] = max(entry["max_newton_ipopt_diff_by_preset"].values())
+        entry["plot"] = plots.scenario_figure(scn, est, "epahrs/ipopt", os.path.join(outdir, figures[name]))
+        results["scenarios"][name] = entry
+    for err in EXTREME_ERRORS_DEG:
+        scn = scenarios.paper_sim(init_error_deg=err)
+        est = run_methods(scn, ipopt=False, show_progress=False)
+        rec = scn.recording
+        results["extreme_initial_errors"][f"{err:g}"] = {
+            k: metrics.summary(rec.t, e.q, rec.q, scn.score_from) for k, e in est.items()
+        }
+    return results
+
+
+def _fmt(v, spec=".2f", unit=""):
+    return "never" if v is None else format(v, spec) + unit
+
+
+def format_tables(results):
+    """The demo's tables as plain text (also pasted into the README)."""
+    lines = []
+    for name, entry in results["scenarios"].items():
+        lines.append(f"{name}: {entry['description']}; RMSE over t >= {entry['score_from_s']:g} s, "
+                     f"{entry['samples']} samples")
+        lines.append(f"  {'method':<22}{'total°':>8}{'incl°':>8}{'head°':>8}{'conv. s':>9}{'|υ err| rad/s':>15}")
+        for method, m in entry["methods"].items():
+            lines.append(
+                f"  {method:<22}{m['rmse_total_deg']:>8.2f}{m['rmse_inclination_deg']:>8.2f}"
+                f"{m['rmse_heading_deg']:>8.2f}{_fmt(m['convergence_time_s']):>9}"
+                f"{entry['final_bias_error_rad_s'][method]:>15.4f}"
+            )
+        for key, what in (("max_newton_ipopt_diff_per_sample_by_preset", "same problem at every sample"),
+                          ("max_newton_ipopt_diff_by_preset", "two whole runs")):
+            diffs = ", ".join(f"{p} {d:.1e}" for p, d in entry[key].items())
+            lines.append(f"  max |x_newton - x_ipopt|, {what}: {diffs}")
+        lines.append(f"  IPOPT failures: {entry['ipopt_failures']}")
+        lines.append("")
+    lines.append("Extreme initial errors (paper-sim): convergence time in s (total error stays < 2°), "
+                 "RMSE after 30 s in deg")
+    methods = list(next(iter(results["extreme_initial_errors"].values())).keys())
+    lines.append(f"  {'start':<8}" + "".join(f"{m:>22}" for m in methods))
+    for err, row in results["extreme_initial_errors"].items():
+        cells = "".join(
+            f"{_fmt(row[m]['convergence_time_s'], '.1f', ' s') + ' / ' + format(row[m]['rmse_total_deg'], '.2f'):>22}"
+            for m in methods
+        )
+        lines.append(f"  {err + '°':<8}{cells}")
+    return "\n".join(lines)
+
+
+def write_json(results, path):
+    directory = os.path.dirname(path)
+    if directory:
+        os.makedirs(directory, exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(results, fh, indent=2)
+    os.replace(tmp, path)

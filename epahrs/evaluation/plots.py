@@ -1,0 +1,65 @@
+"""Figures of the paper's scenarios (Figs. 2 and 4): truth, estimate, prediction, errors."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .metrics import CONVERGENCE_DEG, error_angles  # noqa: E402
+
+
+def _aligned(q, ref):
+    """``q`` with each row's sign chosen to match ``ref`` (q and −q are one attitude)."""
+    return q * np.where(np.sum(q * ref, axis=1, keepdims=True) < 0, -1.0, 1.0)
+
+
+def scenario_figure(scn, estimates, main, path):
+    """One PNG: quaternion and acceleration (true, estimated, predicted) of the
+    method ``main``, and the total error of every method over time (log scale)."""
+    rec = scn.recording
+    t = rec.t
+    est = estimates[main]
+    fig = plt.figure(figsize=(13, 9), constrained_layout=True)
+    grid = fig.add_gridspec(3, 4)
+    q_est, q_hat = _aligned(est.q, rec.q), _aligned(est.xhat[:, 0:4], rec.q)
+    for i in range(4):
+        ax = fig.add_subplot(grid[0, i])
+        ax.plot(t, rec.q[:, i], "k", lw=1.5, label="true")
+        ax.plot(t, q_est[:, i], "C0", lw=1, label="estimated")
+        ax.plot(t, q_hat[:, i], "C1--", lw=0.8, label="predicted")
+        ax.set_title(f"q{i}")
+        ax.set_xlabel("t [s]")
+        if i == 0:
+            ax.legend(fontsize=8)
+    for i, axis in enumerate("xyz"):
+        ax = fig.add_subplot(grid[1, i])
+        ax.plot(t, rec.a[:, i], "k", lw=1.5, label="true a")
+        ax.plot(t, est.a[:, i], "C0", lw=1, label="estimated a")
+        ax.plot(t, est.xhat[:, 4 + i], "C1--", lw=0.8, label="predicted a")
+        ax.set_title(f"a_{axis} [m/s²]")
+        ax.set_xlabel("t [s]")
+        if i == 0:
+            ax.legend(fontsize=8)
+    ax = fig.add_subplot(grid[1, 3])
+    for i, axis in enumerate("xyz"):
+        ax.plot(t, rec.bias[:, i], "k", lw=1)
+        ax.plot(t, est.bias[:, i], f"C{i}", lw=1, label=f"υ_{axis}")
+    ax.set_title("gyro bias, true (black) and estimated [rad/s]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=8)
+    ax = fig.add_subplot(grid[2, :])
+    for k, (name, e) in enumerate(estimates.items()):
+        total = error_angles(e.q, rec.q)[0]
+        ax.semilogy(t, np.maximum(total, 1e-3), f"C{k}", lw=1, label=name)
+    ax.axhline(CONVERGENCE_DEG, color="grey", ls=":", lw=1)
+    ax.set_ylim(1e-2, 200)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("total error [deg]")
+    ax.legend(fontsize=8, ncol=3)
+    fig.suptitle(f"{scn.name}: {scn.description} ({main})")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

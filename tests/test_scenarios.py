@@ -1,0 +1,80 @@
+"""The paper's scenarios: Newton against IPOPT, extreme initial errors, non-weak
+accelerations, and the baselines."""
+
+import math
+
+import numpy as np
+import pytest
+
+from epahrs import preset
+from epahrs.evaluation import metrics, scenarios
+from epahrs.evaluation.methods import run_ekf, run_epahrs
+
+SCENARIOS = {"paper-sim": scenarios.paper_sim(), "paper-exp": scenarios.paper_exp()}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+@pytest.mark.parametrize("config", ["default", "paper"])
+def test_newton_matches_ipopt_on_every_sample(name, config):
+    scn = SCENARIOS[name]
+    ipopt = run_epahrs(scn, config, "ipopt", check_newton=True)
+    newton = run_epahrs(scn, config, "newton")
+    whole_run = max(np.abs(ipopt.q - newton.q).max(), np.abs(ipopt.a - newton.a).max())
+    print(f"{name} {config}: per sample {ipopt.max_newton_diff:.1e}, whole run {whole_run:.1e}")
+    assert ipopt.ipopt_failures == 0
+    assert ipopt.max_newton_diff <= 1e-8
+    if config == "default":  # the paper preset diverges on paper-sim: its runs amplify 1e-14
+        assert whole_run <= 1e-8
+
+
+@pytest.mark.parametrize("init_error_deg", [90.0, 180.0])
+def test_default_converges_from_extreme_initial_errors(init_error_deg):
+    scn = scenarios.paper_sim(init_error_deg=init_error_deg)
+    rec = scn.recording
+    est = run_epahrs(scn, "default", "newton")
+    m = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
+    assert metrics.error_angles(est.q[:1], rec.q[:1])[0][0] == pytest.approx(init_error_deg, abs=1e-6)
+    assert m["convergence_time_s"] is not None and m["convergence_time_s"] < 20.0
+    assert m["rmse_total_deg"] < 1.0
+
+
+@pytest.mark.parametrize("kind", ["mekf", "aekf"])
+def test_ekfs_converge_without_acceleration(kind):
+    """Started 90° off on paper-sim without inertial acceleration. Bound: 0.29°,
+    the noise of a single accelerometer sample seen as tilt (σ_acc/|g| = 0.05/9.81
+    rad) and of a single magnetometer sample (σ_mag = 0.005 rad): a filter that
+    averages samples must beat one-sample TRIAD."""
+    scn = scenarios.paper_sim(init_error_deg=90.0, accel=False)
+    rec = scn.recording
+    m = metrics.summary(rec.t, run_ekf(scn, kind).q, rec.q, scn.score_from)
+    assert m["convergence_time_s"] is not None and m["convergence_time_s"] < 10.0
+    assert m["rmse_total_deg"] < math.degrees(0.05 / 9.81)
+
+
+def test_a_constant_accelerometer_offset_alone_is_a_tilt():
+    """Non-weak acceleration: with the magnetometer for heading only, nothing tells
+    a constant 2 m/s² offset on the accelerometer from a tilt, so the estimate
+    settles at the tilt that explains it, atan(2/9.81) = 11.52°. With the full
+    magnetometer vector the tilt is observed and the error is much smaller."""
+    scn = scenarios.paper_exp(sine=0.0)
+    rec = scn.recording
+    mask = rec.t >= scn.score_from
+    heading_only = run_epahrs(scn, preset("default", w_mag=0.0), "newton")
+    incl = metrics.error_angles(heading_only.q, rec.q)[1][mask]
+    assert np.mean(incl) == pytest.approx(math.degrees(math.atan2(2.0, 9.81)), abs=0.3)
+    full = run_epahrs(scn, "default", "newton")
+    assert np.mean(metrics.error_angles(full.q, rec.q)[1][mask]) < 0.7 * np.mean(incl)
+
+
+def test_metrics_split_heading_and_inclination():
+    from epahrs.symbolic import quaternion as quat
+
+    ref = quat.from_euler(0.1, 0.2, 0.3)
+    yaw = quat.product(quat.from_rotvec([0, 0, 0.2]), ref)  # about the vertical of N
+    tilt = quat.product(quat.from_rotvec([0.1, 0, 0]), ref)  # about a horizontal axis
+    total, incl, head = metrics.error_angles(np.vstack([yaw, tilt]), np.vstack([ref, ref]))
+    assert np.allclose(total, np.degrees([0.2, 0.1])) and np.allclose(head, np.degrees([0.2, 0.0]))
+    assert np.allclose(incl, np.degrees([0.0, 0.1]), atol=1e-9)
+    t = np.arange(5.0)
+    assert metrics.convergence_time(t, [9, 3, 1, 3, 1]) == 4.0
+    assert metrics.convergence_time(t, [9, 1, 1, 1, 3]) is None
