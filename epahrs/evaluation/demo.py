@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 
 import numpy as np
 from tqdm import tqdm
 
+from ..config import preset
+from ..symbolic.sensors import G0
 from . import metrics, plots, scenarios
 from .methods import run_ekf, run_epahrs
+from .simulator import Noise
 
 #: (label, preset, solver) of the project's estimator; the EKFs are added by name.
 EPAHRS_METHODS = (
@@ -85,6 +89,8 @@ def run_demo(outdir="out", show_progress=True):
         entry["max_newton_ipopt_diff"] = max(entry["max_newton_ipopt_diff_by_preset"].values())
         entry["plot"] = plots.scenario_figure(scn, est, "epahrs/ipopt", os.path.join(outdir, figures[name]))
         results["scenarios"][name] = entry
+    results["non_weak_acceleration"] = non_weak_acceleration()
+    results["constant_bias"] = constant_bias()
     for err in EXTREME_ERRORS_DEG:
         scn = scenarios.paper_sim(init_error_deg=err)
         est = run_methods(scn, ipopt=False, show_progress=False)
@@ -93,6 +99,38 @@ def run_demo(outdir="out", show_progress=True):
             k: metrics.summary(rec.t, e.q, rec.q, scn.score_from) for k, e in est.items()
         }
     return results
+
+
+def non_weak_acceleration():
+    """paper-exp with the constant 2 m/s² offset alone: mean inclination error after
+    the return, per method, against the 11.52° tilt that explains the offset."""
+    scn = scenarios.paper_exp(sine=0.0)
+    rec = scn.recording
+    mask = rec.t >= scn.score_from
+    runs = {
+        "epahrs": lambda: run_epahrs(scn, "default", "newton"),
+        "epahrs (heading-only mag)": lambda: run_epahrs(scn, preset("default", w_mag=0.0), "newton"),
+        "epahrs-paper": lambda: run_epahrs(scn, "paper", "newton"),
+        "mekf": lambda: run_ekf(scn, "mekf"),
+        "aekf": lambda: run_ekf(scn, "aekf"),
+    }
+    out = {"unexplained_tilt_deg": math.degrees(math.atan2(2.0, G0)), "mean_inclination_deg": {}}
+    for label, run in runs.items():
+        out["mean_inclination_deg"][label] = float(np.mean(metrics.error_angles(run().q, rec.q)[1][mask]))
+    return out
+
+
+def constant_bias():
+    """paper-sim without acceleration and with a constant gyro bias: the bias error
+    of each method after 60 s."""
+    noise = Noise(bias_tau=math.inf, bias_drive=0.0)
+    scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise)
+    rec = scn.recording
+    est = {"epahrs": run_epahrs(scn, "default", "newton"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
+    return {
+        "initial_bias_rad_s": float(np.linalg.norm(rec.bias[0])),
+        "bias_error_after_60s_rad_s": {k: float(np.linalg.norm(e.bias[-1] - rec.bias[-1])) for k, e in est.items()},
+    }
 
 
 def _fmt(v, spec=".2f", unit=""):
@@ -118,6 +156,17 @@ def format_tables(results):
             lines.append(f"  max |x_newton - x_ipopt|, {what}: {diffs}")
         lines.append(f"  IPOPT failures: {entry['ipopt_failures']}")
         lines.append("")
+    nwa = results["non_weak_acceleration"]
+    lines.append(f"Non-weak acceleration (paper-exp, constant 2 m/s² offset alone; it is a tilt of "
+                 f"{nwa['unexplained_tilt_deg']:.2f}° if nothing absorbs it): mean inclination error after the return")
+    for label, v in nwa["mean_inclination_deg"].items():
+        lines.append(f"  {label:<28}{v:>7.2f}°")
+    cb = results["constant_bias"]
+    lines.append(f"\nConstant gyro bias |υ| = {cb['initial_bias_rad_s']:.4f} rad/s (paper-sim, no acceleration): "
+                 "bias error after 60 s")
+    for label, v in cb["bias_error_after_60s_rad_s"].items():
+        lines.append(f"  {label:<28}{v:>10.2e} rad/s")
+    lines.append("")
     lines.append("Extreme initial errors (paper-sim): convergence time in s (total error stays < 2°), "
                  "RMSE after 30 s in deg")
     methods = list(next(iter(results["extreme_initial_errors"].values())).keys())

@@ -1,0 +1,33 @@
+"""The `epahrs` command line, run as a user runs it."""
+
+import json
+import subprocess
+import sys
+
+
+def run_cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "epahrs.cli", *args], cwd=cwd, capture_output=True, text=True)
+
+
+def test_demo_writes_table_json_and_plots(tmp_path):
+    res = run_cli("demo", "--quiet", "--out", "plots", "--json", "figures/demo.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "figures" / "demo.json").read_text())
+    for name in ("paper-sim", "paper-exp"):
+        entry = data["scenarios"][name]
+        assert entry["max_newton_ipopt_diff_by_preset"]["epahrs"] <= 1e-8
+        assert max(entry["max_newton_ipopt_diff_per_sample_by_preset"].values()) <= 1e-8
+        assert set(entry["methods"]) == {"epahrs/ipopt", "epahrs/newton", "epahrs-paper/ipopt",
+                                         "epahrs-paper/newton", "mekf", "aekf"}
+        for m in entry["methods"].values():
+            assert set(m) == {"rmse_total_deg", "rmse_inclination_deg", "rmse_heading_deg", "convergence_time_s"}
+        # the printed table carries the same figure as the JSON
+        assert f"{entry['methods']['epahrs/ipopt']['rmse_total_deg']:.2f}" in res.stdout
+        png = (tmp_path / entry["plot"]).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
+    assert data["extreme_initial_errors"]["180"]["epahrs/newton"]["convergence_time_s"] is not None
+
+
+def test_unknown_command_is_a_usage_error(tmp_path):
+    res = run_cli("frobnicate", cwd=tmp_path)
+    assert res.returncode == 2 and "invalid choice" in res.stderr
