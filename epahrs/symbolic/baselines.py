@@ -20,6 +20,7 @@ import casadi as ca
 
 from . import quaternion as quat
 from .kinematics import step as kinematic_step
+from .scalar import exp_neg
 
 NOISE_NAMES = ("sigma_gyr", "sigma_acc", "sigma_mag", "sigma_bias", "bias_rate")
 
@@ -52,7 +53,7 @@ def mekf_function():
     gyr, acc, mag, dt, g, h, noise = _measurement_inputs()
     nz = _noise(noise)
     omega = gyr - b
-    decay = ca.exp(-dt * nz["bias_rate"])
+    decay = exp_neg(dt * nz["bias_rate"])
     # Prediction: nominal by eq. 9; error state δθ⁺ = C(exp(½ωΔt)) δθ − Δt δυ.
     q_p = kinematic_step(q, omega, dt)
     b_p = decay * b
@@ -79,7 +80,7 @@ def aekf_function():
     gyr, acc, mag, dt, g, h, noise = _measurement_inputs()
     nz = _noise(noise)
     x = ca.vertcat(q, b)
-    decay = ca.exp(-dt * nz["bias_rate"])
+    decay = exp_neg(dt * nz["bias_rate"])
     f = ca.vertcat(quat.product(q, quat.exp(0.5 * dt * (gyr - b))), decay * b)
     F = ca.jacobian(f, x)
     G = ca.jacobian(f, gyr)

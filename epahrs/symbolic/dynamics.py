@@ -23,6 +23,7 @@ from .kinematics import step as kinematic_step
 from ..config import PARAM_NAMES
 from .problem import NP, NX, newton_function, param
 from .quaternion import conjugate, normalize, product
+from .scalar import clamp, exp_neg, smax
 from .spline import extrapolation_coefficients
 
 
@@ -52,7 +53,7 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     spline = hist @ ca.DM(extrapolation_coefficients(n))
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
     q_hat = normalize(s_q * normalize(spline[0:4]) + (1 - s_q) * q_prop)
-    a_held = ca.exp(-dt * param(p, "accel_rate")) * a_k
+    a_held = exp_neg(dt * param(p, "accel_rate")) * a_k
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
     y = ca.vertcat(acc, mag / ca.norm_2(mag))
     return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]])
@@ -61,7 +62,7 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
 def startup_ramp(p, time):
     """1 at init, falling linearly to 0 at ``start_time`` (always 0 when it is 0)."""
     t_start = param(p, "start_time")
-    return ca.if_else(t_start > 0, ca.fmax(0, 1 - time / ca.fmax(t_start, 1e-12)), 0)
+    return ca.if_else(t_start > 0, smax(0, 1 - time / smax(t_start, 1e-12)), 0)
 
 
 def schedule(p, time):
@@ -90,11 +91,11 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
     # The observer waits for the start-up ramp to end: large corrections of the
     # initial convergence are not gyro bias.
     gain = ca.if_else(startup_ramp(p, s[layout["time"]]) > 0, 0, param(p, "bias_gain"))
-    bias_obs = ca.exp(-dt * param(p, "bias_rate")) * bias - gain * e
+    bias_obs = exp_neg(dt * param(p, "bias_rate")) * bias - gain * e
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
     # Either estimate is clamped to the plausible range ±bias_max per axis.
-    alpha = 1 - ca.exp(-dt * param(p, "rest_lp_rate"))
+    alpha = 1 - exp_neg(dt * param(p, "rest_lp_rate"))
     gyr_lp = s[layout["gyr_lp"]] + alpha * (gyr - s[layout["gyr_lp"]])
     acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
     still = ca.logic_and(
@@ -107,7 +108,7 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
     rest_t = ca.if_else(still, s[layout["rest_t"]] + dt, 0)
     at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
     bias_max = param(p, "bias_max")
-    bias_new = ca.fmin(ca.fmax(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max), bias_max)
+    bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
     return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt)
 
 
@@ -138,13 +139,15 @@ def correct_function(n):
 @functools.lru_cache(maxsize=None)
 def update_function(n, iterations):
     """The embedded update ``(state⁺, x̂) = update(state, gyr, acc, mag, dt, p)``:
-    prediction, ``iterations`` Newton-KKT steps and correction, in one Function."""
-    layout, s, gyr, acc, mag, dt, p = _inputs(n)
-    x_hat, q_prop, y, p_eff = _predict(layout, n, s, gyr, acc, mag, dt, p)
+    prediction, the embedded solver (:func:`newton_function`) and correction, in one
+    Function (an MX graph of calls to SX Functions)."""
+    _, ns = state_layout(n)
+    s, gyr, acc, mag = ca.MX.sym("state", ns), ca.MX.sym("gyr", 3), ca.MX.sym("acc", 3), ca.MX.sym("mag", 3)
+    dt, p = ca.MX.sym("dt"), ca.MX.sym("p", NP)
+    x_hat, q_prop, y, p_eff = predict_function(n)(s, gyr, acc, mag, dt, p)
     x_new = newton_function(iterations)(x_hat, y, p_eff)
-    out = _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p)
+    out = correct_function(n)(s, x_new, q_prop, gyr, acc, dt, p)
     return ca.Function(
         "epahrs_update", [s, gyr, acc, mag, dt, p], [out, x_hat],
         ["state", "gyr", "acc", "mag", "dt", "p"], ["state_next", "xhat"],
     )
-

@@ -141,6 +141,7 @@ def ipopt_solver():
     return ca.nlpsol("epahrs_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
 
 
+@functools.lru_cache(maxsize=None)
 def gauss_newton_step():
     """One Gauss-Newton step on the quaternion manifold (DESIGN §3's alternative):
     ``q⁺ = q ⊗ exp(½ δ)``, ``a⁺ = a + δa`` with ``[δ; δa] = −(JᵀJ)⁻¹ Jᵀ r``, a 6×6
@@ -154,9 +155,10 @@ def gauss_newton_step():
     r0 = ca.substitute(r, d, ca.SX.zeros(6))
     step = -ca.solve(J.T @ J, J.T @ r0)
     x_new = ca.vertcat(normalize(product(x[0:4], exp(0.5 * step[0:3]))), x[4:7] + step[3:6])
-    return ca.Function("gn_step", [x, xhat, y, p], [x_new])
+    return ca.Function("epahrs_gn_step", [x, xhat, y, p], [x_new])
 
 
+@functools.lru_cache(maxsize=None)
 def newton_function(iterations, gn_iterations=GN_ITERATIONS):
     """``x̃ = newton(x̂, y, p)``: ``gn_iterations`` Gauss-Newton steps on the manifold
     from ``x̂``, then ``iterations`` unrolled Newton-KKT steps, all in one Function.
@@ -167,6 +169,22 @@ def newton_function(iterations, gn_iterations=GN_ITERATIONS):
     when the measurement pulls far from the prediction; Newton reaches the exact
     optimum of eq. 19 (Gauss-Newton alone stops short of it where residuals remain).
     """
+    kkt_step, lam0 = _kkt_functions()
+    gn = gauss_newton_step()
+    # An MX graph of calls to the SX steps: the generated C holds each step once.
+    xhat, y, p = ca.MX.sym("xhat", NX), ca.MX.sym("y", NY), ca.MX.sym("p", NP)
+    xs = xhat
+    for _ in range(gn_iterations):
+        xs = gn(xs, xhat, y, p)
+    lams = lam0(xs, xhat, y, p)
+    for _ in range(iterations):
+        xs, lams = kkt_step(xs, lams, xhat, y, p)
+    return ca.Function("epahrs_newton", [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])
+
+
+@functools.lru_cache(maxsize=None)
+def _kkt_functions():
+    """The Newton-KKT step and the least-squares multiplier, as SX Functions."""
     x, xhat, y, p = _symbols()
     lam = ca.SX.sym("lam")
     f = objective(x, xhat, y, p)
@@ -177,14 +195,6 @@ def newton_function(iterations, gn_iterations=GN_ITERATIONS):
     hess_l = ca.hessian(f + lam * c, x)[0]
     kkt = ca.blockcat([[hess_l, grad_c], [grad_c.T, ca.SX.zeros(1, 1)]])
     dz = -ca.solve(kkt, ca.vertcat(grad_l, c))
-    kkt_step = ca.Function("kkt_step", [x, lam, xhat, y, p], [x + dz[0:NX], lam + dz[NX]])
-    lam0 = ca.Function("lam0", [x, xhat, y, p], [-ca.dot(x[0:4], grad_f[0:4]) / (2 * ca.sumsqr(x[0:4]))])
-    gn = gauss_newton_step()
-
-    xs = xhat
-    for _ in range(gn_iterations):
-        xs = gn(xs, xhat, y, p)
-    lams = lam0(xs, xhat, y, p)
-    for _ in range(iterations):
-        xs, lams = kkt_step(xs, lams, xhat, y, p)
-    return ca.Function("epahrs_newton", [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])
+    kkt_step = ca.Function("epahrs_kkt_step", [x, lam, xhat, y, p], [x + dz[0:NX], lam + dz[NX]])
+    lam0 = ca.Function("epahrs_lambda0", [x, xhat, y, p], [-ca.dot(x[0:4], grad_f[0:4]) / (2 * ca.sumsqr(x[0:4]))])
+    return kkt_step, lam0
