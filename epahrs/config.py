@@ -29,7 +29,7 @@ PREDICTIONS = ("gyro", "spline", "gyro+spline")
 #: fixed when the CasADi Functions are built.
 PARAM_NAMES = (
     "mu", "mu_start", "start_time", "w_acc", "w_mag", "w_head", "p_q", "p_a",
-    "g_x", "g_y", "g_z", "h_x", "h_y", "h_z",
+    "g_x", "g_y", "g_z", "north_x", "north_y", "north_z", "h_x", "h_y", "h_z",
     "spline_q", "spline_a", "accel_rate",
     "bias_gain", "bias_rate",
     "rest_on", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time", "rest_lp_rate",
@@ -143,6 +143,14 @@ class Config:
         """Gravity vector in N."""
         return gravity(self.frame, self.g0)
 
+    def north(self):
+        """Unit north vector of N."""
+        return magnetic_field(self.frame, 0.0)
+
+    def up(self):
+        """Unit up vector of N."""
+        return -self.gravity() / self.g0
+
     def field(self, dip_deg):
         """Unit reference magnetic field in N for a dip in degrees."""
         return magnetic_field(self.frame, dip_deg)
@@ -151,13 +159,15 @@ class Config:
         """The runtime parameter vector (order of :data:`PARAM_NAMES`), given the
         unit reference field ``h`` in N."""
         g = self.gravity()
+        north = self.north()
         spline_q = 1.0 if self.prediction == "spline" else 0.0
         spline_a = 0.0 if self.prediction == "gyro" else 1.0
         accel_rate = math.inf if self.accel_tau == 0 else _rate(self.accel_tau)
         values = dict(
             mu=self.mu, mu_start=self.mu if self.mu_start is None else self.mu_start, start_time=self.start_time, w_acc=self.w_acc, w_mag=self.w_mag, w_head=self.w_head,
             p_q=self.p_q, p_a=self.p_a,
-            g_x=g[0], g_y=g[1], g_z=g[2], h_x=h[0], h_y=h[1], h_z=h[2],
+            g_x=g[0], g_y=g[1], g_z=g[2], north_x=north[0], north_y=north[1], north_z=north[2],
+            h_x=h[0], h_y=h[1], h_z=h[2],
             spline_q=spline_q, spline_a=spline_a, accel_rate=min(accel_rate, 1e30),
             bias_gain=self.bias_gain, bias_rate=_rate(self.bias_tau),
             rest_on=float(self.rest_bias), rest_gyr_th=self.rest_gyr_th,

@@ -18,7 +18,8 @@ import numpy as np
 
 from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
-from .symbolic.dynamics import correct_function, predict_function, state_layout, update_function
+from .symbolic import initial
+from .symbolic.dynamics import correct_function, initial_state, predict_function, state_layout, update_function
 from .symbolic.problem import NX, ipopt_solver, newton_function
 
 SOLVERS = ("ipopt", "newton")
@@ -45,28 +46,6 @@ def check_dt(dt, index=None):
     if not np.isfinite(dt) or dt <= 0:
         raise ValueError(f"{where}dt must be finite and > 0, got {dt}")
     return dt
-
-
-def triad(acc, mag, config, h):
-    """Attitude from one accelerometer/magnetometer pair (TRIAD), body → N."""
-    up_b = acc / np.linalg.norm(acc)
-    up_n = -config.gravity() / config.g0
-
-    def frame(up, m):
-        east = np.cross(m, up)
-        if np.linalg.norm(east) < 1e-9:
-            raise ValueError("acc and mag are parallel: heading is undefined")
-        east /= np.linalg.norm(east)
-        return np.column_stack([up, east, np.cross(up, east)])
-
-    return quat.from_matrix(frame(up_n, h) @ frame(up_b, mag / np.linalg.norm(mag)).T)
-
-
-def dip_from_sample(acc, mag):
-    """Dip (deg, positive down) of the field seen in one accelerometer/magnetometer pair."""
-    up = acc / np.linalg.norm(acc)
-    m = mag / np.linalg.norm(mag)
-    return float(np.degrees(np.arcsin(np.clip(-np.dot(up, m), -1, 1))))
 
 
 @dataclasses.dataclass
@@ -133,28 +112,32 @@ class Estimator:
         cfg = self.config
         acc = None if acc is None else check_vector(acc, "acc", nonzero=True)
         mag = None if mag is None else check_vector(mag, "mag", nonzero=True)
+        field_from_sample = h is None and cfg.mag_dip_deg is None
+        if (q is None or field_from_sample) and (acc is None or mag is None):
+            raise ValueError("init needs an acc and mag sample unless q and the field "
+                             "(h or config.mag_dip_deg) are given")
         if h is not None:
             h = check_vector(h, "h", nonzero=True)
             h = h / np.linalg.norm(h)
-        elif cfg.mag_dip_deg is not None:
-            h = cfg.field(cfg.mag_dip_deg)
-        elif acc is not None and mag is not None:
-            h = cfg.field(dip_from_sample(acc, mag))
+        elif field_from_sample:
+            h = initial.field_from_sample(acc, mag, cfg.up(), cfg.north())
         else:
-            raise ValueError("init needs h, config.mag_dip_deg or an acc and mag sample")
+            h = cfg.field(cfg.mag_dip_deg)
         if q is not None:
             q = check_vector(q, "q", size=4, nonzero=True)
             q = q / np.linalg.norm(q)
-        elif acc is not None and mag is not None:
-            q = triad(acc, mag, cfg, h)
         else:
-            raise ValueError("init needs q or an acc and mag sample")
+            q = initial.triad(acc, mag, h, cfg.up())
         a = np.zeros(3) if a is None else check_vector(a, "a")
         bias = np.zeros(3) if bias is None else check_vector(bias, "bias")
         gyr = bias if gyr is None else check_vector(gyr, "gyr")
         acc_lp = acc if acc is not None else quat.rotate_to_body(q, -cfg.gravity())
+        state = np.array(initial_state(cfg.spline_n, q, acc_lp)).ravel()
+        layout = self.layout
+        state[layout["hist"]] = np.tile(np.concatenate([q, a]), cfg.spline_n)
+        state[layout["bias"]], state[layout["gyr_lp"]] = bias, gyr
+        self.state = state
         x0 = np.concatenate([q, a])
-        self.state = np.concatenate([np.tile(x0, cfg.spline_n), bias, gyr, acc_lp, [0.0, 0.0]])
         self.params = cfg.params(h)
         self.prediction = x0.copy()
         self.samples = 0

@@ -22,7 +22,8 @@ import casadi as ca
 from .kinematics import step as kinematic_step
 from ..config import PARAM_NAMES
 from .problem import NP, NX, newton_function, param
-from .quaternion import conjugate, normalize, product
+from .initial import field_from_sample, triad
+from .quaternion import conjugate, normalize, product, to_euler
 from .scalar import clamp, exp_neg, smax
 from .spline import extrapolation_coefficients
 
@@ -87,7 +88,7 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
     # integrator, with the Gauss-Markov decay of eq. 16.
     q_e = product(conjugate(q_prop), x_new[0:4])
-    e = 2 * ca.sign(q_e[0] + 1e-300) * q_e[1:4]
+    e = ca.if_else(q_e[0] < 0, -2, 2) * q_e[1:4]
     # The observer waits for the start-up ramp to end: large corrections of the
     # initial convergence are not gyro bias.
     gain = ca.if_else(startup_ramp(p, s[layout["time"]]) > 0, 0, param(p, "bias_gain"))
@@ -134,6 +135,34 @@ def correct_function(n):
         "epahrs_correct", [s, x_new, q_prop, gyr, acc, dt, p], [out],
         ["state", "x", "q_prop", "gyr", "acc", "dt", "p"], ["state_next"],
     )
+
+
+def initial_state(n, q, acc_lp):
+    """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
+    low-passes at (0, ``acc_lp``), timers at zero."""
+    x0 = ca.vertcat(q, ca.DM.zeros(3))
+    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2))
+
+
+@functools.lru_cache(maxsize=None)
+def init_function(n):
+    """``(state, h) = init(acc, mag, p)``: TRIAD attitude and the reference field with
+    the dip of one sample (``p``'s ``h`` entries are not used)."""
+    acc, mag, p = ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("p", NP)
+    g = ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
+    up = -g / ca.norm_2(g)
+    north = ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
+    h = field_from_sample(acc, mag, up, north)
+    q = triad(acc, mag, h, up)
+    return ca.Function("epahrs_init", [acc, mag, p], [initial_state(n, q, acc), h],
+                       ["acc", "mag", "p"], ["state", "h"])
+
+
+@functools.lru_cache(maxsize=None)
+def euler_function():
+    """``(roll, pitch, yaw) = euler(q)``, ZYX, rad."""
+    q = ca.SX.sym("q", 4)
+    return ca.Function("epahrs_euler", [q], [to_euler(q)], ["q"], ["rpy"])
 
 
 @functools.lru_cache(maxsize=None)

@@ -16,6 +16,8 @@ import functools
 import casadi as ca
 import numpy as np
 
+from . import scalar
+
 
 def numeric(fn):
     """Let a CasADi-expression function also take and return numpy values."""
@@ -201,13 +203,16 @@ def from_euler(roll, pitch, yaw):
     return product(qz, product(qy, qx))
 
 
+@numeric
 def to_euler(q):
-    """ZYX Euler angles ``(roll, pitch, yaw)`` in rad of a unit quaternion (numeric).
+    """ZYX Euler angles ``(roll, pitch, yaw)`` in rad of a unit quaternion.
 
     Singular at pitch = ±90° (gimbal lock), where only roll ∓ yaw is defined.
+    Written with the libm-free ``atan2``/``asin`` of :mod:`.scalar`, so the generated
+    C getter needs only ``sqrt``.
     """
-    q0, q1, q2, q3 = np.asarray(q, dtype=float)
-    roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1**2 + q2**2))
-    pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1.0, 1.0))
-    yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2**2 + q3**2))
-    return np.array([roll, pitch, yaw])
+    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
+    roll = scalar.atan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1**2 + q2**2))
+    pitch = scalar.asin(2 * (q0 * q2 - q3 * q1))
+    yaw = scalar.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2**2 + q3**2))
+    return ca.vertcat(roll, pitch, yaw)

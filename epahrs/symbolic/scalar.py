@@ -37,3 +37,41 @@ def exp_neg(x):
     for _ in range(_EXP_SQUARINGS):
         t = t * t
     return 1 / t
+
+
+def _atan_unit(t):
+    """``atan(t)`` for ``|t| ≤ 1``: two half-angle reductions
+    ``atan(t) = 2 atan(t / (1 + √(1 + t²)))`` bring ``|t|`` below tan(π/16) ≈ 0.2,
+    then the odd series to t²¹ (truncation below 1e-17)."""
+    for _ in range(2):
+        t = t / (1 + ca.sqrt(1 + t * t))
+    t2 = t * t
+    series, power = 0, t
+    for k in range(11):
+        series = series + (-1) ** k * power / (2 * k + 1)
+        power = power * t2
+    return 4 * series
+
+
+def atan2(y, x):
+    """``atan2(y, x)`` in (−π, π] from ``sqrt`` and arithmetic only.
+
+    For ``x ≥ 0``: ``2 atan(y / (r + x))`` with ``r = √(x² + y²)`` (the argument is in
+    [−1, 1]); for ``x < 0``: ``±π − atan2(y, −x)``. ``atan2(0, 0) = 0``.
+    """
+    r = ca.sqrt(x * x + y * y)
+
+    def right_half(yy, xx):  # xx ≥ 0
+        return 2 * _atan_unit(yy / smax(r + xx, 1e-30))
+
+    return ca.if_else(
+        x >= 0,
+        right_half(y, x),
+        ca.if_else(y >= 0, ca.pi, -ca.pi) - right_half(y, -x),
+    )
+
+
+def asin(s):
+    """``asin(s)`` for ``s`` in [−1, 1] (clamped), as ``atan2(s, √(1 − s²))``."""
+    s = clamp(s, -1, 1)
+    return atan2(s, ca.sqrt(1 - s * s))
