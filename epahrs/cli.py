@@ -18,6 +18,14 @@ def _demo(args):
     return 0
 
 
+def _generate(args):
+    from .codegen.generate import generate
+
+    files = generate(args.out)
+    print(f"wrote {len(files)} files into {args.out}/")
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -26,6 +34,9 @@ def build_parser():
     demo.add_argument("--json", metavar="FILE", help="also write the table's figures as JSON")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_demo)
+    gen = sub.add_parser("generate", help="write the generated C (kernels, API, build files, examples)")
+    gen.add_argument("--out", default="generated_c", help="target folder (default: generated_c)")
+    gen.set_defaults(func=_generate)
     return parser
 
 

@@ -36,6 +36,34 @@ PARAM_NAMES = (
 )
 PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
 
+#: One line on each runtime parameter (the generated C config struct's comments).
+PARAM_DOCS = {
+    "mu": "trade-off mu of eq. 19 in (0, 1), after the start-up ramp",
+    "mu_start": "mu right after init, ramped linearly down to mu",
+    "start_time": "s, length of the start-up ramp (0: none)",
+    "w_acc": "weight of the accelerometer residual (dimensionless)",
+    "w_mag": "weight of the full magnetometer residual",
+    "w_head": "weight of the heading-only magnetometer residual",
+    "p_q": "weight of the quaternion prior",
+    "p_a": "weight of the acceleration prior",
+    "g_x": "gravity in N, m/s^2 (NED: 0 0 9.81, ENU: 0 0 -9.81)",
+    "g_y": "", "g_z": "",
+    "north_x": "unit north vector of N (NED: 1 0 0, ENU: 0 1 0)",
+    "north_y": "", "north_z": "",
+    "h_x": "unit reference magnetic field in N", "h_y": "", "h_z": "",
+    "spline_q": "1: quaternion predicted by the spline, 0: by the gyro",
+    "spline_a": "1: acceleration predicted by the spline, 0: held and decayed",
+    "accel_rate": "1/s, decay rate of the held acceleration (1/accel_tau)",
+    "bias_gain": "1/s, gain of the correction-driven bias observer",
+    "bias_rate": "1/s, Gauss-Markov decay rate of the bias estimate (1/tau, eq. 16)",
+    "rest_on": "1: bias from rest detection, 0: off",
+    "rest_gyr_th": "rad/s, max deviation of the gyro from its low-pass at rest",
+    "rest_acc_th": "m/s^2, max deviation of the accelerometer from its low-pass at rest",
+    "bias_max": "rad/s, largest plausible bias (clamp; no rest above it)",
+    "rest_time": "s, how long the sensor must be still",
+    "rest_lp_rate": "1/s, rate of the rest detector's low-pass filters",
+}
+
 
 def _rate(tau):
     """``1/τ`` with ``τ = inf`` → 0 (no decay)."""

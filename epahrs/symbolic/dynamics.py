@@ -23,7 +23,7 @@ from .kinematics import step as kinematic_step
 from ..config import PARAM_NAMES
 from .problem import NP, NX, newton_function, param
 from .initial import field_from_sample, triad
-from .quaternion import conjugate, normalize, product, to_euler
+from .quaternion import conjugate, normalize, product, rotate_to_body, to_euler
 from .scalar import clamp, exp_neg, smax
 from .spline import extrapolation_coefficients
 
@@ -154,15 +154,26 @@ def init_function(n):
     north = ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
     h = field_from_sample(acc, mag, up, north)
     q = triad(acc, mag, h, up)
-    return ca.Function("epahrs_init", [acc, mag, p], [initial_state(n, q, acc), h],
+    return ca.Function("epahrs_kernel_init", [acc, mag, p], [initial_state(n, q, acc), h],
                        ["acc", "mag", "p"], ["state", "h"])
+
+
+@functools.lru_cache(maxsize=None)
+def init_attitude_function(n):
+    """``state = init_attitude(q, p)``: start at a given attitude (the accelerometer
+    low-pass at the gravity it implies)."""
+    q, p = ca.SX.sym("q", 4), ca.SX.sym("p", NP)
+    g = ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
+    q_unit = normalize(q)
+    return ca.Function("epahrs_kernel_init_attitude", [q, p], [initial_state(n, q_unit, rotate_to_body(q_unit, -g))],
+                       ["q", "p"], ["state"])
 
 
 @functools.lru_cache(maxsize=None)
 def euler_function():
     """``(roll, pitch, yaw) = euler(q)``, ZYX, rad."""
     q = ca.SX.sym("q", 4)
-    return ca.Function("epahrs_euler", [q], [to_euler(q)], ["q"], ["rpy"])
+    return ca.Function("epahrs_kernel_euler", [q], [to_euler(q)], ["q"], ["rpy"])
 
 
 @functools.lru_cache(maxsize=None)
@@ -177,6 +188,6 @@ def update_function(n, iterations):
     x_new = newton_function(iterations)(x_hat, y, p_eff)
     out = correct_function(n)(s, x_new, q_prop, gyr, acc, dt, p)
     return ca.Function(
-        "epahrs_update", [s, gyr, acc, mag, dt, p], [out, x_hat],
+        "epahrs_kernel_update", [s, gyr, acc, mag, dt, p], [out, x_hat],
         ["state", "gyr", "acc", "mag", "dt", "p"], ["state_next", "xhat"],
     )

@@ -1,0 +1,112 @@
+"""``epahrs generate``: write ``generated_c/`` (kernels, C API, build files, examples).
+
+Everything in ``generated_c/`` is written here, from the CasADi Functions, the
+presets and the templates beside this module; a test regenerates it into a
+temporary folder and compares, so the committed folder is always what the Python
+produces.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import string
+
+from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PRESETS
+from ..symbolic.dynamics import state_layout
+from .kernels import kernel_sources, work_sizes
+
+TEMPLATES = os.path.join(os.path.dirname(__file__), "templates")
+H_NAMES = ("h_x", "h_y", "h_z")
+CONFIG_NAMES = tuple(n for n in PARAM_NAMES if n not in H_NAMES)
+#: Static files copied as they are: (template, destination in generated_c/).
+STATIC = (
+    ("epahrs_harness.c", "harness/epahrs_harness.c"),
+    ("Makefile", "Makefile"),
+    ("CMakeLists.txt", "CMakeLists.txt"),
+    ("README.md", "README.md"),
+)
+
+
+def spline_n():
+    sizes = {cfg.spline_n for cfg in PRESETS.values()}
+    if len(sizes) != 1:
+        raise ValueError(f"the presets must share one spline length for the C build, got {sizes}")
+    return sizes.pop()
+
+
+def _literal(value):
+    return repr(float(value)) if value < 1e300 else "1e30"
+
+
+def api_sources(n):
+    """``epahrs.h`` and ``epahrs.c`` from the templates, with the presets' values."""
+    layout, state_size = state_layout(n)
+    sizes = work_sizes(n)
+    small = [max(sizes[k][i] for k in sizes if k != "epahrs_kernel_update") for i in range(4)]
+    upd = sizes["epahrs_kernel_update"]
+    dummy_h = (1.0, 0.0, 0.0)
+
+    def values(name):
+        p = PRESETS[name].params(dummy_h)
+        return "\n".join(f"    c->{k} = {_literal(p[PARAM_INDEX[k]])};" for k in CONFIG_NAMES)
+
+    fields = "\n".join(
+        f"    epahrs_real {k};" + (f" /* {PARAM_DOCS[k]} */" if PARAM_DOCS[k] else "") for k in CONFIG_NAMES
+    )
+    pack = [f"    p[{PARAM_INDEX[k]}] = c->{k};" for k in CONFIG_NAMES]
+    pack += [f"    p[{PARAM_INDEX[k]}] = h[{i}];" for i, k in enumerate(H_NAMES)]
+    subst = dict(
+        spline_n=n, state_size=state_size, config_fields=fields, n_params=len(PARAM_NAMES),
+        bias_at=layout["bias"].start, ix_hx=PARAM_INDEX["h_x"],
+        update_arg=upd[0], update_res=upd[1], update_iw=upd[2], update_w=upd[3],
+        small_arg=small[0], small_res=small[1], small_iw=small[2], small_w=small[3],
+        default_values=values("default"), paper_values=values("paper"), pack_values="\n".join(pack),
+    )
+    out = {}
+    for template, dest in (("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")):
+        with open(os.path.join(TEMPLATES, template)) as fh:
+            out[dest] = string.Template(fh.read()).substitute(subst)
+    return out
+
+
+def sources():
+    """``{path in generated_c/: text}`` of every generated file."""
+    n = spline_n()
+    files = api_sources(n)
+    for real in ("double", "float"):
+        files.update({f"src/{k}": v for k, v in kernel_sources(n, real).items()})
+    for template, dest in STATIC:
+        with open(os.path.join(TEMPLATES, template)) as fh:
+            files[dest] = fh.read()
+    from .cortex_m import example_sources  # the embedded sample sequence needs the estimator
+
+    files.update(example_sources())
+    return files
+
+
+MARKER = "# generated_c"
+
+
+def generate(out_dir):
+    """Write ``generated_c/`` into ``out_dir`` (replaced whole); returns the paths.
+
+    An existing ``out_dir`` is replaced only if it is empty or was written here
+    (its README.md starts with the marker line), so no user folder is wiped.
+    """
+    if os.path.isdir(out_dir) and os.listdir(out_dir):
+        readme = os.path.join(out_dir, "README.md")
+        head = open(readme).readline().rstrip() if os.path.isfile(readme) else ""
+        if head != MARKER:
+            raise ValueError(f"refusing to replace {out_dir}: not a folder written by epahrs generate")
+    elif os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ValueError(f"{out_dir} exists and is not a folder")
+    files = sources()
+    if os.path.isdir(out_dir):
+        shutil.rmtree(out_dir)
+    for rel, text in sorted(files.items()):
+        path = os.path.join(out_dir, rel)
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "w") as fh:
+            fh.write(text)
+    return sorted(files)

@@ -1,0 +1,193 @@
+"""Build the generated C with the system compiler and load it back into Python.
+
+- :func:`build` compiles ``generated_c`` (double or float) into a shared library.
+- :class:`CEstimator` drives the C API (``epahrs_init``, ``epahrs_update``, getters)
+  through ctypes, with the same methods as the Python :class:`~epahrs.Estimator`.
+- :func:`external_kernel` loads a generated kernel as a CasADi Function
+  (``casadi.external``), to compare it output by output with its source.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+
+import casadi as ca
+import numpy as np
+
+from ..config import PRESETS, Config
+from ..estimator import check_dt, check_vector
+from ..symbolic.dynamics import state_layout
+from .generate import CONFIG_NAMES, generate, spline_n
+
+WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite",
+          -3: "accelerometer sample not finite or zero", -4: "magnetometer sample not finite or zero",
+          -5: "dt not finite or <= 0", -6: "non-finite result"}
+
+
+def compiler():
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise RuntimeError("no C compiler found (set CC)")
+    return cc
+
+
+def default_source_dir():
+    """The committed ``generated_c/`` next to the package when present, else a fresh
+    generation in a temporary folder."""
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                        "generated_c")
+    if os.path.isfile(os.path.join(here, "include", "epahrs.h")):
+        return here
+    out = os.path.join(tempfile.mkdtemp(prefix="epahrs_gen_"), "generated_c")
+    generate(out)
+    return out
+
+
+def build(real="double", source_dir=None, build_dir=None, opt="-O2"):
+    """Compile the C API and kernels into a shared library; returns its path.
+
+    Compiled with the project's warning flags (``-Werror``), plus
+    ``-Wdouble-promotion`` for float. Cached by the sources' hash.
+    """
+    if real not in ("double", "float"):
+        raise ValueError(f"real must be 'double' or 'float', got {real!r}")
+    src = source_dir or default_source_dir()
+    files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"epahrs_kernels_{real}.c")]
+    digest = hashlib.sha256()
+    for path in files + [os.path.join(src, "include", "epahrs.h")]:
+        with open(path, "rb") as fh:
+            digest.update(fh.read())
+    digest.update(f"{real} {opt}".encode())
+    build_dir = build_dir or os.path.join(tempfile.gettempdir(), "epahrs_build")
+    os.makedirs(build_dir, exist_ok=True)
+    lib = os.path.join(build_dir, f"libepahrs_{real}_{digest.hexdigest()[:16]}.so")
+    if not os.path.exists(lib):
+        flags = WARNINGS + [opt, "-fPIC", "-shared", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
+        if real == "float":
+            flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
+        tmp = lib + f".{os.getpid()}.tmp"
+        subprocess.run([compiler(), *flags, *files, "-lm", "-o", tmp], check=True, capture_output=True, text=True)
+        os.replace(tmp, lib)
+    return lib
+
+
+def external_kernel(name, lib):
+    """A generated kernel of the double library as a CasADi Function."""
+    return ca.external(name, lib)
+
+
+class CEstimator:
+    """The generated C estimator, driven through ctypes (same API as ``Estimator``)."""
+
+    def __init__(self, config="default", real="double", lib=None):
+        if isinstance(config, str):
+            config = PRESETS[config] if config in PRESETS else None
+        if not isinstance(config, Config):
+            raise ValueError(f"config must be a Config or one of {sorted(PRESETS)}")
+        if config.spline_n != spline_n():
+            raise ValueError(f"the C build has spline_n = {spline_n()}, the config {config.spline_n}")
+        self.config, self.real = config, real
+        self.c_real = ctypes.c_double if real == "double" else ctypes.c_float
+        self.dtype = np.float64 if real == "double" else np.float32
+        self.layout, ns = state_layout(config.spline_n)
+        r = self.c_real
+
+        class Config_(ctypes.Structure):
+            _fields_ = [(name, r) for name in CONFIG_NAMES]
+
+        class State_(ctypes.Structure):
+            _fields_ = [("x", r * ns), ("h", r * 3), ("xhat", r * 7), ("samples", ctypes.c_ulong)]
+
+        self.lib = ctypes.CDLL(lib or build(real))
+        vec = ctypes.POINTER(r)
+        for fn, args in (("epahrs_init", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec]),
+                         ("epahrs_init_attitude", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec]),
+                         ("epahrs_update", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec, vec, r])):
+            getattr(self.lib, fn).argtypes = args
+            getattr(self.lib, fn).restype = ctypes.c_int
+        for fn in ("epahrs_get_quaternion", "epahrs_get_acceleration", "epahrs_get_bias", "epahrs_get_euler"):
+            getattr(self.lib, fn).argtypes = [ctypes.POINTER(State_), vec]
+            getattr(self.lib, fn).restype = None
+        self.state = State_()
+        self.c_config = Config_()
+        params = config.params((1.0, 0.0, 0.0))
+        from ..config import PARAM_INDEX
+
+        for name in CONFIG_NAMES:
+            setattr(self.c_config, name, float(min(params[PARAM_INDEX[name]], 1e30)))
+        self.samples = 0
+
+    def _vec(self, v, n):
+        return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
+
+    def _check(self, status, what):
+        if status != 0:
+            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
+
+    def init(self, q=None, acc=None, mag=None, h=None):
+        """TRIAD from ``acc``/``mag`` (``epahrs_init``), or ``q`` and ``h``
+        (``epahrs_init_attitude``)."""
+        if q is not None and h is not None:
+            status = self.lib.epahrs_init_attitude(self.state, self.c_config, self._vec(q, 4), self._vec(h, 3))
+        elif acc is not None and mag is not None:
+            status = self.lib.epahrs_init(self.state, self.c_config, self._vec(acc, 3), self._vec(mag, 3))
+        else:
+            raise ValueError("init needs q and h, or an acc and mag sample")
+        self._check(status, "epahrs_init")
+        self.samples = 0
+        return self
+
+    def update(self, gyr, acc, mag, dt):
+        status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                        self._vec(mag, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
+
+    def _get(self, fn, n):
+        out = (self.c_real * n)()
+        getattr(self.lib, fn)(self.state, out)
+        return np.array(out[:], dtype=float)
+
+    @property
+    def estimate(self):
+        return np.concatenate([self.quaternion, self.acceleration])
+
+    @property
+    def quaternion(self):
+        return self._get("epahrs_get_quaternion", 4)
+
+    @property
+    def acceleration(self):
+        return self._get("epahrs_get_acceleration", 3)
+
+    @property
+    def bias(self):
+        return self._get("epahrs_get_bias", 3)
+
+    @property
+    def euler(self):
+        return self._get("epahrs_get_euler", 3)
+
+    @property
+    def state_vector(self):
+        return np.array(self.state.x[:], dtype=float)
+
+    def run(self, gyr, acc, mag, dt, progress=None):
+        """Batch updates; returns ``(q, a, bias)`` arrays of N rows."""
+        n = len(gyr)
+        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+        q, a, b = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+        for i in range(n):
+            x = self.update(check_vector(gyr[i], "gyr", i), check_vector(acc[i], "acc", i),
+                            check_vector(mag[i], "mag", i), check_dt(dts[i], i))
+            q[i], a[i], b[i] = x[:4], x[4:], self.bias
+            if progress is not None and (i + 1) % 1000 == 0:
+                progress(i + 1)
+        return q, a, b

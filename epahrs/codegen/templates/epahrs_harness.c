@@ -1,0 +1,82 @@
+/* Host harness: run the estimator on a CSV of samples, write a CSV of estimates.
+ *
+ *   epahrs_harness [--paper] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
+ *
+ * Input rows: gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z,dt (a header row
+ * that does not start with a number is skipped). Row 0 starts the estimator (TRIAD
+ * from its acc/mag, or the given --q0/--h); every later row is one update. Output:
+ * one row per input row, qw,qx,qy,qz,ax,ay,az,bx,by,bz,status.
+ */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "epahrs.h"
+
+static int parse_row(const char *line, epahrs_real v[10]) {
+    const char *p = line;
+    char *end;
+    int i;
+    for (i = 0; i < 10; ++i) {
+        v[i] = (epahrs_real)strtod(p, &end);
+        if (end == p) return 0;
+        p = end;
+        while (*p == ',' || *p == ' ' || *p == '\t') ++p;
+    }
+    return 1;
+}
+
+static void print_row(const epahrs_state *s, int status) {
+    epahrs_real q[4], a[3], b[3];
+    epahrs_get_quaternion(s, q);
+    epahrs_get_acceleration(s, a);
+    epahrs_get_bias(s, b);
+    printf("%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d\n",
+           (double)q[0], (double)q[1], (double)q[2], (double)q[3], (double)a[0], (double)a[1],
+           (double)a[2], (double)b[0], (double)b[1], (double)b[2], status);
+}
+
+int main(int argc, char **argv) {
+    epahrs_config config;
+    epahrs_state state;
+    epahrs_real q0[4] = {1, 0, 0, 0}, h[3] = {1, 0, 0}, v[10];
+    char line[1024];
+    int i, have_q0 = 0, have_h = 0, started = 0, status;
+    epahrs_config_default(&config);
+    for (i = 1; i < argc; ++i) {
+        if (!strcmp(argv[i], "--paper")) {
+            epahrs_config_paper(&config);
+        } else if (!strcmp(argv[i], "--q0") && i + 4 < argc) {
+            int k;
+            for (k = 0; k < 4; ++k) q0[k] = (epahrs_real)atof(argv[++i]);
+            have_q0 = 1;
+        } else if (!strcmp(argv[i], "--h") && i + 3 < argc) {
+            int k;
+            for (k = 0; k < 3; ++k) h[k] = (epahrs_real)atof(argv[++i]);
+            have_h = 1;
+        } else {
+            fprintf(stderr, "usage: %s [--paper] [--q0 W X Y Z --h HX HY HZ] < in.csv > out.csv\n", argv[0]);
+            return 2;
+        }
+    }
+    if (have_q0 != have_h) {
+        fprintf(stderr, "epahrs_harness: --q0 and --h go together\n");
+        return 2;
+    }
+    while (fgets(line, sizeof line, stdin)) {
+        if (!parse_row(line, v)) continue;
+        if (!started) {
+            status = have_q0 ? epahrs_init_attitude(&state, &config, q0, h)
+                             : epahrs_init(&state, &config, v + 3, v + 6);
+            if (status != EPAHRS_OK) {
+                fprintf(stderr, "epahrs_harness: init: %s\n", epahrs_strerror(status));
+                return 1;
+            }
+            started = 1;
+        } else {
+            status = epahrs_update(&state, &config, v, v + 3, v + 6, v[9]);
+        }
+        print_row(&state, status);
+    }
+    return started ? 0 : 1;
+}
