@@ -7,11 +7,12 @@ TOP = ../..
 SRC = main.c $(TOP)/src/epahrs.c $(TOP)/src/epahrs_kernels_float.c
 WARN = -std=c99 -Wall -Wextra -Werror -pedantic -Wdouble-promotion
 INC = -I$(TOP)/include -I$(TOP)/src -I.
-ARMFLAGS = -Os -ffunction-sections -fdata-sections -DEPAHRS_FLOAT -fsingle-precision-constant
+ARMFLAGS = -Os -ffunction-sections -fdata-sections -DEPAHRS_FLOAT
 LDFLAGS = -T link.ld -nostartfiles --specs=rdimon.specs -Wl,--gc-sections -lm
 M4F = -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 M0 = -mcpu=cortex-m0 -mthumb
 B = build
+upper = $(if $(filter m4f,$1),M4F,M0)
 
 all: m4f m0 host
 m4f: $B/example_m4f.elf
@@ -20,10 +21,13 @@ host: $B/example_host
 
 $B:
 	mkdir -p $B
-$B/example_m4f.elf: $(SRC) startup.c samples.h | $B
-	$(ARMCC) $(M4F) $(WARN) $(ARMFLAGS) $(INC) $(SRC) startup.c $(LDFLAGS) -o $@
-$B/example_m0.elf: $(SRC) startup.c samples.h | $B
-	$(ARMCC) $(M0) $(WARN) $(ARMFLAGS) $(INC) $(SRC) startup.c $(LDFLAGS) -o $@
+# startup.c puts the stack address in the vector table: not ISO C, so no -pedantic.
+$B/startup_%.o: startup.c | $B
+	$(ARMCC) $($(call upper,$*)) -std=c99 -Wall -Wextra -Werror -Os -c $< -o $@
+$B/example_m4f.elf: $(SRC) $B/startup_m4f.o samples.h | $B
+	$(ARMCC) $(M4F) $(WARN) $(ARMFLAGS) $(INC) $(SRC) $B/startup_m4f.o $(LDFLAGS) -o $@
+$B/example_m0.elf: $(SRC) $B/startup_m0.o samples.h | $B
+	$(ARMCC) $(M0) $(WARN) $(ARMFLAGS) $(INC) $(SRC) $B/startup_m0.o $(LDFLAGS) -o $@
 $B/example_host: $(SRC) samples.h | $B
 	$(CC) $(WARN) -O2 -DEPAHRS_FLOAT $(INC) $(SRC) -lm -o $@
 
