@@ -26,6 +26,23 @@ def _generate(args):
     return 0
 
 
+def _compare(args):
+    from .codegen.compare import compare
+    from .evaluation.demo import write_json
+
+    result = compare(args.scenario, args.real, args.config)
+    print(f"generated C ({args.real}) vs IPOPT reference, {args.scenario}, preset {args.config}, "
+          f"{result['samples']} samples")
+    for name in ("quat", "accel", "bias"):
+        print(f"  {name:<6} max {result[f'max_{name}_diff']:.3e}   rms {result[f'rms_{name}_diff']:.3e}")
+    print(f"  worst attitude difference {result['max_angle_diff_deg']:.3e} deg")
+    print(f"  {'OK' if result['ok'] else 'FAIL'}: max quaternion difference "
+          f"{'<=' if result['ok'] else '>'} {result['tolerance_quat']:g}")
+    if args.json:
+        write_json(result, args.json)
+    return 0 if result["ok"] else 1
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -37,6 +54,12 @@ def build_parser():
     gen = sub.add_parser("generate", help="write the generated C (kernels, API, build files, examples)")
     gen.add_argument("--out", default="generated_c", help="target folder (default: generated_c)")
     gen.set_defaults(func=_generate)
+    cmp_ = sub.add_parser("compare", help="build the generated C, run it and the IPOPT reference, diff")
+    cmp_.add_argument("--scenario", choices=["paper-sim", "paper-exp"], default="paper-sim")
+    cmp_.add_argument("--real", choices=["double", "float"], default="double")
+    cmp_.add_argument("--config", choices=["default", "paper"], default="default")
+    cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    cmp_.set_defaults(func=_compare)
     return parser
 
 
@@ -44,7 +67,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RuntimeError) as exc:
         print(f"epahrs {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

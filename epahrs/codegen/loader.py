@@ -49,6 +49,25 @@ def default_source_dir():
     return out
 
 
+def _compile(files, flags, tag, build_dir, headers=()):
+    """Compile ``files`` into a shared library named by the sources' hash (cached)."""
+    digest = hashlib.sha256(" ".join(flags).encode())
+    for path in [*files, *headers]:
+        with open(path, "rb") as fh:
+            digest.update(fh.read())
+    build_dir = build_dir or os.path.join(tempfile.gettempdir(), "epahrs_build")
+    os.makedirs(build_dir, exist_ok=True)
+    lib = os.path.join(build_dir, f"lib{tag}_{digest.hexdigest()[:16]}.so")
+    if not os.path.exists(lib):
+        tmp = lib + f".{os.getpid()}.tmp"
+        res = subprocess.run([compiler(), *flags, "-fPIC", "-shared", *files, "-lm", "-o", tmp],
+                             capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"compiling the generated C ({tag}) failed:\n{res.stderr}")
+        os.replace(tmp, lib)
+    return lib
+
+
 def build(real="double", source_dir=None, build_dir=None, opt="-O2"):
     """Compile the C API and kernels into a shared library; returns its path.
 
@@ -59,27 +78,24 @@ def build(real="double", source_dir=None, build_dir=None, opt="-O2"):
         raise ValueError(f"real must be 'double' or 'float', got {real!r}")
     src = source_dir or default_source_dir()
     files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"epahrs_kernels_{real}.c")]
-    digest = hashlib.sha256()
-    for path in files + [os.path.join(src, "include", "epahrs.h")]:
-        with open(path, "rb") as fh:
-            digest.update(fh.read())
-    digest.update(f"{real} {opt}".encode())
-    build_dir = build_dir or os.path.join(tempfile.gettempdir(), "epahrs_build")
-    os.makedirs(build_dir, exist_ok=True)
-    lib = os.path.join(build_dir, f"libepahrs_{real}_{digest.hexdigest()[:16]}.so")
-    if not os.path.exists(lib):
-        flags = WARNINGS + [opt, "-fPIC", "-shared", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
-        if real == "float":
-            flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
-        tmp = lib + f".{os.getpid()}.tmp"
-        subprocess.run([compiler(), *flags, *files, "-lm", "-o", tmp], check=True, capture_output=True, text=True)
-        os.replace(tmp, lib)
-    return lib
+    flags = WARNINGS + [opt, "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
+    if real == "float":
+        flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
+    return _compile(files, flags, f"epahrs_{real}", build_dir, headers=[os.path.join(src, "include", "epahrs.h")])
 
 
-def external_kernel(name, lib):
-    """A generated kernel of the double library as a CasADi Function."""
-    return ca.external(name, lib)
+def build_kernels_for_casadi(source_dir=None, build_dir=None):
+    """The double kernels alone, with ``casadi_int`` as CasADi's own ``long long``, so
+    that ``casadi.external`` can load them (same arithmetic as the product build)."""
+    src = source_dir or default_source_dir()
+    return _compile([os.path.join(src, "src", "epahrs_kernels_double.c")],
+                    ["-O2", "-Dcasadi_int=long long"], "epahrs_kernels_casadi", build_dir)
+
+
+def external_kernel(name, lib=None):
+    """A generated double kernel as a CasADi Function (see
+    :func:`build_kernels_for_casadi`)."""
+    return ca.external(name, lib or build_kernels_for_casadi())
 
 
 class CEstimator:

@@ -1,0 +1,53 @@
+"""``epahrs compare``: the generated C against the IPOPT-reference estimator."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..estimator import Estimator
+from ..evaluation import metrics, scenarios
+from .loader import CEstimator
+
+#: Tolerances of the comparison (max quaternion-component difference).
+TOLERANCE = {"double": 1e-7, "float": 2e-4}
+
+
+def reference_run(scn, config="default", solver="ipopt", progress=None):
+    """The Python estimator started at ``scn.q0_est`` with the true field (the same
+    start as ``epahrs_init_attitude``); rows 0..N−1 as in the C run."""
+    rec = scn.recording
+    est = Estimator(config, solver=solver).init(q=scn.q0_est, h=rec.h)
+    x0, b0 = est.estimate, est.bias
+    res = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt, progress=progress)
+    return np.vstack([x0[:4], res.q]), np.vstack([x0[4:], res.a]), np.vstack([b0, res.bias])
+
+
+def c_run(scn, config="default", real="double", lib=None):
+    rec = scn.recording
+    est = CEstimator(config, real, lib=lib).init(q=scn.q0_est, h=rec.h)
+    q0, a0, b0 = est.quaternion, est.acceleration, est.bias
+    q, a, b = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
+    return np.vstack([q0, q]), np.vstack([a0, a]), np.vstack([b0, b])
+
+
+def differences(ref, other):
+    """Max and RMS differences of q, a and bias, and the worst attitude angle."""
+    out = {}
+    for name, r, o in zip(("quat", "accel", "bias"), ref, other):
+        d = np.abs(np.asarray(o) - np.asarray(r))
+        out[f"max_{name}_diff"] = float(d.max())
+        out[f"rms_{name}_diff"] = float(np.sqrt(np.mean(d**2)))
+    out["max_angle_diff_deg"] = float(metrics.error_angles(other[0], ref[0])[0].max())
+    return out
+
+
+def compare(scenario="paper-sim", real="double", config="default", reference=None, lib=None):
+    """Run both, return the figures (``ok`` is false beyond :data:`TOLERANCE`)."""
+    scn = scenarios.scenario(scenario)
+    ref = reference if reference is not None else reference_run(scn, config)
+    result = {"scenario": scenario, "real": real, "config": config if isinstance(config, str) else "custom",
+              "samples": len(scn.recording.t), "reference": "ipopt"}
+    result.update(differences(ref, c_run(scn, config, real, lib=lib)))
+    result["tolerance_quat"] = TOLERANCE[real]
+    result["ok"] = result["max_quat_diff"] <= TOLERANCE[real]
+    return result

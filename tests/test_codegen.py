@@ -1,0 +1,194 @@
+"""The generated C: up to date, strict-clean, equal to its CasADi source and to the
+IPOPT reference, safe on bad input, sanitizer-clean, and running on Cortex-M."""
+
+import filecmp
+import functools
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from epahrs import Estimator
+from epahrs.codegen import compare as cmp
+from epahrs.codegen.generate import generate
+from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
+from epahrs.evaluation import scenarios
+from epahrs.symbolic.dynamics import euler_function, init_function, update_function
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+GEN = os.path.join(ROOT, "generated_c")
+WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+
+
+@functools.lru_cache(maxsize=None)
+def scenario(name):
+    return scenarios.scenario(name)
+
+
+@functools.lru_cache(maxsize=None)
+def ipopt_reference(name):
+    return cmp.reference_run(scenario(name), "default", "ipopt")
+
+
+def test_generated_c_is_what_the_generator_writes(tmp_path):
+    out = tmp_path / "generated_c"
+    files = generate(str(out))
+    committed = sorted(
+        os.path.relpath(os.path.join(d, f), GEN)
+        for d, _, fs in os.walk(GEN) for f in fs if "build" not in os.path.relpath(d, GEN).split(os.sep)
+    )
+    assert committed == files
+    _, mismatch, errors = filecmp.cmpfiles(GEN, out, files, shallow=False)
+    assert mismatch == [] and errors == []
+
+
+def test_generate_refuses_to_wipe_a_foreign_folder(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="refusing to replace"):
+        generate(str(tmp_path))
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
+
+
+@pytest.mark.parametrize("cc", COMPILERS)
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_compiles_strict(cc, real, tmp_path):
+    flags = WARN + ["-O2", "-I" + os.path.join(GEN, "include"), "-I" + os.path.join(GEN, "src")]
+    if real == "float":
+        flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
+    for src in ("src/epahrs.c", f"src/epahrs_kernels_{real}.c", "harness/epahrs_harness.c"):
+        res = subprocess.run([cc, *flags, "-c", os.path.join(GEN, src), "-o", str(tmp_path / "x.o")],
+                             capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+
+
+@pytest.mark.parametrize("name", ["paper-sim", "paper-exp"])
+def test_kernels_equal_their_casadi_functions(name):
+    """Each generated kernel (double), loaded back with casadi.external, against the
+    CasADi Function it was generated from, on every sample's inputs."""
+    lib = build_kernels_for_casadi(GEN)
+    scn = scenario(name)
+    rec = scn.recording
+    est = Estimator("default", solver="newton").init(q=scn.q0_est, h=rec.h)
+    f_py, f_c = update_function(4, 4), external_kernel("epahrs_kernel_update", lib)
+    worst = 0.0
+    for k in range(1, len(rec.t)):
+        args = (est.state, rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt, est.params)
+        for a, b in zip(f_py.call(list(args)), f_c.call(list(args))):
+            worst = max(worst, float(np.abs(np.array(a) - np.array(b)).max()))
+        est.update(rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
+    for k in range(0, len(rec.t), 97):
+        for py, c, args in ((init_function(4), "epahrs_kernel_init", (rec.acc[k], rec.mag[k], est.params)),
+                            (euler_function(), "epahrs_kernel_euler", (rec.q[k],))):
+            for a, b in zip(py.call(list(args)), external_kernel(c, lib).call(list(args))):
+                worst = max(worst, float(np.abs(np.array(a) - np.array(b)).max()))
+    print(f"{name}: max |C − CasADi| per output {worst:.1e}")
+    assert worst <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["paper-sim", "paper-exp"])
+def test_c_whole_run_matches_ipopt_and_float_matches_double(name):
+    lib_d, lib_f = build("double", GEN), build("float", GEN)
+    ref = ipopt_reference(name)
+    double = cmp.c_run(scenario(name), "default", "double", lib=lib_d)
+    single = cmp.c_run(scenario(name), "default", "float", lib=lib_f)
+    d_ref, d_float = cmp.differences(ref, double), cmp.differences(double, single)
+    print(f"{name}: C double vs IPOPT {d_ref['max_quat_diff']:.1e}; float vs double "
+          f"{d_float['max_quat_diff']:.1e} ({d_float['max_angle_diff_deg']:.1e}°)")
+    assert d_ref["max_quat_diff"] <= 1e-7
+    assert d_float["max_quat_diff"] <= 2e-4 and d_float["max_angle_diff_deg"] <= 0.05
+
+
+def test_c_init_and_getters_match_python():
+    lib = build("double", GEN)
+    acc, mag = np.array([0.3, -0.2, -9.7]), np.array([20.0, 5.0, 38.0])
+    c = CEstimator("default", "double", lib=lib).init(acc=acc, mag=mag)
+    py = Estimator("default", solver="newton").init(acc=acc, mag=mag)
+    assert np.abs(c.state_vector - py.state).max() <= 1e-12
+    assert np.abs(c.euler - py.euler).max() <= 1e-12
+
+
+@pytest.mark.parametrize("field,index", [("gyr", 0), ("acc", 1), ("mag", 2)])
+def test_c_rejects_bad_samples_and_keeps_its_state(field, index):
+    c = CEstimator("default", "double", lib=build("double", GEN)).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
+    good = [np.array([0.01, 0.0, 0.0]), np.array([0, 0, -9.8]), np.array([1.0, 0, 1])]
+    c.update(*good, 0.01)
+    before = bytes(c.state)
+    for bad in ([np.nan, 0, 0], [0, np.inf, 0]) + (([0, 0, 0],) if index else ()):
+        args = list(good)
+        args[index] = np.array(bad, dtype=float)
+        with pytest.raises(ValueError, match="C status -[234]"):
+            c.update(*args, 0.01)
+        assert bytes(c.state) == before
+    for dt in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="C status -5"):
+            c.update(*good, dt)
+        assert bytes(c.state) == before
+
+
+def write_samples(path, rec):
+    rows = np.hstack([rec.gyr, rec.acc, rec.mag, np.full((len(rec.t), 1), rec.dt)])
+    np.savetxt(path, rows, delimiter=",", fmt="%.17g",
+               header="gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z,dt", comments="")
+
+
+@pytest.mark.skipif(not shutil.which("gcc"), reason="gcc not installed")
+def test_sanitized_harness_runs_both_scenarios(tmp_path):
+    """ASan + UBSan build of the harness on both scenarios: exit 0, no report, and
+    the same estimates as the library loaded through ctypes."""
+    work = tmp_path / "gen"
+    shutil.copytree(GEN, work, ignore=shutil.ignore_patterns("build"))
+    res = subprocess.run(["make", "-s", "sanitize"], cwd=work, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    for name in ("paper-sim", "paper-exp"):
+        scn = scenario(name)
+        rec = scn.recording
+        write_samples(tmp_path / "in.csv", rec)
+        args = ["--q0", *(f"{v:.17g}" for v in scn.q0_est), "--h", *(f"{v:.17g}" for v in rec.h)]
+        with open(tmp_path / "in.csv") as fin:
+            run = subprocess.run([str(work / "build" / "epahrs_harness_sanitize"), *args], stdin=fin,
+                                 capture_output=True, text=True)
+        assert run.returncode == 0 and run.stderr == "", run.stderr
+        out = np.loadtxt(run.stdout.splitlines(), delimiter=",")
+        assert out.shape == (len(rec.t), 11) and np.all(out[:, 10] == 0)
+        q, a, b = cmp.c_run(scn, "default", "double", lib=build("double", GEN))
+        assert np.abs(out[:, 0:4] - q).max() <= 1e-12
+
+
+ARM = shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
+
+
+@pytest.mark.skipif(not ARM, reason="arm-none-eabi-gcc or qemu-system-arm not installed "
+                                    "(apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+@pytest.mark.parametrize("target,machine", [("m4f", "mps2-an386"), ("m0", "microbit")])
+def test_cortex_m_example_under_qemu_matches_host(target, machine, tmp_path):
+    work = tmp_path / "gen"
+    shutil.copytree(GEN, work, ignore=shutil.ignore_patterns("build"))
+    ex = work / "examples" / "cortex-m"
+    res = subprocess.run(["make", "-s", target, "host"], cwd=ex, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    qemu = subprocess.run(["qemu-system-arm", "-M", machine, "-nographic", "-semihosting", "-kernel",
+                           str(ex / "build" / f"example_{target}.elf")], capture_output=True, text=True, timeout=300)
+    host = subprocess.run([str(ex / "build" / "example_host")], capture_output=True, text=True)
+    assert qemu.returncode == 0 and host.returncode == 0, qemu.stdout + qemu.stderr
+    lines_q, lines_h = qemu.stdout.split(), host.stdout.split()
+    assert qemu.stdout.strip().endswith("done 100") and len(lines_q) == len(lines_h)
+    got = np.array([int(v) for v in qemu.stdout.split() if v.lstrip("-").isdigit()])
+    want = np.array([int(v) for v in host.stdout.split() if v.lstrip("-").isdigit()])
+    assert np.abs(got - want).max() <= 100  # quaternion × 1e7: float tolerance 1e-5
+    nm = subprocess.run(["arm-none-eabi-nm", "-u", str(ex / "build" / f"example_{target}.elf")],
+                        capture_output=True, text=True).stdout
+    assert "__aeabi_d" not in nm
+    # the estimator's objects themselves: no double arithmetic at all
+    flags = {"m4f": ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"],
+             "m0": ["-mcpu=cortex-m0", "-mthumb"]}[target]
+    for src in ("src/epahrs.c", "src/epahrs_kernels_float.c"):
+        obj = tmp_path / "o.o"
+        subprocess.run(["arm-none-eabi-gcc", *flags, *WARN, "-Wdouble-promotion", "-Os", "-DEPAHRS_FLOAT",
+                        "-I" + str(work / "include"), "-c", str(work / src), "-o", str(obj)], check=True)
+        undefined = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True).stdout
+        assert "__aeabi_d" not in undefined and " sqrt\n" not in undefined
