@@ -43,6 +43,30 @@ def _compare(args):
     return 0 if result["ok"] else 1
 
 
+def _perf(args):
+    from .codegen.perf import measure
+    from .evaluation.demo import write_json
+
+    r = measure()
+
+    def fmt(v):
+        return "n/a (tool missing)" if v is None else f"{v:,.0f}"
+
+    print("executed instructions per epahrs_update:")
+    print(f"  x86-64 gcc -O2, double (callgrind)   {fmt(r['x86_instructions_per_update'])}")
+    print(f"  x86-64 gcc -O2, float (callgrind)    {fmt(r['x86_instructions_per_update_float'])}")
+    print(f"  Cortex-M4F -Os, float (QEMU trace)   {fmt(r['m4f_instructions_per_update'])}")
+    print(f"  Cortex-M0 -Os, float (QEMU trace)    {fmt(r['m0_instructions_per_update'])}")
+    for target in ("m4f", "m0"):
+        if f"{target}_flash_bytes" in r:
+            print(f"flash of the estimator ({target}, float, -Os): {r[f'{target}_flash_bytes']:,} bytes")
+    ram = r["ram_bytes"]
+    print(f"RAM (float): state {ram['state']} bytes, update work array {ram['update_work_array']} bytes (stack)")
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -60,6 +84,9 @@ def build_parser():
     cmp_.add_argument("--config", choices=["default", "paper"], default="default")
     cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     cmp_.set_defaults(func=_compare)
+    perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
+    perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    perf.set_defaults(func=_perf)
     return parser
 
 

@@ -18,7 +18,9 @@ def test_demo_writes_table_json_and_plots(tmp_path):
         assert entry["max_newton_ipopt_diff_by_preset"]["epahrs"] <= 1e-8
         assert max(entry["max_newton_ipopt_diff_per_sample_by_preset"].values()) <= 1e-8
         assert set(entry["methods"]) == {"epahrs/ipopt", "epahrs/newton", "epahrs-paper/ipopt",
-                                         "epahrs-paper/newton", "mekf", "aekf"}
+                                         "epahrs-paper/newton", "mekf", "aekf", "epahrs/C double",
+                                         "epahrs/C float"}
+        assert entry["max_c_ipopt_diff"]["double"] <= 1e-7 and entry["max_c_ipopt_diff"]["float"] <= 2e-4
         for m in entry["methods"].values():
             assert set(m) == {"rmse_total_deg", "rmse_inclination_deg", "rmse_heading_deg", "convergence_time_s"}
         # the printed table carries the same figure as the JSON
@@ -26,6 +28,15 @@ def test_demo_writes_table_json_and_plots(tmp_path):
         png = (tmp_path / entry["plot"]).read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
     assert data["extreme_initial_errors"]["180"]["epahrs/newton"]["convergence_time_s"] is not None
+
+
+def test_compare_json_and_exit_code(tmp_path):
+    res = run_cli("compare", "--scenario", "paper-exp", "--real", "float", "--json", "c.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "c.json").read_text())
+    assert data["real"] == "float" and data["scenario"] == "paper-exp" and data["samples"] == 4001
+    assert data["max_quat_diff"] <= 2e-4 and data["max_angle_diff_deg"] <= 0.05
+    assert f"{data['max_quat_diff']:.3e}" in res.stdout
 
 
 def test_unknown_command_is_a_usage_error(tmp_path):

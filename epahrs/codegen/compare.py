@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..estimator import Estimator
 from ..evaluation import metrics, scenarios
+from ..evaluation.methods import run_epahrs
 from .loader import CEstimator
 
 #: Tolerances of the comparison (max quaternion-component difference).
@@ -13,13 +13,9 @@ TOLERANCE = {"double": 1e-7, "float": 2e-4}
 
 
 def reference_run(scn, config="default", solver="ipopt", progress=None):
-    """The Python estimator started at ``scn.q0_est`` with the true field (the same
-    start as ``epahrs_init_attitude``); rows 0..N−1 as in the C run."""
-    rec = scn.recording
-    est = Estimator(config, solver=solver).init(q=scn.q0_est, h=rec.h)
-    x0, b0 = est.estimate, est.bias
-    res = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt, progress=progress)
-    return np.vstack([x0[:4], res.q]), np.vstack([x0[4:], res.a]), np.vstack([b0, res.bias])
+    """The Python estimator started like ``epahrs_init_attitude``: ``(q, a, bias)``."""
+    est = run_epahrs(scn, config, solver, progress=progress)
+    return est.q, est.a, est.bias
 
 
 def c_run(scn, config="default", real="double", lib=None):

@@ -9,7 +9,7 @@ from ..evaluation import scenarios
 
 EXAMPLE_SAMPLES = 101
 _DIR = os.path.join(os.path.dirname(__file__), "templates", "cortex-m")
-_FILES = ("main.c", "startup.c", "link.ld", "Makefile")
+_FILES = ("main.c", "bench.c", "startup.c", "link.ld", "Makefile")
 
 
 def sample_rows(samples=EXAMPLE_SAMPLES):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import time
 
 import numpy as np
@@ -13,7 +14,7 @@ from tqdm import tqdm
 from ..config import preset
 from ..symbolic.sensors import G0
 from . import metrics, plots, scenarios
-from .methods import run_ekf, run_epahrs
+from .methods import run_c, run_ekf, run_epahrs
 from .simulator import Noise
 
 #: (label, preset, solver) of the project's estimator; the EKFs are added by name.
@@ -50,7 +51,14 @@ def run_methods(scn, ipopt=True, show_progress=True):
             bar.close()
     for kind in EKF_METHODS:
         out[kind] = run_ekf(scn, kind)
+    if ipopt and c_compiler_available():
+        for real in ("double", "float"):
+            out[f"epahrs/C {real}"] = run_c(scn, "default", real)
     return out
+
+
+def c_compiler_available():
+    return any(shutil.which(cc) for cc in ("cc", "gcc", "clang"))
 
 
 def newton_ipopt_diff(estimates, preset_label):
@@ -87,6 +95,10 @@ def run_demo(outdir="out", show_progress=True):
             "seconds": time.perf_counter() - t0,
         }
         entry["max_newton_ipopt_diff"] = max(entry["max_newton_ipopt_diff_by_preset"].values())
+        entry["max_c_ipopt_diff"] = {
+            real: float(np.abs(est[f"epahrs/C {real}"].q - est["epahrs/ipopt"].q).max())
+            for real in ("double", "float") if f"epahrs/C {real}" in est
+        }
         entry["plot"] = plots.scenario_figure(scn, est, "epahrs/ipopt", os.path.join(outdir, figures[name]))
         results["scenarios"][name] = entry
     results["non_weak_acceleration"] = non_weak_acceleration()
@@ -154,6 +166,8 @@ def format_tables(results):
                           ("max_newton_ipopt_diff_by_preset", "two whole runs")):
             diffs = ", ".join(f"{p} {d:.1e}" for p, d in entry[key].items())
             lines.append(f"  max |x_newton - x_ipopt|, {what}: {diffs}")
+        c_diffs = ", ".join(f"{real} {d:.1e}" for real, d in entry["max_c_ipopt_diff"].items())
+        lines.append(f"  max |q_C - q_ipopt| (generated C, whole run): {c_diffs or 'no C compiler'}")
         lines.append(f"  IPOPT failures: {entry['ipopt_failures']}")
         lines.append("")
     nwa = results["non_weak_acceleration"]

@@ -24,10 +24,11 @@ class Estimates:
 
 
 def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
-    """The estimation-prediction AHRS on a scenario, started at ``scn.q0_est``."""
+    """The estimation-prediction AHRS on a scenario, started at ``scn.q0_est`` with
+    the true field (the start of the C API's ``epahrs_init_attitude``)."""
     rec = scn.recording
     est = Estimator(config, solver=solver, **kwargs)
-    est.init(q=scn.q0_est, h=rec.h, gyr=rec.gyr[0], acc=rec.acc[0])
+    est.init(q=scn.q0_est, h=rec.h)
     x0 = est.estimate
     res = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt, progress=progress)
     return Estimates(
@@ -38,6 +39,14 @@ def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
         ipopt_failures=est.ipopt_failures,
         max_newton_diff=est.max_newton_diff if solver == "ipopt" and kwargs.get("check_newton") else None,
     )
+
+
+def run_c(scn, config="default", real="double"):
+    """The generated C (built with the system compiler) on a scenario."""
+    from ..codegen.compare import c_run
+
+    q, a, b = c_run(scn, config, real)
+    return Estimates(q=q, bias=b, a=a)
 
 
 def ekf_noise(rec):

@@ -131,13 +131,14 @@ IPOPT_OPTIONS = {
 }
 
 
-def ipopt_solver():
-    """The reference solver: ``nlpsol`` with parameters ``[x̂; y; p]``.
+def ipopt_solver(objective_fn=objective):
+    """The reference solver: ``nlpsol`` with parameters ``[x̂; y; p]``, for the
+    project's objective or any other ``objective_fn(x, x̂, y, p)``.
 
     Call it with ``x0=x̂, p=ca.vertcat(x̂, y, p), lbg=0, ubg=0``.
     """
     x, xhat, y, p = _symbols()
-    nlp = {"x": x, "p": ca.vertcat(xhat, y, p), "f": objective(x, xhat, y, p), "g": constraint(x)}
+    nlp = {"x": x, "p": ca.vertcat(xhat, y, p), "f": objective_fn(x, xhat, y, p), "g": constraint(x)}
     return ca.nlpsol("epahrs_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
 
 
@@ -169,7 +170,14 @@ def newton_function(iterations, gn_iterations=GN_ITERATIONS):
     when the measurement pulls far from the prediction; Newton reaches the exact
     optimum of eq. 19 (Gauss-Newton alone stops short of it where residuals remain).
     """
-    kkt_step, lam0 = _kkt_functions()
+    return kkt_solver(objective, iterations, gn_iterations, "epahrs_newton")
+
+
+def kkt_solver(objective_fn, iterations, gn_iterations=0, name="newton"):
+    """``x̃ = solver(x̂, y, p)`` for any objective ``objective_fn(x, x̂, y, p)`` under
+    ``qᵀq = 1``: ``gn_iterations`` Gauss-Newton steps (on :func:`residuals`, so only
+    for the project's objective) then ``iterations`` Newton-KKT steps from ``x̂``."""
+    kkt_step, lam0 = _kkt_functions(objective_fn)
     gn = gauss_newton_step()
     # An MX graph of calls to the SX steps: the generated C holds each step once.
     xhat, y, p = ca.MX.sym("xhat", NX), ca.MX.sym("y", NY), ca.MX.sym("p", NP)
@@ -179,15 +187,15 @@ def newton_function(iterations, gn_iterations=GN_ITERATIONS):
     lams = lam0(xs, xhat, y, p)
     for _ in range(iterations):
         xs, lams = kkt_step(xs, lams, xhat, y, p)
-    return ca.Function("epahrs_newton", [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])
+    return ca.Function(name, [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])
 
 
 @functools.lru_cache(maxsize=None)
-def _kkt_functions():
+def _kkt_functions(objective_fn):
     """The Newton-KKT step and the least-squares multiplier, as SX Functions."""
     x, xhat, y, p = _symbols()
     lam = ca.SX.sym("lam")
-    f = objective(x, xhat, y, p)
+    f = objective_fn(x, xhat, y, p)
     c = constraint(x)
     grad_f = ca.gradient(f, x)
     grad_c = ca.gradient(c, x)

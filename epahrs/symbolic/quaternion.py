@@ -20,7 +20,8 @@ from . import scalar
 
 
 def numeric(fn):
-    """Let a CasADi-expression function also take and return numpy values."""
+    """Let a CasADi-expression function also take and return numpy values (a float
+    for a scalar result, a 1-D array for a column)."""
 
     @functools.wraps(fn)
     def wrapper(*args):
@@ -28,6 +29,8 @@ def numeric(fn):
             return fn(*args)
         out = fn(*(ca.DM(np.asarray(a, dtype=float)) for a in args))
         arr = np.array(ca.DM(out), dtype=float)
+        if arr.shape == (1, 1):
+            return float(arr[0, 0])
         return arr.ravel() if arr.shape[1] == 1 else arr
 
     return wrapper

@@ -31,6 +31,12 @@ $B/example_m0.elf: $(SRC) $B/startup_m0.o samples.h | $B
 $B/example_host: $(SRC) samples.h | $B
 	$(CC) $(WARN) -O2 -DEPAHRS_FLOAT $(INC) $(SRC) -lm -o $@
 
+# Instruction-count benchmark (see bench.c and `epahrs perf`).
+$B/bench_m4f.elf: bench.c $(TOP)/src/epahrs.c $(TOP)/src/epahrs_kernels_float.c $B/startup_m4f.o samples.h | $B
+	$(ARMCC) $(M4F) $(WARN) $(ARMFLAGS) $(INC) bench.c $(TOP)/src/epahrs.c $(TOP)/src/epahrs_kernels_float.c $B/startup_m4f.o $(LDFLAGS) -o $@
+$B/bench_m0.elf: bench.c $(TOP)/src/epahrs.c $(TOP)/src/epahrs_kernels_float.c $B/startup_m0.o samples.h | $B
+	$(ARMCC) $(M0) $(WARN) $(ARMFLAGS) $(INC) bench.c $(TOP)/src/epahrs.c $(TOP)/src/epahrs_kernels_float.c $B/startup_m0.o $(LDFLAGS) -o $@
+
 run-m4f: $B/example_m4f.elf
 	qemu-system-arm -M mps2-an386 -nographic -semihosting -kernel $<
 run-m0: $B/example_m0.elf

@@ -1,0 +1,29 @@
+/* Instruction-count benchmark: BENCH_UPDATES calls of epahrs_update on the embedded
+ * samples, bracketed by calls of epahrs_bench_mark() (found by address in a QEMU
+ * execution trace) and countable by callgrind (--toggle-collect=epahrs_update). */
+#include "epahrs.h"
+#include "samples.h"
+
+#ifndef BENCH_UPDATES
+#define BENCH_UPDATES 10
+#endif
+
+void epahrs_bench_mark(void);
+__attribute__((noinline)) void epahrs_bench_mark(void) {
+    __asm volatile("" ::: "memory");
+}
+
+int main(void) {
+    epahrs_config config;
+    epahrs_state state;
+    int i, failures = 0;
+    epahrs_config_default(&config);
+    if (epahrs_init_attitude(&state, &config, SAMPLES_Q0, SAMPLES_H) != EPAHRS_OK) return 1;
+    epahrs_bench_mark();
+    for (i = 1; i <= BENCH_UPDATES; ++i) {
+        const epahrs_real *s = SAMPLES[i];
+        failures += epahrs_update(&state, &config, s, s + 3, s + 6, s[9]) != EPAHRS_OK;
+    }
+    epahrs_bench_mark();
+    return failures;
+}
