@@ -192,3 +192,15 @@ def test_cortex_m_example_under_qemu_matches_host(target, machine, tmp_path):
                         "-I" + str(work / "include"), "-c", str(work / src), "-o", str(obj)], check=True)
         undefined = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True).stdout
         assert "__aeabi_d" not in undefined and " sqrt\n" not in undefined
+
+
+@pytest.mark.skipif(not shutil.which("cmake"), reason="cmake not installed")
+@pytest.mark.parametrize("single", ["OFF", "ON"])
+def test_cmake_builds_the_library(single, tmp_path):
+    """The CMakeLists.txt a firmware project would add_subdirectory()."""
+    res = subprocess.run(["cmake", "-S", GEN, "-B", str(tmp_path), f"-DEPAHRS_FLOAT={single}",
+                          "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror -pedantic"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    res = subprocess.run(["cmake", "--build", str(tmp_path)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert (tmp_path / "libepahrs.a").exists()
