@@ -67,6 +67,43 @@ def _perf(args):
     return 0
 
 
+def _torque(args):
+    import os
+
+    from .evaluation import plots
+    from .evaluation.demo import c_compiler_available, write_json
+    from .evaluation.torque import evaluate
+    from .symbolic.torque import default_estimator
+
+    baked = default_estimator()
+    c_runs = None
+    if (args.m in (None, baked.m)) and args.p == baked.p and c_compiler_available():
+        from .codegen.loader import CTorqueEstimator
+
+        c_runs = {r: (lambda glz, gm, r=r: CTorqueEstimator(r).run(glz, gm)) for r in ("double", "float")}
+    figures, series = evaluate(m=args.m, p=args.p, c_runs=c_runs)
+    print(f"driver-torque estimator (eq. 23): G of relative degree {figures['relative_degree']}, "
+          f"G_c = ((1-p)/(z-p))^m with m = {figures['m']}, p = {figures['p']:g}; Ts = {figures['ts'] * 1e3:g} ms, "
+          f"{figures['samples']} samples")
+    print(f"  reconstruction error: rms {figures['rms_reconstruction_error']:.4f} N m, "
+          f"max {figures['max_reconstruction_error']:.4f} N m (at the steps, the lag of G_c)")
+    print(f"  steady-state error after a step: {figures['steady_state_error']:.2e} N m")
+    print(f"  lag of G_c: {figures['lag_s'] * 1e3:.2f} ms (DC group delay m Ts/(1-p)); "
+          f"step reaches 50 % after {figures['step_delay_50pct_s'] * 1e3:.1f} ms")
+    print(f"  max |symbolic - python-control|: {figures['max_diff_symbolic_vs_control']:.2e} N m")
+    if c_runs:
+        print(f"  max |generated C (double) - symbolic|: {figures['max_diff_generated_vs_symbolic']:.2e} N m")
+        print(f"  max relative |C float - C double|: {figures['max_rel_diff_generated_float']:.2e}")
+    else:
+        print("  generated C: not run (it is built for the default m and p, or no C compiler)")
+    if args.plot:
+        os.makedirs(args.plot, exist_ok=True)
+        print(f"  plot: {plots.torque_figure(series, figures, os.path.join(args.plot, 'torque.png'))}")
+    if args.json:
+        write_json(figures, args.json)
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -87,6 +124,12 @@ def build_parser():
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
     perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     perf.set_defaults(func=_perf)
+    torque = sub.add_parser("torque", help="driver-torque estimator (eq. 23): symbolic, python-control, C")
+    torque.add_argument("--m", type=int, default=None, help="order of G_c (default: the relative degree of G)")
+    torque.add_argument("--p", type=float, default=0.7, help="pole of G_c in [0, 1) (default 0.7)")
+    torque.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    torque.add_argument("--plot", metavar="DIR", help="write torque.png into DIR")
+    torque.set_defaults(func=_torque)
     return parser
 
 

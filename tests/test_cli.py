@@ -39,6 +39,18 @@ def test_compare_json_and_exit_code(tmp_path):
     assert f"{data['max_quat_diff']:.3e}" in res.stdout
 
 
+def test_torque_json_plot_and_refusal(tmp_path):
+    res = run_cli("torque", "--json", "t.json", "--plot", "figs", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "t.json").read_text())
+    assert data["max_diff_symbolic_vs_control"] <= 1e-10
+    assert data["max_diff_generated_vs_symbolic"] <= 1e-12 and data["max_rel_diff_generated_float"] <= 1e-4
+    assert data["steady_state_error"] <= 1e-9 and data["lag_s"] > 0
+    assert (tmp_path / "figs" / "torque.png").read_bytes()[:4] == b"\x89PNG"
+    bad = run_cli("torque", "--p", "1.2", cwd=tmp_path)
+    assert bad.returncode == 2 and "p must be in [0, 1)" in bad.stderr and "Traceback" not in bad.stderr
+
+
 def test_unknown_command_is_a_usage_error(tmp_path):
     res = run_cli("frobnicate", cwd=tmp_path)
     assert res.returncode == 2 and "invalid choice" in res.stderr

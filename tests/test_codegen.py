@@ -60,7 +60,8 @@ def test_compiles_strict(cc, real, tmp_path):
     flags = WARN + ["-O2", "-I" + os.path.join(GEN, "include"), "-I" + os.path.join(GEN, "src")]
     if real == "float":
         flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
-    for src in ("src/epahrs.c", f"src/epahrs_kernels_{real}.c", "harness/epahrs_harness.c"):
+    for src in ("src/epahrs.c", f"src/epahrs_kernels_{real}.c", "harness/epahrs_harness.c",
+                "src/epahrs_torque.c", f"src/epahrs_torque_kernels_{real}.c"):
         res = subprocess.run([cc, *flags, "-c", os.path.join(GEN, src), "-o", str(tmp_path / "x.o")],
                              capture_output=True, text=True)
         assert res.returncode == 0, res.stderr

@@ -14,7 +14,8 @@ import string
 
 from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PRESETS
 from ..symbolic.dynamics import state_layout
-from .kernels import kernel_sources, work_sizes
+from ..symbolic.torque import default_estimator, step_function
+from .kernels import c_sources, kernel_sources, work_sizes
 
 TEMPLATES = os.path.join(os.path.dirname(__file__), "templates")
 H_NAMES = ("h_x", "h_y", "h_z")
@@ -70,12 +71,29 @@ def api_sources(n):
     return out
 
 
+def torque_sources():
+    """The torque estimator (eq. 23) of the default column model: kernels and API."""
+    est = default_estimator()
+    step = step_function(est)
+    files = {}
+    for real in ("double", "float"):
+        files.update({f"src/{k}": v for k, v in c_sources(f"epahrs_torque_kernels_{real}", [step], real).items()})
+    subst = dict(order=est.order, ts=repr(est.ts), m=est.m, p=repr(est.p), lag=repr(est.lag_s()),
+                 sz_arg=step.sz_arg(), sz_res=step.sz_res(), sz_iw=step.sz_iw(), sz_w=step.sz_w())
+    for template, dest in (("epahrs_torque.h.in", "include/epahrs_torque.h"),
+                           ("epahrs_torque.c.in", "src/epahrs_torque.c")):
+        with open(os.path.join(TEMPLATES, template)) as fh:
+            files[dest] = string.Template(fh.read()).substitute(subst)
+    return files
+
+
 def sources():
     """``{path in generated_c/: text}`` of every generated file."""
     n = spline_n()
     files = api_sources(n)
     for real in ("double", "float"):
         files.update({f"src/{k}": v for k, v in kernel_sources(n, real).items()})
+    files.update(torque_sources())
     for template, dest in STATIC:
         with open(os.path.join(TEMPLATES, template)) as fh:
             files[dest] = fh.read()

@@ -53,13 +53,13 @@ def _single_precision(text):
     return "".join(p if i % 2 else fix(p) for i, p in enumerate(pieces))
 
 
-def kernel_sources(n, real):
-    """``{filename: text}`` of the kernel ``.c`` and ``.h`` for ``real``."""
+def c_sources(name, functions, real):
+    """``{filename: text}`` of the ``.c`` and ``.h`` CasADi writes for ``functions``,
+    post-processed for the project's C rules."""
     if real not in REALS:
         raise ValueError(f"real must be one of {REALS}, got {real!r}")
-    name = f"epahrs_kernels_{real}"
     cg = ca.CodeGenerator(name, {**CODEGEN_OPTIONS, "casadi_real": real})
-    for f in kernel_functions(n):
+    for f in functions:
         cg.add(f)
     with tempfile.TemporaryDirectory() as tmp:
         cg.generate(tmp + os.sep)
@@ -73,6 +73,11 @@ def kernel_sources(n, real):
                     text = _single_precision(text)
             files[name + ext] = text
     return files
+
+
+def kernel_sources(n, real):
+    """The attitude estimator's kernels for ``real``."""
+    return c_sources(f"epahrs_kernels_{real}", kernel_functions(n), real)
 
 
 def work_sizes(n):

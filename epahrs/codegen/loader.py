@@ -77,11 +77,13 @@ def build(real="double", source_dir=None, build_dir=None, opt="-O2"):
     if real not in ("double", "float"):
         raise ValueError(f"real must be 'double' or 'float', got {real!r}")
     src = source_dir or default_source_dir()
-    files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"epahrs_kernels_{real}.c")]
+    files = [os.path.join(src, "src", name) for name in
+             ("epahrs.c", f"epahrs_kernels_{real}.c", "epahrs_torque.c", f"epahrs_torque_kernels_{real}.c")]
     flags = WARNINGS + [opt, "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":
         flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
-    return _compile(files, flags, f"epahrs_{real}", build_dir, headers=[os.path.join(src, "include", "epahrs.h")])
+    headers = [os.path.join(src, "include", h) for h in ("epahrs.h", "epahrs_torque.h")]
+    return _compile(files, flags, f"epahrs_{real}", build_dir, headers=headers)
 
 
 def build_kernels_for_casadi(source_dir=None, build_dir=None):
@@ -207,3 +209,32 @@ class CEstimator:
             if progress is not None and (i + 1) % 1000 == 0:
                 progress(i + 1)
         return q, a, b
+
+
+class CTorqueEstimator:
+    """The generated torque estimator (``epahrs_torque_*``) through ctypes."""
+
+    def __init__(self, real="double", lib=None, order=None):
+        from ..symbolic.torque import default_estimator
+
+        self.order = order or default_estimator().order
+        r = ctypes.c_double if real == "double" else ctypes.c_float
+        self.c_real = r
+
+        class State_(ctypes.Structure):
+            _fields_ = [("s", r * self.order)]
+
+        self.lib = ctypes.CDLL(lib or build(real))
+        self.lib.epahrs_torque_init.argtypes = [ctypes.POINTER(State_)]
+        self.lib.epahrs_torque_init.restype = None
+        self.lib.epahrs_torque_step.argtypes = [ctypes.POINTER(State_), r, r]
+        self.lib.epahrs_torque_step.restype = r
+        self.state = State_()
+        self.lib.epahrs_torque_init(self.state)
+
+    def step(self, gamma_lz, gamma_mot):
+        return float(self.lib.epahrs_torque_step(self.state, self.c_real(gamma_lz), self.c_real(gamma_mot)))
+
+    def run(self, gamma_lz, gamma_mot):
+        self.lib.epahrs_torque_init(self.state)
+        return np.array([self.step(a, b) for a, b in zip(gamma_lz, gamma_mot)])

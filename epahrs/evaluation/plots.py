@@ -63,3 +63,28 @@ def scenario_figure(scn, estimates, main, path):
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def torque_figure(series, figures, path):
+    """Driver torque, true and reconstructed; the measured column and motor torques;
+    and the reconstruction error."""
+    t = series["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True, constrained_layout=True)
+    axes[0].plot(t, series["driver"], "k", lw=1.5, label="driver torque (true)")
+    axes[0].plot(t, series["symbolic"], "C0", lw=1, label="estimate, eq. 23 (symbolic)")
+    if "c_float" in series:
+        axes[0].plot(t, series["c_float"], "C1--", lw=0.8, label="estimate, generated C (float)")
+    axes[0].set_ylabel("N m")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(t, series["column"], "C2", lw=1, label="column torque Γ_LZ (measured)")
+    axes[1].plot(t, series["motor"], "C3", lw=1, label="assist-motor torque Γ_Mot")
+    axes[1].set_ylabel("N m")
+    axes[1].legend(fontsize=8)
+    axes[2].plot(t, series["symbolic"] - series["driver"], "C0", lw=1)
+    axes[2].set_ylabel("estimate − true [N m]")
+    axes[2].set_xlabel("t [s]")
+    fig.suptitle(f"Driver-torque estimator: m = {figures['m']}, p = {figures['p']:g}, Ts = {figures['ts'] * 1e3:g} ms, "
+                 f"lag {figures['lag_s'] * 1e3:.1f} ms")
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
