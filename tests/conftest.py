@@ -1,5 +1,10 @@
 import numpy as np
+from hypothesis import settings
 from hypothesis import strategies as st
+
+# Numeric CasADi calls take ~0.1 ms each: no per-example deadline, fewer examples.
+settings.register_profile("epahrs", max_examples=60, deadline=None)
+settings.load_profile("epahrs")
 
 finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 

@@ -3,12 +3,9 @@
 import casadi as ca
 import numpy as np
 from conftest import unit_quaternions, vectors
-from hypothesis import assume, given, settings
+from hypothesis import assume, given
 
 from epahrs.symbolic import quaternion as quat
-
-settings.register_profile("epahrs", max_examples=60, deadline=None)
-settings.load_profile("epahrs")
 
 
 def same_rotation(p, q, atol=1e-10):
