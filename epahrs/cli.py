@@ -104,6 +104,62 @@ def _torque(args):
     return 0
 
 
+def _run(args):
+    import os
+
+    from tqdm import tqdm
+
+    from .config import preset
+    from .evaluation.bench import run_ours, score, write_estimates_csv
+    from .evaluation.data import read_log
+
+    log = read_log(args.input, args.format, args.frame)
+    if args.frame:
+        log.frame = args.frame
+    config = preset(args.preset, frame=log.frame)
+    output = args.output or f"{log.name}.est.csv"
+    bar = tqdm(total=len(log), unit="sample", desc=log.name, leave=False, delay=1.0)
+    last = [0]
+
+    def progress(k):
+        bar.update(k - last[0])
+        last[0] = k
+
+    x, bias, report = run_ours(log, config, args.engine, args.real, progress=progress)
+    bar.close()
+    write_estimates_csv(output, log.t, x, bias)
+    print(f"{log.name}: {len(log)} samples, {args.preset} preset, {args.engine} engine"
+          f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report}")
+    if log.q_ref is not None:
+        fig = score(log, x[:, :4])
+        print(f"  against the reference: total {fig['total_rmse_deg']:.3f}°, heading "
+              f"{fig['heading_rmse_deg']:.3f}°, inclination {fig['inclination_rmse_deg']:.3f}° RMSE")
+    print(f"  estimates: {os.path.abspath(output)}")
+    return 0
+
+
+def _bench(args):
+    import os
+
+    from .evaluation import plots
+    from .evaluation.bench import bench, format_bench
+    from .evaluation.data import broad_trials, read_broad
+    from .evaluation.demo import write_json
+
+    names = [n.strip() for n in args.estimators.split(",") if n.strip()]
+    logs = [read_broad(p) for p in broad_trials(args.data)]
+    res = bench(logs, names, args.engine, args.real,
+                progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
+    print(format_bench(res))
+    if args.json:
+        write_json(res, args.json)
+        print(f"json: {args.json}")
+    if args.plot:
+        os.makedirs(args.plot, exist_ok=True)
+        print(f"plot: {plots.bench_figure(res, os.path.join(args.plot, 'bench.png'))}")
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -130,6 +186,27 @@ def build_parser():
     torque.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     torque.add_argument("--plot", metavar="DIR", help="write torque.png into DIR")
     torque.set_defaults(func=_torque)
+    run = sub.add_parser("run", help="run the estimator on a recorded log, write its estimates as CSV")
+    run.add_argument("--input", required=True, help="a BROAD .hdf5 trial or a CSV log")
+    run.add_argument("--format", choices=["broad", "csv"], help="default: from the extension")
+    run.add_argument("--output", help="estimates CSV (default: NAME.est.csv)")
+    run.add_argument("--frame", choices=["ENU", "NED"], help="navigation frame (default: ENU)")
+    run.add_argument("--engine", choices=["c", "python"], default="c")
+    run.add_argument("--real", choices=["double", "float"], default="double")
+    run.add_argument("--preset", choices=["broad", "default", "paper"], default="broad",
+                     help="broad: tuned on real data (default); default: tuned on the simulated scenarios")
+    run.set_defaults(func=_run)
+    from .evaluation.bench import ESTIMATORS
+
+    bench = sub.add_parser("bench", help="BROAD benchmark: every estimator on every trial of a folder")
+    bench.add_argument("--data", required=True, help="folder of BROAD .hdf5 trials")
+    bench.add_argument("--estimators", default=",".join(ESTIMATORS), help="comma-separated, default: all")
+    bench.add_argument("--engine", choices=["c", "python"], default="c")
+    bench.add_argument("--real", choices=["double", "float"], default="double")
+    bench.add_argument("--json", metavar="FILE")
+    bench.add_argument("--plot", metavar="DIR")
+    bench.add_argument("--quiet", action="store_true")
+    bench.set_defaults(func=_bench)
     return parser
 
 

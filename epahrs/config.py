@@ -33,6 +33,7 @@ PARAM_NAMES = (
     "spline_q", "spline_a", "accel_rate",
     "bias_gain", "bias_rate",
     "rest_on", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time", "rest_lp_rate",
+    "mag_norm_th", "mag_dip_th",
 )
 PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
 
@@ -62,6 +63,8 @@ PARAM_DOCS = {
     "bias_max": "rad/s, largest plausible bias (clamp; no rest above it)",
     "rest_time": "s, how long the sensor must be still",
     "rest_lp_rate": "1/s, rate of the rest detector's low-pass filters",
+    "mag_norm_th": "relative field-norm tolerance; beyond it the magnetometer is ignored",
+    "mag_dip_th": "tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored",
 }
 
 
@@ -102,6 +105,10 @@ class Config:
             ±bias_max per axis and rest is not detected above it.
         rest_time: s, how long both must hold before the bias is taken.
         rest_lp_tau: s, time constant of the rest-detection low-pass filters.
+        mag_norm_tol: the magnetometer terms are off while the field's norm is
+            more than this fraction away from the first sample's (``inf``: never).
+        mag_dip_tol: ... or while ``sin(dip)`` differs from the reference's by more
+            than this (``inf``: never).
     """
 
     frame: str = "NED"
@@ -126,6 +133,8 @@ class Config:
     bias_max: float = math.radians(5.0)
     rest_time: float = 1.5
     rest_lp_tau: float = 0.5
+    mag_norm_tol: float = 0.1
+    mag_dip_tol: float = 0.1
 
     def __post_init__(self):
         self.validate()
@@ -155,6 +164,8 @@ class Config:
             "bias_max": self.bias_max > 0,
             "rest_time": self.rest_time >= 0,
             "rest_lp_tau": self.rest_lp_tau > 0,
+            "mag_norm_tol": self.mag_norm_tol > 0,
+            "mag_dip_tol": self.mag_dip_tol > 0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
@@ -201,6 +212,7 @@ class Config:
             rest_on=float(self.rest_bias), rest_gyr_th=self.rest_gyr_th,
             rest_acc_th=self.rest_acc_th, bias_max=self.bias_max, rest_time=self.rest_time,
             rest_lp_rate=_rate(self.rest_lp_tau),
+            mag_norm_th=min(self.mag_norm_tol, 1e30), mag_dip_th=min(self.mag_dip_tol, 1e30),
         )
         return np.array([values[n] for n in PARAM_NAMES], dtype=float)
 
@@ -228,7 +240,7 @@ PAPER = Config(
     mu=0.5, mu_start=None, start_time=0.0,
     w_acc=1.0, w_mag=1.0 / G0, w_head=0.0, p_q=1.0 / G0, p_a=1.0,
     prediction="spline", spline_n=4, bias_gain=0.1, bias_tau=100.0,
-    rest_bias=False,
+    rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf,
 )
 
 #: Tuned on the paper's scenarios and extended (DESIGN §4a): gyro prediction with
@@ -238,7 +250,12 @@ PAPER = Config(
 #: that starts after it, and rest detection for the bias.
 DEFAULT = Config()
 
-PRESETS = {"default": DEFAULT, "paper": PAPER}
+#: Tuned on the eight BROAD trials (285.7 Hz, ENU; README "Real data"): a per-sample
+#: μ ten times smaller (a tilt time constant of about 9 s at that rate), the
+#: magnetometer for heading only, the bias mostly from rest detection.
+BROAD = DEFAULT.replace(frame="ENU", mu=1e-4, w_mag=0.0, bias_gain=0.003)
+
+PRESETS = {"default": DEFAULT, "paper": PAPER, "broad": BROAD}
 
 
 def preset(name, **changes):

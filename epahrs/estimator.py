@@ -132,7 +132,8 @@ class Estimator:
         bias = np.zeros(3) if bias is None else check_vector(bias, "bias")
         gyr = bias if gyr is None else check_vector(gyr, "gyr")
         acc_lp = acc if acc is not None else quat.rotate_to_body(q, -cfg.gravity())
-        state = np.array(initial_state(cfg.spline_n, q, acc_lp)).ravel()
+        mag_norm = 0.0 if mag is None else float(np.linalg.norm(mag))
+        state = np.array(initial_state(cfg.spline_n, q, acc_lp, mag_norm)).ravel()
         layout = self.layout
         state[layout["hist"]] = np.tile(np.concatenate([q, a]), cfg.spline_n)
         state[layout["bias"]], state[layout["gyr_lp"]] = bias, gyr
@@ -167,7 +168,7 @@ class Estimator:
             if self._newton is not None:
                 diff = float(np.abs(np.array(self._newton(xhat, y, p_eff) - x)).max())
                 self.max_newton_diff = max(self.max_newton_diff, diff)
-            state = self._correct(self.state, x, q_prop, gyr, acc, dt, self.params)
+            state = self._correct(self.state, x, q_prop, gyr, acc, mag, dt, self.params)
         self.state = np.array(state, dtype=float).ravel()
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.samples += 1

@@ -33,7 +33,7 @@ def robust_objective(x, xhat, y, p):
     ms = problem.measurement_model(x, p)
     acc = 0.5 * problem.param(p, "w_acc") ** 2 * ca.sumsqr((ms[0:3] - y[0:3]) / g0)
     mag = problem.param(p, "w_mag") ** 2 * huber(ms[3:6] - y[3:6])
-    head = problem.param(p, "w_head") ** 2 * huber(problem.heading_residual(x[0:4], y[3:6], p))
+    head = problem.param(p, "w_head") ** 2 * huber(problem.heading_residual(x[0:4], xhat[0:4], y[3:6], p))
     prior = 0.5 * (problem.param(p, "p_q") ** 2 * ca.sumsqr(xhat[0:4] - x[0:4])
                    + problem.param(p, "p_a") ** 2 * ca.sumsqr((xhat[4:7] - x[4:7]) / g0))
     return (mu * (acc + mag + head) + (1 - mu) * prior) / problem.objective_scale(p)

@@ -62,7 +62,7 @@ def api_sources(n):
         bias_at=layout["bias"].start, ix_hx=PARAM_INDEX["h_x"],
         update_arg=upd[0], update_res=upd[1], update_iw=upd[2], update_w=upd[3],
         small_arg=small[0], small_res=small[1], small_iw=small[2], small_w=small[3],
-        default_values=values("default"), paper_values=values("paper"), pack_values="\n".join(pack),
+        default_values=values("default"), paper_values=values("paper"), broad_values=values("broad"), pack_values="\n".join(pack),
     )
     out = {}
     for template, dest in (("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")):

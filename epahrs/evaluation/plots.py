@@ -88,3 +88,22 @@ def torque_figure(series, figures, path):
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def bench_figure(res, path):
+    """One bar chart per group: total, heading and inclination RMSE per estimator."""
+    groups = list(res["groups"])
+    names = list(res["groups"][groups[0]])
+    fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 4.5), constrained_layout=True, squeeze=False)
+    x = np.arange(len(names))
+    for ax, group in zip(axes[0], groups):
+        for k, (key, label) in enumerate((("total_rmse_deg", "total"), ("heading_rmse_deg", "heading"),
+                                          ("inclination_rmse_deg", "inclination"))):
+            ax.bar(x + (k - 1) * 0.27, [min(res["groups"][group][n][key], 30) for n in names], 0.27, label=label)
+        ax.set_xticks(x, names, rotation=45, ha="right")
+        ax.set_ylabel("RMSE [deg] (clipped at 30)")
+        ax.set_title(f"BROAD, {group}")
+        ax.legend(fontsize=8)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

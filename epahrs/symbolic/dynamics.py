@@ -8,6 +8,7 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     acc_lp 3    low-passed accelerometer (rest detection)
     rest_t 1    s, time the sensor has been still
     time   1    s, time since init (drives the start-up gain schedule)
+    mag_norm 1  norm of the first magnetometer sample (0: take the next one)
 
 One update is ``predict`` → solve eq. 19 (IPOPT or Newton) → ``correct``; the
 embedded update :func:`update_function` is the three in one Function.
@@ -30,7 +31,7 @@ from .spline import extrapolation_coefficients
 
 def state_layout(n):
     """Slices of the state vector for spline length ``n``, and its size."""
-    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1)]
+    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1), ("mag_norm", 1)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -57,7 +58,25 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     a_held = exp_neg(dt * param(p, "accel_rate")) * a_k
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
     y = ca.vertcat(acc, mag / ca.norm_2(mag))
-    return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]])
+    return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p))
+
+
+def reference_norm(layout, s, mag):
+    return ca.if_else(s[layout["mag_norm"]] > 0, s[layout["mag_norm"]], ca.norm_2(mag))
+
+
+def field_plausible(layout, s, q_hat, mag, p):
+    """Magnetic disturbance check (DESIGN §4a): the field's norm within ``mag_norm_th``
+    (relative) of the first sample's, and ``sin(dip)`` (with the predicted up) within
+    ``mag_dip_th`` of the reference field's."""
+    g = ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
+    up = -g / ca.norm_2(g)
+    h = ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
+    norm = ca.norm_2(mag)
+    sin_dip = -ca.dot(rotate_to_body(q_hat, up), mag / norm)
+    sin_dip_ref = -ca.dot(h, up) / ca.norm_2(h)
+    return ca.logic_and(ca.fabs(norm / reference_norm(layout, s, mag) - 1) < param(p, "mag_norm_th"),
+                        ca.fabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
 def startup_ramp(p, time):
@@ -66,23 +85,26 @@ def startup_ramp(p, time):
     return ca.if_else(t_start > 0, smax(0, 1 - time / smax(t_start, 1e-12)), 0)
 
 
-def schedule(p, time):
+def schedule(p, time, field_ok=1):
     """The parameters on the start-up schedule (an extension of the paper):
     ``μ_eff = μ + (μ_start − μ) · max(0, 1 − t/T_start)``, a high gain while the
     estimate converges from an arbitrary start, then the nominal one; and no
-    heading-only term until the ramp ends."""
+    heading-only term until the ramp ends. After it, the magnetometer terms are off
+    while the field is implausible (``field_ok`` false)."""
     ramp = startup_ramp(p, time)
+    use_mag = ca.logic_or(ramp > 0, field_ok)
     mu = param(p, "mu")
     values = {
         "mu": mu + (param(p, "mu_start") - mu) * ramp,
         # Heading-only term off during start-up: alone, the vector terms form a
         # Wahba problem, whose only local minimum is the global one.
-        "w_head": ca.if_else(ramp > 0, 0, param(p, "w_head")),
+        "w_head": ca.if_else(ca.logic_and(ramp <= 0, field_ok), param(p, "w_head"), 0),
+        "w_mag": ca.if_else(use_mag, param(p, "w_mag"), 0),
     }
     return ca.vertcat(*[values.get(name, p[i]) for i, name in enumerate(PARAM_NAMES)])
 
 
-def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
+def _correct(layout, n, s, x_new, q_prop, gyr, acc, mag, dt, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
@@ -110,7 +132,8 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p):
     at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
-    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt)
+    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt,
+                      reference_norm(layout, s, mag))
 
 
 @functools.lru_cache(maxsize=None)
@@ -127,21 +150,21 @@ def predict_function(n):
 
 @functools.lru_cache(maxsize=None)
 def correct_function(n):
-    """``state⁺ = correct(state, x̃, q_prop, gyr, acc, dt, p)``."""
-    layout, s, gyr, acc, _, dt, p = _inputs(n)
+    """``state⁺ = correct(state, x̃, q_prop, gyr, acc, mag, dt, p)``."""
+    layout, s, gyr, acc, mag, dt, p = _inputs(n)
     x_new, q_prop = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4)
-    out = _correct(layout, n, s, x_new, q_prop, gyr, acc, dt, p)
+    out = _correct(layout, n, s, x_new, q_prop, gyr, acc, mag, dt, p)
     return ca.Function(
-        "epahrs_correct", [s, x_new, q_prop, gyr, acc, dt, p], [out],
-        ["state", "x", "q_prop", "gyr", "acc", "dt", "p"], ["state_next"],
+        "epahrs_correct", [s, x_new, q_prop, gyr, acc, mag, dt, p], [out],
+        ["state", "x", "q_prop", "gyr", "acc", "mag", "dt", "p"], ["state_next"],
     )
 
 
-def initial_state(n, q, acc_lp):
+def initial_state(n, q, acc_lp, mag_norm=0):
     """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
-    low-passes at (0, ``acc_lp``), timers at zero."""
+    low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
     x0 = ca.vertcat(q, ca.DM.zeros(3))
-    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2))
+    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm)
 
 
 @functools.lru_cache(maxsize=None)
@@ -154,7 +177,7 @@ def init_function(n):
     north = ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
     h = field_from_sample(acc, mag, up, north)
     q = triad(acc, mag, h, up)
-    return ca.Function("epahrs_kernel_init", [acc, mag, p], [initial_state(n, q, acc), h],
+    return ca.Function("epahrs_kernel_init", [acc, mag, p], [initial_state(n, q, acc, ca.norm_2(mag)), h],
                        ["acc", "mag", "p"], ["state", "h"])
 
 
@@ -186,7 +209,7 @@ def update_function(n, iterations):
     dt, p = ca.MX.sym("dt"), ca.MX.sym("p", NP)
     x_hat, q_prop, y, p_eff = predict_function(n)(s, gyr, acc, mag, dt, p)
     x_new = newton_function(iterations)(x_hat, y, p_eff)
-    out = correct_function(n)(s, x_new, q_prop, gyr, acc, dt, p)
+    out = correct_function(n)(s, x_new, q_prop, gyr, acc, mag, dt, p)
     return ca.Function(
         "epahrs_kernel_update", [s, gyr, acc, mag, dt, p], [out, x_hat],
         ["state", "gyr", "acc", "mag", "dt", "p"], ["state_next", "xhat"],

@@ -47,19 +47,27 @@ def horizontal(v, up):
     return v - ca.dot(v, up) * up
 
 
-def heading_residual(q, y_mag, p):
-    """Heading-only magnetometer residual (DESIGN §4a).
+def north_vector(p):
+    return ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
 
-    The measured field taken to N by the estimate and the reference field, both
-    projected onto the horizontal plane and normalised, so that only heading, not
-    the dip or a vertical disturbance, is corrected:
-    ``m_h/|m_h| − h_h/|h_h|`` with ``m = C(q)ᵀ y_M``.
+
+def heading_residual(q, q_hat, y_mag, p):
+    """Heading-only magnetometer residual (DESIGN §4a), ``sin`` of the heading error.
+
+    ``⟨C(q) e_N, n_B⟩``: the estimated east axis in the body frame against the measured
+    north ``n_B``, the magnetometer reading made horizontal with the *predicted* up
+    ``C(q̂) u`` (a constant of the per-sample problem) and normalised. Zero when the
+    estimate's east is orthogonal to the measured north. Its gradient in ``q`` points
+    along the body's up axis, so it corrects heading and not tilt (a residual built
+    from the estimate's own projection would pull the tilt too), and it ignores the
+    field's dip and norm.
     """
     g = gravity_vector(p)
-    up = g / ca.norm_2(g)
-    m_h = horizontal(rotate_to_nav(q, y_mag), up)
-    h_h = horizontal(field_vector(p), up)
-    return m_h / ca.norm_2(m_h) - h_h / ca.norm_2(h_h)
+    up = -g / ca.norm_2(g)
+    east = ca.cross(north_vector(p), up)
+    up_b = rotate_to_body(q_hat, up)
+    n_b = horizontal(y_mag, up_b)
+    return ca.dot(rotate_to_body(q, east), n_b / ca.norm_2(n_b))
 
 
 def measurement_model(x, p):
@@ -77,7 +85,7 @@ def residuals(x, xhat, y, p):
     fit = ca.vertcat(
         param(p, "w_acc") * (ms[0:3] - y[0:3]) / g0,
         param(p, "w_mag") * (ms[3:6] - y[3:6]),
-        param(p, "w_head") * heading_residual(x[0:4], y[3:6], p),
+        param(p, "w_head") * heading_residual(x[0:4], xhat[0:4], y[3:6], p),
     )
     prior = ca.vertcat(param(p, "p_q") * (xhat[0:4] - x[0:4]), param(p, "p_a") * (xhat[4:7] - x[4:7]) / g0)
     return ca.vertcat(ca.sqrt(mu) * fit, ca.sqrt(1 - mu) * prior)

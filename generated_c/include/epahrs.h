@@ -23,7 +23,7 @@ typedef double epahrs_real;
 #endif
 
 #define EPAHRS_SPLINE_N 4      /* past estimates the spline runs through */
-#define EPAHRS_STATE_SIZE 39  /* size of the estimator's state vector */
+#define EPAHRS_STATE_SIZE 40  /* size of the estimator's state vector */
 
 /* Status codes of epahrs_init / epahrs_update. On any error the state is unchanged. */
 enum {
@@ -65,6 +65,8 @@ typedef struct {
     epahrs_real bias_max; /* rad/s, largest plausible bias (clamp; no rest above it) */
     epahrs_real rest_time; /* s, how long the sensor must be still */
     epahrs_real rest_lp_rate; /* 1/s, rate of the rest detector's low-pass filters */
+    epahrs_real mag_norm_th; /* relative field-norm tolerance; beyond it the magnetometer is ignored */
+    epahrs_real mag_dip_th; /* tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
@@ -75,9 +77,10 @@ typedef struct {
     unsigned long samples;            /* updates done since init */
 } epahrs_state;
 
-/* The presets of the Python package (epahrs.preset("default"), "paper"). */
+/* The presets of the Python package (epahrs.preset("default"), "paper", "broad"). */
 void epahrs_config_default(epahrs_config *config);
 void epahrs_config_paper(epahrs_config *config);
+void epahrs_config_broad(epahrs_config *config);
 
 /* Start from one accelerometer/magnetometer sample: TRIAD attitude, reference field
  * with the dip seen in the sample, zero bias and acceleration. */

@@ -14,7 +14,7 @@
 #include "epahrs_kernels_double.h"
 #endif
 
-#define NP 28
+#define NP 30
 #define NX 7
 #define HIST (NX * EPAHRS_SPLINE_N)
 #define BIAS_AT 28
@@ -24,11 +24,11 @@
 #define UPDATE_ARG (14 + 1)
 #define UPDATE_RES (6 + 1)
 #define UPDATE_IW (0 + 1)
-#define UPDATE_W (449 + 1)
+#define UPDATE_W (452 + 1)
 #define SMALL_ARG (3 + 1)
 #define SMALL_RES (2 + 1)
 #define SMALL_IW (0 + 1)
-#define SMALL_W (37 + 1)
+#define SMALL_W (40 + 1)
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -56,6 +56,8 @@ void epahrs_config_default(epahrs_config *c) {
     c->bias_max = 0.08726646259971647;
     c->rest_time = 1.5;
     c->rest_lp_rate = 2.0;
+    c->mag_norm_th = 0.1;
+    c->mag_dip_th = 0.1;
 }
 
 void epahrs_config_paper(epahrs_config *c) {
@@ -84,6 +86,38 @@ void epahrs_config_paper(epahrs_config *c) {
     c->bias_max = 0.08726646259971647;
     c->rest_time = 1.5;
     c->rest_lp_rate = 2.0;
+    c->mag_norm_th = 1e+30;
+    c->mag_dip_th = 1e+30;
+}
+
+void epahrs_config_broad(epahrs_config *c) {
+    c->mu = 0.0001;
+    c->mu_start = 0.2;
+    c->start_time = 2.0;
+    c->w_acc = 1.0;
+    c->w_mag = 0.0;
+    c->w_head = 1.0;
+    c->p_q = 1.0;
+    c->p_a = 1.0;
+    c->g_x = 0.0;
+    c->g_y = 0.0;
+    c->g_z = -9.81;
+    c->north_x = 0.0;
+    c->north_y = 1.0;
+    c->north_z = -0.0;
+    c->spline_q = 0.0;
+    c->spline_a = 0.0;
+    c->accel_rate = 20.0;
+    c->bias_gain = 0.003;
+    c->bias_rate = 0.0;
+    c->rest_on = 1.0;
+    c->rest_gyr_th = 0.03490658503988659;
+    c->rest_acc_th = 0.5;
+    c->bias_max = 0.08726646259971647;
+    c->rest_time = 1.5;
+    c->rest_lp_rate = 2.0;
+    c->mag_norm_th = 0.1;
+    c->mag_dip_th = 0.1;
 }
 
 static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_real p[NP]) {
@@ -112,6 +146,8 @@ static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_r
     p[25] = c->bias_max;
     p[26] = c->rest_time;
     p[27] = c->rest_lp_rate;
+    p[28] = c->mag_norm_th;
+    p[29] = c->mag_dip_th;
     p[14] = h[0];
     p[15] = h[1];
     p[16] = h[2];

@@ -1,0 +1,176 @@
+"""``epahrs run`` and ``epahrs bench``: the estimators on recorded logs, scored with
+the BROAD metric (RMSE over the movement samples, NaN reference samples dropped)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..config import preset
+from ..estimator import Estimator
+from ..symbolic.baselines import aekf_function, mekf_function
+from ..symbolic import initial
+from . import metrics
+from .data import group_of
+from .peers import PEERS, run_peer
+
+OURS = ("epahrs", "epahrs-paper")
+ESTIMATORS = OURS + ("mekf", "aekf") + PEERS
+GROUPS = ("all", "undisturbed", "disturbed")
+#: Noise settings of the EKFs on real data (per sample): gyro, accelerometer (with
+#: room for motion), unit magnetometer, bias drive, bias decay rate.
+EKF_REAL_NOISE = np.array([0.005, 0.5, 0.05, 1e-6, 0.0])
+
+
+def config_for(name, log):
+    """``epahrs``: the preset tuned on BROAD; ``epahrs-paper``: the literal method."""
+    return preset("broad" if name == "epahrs" else "paper", frame=log.frame)
+
+
+class RunReport:
+    """Samples skipped in a batch run (bad values), with the first indices."""
+
+    def __init__(self):
+        self.skipped = []
+
+    def __str__(self):
+        if not self.skipped:
+            return "no sample skipped"
+        first = ", ".join(str(i) for i in self.skipped[:5])
+        return f"{len(self.skipped)} bad sample(s) skipped, estimate carried forward (first: {first})"
+
+
+def run_ours(log, config, engine="c", real="double", progress=None):
+    """The project's estimator on a log: TRIAD start on sample 0, one update per
+    later sample. Returns ``(x (N, 7), bias (N, 3), report)``; a bad sample is skipped
+    with the estimate carried forward and counted in the report."""
+    if engine == "c":
+        from ..codegen.loader import CEstimator
+
+        est = CEstimator(config, real)
+    elif engine == "python":
+        est = Estimator(config, solver="newton")
+    else:
+        raise ValueError(f"engine must be c or python, got {engine!r}")
+    est.init(acc=log.acc[0], mag=log.mag[0])
+    n = len(log)
+    x, b = np.empty((n, 7)), np.empty((n, 3))
+    x[0], b[0] = est.estimate, est.bias
+    report = RunReport()
+    dts = np.diff(log.t)
+    for k in range(1, n):
+        try:
+            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dts[k - 1])
+            b[k] = est.bias
+        except ValueError:
+            x[k], b[k] = x[k - 1], b[k - 1]
+            report.skipped.append(k)
+        if progress is not None and k % 5000 == 0:
+            progress(k)
+    return x, b, report
+
+
+def run_ekf_log(log, kind):
+    """MEKF or AEKF on a log (TRIAD start, noise :data:`EKF_REAL_NOISE`)."""
+    cfg = preset("default", frame=log.frame)
+    g = cfg.gravity()
+    h = initial.field_from_sample(log.acc[0], log.mag[0], cfg.up(), cfg.north())
+    q = initial.triad(log.acc[0], log.mag[0], h, cfg.up())
+    f = {"mekf": mekf_function, "aekf": aekf_function}[kind]()
+    P = np.diag([0.1] * 3 + [1e-4] * 3) if kind == "mekf" else np.diag([0.03] * 4 + [1e-4] * 3)
+    b = np.zeros(3)
+    out = np.empty((len(log), 4))
+    out[0] = q
+    dts = np.diff(log.t)
+    for k in range(1, len(log)):
+        q, b, P = f(q, b, P, log.gyr[k], log.acc[k], log.mag[k], dts[k - 1], g, h, EKF_REAL_NOISE)
+        out[k] = np.array(q).ravel()
+    return out
+
+
+def estimate(name, log, engine="c", real="double"):
+    """Quaternions (N, 4), body → N, of estimator ``name`` on ``log``."""
+    if name in OURS:
+        return run_ours(log, config_for(name, log), engine, real)[0][:, :4]
+    if name in ("mekf", "aekf"):
+        return run_ekf_log(log, name)
+    return run_peer(name, log)
+
+
+def score(log, q):
+    """The BROAD figures of one run (degrees)."""
+    if log.q_ref is None:
+        raise ValueError(f"{log.name}: no reference quaternion to score against")
+    total, incl, head = metrics.error_angles(q, log.q_ref)
+    mask = log.movement if log.movement is not None else np.ones(len(log), bool)
+    return {"total_rmse_deg": metrics.rmse(total, mask), "heading_rmse_deg": metrics.rmse(head, mask),
+            "inclination_rmse_deg": metrics.rmse(incl, mask)}
+
+
+def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None):
+    """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``."""
+    for name in estimators:
+        if name not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
+    out = {"trials": {}, "groups": {}, "seconds": {name: 0.0 for name in estimators},
+           "engine": engine, "real": real}
+    for log in logs:
+        row = {}
+        for name in estimators:
+            t0 = time.perf_counter()
+            row[name] = score(log, estimate(name, log, engine, real))
+            out["seconds"][name] += time.perf_counter() - t0
+            if progress is not None:
+                progress(log.name, name)
+        out["trials"][log.name] = row
+    for group in GROUPS:
+        members = [t for t in out["trials"] if group == "all" or group_of(t) == group]
+        if not members:
+            continue
+        out["groups"][group] = {
+            name: {k: float(np.mean([out["trials"][t][name][k] for t in members]))
+                   for k in ("total_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg")}
+            for name in estimators
+        }
+    return out
+
+
+def format_bench(res):
+    """Per-trial rows and group means, ``total/heading/inclination`` per estimator."""
+    names = list(next(iter(res["trials"].values())).keys())
+    w = max(18, max(len(n) for n in names) + 2)
+    lines = ["total/heading/inclination RMSE in degrees (BROAD metric, movement samples)", "",
+             f"{'trial':<34}" + "".join(f"{n:>{w}}" for n in names)]
+
+    def cells(row):
+        return "".join(f"{row[n]['total_rmse_deg']:.2f}/{row[n]['heading_rmse_deg']:.2f}/"
+                       f"{row[n]['inclination_rmse_deg']:.2f}".rjust(w) for n in names)
+
+    for trial, row in res["trials"].items():
+        lines.append(f"{trial:<34}" + cells(row))
+    lines.append("")
+    for group, row in res["groups"].items():
+        lines.append(f"{'mean ' + group:<34}" + cells(row))
+    lines.append("")
+    lines.append(f"seconds ({res['engine']} engine, {res['real']}): "
+                 + ", ".join(f"{n} {s:.1f}" for n, s in res["seconds"].items()))
+    return "\n".join(lines)
+
+
+def write_estimates_csv(path, t, x, bias):
+    """``t,qw,qx,qy,qz,ax,ay,az,bx,by,bz``, one row per sample, written atomically."""
+    import os
+    import tempfile
+
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".epahrs_", suffix=".csv", dir=directory)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write("t,qw,qx,qy,qz,ax,ay,az,bx,by,bz\n")
+            np.savetxt(fh, np.column_stack([t, x, bias]), delimiter=",", fmt="%.10g")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise

@@ -1,0 +1,159 @@
+"""Recorded IMU logs: the BROAD benchmark's HDF5 trials and a documented CSV format.
+
+CSV format: a header row naming the columns ``t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,
+mag_x,mag_y,mag_z`` in any order (time in s, gyro in rad/s, accelerometer in m/s²,
+magnetometer in any unit, all in the sensor frame), optionally ``qw,qx,qy,qz`` (a
+reference quaternion, body → N) and ``movement`` (0/1: samples to score); one row per
+sample. Every reader checks what it reads and raises ``ValueError`` with the reason.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+
+import numpy as np
+
+CSV_COLUMNS = ("t", "gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z", "mag_x", "mag_y", "mag_z")
+REF_COLUMNS = ("qw", "qx", "qy", "qz")
+GYRO_MAX_RAD_S = 35.0  #: 2000 °/s: larger readings are a gyro in °/s
+ACC_REST_RANGE = (5.0, 15.0)  #: m/s², plausible median |acc|; near 1 is an accelerometer in g
+
+
+@dataclasses.dataclass
+class Log:
+    """One recording, one row per sample."""
+
+    name: str
+    t: np.ndarray
+    gyr: np.ndarray
+    acc: np.ndarray
+    mag: np.ndarray
+    q_ref: np.ndarray | None = None  #: (N, 4) reference, body → N (NaN where missing)
+    movement: np.ndarray | None = None  #: (N,) bool, samples to score
+    frame: str = "ENU"
+
+    @property
+    def rate(self):
+        return 1.0 / float(np.median(np.diff(self.t)))
+
+    def __len__(self):
+        return len(self.t)
+
+
+def check_log(log):
+    """Raise ``ValueError`` for a log no estimator should be given."""
+    n = len(log.t)
+    where = f"{log.name}: "
+    if n < 2:
+        raise ValueError(f"{where}needs at least 2 samples, has {n}")
+    for name in ("gyr", "acc", "mag"):
+        arr = getattr(log, name)
+        if arr.shape != (n, 3):
+            raise ValueError(f"{where}{name} has shape {arr.shape}, expected ({n}, 3)")
+        if np.all(np.isnan(arr)):
+            raise ValueError(f"{where}the {name} channel is all NaN")
+        bad = np.all(np.isnan(arr), axis=0)
+        if np.any(bad):
+            raise ValueError(f"{where}{name} axis {'xyz'[int(np.argmax(bad))]} is all NaN")
+    if not np.all(np.isfinite(log.t)):
+        raise ValueError(f"{where}time has non-finite values (first at row {int(np.argmax(~np.isfinite(log.t)))})")
+    dt = np.diff(log.t)
+    if np.any(dt == 0):
+        raise ValueError(f"{where}duplicated time at row {int(np.argmax(dt == 0)) + 1}")
+    if np.any(dt < 0):
+        raise ValueError(f"{where}time is not increasing (goes back at row {int(np.argmax(dt < 0)) + 1})")
+    gmax = float(np.nanmax(np.abs(log.gyr)))
+    if gmax > GYRO_MAX_RAD_S:
+        raise ValueError(f"{where}gyro reaches {gmax:.1f}, more than {GYRO_MAX_RAD_S:g} rad/s (2000 °/s): "
+                         "it looks like °/s; convert to rad/s")
+    acc_norm = float(np.nanmedian(np.linalg.norm(log.acc, axis=1)))
+    if not ACC_REST_RANGE[0] <= acc_norm <= ACC_REST_RANGE[1]:
+        hint = "it looks like g; multiply by 9.81" if 0.5 <= acc_norm <= 1.5 else "expected about 9.81 m/s²"
+        raise ValueError(f"{where}median |acc| is {acc_norm:.3g}: {hint}")
+    return log
+
+
+def read_broad(path):
+    """A BROAD trial (HDF5): IMU data, the optical reference and the movement mask."""
+    import h5py
+
+    name = os.path.splitext(os.path.basename(path))[0]
+    try:
+        with h5py.File(path, "r") as f:
+            missing = [k for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement") if k not in f]
+            if missing:
+                raise ValueError(f"{name}: not a BROAD trial, missing {', '.join(missing)}")
+            rate = float(np.asarray(f.attrs.get("sampling_rate", np.nan)).ravel()[0])
+            gyr, acc, mag = (np.asarray(f[k], dtype=float) for k in ("imu_gyr", "imu_acc", "imu_mag"))
+            q_ref = np.asarray(f["opt_quat"], dtype=float)
+            movement = np.asarray(f["movement"]).astype(bool).ravel()
+    except OSError as exc:
+        raise ValueError(f"{name}: cannot read as HDF5 ({exc})") from None
+    if not math.isfinite(rate) or rate <= 0:
+        raise ValueError(f"{name}: missing or bad sampling_rate attribute")
+    t = np.arange(len(gyr)) / rate
+    return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU"))
+
+
+def read_csv(path, frame="ENU"):
+    """A CSV log in the format of the module docstring."""
+    name = os.path.splitext(os.path.basename(path))[0]
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise ValueError(f"{name}: empty file") from None
+        missing = [c for c in CSV_COLUMNS if c not in header]
+        if missing:
+            raise ValueError(f"{name}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
+        rows = []
+        for i, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            if len(row) != len(header):
+                raise ValueError(f"{name}: line {i} has {len(row)} fields, the header {len(header)}")
+            try:
+                rows.append([float(v) if v.strip() else math.nan for v in row])
+            except ValueError:
+                raise ValueError(f"{name}: line {i} has a field that is not a number") from None
+    data = np.array(rows, dtype=float).reshape(-1, len(header))
+    col = {h: data[:, i] for i, h in enumerate(header)}
+
+    def cols(names):
+        return np.column_stack([col[c] for c in names])
+
+    q_ref = cols(REF_COLUMNS) if all(c in col for c in REF_COLUMNS) else None
+    movement = col["movement"].astype(bool) if "movement" in col else None
+    return check_log(Log(name, col["t"], cols(CSV_COLUMNS[1:4]), cols(CSV_COLUMNS[4:7]), cols(CSV_COLUMNS[7:10]),
+                         q_ref, movement, frame=frame))
+
+
+def read_log(path, fmt=None, frame="ENU"):
+    """Read ``path`` as ``fmt`` (``"broad"`` or ``"csv"``; default: by extension)."""
+    if not os.path.isfile(path):
+        raise ValueError(f"{path}: no such file")
+    fmt = fmt or ("broad" if path.endswith((".hdf5", ".h5")) else "csv")
+    if fmt == "broad":
+        return read_broad(path)
+    if fmt == "csv":
+        return read_csv(path, frame)
+    raise ValueError(f"unknown format {fmt!r}: use broad or csv")
+
+
+def broad_trials(directory):
+    """The BROAD trial files in ``directory``, sorted."""
+    if not os.path.isdir(directory):
+        raise ValueError(f"{directory}: no such folder")
+    files = sorted(os.path.join(directory, f) for f in os.listdir(directory) if f.endswith(".hdf5"))
+    if not files:
+        raise ValueError(f"{directory}: no .hdf5 trials")
+    return files
+
+
+def group_of(name):
+    """``"undisturbed"`` or ``"disturbed"`` from a BROAD trial's name."""
+    return "disturbed" if "_disturbed_" in name else "undisturbed"
