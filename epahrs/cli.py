@@ -160,6 +160,27 @@ def _bench(args):
     return 0
 
 
+def _tune(args):
+    from .evaluation.data import broad_trials, read_broad
+    from .evaluation.demo import write_json
+    from .evaluation.tuning import GRID, tune
+
+    logs = [read_broad(p) for p in broad_trials(args.data)]
+    names = list(GRID)
+
+    def show(row):
+        print("  " + "  ".join(f"{n}={row[n]:g}" for n in names) + f"   total {row['total_rmse_deg']:.3f}°  "
+              f"heading {row['heading_rmse_deg']:.3f}°  inclination {row['inclination_rmse_deg']:.3f}°", flush=True)
+
+    print(f"grid around the broad preset on {len(logs)} trials (mean RMSE):")
+    rows = tune(logs, progress=show)
+    print("best:")
+    show(rows[0])
+    if args.json:
+        write_json(rows, args.json)
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -207,6 +228,10 @@ def build_parser():
     bench.add_argument("--plot", metavar="DIR")
     bench.add_argument("--quiet", action="store_true")
     bench.set_defaults(func=_bench)
+    tune_ = sub.add_parser("tune", help="the grid search behind the broad preset, on a folder of BROAD trials")
+    tune_.add_argument("--data", required=True)
+    tune_.add_argument("--json", metavar="FILE")
+    tune_.set_defaults(func=_tune)
     return parser
 
 

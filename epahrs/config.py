@@ -250,10 +250,12 @@ PAPER = Config(
 #: that starts after it, and rest detection for the bias.
 DEFAULT = Config()
 
-#: Tuned on the eight BROAD trials (285.7 Hz, ENU; README "Real data"): a per-sample
-#: μ ten times smaller (a tilt time constant of about 9 s at that rate), the
-#: magnetometer for heading only, the bias mostly from rest detection.
-BROAD = DEFAULT.replace(frame="ENU", mu=1e-4, w_mag=0.0, bias_gain=0.003)
+#: Tuned on the eight BROAD trials (285.7 Hz, ENU; README "Real data", `epahrs tune`):
+#: a per-sample μ five times smaller (a tilt time constant of about 4.4 s at that
+#: rate), the magnetometer for heading only with a quarter of the tilt's weight, the
+#: bias from rest detection alone (the correction-driven observer integrates the
+#: disturbances of real motion).
+BROAD = DEFAULT.replace(frame="ENU", mu=2e-4, w_mag=0.0, w_head=0.5, bias_gain=0.0)
 
 PRESETS = {"default": DEFAULT, "paper": PAPER, "broad": BROAD}
 

@@ -140,7 +140,7 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None)
 def format_bench(res):
     """Per-trial rows and group means, ``total/heading/inclination`` per estimator."""
     names = list(next(iter(res["trials"].values())).keys())
-    w = max(18, max(len(n) for n in names) + 2)
+    w = max(21, max(len(n) for n in names) + 2)
     lines = ["total/heading/inclination RMSE in degrees (BROAD metric, movement samples)", "",
              f"{'trial':<34}" + "".join(f"{n:>{w}}" for n in names)]
 

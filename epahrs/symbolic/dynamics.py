@@ -25,7 +25,7 @@ from ..config import PARAM_NAMES
 from .problem import NP, NX, newton_function, param
 from .initial import field_from_sample, triad
 from .quaternion import conjugate, normalize, product, rotate_to_body, to_euler
-from .scalar import clamp, exp_neg, smax
+from .scalar import clamp, exp_neg, sabs, smax
 from .spline import extrapolation_coefficients
 
 
@@ -75,8 +75,8 @@ def field_plausible(layout, s, q_hat, mag, p):
     norm = ca.norm_2(mag)
     sin_dip = -ca.dot(rotate_to_body(q_hat, up), mag / norm)
     sin_dip_ref = -ca.dot(h, up) / ca.norm_2(h)
-    return ca.logic_and(ca.fabs(norm / reference_norm(layout, s, mag) - 1) < param(p, "mag_norm_th"),
-                        ca.fabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
+    return ca.logic_and(sabs(norm / reference_norm(layout, s, mag) - 1) < param(p, "mag_norm_th"),
+                        sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
 def startup_ramp(p, time):

@@ -91,12 +91,12 @@ void epahrs_config_paper(epahrs_config *c) {
 }
 
 void epahrs_config_broad(epahrs_config *c) {
-    c->mu = 0.0001;
+    c->mu = 0.0002;
     c->mu_start = 0.2;
     c->start_time = 2.0;
     c->w_acc = 1.0;
     c->w_mag = 0.0;
-    c->w_head = 1.0;
+    c->w_head = 0.5;
     c->p_q = 1.0;
     c->p_a = 1.0;
     c->g_x = 0.0;
@@ -108,7 +108,7 @@ void epahrs_config_broad(epahrs_config *c) {
     c->spline_q = 0.0;
     c->spline_a = 0.0;
     c->accel_rate = 20.0;
-    c->bias_gain = 0.003;
+    c->bias_gain = 0.0;
     c->bias_rate = 0.0;
     c->rest_on = 1.0;
     c->rest_gyr_th = 0.03490658503988659;

@@ -40,7 +40,6 @@ extern "C" {
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
-#define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -66,16 +65,6 @@ extern "C" {
 #endif
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
-
-casadi_real casadi_fabs(casadi_real x) {
-  (void)x;
-/* Pre-c99 compatibility */
-#if __STDC_VERSION__ < 199901L
-  return x>0 ? x : -x;
-#else
-  return fabs(x);
-#endif
-}
 
 void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   (void)x; (void)n; (void)y;
@@ -449,19 +438,24 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=(a16+a13);
   a16=(a11/a16);
   a16=(a16-a10);
-  a16=casadi_fabs(a16);
+  a10=(a16<a06);
+  a13=(-a16);
+  a13=(a10?a13:0);
+  a10=(!a10);
+  a10=(a10?a16:0);
+  a13=(a13+a10);
   a10=arg[5]? arg[5][28] : 0;
-  a16=(a16<a10);
-  a13=casadi_sq(a02);
+  a13=(a13<a10);
+  a16=casadi_sq(a02);
   a23=casadi_sq(a05);
   a24=casadi_sq(a07);
   a23=(a23+a24);
   a24=casadi_sq(a09);
   a23=(a23+a24);
-  a13=(a13-a23);
+  a16=(a16-a23);
   a23=casadi_sq(a05);
   a23=(2.f*a23);
-  a23=(a13+a23);
+  a23=(a16+a23);
   a24=arg[5]? arg[5][8] : 0;
   a26=casadi_sq(a24);
   a15=arg[5]? arg[5][9] : 0;
@@ -497,7 +491,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a01=(a01*a08);
   a25=casadi_sq(a07);
   a25=(2.f*a25);
-  a25=(a13+a25);
+  a25=(a16+a25);
   a25=(a25*a22);
   a01=(a01+a25);
   a25=(a07*a09);
@@ -522,9 +516,9 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a01=(a01+a07);
   a09=casadi_sq(a09);
   a09=(2.f*a09);
-  a13=(a13+a09);
-  a13=(a13*a26);
-  a01=(a01+a13);
+  a16=(a16+a09);
+  a16=(a16*a26);
+  a01=(a01+a16);
   a12=(a12/a11);
   a01=(a01*a12);
   a23=(a23+a01);
@@ -544,18 +538,23 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=sqrtf(a26);
   a08=(a08/a26);
   a23=(a23-a08);
-  a23=casadi_fabs(a23);
+  a08=(a23<a06);
+  a26=(-a23);
+  a26=(a08?a26:0);
+  a08=(!a08);
+  a08=(a08?a23:0);
+  a26=(a26+a08);
   a08=arg[5]? arg[5][29] : 0;
-  a23=(a23<a08);
-  a16=(a16&&a23);
-  a17=(a17||a16);
-  a23=arg[5]? arg[5][4] : 0;
-  a17=(a17?a23:0);
+  a26=(a26<a08);
+  a13=(a13&&a26);
+  a17=(a17||a13);
+  a26=arg[5]? arg[5][4] : 0;
+  a17=(a17?a26:0);
   if (res[3]!=0) res[3][4]=a17;
   a03=(a03<=a06);
-  a03=(a03&&a16);
-  a16=arg[5]? arg[5][5] : 0;
-  a03=(a03?a16:0);
+  a03=(a03&&a13);
+  a13=arg[5]? arg[5][5] : 0;
+  a03=(a03?a13:0);
   if (res[3]!=0) res[3][5]=a03;
   a03=arg[5]? arg[5][6] : 0;
   if (res[3]!=0) res[3][6]=a03;
