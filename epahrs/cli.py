@@ -195,7 +195,7 @@ def build_parser():
     cmp_ = sub.add_parser("compare", help="build the generated C, run it and the IPOPT reference, diff")
     cmp_.add_argument("--scenario", choices=["paper-sim", "paper-exp"], default="paper-sim")
     cmp_.add_argument("--real", choices=["double", "float"], default="double")
-    cmp_.add_argument("--config", choices=["default", "paper"], default="default")
+    cmp_.add_argument("--config", choices=["default", "paper", "broad"], default="default")
     cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")

@@ -62,10 +62,15 @@ def api_sources(n):
         bias_at=layout["bias"].start, ix_hx=PARAM_INDEX["h_x"],
         update_arg=upd[0], update_res=upd[1], update_iw=upd[2], update_w=upd[3],
         small_arg=small[0], small_res=small[1], small_iw=small[2], small_w=small[3],
-        default_values=values("default"), paper_values=values("paper"), broad_values=values("broad"), pack_values="\n".join(pack),
+        pack_values="\n".join(pack), **{f"{name}_values": values(name) for name in PRESETS},
     )
+    return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)
+
+
+def _render(pairs, subst):
+    """``{destination: text}`` of ``(template, destination)`` pairs filled with ``subst``."""
     out = {}
-    for template, dest in (("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")):
+    for template, dest in pairs:
         with open(os.path.join(TEMPLATES, template)) as fh:
             out[dest] = string.Template(fh.read()).substitute(subst)
     return out
@@ -80,10 +85,8 @@ def torque_sources():
         files.update({f"src/{k}": v for k, v in c_sources(f"epahrs_torque_kernels_{real}", [step], real).items()})
     subst = dict(order=est.order, ts=repr(est.ts), m=est.m, p=repr(est.p), lag=repr(est.lag_s()),
                  sz_arg=step.sz_arg(), sz_res=step.sz_res(), sz_iw=step.sz_iw(), sz_w=step.sz_w())
-    for template, dest in (("epahrs_torque.h.in", "include/epahrs_torque.h"),
-                           ("epahrs_torque.c.in", "src/epahrs_torque.c")):
-        with open(os.path.join(TEMPLATES, template)) as fh:
-            files[dest] = string.Template(fh.read()).substitute(subst)
+    files.update(_render((("epahrs_torque.h.in", "include/epahrs_torque.h"),
+                          ("epahrs_torque.c.in", "src/epahrs_torque.c")), subst))
     return files
 
 
