@@ -33,7 +33,7 @@ PARAM_NAMES = (
     "spline_q", "spline_a", "accel_rate",
     "bias_gain", "bias_rate",
     "rest_on", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time", "rest_lp_rate",
-    "mag_norm_th", "mag_dip_th",
+    "mag_norm_th", "mag_dip_th", "acc_n_rate",
 )
 PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
 
@@ -65,6 +65,7 @@ PARAM_DOCS = {
     "rest_lp_rate": "1/s, rate of the rest detector's low-pass filters",
     "mag_norm_th": "relative field-norm tolerance; beyond it the magnetometer is ignored",
     "mag_dip_th": "tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored",
+    "acc_n_rate": "1/s, low-pass of the accelerometer in N (0: the raw sample)",
 }
 
 
@@ -109,6 +110,8 @@ class Config:
             more than this fraction away from the first sample's (``inf``: never).
         mag_dip_tol: ... or while ``sin(dip)`` differs from the reference's by more
             than this (``inf``: never).
+        acc_lowpass_tau: s, low-pass the accelerometer in N before the solve
+            (``inf``: off, the raw sample is used).
     """
 
     frame: str = "NED"
@@ -135,6 +138,7 @@ class Config:
     rest_lp_tau: float = 0.5
     mag_norm_tol: float = 0.1
     mag_dip_tol: float = 0.1
+    acc_lowpass_tau: float = math.inf
 
     def __post_init__(self):
         self.validate()
@@ -166,6 +170,7 @@ class Config:
             "rest_lp_tau": self.rest_lp_tau > 0,
             "mag_norm_tol": self.mag_norm_tol > 0,
             "mag_dip_tol": self.mag_dip_tol > 0,
+            "acc_lowpass_tau": self.acc_lowpass_tau > 0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
@@ -213,6 +218,7 @@ class Config:
             rest_acc_th=self.rest_acc_th, bias_max=self.bias_max, rest_time=self.rest_time,
             rest_lp_rate=_rate(self.rest_lp_tau),
             mag_norm_th=min(self.mag_norm_tol, 1e30), mag_dip_th=min(self.mag_dip_tol, 1e30),
+            acc_n_rate=_rate(self.acc_lowpass_tau),
         )
         return np.array([values[n] for n in PARAM_NAMES], dtype=float)
 
@@ -251,11 +257,12 @@ PAPER = Config(
 DEFAULT = Config()
 
 #: Tuned on the eight BROAD trials (285.7 Hz, ENU; README "Real data", `epahrs tune`):
-#: a per-sample μ five times smaller (a tilt time constant of about 4.4 s at that
-#: rate), the magnetometer for heading only with a quarter of the tilt's weight, the
-#: bias from rest detection alone (the correction-driven observer integrates the
-#: disturbances of real motion).
-BROAD = DEFAULT.replace(frame="ENU", mu=2e-4, w_mag=0.0, w_head=0.5, bias_gain=0.0)
+#: the accelerometer low-passed in N (τ = 3 s) before the solve, so translational
+#: acceleration averages out; μ = 5e-4 (a tilt time constant of 1.75 s at that rate
+#: on the filtered input); the magnetometer for heading only, at about a tenth of the
+#: tilt's gain; the bias from rest detection alone (the correction-driven observer
+#: integrates the disturbances of real motion).
+BROAD = DEFAULT.replace(frame="ENU", mu=5e-4, w_mag=0.0, w_head=0.32, bias_gain=0.0, acc_lowpass_tau=3.0)
 
 PRESETS = {"default": DEFAULT, "paper": PAPER, "broad": BROAD}
 

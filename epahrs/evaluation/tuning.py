@@ -11,8 +11,8 @@ from ..config import preset
 from .bench import run_ours, score
 
 #: The grid around the ``broad`` preset: μ (per sample at 285.7 Hz), the heading
-#: weight, the gain of the correction-driven bias observer.
-GRID = {"mu": (1e-4, 2e-4, 3e-4), "w_head": (0.35, 0.5, 1.0), "bias_gain": (0.0, 0.003)}
+#: weight, and the inertial low-pass of the accelerometer (``inf``: off).
+GRID = {"mu": (2e-4, 5e-4, 1e-3), "w_head": (0.22, 0.32, 0.5), "acc_lowpass_tau": (float("inf"), 3.0)}
 
 
 def tune(logs, grid=GRID, engine="c", progress=None):

@@ -9,6 +9,7 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     rest_t 1    s, time the sensor has been still
     time   1    s, time since init (drives the start-up gain schedule)
     mag_norm 1  norm of the first magnetometer sample (0: take the next one)
+    acc_n  3    accelerometer low-passed in N (when acc_n_rate > 0)
 
 One update is ``predict`` → solve eq. 19 (IPOPT or Newton) → ``correct``; the
 embedded update :func:`update_function` is the three in one Function.
@@ -24,14 +25,14 @@ from .kinematics import step as kinematic_step
 from ..config import PARAM_NAMES
 from .problem import NP, NX, newton_function, param
 from .initial import field_from_sample, triad
-from .quaternion import conjugate, normalize, product, rotate_to_body, to_euler
+from .quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav, to_euler
 from .scalar import clamp, exp_neg, sabs, smax
 from .spline import extrapolation_coefficients
 
 
 def state_layout(n):
     """Slices of the state vector for spline length ``n``, and its size."""
-    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1), ("mag_norm", 1)]
+    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1), ("mag_norm", 1), ("acc_n", 3)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -57,8 +58,25 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     q_hat = normalize(s_q * normalize(spline[0:4]) + (1 - s_q) * q_prop)
     a_held = exp_neg(dt * param(p, "accel_rate")) * a_k
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
-    y = ca.vertcat(acc, mag / ca.norm_2(mag))
+    y = ca.vertcat(accelerometer_input(layout, s, q_prop, acc, dt, p), mag / ca.norm_2(mag))
     return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p))
+
+
+def inertial_lowpass(layout, s, q_prop, acc, dt, p):
+    """The accelerometer taken to N with the propagated attitude and low-passed there
+    (rate ``acc_n_rate``; an extension after VQF): translational acceleration averages
+    out in N, gravity does not. Follows the sample itself during the start-up ramp."""
+    acc_n = rotate_to_nav(q_prop, acc)
+    alpha = ca.if_else(startup_ramp(p, s[layout["time"]]) > 0, 1, 1 - exp_neg(dt * param(p, "acc_n_rate")))
+    alpha = ca.if_else(s[layout["time"]] <= 0, 1, alpha)
+    return s[layout["acc_n"]] + alpha * (acc_n - s[layout["acc_n"]])
+
+
+def accelerometer_input(layout, s, q_prop, acc, dt, p):
+    """``y_A`` of eq. 19: the sample, or with ``acc_n_rate > 0`` its inertial low-pass
+    brought back to the body frame."""
+    filtered = rotate_to_body(q_prop, inertial_lowpass(layout, s, q_prop, acc, dt, p))
+    return ca.if_else(param(p, "acc_n_rate") > 0, filtered, acc)
 
 
 def reference_norm(layout, s, mag):
@@ -133,7 +151,7 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, mag, dt, p):
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
     return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt,
-                      reference_norm(layout, s, mag))
+                      reference_norm(layout, s, mag), inertial_lowpass(layout, s, q_prop, acc, dt, p))
 
 
 @functools.lru_cache(maxsize=None)
@@ -164,7 +182,7 @@ def initial_state(n, q, acc_lp, mag_norm=0):
     """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
     low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
     x0 = ca.vertcat(q, ca.DM.zeros(3))
-    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm)
+    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
 
 
 @functools.lru_cache(maxsize=None)

@@ -23,7 +23,7 @@ typedef double epahrs_real;
 #endif
 
 #define EPAHRS_SPLINE_N 4      /* past estimates the spline runs through */
-#define EPAHRS_STATE_SIZE 40  /* size of the estimator's state vector */
+#define EPAHRS_STATE_SIZE 43  /* size of the estimator's state vector */
 
 /* Status codes of epahrs_init / epahrs_update. On any error the state is unchanged. */
 enum {
@@ -67,6 +67,7 @@ typedef struct {
     epahrs_real rest_lp_rate; /* 1/s, rate of the rest detector's low-pass filters */
     epahrs_real mag_norm_th; /* relative field-norm tolerance; beyond it the magnetometer is ignored */
     epahrs_real mag_dip_th; /* tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored */
+    epahrs_real acc_n_rate; /* 1/s, low-pass of the accelerometer in N (0: the raw sample) */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */

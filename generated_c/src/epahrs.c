@@ -14,7 +14,7 @@
 #include "epahrs_kernels_double.h"
 #endif
 
-#define NP 30
+#define NP 31
 #define NX 7
 #define HIST (NX * EPAHRS_SPLINE_N)
 #define BIAS_AT 28
@@ -24,7 +24,7 @@
 #define UPDATE_ARG (14 + 1)
 #define UPDATE_RES (6 + 1)
 #define UPDATE_IW (0 + 1)
-#define UPDATE_W (452 + 1)
+#define UPDATE_W (461 + 1)
 #define SMALL_ARG (3 + 1)
 #define SMALL_RES (2 + 1)
 #define SMALL_IW (0 + 1)
@@ -58,6 +58,7 @@ void epahrs_config_default(epahrs_config *c) {
     c->rest_lp_rate = 2.0;
     c->mag_norm_th = 0.1;
     c->mag_dip_th = 0.1;
+    c->acc_n_rate = 0.0;
 }
 
 void epahrs_config_paper(epahrs_config *c) {
@@ -88,15 +89,16 @@ void epahrs_config_paper(epahrs_config *c) {
     c->rest_lp_rate = 2.0;
     c->mag_norm_th = 1e+30;
     c->mag_dip_th = 1e+30;
+    c->acc_n_rate = 0.0;
 }
 
 void epahrs_config_broad(epahrs_config *c) {
-    c->mu = 0.0002;
+    c->mu = 0.0005;
     c->mu_start = 0.2;
     c->start_time = 2.0;
     c->w_acc = 1.0;
     c->w_mag = 0.0;
-    c->w_head = 0.5;
+    c->w_head = 0.32;
     c->p_q = 1.0;
     c->p_a = 1.0;
     c->g_x = 0.0;
@@ -118,6 +120,7 @@ void epahrs_config_broad(epahrs_config *c) {
     c->rest_lp_rate = 2.0;
     c->mag_norm_th = 0.1;
     c->mag_dip_th = 0.1;
+    c->acc_n_rate = 0.3333333333333333;
 }
 
 static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_real p[NP]) {
@@ -148,6 +151,7 @@ static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_r
     p[27] = c->rest_lp_rate;
     p[28] = c->mag_norm_th;
     p[29] = c->mag_dip_th;
+    p[30] = c->acc_n_rate;
     p[14] = h[0];
     p[15] = h[1];
     p[16] = h[2];

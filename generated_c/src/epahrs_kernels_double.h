@@ -34,7 +34,7 @@ int epahrs_kernel_update_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casa
 #define epahrs_kernel_update_SZ_ARG 14
 #define epahrs_kernel_update_SZ_RES 6
 #define epahrs_kernel_update_SZ_IW 0
-#define epahrs_kernel_update_SZ_W 381
+#define epahrs_kernel_update_SZ_W 386
 int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_checkout(void);
 void epahrs_kernel_init_release(int mem);
