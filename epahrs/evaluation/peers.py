@@ -23,9 +23,6 @@ import numpy as np
 from ..symbolic import quaternion as quat
 
 G_STD = 9.80665
-#: ENU → NED: a rotation by π about (1, 1, 0)/√2 (swaps x and y, flips z).
-NED_FROM_ENU = quat.from_rotvec(math.pi * np.array([1.0, 1.0, 0.0]) / math.sqrt(2))
-ENU_FROM_NED = quat.conjugate(NED_FROM_ENU)
 #: NWU → ENU: +90° about the common up axis.
 ENU_FROM_NWU = quat.from_rotvec([0.0, 0.0, math.pi / 2])
 PEERS = ("vqf", "fusion", "madgwick", "mahony")

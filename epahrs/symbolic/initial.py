@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .quaternion import normalize, numeric
+from .quaternion import from_matrix, normalize, numeric
 from .scalar import smax
 
 
@@ -29,29 +29,9 @@ def _frame(up, m):
     return ca.horzcat(up, east, ca.cross(up, east))
 
 
-def matrix_to_quaternion(R):
-    """Unit quaternion (``q0 ≥ 0``) of a body → N rotation matrix (Shepperd's
-    method: the best-conditioned of four linear candidates, then one normalisation)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cands = [
-        ca.vertcat(1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]),
-        ca.vertcat(R[2, 1] - R[1, 2], 1 + 2 * R[0, 0] - tr, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]),
-        ca.vertcat(R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 + 2 * R[1, 1] - tr, R[1, 2] + R[2, 1]),
-        ca.vertcat(R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 + 2 * R[2, 2] - tr),
-    ]
-    keys = [tr, R[0, 0], R[1, 1], R[2, 2]]
-    best, best_key = cands[0], keys[0]
-    for cand, key in zip(cands[1:], keys[1:]):
-        better = key > best_key
-        best = ca.if_else(better, cand, best)
-        best_key = ca.if_else(better, key, best_key)
-    q = normalize(best)
-    return ca.if_else(q[0] < 0, -q, q)
-
-
 @numeric
 def triad(acc, mag, h, up_n):
     """Attitude (body → N) that aligns the measured up (``acc``) exactly and the
     measured field ``mag`` in azimuth with the reference ``h``."""
     R = _frame(up_n, normalize(h)) @ _frame(normalize(acc), normalize(mag)).T
-    return matrix_to_quaternion(R)
+    return from_matrix(R)

@@ -177,25 +177,28 @@ def to_matrix(q):
     return dcm(q).T
 
 
+@numeric
 def from_matrix(R):
     """Unit quaternion (``q0 ≥ 0``) whose body → N rotation matrix is ``R``.
 
-    Numeric only (Shepperd's method picks the best-conditioned branch).
+    Shepperd's method: the best-conditioned of four linear candidates (chosen with
+    ``if_else``, so it is symbolic too), then one normalisation.
     """
-    R = np.asarray(R, dtype=float)
-    tr = np.trace(R)
-    cands = np.array([tr, R[0, 0], R[1, 1], R[2, 2]])
-    i = int(np.argmax(cands))
-    if i == 0:
-        q = np.array([1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    elif i == 1:
-        q = np.array([R[2, 1] - R[1, 2], 1 + 2 * R[0, 0] - tr, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]])
-    elif i == 2:
-        q = np.array([R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 + 2 * R[1, 1] - tr, R[1, 2] + R[2, 1]])
-    else:
-        q = np.array([R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 + 2 * R[2, 2] - tr])
-    q = q / np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    cands = [
+        ca.vertcat(1 + tr, R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]),
+        ca.vertcat(R[2, 1] - R[1, 2], 1 + 2 * R[0, 0] - tr, R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]),
+        ca.vertcat(R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], 1 + 2 * R[1, 1] - tr, R[1, 2] + R[2, 1]),
+        ca.vertcat(R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], 1 + 2 * R[2, 2] - tr),
+    ]
+    keys = [tr, R[0, 0], R[1, 1], R[2, 2]]
+    best, best_key = cands[0], keys[0]
+    for cand, key in zip(cands[1:], keys[1:]):
+        better = key > best_key
+        best = ca.if_else(better, cand, best)
+        best_key = ca.if_else(better, key, best_key)
+    q = normalize(best)
+    return ca.if_else(q[0] < 0, -q, q)
 
 
 def from_euler(roll, pitch, yaw):
