@@ -19,7 +19,8 @@ import numpy as np
 from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
-from .symbolic.dynamics import correct_function, initial_state, predict_function, state_layout, update_function
+from .symbolic.dynamics import (correct_function, initial_state, predict_function, propagate_function,
+                               state_layout, update_function)
 from .symbolic.problem import NX, ipopt_solver, newton_function
 
 SOLVERS = ("ipopt", "newton")
@@ -87,6 +88,7 @@ class Estimator:
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
         self._update = update_function(config.spline_n, newton_iterations)
+        self._propagate = propagate_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._newton = newton_function(newton_iterations) if check_newton and self._ipopt else None
         self.state = None
@@ -171,6 +173,18 @@ class Estimator:
             state = self._correct(self.state, x, q_prop, gyr, acc, mag, dt, self.params)
         self.state = np.array(state, dtype=float).ravel()
         self.prediction = np.array(xhat, dtype=float).ravel()
+        self.samples += 1
+        return self.estimate
+
+    def propagate(self, gyr, dt):
+        """Bridge a sample whose accelerometer or magnetometer is unusable with the
+        gyro alone (``propagate_function``); same checks as :meth:`update`."""
+        if self.state is None:
+            raise RuntimeError("call init() before propagate()")
+        gyr = check_vector(gyr, "gyr", self.samples)
+        dt = check_dt(dt, self.samples)
+        self.state = np.array(self._propagate(self.state, gyr, dt, self.params), dtype=float).ravel()
+        self.prediction = self.estimate
         self.samples += 1
         return self.estimate
 

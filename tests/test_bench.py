@@ -67,13 +67,21 @@ def test_csv_reader_names_missing_columns(tmp_path):
         read_csv(str(tmp_path / "m.csv"))
 
 
-def test_batch_run_skips_an_isolated_bad_sample():
+@pytest.mark.parametrize("engine", ["python", "c"])
+def test_batch_run_bridges_and_skips_isolated_bad_samples(engine):
+    from epahrs.symbolic import kinematics
+
     log = synthetic_log()
     log.acc[100] = np.nan
     log.mag[200] = 0.0
-    x, _, report = bench.run_ours(log, preset("default", frame="ENU"), engine="python")
-    assert report.skipped == [100, 200] and "first: 100, 200" in str(report)
-    assert np.array_equal(x[100], x[99]) and np.all(np.isfinite(x))
+    log.gyr[300] = np.inf
+    x, b, report = bench.run_ours(log, preset("default", frame="ENU"), engine=engine)
+    assert report.bridged == [100, 200] and report.skipped == [300]
+    assert "2 bridged by the gyro (first: 100, 200)" in str(report) and "1 skipped" in str(report)
+    # bridged: the previous estimate turned by the bias-corrected gyro (eq. 9)
+    expected = kinematics.step(x[99, :4], log.gyr[100] - b[99], log.t[100] - log.t[99])
+    assert np.abs(x[100, :4] - expected).max() < 1e-12
+    assert np.array_equal(x[300], x[299]) and np.all(np.isfinite(x))
 
 
 @needs_data

@@ -16,7 +16,7 @@ import casadi as ca
 
 from ..estimator import NEWTON_ITERATIONS
 from ..symbolic.dynamics import (euler_function, init_attitude_function, init_function,
-                                 update_function)
+                                 propagate_function, update_function)
 
 REALS = ("double", "float")
 CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
@@ -24,7 +24,8 @@ CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
 
 def kernel_functions(n, iterations=NEWTON_ITERATIONS):
     """The Functions exported to C, in order."""
-    return [update_function(n, iterations), init_function(n), init_attitude_function(n), euler_function()]
+    return [update_function(n, iterations), init_function(n), init_attitude_function(n), euler_function(),
+            propagate_function(n)]
 
 
 _DEFINITION = re.compile(r"^(?:[A-Za-z_][\w]*[\s\*]+)+(\w+)\(([^()]*)\)\s*\{$")

@@ -126,7 +126,8 @@ class CEstimator:
         vec = ctypes.POINTER(r)
         for fn, args in (("epahrs_init", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec]),
                          ("epahrs_init_attitude", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec]),
-                         ("epahrs_update", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec, vec, r])):
+                         ("epahrs_update", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, vec, vec, r]),
+                         ("epahrs_propagate", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, r])):
             getattr(self.lib, fn).argtypes = args
             getattr(self.lib, fn).restype = ctypes.c_int
         for fn in ("epahrs_get_quaternion", "epahrs_get_acceleration", "epahrs_get_bias", "epahrs_get_euler"):
@@ -164,6 +165,12 @@ class CEstimator:
     def update(self, gyr, acc, mag, dt):
         status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
                                         self._vec(mag, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
+
+    def propagate(self, gyr, dt):
+        status = self.lib.epahrs_propagate(self.state, self.c_config, self._vec(gyr, 3), self.c_real(dt))
         self._check(status, f"sample {self.samples}")
         self.samples += 1
         return self.estimate

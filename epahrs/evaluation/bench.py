@@ -30,22 +30,30 @@ def config_for(name, log):
 
 
 class RunReport:
-    """Samples skipped in a batch run (bad values), with the first indices."""
+    """Bad samples of a batch run, with their first indices: ``bridged`` by the gyro
+    (accelerometer or magnetometer unusable), ``skipped`` (the gyro or dt unusable too:
+    estimate carried forward)."""
 
     def __init__(self):
-        self.skipped = []
+        self.bridged, self.skipped = [], []
 
     def __str__(self):
-        if not self.skipped:
-            return "no sample skipped"
-        first = ", ".join(str(i) for i in self.skipped[:5])
-        return f"{len(self.skipped)} bad sample(s) skipped, estimate carried forward (first: {first})"
+        if not self.bridged and not self.skipped:
+            return "no bad sample"
+
+        def part(idx, what):
+            return f"{len(idx)} {what} (first: {', '.join(str(i) for i in idx[:5])})" if idx else ""
+
+        return "bad samples: " + "; ".join(p for p in (part(self.bridged, "bridged by the gyro"),
+                                                      part(self.skipped, "skipped, estimate carried forward")) if p)
 
 
 def run_ours(log, config, engine="c", real="double", progress=None):
     """The project's estimator on a log: TRIAD start on sample 0, one update per
-    later sample. Returns ``(x (N, 7), bias (N, 3), report)``; a bad sample is skipped
-    with the estimate carried forward and counted in the report."""
+    later sample. Returns ``(x (N, 7), bias (N, 3), report)``. A sample with an
+    unusable accelerometer or magnetometer is bridged by the gyro (``propagate``), one
+    with an unusable gyro or time step is skipped (estimate carried forward); both are
+    counted in the report."""
     if engine == "c":
         from ..codegen.loader import CEstimator
 
@@ -63,10 +71,14 @@ def run_ours(log, config, engine="c", real="double", progress=None):
     for k in range(1, n):
         try:
             x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dts[k - 1])
-            b[k] = est.bias
         except ValueError:
-            x[k], b[k] = x[k - 1], b[k - 1]
-            report.skipped.append(k)
+            try:
+                x[k] = est.propagate(log.gyr[k], dts[k - 1])
+                report.bridged.append(k)
+            except ValueError:
+                x[k] = x[k - 1]
+                report.skipped.append(k)
+        b[k] = est.bias
         if progress is not None and k % 5000 == 0:
             progress(k)
     return x, b, report

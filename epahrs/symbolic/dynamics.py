@@ -200,6 +200,22 @@ def init_function(n):
 
 
 @functools.lru_cache(maxsize=None)
+def propagate_function(n):
+    """``state⁺ = propagate(state, gyr, dt, p)``: a sample whose accelerometer or
+    magnetometer is unusable, bridged by the gyro alone: the attitude by the
+    kinematic step (eq. 9), the acceleration held and decayed, the rest detector
+    reset, everything else kept."""
+    layout, s, gyr, _, _, dt, p = _inputs(n)
+    hist = ca.reshape(s[layout["hist"]], NX, n)
+    q_k, a_k = hist[0:4, n - 1], hist[4:7, n - 1]
+    x_new = ca.vertcat(kinematic_step(q_k, gyr - s[layout["bias"]], dt), exp_neg(dt * param(p, "accel_rate")) * a_k)
+    out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
+                     s[layout["time"]] + dt, s[layout["time"].stop:])
+    return ca.Function("epahrs_kernel_propagate", [s, gyr, dt, p], [out], ["state", "gyr", "dt", "p"],
+                       ["state_next"])
+
+
+@functools.lru_cache(maxsize=None)
 def init_attitude_function(n):
     """``state = init_attitude(q, p)``: start at a given attitude (the accelerometer
     low-pass at the gravity it implies)."""

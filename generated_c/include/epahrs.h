@@ -96,6 +96,11 @@ int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
 
+/* A sample whose accelerometer or magnetometer is unusable: bridge it with the gyro
+ * alone (attitude by the kinematic step, acceleration held and decayed). */
+int epahrs_propagate(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
+                     epahrs_real dt);
+
 void epahrs_get_quaternion(const epahrs_state *state, epahrs_real q[4]);
 void epahrs_get_acceleration(const epahrs_state *state, epahrs_real a[3]); /* in N, m/s^2 */
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]);      /* rad/s */

@@ -25,7 +25,7 @@
 #define UPDATE_RES (6 + 1)
 #define UPDATE_IW (0 + 1)
 #define UPDATE_W (461 + 1)
-#define SMALL_ARG (3 + 1)
+#define SMALL_ARG (4 + 1)
 #define SMALL_RES (2 + 1)
 #define SMALL_IW (0 + 1)
 #define SMALL_W (40 + 1)
@@ -237,6 +237,25 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     if (!finite_vector(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
     memcpy(s->x, next, sizeof s->x);
     memcpy(s->xhat, xhat, sizeof s->xhat);
+    s->samples++;
+    return EPAHRS_OK;
+}
+
+int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], epahrs_real dt) {
+    epahrs_real p[NP], next[EPAHRS_STATE_SIZE], w[SMALL_W];
+    const epahrs_real *arg[SMALL_ARG];
+    epahrs_real *res[SMALL_RES];
+    int iw[SMALL_IW];
+    if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
+    if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
+    if (!isfinite(dt) || !(dt > 0)) return EPAHRS_ERR_DT;
+    pack_params(c, s->h, p);
+    arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = p;
+    res[0] = next;
+    if (epahrs_kernel_propagate(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    if (!finite_vector(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
+    memcpy(s->x, next, sizeof s->x);
+    memcpy(s->xhat, next + HIST - NX, sizeof s->xhat);
     s->samples++;
     return EPAHRS_OK;
 }

@@ -32,6 +32,7 @@ extern "C" {
 #define casadi_copy CASADI_PREFIX(copy)
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -9320,6 +9321,354 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work(casadi_int *sz_arg, casadi_int
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_propagate:(state[43],gyr[3],dt,p[31])->(state_next[43]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26;
+  a00=arg[0]? arg[0][7] : 0;
+  if (res[0]!=0) res[0][0]=a00;
+  a00=arg[0]? arg[0][8] : 0;
+  if (res[0]!=0) res[0][1]=a00;
+  a00=arg[0]? arg[0][9] : 0;
+  if (res[0]!=0) res[0][2]=a00;
+  a00=arg[0]? arg[0][10] : 0;
+  if (res[0]!=0) res[0][3]=a00;
+  a00=arg[0]? arg[0][11] : 0;
+  if (res[0]!=0) res[0][4]=a00;
+  a00=arg[0]? arg[0][12] : 0;
+  if (res[0]!=0) res[0][5]=a00;
+  a00=arg[0]? arg[0][13] : 0;
+  if (res[0]!=0) res[0][6]=a00;
+  a00=arg[0]? arg[0][14] : 0;
+  if (res[0]!=0) res[0][7]=a00;
+  a00=arg[0]? arg[0][15] : 0;
+  if (res[0]!=0) res[0][8]=a00;
+  a00=arg[0]? arg[0][16] : 0;
+  if (res[0]!=0) res[0][9]=a00;
+  a00=arg[0]? arg[0][17] : 0;
+  if (res[0]!=0) res[0][10]=a00;
+  a00=arg[0]? arg[0][18] : 0;
+  if (res[0]!=0) res[0][11]=a00;
+  a00=arg[0]? arg[0][19] : 0;
+  if (res[0]!=0) res[0][12]=a00;
+  a00=arg[0]? arg[0][20] : 0;
+  if (res[0]!=0) res[0][13]=a00;
+  a00=arg[0]? arg[0][21] : 0;
+  if (res[0]!=0) res[0][14]=a00;
+  a01=arg[0]? arg[0][22] : 0;
+  if (res[0]!=0) res[0][15]=a01;
+  a02=arg[0]? arg[0][23] : 0;
+  if (res[0]!=0) res[0][16]=a02;
+  a03=arg[0]? arg[0][24] : 0;
+  if (res[0]!=0) res[0][17]=a03;
+  a04=arg[0]? arg[0][25] : 0;
+  if (res[0]!=0) res[0][18]=a04;
+  a05=arg[0]? arg[0][26] : 0;
+  if (res[0]!=0) res[0][19]=a05;
+  a06=arg[0]? arg[0][27] : 0;
+  if (res[0]!=0) res[0][20]=a06;
+  a07=1.f;
+  a08=5.0000000000000000e-01f;
+  a09=arg[2]? arg[2][0] : 0;
+  a08=(a08*a09);
+  a10=arg[1]? arg[1][0] : 0;
+  a11=arg[0]? arg[0][28] : 0;
+  a10=(a10-a11);
+  a10=(a08*a10);
+  a12=4.f;
+  a10=(a10/a12);
+  a13=casadi_sq(a10);
+  a14=arg[1]? arg[1][1] : 0;
+  a15=arg[0]? arg[0][29] : 0;
+  a14=(a14-a15);
+  a14=(a08*a14);
+  a14=(a14/a12);
+  a16=casadi_sq(a14);
+  a13=(a13+a16);
+  a16=arg[1]? arg[1][2] : 0;
+  a17=arg[0]? arg[0][30] : 0;
+  a16=(a16-a17);
+  a08=(a08*a16);
+  a08=(a08/a12);
+  a16=casadi_sq(a08);
+  a13=(a13+a16);
+  a16=2.f;
+  a18=(a13/a16);
+  a18=(a07-a18);
+  a19=casadi_sq(a13);
+  a20=24.f;
+  a20=(a19/a20);
+  a18=(a18+a20);
+  a20=(a19*a13);
+  a21=720.f;
+  a21=(a20/a21);
+  a18=(a18-a21);
+  a21=(a20*a13);
+  a22=40320.f;
+  a22=(a21/a22);
+  a18=(a18+a22);
+  a22=(a21*a13);
+  a23=3628800.f;
+  a23=(a22/a23);
+  a18=(a18-a23);
+  a23=(a22*a13);
+  a24=479001600.f;
+  a24=(a23/a24);
+  a18=(a18+a24);
+  a24=casadi_sq(a18);
+  a25=6.f;
+  a13=(a13/a25);
+  a13=(a07-a13);
+  a26=120.f;
+  a19=(a19/a26);
+  a13=(a13+a19);
+  a19=5040.f;
+  a20=(a20/a19);
+  a13=(a13-a20);
+  a20=362880.f;
+  a21=(a21/a20);
+  a13=(a13+a21);
+  a21=39916800.f;
+  a22=(a22/a21);
+  a13=(a13-a22);
+  a22=6227020800.f;
+  a23=(a23/a22);
+  a13=(a13+a23);
+  a10=(a13*a10);
+  a23=casadi_sq(a10);
+  a14=(a13*a14);
+  a22=casadi_sq(a14);
+  a23=(a23+a22);
+  a13=(a13*a08);
+  a08=casadi_sq(a13);
+  a23=(a23+a08);
+  a24=(a24-a23);
+  a23=casadi_sq(a24);
+  a18=(2.f*a18);
+  a10=(a18*a10);
+  a08=casadi_sq(a10);
+  a14=(a18*a14);
+  a22=casadi_sq(a14);
+  a08=(a08+a22);
+  a18=(a18*a13);
+  a13=casadi_sq(a18);
+  a08=(a08+a13);
+  a23=(a23-a08);
+  a08=(a00*a23);
+  a24=(2.f*a24);
+  a10=(a24*a10);
+  a13=(a01*a10);
+  a14=(a24*a14);
+  a22=(a02*a14);
+  a13=(a13+a22);
+  a24=(a24*a18);
+  a18=(a03*a24);
+  a13=(a13+a18);
+  a08=(a08-a13);
+  a13=casadi_sq(a08);
+  a18=(a00*a10);
+  a22=(a23*a01);
+  a18=(a18+a22);
+  a22=(a02*a24);
+  a21=(a03*a14);
+  a22=(a22-a21);
+  a18=(a18+a22);
+  a22=casadi_sq(a18);
+  a13=(a13+a22);
+  a22=(a00*a14);
+  a21=(a23*a02);
+  a22=(a22+a21);
+  a21=(a03*a10);
+  a20=(a01*a24);
+  a21=(a21-a20);
+  a22=(a22+a21);
+  a21=casadi_sq(a22);
+  a13=(a13+a21);
+  a00=(a00*a24);
+  a23=(a23*a03);
+  a00=(a00+a23);
+  a01=(a01*a14);
+  a02=(a02*a10);
+  a01=(a01-a02);
+  a00=(a00+a01);
+  a01=casadi_sq(a00);
+  a13=(a13+a01);
+  a13=sqrtf(a13);
+  a08=(a08/a13);
+  if (res[0]!=0) res[0][21]=a08;
+  a18=(a18/a13);
+  if (res[0]!=0) res[0][22]=a18;
+  a22=(a22/a13);
+  if (res[0]!=0) res[0][23]=a22;
+  a00=(a00/a13);
+  if (res[0]!=0) res[0][24]=a00;
+  a00=0.f;
+  a13=arg[3]? arg[3][19] : 0;
+  a13=(a09*a13);
+  a22=(a00<a13);
+  a22=(a22?a13:0);
+  a13=50.f;
+  a18=(a22<a13);
+  a22=(a18?a22:0);
+  a18=(!a18);
+  a18=(a18?a13:0);
+  a22=(a22+a18);
+  a18=16.f;
+  a22=(a22/a18);
+  a07=(a07+a22);
+  a18=casadi_sq(a22);
+  a18=(a18/a16);
+  a07=(a07+a18);
+  a18=(a18*a22);
+  a16=3.f;
+  a18=(a18/a16);
+  a07=(a07+a18);
+  a18=(a18*a22);
+  a18=(a18/a12);
+  a07=(a07+a18);
+  a18=(a18*a22);
+  a12=5.f;
+  a18=(a18/a12);
+  a07=(a07+a18);
+  a18=(a18*a22);
+  a18=(a18/a25);
+  a07=(a07+a18);
+  a18=(a18*a22);
+  a25=7.f;
+  a18=(a18/a25);
+  a07=(a07+a18);
+  a18=(a18*a22);
+  a22=8.f;
+  a18=(a18/a22);
+  a07=(a07+a18);
+  a07=casadi_sq(a07);
+  a07=casadi_sq(a07);
+  a07=casadi_sq(a07);
+  a07=casadi_sq(a07);
+  a04=(a04/a07);
+  if (res[0]!=0) res[0][25]=a04;
+  a05=(a05/a07);
+  if (res[0]!=0) res[0][26]=a05;
+  a06=(a06/a07);
+  if (res[0]!=0) res[0][27]=a06;
+  if (res[0]!=0) res[0][28]=a11;
+  if (res[0]!=0) res[0][29]=a15;
+  if (res[0]!=0) res[0][30]=a17;
+  a17=arg[0]? arg[0][31] : 0;
+  if (res[0]!=0) res[0][31]=a17;
+  a17=arg[0]? arg[0][32] : 0;
+  if (res[0]!=0) res[0][32]=a17;
+  a17=arg[0]? arg[0][33] : 0;
+  if (res[0]!=0) res[0][33]=a17;
+  a17=arg[0]? arg[0][34] : 0;
+  if (res[0]!=0) res[0][34]=a17;
+  a17=arg[0]? arg[0][35] : 0;
+  if (res[0]!=0) res[0][35]=a17;
+  a17=arg[0]? arg[0][36] : 0;
+  if (res[0]!=0) res[0][36]=a17;
+  if (res[0]!=0) res[0][37]=a00;
+  a00=arg[0]? arg[0][38] : 0;
+  a00=(a00+a09);
+  if (res[0]!=0) res[0][38]=a00;
+  a00=arg[0]? arg[0][39] : 0;
+  if (res[0]!=0) res[0][39]=a00;
+  a00=arg[0]? arg[0][40] : 0;
+  if (res[0]!=0) res[0][40]=a00;
+  a00=arg[0]? arg[0][41] : 0;
+  if (res[0]!=0) res[0][41]=a00;
+  a00=arg[0]? arg[0][42] : 0;
+  if (res[0]!=0) res[0][42]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f10(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_propagate_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_propagate_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_propagate_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_propagate_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_propagate_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_propagate_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state";
+    case 1: return "gyr";
+    case 2: return "dt";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
