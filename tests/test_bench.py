@@ -1,8 +1,6 @@
 """Real data: readers and their errors, peers' conventions, the BROAD bench, `epahrs run`."""
 
-import json
 import os
-import shutil
 import subprocess
 import sys
 
@@ -10,8 +8,8 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import bench, data, peers
-from epahrs.evaluation.data import Log, check_log, read_broad, read_csv
+from epahrs.evaluation import bench, peers
+from epahrs.evaluation.data import Log, read_broad, read_csv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BROAD = os.environ.get("EPAHRS_BROAD", os.path.join(ROOT, "..", "shared", "data", "broad"))

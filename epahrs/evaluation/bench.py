@@ -3,7 +3,6 @@ the BROAD metric (RMSE over the movement samples, NaN reference samples dropped)
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

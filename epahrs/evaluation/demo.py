@@ -42,11 +42,11 @@ def _progress(label, total):
 def run_methods(scn, ipopt=True, show_progress=True):
     """All methods on one scenario: ``{label: Estimates}``."""
     out = {}
-    for label, preset, solver in EPAHRS_METHODS:
+    for label, preset_name, solver in EPAHRS_METHODS:
         if solver == "ipopt" and not ipopt:
             continue
         bar, step = _progress(f"{scn.name} {label}", len(scn.recording.t) - 1) if show_progress else (None, None)
-        out[label] = run_epahrs(scn, preset, solver, progress=step, check_newton=solver == "ipopt")
+        out[label] = run_epahrs(scn, preset_name, solver, progress=step, check_newton=solver == "ipopt")
         if bar is not None:
             bar.close()
     for kind in EKF_METHODS:

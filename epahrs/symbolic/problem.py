@@ -21,7 +21,7 @@ import functools
 import casadi as ca
 
 from ..config import PARAM_INDEX
-from .quaternion import exp, normalize, product, rotate_to_body, rotate_to_nav
+from .quaternion import exp, normalize, product, rotate_to_body
 
 NX = 7  #: size of the decision variable [q, a]
 NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
