@@ -19,7 +19,7 @@ import tempfile
 import casadi as ca
 import numpy as np
 
-from ..config import PRESETS, Config
+from ..config import PARAM_INDEX, PRESETS, Config
 from ..estimator import check_dt, check_vector
 from ..symbolic.dynamics import state_layout
 from .generate import CONFIG_NAMES, generate, spline_n
@@ -136,8 +136,6 @@ class CEstimator:
         self.state = State_()
         self.c_config = Config_()
         params = config.params((1.0, 0.0, 0.0))
-        from ..config import PARAM_INDEX
-
         for name in CONFIG_NAMES:
             setattr(self.c_config, name, float(min(params[PARAM_INDEX[name]], 1e30)))
         self.samples = 0
