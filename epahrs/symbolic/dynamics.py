@@ -21,10 +21,10 @@ import functools
 
 import casadi as ca
 
-from .kinematics import step as kinematic_step
 from ..config import PARAM_NAMES
-from .problem import NP, NX, newton_function, param
 from .initial import field_from_sample, triad
+from .kinematics import step as kinematic_step
+from .problem import NP, NX, field_vector, gravity_vector, newton_function, north_vector, param, up_vector
 from .quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav, to_euler
 from .scalar import clamp, exp_neg, sabs, smax
 from .spline import extrapolation_coefficients
@@ -32,7 +32,8 @@ from .spline import extrapolation_coefficients
 
 def state_layout(n):
     """Slices of the state vector for spline length ``n``, and its size."""
-    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1), ("mag_norm", 1), ("acc_n", 3)]
+    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1),
+             ("mag_norm", 1), ("acc_n", 3)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -46,17 +47,21 @@ def _inputs(n):
     return layout, s, ca.SX.sym("gyr", 3), ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("dt"), ca.SX.sym("p", NP)
 
 
-def _predict(layout, n, s, gyr, acc, mag, dt, p):
+def _gyro_step(layout, n, s, gyr, dt, p):
+    """``(hist, q_prop, a_held)``: the history as a 7×n matrix, the last attitude
+    propagated with the bias-corrected gyro (eq. 9, exact step) and the last
+    acceleration held and decayed."""
     hist = ca.reshape(s[layout["hist"]], NX, n)
-    x_k = hist[:, n - 1]
-    q_k, a_k = x_k[0:4], x_k[4:7]
-    # Kinematic propagation with the bias-corrected gyro (eq. 9, exact step).
-    q_prop = kinematic_step(q_k, gyr - s[layout["bias"]], dt)
+    q_prop = kinematic_step(hist[0:4, n - 1], gyr - s[layout["bias"]], dt)
+    return hist, q_prop, exp_neg(dt * param(p, "accel_rate")) * hist[4:7, n - 1]
+
+
+def _predict(layout, n, s, gyr, acc, mag, dt, p):
+    hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p)
     # Natural-spline extrapolation: a fixed FIR over the last n estimates.
     spline = hist @ ca.DM(extrapolation_coefficients(n))
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
     q_hat = normalize(s_q * normalize(spline[0:4]) + (1 - s_q) * q_prop)
-    a_held = exp_neg(dt * param(p, "accel_rate")) * a_k
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
     y = ca.vertcat(accelerometer_input(layout, s, q_prop, acc, dt, p), mag / ca.norm_2(mag))
     return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p))
@@ -87,9 +92,7 @@ def field_plausible(layout, s, q_hat, mag, p):
     """Magnetic disturbance check (DESIGN §4a): the field's norm within ``mag_norm_th``
     (relative) of the first sample's, and ``sin(dip)`` (with the predicted up) within
     ``mag_dip_th`` of the reference field's."""
-    g = ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
-    up = -g / ca.norm_2(g)
-    h = ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
+    up, h = up_vector(p), field_vector(p)
     norm = ca.norm_2(mag)
     sin_dip = -ca.dot(rotate_to_body(q_hat, up), mag / norm)
     sin_dip_ref = -ca.dot(h, up) / ca.norm_2(h)
@@ -190,10 +193,8 @@ def init_function(n):
     """``(state, h) = init(acc, mag, p)``: TRIAD attitude and the reference field with
     the dip of one sample (``p``'s ``h`` entries are not used)."""
     acc, mag, p = ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("p", NP)
-    g = ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
-    up = -g / ca.norm_2(g)
-    north = ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
-    h = field_from_sample(acc, mag, up, north)
+    up = up_vector(p)
+    h = field_from_sample(acc, mag, up, north_vector(p))
     q = triad(acc, mag, h, up)
     return ca.Function("epahrs_kernel_init", [acc, mag, p], [initial_state(n, q, acc, ca.norm_2(mag)), h],
                        ["acc", "mag", "p"], ["state", "h"])
@@ -206,9 +207,8 @@ def propagate_function(n):
     kinematic step (eq. 9), the acceleration held and decayed, the rest detector
     reset, everything else kept."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
-    hist = ca.reshape(s[layout["hist"]], NX, n)
-    q_k, a_k = hist[0:4, n - 1], hist[4:7, n - 1]
-    x_new = ca.vertcat(kinematic_step(q_k, gyr - s[layout["bias"]], dt), exp_neg(dt * param(p, "accel_rate")) * a_k)
+    _, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p)
+    x_new = ca.vertcat(q_prop, a_held)
     out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
                      s[layout["time"]] + dt, s[layout["time"].stop:])
     return ca.Function("epahrs_kernel_propagate", [s, gyr, dt, p], [out], ["state", "gyr", "dt", "p"],
@@ -220,9 +220,9 @@ def init_attitude_function(n):
     """``state = init_attitude(q, p)``: start at a given attitude (the accelerometer
     low-pass at the gravity it implies)."""
     q, p = ca.SX.sym("q", 4), ca.SX.sym("p", NP)
-    g = ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
     q_unit = normalize(q)
-    return ca.Function("epahrs_kernel_init_attitude", [q, p], [initial_state(n, q_unit, rotate_to_body(q_unit, -g))],
+    return ca.Function("epahrs_kernel_init_attitude", [q, p],
+                       [initial_state(n, q_unit, rotate_to_body(q_unit, -gravity_vector(p)))],
                        ["q", "p"], ["state"])
 
 

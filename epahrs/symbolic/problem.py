@@ -38,6 +38,12 @@ def gravity_vector(p):
     return ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
 
 
+def up_vector(p):
+    """Unit up vector of N, ``−g/|g|``."""
+    g = gravity_vector(p)
+    return -g / ca.norm_2(g)
+
+
 def field_vector(p):
     return ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
 
@@ -62,8 +68,7 @@ def heading_residual(q, q_hat, y_mag, p):
     from the estimate's own projection would pull the tilt too), and it ignores the
     field's dip and norm.
     """
-    g = gravity_vector(p)
-    up = -g / ca.norm_2(g)
+    up = up_vector(p)
     east = ca.cross(north_vector(p), up)
     up_b = rotate_to_body(q_hat, up)
     n_b = horizontal(y_mag, up_b)
