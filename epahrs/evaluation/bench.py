@@ -9,10 +9,10 @@ import numpy as np
 
 from ..config import preset
 from ..estimator import Estimator
-from ..symbolic.baselines import aekf_function, mekf_function
 from ..symbolic import initial
 from . import metrics
 from .data import group_of
+from .methods import ekf_run
 from .peers import PEERS, run_peer
 
 OURS = ("epahrs", "epahrs-paper")
@@ -86,19 +86,10 @@ def run_ours(log, config, engine="c", real="double", progress=None):
 def run_ekf_log(log, kind):
     """MEKF or AEKF on a log (TRIAD start, noise :data:`EKF_REAL_NOISE`)."""
     cfg = preset("default", frame=log.frame)
-    g = cfg.gravity()
     h = initial.field_from_sample(log.acc[0], log.mag[0], cfg.up(), cfg.north())
-    q = initial.triad(log.acc[0], log.mag[0], h, cfg.up())
-    f = {"mekf": mekf_function, "aekf": aekf_function}[kind]()
-    P = np.diag([0.1] * 3 + [1e-4] * 3) if kind == "mekf" else np.diag([0.03] * 4 + [1e-4] * 3)
-    b = np.zeros(3)
-    out = np.empty((len(log), 4))
-    out[0] = q
-    dts = np.diff(log.t)
-    for k in range(1, len(log)):
-        q, b, P = f(q, b, P, log.gyr[k], log.acc[k], log.mag[k], dts[k - 1], g, h, EKF_REAL_NOISE)
-        out[k] = np.array(q).ravel()
-    return out
+    q0 = initial.triad(log.acc[0], log.mag[0], h, cfg.up())
+    P0 = np.diag([0.1] * 3 + [1e-4] * 3) if kind == "mekf" else np.diag([0.03] * 4 + [1e-4] * 3)
+    return ekf_run(kind, q0, P0, log.gyr, log.acc, log.mag, np.diff(log.t), cfg.gravity(), h, EKF_REAL_NOISE)[0]
 
 
 def estimate(name, log, engine="c", real="double"):

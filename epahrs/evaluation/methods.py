@@ -55,20 +55,31 @@ def ekf_noise(rec):
     return np.array([nz.gyr, nz.acc, nz.mag, nz.bias_drive * math.sqrt(rec.dt), 1.0 / nz.bias_tau])
 
 
-def run_ekf(scn, kind, sigma_att0=math.pi / 2, sigma_bias0=0.05):
-    """MEKF (``kind="mekf"``) or AEKF (``"aekf"``) on a scenario."""
-    rec = scn.recording
+def ekf_run(kind, q0, P0, gyr, acc, mag, dts, g, h, noise):
+    """MEKF (``kind="mekf"``) or AEKF (``"aekf"``) from ``(q0, zero bias, P0)``, one
+    update per row after the first; returns ``(q (N, 4), bias (N, 3))``."""
     f = {"mekf": mekf_function, "aekf": aekf_function}[kind]()
-    if kind == "mekf":
-        P = np.diag([sigma_att0**2] * 3 + [sigma_bias0**2] * 3)
-    else:
-        P = np.diag([(sigma_att0 / 2) ** 2] * 4 + [sigma_bias0**2] * 3)
-    q, b = scn.q0_est.copy(), np.zeros(3)
-    noise = ekf_noise(rec)
-    n = len(rec.t)
+    q, b, P = q0, np.zeros(3), P0
+    n = len(gyr)
     qs, bs = np.empty((n, 4)), np.empty((n, 3))
     qs[0], bs[0] = q, b
     for k in range(1, n):
-        q, b, P = f(q, b, P, rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt, rec.g, rec.h, noise)
+        q, b, P = f(q, b, P, gyr[k], acc[k], mag[k], dts[k - 1], g, h, noise)
         qs[k], bs[k] = np.array(q).ravel(), np.array(b).ravel()
+    return qs, bs
+
+
+def ekf_covariance(kind, sigma_att, sigma_bias):
+    """Initial covariance: attitude error (MEKF) or quaternion components (AEKF, half
+    the angle), and bias."""
+    if kind == "mekf":
+        return np.diag([sigma_att**2] * 3 + [sigma_bias**2] * 3)
+    return np.diag([(sigma_att / 2) ** 2] * 4 + [sigma_bias**2] * 3)
+
+
+def run_ekf(scn, kind, sigma_att0=math.pi / 2, sigma_bias0=0.05):
+    """MEKF or AEKF on a scenario, started at ``scn.q0_est``."""
+    rec = scn.recording
+    qs, bs = ekf_run(kind, scn.q0_est.copy(), ekf_covariance(kind, sigma_att0, sigma_bias0), rec.gyr, rec.acc,
+                     rec.mag, np.full(len(rec.t) - 1, rec.dt), rec.g, rec.h, ekf_noise(rec))
     return Estimates(q=qs, bias=bs)
