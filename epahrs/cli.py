@@ -36,8 +36,8 @@ def _compare(args):
     for name in ("quat", "accel", "bias"):
         print(f"  {name:<6} max {result[f'max_{name}_diff']:.3e}   rms {result[f'rms_{name}_diff']:.3e}")
     print(f"  worst attitude difference {result['max_angle_diff_deg']:.3e} deg")
-    print(f"  {'OK' if result['ok'] else 'FAIL'}: max quaternion difference "
-          f"{'<=' if result['ok'] else '>'} {result['tolerance_quat']:g}")
+    print(f"  {'OK' if result['ok'] else 'FAIL'}: worst attitude difference "
+          f"{'<=' if result['ok'] else '>'} {result['tolerance_deg']:g} deg")
     if args.json:
         write_json(result, args.json)
     return 0 if result["ok"] else 1
@@ -47,21 +47,28 @@ def _perf(args):
     from .codegen.perf import measure
     from .evaluation.demo import write_json
 
-    r = measure()
+    r = measure(broad_dir=args.data, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
 
-    def fmt(v):
-        return "n/a (tool missing)" if v is None else f"{v:,.0f}"
+    def fmt(v, unit=""):
+        return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
 
-    print("executed instructions per epahrs_update:")
-    print(f"  x86-64 gcc -O2, double (callgrind)   {fmt(r['x86_instructions_per_update'])}")
-    print(f"  x86-64 gcc -O2, float (callgrind)    {fmt(r['x86_instructions_per_update_float'])}")
-    print(f"  Cortex-M4F -Os, float (QEMU trace)   {fmt(r['m4f_instructions_per_update'])}")
-    print(f"  Cortex-M0 -Os, float (QEMU trace)    {fmt(r['m0_instructions_per_update'])}")
-    for target in ("m4f", "m0"):
-        if f"{target}_flash_bytes" in r:
-            print(f"flash of the estimator ({target}, float, -Os): {r[f'{target}_flash_bytes']:,} bytes")
-    ram = r["ram_bytes"]
-    print(f"RAM (float): state {ram['state']} bytes, update work array {ram['update_work_array']} bytes (stack)")
+    print("one epahrs_update (tracking, paper-sim samples; see epahrs/codegen/perf.py):")
+    print(f"  x86-64 gcc -O2, double, instructions (callgrind)   {fmt(r['x86_instructions_per_update'])}")
+    print(f"  x86-64 gcc -O2, float, instructions (callgrind)    {fmt(r['x86_instructions_per_update_float'])}")
+    print(f"  x86-64 gcc -O2, double, wall time (median of runs) {r['ns_per_update']:.0f} ns"
+          f"   (VQF updateBatch on the same samples: {r['vqf_ns_per_sample']:.0f} ns/sample)")
+    print(f"  Gauss-Newton steps per update (mean)               {r['iterations_per_update']:.3f}")
+    print(f"  Cortex-M4F -Os, float, instructions (QEMU trace)   {fmt(r['m4f_instructions_per_update'])}")
+    print(f"  Cortex-M0 -Os, float, instructions (QEMU trace)    {fmt(r['m0_instructions_per_update'])}")
+    print(f"flash, float -Os, config_default + init_attitude + update linked: M4F {fmt(r['m4f_flash_bytes'], ' B')}, "
+          f"M0 {fmt(r['m0_flash_bytes'], ' B')}; update alone M4F {fmt(r['m4f_update_flash_bytes'], ' B')}; "
+          f"whole library M4F {fmt(r['m4f_library_flash_bytes'], ' B')}")
+    if r.get("ram_detail"):
+        d = r["ram_detail"]
+        print(f"RAM (float, M4F): state {d['state']} B + peak stack of the update {d['stack']} B = {r['ram_bytes']} B")
+    print("worst attitude difference, generated C (double) vs IPOPT run:")
+    for name, deg in r["angle_to_ipopt_deg"].items():
+        print(f"  {name:<40} {deg:.1e} deg")
     if args.json:
         write_json(r, args.json)
     return 0
@@ -200,6 +207,8 @@ def build_parser():
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
     perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    perf.add_argument("--data", metavar="DIR", help="also compare with IPOPT on the BROAD trials in DIR (slow)")
+    perf.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     perf.set_defaults(func=_perf)
     torque = sub.add_parser("torque", help="driver-torque estimator (eq. 23): symbolic, python-control, C")
     torque.add_argument("--m", type=int, default=None, help="order of G_c (default: the relative degree of G)")

@@ -34,6 +34,7 @@ PARAM_NAMES = (
     "bias_gain", "bias_rate",
     "rest_on", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time", "rest_lp_rate",
     "mag_norm_th", "mag_dip_th", "acc_n_rate",
+    "solve_tol", "solve_max_iter",
 )
 PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
 
@@ -66,7 +67,40 @@ PARAM_DOCS = {
     "mag_norm_th": "relative field-norm tolerance; beyond it the magnetometer is ignored",
     "mag_dip_th": "tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored",
     "acc_n_rate": "1/s, low-pass of the accelerometer in N (0: the raw sample)",
+    "solve_tol": "rad, the solve of eq. 19 stops once the error it estimates is below it",
+    "solve_max_iter": "most Gauss-Newton steps per sample (an integer >= 1)",
 }
+
+
+#: Range ``(lo, hi, open)`` of each runtime parameter: ``lo < v < hi`` if ``open``
+#: else ``lo ≤ v ≤ hi`` (an infinite time constant is a rate of 0, an infinite
+#: tolerance 1e30). ``epahrs_config_check`` in the generated C tests the same.
+BIG = 1e30
+PARAM_RANGES = {
+    "mu": (0, 1, True), "mu_start": (0, 1, True), "start_time": (0, BIG, False),
+    "w_acc": (0, BIG, False), "w_mag": (0, BIG, False), "w_head": (0, BIG, False),
+    "p_q": (0, BIG, True), "p_a": (0, BIG, True),
+    **{k: (-BIG, BIG, False) for k in ("g_x", "g_y", "g_z", "north_x", "north_y", "north_z", "h_x", "h_y", "h_z")},
+    "spline_q": (0, 1, False), "spline_a": (0, 1, False), "accel_rate": (0, BIG, False),
+    "bias_gain": (0, BIG, False), "bias_rate": (0, BIG, False), "rest_on": (0, 1, False),
+    "rest_gyr_th": (0, BIG, True), "rest_acc_th": (0, BIG, True), "bias_max": (0, BIG, True),
+    "rest_time": (0, BIG, False), "rest_lp_rate": (0, BIG, False),
+    "mag_norm_th": (0, BIG, True), "mag_dip_th": (0, BIG, True), "acc_n_rate": (0, BIG, False),
+    "solve_tol": (0, BIG, True), "solve_max_iter": (1, 100, False),
+}
+
+
+def param_violation(p):
+    """The name of the first runtime parameter of ``p`` out of :data:`PARAM_RANGES`
+    (or ``"g"``/``"north"`` for a zero vector), ``None`` if all are in range."""
+    for name, (lo, hi, is_open) in PARAM_RANGES.items():
+        v = p[PARAM_INDEX[name]]
+        if not (lo < v < hi if is_open else lo <= v <= hi):
+            return name
+    for vec in ("g", "north"):
+        if not sum(p[PARAM_INDEX[f"{vec}_{c}"]] ** 2 for c in "xyz") > 0:
+            return vec
+    return None
 
 
 def _rate(tau):
@@ -112,6 +146,10 @@ class Config:
             than this (``inf``: never).
         acc_lowpass_tau: s, low-pass the accelerometer in N before the solve
             (``inf``: off, the raw sample is used).
+        solve_tol: rad, the embedded solver (Gauss-Newton on the manifold from the
+            prediction) stops once the error it estimates is below this
+            (``problem.embedded_solve``).
+        solve_max_iter: most Gauss-Newton steps per sample.
     """
 
     frame: str = "NED"
@@ -139,6 +177,8 @@ class Config:
     mag_norm_tol: float = 0.1
     mag_dip_tol: float = 0.1
     acc_lowpass_tau: float = math.inf
+    solve_tol: float = 1e-5
+    solve_max_iter: int = 10
 
     def __post_init__(self):
         self.validate()
@@ -171,6 +211,8 @@ class Config:
             "mag_norm_tol": self.mag_norm_tol > 0,
             "mag_dip_tol": self.mag_dip_tol > 0,
             "acc_lowpass_tau": self.acc_lowpass_tau > 0,
+            "solve_tol": self.solve_tol > 0,
+            "solve_max_iter": isinstance(self.solve_max_iter, int) and 1 <= self.solve_max_iter <= 100,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
@@ -219,6 +261,7 @@ class Config:
             rest_lp_rate=_rate(self.rest_lp_tau),
             mag_norm_th=min(self.mag_norm_tol, 1e30), mag_dip_th=min(self.mag_dip_tol, 1e30),
             acc_n_rate=_rate(self.acc_lowpass_tau),
+            solve_tol=self.solve_tol, solve_max_iter=float(self.solve_max_iter),
         )
         return np.array([values[n] for n in PARAM_NAMES], dtype=float)
 
@@ -241,12 +284,14 @@ class Config:
 #: residuals in SI units (m/s² and unit field; in the dimensionless form above that
 #: is w_mag = p_q = 1/|g|), the whole state predicted by the natural spline, the
 #: correction-driven bias observer with the Gauss-Markov decay of eq. 16, the full
-#: magnetometer vector, no start-up schedule and no rest detection.
+#: magnetometer vector, no start-up schedule and no rest detection. With μ = ½ the
+#: per-sample problem is strongly nonlinear and Gauss-Newton converges linearly: the
+#: embedded solver runs to a tighter tolerance (about three steps per sample).
 PAPER = Config(
     mu=0.5, mu_start=None, start_time=0.0,
     w_acc=1.0, w_mag=1.0 / G0, w_head=0.0, p_q=1.0 / G0, p_a=1.0,
     prediction="spline", spline_n=4, bias_gain=0.1, bias_tau=100.0,
-    rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf,
+    rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf, solve_tol=1e-7,
 )
 
 #: Tuned on the paper's scenarios and extended (DESIGN §4a): gyro prediction with

@@ -1,12 +1,13 @@
 """The estimation-prediction AHRS as a Python object (DESIGN §3-4).
 
 >>> from epahrs import Estimator
->>> est = Estimator("default", solver="newton")
+>>> est = Estimator("default", solver="embedded")
 >>> est.init(acc=acc0, mag=mag0)                              # doctest: +SKIP
 >>> q = est.update(gyr, acc, mag, dt)[0:4]                    # doctest: +SKIP
 
 ``solver="ipopt"`` solves eq. 19 with IPOPT at every sample (the reference);
-``solver="newton"`` runs the embedded update, the CasADi Function exported to C.
+``solver="embedded"`` runs the embedded solver (Gauss-Newton on the manifold until
+the step is below ``Config.solve_tol``), the kernels and the loop of the generated C.
 """
 
 from __future__ import annotations
@@ -20,12 +21,10 @@ from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
 from .symbolic.dynamics import (correct_function, initial_state, predict_function, propagate_function,
-                               state_layout, update_function)
-from .symbolic.problem import NX, ipopt_solver, newton_function
+                               scheduled_params, state_layout)
+from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
-SOLVERS = ("ipopt", "newton")
-#: Newton-KKT iterations of the embedded solver (measured: see README).
-NEWTON_ITERATIONS = 4
+SOLVERS = ("ipopt", "embedded")
 
 
 def check_vector(value, field, index=None, size=3, nonzero=False):
@@ -57,6 +56,7 @@ class RunResult:
     a: np.ndarray  #: (N, 3) estimated inertial acceleration in N, m/s²
     bias: np.ndarray  #: (N, 3) gyro bias estimate, rad/s
     xhat: np.ndarray  #: (N, 7) prediction [q̂, â] used at each sample
+    iterations: np.ndarray  #: (N,) Gauss-Newton steps of the embedded solver (0: IPOPT or gyro bridge)
 
 
 class Estimator:
@@ -64,39 +64,34 @@ class Estimator:
 
     Args:
         config: a :class:`Config` or a preset name (``"default"``, ``"paper"``).
-        solver: ``"ipopt"`` (reference) or ``"newton"`` (embedded, exported to C).
-        newton_iterations: iterations of the embedded Newton-KKT solver.
-        check_newton: with ``solver="ipopt"``, also run the embedded solver on every
+        solver: ``"ipopt"`` (reference) or ``"embedded"`` (the solver of the C code).
+        check_embedded: with ``solver="ipopt"``, also run the embedded solver on every
             sample's problem (same prediction, measurement and parameters) and keep
-            the largest difference in ``max_newton_diff``.
+            the largest difference in ``max_embedded_diff``.
     """
 
-    def __init__(self, config="default", solver="ipopt", newton_iterations=NEWTON_ITERATIONS,
-                 check_newton=False):
+    def __init__(self, config="default", solver="ipopt", check_embedded=False):
         if isinstance(config, str):
             config = preset(config)
         if not isinstance(config, Config):
             raise ValueError(f"config must be a Config or one of {sorted(PRESETS)}, got {config!r}")
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        if not isinstance(newton_iterations, int) or newton_iterations < 1:
-            raise ValueError(f"newton_iterations must be an int >= 1, got {newton_iterations!r}")
         self.config = config
         self.solver = solver
-        self.newton_iterations = newton_iterations
         self.layout, self.state_size = state_layout(config.spline_n)
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
-        self._update = update_function(config.spline_n, newton_iterations)
         self._propagate = propagate_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
-        self._newton = newton_function(newton_iterations) if check_newton and self._ipopt else None
+        self._check_embedded = bool(check_embedded and self._ipopt)
         self.state = None
         self.params = None
         self.prediction = None
         self.samples = 0
         self.ipopt_failures = 0
-        self.max_newton_diff = 0.0
+        self.max_embedded_diff = 0.0
+        self.iterations = 0
 
     # ----------------------------------------------------------------- set-up
     def init(self, q=None, acc=None, mag=None, gyr=None, a=None, bias=None, h=None):
@@ -145,7 +140,8 @@ class Estimator:
         self.prediction = x0.copy()
         self.samples = 0
         self.ipopt_failures = 0
-        self.max_newton_diff = 0.0
+        self.max_embedded_diff = 0.0
+        self.iterations = 0
         return self
 
     # ----------------------------------------------------------------- update
@@ -162,15 +158,17 @@ class Estimator:
         acc = check_vector(acc, "acc", k, nonzero=True)
         mag = check_vector(mag, "mag", k, nonzero=True)
         dt = check_dt(dt, k)
-        if self.solver == "newton":
-            state, xhat = self._update(self.state, gyr, acc, mag, dt, self.params)
+        xhat, q_prop, y, sched, acc_n = self._predict(self.state, gyr, acc, mag, dt, self.params)
+        p_eff = scheduled_params(self.params, sched)
+        if self.solver == "embedded":
+            x, self.iterations = embedded_solve(xhat, y, p_eff)
         else:
-            xhat, q_prop, y, p_eff = self._predict(self.state, gyr, acc, mag, dt, self.params)
-            x = self.solve_ipopt(xhat, y, p_eff)
-            if self._newton is not None:
-                diff = float(np.abs(np.array(self._newton(xhat, y, p_eff) - x)).max())
-                self.max_newton_diff = max(self.max_newton_diff, diff)
-            state = self._correct(self.state, x, q_prop, gyr, acc, mag, dt, self.params)
+            x = np.array(self.solve_ipopt(xhat, y, p_eff)).ravel()
+            self.iterations = 0
+            if self._check_embedded:
+                diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
+                self.max_embedded_diff = max(self.max_embedded_diff, diff)
+        state = self._correct(self.state, x, q_prop, acc_n, gyr, acc, mag, dt, self.params)
         self.state = np.array(state, dtype=float).ravel()
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.samples += 1
@@ -185,6 +183,7 @@ class Estimator:
         dt = check_dt(dt, self.samples)
         self.state = np.array(self._propagate(self.state, gyr, dt, self.params), dtype=float).ravel()
         self.prediction = self.estimate
+        self.iterations = 0
         self.samples += 1
         return self.estimate
 
@@ -207,10 +206,12 @@ class Estimator:
             if arr.ndim != 2 or arr.shape != (n, 3):
                 raise ValueError(f"{name} must be an (N, 3) array with N = {n}, got {arr.shape}")
         dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
-        out = RunResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, NX)))
+        out = RunResult(np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, NX)),
+                        np.zeros(n, dtype=int))
         for i in range(n):
             x = self.update(gyr[i], acc[i], mag[i], dts[i])
             out.q[i], out.a[i], out.bias[i], out.xhat[i] = x[0:4], x[4:7], self.bias, self.prediction
+            out.iterations[i] = self.iterations
             if progress is not None and (i + 1) % 100 == 0:
                 progress(i + 1)
         return out

@@ -15,19 +15,19 @@ def test_demo_writes_table_json_and_plots(tmp_path):
     data = json.loads((tmp_path / "figures" / "demo.json").read_text())
     for name in ("paper-sim", "paper-exp"):
         entry = data["scenarios"][name]
-        assert entry["max_newton_ipopt_diff_by_preset"]["epahrs"] <= 1e-8
-        assert max(entry["max_newton_ipopt_diff_per_sample_by_preset"].values()) <= 1e-8
-        assert set(entry["methods"]) == {"epahrs/ipopt", "epahrs/newton", "epahrs-paper/ipopt",
-                                         "epahrs-paper/newton", "mekf", "aekf", "epahrs/C double",
+        assert entry["max_embedded_ipopt_angle_deg_by_preset"]["epahrs"] <= 0.01
+        assert max(entry["max_embedded_ipopt_diff_per_sample_by_preset"].values()) <= 5e-4
+        assert set(entry["methods"]) == {"epahrs/ipopt", "epahrs/embedded", "epahrs-paper/ipopt",
+                                         "epahrs-paper/embedded", "mekf", "aekf", "epahrs/C double",
                                          "epahrs/C float"}
-        assert entry["max_c_ipopt_diff"]["double"] <= 1e-7 and entry["max_c_ipopt_diff"]["float"] <= 2e-4
+        assert entry["max_c_ipopt_angle_deg"]["double"] <= 0.01 and entry["max_c_ipopt_angle_deg"]["float"] <= 0.05
         for m in entry["methods"].values():
             assert set(m) == {"rmse_total_deg", "rmse_inclination_deg", "rmse_heading_deg", "convergence_time_s"}
         # the printed table carries the same figure as the JSON
         assert f"{entry['methods']['epahrs/ipopt']['rmse_total_deg']:.2f}" in res.stdout
         png = (tmp_path / entry["plot"]).read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
-    assert data["extreme_initial_errors"]["180"]["epahrs/newton"]["convergence_time_s"] is not None
+    assert data["extreme_initial_errors"]["180"]["epahrs/embedded"]["convergence_time_s"] is not None
 
 
 def test_compare_json_and_exit_code(tmp_path):

@@ -15,7 +15,9 @@ from epahrs.codegen import compare as cmp
 from epahrs.codegen.generate import generate
 from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import scenarios
-from epahrs.symbolic.dynamics import euler_function, init_function, update_function
+from epahrs.symbolic.dynamics import (correct_function, euler_function, init_function, predict_function,
+                                     scheduled_params)
+from epahrs.symbolic.problem import embedded_solve, solve_step_function
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
@@ -74,19 +76,31 @@ def test_kernels_equal_their_casadi_functions(name):
     lib = build_kernels_for_casadi(GEN)
     scn = scenario(name)
     rec = scn.recording
-    est = Estimator("default", solver="newton").init(q=scn.q0_est, h=rec.h)
-    f_py, f_c = update_function(4, 4), external_kernel("epahrs_kernel_update", lib)
+    est = Estimator("default", solver="embedded").init(q=scn.q0_est, h=rec.h)
+    pairs = {f.name(): (f, external_kernel(f.name(), lib))
+             for f in (predict_function(4), solve_step_function(), correct_function(4), init_function(4),
+                       euler_function())}
     worst = 0.0
-    for k in range(1, len(rec.t)):
-        args = (est.state, rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt, est.params)
-        for a, b in zip(f_py.call(list(args)), f_c.call(list(args))):
+
+    def check(name, *args):
+        nonlocal worst
+        py, c = pairs[name]
+        outs = py.call(list(args))
+        for a, b in zip(outs, c.call(list(args))):
             worst = max(worst, float(np.abs(np.array(a) - np.array(b)).max()))
-        est.update(rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
+        return [np.array(o).ravel() for o in outs]
+
+    for k in range(1, len(rec.t)):
+        sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
+        xhat, q_prop, y, sched, acc_n = check("epahrs_kernel_predict", est.state, *sample, est.params)
+        p_eff = scheduled_params(est.params, sched)
+        x = embedded_solve(xhat, y, p_eff)[0]
+        check("epahrs_kernel_solve_step", x, xhat, y, p_eff)
+        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, *sample, est.params)
+        est.update(*sample)
     for k in range(0, len(rec.t), 97):
-        for py, c, args in ((init_function(4), "epahrs_kernel_init", (rec.acc[k], rec.mag[k], est.params)),
-                            (euler_function(), "epahrs_kernel_euler", (rec.q[k],))):
-            for a, b in zip(py.call(list(args)), external_kernel(c, lib).call(list(args))):
-                worst = max(worst, float(np.abs(np.array(a) - np.array(b)).max()))
+        check("epahrs_kernel_init", rec.acc[k], rec.mag[k], est.params)
+        check("epahrs_kernel_euler", rec.q[k])
     print(f"{name}: max |C − CasADi| per output {worst:.1e}")
     assert worst <= 1e-12
 
@@ -97,10 +111,13 @@ def test_c_whole_run_matches_ipopt_and_float_matches_double(name):
     ref = ipopt_reference(name)
     double = cmp.c_run(scenario(name), "default", "double", lib=lib_d)
     single = cmp.c_run(scenario(name), "default", "float", lib=lib_f)
+    py = cmp.reference_run(scenario(name), "default", "embedded")
     d_ref, d_float = cmp.differences(ref, double), cmp.differences(double, single)
-    print(f"{name}: C double vs IPOPT {d_ref['max_quat_diff']:.1e}; float vs double "
-          f"{d_float['max_quat_diff']:.1e} ({d_float['max_angle_diff_deg']:.1e}°)")
-    assert d_ref["max_quat_diff"] <= 1e-7
+    d_py = cmp.differences(py, double)
+    print(f"{name}: C double vs IPOPT {d_ref['max_angle_diff_deg']:.1e}°; vs Python {d_py['max_quat_diff']:.1e}; "
+          f"float vs double {d_float['max_quat_diff']:.1e} ({d_float['max_angle_diff_deg']:.1e}°)")
+    assert d_py["max_quat_diff"] <= 1e-12  # the same kernels and the same solver loop
+    assert d_ref["max_angle_diff_deg"] <= 0.01  # issue 7's bound (measured: 1.0e-3°)
     assert d_float["max_quat_diff"] <= 2e-4 and d_float["max_angle_diff_deg"] <= 0.05
 
 
@@ -108,7 +125,7 @@ def test_c_init_and_getters_match_python():
     lib = build("double", GEN)
     acc, mag = np.array([0.3, -0.2, -9.7]), np.array([20.0, 5.0, 38.0])
     c = CEstimator("default", "double", lib=lib).init(acc=acc, mag=mag)
-    py = Estimator("default", solver="newton").init(acc=acc, mag=mag)
+    py = Estimator("default", solver="embedded").init(acc=acc, mag=mag)
     assert np.abs(c.state_vector - py.state).max() <= 1e-12
     assert np.abs(c.euler - py.euler).max() <= 1e-12
 

@@ -14,7 +14,7 @@ from epahrs.symbolic import quaternion as quat
 GOOD = dict(gyr=[0.01, -0.02, 0.03], acc=[0.1, 0.2, -9.8], mag=[0.5, 0.0, 0.86], dt=0.01)
 
 
-@pytest.fixture(params=["ipopt", "newton"])
+@pytest.fixture(params=["ipopt", "embedded"])
 def started(request):
     est = Estimator("default", solver=request.param)
     est.init(acc=GOOD["acc"], mag=GOOD["mag"])
@@ -77,7 +77,7 @@ def test_triad_init_recovers_a_noise_free_attitude(frame):
     h = cfg.field(55.0)
     acc = quat.rotate_to_body(q, -cfg.gravity())
     mag = 44.0 * quat.rotate_to_body(q, h)  # any unit
-    est = Estimator(cfg, solver="newton").init(acc=acc, mag=mag)
+    est = Estimator(cfg, solver="embedded").init(acc=acc, mag=mag)
     assert quat.angle(quat.error(est.quaternion, q)) < 1e-9
     assert np.allclose(est.reference_field, h)  # the dip was read from the sample
 
@@ -94,7 +94,7 @@ def test_ned_and_enu_runs_are_the_same_motion():
     out = {}
     for frame, q0 in (("NED", q_ned0), ("ENU", quat.product(m, q_ned0))):
         rec = simulate(rate, lambda t: np.zeros(3), 5.0, 100.0, q0=q0, frame=frame, seed=3)
-        est = Estimator(preset("default", frame=frame), solver="newton")
+        est = Estimator(preset("default", frame=frame), solver="embedded")
         est.init(acc=rec.acc[0], mag=rec.mag[0], gyr=rec.gyr[0])
         out[frame] = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt).q
     mapped = np.array([quat.product(m, q) for q in out["NED"]])
@@ -102,7 +102,7 @@ def test_ned_and_enu_runs_are_the_same_motion():
 
 
 def test_getters_match_the_state():
-    est = Estimator("default", solver="newton").init(acc=GOOD["acc"], mag=GOOD["mag"])
+    est = Estimator("default", solver="embedded").init(acc=GOOD["acc"], mag=GOOD["mag"])
     x = est.update(**GOOD)
     assert np.array_equal(est.quaternion, x[:4]) and np.array_equal(est.acceleration, x[4:])
     assert np.allclose(quat.from_euler(*est.euler), est.quaternion) or \
@@ -115,7 +115,7 @@ def test_constant_bias_is_recovered():
     acceleration: the observer's error after 60 s, and the rest detector off."""
     noise = Noise(bias0=(0.02, -0.015, 0.01), bias_tau=math.inf, bias_drive=0.0)
     scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise)
-    est = run_epahrs(scn, "default", "newton")
+    est = run_epahrs(scn, "default", "embedded")
     err = np.linalg.norm(est.bias - scn.recording.bias, axis=1)
     print(f"bias error after 60 s: {err[-1]:.2e} rad/s (initial {err[0]:.2e})")
     assert err[0] > 0.025

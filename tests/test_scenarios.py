@@ -1,5 +1,5 @@
-"""The paper's scenarios: Newton against IPOPT, extreme initial errors, non-weak
-accelerations, and the baselines."""
+"""The paper's scenarios: the embedded solver against IPOPT, extreme initial errors,
+non-weak accelerations, and the baselines."""
 
 import math
 
@@ -15,23 +15,23 @@ SCENARIOS = {"paper-sim": scenarios.paper_sim(), "paper-exp": scenarios.paper_ex
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 @pytest.mark.parametrize("config", ["default", "paper"])
-def test_newton_matches_ipopt_on_every_sample(name, config):
+def test_embedded_solver_matches_ipopt_on_every_sample(name, config):
     scn = SCENARIOS[name]
-    ipopt = run_epahrs(scn, config, "ipopt", check_newton=True)
-    newton = run_epahrs(scn, config, "newton")
-    whole_run = max(np.abs(ipopt.q - newton.q).max(), np.abs(ipopt.a - newton.a).max())
-    print(f"{name} {config}: per sample {ipopt.max_newton_diff:.1e}, whole run {whole_run:.1e}")
+    ipopt = run_epahrs(scn, config, "ipopt", check_embedded=True)
+    embedded = run_epahrs(scn, config, "embedded")
+    angle = metrics.error_angles(embedded.q, ipopt.q)[0].max()
+    print(f"{name} {config}: per sample {ipopt.max_embedded_diff:.1e}, whole run {angle:.1e}°")
     assert ipopt.ipopt_failures == 0
-    assert ipopt.max_newton_diff <= 1e-8
-    if config == "default":  # the paper preset diverges on paper-sim: its runs amplify 1e-14
-        assert whole_run <= 1e-8
+    assert ipopt.max_embedded_diff <= (5e-4 if config == "default" else 1e-6)  # q and a (m/s²)
+    if config == "default":  # the paper preset diverges on paper-sim
+        assert angle <= 0.01  # issue 7's bound; measured 1.0e-3° (paper-exp), 7.9e-4° (paper-sim)
 
 
 @pytest.mark.parametrize("init_error_deg", [90.0, 180.0])
 def test_default_converges_from_extreme_initial_errors(init_error_deg):
     scn = scenarios.paper_sim(init_error_deg=init_error_deg)
     rec = scn.recording
-    est = run_epahrs(scn, "default", "newton")
+    est = run_epahrs(scn, "default", "embedded")
     m = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
     assert metrics.error_angles(est.q[:1], rec.q[:1])[0][0] == pytest.approx(init_error_deg, abs=1e-6)
     assert m["convergence_time_s"] is not None and m["convergence_time_s"] < 20.0
@@ -59,10 +59,10 @@ def test_a_constant_accelerometer_offset_alone_is_a_tilt():
     scn = scenarios.paper_exp(sine=0.0)
     rec = scn.recording
     mask = rec.t >= scn.score_from
-    heading_only = run_epahrs(scn, preset("default", w_mag=0.0), "newton")
+    heading_only = run_epahrs(scn, preset("default", w_mag=0.0), "embedded")
     incl = metrics.error_angles(heading_only.q, rec.q)[1][mask]
     assert np.mean(incl) == pytest.approx(math.degrees(math.atan2(2.0, 9.81)), abs=0.3)
-    full = run_epahrs(scn, "default", "newton")
+    full = run_epahrs(scn, "default", "embedded")
     assert np.mean(metrics.error_angles(full.q, rec.q)[1][mask]) < 0.7 * np.mean(incl)
 
 

@@ -8,8 +8,9 @@ from ..evaluation import metrics, scenarios
 from ..evaluation.methods import run_epahrs
 from .loader import CEstimator
 
-#: Tolerances of the comparison (max quaternion-component difference).
-TOLERANCE = {"double": 1e-7, "float": 2e-4}
+#: Tolerances of the comparison: the worst attitude difference to the IPOPT run, in
+#: degrees (the embedded solver stops within ``solve_tol`` of each optimum).
+TOLERANCE_DEG = {"double": 0.01, "float": 0.05}
 
 
 def reference_run(scn, config="default", solver="ipopt", progress=None):
@@ -38,12 +39,12 @@ def differences(ref, other):
 
 
 def compare(scenario="paper-sim", real="double", config="default", reference=None, lib=None):
-    """Run both, return the figures (``ok`` is false beyond :data:`TOLERANCE`)."""
+    """Run both, return the figures (``ok`` is false beyond :data:`TOLERANCE_DEG`)."""
     scn = scenarios.scenario(scenario)
     ref = reference if reference is not None else reference_run(scn, config)
     result = {"scenario": scenario, "real": real, "config": config if isinstance(config, str) else "custom",
               "samples": len(scn.recording.t), "reference": "ipopt"}
     result.update(differences(ref, c_run(scn, config, real, lib=lib)))
-    result["tolerance_quat"] = TOLERANCE[real]
-    result["ok"] = result["max_quat_diff"] <= TOLERANCE[real]
+    result["tolerance_deg"] = TOLERANCE_DEG[real]
+    result["ok"] = result["max_angle_diff_deg"] <= TOLERANCE_DEG[real]
     return result

@@ -12,8 +12,9 @@ import os
 import shutil
 import string
 
-from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PRESETS
-from ..symbolic.dynamics import state_layout
+from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
+from ..symbolic.dynamics import SCHEDULED, state_layout
+from ..symbolic.problem import FIRST_STEP_PRIOR2
 from ..symbolic.torque import default_estimator, step_function
 from .kernels import c_sources, kernel_sources, work_sizes
 
@@ -37,15 +38,15 @@ def spline_n():
 
 
 def _literal(value):
-    return repr(float(value)) if value < 1e300 else "1e30"
+    return repr(float(value)) if abs(value) < 1e300 else repr(float(1e30 if value > 0 else -1e30))
 
 
-def api_sources(n):
-    """``epahrs.h`` and ``epahrs.c`` from the templates, with the presets' values."""
+def api_sources(n, kernel_header):
+    """``epahrs.h`` and ``epahrs.c`` from the templates, with the presets' values and
+    the work sizes ``kernel_header`` declares."""
     layout, state_size = state_layout(n)
-    sizes = work_sizes(n)
-    small = [max(sizes[k][i] for k in sizes if k != "epahrs_kernel_update") for i in range(4)]
-    upd = sizes["epahrs_kernel_update"]
+    sizes = work_sizes(kernel_header)
+    largest = [max(size[i] for size in sizes.values()) for i in range(4)]
     dummy_h = (1.0, 0.0, 0.0)
 
     def values(name):
@@ -57,12 +58,16 @@ def api_sources(n):
     )
     pack = [f"    p[{PARAM_INDEX[k]}] = c->{k};" for k in CONFIG_NAMES]
     pack += [f"    p[{PARAM_INDEX[k]}] = h[{i}];" for i, k in enumerate(H_NAMES)]
+    ranges = []
+    for k in CONFIG_NAMES:
+        lo, hi, is_open = PARAM_RANGES[k]
+        ranges.append(f"    {{offsetof(epahrs_config, {k}), R({_literal(lo)}), R({_literal(hi)}), {int(is_open)}}},")
     subst = dict(
         spline_n=n, state_size=state_size, config_fields=fields, n_params=len(PARAM_NAMES),
-        bias_at=layout["bias"].start, ix_hx=PARAM_INDEX["h_x"],
-        update_arg=upd[0], update_res=upd[1], update_iw=upd[2], update_w=upd[3],
-        small_arg=small[0], small_res=small[1], small_iw=small[2], small_w=small[3],
-        pack_values="\n".join(pack), **{f"{name}_values": values(name) for name in PRESETS},
+        bias_at=layout["bias"].start,
+        kernel_arg=largest[0], kernel_res=largest[1], kernel_iw=largest[2], kernel_w=largest[3],
+        sched_values="\n".join(f"    p[{PARAM_INDEX[k]}] = sched[{i}]; /* {k} */" for i, k in enumerate(SCHEDULED)),
+        pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), **{f"{name}_values": values(name) for name in PRESETS},
     )
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)
 
@@ -93,9 +98,10 @@ def torque_sources():
 def sources():
     """``{path in generated_c/: text}`` of every generated file."""
     n = spline_n()
-    files = api_sources(n)
+    files = {}
     for real in ("double", "float"):
         files.update({f"src/{k}": v for k, v in kernel_sources(n, real).items()})
+    files.update(api_sources(n, files["src/epahrs_kernels_double.h"]))
     files.update(torque_sources())
     for template, dest in STATIC:
         with open(os.path.join(TEMPLATES, template)) as fh:

@@ -1,9 +1,11 @@
 """The estimator's CasADi Functions as C source, in double and in float.
 
-CasADi's ``CodeGenerator`` writes the kernels; two textual passes make them fit the
+CasADi's ``CodeGenerator`` writes the kernels; textual passes make them fit the
 project's C rules (``-std=c99 -Wall -Wextra -Werror -pedantic``, and for float no
 double arithmetic): unused parameters are marked ``(void)``, and in the float build
-every floating literal gets an ``f`` suffix and ``sqrt`` becomes ``sqrtf``.
+every floating literal gets an ``f`` suffix and ``sqrt`` becomes ``sqrtf``. A third
+drops CasADi's test for a missing input (``arg[i]? arg[i][k] : 0``): the C API passes
+every input, and the test costs a compare and a branch at each of ~200 reads.
 """
 
 from __future__ import annotations
@@ -14,20 +16,22 @@ import tempfile
 
 import casadi as ca
 
-from ..estimator import NEWTON_ITERATIONS
-from ..symbolic.dynamics import (euler_function, init_attitude_function, init_function,
-                                 propagate_function, update_function)
+from ..symbolic.dynamics import (correct_function, euler_function, init_attitude_function, init_function,
+                                 predict_function, propagate_function)
+from ..symbolic.problem import solve_step_function
 
 REALS = ("double", "float")
 CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
 
 
-def kernel_functions(n, iterations=NEWTON_ITERATIONS):
-    """The Functions exported to C, in order."""
-    return [update_function(n, iterations), init_function(n), init_attitude_function(n), euler_function(),
-            propagate_function(n)]
+def kernel_functions(n):
+    """The Functions exported to C, in order: the update's three (predict, the
+    solver's step, correct), then init, init_attitude, euler and propagate."""
+    return [predict_function(n), solve_step_function(), correct_function(n), init_function(n),
+            init_attitude_function(n), euler_function(), propagate_function(n)]
 
 
+_INPUT_READ = re.compile(r"\barg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
 _DEFINITION = re.compile(r"^(?:[A-Za-z_][\w]*[\s\*]+)+(\w+)\(([^()]*)\)\s*\{$")
 _FLOAT_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
 
@@ -69,7 +73,7 @@ def c_sources(name, functions, real):
             with open(os.path.join(tmp, name + ext)) as fh:
                 text = fh.read()
             if ext == ".c":
-                text = _void_unused_parameters(text)
+                text = _void_unused_parameters(_INPUT_READ.sub(r"arg[\1][\2]", text))
                 if real == "float":
                     text = _single_precision(text)
             files[name + ext] = text
@@ -81,6 +85,10 @@ def kernel_sources(n, real):
     return c_sources(f"epahrs_kernels_{real}", kernel_functions(n), real)
 
 
-def work_sizes(n):
-    """``{function name: (sz_arg, sz_res, sz_iw, sz_w)}`` of the kernels."""
-    return {f.name(): (f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in kernel_functions(n)}
+def work_sizes(header):
+    """``{kernel: (sz_arg, sz_res, sz_iw, sz_w)}`` as the generated ``header`` declares
+    them (``Function.sz_w()`` counts the SX temporaries the C keeps in locals)."""
+    sizes = {}
+    for name, what, value in re.findall(r"#define (\w+)_SZ_(ARG|RES|IW|W) (\d+)", header):
+        sizes.setdefault(name, {})[what] = int(value)
+    return {name: tuple(v[k] for k in ("ARG", "RES", "IW", "W")) for name, v in sizes.items()}

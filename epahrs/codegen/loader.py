@@ -27,7 +27,7 @@ from .generate import CONFIG_NAMES, generate, spline_n
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite",
           -3: "accelerometer sample not finite or zero", -4: "magnetometer sample not finite or zero",
-          -5: "dt not finite or <= 0", -6: "non-finite result"}
+          -5: "dt not finite or <= 0", -6: "non-finite result", -7: "config field out of range"}
 
 
 def compiler():
@@ -120,7 +120,8 @@ class CEstimator:
             _fields_ = [(name, r) for name in CONFIG_NAMES]
 
         class State_(ctypes.Structure):
-            _fields_ = [("x", r * ns), ("h", r * 3), ("xhat", r * 7), ("samples", ctypes.c_ulong)]
+            _fields_ = [("x", r * ns), ("h", r * 3), ("iterations", ctypes.c_int),
+                        ("samples", ctypes.c_ulong)]
 
         self.lib = ctypes.CDLL(lib or build(real))
         vec = ctypes.POINTER(r)
@@ -130,6 +131,8 @@ class CEstimator:
                          ("epahrs_propagate", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, r])):
             getattr(self.lib, fn).argtypes = args
             getattr(self.lib, fn).restype = ctypes.c_int
+        self.lib.epahrs_config_check.argtypes = [ctypes.POINTER(Config_)]
+        self.lib.epahrs_config_check.restype = ctypes.c_int
         for fn in ("epahrs_get_quaternion", "epahrs_get_acceleration", "epahrs_get_bias", "epahrs_get_euler"):
             getattr(self.lib, fn).argtypes = [ctypes.POINTER(State_), vec]
             getattr(self.lib, fn).restype = None
@@ -197,6 +200,15 @@ class CEstimator:
     @property
     def euler(self):
         return self._get("epahrs_get_euler", 3)
+
+    @property
+    def iterations(self):
+        """Gauss-Newton steps of the last update (``epahrs_get_iterations``)."""
+        return int(self.state.iterations)
+
+    def config_check(self):
+        """``epahrs_config_check`` of the config in use: 0 or a status code."""
+        return int(self.lib.epahrs_config_check(self.c_config))
 
     @property
     def state_vector(self):

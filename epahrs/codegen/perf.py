@@ -1,28 +1,47 @@
-"""``epahrs perf``: executed instructions per ``epahrs_update`` and code size.
+"""``epahrs perf``: what one ``epahrs_update`` costs, and how close it stays to IPOPT.
 
-- x86-64: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on the host
-  build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float).
-- Cortex-M4F and M0 (float build, ``-Os``): the same benchmark under
+- x86-64 instructions: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on
+  the host build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float).
+- x86-64 wall time: the median over several runs of a long batch (``paper-sim``, from
+  the true attitude, no start-up ramp, as ``bench.c``) through the compiled library
+  (``timing.c``, gcc -O2, double); in the same run VQF's compiled ``updateBatch`` on
+  the same samples, so the ratio is measured side by side.
+- Cortex-M4F and M0 instructions (float, ``-Os``): ``bench.c`` under
   ``qemu-system-arm`` with one instruction per translation block and an execution
-  trace; the instructions between the two calls of ``epahrs_bench_mark`` are counted.
-- Flash and RAM: ``arm-none-eabi-size`` of the estimator's objects, the state struct
-  and the kernel work array.
+  trace; the instructions between the two calls of ``epahrs_bench_mark`` are counted
+  (the update is small enough now for the trace to take a few seconds).
+- Flash: the library's code and constants linked into a program that calls
+  ``config_default``, ``init_attitude`` and ``update`` (and one that calls ``update``
+  alone), ``--gc-sections``, by ``arm-none-eabi-nm -S``; and the whole library (every
+  entry point) by ``arm-none-eabi-size``.
+- RAM: the state struct and the update's peak stack (``-fstack-usage``: the update's
+  frame plus the largest kernel's), float build on M4F.
+- Attitude: the generated C (double) against the IPOPT-reference run on both
+  scenarios (and on BROAD trials with ``data``).
 """
 
 from __future__ import annotations
 
+import ctypes
+import glob
 import os
 import re
 import shutil
+import statistics
 import subprocess
 import tempfile
+import time
+
+import numpy as np
 
 from .generate import generate
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 M0 = ["-mcpu=cortex-m0", "-mthumb"]
-UPDATES = {"m4f": 10, "m0": 1}
+UPDATES = {"m4f": 10, "m0": 3}
 MACHINES = {"m4f": "mps2-an386", "m0": "microbit"}
+TIMING_REPEATS = 7
+HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def _run(cmd, **kw):
@@ -47,12 +66,15 @@ def x86_instructions(gen, real, updates=10):
     return total / updates
 
 
-def arm_instructions(gen, target):
+def _bench_elf(gen, target):
     ex = os.path.join(gen, "examples", "cortex-m")
-    n = UPDATES[target]
-    elf = os.path.join(ex, "build", f"bench_{target}.elf")
     _run(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS=-Os -ffunction-sections -fdata-sections "
-          f"-DEPAHRS_FLOAT -DBENCH_UPDATES={n}"], cwd=ex)
+          f"-DEPAHRS_FLOAT -DBENCH_UPDATES={UPDATES[target]}"], cwd=ex)
+    return os.path.join(ex, "build", f"bench_{target}.elf")
+
+
+def arm_instructions(gen, target):
+    elf = _bench_elf(gen, target)
     mark = _run(["arm-none-eabi-nm", elf]).stdout
     addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
     with tempfile.TemporaryDirectory() as tmp:
@@ -61,51 +83,189 @@ def arm_instructions(gen, target):
               "-d", "exec,nochain", "-D", trace, "-kernel", elf], timeout=600)
         lines = _run(["grep", "-n", "-m2", f"/{addr:08x}/", trace]).stdout.splitlines()
     first, second = (int(line.split(":")[0]) for line in lines[:2])
-    return (second - first - 1) / n
+    return (second - first - 1) / UPDATES[target]
 
 
-def arm_sizes(gen, target):
+def _objects(gen, target, tmp, extra=()):
+    """The library's two float objects for ``target``; returns their paths."""
     flags = {"m4f": M4F, "m0": M0}[target]
-    total = {"text": 0, "data": 0, "bss": 0}
+    objs = []
+    for src in ("src/epahrs.c", "src/epahrs_kernels_float.c"):
+        obj = os.path.join(tmp, f"{target}_{os.path.basename(src)}.o")
+        _run(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-DEPAHRS_FLOAT", *extra,
+              "-I" + os.path.join(gen, "include"), "-c", os.path.join(gen, src), "-o", obj], cwd=tmp)
+        objs.append(obj)
+    return objs
+
+
+def library_flash(gen, target):
+    """``.text`` of the whole library (every entry point and kernel), bytes."""
     with tempfile.TemporaryDirectory() as tmp:
-        for src in ("src/epahrs.c", "src/epahrs_kernels_float.c"):
-            obj = os.path.join(tmp, os.path.basename(src) + ".o")
-            _run(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-DEPAHRS_FLOAT",
-                  "-I" + os.path.join(gen, "include"), "-c", os.path.join(gen, src), "-o", obj])
-            text, data, bss = _run(["arm-none-eabi-size", obj]).stdout.splitlines()[1].split()[:3]
-            total["text"] += int(text)
-            total["data"] += int(data)
-            total["bss"] += int(bss)
-    return total
+        return sum(int(_run(["arm-none-eabi-size", o]).stdout.splitlines()[1].split()[0])
+                   for o in _objects(gen, target, tmp))
 
 
-def ram_bytes(gen):
-    """Float build: the state struct and the update's work array (both in bytes)."""
+FLASH_MAINS = {
+    "update": "static epahrs_state s; static epahrs_config c; static const epahrs_real v[3] = {0, 0, 1};\n"
+              "int main(void) { return epahrs_update(&s, &c, v, v, v, (epahrs_real)0.01); }\n",
+    "init_update": "int main(void) { epahrs_config c; epahrs_state s; static const epahrs_real q[4] = {1, 0, 0, 0};\n"
+                   "    static const epahrs_real v[3] = {0, 0, 1};\n    epahrs_config_default(&c);\n"
+                   "    return epahrs_init_attitude(&s, &c, q, v) || epahrs_update(&s, &c, v, v, v, (epahrs_real)0.01); }\n",
+}
+
+
+def linked_flash(gen, target, what):
+    """Bytes of the library's code and constants a program that calls only ``update``
+    (``what="update"``) or ``config_default``, ``init_attitude`` and ``update``
+    (``"init_update"``) links in (``--gc-sections``; libc not counted)."""
+    flags = {"m4f": M4F, "m0": M0}[target]
+    ex = os.path.join(gen, "examples", "cortex-m")
+    with tempfile.TemporaryDirectory() as tmp:
+        own = set()
+        for obj in _objects(gen, target, tmp):
+            for line in _run(["arm-none-eabi-nm", "--defined-only", obj]).stdout.splitlines():
+                kind, name = line.split()[-2:]
+                if kind.lower() in "tr":
+                    own.add(name)
+        main = os.path.join(tmp, "main.c")
+        with open(main, "w") as fh:
+            fh.write('#include "epahrs.h"\n' + FLASH_MAINS[what])
+        elf = os.path.join(tmp, "flash.elf")
+        _run(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", "-DEPAHRS_FLOAT",
+              "-I" + os.path.join(gen, "include"), main, os.path.join(gen, "src", "epahrs.c"),
+              os.path.join(gen, "src", "epahrs_kernels_float.c"), os.path.join(ex, "build", f"startup_{target}.o"),
+              "-T", os.path.join(ex, "link.ld"), "-nostartfiles", "--specs=rdimon.specs", "-Wl,--gc-sections",
+              "-lm", "-o", elf])
+        sizes = _run(["arm-none-eabi-nm", "-S", "--defined-only", elf]).stdout.splitlines()
+    return sum(int(parts[1], 16) for parts in (line.split() for line in sizes)
+               if len(parts) == 4 and parts[2].lower() in "tr" and parts[3] in own)
+
+
+def ram(gen, target="m4f"):
+    """``{state, stack}`` in bytes: ``sizeof(epahrs_state)`` (float) and the update's
+    peak stack, its own frame plus the largest kernel's (``-fstack-usage``)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        _objects(gen, target, tmp, extra=("-fstack-usage",))
+        frames = {}
+        for su in glob.glob(os.path.join(tmp, "*.su")):
+            with open(su) as fh:
+                for line in fh:
+                    where, size, _ = line.split("\t")
+                    frames[where.rsplit(":", 1)[-1]] = int(size)
     with open(os.path.join(gen, "include", "epahrs.h")) as fh:
         state_size = int(re.search(r"#define EPAHRS_STATE_SIZE (\d+)", fh.read()).group(1))
-    with open(os.path.join(gen, "src", "epahrs.c")) as fh:
-        work = int(re.search(r"#define UPDATE_W \((\d+) \+ 1\)", fh.read()).group(1)) + 1
-    return {"state": 4 * (state_size + 3 + 7) + 4, "update_work_array": 4 * work}
+    # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
+    wrappers = max(v for k, v in frames.items() if k.startswith("epahrs_kernel_"))
+    kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
+    state = 4 * (state_size + 3) + 4 + 4  # x, h, iterations, samples (unsigned long)
+    return {"state": state, "stack": frames["epahrs_update"] + wrappers + kernels}
 
 
-def measure(gen=None):
-    """All figures; tools that are not installed give ``None``."""
+def timing_rows(samples=None):
+    """``(rows (N, 10), q0, h)``: ``paper-sim`` from the true attitude, as ``bench.c``."""
+    from ..evaluation import scenarios
+
+    rec = scenarios.paper_sim().recording
+    n = len(rec.t) if samples is None else samples
+    rows = np.hstack([rec.gyr[1:n], rec.acc[1:n], rec.mag[1:n], np.full((n - 1, 1), rec.dt)])
+    return np.ascontiguousarray(rows), rec.q[0], rec.h, rec
+
+
+def ns_per_update(gen, rows, q0, h, repeats=TIMING_REPEATS):
+    """Median ns per ``epahrs_update`` (double, gcc -O2) and the mean solver steps."""
+    with tempfile.TemporaryDirectory() as tmp:
+        lib = os.path.join(tmp, "libtiming.so")
+        _run(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-I" + os.path.join(gen, "include"),
+              os.path.join(HERE, "timing.c"), os.path.join(gen, "src", "epahrs.c"),
+              os.path.join(gen, "src", "epahrs_kernels_double.c"), "-lm", "-o", lib])
+        dll = ctypes.CDLL(lib)
+        dp = ctypes.POINTER(ctypes.c_double)
+        dll.epahrs_time_batch.argtypes = [dp, ctypes.c_long, dp, dp, ctypes.c_int, dp, ctypes.POINTER(ctypes.c_long)]
+        dll.epahrs_time_batch.restype = ctypes.c_int
+        ns = np.zeros(repeats)
+        its = ctypes.c_long(0)
+        rows_c, q0_c, h_c = (np.ascontiguousarray(a, dtype=float) for a in (rows, q0, h))
+        failures = dll.epahrs_time_batch(rows_c.ctypes.data_as(dp), len(rows), q0_c.ctypes.data_as(dp),
+                                         h_c.ctypes.data_as(dp), repeats, ns.ctypes.data_as(dp), ctypes.byref(its))
+    if failures:
+        raise RuntimeError(f"{failures} updates failed in the timing run")
+    return float(np.median(ns)), its.value / len(rows)
+
+
+def vqf_ns_per_sample(rows, repeats=TIMING_REPEATS):
+    """Median ns per sample of VQF's compiled ``updateBatch`` on the same rows."""
+    from vqf import VQF
+
+    gyr, acc, mag = (np.ascontiguousarray(rows[:, i:i + 3]) for i in (0, 3, 6))
+    times = []
+    for _ in range(repeats):
+        v = VQF(float(rows[0, 9]))
+        t0 = time.perf_counter()
+        v.updateBatch(gyr, acc, mag)
+        times.append((time.perf_counter() - t0) * 1e9 / len(rows))
+    return statistics.median(times)
+
+
+def angle_to_ipopt(broad_dir=None, progress=None):
+    """``{run: worst attitude difference (deg)}`` of the generated C (double) against
+    the IPOPT-reference run: both scenarios (default preset) and, with ``broad_dir``,
+    the BROAD trials (broad preset)."""
+    from ..evaluation import bench, data, metrics, scenarios
+    from .compare import c_run, reference_run
+
+    out = {}
+    for name in ("paper-sim", "paper-exp"):
+        scn = scenarios.scenario(name)
+        out[name] = float(metrics.error_angles(c_run(scn)[0], reference_run(scn)[0])[0].max())
+        if progress:
+            progress(name)
+    if broad_dir:
+        for path in data.broad_trials(broad_dir):
+            log = data.read_broad(path)
+            cfg = bench.config_for("epahrs", log)
+            ref = bench.run_ours(log, cfg, "ipopt")[0]
+            ours = bench.run_ours(log, cfg, "c")[0]
+            out[log.name] = float(metrics.error_angles(ours[:, :4], ref[:, :4])[0].max())
+            if progress:
+                progress(log.name)
+    return out
+
+
+def measure(gen=None, broad_dir=None, progress=None):
+    """All figures (tools that are not installed give ``None``)."""
     tmp = None
     if gen is None:
         tmp = tempfile.mkdtemp(prefix="epahrs_perf_")
         gen = os.path.join(tmp, "generated_c")
         generate(gen)
-    out = {"x86_instructions_per_update": None, "x86_instructions_per_update_float": None,
-           "m4f_instructions_per_update": None, "m0_instructions_per_update": None}
-    if shutil.which("valgrind"):
-        out["x86_instructions_per_update"] = x86_instructions(gen, "double")
-        out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
-    if shutil.which("arm-none-eabi-gcc"):
-        for target in ("m4f", "m0"):
-            out[f"{target}_flash_bytes"] = arm_sizes(gen, target)["text"]
+    out = {key: None for key in ("x86_instructions_per_update", "x86_instructions_per_update_float",
+                                 "m4f_instructions_per_update", "m0_instructions_per_update",
+                                 "m4f_flash_bytes", "m4f_update_flash_bytes", "m4f_library_flash_bytes", "m0_flash_bytes",
+                                 "ram_bytes")}
+    try:
+        if shutil.which("valgrind"):
+            out["x86_instructions_per_update"] = x86_instructions(gen, "double")
+            out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+        rows, q0, h, _ = timing_rows()
+        out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
+        out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
+        out["timing_samples"] = len(rows)
+        if shutil.which("arm-none-eabi-gcc"):
+            for target in ("m4f", "m0"):
+                _bench_elf(gen, target)  # also builds the startup object the flash builds link
+                out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
+            out["m4f_update_flash_bytes"] = linked_flash(gen, "m4f", "update")
+            out["m4f_library_flash_bytes"] = library_flash(gen, "m4f")
+            out["ram_detail"] = ram(gen)
+            out["ram_bytes"] = sum(out["ram_detail"].values())
             if shutil.which("qemu-system-arm"):
-                out[f"{target}_instructions_per_update"] = arm_instructions(gen, target)
-    out["ram_bytes"] = ram_bytes(gen)
-    if tmp:
-        shutil.rmtree(tmp, ignore_errors=True)
+                for target in ("m4f", "m0"):
+                    out[f"{target}_instructions_per_update"] = arm_instructions(gen, target)
+        if progress:
+            progress("instructions, time, sizes")
+        out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)
+        out["max_angle_diff_to_ipopt_deg"] = max(out["angle_to_ipopt_deg"].values())
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
     return out

@@ -48,7 +48,8 @@ class RunReport:
 
 
 def run_ours(log, config, engine="c", real="double", progress=None):
-    """The project's estimator on a log: TRIAD start on sample 0, one update per
+    """The project's estimator on a log (``engine``: ``c`` the generated C, ``python``
+    the embedded solver in Python, ``ipopt`` the reference): TRIAD start on sample 0, one update per
     later sample. Returns ``(x (N, 7), bias (N, 3), report)``. A sample with an
     unusable accelerometer or magnetometer is bridged by the gyro (``propagate``), one
     with an unusable gyro or time step is skipped (estimate carried forward); both are
@@ -57,10 +58,10 @@ def run_ours(log, config, engine="c", real="double", progress=None):
         from ..codegen.loader import CEstimator
 
         est = CEstimator(config, real)
-    elif engine == "python":
-        est = Estimator(config, solver="newton")
+    elif engine in ("python", "ipopt"):
+        est = Estimator(config, solver="embedded" if engine == "python" else "ipopt")
     else:
-        raise ValueError(f"engine must be c or python, got {engine!r}")
+        raise ValueError(f"engine must be c, python or ipopt, got {engine!r}")
     est.init(acc=log.acc[0], mag=log.mag[0])
     n = len(log)
     x, b = np.empty((n, 7)), np.empty((n, 3))

@@ -20,9 +20,9 @@ from .simulator import Noise
 #: (label, preset, solver) of the project's estimator; the EKFs are added by name.
 EPAHRS_METHODS = (
     ("epahrs/ipopt", "default", "ipopt"),
-    ("epahrs/newton", "default", "newton"),
+    ("epahrs/embedded", "default", "embedded"),
     ("epahrs-paper/ipopt", "paper", "ipopt"),
-    ("epahrs-paper/newton", "paper", "newton"),
+    ("epahrs-paper/embedded", "paper", "embedded"),
 )
 EKF_METHODS = ("mekf", "aekf")
 EXTREME_ERRORS_DEG = (90.0, 180.0)
@@ -46,7 +46,7 @@ def run_methods(scn, ipopt=True, show_progress=True):
         if solver == "ipopt" and not ipopt:
             continue
         bar, step = _progress(f"{scn.name} {label}", len(scn.recording.t) - 1) if show_progress else (None, None)
-        out[label] = run_epahrs(scn, preset_name, solver, progress=step, check_newton=solver == "ipopt")
+        out[label] = run_epahrs(scn, preset_name, solver, progress=step, check_embedded=solver == "ipopt")
         if bar is not None:
             bar.close()
     for kind in EKF_METHODS:
@@ -61,10 +61,10 @@ def c_compiler_available():
     return any(shutil.which(cc) for cc in ("cc", "gcc", "clang"))
 
 
-def newton_ipopt_diff(estimates, preset_label):
-    """Max |x_newton − x_ipopt| over two whole runs (quaternion and acceleration)."""
-    ip, nt = estimates[f"{preset_label}/ipopt"], estimates[f"{preset_label}/newton"]
-    return float(max(np.abs(ip.q - nt.q).max(), np.abs(ip.a - nt.a).max()))
+def embedded_ipopt_angle(estimates, preset_label):
+    """Worst attitude difference (deg) between the embedded and the IPOPT whole runs."""
+    ip, em = estimates[f"{preset_label}/ipopt"], estimates[f"{preset_label}/embedded"]
+    return float(metrics.error_angles(em.q, ip.q)[0].max())
 
 
 def run_demo(outdir="out", show_progress=True):
@@ -82,11 +82,11 @@ def run_demo(outdir="out", show_progress=True):
             "score_from_s": scn.score_from,
             "samples": len(rec.t),
             "methods": {k: metrics.summary(rec.t, e.q, rec.q, scn.score_from) for k, e in est.items()},
-            "max_newton_ipopt_diff_by_preset": {
-                p: newton_ipopt_diff(est, p) for p in ("epahrs", "epahrs-paper")
+            "max_embedded_ipopt_angle_deg_by_preset": {
+                p: embedded_ipopt_angle(est, p) for p in ("epahrs", "epahrs-paper")
             },
-            "max_newton_ipopt_diff_per_sample_by_preset": {
-                p: est[f"{p}/ipopt"].max_newton_diff for p in ("epahrs", "epahrs-paper")
+            "max_embedded_ipopt_diff_per_sample_by_preset": {
+                p: est[f"{p}/ipopt"].max_embedded_diff for p in ("epahrs", "epahrs-paper")
             },
             "ipopt_failures": sum(e.ipopt_failures for e in est.values()),
             "final_bias_error_rad_s": {
@@ -94,9 +94,8 @@ def run_demo(outdir="out", show_progress=True):
             },
             "seconds": time.perf_counter() - t0,
         }
-        entry["max_newton_ipopt_diff"] = max(entry["max_newton_ipopt_diff_by_preset"].values())
-        entry["max_c_ipopt_diff"] = {
-            real: float(np.abs(est[f"epahrs/C {real}"].q - est["epahrs/ipopt"].q).max())
+        entry["max_c_ipopt_angle_deg"] = {
+            real: float(metrics.error_angles(est[f"epahrs/C {real}"].q, est["epahrs/ipopt"].q)[0].max())
             for real in ("double", "float") if f"epahrs/C {real}" in est
         }
         entry["plot"] = plots.scenario_figure(scn, est, "epahrs/ipopt", os.path.join(outdir, figures[name]))
@@ -120,9 +119,9 @@ def non_weak_acceleration():
     rec = scn.recording
     mask = rec.t >= scn.score_from
     runs = {
-        "epahrs": lambda: run_epahrs(scn, "default", "newton"),
-        "epahrs (heading-only mag)": lambda: run_epahrs(scn, preset("default", w_mag=0.0), "newton"),
-        "epahrs-paper": lambda: run_epahrs(scn, "paper", "newton"),
+        "epahrs": lambda: run_epahrs(scn, "default", "embedded"),
+        "epahrs (heading-only mag)": lambda: run_epahrs(scn, preset("default", w_mag=0.0), "embedded"),
+        "epahrs-paper": lambda: run_epahrs(scn, "paper", "embedded"),
         "mekf": lambda: run_ekf(scn, "mekf"),
         "aekf": lambda: run_ekf(scn, "aekf"),
     }
@@ -138,7 +137,7 @@ def constant_bias():
     noise = Noise(bias_tau=math.inf, bias_drive=0.0)
     scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise)
     rec = scn.recording
-    est = {"epahrs": run_epahrs(scn, "default", "newton"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
+    est = {"epahrs": run_epahrs(scn, "default", "embedded"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
     return {
         "initial_bias_rad_s": float(np.linalg.norm(rec.bias[0])),
         "bias_error_after_60s_rad_s": {k: float(np.linalg.norm(e.bias[-1] - rec.bias[-1])) for k, e in est.items()},
@@ -162,12 +161,12 @@ def format_tables(results):
                 f"{m['rmse_heading_deg']:>8.2f}{_fmt(m['convergence_time_s']):>9}"
                 f"{entry['final_bias_error_rad_s'][method]:>15.4f}"
             )
-        for key, what in (("max_newton_ipopt_diff_per_sample_by_preset", "same problem at every sample"),
-                          ("max_newton_ipopt_diff_by_preset", "two whole runs")):
-            diffs = ", ".join(f"{p} {d:.1e}" for p, d in entry[key].items())
-            lines.append(f"  max |x_newton - x_ipopt|, {what}: {diffs}")
-        c_diffs = ", ".join(f"{real} {d:.1e}" for real, d in entry["max_c_ipopt_diff"].items())
-        lines.append(f"  max |q_C - q_ipopt| (generated C, whole run): {c_diffs or 'no C compiler'}")
+        diffs = ", ".join(f"{p} {d:.1e}" for p, d in entry["max_embedded_ipopt_diff_per_sample_by_preset"].items())
+        lines.append(f"  max |x_embedded - x_ipopt|, same problem at every sample: {diffs}")
+        diffs = ", ".join(f"{p} {d:.1e}°" for p, d in entry["max_embedded_ipopt_angle_deg_by_preset"].items())
+        lines.append(f"  worst attitude difference embedded vs IPOPT, two whole runs: {diffs}")
+        c_diffs = ", ".join(f"{real} {d:.1e}°" for real, d in entry["max_c_ipopt_angle_deg"].items())
+        lines.append(f"  worst attitude difference generated C vs IPOPT, whole run: {c_diffs or 'no C compiler'}")
         lines.append(f"  IPOPT failures: {entry['ipopt_failures']}")
         lines.append("")
     nwa = results["non_weak_acceleration"]

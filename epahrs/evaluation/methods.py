@@ -20,7 +20,7 @@ class Estimates:
     a: np.ndarray | None = None
     xhat: np.ndarray | None = None
     ipopt_failures: int = 0
-    max_newton_diff: float | None = None  #: per-sample |Newton − IPOPT|, same problem
+    max_embedded_diff: float | None = None  #: per-sample |Newton − IPOPT|, same problem
 
 
 def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
@@ -37,7 +37,7 @@ def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
         a=np.vstack([x0[4:7], res.a]),
         xhat=np.vstack([x0, res.xhat]),
         ipopt_failures=est.ipopt_failures,
-        max_newton_diff=est.max_newton_diff if solver == "ipopt" and kwargs.get("check_newton") else None,
+        max_embedded_diff=est.max_embedded_diff if solver == "ipopt" and kwargs.get("check_embedded") else None,
     )
 
 

@@ -11,8 +11,8 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     mag_norm 1  norm of the first magnetometer sample (0: take the next one)
     acc_n  3    accelerometer low-passed in N (when acc_n_rate > 0)
 
-One update is ``predict`` → solve eq. 19 (IPOPT or Newton) → ``correct``; the
-embedded update :func:`update_function` is the three in one Function.
+One update is ``predict`` → solve eq. 19 (IPOPT, or the embedded solver's loop
+over ``problem.solve_step_function``) → ``correct``: three kernels in C too.
 """
 
 from __future__ import annotations
@@ -21,11 +21,12 @@ import functools
 
 import casadi as ca
 
-from ..config import PARAM_NAMES
+import numpy as np
+
+from ..config import PARAM_INDEX
 from .initial import field_from_sample, triad
-from .kinematics import step as kinematic_step
-from .problem import NP, NX, field_vector, gravity_vector, newton_function, north_vector, param, up_vector
-from .quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav, to_euler
+from .problem import NP, NX, field_vector, gravity_vector, north_vector, param, up_vector
+from .quaternion import conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav, to_euler
 from .scalar import clamp, exp_neg, sabs, smax
 from .spline import extrapolation_coefficients
 
@@ -49,10 +50,10 @@ def _inputs(n):
 
 def _gyro_step(layout, n, s, gyr, dt, p):
     """``(hist, q_prop, a_held)``: the history as a 7×n matrix, the last attitude
-    propagated with the bias-corrected gyro (eq. 9, exact step) and the last
-    acceleration held and decayed."""
+    propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, unit
+    to rounding: the caller normalises) and the last acceleration held and decayed."""
     hist = ca.reshape(s[layout["hist"]], NX, n)
-    q_prop = kinematic_step(hist[0:4, n - 1], gyr - s[layout["bias"]], dt)
+    q_prop = product(hist[0:4, n - 1], exp(0.5 * dt * (gyr - s[layout["bias"]])))
     return hist, q_prop, exp_neg(dt * param(p, "accel_rate")) * hist[4:7, n - 1]
 
 
@@ -61,10 +62,13 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     # Natural-spline extrapolation: a fixed FIR over the last n estimates.
     spline = hist @ ca.DM(extrapolation_coefficients(n))
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
-    q_hat = normalize(s_q * normalize(spline[0:4]) + (1 - s_q) * q_prop)
+    q_hat = normalize(s_q * spline[0:4] + (1 - s_q) * q_prop)
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
-    y = ca.vertcat(accelerometer_input(layout, s, q_prop, acc, dt, p), mag / ca.norm_2(mag))
-    return ca.vertcat(q_hat, a_hat), q_prop, y, schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p))
+    acc_n = inertial_lowpass(layout, s, q_prop, acc, dt, p)
+    y_acc = ca.if_else(param(p, "acc_n_rate") > 0, rotate_to_body(q_prop, acc_n), acc)
+    y = ca.vertcat(y_acc, mag * (1 / ca.norm_2(mag)))
+    sched = schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p))
+    return ca.vertcat(q_hat, a_hat), q_prop, y, sched, acc_n
 
 
 def inertial_lowpass(layout, s, q_prop, acc, dt, p):
@@ -77,13 +81,6 @@ def inertial_lowpass(layout, s, q_prop, acc, dt, p):
     return s[layout["acc_n"]] + alpha * (acc_n - s[layout["acc_n"]])
 
 
-def accelerometer_input(layout, s, q_prop, acc, dt, p):
-    """``y_A`` of eq. 19: the sample, or with ``acc_n_rate > 0`` its inertial low-pass
-    brought back to the body frame."""
-    filtered = rotate_to_body(q_prop, inertial_lowpass(layout, s, q_prop, acc, dt, p))
-    return ca.if_else(param(p, "acc_n_rate") > 0, filtered, acc)
-
-
 def reference_norm(layout, s, mag):
     return ca.if_else(s[layout["mag_norm"]] > 0, s[layout["mag_norm"]], ca.norm_2(mag))
 
@@ -94,9 +91,9 @@ def field_plausible(layout, s, q_hat, mag, p):
     ``mag_dip_th`` of the reference field's."""
     up, h = up_vector(p), field_vector(p)
     norm = ca.norm_2(mag)
-    sin_dip = -ca.dot(rotate_to_body(q_hat, up), mag / norm)
-    sin_dip_ref = -ca.dot(h, up) / ca.norm_2(h)
-    return ca.logic_and(sabs(norm / reference_norm(layout, s, mag) - 1) < param(p, "mag_norm_th"),
+    sin_dip = -ca.dot(rotate_to_body(q_hat, up), mag) * (1 / norm)
+    sin_dip_ref = -ca.dot(h, up) * (1 / ca.norm_2(h))
+    return ca.logic_and(sabs(norm * (1 / reference_norm(layout, s, mag)) - 1) < param(p, "mag_norm_th"),
                         sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
@@ -106,8 +103,21 @@ def startup_ramp(p, time):
     return ca.if_else(t_start > 0, smax(0, 1 - time / smax(t_start, 1e-12)), 0)
 
 
+#: The parameters the start-up schedule and the field check change, in the order of
+#: :func:`schedule`'s output.
+SCHEDULED = ("mu", "w_mag", "w_head")
+
+
+def scheduled_params(p, sched):
+    """``p`` with the entries :data:`SCHEDULED` replaced by ``sched`` (numpy): the
+    parameters the solve of eq. 19 takes."""
+    out = np.array(p, dtype=float).ravel().copy()
+    out[[PARAM_INDEX[name] for name in SCHEDULED]] = np.asarray(sched, dtype=float).ravel()
+    return out
+
+
 def schedule(p, time, field_ok=1):
-    """The parameters on the start-up schedule (an extension of the paper):
+    """The values of :data:`SCHEDULED` on the start-up schedule (an extension of the paper):
     ``μ_eff = μ + (μ_start − μ) · max(0, 1 − t/T_start)``, a high gain while the
     estimate converges from an arbitrary start, then the nominal one; and no
     heading-only term until the ramp ends. After it, the magnetometer terms are off
@@ -122,10 +132,10 @@ def schedule(p, time, field_ok=1):
         "w_head": ca.if_else(ca.logic_and(ramp <= 0, field_ok), param(p, "w_head"), 0),
         "w_mag": ca.if_else(use_mag, param(p, "w_mag"), 0),
     }
-    return ca.vertcat(*[values.get(name, p[i]) for i, name in enumerate(PARAM_NAMES)])
+    return ca.vertcat(*[values[name] for name in SCHEDULED])
 
 
-def _correct(layout, n, s, x_new, q_prop, gyr, acc, mag, dt, p):
+def _correct(layout, n, s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
@@ -144,40 +154,43 @@ def _correct(layout, n, s, x_new, q_prop, gyr, acc, mag, dt, p):
     acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
     still = ca.logic_and(
         ca.logic_and(
-            ca.norm_2(gyr - gyr_lp) < param(p, "rest_gyr_th"),
-            ca.norm_2(acc - acc_lp) < param(p, "rest_acc_th"),
+            ca.sumsqr(gyr - gyr_lp) < param(p, "rest_gyr_th") ** 2,
+            ca.sumsqr(acc - acc_lp) < param(p, "rest_acc_th") ** 2,
         ),
-        ca.norm_2(gyr_lp) < param(p, "bias_max"),
+        ca.sumsqr(gyr_lp) < param(p, "bias_max") ** 2,
     )
     rest_t = ca.if_else(still, s[layout["rest_t"]] + dt, 0)
     at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
     return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt,
-                      reference_norm(layout, s, mag), inertial_lowpass(layout, s, q_prop, acc, dt, p))
+                      reference_norm(layout, s, mag), acc_n)
 
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y, p_eff) = predict(state, gyr, acc, mag, dt, p)``; ``p_eff`` is
-    ``p`` on the start-up schedule, the parameters the solve of eq. 19 takes."""
+    """``(x̂, q_prop, y, sched, acc_n) = predict(state, gyr, acc, mag, dt, p)``: the
+    prediction ``x̂``, the gyro-propagated attitude, the measurement ``y`` of eq. 19,
+    the scheduled parameters (:func:`scheduled_params` makes the solve's parameter
+    vector of them) and the new inertial low-pass of the accelerometer (for ``correct``)."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     out = _predict(layout, n, s, gyr, acc, mag, dt, p)
     return ca.Function(
-        "epahrs_predict", [s, gyr, acc, mag, dt, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y", "p_eff"],
+        "epahrs_kernel_predict", [s, gyr, acc, mag, dt, p], list(out),
+        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y", "sched", "acc_n"], {"cse": True},
     )
 
 
 @functools.lru_cache(maxsize=None)
 def correct_function(n):
-    """``state⁺ = correct(state, x̃, q_prop, gyr, acc, mag, dt, p)``."""
+    """``state⁺ = correct(state, x̃, q_prop, acc_n, gyr, acc, mag, dt, p)``: the
+    solution ``x̃`` into the history, the bias observer and the rest detector."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
-    x_new, q_prop = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4)
-    out = _correct(layout, n, s, x_new, q_prop, gyr, acc, mag, dt, p)
+    x_new, q_prop, acc_n = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4), ca.SX.sym("acc_n", 3)
+    out = _correct(layout, n, s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p)
     return ca.Function(
-        "epahrs_correct", [s, x_new, q_prop, gyr, acc, mag, dt, p], [out],
-        ["state", "x", "q_prop", "gyr", "acc", "mag", "dt", "p"], ["state_next"],
+        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p], [out],
+        ["state", "x", "q_prop", "acc_n", "gyr", "acc", "mag", "dt", "p"], ["state_next"], {"cse": True},
     )
 
 
@@ -208,7 +221,7 @@ def propagate_function(n):
     reset, everything else kept."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
     _, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p)
-    x_new = ca.vertcat(q_prop, a_held)
+    x_new = ca.vertcat(normalize(q_prop), a_held)
     out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
                      s[layout["time"]] + dt, s[layout["time"].stop:])
     return ca.Function("epahrs_kernel_propagate", [s, gyr, dt, p], [out], ["state", "gyr", "dt", "p"],
@@ -231,20 +244,3 @@ def euler_function():
     """``(roll, pitch, yaw) = euler(q)``, ZYX, rad."""
     q = ca.SX.sym("q", 4)
     return ca.Function("epahrs_kernel_euler", [q], [to_euler(q)], ["q"], ["rpy"])
-
-
-@functools.lru_cache(maxsize=None)
-def update_function(n, iterations):
-    """The embedded update ``(state⁺, x̂) = update(state, gyr, acc, mag, dt, p)``:
-    prediction, the embedded solver (:func:`newton_function`) and correction, in one
-    Function (an MX graph of calls to SX Functions)."""
-    _, ns = state_layout(n)
-    s, gyr, acc, mag = ca.MX.sym("state", ns), ca.MX.sym("gyr", 3), ca.MX.sym("acc", 3), ca.MX.sym("mag", 3)
-    dt, p = ca.MX.sym("dt"), ca.MX.sym("p", NP)
-    x_hat, q_prop, y, p_eff = predict_function(n)(s, gyr, acc, mag, dt, p)
-    x_new = newton_function(iterations)(x_hat, y, p_eff)
-    out = correct_function(n)(s, x_new, q_prop, gyr, acc, mag, dt, p)
-    return ca.Function(
-        "epahrs_kernel_update", [s, gyr, acc, mag, dt, p], [out, x_hat],
-        ["state", "gyr", "acc", "mag", "dt", "p"], ["state_next", "xhat"],
-    )

@@ -9,9 +9,13 @@ with ``f`` documented in :mod:`epahrs.config`. Two solvers of the same problem:
 
 - :func:`ipopt_solver`: IPOPT through ``casadi.nlpsol``, tight tolerance, started at
   ``x̂``: the reference.
-- :func:`newton_function`: a fixed number of Newton iterations on the KKT system
-  of the Lagrangian ``f + λ (qᵀq − 1)`` (the Hessian blocks of eqs. 20-21), started
-  at ``x̂`` with the least-squares multiplier: a pure CasADi Function, exported to C.
+- :func:`embedded_solve`: Gauss-Newton on the quaternion manifold from ``x̂``, each
+  step in closed form (:func:`gauss_newton_step`, a 3×3 positive-definite solve),
+  until the step is below a tolerance: the step is a CasADi Function exported to C,
+  the loop is a few lines of C.
+
+:func:`kkt_solver` (Newton on the KKT system) solves eq. 19 for any other objective,
+such as the variants prototyped in ``examples/``.
 """
 
 from __future__ import annotations
@@ -20,13 +24,15 @@ import functools
 
 import casadi as ca
 
+import numpy as np
+
 from ..config import PARAM_INDEX
-from .quaternion import exp, normalize, product, rotate_to_body
+
+from .quaternion import dcm, normalize, product, rotate_to_body, xi
 
 NX = 7  #: size of the decision variable [q, a]
 NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
 NP = len(PARAM_INDEX)  #: size of the runtime parameter vector
-GN_ITERATIONS = 3  #: Gauss-Newton steps before the Newton-KKT steps (see newton_function)
 
 
 def param(p, name):
@@ -41,7 +47,7 @@ def gravity_vector(p):
 def up_vector(p):
     """Unit up vector of N, ``−g/|g|``."""
     g = gravity_vector(p)
-    return -g / ca.norm_2(g)
+    return g * (-1 / ca.norm_2(g))
 
 
 def field_vector(p):
@@ -68,11 +74,14 @@ def heading_residual(q, q_hat, y_mag, p):
     from the estimate's own projection would pull the tilt too), and it ignores the
     field's dip and norm.
     """
-    up = up_vector(p)
-    east = ca.cross(north_vector(p), up)
-    up_b = rotate_to_body(q_hat, up)
-    n_b = horizontal(y_mag, up_b)
-    return ca.dot(rotate_to_body(q, east), n_b / ca.norm_2(n_b))
+    east = ca.cross(north_vector(p), up_vector(p))
+    return ca.dot(rotate_to_body(q, east), measured_north(q_hat, y_mag, p))
+
+
+def measured_north(q_hat, y_mag, p):
+    """``n_B``: the unit magnetometer reading made horizontal with the predicted up."""
+    n_b = horizontal(y_mag, rotate_to_body(q_hat, up_vector(p)))
+    return n_b * (1 / ca.norm_2(n_b))
 
 
 def measurement_model(x, p):
@@ -155,48 +164,122 @@ def ipopt_solver(objective_fn=objective):
     return ca.nlpsol("epahrs_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
 
 
-@functools.lru_cache(maxsize=None)
-def gauss_newton_step():
-    """One Gauss-Newton step on the quaternion manifold (DESIGN §3's alternative):
-    ``q⁺ = q ⊗ exp(½ δ)``, ``a⁺ = a + δa`` with ``[δ; δa] = −(JᵀJ)⁻¹ Jᵀ r``, a 6×6
-    positive-definite system. It keeps ``|q| = 1`` and is a descent step from far
-    away, where a pure Newton-KKT step may not be."""
-    x, xhat, y, p = _symbols()
-    d = ca.SX.sym("d", 6)
-    q_new = product(x[0:4], exp(0.5 * d[0:3]))
-    r = residuals(ca.vertcat(q_new, x[4:7] + d[3:6]), xhat, y, p)
-    J = ca.substitute(ca.jacobian(r, d), d, ca.SX.zeros(6))
-    r0 = ca.substitute(r, d, ca.SX.zeros(6))
-    step = -ca.solve(J.T @ J, J.T @ r0)
-    x_new = ca.vertcat(normalize(product(x[0:4], exp(0.5 * step[0:3]))), x[4:7] + step[3:6])
-    return ca.Function("epahrs_gn_step", [x, xhat, y, p], [x_new])
+def ldl_solve(A, b):
+    """``A⁻¹ b`` for a symmetric positive-definite ``A`` by an unrolled ``LDLᵀ``
+    factorisation: no square root, one division per pivot."""
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d, inv = [None] * n, [None] * n
+    for j in range(n):
+        d[j] = A[j, j] - sum(L[j][k] ** 2 * d[k] for k in range(j))
+        inv[j] = 1 / d[j]
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] * d[k] for k in range(j))) * inv[j]
+    z = []
+    for i in range(n):
+        z.append(b[i] - sum(L[i][k] * z[k] for k in range(i)))
+    out = [None] * n
+    for i in reversed(range(n)):
+        out[i] = z[i] * inv[i] - sum(L[k][i] * out[k] for k in range(i + 1, n))
+    return ca.vertcat(*out)
 
 
-@functools.lru_cache(maxsize=None)
-def newton_function(iterations, gn_iterations=GN_ITERATIONS):
-    """``x̃ = newton(x̂, y, p)``: ``gn_iterations`` Gauss-Newton steps on the manifold
-    from ``x̂``, then ``iterations`` unrolled Newton-KKT steps, all in one Function.
+def gauss_newton_step(x, xhat, y, p):
+    """One Gauss-Newton step of eq. 19 on the quaternion manifold, in closed form.
 
-    Each Newton-KKT step solves ``[∇²L  ∇c; ∇cᵀ 0] [Δx; Δλ] = −[∇L; c]`` (the
-    Hessian blocks of eqs. 20-21); the multiplier starts at its least-squares value
-    ``λ = −(q·∇_q f)/(2 qᵀq)``. Gauss-Newton brings the iterate into Newton's basin
-    when the measurement pulls far from the prediction; Newton reaches the exact
-    optimum of eq. 19 (Gauss-Newton alone stops short of it where residuals remain).
+    ``q⁺ = q ⊗ [1, ½δ]`` (renormalised), ``a⁺ = a + δa``, with ``[δ; δa]`` the
+    Gauss-Newton step ``−(JᵀJ)⁻¹ Jᵀ r`` of :func:`residuals` (``J`` at ``δ = 0``).
+    The blocks are written out (DESIGN §3): with ``w = C(q)(a − g)``, ``m = C(q) h``,
+    the body-frame derivative ``∂(C v)/∂δ = [C v ×]`` and ``Ξ(q)ᵀΞ(q) = I``, the
+    acceleration block of ``JᵀJ`` is ``α I``, so ``δa`` is eliminated (a Schur
+    complement) and ``δ`` solves a 3×3 positive-definite system (:func:`ldl_solve`)::
+
+        S δ = −(β (C(â − g) − y_A) × w + c_M (m − y_M) × m + c_H r_H u − ½ c_q Ξ(q)ᵀ q̂)
+        S = β (|w|² I − w wᵀ) + c_M (|m|² I − m mᵀ) + c_H u uᵀ + ¼ c_q I
+        δa = −(c_A Cᵀ(w − y_A + w × δ) − c_a (â − a)) / α
+
+    where ``c_A = μ w_acc²/|g|²``, ``c_a = (1 − μ) p_a²/|g|²``, ``α = c_A + c_a``,
+    ``β = c_A c_a / α``, ``c_M = μ w_mag²``, ``c_H = μ w_head²``, ``c_q = (1 − μ) p_q²``,
+    ``r_H`` the heading residual and ``u = n_B × C(q) e`` its gradient. Returns
+    ``(x⁺, |δ|²)``; a test checks the step against automatic differentiation.
     """
-    return kkt_solver(objective, iterations, gn_iterations, "epahrs_newton")
+    q, a = x[0:4], x[4:7]
+    mu = param(p, "mu")
+    g = gravity_vector(p)
+    inv_g2 = 1 / ca.sumsqr(g)
+    c_acc = mu * param(p, "w_acc") ** 2 * inv_g2
+    c_pa = (1 - mu) * param(p, "p_a") ** 2 * inv_g2
+    c_mag = mu * param(p, "w_mag") ** 2
+    c_head = mu * param(p, "w_head") ** 2
+    c_q = (1 - mu) * param(p, "p_q") ** 2
+    inv_alpha = 1 / (c_acc + c_pa)
+    beta = c_acc * c_pa * inv_alpha
+    C = dcm(q)
+    w = C @ (a - g)
+    m = C @ field_vector(p)
+    ce = C @ ca.cross(north_vector(p), up_vector(p))
+    n_b = measured_north(xhat[0:4], y[3:6], p)
+    u = ca.cross(n_b, ce)
+    eye = ca.SX.eye(3)
+    S = (beta * (ca.sumsqr(w) * eye - w @ w.T) + c_mag * (ca.sumsqr(m) * eye - m @ m.T)
+         + c_head * (u @ u.T) + 0.25 * c_q * eye)
+    grad = (beta * ca.cross(C @ (xhat[4:7] - g) - y[0:3], w) + c_mag * ca.cross(m - y[3:6], m)
+            + c_head * ca.dot(ce, n_b) * u - 0.5 * c_q * (xi(q).T @ xhat[0:4]))
+    d = ldl_solve(S, -grad)
+    da = (c_pa * (xhat[4:7] - a) - c_acc * (C.T @ (w - y[0:3] + ca.cross(w, d)))) * inv_alpha
+    return ca.vertcat(normalize(product(q, ca.vertcat(1, 0.5 * d))), a + da), ca.sumsqr(d)
 
 
-def kkt_solver(objective_fn, iterations, gn_iterations=0, name="newton"):
+@functools.lru_cache(maxsize=None)
+def solve_step_function():
+    """``(x⁺, |δ|²) = step(x, x̂, y, p)``: :func:`gauss_newton_step` as the kernel the
+    embedded solver loops over (in C: ``epahrs_kernel_solve_step``)."""
+    x, xhat, y, p = _symbols()
+    return ca.Function("epahrs_kernel_solve_step", [x, xhat, y, p], list(gauss_newton_step(x, xhat, y, p)),
+                       ["x", "xhat", "y", "p"], ["x_next", "step2"], {"cse": True})
+
+
+#: ``|δ₀|²`` of the stopping rule: the first step is rated as if it followed one of
+#: ¼ rad, so alone it leaves an estimated ``4 |δ₁|²`` (measured: README).
+FIRST_STEP_PRIOR2 = 1.0 / 16
+
+
+def embedded_solve(xhat, y, p):
+    """The embedded solver of eq. 19, as the generated C runs it: Gauss-Newton steps
+    from ``x̂`` until the estimated error left, ``ρ |δ_k|``, is below ``solve_tol``,
+    at most ``solve_max_iter`` steps. ``ρ`` is the largest step ratio
+    ``|δ_j| / |δ_{j−1}|`` seen so far (``|δ₀|²`` = :data:`FIRST_STEP_PRIOR2`): for a
+    linearly converging iteration it is the rate, so ``ρ |δ_k|`` is the error left,
+    and the largest one guards against rates that alternate between the tilt and the
+    heading; near the prediction (one short step) it is ``4 |δ₁|``, the quadratic
+    regime. In squares: stop when ``|δ_k|² · ρ² < tol²``. Returns ``(x̃, iterations)``."""
+    step = solve_step_function()
+    p = np.asarray(p, dtype=float).ravel()
+    tol2 = param(p, "solve_tol") ** 2
+    x = np.asarray(xhat, dtype=float).ravel()
+    prev2, rate2 = FIRST_STEP_PRIOR2, 0.0
+    for it in range(1, int(param(p, "solve_max_iter")) + 1):
+        x_next, step2 = step(x, xhat, y, p)
+        x, step2 = np.array(x_next).ravel(), float(step2)
+        rate2 = max(rate2, step2 / prev2)
+        if step2 * rate2 < tol2:
+            break
+        prev2 = step2
+    return x, it
+
+
+def kkt_solver(objective_fn, iterations, name="newton"):
     """``x̃ = solver(x̂, y, p)`` for any objective ``objective_fn(x, x̂, y, p)`` under
-    ``qᵀq = 1``: ``gn_iterations`` Gauss-Newton steps (on :func:`residuals`, so only
-    for the project's objective) then ``iterations`` Newton-KKT steps from ``x̂``."""
+    ``qᵀq = 1`` (e.g. a variant prototyped in ``examples/``): ``iterations`` unrolled
+    Newton-KKT steps from ``x̂``, one Function.
+
+    Each step solves ``[∇²L  ∇c; ∇cᵀ 0] [Δx; Δλ] = −[∇L; c]`` (the Hessian blocks of
+    eqs. 20-21); the multiplier starts at its least-squares value
+    ``λ = −(q·∇_q f)/(2 qᵀq)``."""
     kkt_step, lam0 = _kkt_functions(objective_fn)
-    gn = gauss_newton_step()
-    # An MX graph of calls to the SX steps: the generated C holds each step once.
+    # An MX graph of calls to the SX step: the generated C holds it once.
     xhat, y, p = ca.MX.sym("xhat", NX), ca.MX.sym("y", NY), ca.MX.sym("p", NP)
     xs = xhat
-    for _ in range(gn_iterations):
-        xs = gn(xs, xhat, y, p)
     lams = lam0(xs, xhat, y, p)
     for _ in range(iterations):
         xs, lams = kkt_step(xs, lams, xhat, y, p)

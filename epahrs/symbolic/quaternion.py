@@ -12,6 +12,7 @@ which case it returns numpy arrays.
 from __future__ import annotations
 
 import functools
+import math
 
 import casadi as ca
 import numpy as np
@@ -72,8 +73,8 @@ def pure(v):
 
 @numeric
 def normalize(q):
-    """``q / |q|``."""
-    return q / ca.norm_2(q)
+    """``q / |q|`` (one division)."""
+    return q * (1 / ca.norm_2(q))
 
 
 @numeric
@@ -126,28 +127,20 @@ def exp(v):
     """``exp([0, v]) = [cos|v|, sin|v| v/|v|]``: the rotation by angle ``2|v|``.
 
     Computed without libm, so the generated C needs none: the Taylor series of
-    ``cos`` and ``sin(x)/x`` (to x¹²) at ``v/4``, then two quaternion squarings
-    (``[w, u]² = [w² − |u|², 2wu]``). Error below 1e-13 for ``|v| ≤ π``; smooth and
-    differentiable at ``v = 0``.
+    ``cos`` and ``sin(x)/x`` (to x¹², by Horner's rule on the coefficients: no
+    division) at ``v/4``, then two quaternion squarings (``[w, u]² = [w² − |u|², 2wu]``).
+    Error below 1e-13 for ``|v| ≤ π``; smooth and differentiable at ``v = 0``.
     """
-    u = v / 2**_EXP_HALVINGS
+    u = v * (1.0 / 2**_EXP_HALVINGS)
     n2 = ca.dot(u, u)
-    cos, sinc, term = 1, 1, 1
-    for k in range(1, 7):
-        term = -term * n2
-        cos = cos + term / _factorial(2 * k)
-        sinc = sinc + term / _factorial(2 * k + 1)
+    cos, sinc = 1.0 / math.factorial(12), 1.0 / math.factorial(13)
+    for k in range(5, -1, -1):  # Horner in |u|² on the coefficients (−1)^k/(2k)!, (−1)^k/(2k+1)!
+        cos = (-1) ** k / math.factorial(2 * k) + n2 * cos
+        sinc = (-1) ** k / math.factorial(2 * k + 1) + n2 * sinc
     w, u = cos, sinc * u
     for _ in range(_EXP_HALVINGS):
         w, u = w * w - ca.dot(u, u), 2 * w * u
     return ca.vertcat(w, u)
-
-
-def _factorial(k):
-    out = 1
-    for i in range(2, k + 1):
-        out *= i
-    return float(out)
 
 
 @numeric

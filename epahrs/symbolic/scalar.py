@@ -7,6 +7,8 @@ the same expressions run in Python, under IPOPT and in C.
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 _EXP_SQUARINGS = 4  # e^x = (e^(x/16))^16
@@ -33,11 +35,10 @@ def exp_neg(x):
     """``e^(−x)`` for ``x ≥ 0``, as ``1 / T₈(x/16)¹⁶`` with the degree-8 Taylor
     polynomial ``T₈`` of ``e^y``: relative error a few 1e-15 for ``x ≤ 1`` (decays over
     one sample), 2e-5 at ``x = 16``; always in (0, 1]."""
-    y = clamp(x, 0, _EXP_MAX_ARG) / 2**_EXP_SQUARINGS
-    t, term = 1, 1
-    for k in range(1, 9):
-        term = term * y / k
-        t = t + term
+    y = clamp(x, 0, _EXP_MAX_ARG) * (1.0 / 2**_EXP_SQUARINGS)
+    t = 1.0 / math.factorial(8)
+    for k in range(7, -1, -1):  # Horner on the coefficients 1/k!
+        t = 1.0 / math.factorial(k) + y * t
     for _ in range(_EXP_SQUARINGS):
         t = t * t
     return 1 / t

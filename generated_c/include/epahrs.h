@@ -25,7 +25,7 @@ typedef double epahrs_real;
 #define EPAHRS_SPLINE_N 4      /* past estimates the spline runs through */
 #define EPAHRS_STATE_SIZE 43  /* size of the estimator's state vector */
 
-/* Status codes of epahrs_init / epahrs_update. On any error the state is unchanged. */
+/* Status codes of the functions below. On any error the state is unchanged. */
 enum {
     EPAHRS_OK = 0,
     EPAHRS_ERR_NULL = -1,     /* a NULL pointer argument */
@@ -33,7 +33,8 @@ enum {
     EPAHRS_ERR_ACC = -3,      /* accelerometer sample not finite or zero */
     EPAHRS_ERR_MAG = -4,      /* magnetometer sample not finite or zero */
     EPAHRS_ERR_DT = -5,       /* dt not finite or <= 0 */
-    EPAHRS_ERR_NUMERIC = -6   /* the update produced a non-finite state */
+    EPAHRS_ERR_NUMERIC = -6,  /* the update produced a non-finite state */
+    EPAHRS_ERR_CONFIG = -7    /* a config field out of range (epahrs_config_check) */
 };
 
 /* Settings: the runtime parameters of the estimator, in the order of
@@ -68,13 +69,15 @@ typedef struct {
     epahrs_real mag_norm_th; /* relative field-norm tolerance; beyond it the magnetometer is ignored */
     epahrs_real mag_dip_th; /* tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored */
     epahrs_real acc_n_rate; /* 1/s, low-pass of the accelerometer in N (0: the raw sample) */
+    epahrs_real solve_tol; /* rad, the solve of eq. 19 stops once the error it estimates is below it */
+    epahrs_real solve_max_iter; /* most Gauss-Newton steps per sample (an integer >= 1) */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
 typedef struct {
     epahrs_real x[EPAHRS_STATE_SIZE]; /* history of [q, a], bias, rest detector, timers */
     epahrs_real h[3];                 /* unit reference magnetic field in N */
-    epahrs_real xhat[7];              /* last prediction [q, a] */
+    int iterations;                   /* Gauss-Newton steps of the last update */
     unsigned long samples;            /* updates done since init */
 } epahrs_state;
 
@@ -82,6 +85,11 @@ typedef struct {
 void epahrs_config_default(epahrs_config *config);
 void epahrs_config_paper(epahrs_config *config);
 void epahrs_config_broad(epahrs_config *config);
+
+/* EPAHRS_OK, or EPAHRS_ERR_CONFIG if a field is out of range or not finite (the
+ * ranges of epahrs.Config). epahrs_init and epahrs_init_attitude call it; update
+ * and propagate expect the config the estimator was started with. */
+int epahrs_config_check(const epahrs_config *config);
 
 /* Start from one accelerometer/magnetometer sample: TRIAD attitude, reference field
  * with the dip seen in the sample, zero bias and acceleration. */
@@ -105,6 +113,7 @@ void epahrs_get_quaternion(const epahrs_state *state, epahrs_real q[4]);
 void epahrs_get_acceleration(const epahrs_state *state, epahrs_real a[3]); /* in N, m/s^2 */
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]);      /* rad/s */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]);      /* ZYX, rad */
+int epahrs_get_iterations(const epahrs_state *state); /* solver steps of the last update */
 
 /* A short English description of a status code. */
 const char *epahrs_strerror(int status);

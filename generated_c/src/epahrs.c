@@ -2,6 +2,7 @@
 #include "epahrs.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <string.h>
 
 #ifdef EPAHRS_FLOAT
@@ -14,21 +15,17 @@
 #include "epahrs_kernels_double.h"
 #endif
 
-#define NP 31
+#define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
+#define NP 33
 #define NX 7
 #define HIST (NX * EPAHRS_SPLINE_N)
 #define BIAS_AT 28
-#define IX_HX 14
 
-/* Work sizes of the kernels (+1: no zero-length arrays in ISO C). */
-#define UPDATE_ARG (14 + 1)
-#define UPDATE_RES (6 + 1)
-#define UPDATE_IW (0 + 1)
-#define UPDATE_W (461 + 1)
-#define SMALL_ARG (4 + 1)
-#define SMALL_RES (2 + 1)
-#define SMALL_IW (0 + 1)
-#define SMALL_W (40 + 1)
+/* Work sizes, the largest over the kernels (+1: no zero-length arrays in ISO C). */
+#define KERNEL_ARG (9 + 1)
+#define KERNEL_RES (5 + 1)
+#define KERNEL_IW (0 + 1)
+#define KERNEL_W (0 + 1)
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -59,6 +56,8 @@ void epahrs_config_default(epahrs_config *c) {
     c->mag_norm_th = 0.1;
     c->mag_dip_th = 0.1;
     c->acc_n_rate = 0.0;
+    c->solve_tol = 1e-05;
+    c->solve_max_iter = 10.0;
 }
 
 void epahrs_config_paper(epahrs_config *c) {
@@ -90,6 +89,8 @@ void epahrs_config_paper(epahrs_config *c) {
     c->mag_norm_th = 1e+30;
     c->mag_dip_th = 1e+30;
     c->acc_n_rate = 0.0;
+    c->solve_tol = 1e-07;
+    c->solve_max_iter = 10.0;
 }
 
 void epahrs_config_broad(epahrs_config *c) {
@@ -121,6 +122,66 @@ void epahrs_config_broad(epahrs_config *c) {
     c->mag_norm_th = 0.1;
     c->mag_dip_th = 0.1;
     c->acc_n_rate = 0.3333333333333333;
+    c->solve_tol = 1e-05;
+    c->solve_max_iter = 10.0;
+}
+
+/* The range of each config field (epahrs.config.PARAM_RANGES): lo < v < hi if open,
+ * else lo <= v <= hi. A NaN fails both. */
+typedef struct {
+    size_t offset;
+    epahrs_real lo, hi;
+    int open;
+} field_range;
+
+static const field_range RANGES[] = {
+    {offsetof(epahrs_config, mu), R(0.0), R(1.0), 1},
+    {offsetof(epahrs_config, mu_start), R(0.0), R(1.0), 1},
+    {offsetof(epahrs_config, start_time), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, w_acc), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, w_mag), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, w_head), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, p_q), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, p_a), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, g_x), R(-1e+30), R(1e+30), 0},
+    {offsetof(epahrs_config, g_y), R(-1e+30), R(1e+30), 0},
+    {offsetof(epahrs_config, g_z), R(-1e+30), R(1e+30), 0},
+    {offsetof(epahrs_config, north_x), R(-1e+30), R(1e+30), 0},
+    {offsetof(epahrs_config, north_y), R(-1e+30), R(1e+30), 0},
+    {offsetof(epahrs_config, north_z), R(-1e+30), R(1e+30), 0},
+    {offsetof(epahrs_config, spline_q), R(0.0), R(1.0), 0},
+    {offsetof(epahrs_config, spline_a), R(0.0), R(1.0), 0},
+    {offsetof(epahrs_config, accel_rate), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, bias_gain), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, bias_rate), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, rest_on), R(0.0), R(1.0), 0},
+    {offsetof(epahrs_config, rest_gyr_th), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, rest_acc_th), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, bias_max), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, rest_time), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, rest_lp_rate), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, mag_norm_th), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, mag_dip_th), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, acc_n_rate), R(0.0), R(1e+30), 0},
+    {offsetof(epahrs_config, solve_tol), R(0.0), R(1e+30), 1},
+    {offsetof(epahrs_config, solve_max_iter), R(1.0), R(100.0), 0},
+};
+
+static int nonzero_vector(epahrs_real x, epahrs_real y, epahrs_real z) {
+    return x * x + y * y + z * z > 0;
+}
+
+int epahrs_config_check(const epahrs_config *c) {
+    size_t i;
+    if (!c) return EPAHRS_ERR_NULL;
+    for (i = 0; i < sizeof RANGES / sizeof RANGES[0]; ++i) {
+        const field_range *r = &RANGES[i];
+        epahrs_real v = *(const epahrs_real *)((const char *)c + r->offset);
+        if (r->open ? !(r->lo < v && v < r->hi) : !(r->lo <= v && v <= r->hi)) return EPAHRS_ERR_CONFIG;
+    }
+    if (!nonzero_vector(c->g_x, c->g_y, c->g_z) || !nonzero_vector(c->north_x, c->north_y, c->north_z))
+        return EPAHRS_ERR_CONFIG;
+    return EPAHRS_OK;
 }
 
 static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_real p[NP]) {
@@ -152,6 +213,8 @@ static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_r
     p[28] = c->mag_norm_th;
     p[29] = c->mag_dip_th;
     p[30] = c->acc_n_rate;
+    p[31] = c->solve_tol;
+    p[32] = c->solve_max_iter;
     p[14] = h[0];
     p[15] = h[1];
     p[16] = h[2];
@@ -163,6 +226,14 @@ static int finite_vector(const epahrs_real *v, int n) {
         if (!isfinite(v[i])) return 0;
     }
     return 1;
+}
+
+/* All finite: a NaN or infinity anywhere makes the sum non-finite. */
+static int finite_sum(const epahrs_real *v, int n) {
+    epahrs_real sum = 0;
+    int i;
+    for (i = 0; i < n; ++i) sum += v[i];
+    return isfinite(sum);
 }
 
 static int nonzero3(const epahrs_real v[3]) {
@@ -177,17 +248,18 @@ static int check_vector3(const epahrs_real *v, int status) {
 static void start(epahrs_state *s, const epahrs_real x[EPAHRS_STATE_SIZE], const epahrs_real h[3]) {
     memcpy(s->x, x, sizeof s->x);
     memcpy(s->h, h, sizeof s->h);
-    memcpy(s->xhat, x + HIST - NX, sizeof s->xhat);
+    s->iterations = 0;
     s->samples = 0;
 }
 
 int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3],
                 const epahrs_real mag[3]) {
-    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], h[3], zero[3] = {0, 0, 0}, w[SMALL_W];
-    const epahrs_real *arg[SMALL_ARG];
-    epahrs_real *res[SMALL_RES];
-    int iw[SMALL_IW], status;
+    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], h[3], zero[3] = {0, 0, 0}, w[KERNEL_W];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    int iw[KERNEL_IW], status;
     if (!s || !c) return EPAHRS_ERR_NULL;
+    if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     pack_params(c, zero, p);
@@ -201,11 +273,12 @@ int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3
 
 int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_real q[4],
                          const epahrs_real h[3]) {
-    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], hu[3], norm, w[SMALL_W];
-    const epahrs_real *arg[SMALL_ARG];
-    epahrs_real *res[SMALL_RES];
-    int iw[SMALL_IW], status;
+    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], hu[3], norm, w[KERNEL_W];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    int iw[KERNEL_IW], status;
     if (!s || !c || !q) return EPAHRS_ERR_NULL;
+    if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
     if (!finite_vector(q, 4) || !(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 0))
         return EPAHRS_ERR_NUMERIC;
     if ((status = check_vector3(h, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
@@ -221,31 +294,66 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], next[EPAHRS_STATE_SIZE], xhat[NX], w[UPDATE_W];
-    const epahrs_real *arg[UPDATE_ARG];
-    epahrs_real *res[UPDATE_RES];
-    int iw[UPDATE_IW], status;
+    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], x[NX], w[KERNEL_W];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    int iw[KERNEL_IW], status, iterations;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     if (!isfinite(dt) || !(dt > 0)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
-    arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = p;
-    res[0] = next; res[1] = xhat;
-    if (epahrs_kernel_update(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
-    if (!finite_vector(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
-    memcpy(s->x, next, sizeof s->x);
-    memcpy(s->xhat, xhat, sizeof s->xhat);
+    { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
+        epahrs_real y[6], sched[3], x_next[NX], step2, prev2, ratio2, rate2, tol2;
+        int it, max_iter;
+        /* Prediction x^, the measurement y of eq. 19, the scheduled mu, w_mag, w_head. */
+        arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = p;
+        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = acc_n;
+        if (epahrs_kernel_predict(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        /* The scheduled values into p: the step takes them, correct does not read them. */
+    p[0] = sched[0]; /* mu */
+    p[4] = sched[1]; /* w_mag */
+    p[5] = sched[2]; /* w_head */
+        /* Gauss-Newton steps on the manifold from x^ until the estimated error left,
+         * rate * |d_k|, is below solve_tol; rate is the largest step ratio |d_j| / |d_j-1|
+         * so far, with |d_0| = 1/4 rad (epahrs.symbolic.problem.embedded_solve). */
+        memcpy(x, xhat, sizeof x);
+        tol2 = c->solve_tol * c->solve_tol;
+        prev2 = R(0.0625);
+        rate2 = 0;
+        max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? (int)c->solve_max_iter : 1;
+        arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = p;
+        res[0] = x_next; res[1] = &step2;
+        for (it = 1; it <= max_iter; ++it) {
+            if (epahrs_kernel_solve_step(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+            memcpy(x, x_next, sizeof x);
+            ratio2 = step2 / prev2;
+            if (ratio2 > rate2) rate2 = ratio2;
+            if (step2 * rate2 < tol2) break;
+            prev2 = step2;
+        }
+        iterations = it > max_iter ? max_iter : it;
+    }
+    { /* The solution into the history, bias observer, rest detector. */
+        epahrs_real next[EPAHRS_STATE_SIZE];
+        arg[0] = s->x; arg[1] = x; arg[2] = q_prop; arg[3] = acc_n; arg[4] = gyr; arg[5] = acc;
+        arg[6] = mag; arg[7] = &dt; arg[8] = p;
+        res[0] = next;
+        if (epahrs_kernel_correct(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        if (!finite_sum(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
+        memcpy(s->x, next, sizeof s->x);
+    }
+    s->iterations = iterations;
     s->samples++;
     return EPAHRS_OK;
 }
 
 int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], epahrs_real dt) {
-    epahrs_real p[NP], next[EPAHRS_STATE_SIZE], w[SMALL_W];
-    const epahrs_real *arg[SMALL_ARG];
-    epahrs_real *res[SMALL_RES];
-    int iw[SMALL_IW];
+    epahrs_real p[NP], next[EPAHRS_STATE_SIZE], w[KERNEL_W];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    int iw[KERNEL_IW];
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if (!isfinite(dt) || !(dt > 0)) return EPAHRS_ERR_DT;
@@ -253,9 +361,9 @@ int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real 
     arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = p;
     res[0] = next;
     if (epahrs_kernel_propagate(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
-    if (!finite_vector(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
+    if (!finite_sum(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
     memcpy(s->x, next, sizeof s->x);
-    memcpy(s->xhat, next + HIST - NX, sizeof s->xhat);
+    s->iterations = 0;
     s->samples++;
     return EPAHRS_OK;
 }
@@ -272,11 +380,15 @@ void epahrs_get_bias(const epahrs_state *s, epahrs_real bias[3]) {
     memcpy(bias, s->x + BIAS_AT, 3 * sizeof *bias);
 }
 
+int epahrs_get_iterations(const epahrs_state *s) {
+    return s->iterations;
+}
+
 void epahrs_get_euler(const epahrs_state *s, epahrs_real rpy[3]) {
-    epahrs_real w[SMALL_W];
-    const epahrs_real *arg[SMALL_ARG];
-    epahrs_real *res[SMALL_RES];
-    int iw[SMALL_IW];
+    epahrs_real w[KERNEL_W];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    int iw[KERNEL_IW];
     arg[0] = s->x + HIST - NX;
     res[0] = rpy;
     epahrs_kernel_euler(arg, res, iw, w, 0);
@@ -291,6 +403,7 @@ const char *epahrs_strerror(int status) {
     case EPAHRS_ERR_MAG: return "magnetometer sample not finite or zero";
     case EPAHRS_ERR_DT: return "dt not finite or <= 0";
     case EPAHRS_ERR_NUMERIC: return "non-finite result";
+    case EPAHRS_ERR_CONFIG: return "config field out of range";
     default: return "unknown status";
     }
 }

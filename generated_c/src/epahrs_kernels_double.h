@@ -17,24 +17,60 @@ extern "C" {
 #define casadi_int int
 #endif
 
-int epahrs_kernel_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_update_checkout(void);
-void epahrs_kernel_update_release(int mem);
-void epahrs_kernel_update_incref(void);
-void epahrs_kernel_update_decref(void);
-casadi_int epahrs_kernel_update_n_in(void);
-casadi_int epahrs_kernel_update_n_out(void);
-casadi_real epahrs_kernel_update_default_in(casadi_int i);
-const char* epahrs_kernel_update_name_in(casadi_int i);
-const char* epahrs_kernel_update_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_update_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_update_sparsity_out(casadi_int i);
-int epahrs_kernel_update_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_update_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_update_SZ_ARG 14
-#define epahrs_kernel_update_SZ_RES 6
-#define epahrs_kernel_update_SZ_IW 0
-#define epahrs_kernel_update_SZ_W 386
+int epahrs_kernel_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_predict_checkout(void);
+void epahrs_kernel_predict_release(int mem);
+void epahrs_kernel_predict_incref(void);
+void epahrs_kernel_predict_decref(void);
+casadi_int epahrs_kernel_predict_n_in(void);
+casadi_int epahrs_kernel_predict_n_out(void);
+casadi_real epahrs_kernel_predict_default_in(casadi_int i);
+const char* epahrs_kernel_predict_name_in(casadi_int i);
+const char* epahrs_kernel_predict_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_predict_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
+int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_predict_SZ_ARG 6
+#define epahrs_kernel_predict_SZ_RES 5
+#define epahrs_kernel_predict_SZ_IW 0
+#define epahrs_kernel_predict_SZ_W 0
+int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_solve_step_checkout(void);
+void epahrs_kernel_solve_step_release(int mem);
+void epahrs_kernel_solve_step_incref(void);
+void epahrs_kernel_solve_step_decref(void);
+casadi_int epahrs_kernel_solve_step_n_in(void);
+casadi_int epahrs_kernel_solve_step_n_out(void);
+casadi_real epahrs_kernel_solve_step_default_in(casadi_int i);
+const char* epahrs_kernel_solve_step_name_in(casadi_int i);
+const char* epahrs_kernel_solve_step_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_solve_step_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_solve_step_sparsity_out(casadi_int i);
+int epahrs_kernel_solve_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_solve_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_solve_step_SZ_ARG 4
+#define epahrs_kernel_solve_step_SZ_RES 2
+#define epahrs_kernel_solve_step_SZ_IW 0
+#define epahrs_kernel_solve_step_SZ_W 0
+int epahrs_kernel_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_correct_checkout(void);
+void epahrs_kernel_correct_release(int mem);
+void epahrs_kernel_correct_incref(void);
+void epahrs_kernel_correct_decref(void);
+casadi_int epahrs_kernel_correct_n_in(void);
+casadi_int epahrs_kernel_correct_n_out(void);
+casadi_real epahrs_kernel_correct_default_in(casadi_int i);
+const char* epahrs_kernel_correct_name_in(casadi_int i);
+const char* epahrs_kernel_correct_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i);
+int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_correct_SZ_ARG 9
+#define epahrs_kernel_correct_SZ_RES 1
+#define epahrs_kernel_correct_SZ_IW 0
+#define epahrs_kernel_correct_SZ_W 0
 int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_checkout(void);
 void epahrs_kernel_init_release(int mem);

@@ -1,0 +1,53 @@
+"""Instruction budgets of one ``epahrs_update`` (issue 7). Instruction counts are
+repeatable (callgrind; a QEMU trace), so a budget can be a test; wall time is not, so
+it is only printed by ``epahrs perf``. Each budget is the count measured when it was
+set plus 10 %: a change that makes the update dearer must say so here."""
+
+import os
+import shutil
+
+import pytest
+
+from epahrs.codegen import perf
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+GEN = os.path.join(ROOT, "generated_c")
+
+#: Measured by `epahrs perf` (README "Performance") when set.
+MEASURED = {"x86_double": 2606, "m4f": 2361, "m0": 106271}
+
+
+@pytest.fixture(scope="module")
+def gen(tmp_path_factory):
+    """A copy of generated_c/ (the benchmark builds into it)."""
+    out = tmp_path_factory.mktemp("perf") / "generated_c"
+    shutil.copytree(GEN, out, ignore=shutil.ignore_patterns("build"))
+    return str(out)
+
+
+@pytest.mark.skipif(not shutil.which("valgrind"), reason="needs valgrind")
+def test_x86_instructions_within_budget(gen):
+    count = perf.x86_instructions(gen, "double")
+    print(f"x86-64 double: {count:,.0f} instructions per update (measured {MEASURED['x86_double']:,})")
+    assert count <= 1.10 * MEASURED["x86_double"]
+
+
+@pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
+                    reason="needs arm-none-eabi-gcc and qemu-system-arm")
+@pytest.mark.parametrize("target", ["m4f", "m0"])
+def test_cortex_m_instructions_within_budget(gen, target):
+    count = perf.arm_instructions(gen, target)
+    print(f"{target}: {count:,.0f} instructions per update (measured {MEASURED[target]:,})")
+    assert count <= 1.10 * MEASURED[target]
+
+
+@pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
+def test_update_memory_within_budget(gen):
+    """Issue 7's limits: state + peak stack of the update ≤ 1 KB, the update's code
+    ≤ 8 KB on Cortex-M4F (float)."""
+    perf._bench_elf(gen, "m4f")
+    ram = perf.ram(gen)
+    flash = perf.linked_flash(gen, "m4f", "update")
+    print(f"M4F float: state {ram['state']} B + stack {ram['stack']} B; update code {flash} B")
+    assert ram["state"] + ram["stack"] <= 1024
+    assert flash <= 8192
