@@ -118,6 +118,7 @@ def _run(args):
 
     from .config import preset
     from .evaluation.bench import run_ours, score, write_estimates_csv
+    from .outputs import check_writable
     from .evaluation.data import read_log
 
     log = read_log(args.input, args.format, args.frame)
@@ -125,6 +126,7 @@ def _run(args):
         log.frame = args.frame
     config = preset(args.preset, frame=log.frame)
     output = args.output or f"{log.name}.est.csv"
+    check_writable(output)
     bar = tqdm(total=len(log), unit="sample", desc=log.name, leave=False, delay=1.0)
     last = [0]
 
@@ -149,11 +151,14 @@ def _bench(args):
     import os
 
     from .evaluation import plots
-    from .evaluation.bench import bench, format_bench
+    from .evaluation.bench import ESTIMATORS, bench, format_bench
     from .evaluation.data import broad_trials, read_broad
     from .evaluation.demo import write_json
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
+    unknown = [n for n in names if n not in ESTIMATORS]
+    if unknown or not names:
+        raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
     logs = [read_broad(p) for p in broad_trials(args.data)]
     res = bench(logs, names, args.engine, args.real,
                 progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
@@ -245,8 +250,14 @@ def build_parser():
 
 
 def main(argv=None):
+    from .outputs import check_writable
+
     args = build_parser().parse_args(argv)
     try:
+        # Output paths are checked before the work, so a typo costs no long run.
+        for attr, make_dirs in (("json", True), ("output", False)):
+            if getattr(args, attr, None):
+                check_writable(getattr(args, attr), make_dirs)
         return args.func(args)
     except (OSError, ValueError, RuntimeError) as exc:
         print(f"epahrs {args.command}: error: {exc}", file=sys.stderr)

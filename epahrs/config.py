@@ -244,6 +244,11 @@ class Config:
     def params(self, h):
         """The runtime parameter vector (order of :data:`PARAM_NAMES`), given the
         unit reference field ``h`` in N."""
+        h = np.asarray(h, dtype=float).ravel()
+        if h.shape != (3,):
+            raise ValueError(f"h must have 3 components, got shape {h.shape}")
+        if not np.all(np.isfinite(h)):
+            raise ValueError(f"h is not finite: {h.tolist()}")
         g = self.gravity()
         north = self.north()
         spline_q = 1.0 if self.prediction == "spline" else 0.0
@@ -271,6 +276,8 @@ class Config:
         From the small-correction gains ``k = μ w² / (μ w² + (1 − μ) p_q²/4)``
         (acceleration held); ``inf`` where the weight is zero.
         """
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
         def tau(w2):
             if w2 == 0:
                 return math.inf

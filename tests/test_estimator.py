@@ -120,3 +120,57 @@ def test_constant_bias_is_recovered():
     print(f"bias error after 60 s: {err[-1]:.2e} rad/s (initial {err[0]:.2e})")
     assert err[0] > 0.025
     assert err[-1] < 0.1 * err[0]
+
+
+NUMERIC_FIELDS = [f.name for f in __import__("dataclasses").fields(Config)
+                  if f.name not in ("frame", "prediction", "mag_dip_deg", "mu_start", "rest_bias")]
+
+
+@pytest.mark.parametrize("field", NUMERIC_FIELDS)
+def test_every_numeric_config_field_refuses_nan_and_negative(field):
+    for bad in (float("nan"), -1.0):
+        with pytest.raises(ValueError, match=f"Config.{field}"):
+            preset("default", **{field: bad})
+
+
+@pytest.mark.parametrize("changes,field", [({"solve_tol": 0.0}, "solve_tol"), ({"solve_max_iter": 0}, "solve_max_iter"),
+                                           ({"solve_max_iter": 2.5}, "solve_max_iter"), ({"spline_n": 3.0}, "spline_n"),
+                                           ({"mag_dip_deg": 95.0}, "mag_dip_deg"), ({"g0": 0.0}, "g0")])
+def test_config_rejects_more_out_of_range_fields(changes, field):
+    with pytest.raises(ValueError, match=f"Config.{field}"):
+        preset("default", **changes)
+
+
+def test_config_methods_check_their_arguments():
+    cfg = preset("default")
+    with pytest.raises(ValueError, match="h must have 3 components"):
+        cfg.params([1.0, 0.0])
+    with pytest.raises(ValueError, match="h is not finite"):
+        cfg.params([np.nan, 0.0, 1.0])
+    with pytest.raises(ValueError, match="rate_hz"):
+        cfg.time_constants(0.0)
+
+
+def test_init_and_run_name_the_field_and_the_sample():
+    est = Estimator("default", solver="embedded")
+    with pytest.raises(ValueError, match="q must have 4 components"):
+        est.init(q=[1, 0, 0], h=[1, 0, 0])
+    with pytest.raises(ValueError, match="q is a zero vector"):
+        est.init(q=[0, 0, 0, 0], h=[1, 0, 0])
+    with pytest.raises(ValueError, match="h is not finite"):
+        est.init(q=[1, 0, 0, 0], h=[np.inf, 0, 0])
+    est.init(acc=GOOD["acc"], mag=GOOD["mag"])
+    n = 8
+    gyr, acc, mag = np.tile(GOOD["gyr"], (n, 1)), np.tile(GOOD["acc"], (n, 1)), np.tile(GOOD["mag"], (n, 1))
+    with pytest.raises(ValueError, match=r"acc must be an \(N, 3\) array"):
+        est.run(gyr, acc[:5], mag, 0.01)
+    dts = np.full(n, 0.01)
+    dts[5] = np.nan
+    with pytest.raises(ValueError, match="sample 5: dt must be finite"):
+        est.run(gyr, acc, mag, dts)
+    mag[2] = [0, 0, 0]
+    est.init(acc=GOOD["acc"], mag=GOOD["mag"])
+    with pytest.raises(ValueError, match="sample 2: mag is a zero vector"):
+        est.run(gyr, acc, mag, 0.01)
+    with pytest.raises(ValueError, match="sample 2: gyr is not finite"):
+        est.propagate([np.nan, 0, 0], 0.01)

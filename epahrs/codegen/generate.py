@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import string
+import tempfile
 
 from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
 from ..symbolic.dynamics import SCHEDULED, state_layout
@@ -129,11 +130,25 @@ def generate(out_dir):
     elif os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise ValueError(f"{out_dir} exists and is not a folder")
     files = sources()
-    if os.path.isdir(out_dir):
-        shutil.rmtree(out_dir)
-    for rel, text in sorted(files.items()):
-        path = os.path.join(out_dir, rel)
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        with open(path, "w") as fh:
-            fh.write(text)
+    # Written into a fresh sibling folder, then swapped in: a failed write leaves the
+    # old folder as it was.
+    parent = os.path.dirname(os.path.abspath(out_dir))
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".epahrs_generate_", dir=parent)
+    try:
+        for rel, text in sorted(files.items()):
+            path = os.path.join(tmp, rel)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "w") as fh:
+                fh.write(text)
+        if os.path.isdir(out_dir):
+            old = tempfile.mkdtemp(prefix=".epahrs_old_", dir=parent)
+            os.replace(out_dir, os.path.join(old, "generated"))
+            os.replace(tmp, out_dir)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return sorted(files)

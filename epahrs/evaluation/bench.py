@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from ..config import preset
+from ..outputs import atomic_open
 from ..estimator import Estimator
 from ..symbolic import initial
 from . import metrics
@@ -164,16 +165,6 @@ def format_bench(res):
 
 def write_estimates_csv(path, t, x, bias):
     """``t,qw,qx,qy,qz,ax,ay,az,bx,by,bz``, one row per sample, written atomically."""
-    import os
-    import tempfile
-
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".epahrs_", suffix=".csv", dir=directory)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write("t,qw,qx,qy,qz,ax,ay,az,bx,by,bz\n")
-            np.savetxt(fh, np.column_stack([t, x, bias]), delimiter=",", fmt="%.10g")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    with atomic_open(path) as fh:
+        fh.write("t,qw,qx,qy,qz,ax,ay,az,bx,by,bz\n")
+        np.savetxt(fh, np.column_stack([t, x, bias]), delimiter=",", fmt="%.10g")

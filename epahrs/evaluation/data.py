@@ -81,19 +81,20 @@ def read_broad(path):
     import h5py
 
     name = os.path.splitext(os.path.basename(path))[0]
+    fname = os.path.basename(path)
     try:
         with h5py.File(path, "r") as f:
             missing = [k for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement") if k not in f]
             if missing:
-                raise ValueError(f"{name}: not a BROAD trial, missing {', '.join(missing)}")
+                raise ValueError(f"{fname}: not a BROAD trial, missing {', '.join(missing)}")
             rate = float(np.asarray(f.attrs.get("sampling_rate", np.nan)).ravel()[0])
             gyr, acc, mag = (np.asarray(f[k], dtype=float) for k in ("imu_gyr", "imu_acc", "imu_mag"))
             q_ref = np.asarray(f["opt_quat"], dtype=float)
             movement = np.asarray(f["movement"]).astype(bool).ravel()
     except OSError as exc:
-        raise ValueError(f"{name}: cannot read as HDF5 ({exc})") from None
+        raise ValueError(f"{fname}: cannot read as HDF5 ({exc})") from None
     if not math.isfinite(rate) or rate <= 0:
-        raise ValueError(f"{name}: missing or bad sampling_rate attribute")
+        raise ValueError(f"{fname}: missing or bad sampling_rate attribute")
     t = np.arange(len(gyr)) / rate
     return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU"))
 
@@ -101,25 +102,26 @@ def read_broad(path):
 def read_csv(path, frame="ENU"):
     """A CSV log in the format of the module docstring."""
     name = os.path.splitext(os.path.basename(path))[0]
+    fname = os.path.basename(path)
     with open(path, newline="") as fh:
         reader = csv.reader(fh)
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
-            raise ValueError(f"{name}: empty file") from None
+            raise ValueError(f"{fname}: empty file") from None
         missing = [c for c in CSV_COLUMNS if c not in header]
         if missing:
-            raise ValueError(f"{name}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
+            raise ValueError(f"{fname}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
         rows = []
         for i, row in enumerate(reader, start=2):
             if not row:
                 continue
             if len(row) != len(header):
-                raise ValueError(f"{name}: line {i} has {len(row)} fields, the header {len(header)}")
+                raise ValueError(f"{fname}: line {i} has {len(row)} fields, the header {len(header)}")
             try:
                 rows.append([float(v) if v.strip() else math.nan for v in row])
             except ValueError:
-                raise ValueError(f"{name}: line {i} has a field that is not a number") from None
+                raise ValueError(f"{fname}: line {i} has a field that is not a number") from None
     data = np.array(rows, dtype=float).reshape(-1, len(header))
     col = {h: data[:, i] for i, h in enumerate(header)}
 
@@ -136,7 +138,12 @@ def read_log(path, fmt=None, frame="ENU"):
     """Read ``path`` as ``fmt`` (``"broad"`` or ``"csv"``; default: by extension)."""
     if not os.path.isfile(path):
         raise ValueError(f"{path}: no such file")
-    fmt = fmt or ("broad" if path.endswith((".hdf5", ".h5")) else "csv")
+    if fmt is None:
+        ext = os.path.splitext(path)[1].lower()
+        fmt = {".hdf5": "broad", ".h5": "broad", ".csv": "csv"}.get(ext)
+        if fmt is None:
+            raise ValueError(f"{path}: cannot tell the format from the extension {ext or '(none)'}; "
+                             "give --format broad or csv")
     if fmt == "broad":
         return read_broad(path)
     if fmt == "csv":

@@ -12,6 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..config import preset
+from ..outputs import atomic_open
 from ..symbolic.sensors import G0
 from . import metrics, plots, scenarios
 from .methods import run_c, run_ekf, run_epahrs
@@ -194,10 +195,6 @@ def format_tables(results):
 
 
 def write_json(results, path):
-    directory = os.path.dirname(path)
-    if directory:
-        os.makedirs(directory, exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
+    """``results`` as JSON at ``path`` (folders created), written atomically."""
+    with atomic_open(path, make_dirs=True) as fh:
         json.dump(results, fh, indent=2)
-    os.replace(tmp, path)

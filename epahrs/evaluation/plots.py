@@ -8,6 +8,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..outputs import save_figure  # noqa: E402
 from .metrics import CONVERGENCE_DEG, error_angles  # noqa: E402
 
 
@@ -60,7 +61,7 @@ def scenario_figure(scn, estimates, main, path):
     ax.set_ylabel("total error [deg]")
     ax.legend(fontsize=8, ncol=3)
     fig.suptitle(f"{scn.name}: {scn.description} ({main})")
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -85,7 +86,7 @@ def torque_figure(series, figures, path):
     axes[2].set_xlabel("t [s]")
     fig.suptitle(f"Driver-torque estimator: m = {figures['m']}, p = {figures['p']:g}, Ts = {figures['ts'] * 1e3:g} ms, "
                  f"lag {figures['lag_s'] * 1e3:.1f} ms")
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path)
     plt.close(fig)
     return path
 
@@ -104,6 +105,6 @@ def bench_figure(res, path):
         ax.set_ylabel("RMSE [deg] (clipped at 30)")
         ax.set_title(f"BROAD, {group}")
         ax.legend(fontsize=8)
-    fig.savefig(path, dpi=90)
+    save_figure(fig, path)
     plt.close(fig)
     return path
