@@ -74,6 +74,38 @@ def _perf(args):
     return 0
 
 
+def _fuzz(args):
+    from .codegen import robustness
+    from .evaluation.demo import write_json
+
+    if args.libfuzzer:
+        r = robustness.libfuzzer(args.libfuzzer, args.real)
+        print(f"libFuzzer ({args.real}, ASan+UBSan): {r['executions']:,} executions in {r['seconds']} s, "
+              f"coverage {r['coverage']}, no violation")
+    else:
+        r = robustness.fuzz(args.execs, args.seed, args.real)
+        print(f"seeded fuzz ({args.real}, ASan+UBSan, seed {args.seed}): {r['executions']:,.0f} executions, "
+              f"{r['accepted']:,.0f} calls accepted, {r['rejected']:,.0f} rejected with the state unchanged; "
+              f"worst | |q| - 1 | {r['worst_norm_error']:.1e}; no violation")
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def _longrun(args):
+    from .codegen import robustness
+    from .evaluation.demo import write_json
+
+    r = robustness.longrun(args.updates, args.real, args.seed)
+    print(f"{r['updates']:,.0f} updates ({r['hours']:.2f} h at 285.7 Hz, {args.real}): rejected {r['rejected']:.0f}, "
+          f"non-finite {r['nonfinite']:.0f}, max | |q| - 1 | {r['max_norm_deviation']:.2e}, max |bias| "
+          f"{r['max_abs_bias']:.4f} rad/s (true 0.02), final bias error {r['final_bias_error']:.4f} rad/s, "
+          f"attitude error max {r['max_error_deg']:.2f} deg, RMS {r['rms_error_deg']:.2f} deg")
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
 def _torque(args):
     import os
 
@@ -215,6 +247,19 @@ def build_parser():
     perf.add_argument("--data", metavar="DIR", help="also compare with IPOPT on the BROAD trials in DIR (slow)")
     perf.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     perf.set_defaults(func=_perf)
+    fz = sub.add_parser("fuzz", help="fuzz the generated C (ASan+UBSan): seeded, or libFuzzer for a time")
+    fz.add_argument("--execs", type=int, default=100_000, help="seeded executions (default 100000)")
+    fz.add_argument("--seed", type=int, default=1)
+    fz.add_argument("--real", choices=["double", "float"], default="double")
+    fz.add_argument("--libfuzzer", type=int, metavar="SECONDS", help="run libFuzzer (clang) this long instead")
+    fz.add_argument("--json", metavar="FILE")
+    fz.set_defaults(func=_fuzz)
+    lr = sub.add_parser("longrun", help="N updates of the generated C on a synthetic stream (stability)")
+    lr.add_argument("--updates", type=int, default=10_000_000, help="default 10000000 (~9.7 h at 285.7 Hz)")
+    lr.add_argument("--real", choices=["double", "float"], default="float")
+    lr.add_argument("--seed", type=int, default=0)
+    lr.add_argument("--json", metavar="FILE")
+    lr.set_defaults(func=_longrun)
     torque = sub.add_parser("torque", help="driver-torque estimator (eq. 23): symbolic, python-control, C")
     torque.add_argument("--m", type=int, default=None, help="order of G_c (default: the relative degree of G)")
     torque.add_argument("--p", type=float, default=0.7, help="pole of G_c in [0, 1) (default 0.7)")

@@ -34,7 +34,7 @@ PARAM_NAMES = (
     "bias_gain", "bias_rate",
     "rest_on", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time", "rest_lp_rate",
     "mag_norm_th", "mag_dip_th", "acc_n_rate",
-    "solve_tol", "solve_max_iter",
+    "solve_tol", "solve_max_iter", "gyr_range", "acc_range",
 )
 PARAM_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
 
@@ -69,38 +69,28 @@ PARAM_DOCS = {
     "acc_n_rate": "1/s, low-pass of the accelerometer in N (0: the raw sample)",
     "solve_tol": "rad, the solve of eq. 19 stops once the error it estimates is below it",
     "solve_max_iter": "most Gauss-Newton steps per sample (an integer >= 1)",
+    "gyr_range": "rad/s, gyro full scale: a reading at or beyond it re-initialises from acc and mag",
+    "acc_range": "m/s^2, accelerometer full scale: a reading at or beyond it is not used",
 }
 
 
-#: Range ``(lo, hi, open)`` of each runtime parameter: ``lo < v < hi`` if ``open``
-#: else ``lo ≤ v ≤ hi`` (an infinite time constant is a rate of 0, an infinite
-#: tolerance 1e30). ``epahrs_config_check`` in the generated C tests the same.
+#: Range ``(lo, hi, lo_open, hi_open)`` of each runtime parameter: ``lo < v`` if
+#: ``lo_open`` else ``lo ≤ v``, and likewise at ``hi`` (an infinite time constant is a
+#: rate of 0, an infinite tolerance 1e30). ``epahrs_config_check`` tests the same.
 BIG = 1e30
+_NONNEG, _POS, _ANY, _UNIT = (0, BIG, False, False), (0, BIG, True, False), (-BIG, BIG, False, False), (0, 1, False, False)
 PARAM_RANGES = {
-    "mu": (0, 1, True), "mu_start": (0, 1, True), "start_time": (0, BIG, False),
-    "w_acc": (0, BIG, False), "w_mag": (0, BIG, False), "w_head": (0, BIG, False),
-    "p_q": (0, BIG, True), "p_a": (0, BIG, True),
-    **{k: (-BIG, BIG, False) for k in ("g_x", "g_y", "g_z", "north_x", "north_y", "north_z", "h_x", "h_y", "h_z")},
-    "spline_q": (0, 1, False), "spline_a": (0, 1, False), "accel_rate": (0, BIG, False),
-    "bias_gain": (0, BIG, False), "bias_rate": (0, BIG, False), "rest_on": (0, 1, False),
-    "rest_gyr_th": (0, BIG, True), "rest_acc_th": (0, BIG, True), "bias_max": (0, BIG, True),
-    "rest_time": (0, BIG, False), "rest_lp_rate": (0, BIG, False),
-    "mag_norm_th": (0, BIG, True), "mag_dip_th": (0, BIG, True), "acc_n_rate": (0, BIG, False),
-    "solve_tol": (0, BIG, True), "solve_max_iter": (1, 100, False),
+    "mu": (0, 1, True, True), "mu_start": (0, 1, True, True), "start_time": _NONNEG,
+    "w_acc": _NONNEG, "w_mag": _NONNEG, "w_head": _NONNEG, "p_q": _POS, "p_a": _POS,
+    **{k: _ANY for k in ("g_x", "g_y", "g_z", "north_x", "north_y", "north_z", "h_x", "h_y", "h_z")},
+    "spline_q": _UNIT, "spline_a": _UNIT, "accel_rate": _NONNEG,
+    "bias_gain": _NONNEG, "bias_rate": _NONNEG, "rest_on": _UNIT,
+    "rest_gyr_th": _POS, "rest_acc_th": _POS, "bias_max": _POS,
+    "rest_time": _NONNEG, "rest_lp_rate": _NONNEG,
+    "mag_norm_th": _POS, "mag_dip_th": _POS, "acc_n_rate": _NONNEG,
+    "solve_tol": _POS, "solve_max_iter": (1, 100, False, False),
+    "gyr_range": _POS, "acc_range": _POS,
 }
-
-
-def param_violation(p):
-    """The name of the first runtime parameter of ``p`` out of :data:`PARAM_RANGES`
-    (or ``"g"``/``"north"`` for a zero vector), ``None`` if all are in range."""
-    for name, (lo, hi, is_open) in PARAM_RANGES.items():
-        v = p[PARAM_INDEX[name]]
-        if not (lo < v < hi if is_open else lo <= v <= hi):
-            return name
-    for vec in ("g", "north"):
-        if not sum(p[PARAM_INDEX[f"{vec}_{c}"]] ** 2 for c in "xyz") > 0:
-            return vec
-    return None
 
 
 def _rate(tau):
@@ -150,6 +140,12 @@ class Config:
             prediction) stops once the error it estimates is below this
             (``problem.embedded_solve``).
         solve_max_iter: most Gauss-Newton steps per sample.
+        gyr_range: rad/s, the gyro's full scale: a sample with a component at or
+            beyond it is an over-range, after which the propagated attitude is lost,
+            so the estimator re-initialises from that sample's accelerometer and
+            magnetometer (TRIAD, start-up ramp again, bias kept). ``inf``: never.
+        acc_range: m/s², the accelerometer's full scale: a saturated sample (a
+            component at or beyond it) does not enter the solve. ``inf``: never.
     """
 
     frame: str = "NED"
@@ -179,6 +175,8 @@ class Config:
     acc_lowpass_tau: float = math.inf
     solve_tol: float = 1e-5
     solve_max_iter: int = 10
+    gyr_range: float = math.radians(2000.0)
+    acc_range: float = 16 * G0
 
     def __post_init__(self):
         self.validate()
@@ -213,6 +211,8 @@ class Config:
             "acc_lowpass_tau": self.acc_lowpass_tau > 0,
             "solve_tol": self.solve_tol > 0,
             "solve_max_iter": isinstance(self.solve_max_iter, int) and 1 <= self.solve_max_iter <= 100,
+            "gyr_range": self.gyr_range > 0,
+            "acc_range": self.acc_range > 0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
@@ -267,6 +267,7 @@ class Config:
             mag_norm_th=min(self.mag_norm_tol, 1e30), mag_dip_th=min(self.mag_dip_tol, 1e30),
             acc_n_rate=_rate(self.acc_lowpass_tau),
             solve_tol=self.solve_tol, solve_max_iter=float(self.solve_max_iter),
+            gyr_range=min(self.gyr_range, BIG), acc_range=min(self.acc_range, BIG),
         )
         return np.array([values[n] for n in PARAM_NAMES], dtype=float)
 

@@ -13,6 +13,7 @@ the step is below ``Config.solve_tol``), the kernels and the loop of the generat
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import casadi as ca
 import numpy as np
@@ -21,10 +22,13 @@ from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
 from .symbolic.dynamics import (correct_function, initial_state, predict_function, propagate_function,
-                               scheduled_params, state_layout)
+                               reinit_function, scheduled_params, state_layout)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
+#: rad, the most the gyro may turn over one sample (the kinematic step's series is
+#: exact to ~1e-13 up to this): a longer ``dt`` is refused.
+MAX_TURN = 2 * math.pi
 
 
 def check_vector(value, field, index=None, size=3, nonzero=False):
@@ -40,12 +44,22 @@ def check_vector(value, field, index=None, size=3, nonzero=False):
     return arr
 
 
-def check_dt(dt, index=None):
+def check_dt(dt, index=None, gyr=None):
+    """``dt`` as a float, or ``ValueError``: not finite, ``<= 0``, or (with ``gyr``) so
+    long that the gyro turns more than :data:`MAX_TURN` over it."""
     where = f"sample {index}: " if index is not None else ""
     dt = float(dt)
     if not np.isfinite(dt) or dt <= 0:
         raise ValueError(f"{where}dt must be finite and > 0, got {dt}")
+    if gyr is not None and float(np.dot(gyr, gyr)) * dt * dt > MAX_TURN**2:
+        raise ValueError(f"{where}dt = {dt:g} s is too long for the gyro: it turns more than 2 pi")
     return dt
+
+
+def valid_state(state, layout, n):
+    """Finite, with a unit quaternion (to 1e-3), as ``epahrs.c`` checks before it accepts."""
+    q = state[layout["hist"]][NX * (n - 1):NX * (n - 1) + 4]
+    return bool(np.all(np.isfinite(state))) and 0.999 < float(q @ q) < 1.001
 
 
 @dataclasses.dataclass
@@ -83,6 +97,7 @@ class Estimator:
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
         self._propagate = propagate_function(config.spline_n)
+        self._reinit = reinit_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._check_embedded = bool(check_embedded and self._ipopt)
         self.state = None
@@ -92,6 +107,7 @@ class Estimator:
         self.ipopt_failures = 0
         self.max_embedded_diff = 0.0
         self.iterations = 0
+        self.resets = 0
 
     # ----------------------------------------------------------------- set-up
     def init(self, q=None, acc=None, mag=None, gyr=None, a=None, bias=None, h=None):
@@ -142,6 +158,7 @@ class Estimator:
         self.ipopt_failures = 0
         self.max_embedded_diff = 0.0
         self.iterations = 0
+        self.resets = 0
         return self
 
     # ----------------------------------------------------------------- update
@@ -149,7 +166,9 @@ class Estimator:
         """Process one sample; returns the estimate ``x = [q, a]``.
 
         Raises ``ValueError`` naming the sample and the field for non-finite or
-        zero vectors and ``dt <= 0``; the state is then left exactly as it was.
+        zero vectors and ``dt <= 0``; the state is then left exactly as it was. A gyro
+        over-range (``Config.gyr_range``) re-initialises from ``acc`` and ``mag``
+        (counted in ``resets``).
         """
         if self.state is None:
             raise RuntimeError("call init() before update()")
@@ -157,7 +176,13 @@ class Estimator:
         gyr = check_vector(gyr, "gyr", k)
         acc = check_vector(acc, "acc", k, nonzero=True)
         mag = check_vector(mag, "mag", k, nonzero=True)
-        dt = check_dt(dt, k)
+        dt = check_dt(dt, k, gyr)
+        if not self._gyro_in_range(gyr):
+            self.state = self._accept(self._reinit(self.state, acc, mag, self.params), k)
+            self.prediction, self.iterations = self.estimate, 0
+            self.resets += 1
+            self.samples += 1
+            return self.estimate
         xhat, q_prop, y, sched, acc_n = self._predict(self.state, gyr, acc, mag, dt, self.params)
         p_eff = scheduled_params(self.params, sched)
         if self.solver == "embedded":
@@ -169,7 +194,7 @@ class Estimator:
                 diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
         state = self._correct(self.state, x, q_prop, acc_n, gyr, acc, mag, dt, self.params)
-        self.state = np.array(state, dtype=float).ravel()
+        self.state = self._accept(state, k)
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.samples += 1
         return self.estimate
@@ -180,12 +205,24 @@ class Estimator:
         if self.state is None:
             raise RuntimeError("call init() before propagate()")
         gyr = check_vector(gyr, "gyr", self.samples)
-        dt = check_dt(dt, self.samples)
-        self.state = np.array(self._propagate(self.state, gyr, dt, self.params), dtype=float).ravel()
+        if not self._gyro_in_range(gyr):
+            raise ValueError(f"sample {self.samples}: gyr is over range (|component| >= {self.config.gyr_range:g} rad/s)")
+        dt = check_dt(dt, self.samples, gyr)
+        self.state = self._accept(self._propagate(self.state, gyr, dt, self.params), self.samples)
         self.prediction = self.estimate
         self.iterations = 0
         self.samples += 1
         return self.estimate
+
+    def _accept(self, state, k):
+        state = np.array(state, dtype=float).ravel()
+        if not valid_state(state, self.layout, self.config.spline_n):
+            raise ValueError(f"sample {k}: non-finite or invalid result; the state is unchanged")
+        return state
+
+    def _gyro_in_range(self, gyr):
+        full_scale = self.params[PARAM_INDEX["gyr_range"]]
+        return bool(np.all(np.abs(gyr) < full_scale))
 
     def solve_ipopt(self, xhat, y, p):
         """The reference solve of eq. 19 at one sample, started at ``x̂``."""

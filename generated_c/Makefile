@@ -2,6 +2,8 @@
 #   make            static libraries (attitude and torque estimators), shared libraries and
 #                   harnesses, double and float
 #   make sanitize   harness with AddressSanitizer and UBSan (double)
+#   make fuzz       libFuzzer target with ASan and UBSan (clang; double, and float with
+#                   REAL=float), run for FUZZ_SECONDS (default 600) from corpus build/corpus
 CC ?= cc
 OPT ?= -O2
 WARN = -std=c99 -Wall -Wextra -Werror -pedantic
@@ -46,8 +48,18 @@ sanitize: | $B
 	$(CC) $(WARN) $(SAN) -Iinclude -Isrc harness/epahrs_harness.c src/epahrs.c \
 	    src/epahrs_kernels_double.c -lm -o $B/epahrs_harness_sanitize
 
+REAL ?= double
+FUZZ_SECONDS ?= 600
+FUZZ_REAL = $(if $(filter float,$(REAL)),-DEPAHRS_FLOAT,)
+fuzz: | $B
+	mkdir -p $B/corpus
+	clang -std=c99 -Wall -Wextra -Werror -g -O1 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	    $(FUZZ_REAL) -Iinclude -Isrc harness/epahrs_fuzz.c src/epahrs.c src/epahrs_kernels_$(REAL).c -lm \
+	    -o $B/epahrs_fuzz_$(REAL)
+	$B/epahrs_fuzz_$(REAL) -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 $B/corpus
+
 clean:
 	rm -rf $B
 
 .SECONDARY:
-.PHONY: all sanitize clean
+.PHONY: all sanitize fuzz clean

@@ -15,6 +15,7 @@ import tempfile
 
 from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
 from ..symbolic.dynamics import SCHEDULED, state_layout
+from ..estimator import MAX_TURN
 from ..symbolic.problem import FIRST_STEP_PRIOR2
 from ..symbolic.torque import default_estimator, step_function
 from .kernels import c_sources, kernel_sources, work_sizes
@@ -25,6 +26,8 @@ CONFIG_NAMES = tuple(n for n in PARAM_NAMES if n not in H_NAMES)
 #: Static files copied as they are: (template, destination in generated_c/).
 STATIC = (
     ("epahrs_harness.c", "harness/epahrs_harness.c"),
+    ("epahrs_fuzz.c", "harness/epahrs_fuzz.c"),
+    ("epahrs_longrun.c", "harness/epahrs_longrun.c"),
     ("Makefile", "Makefile"),
     ("CMakeLists.txt", "CMakeLists.txt"),
     ("README.md", "README.md"),
@@ -61,14 +64,15 @@ def api_sources(n, kernel_header):
     pack += [f"    p[{PARAM_INDEX[k]}] = h[{i}];" for i, k in enumerate(H_NAMES)]
     ranges = []
     for k in CONFIG_NAMES:
-        lo, hi, is_open = PARAM_RANGES[k]
-        ranges.append(f"    {{offsetof(epahrs_config, {k}), R({_literal(lo)}), R({_literal(hi)}), {int(is_open)}}},")
+        lo, hi, lo_open, hi_open = PARAM_RANGES[k]
+        ranges.append(f"    {{offsetof(epahrs_config, {k}), R({_literal(lo)}), R({_literal(hi)}), "
+                      f"{int(lo_open)}, {int(hi_open)}}},")
     subst = dict(
         spline_n=n, state_size=state_size, config_fields=fields, n_params=len(PARAM_NAMES),
         bias_at=layout["bias"].start,
         kernel_arg=largest[0], kernel_res=largest[1], kernel_iw=largest[2], kernel_w=largest[3],
-        sched_values="\n".join(f"    p[{PARAM_INDEX[k]}] = sched[{i}]; /* {k} */" for i, k in enumerate(SCHEDULED)),
-        pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), **{f"{name}_values": values(name) for name in PRESETS},
+        n_sched=len(SCHEDULED), sched_values="\n".join(f"    p[{PARAM_INDEX[k]}] = sched[{i}]; /* {k} */" for i, k in enumerate(SCHEDULED)),
+        pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
     )
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)
 

@@ -25,9 +25,10 @@ from ..symbolic.dynamics import state_layout
 from .generate import CONFIG_NAMES, generate, spline_n
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
-STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite",
+STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite (or over range, in propagate)",
           -3: "accelerometer sample not finite or zero", -4: "magnetometer sample not finite or zero",
-          -5: "dt not finite or <= 0", -6: "non-finite result", -7: "config field out of range"}
+          -5: "dt not finite, <= 0, or so long the gyro turns more than 2 pi", -6: "non-finite or invalid result",
+          -7: "config field out of range"}
 
 
 def compiler():
@@ -121,7 +122,7 @@ class CEstimator:
 
         class State_(ctypes.Structure):
             _fields_ = [("x", r * ns), ("h", r * 3), ("iterations", ctypes.c_int),
-                        ("samples", ctypes.c_ulong)]
+                        ("resets", ctypes.c_ulong), ("samples", ctypes.c_ulong)]
 
         self.lib = ctypes.CDLL(lib or build(real))
         vec = ctypes.POINTER(r)
@@ -200,6 +201,11 @@ class CEstimator:
     @property
     def euler(self):
         return self._get("epahrs_get_euler", 3)
+
+    @property
+    def resets(self):
+        """Re-initialisations after a gyro over-range (``epahrs_get_resets``)."""
+        return int(self.state.resets)
 
     @property
     def iterations(self):

@@ -157,7 +157,7 @@ def ram(gen, target="m4f"):
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
     wrappers = max(v for k, v in frames.items() if k.startswith("epahrs_kernel_"))
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
-    state = 4 * (state_size + 3) + 4 + 4  # x, h, iterations, samples (unsigned long)
+    state = 4 * (state_size + 3) + 4 + 4 + 4  # x, h, iterations, resets, samples
     return {"state": state, "stack": frames["epahrs_update"] + wrappers + kernels}
 
 

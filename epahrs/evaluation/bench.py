@@ -53,8 +53,9 @@ def run_ours(log, config, engine="c", real="double", progress=None):
     the embedded solver in Python, ``ipopt`` the reference): TRIAD start on sample 0, one update per
     later sample. Returns ``(x (N, 7), bias (N, 3), report)``. A sample with an
     unusable accelerometer or magnetometer is bridged by the gyro (``propagate``), one
-    with an unusable gyro or time step is skipped (estimate carried forward); both are
-    counted in the report."""
+    with an unusable gyro or time step is skipped (estimate carried forward, and the next
+    accepted sample gets the time since the last accepted one); both are counted in the
+    report."""
     if engine == "c":
         from ..codegen.loader import CEstimator
 
@@ -68,14 +69,17 @@ def run_ours(log, config, engine="c", real="double", progress=None):
     x, b = np.empty((n, 7)), np.empty((n, 3))
     x[0], b[0] = est.estimate, est.bias
     report = RunReport()
-    dts = np.diff(log.t)
+    last = 0  # the last sample accepted: dt is the time since it
     for k in range(1, n):
+        dt = log.t[k] - log.t[last]
         try:
-            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dts[k - 1])
+            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dt)
+            last = k
         except ValueError:
             try:
-                x[k] = est.propagate(log.gyr[k], dts[k - 1])
+                x[k] = est.propagate(log.gyr[k], dt)
                 report.bridged.append(k)
+                last = k
             except ValueError:
                 x[k] = x[k - 1]
                 report.skipped.append(k)

@@ -64,11 +64,19 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
     q_hat = normalize(s_q * spline[0:4] + (1 - s_q) * q_prop)
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
-    acc_n = inertial_lowpass(layout, s, q_prop, acc, dt, p)
+    acc_ok = within_range(acc, param(p, "acc_range"))
+    # A saturated accelerometer sample leaves the inertial low-pass as it was.
+    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, dt, p), s[layout["acc_n"]])
     y_acc = ca.if_else(param(p, "acc_n_rate") > 0, rotate_to_body(q_prop, acc_n), acc)
     y = ca.vertcat(y_acc, mag * (1 / ca.norm_2(mag)))
-    sched = schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p))
+    sched = schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p), acc_ok)
     return ca.vertcat(q_hat, a_hat), q_prop, y, sched, acc_n
+
+
+def within_range(v, full_scale):
+    """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
+    scale is saturated)."""
+    return ca.logic_and(ca.logic_and(sabs(v[0]) < full_scale, sabs(v[1]) < full_scale), sabs(v[2]) < full_scale)
 
 
 def inertial_lowpass(layout, s, q_prop, acc, dt, p):
@@ -103,9 +111,9 @@ def startup_ramp(p, time):
     return ca.if_else(t_start > 0, smax(0, 1 - time / smax(t_start, 1e-12)), 0)
 
 
-#: The parameters the start-up schedule and the field check change, in the order of
+#: The parameters the start-up schedule and the sensor checks change, in the order of
 #: :func:`schedule`'s output.
-SCHEDULED = ("mu", "w_mag", "w_head")
+SCHEDULED = ("mu", "w_acc", "w_mag", "w_head")
 
 
 def scheduled_params(p, sched):
@@ -116,17 +124,19 @@ def scheduled_params(p, sched):
     return out
 
 
-def schedule(p, time, field_ok=1):
+def schedule(p, time, field_ok=1, acc_ok=1):
     """The values of :data:`SCHEDULED` on the start-up schedule (an extension of the paper):
     ``μ_eff = μ + (μ_start − μ) · max(0, 1 − t/T_start)``, a high gain while the
     estimate converges from an arbitrary start, then the nominal one; and no
     heading-only term until the ramp ends. After it, the magnetometer terms are off
-    while the field is implausible (``field_ok`` false)."""
+    while the field is implausible (``field_ok`` false); the accelerometer term is
+    off for a saturated sample (``acc_ok`` false)."""
     ramp = startup_ramp(p, time)
     use_mag = ca.logic_or(ramp > 0, field_ok)
     mu = param(p, "mu")
     values = {
         "mu": mu + (param(p, "mu_start") - mu) * ramp,
+        "w_acc": ca.if_else(acc_ok, param(p, "w_acc"), 0),
         # Heading-only term off during start-up: alone, the vector terms form a
         # Wahba problem, whose only local minimum is the global one.
         "w_head": ca.if_else(ca.logic_and(ramp <= 0, field_ok), param(p, "w_head"), 0),
@@ -194,11 +204,25 @@ def correct_function(n):
     )
 
 
-def initial_state(n, q, acc_lp, mag_norm=0):
-    """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
-    low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
+def initial_state(n, q, acc_lp, mag_norm=0, bias=None):
+    """State right after ``init``: the history filled with ``[q, 0]``, the bias (zero
+    by default), low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
     x0 = ca.vertcat(q, ca.DM.zeros(3))
-    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
+    bias = ca.DM.zeros(3) if bias is None else bias
+    return ca.vertcat(ca.repmat(x0, n, 1), bias, ca.DM.zeros(3), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
+
+
+@functools.lru_cache(maxsize=None)
+def reinit_function(n):
+    """``state⁺ = reinit(state, acc, mag, p)``: after a gyro over-range the propagated
+    attitude is lost; start again from this sample's accelerometer and magnetometer
+    (TRIAD with the reference field in ``p``), the start-up ramp again, the bias and
+    the reference field norm kept."""
+    layout, s, _, acc, mag, _, p = _inputs(n)
+    q = triad(acc, mag, field_vector(p), up_vector(p))
+    out = initial_state(n, q, acc, s[layout["mag_norm"]], s[layout["bias"]])
+    return ca.Function("epahrs_kernel_reinit", [s, acc, mag, p], [out], ["state", "acc", "mag", "p"],
+                       ["state_next"], {"cse": True})
 
 
 @functools.lru_cache(maxsize=None)

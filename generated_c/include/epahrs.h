@@ -29,11 +29,11 @@ typedef double epahrs_real;
 enum {
     EPAHRS_OK = 0,
     EPAHRS_ERR_NULL = -1,     /* a NULL pointer argument */
-    EPAHRS_ERR_GYR = -2,      /* gyro sample not finite */
+    EPAHRS_ERR_GYR = -2,      /* gyro sample not finite (or over range, in propagate) */
     EPAHRS_ERR_ACC = -3,      /* accelerometer sample not finite or zero */
     EPAHRS_ERR_MAG = -4,      /* magnetometer sample not finite or zero */
-    EPAHRS_ERR_DT = -5,       /* dt not finite or <= 0 */
-    EPAHRS_ERR_NUMERIC = -6,  /* the update produced a non-finite state */
+    EPAHRS_ERR_DT = -5,       /* dt not finite, <= 0, or so long the gyro turns > 2 pi */
+    EPAHRS_ERR_NUMERIC = -6,  /* the call produced a non-finite or invalid state */
     EPAHRS_ERR_CONFIG = -7    /* a config field out of range (epahrs_config_check) */
 };
 
@@ -71,6 +71,8 @@ typedef struct {
     epahrs_real acc_n_rate; /* 1/s, low-pass of the accelerometer in N (0: the raw sample) */
     epahrs_real solve_tol; /* rad, the solve of eq. 19 stops once the error it estimates is below it */
     epahrs_real solve_max_iter; /* most Gauss-Newton steps per sample (an integer >= 1) */
+    epahrs_real gyr_range; /* rad/s, gyro full scale: a reading at or beyond it re-initialises from acc and mag */
+    epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is not used */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
@@ -78,6 +80,7 @@ typedef struct {
     epahrs_real x[EPAHRS_STATE_SIZE]; /* history of [q, a], bias, rest detector, timers */
     epahrs_real h[3];                 /* unit reference magnetic field in N */
     int iterations;                   /* Gauss-Newton steps of the last update */
+    unsigned long resets;             /* re-initialisations after a gyro over-range */
     unsigned long samples;            /* updates done since init */
 } epahrs_state;
 
@@ -100,7 +103,9 @@ int epahrs_init(epahrs_state *state, const epahrs_config *config,
 int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
                          const epahrs_real q[4], const epahrs_real h[3]);
 
-/* One sample: prediction, the constrained least-squares solve (eq. 19), bias update. */
+/* One sample: prediction, the constrained least-squares solve (eq. 19), bias update.
+ * A saturated accelerometer (config acc_range) is left out of the solve; a gyro
+ * over-range (gyr_range) re-initialises from acc and mag (counted by the getter). */
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
 
@@ -114,6 +119,7 @@ void epahrs_get_acceleration(const epahrs_state *state, epahrs_real a[3]); /* in
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]);      /* rad/s */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]);      /* ZYX, rad */
 int epahrs_get_iterations(const epahrs_state *state); /* solver steps of the last update */
+unsigned long epahrs_get_resets(const epahrs_state *state); /* re-initialisations (gyro over-range) */
 
 /* A short English description of a status code. */
 const char *epahrs_strerror(int status);

@@ -16,8 +16,9 @@
 #endif
 
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
-#define NP 33
+#define NP 35
 #define NX 7
+#define NSCHED 4 /* parameters scheduled by the prediction */
 #define HIST (NX * EPAHRS_SPLINE_N)
 #define BIAS_AT 28
 
@@ -58,6 +59,8 @@ void epahrs_config_default(epahrs_config *c) {
     c->acc_n_rate = 0.0;
     c->solve_tol = 1e-05;
     c->solve_max_iter = 10.0;
+    c->gyr_range = 34.90658503988659;
+    c->acc_range = 156.96;
 }
 
 void epahrs_config_paper(epahrs_config *c) {
@@ -91,6 +94,8 @@ void epahrs_config_paper(epahrs_config *c) {
     c->acc_n_rate = 0.0;
     c->solve_tol = 1e-07;
     c->solve_max_iter = 10.0;
+    c->gyr_range = 34.90658503988659;
+    c->acc_range = 156.96;
 }
 
 void epahrs_config_broad(epahrs_config *c) {
@@ -124,47 +129,51 @@ void epahrs_config_broad(epahrs_config *c) {
     c->acc_n_rate = 0.3333333333333333;
     c->solve_tol = 1e-05;
     c->solve_max_iter = 10.0;
+    c->gyr_range = 34.90658503988659;
+    c->acc_range = 156.96;
 }
 
-/* The range of each config field (epahrs.config.PARAM_RANGES): lo < v < hi if open,
- * else lo <= v <= hi. A NaN fails both. */
+/* The range of each config field (epahrs.config.PARAM_RANGES): lo < v if lo_open
+ * else lo <= v, likewise at hi. A NaN fails every test. */
 typedef struct {
     size_t offset;
     epahrs_real lo, hi;
-    int open;
+    int lo_open, hi_open;
 } field_range;
 
 static const field_range RANGES[] = {
-    {offsetof(epahrs_config, mu), R(0.0), R(1.0), 1},
-    {offsetof(epahrs_config, mu_start), R(0.0), R(1.0), 1},
-    {offsetof(epahrs_config, start_time), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, w_acc), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, w_mag), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, w_head), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, p_q), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, p_a), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, g_x), R(-1e+30), R(1e+30), 0},
-    {offsetof(epahrs_config, g_y), R(-1e+30), R(1e+30), 0},
-    {offsetof(epahrs_config, g_z), R(-1e+30), R(1e+30), 0},
-    {offsetof(epahrs_config, north_x), R(-1e+30), R(1e+30), 0},
-    {offsetof(epahrs_config, north_y), R(-1e+30), R(1e+30), 0},
-    {offsetof(epahrs_config, north_z), R(-1e+30), R(1e+30), 0},
-    {offsetof(epahrs_config, spline_q), R(0.0), R(1.0), 0},
-    {offsetof(epahrs_config, spline_a), R(0.0), R(1.0), 0},
-    {offsetof(epahrs_config, accel_rate), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, bias_gain), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, bias_rate), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, rest_on), R(0.0), R(1.0), 0},
-    {offsetof(epahrs_config, rest_gyr_th), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, rest_acc_th), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, bias_max), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, rest_time), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, rest_lp_rate), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, mag_norm_th), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, mag_dip_th), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, acc_n_rate), R(0.0), R(1e+30), 0},
-    {offsetof(epahrs_config, solve_tol), R(0.0), R(1e+30), 1},
-    {offsetof(epahrs_config, solve_max_iter), R(1.0), R(100.0), 0},
+    {offsetof(epahrs_config, mu), R(0.0), R(1.0), 1, 1},
+    {offsetof(epahrs_config, mu_start), R(0.0), R(1.0), 1, 1},
+    {offsetof(epahrs_config, start_time), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, w_acc), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, w_mag), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, w_head), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, p_q), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, p_a), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, g_x), R(-1e+30), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, g_y), R(-1e+30), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, g_z), R(-1e+30), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, north_x), R(-1e+30), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, north_y), R(-1e+30), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, north_z), R(-1e+30), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, spline_q), R(0.0), R(1.0), 0, 0},
+    {offsetof(epahrs_config, spline_a), R(0.0), R(1.0), 0, 0},
+    {offsetof(epahrs_config, accel_rate), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, bias_gain), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, bias_rate), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, rest_on), R(0.0), R(1.0), 0, 0},
+    {offsetof(epahrs_config, rest_gyr_th), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, rest_acc_th), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, bias_max), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, rest_time), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, rest_lp_rate), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, mag_norm_th), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, mag_dip_th), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, acc_n_rate), R(0.0), R(1e+30), 0, 0},
+    {offsetof(epahrs_config, solve_tol), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, solve_max_iter), R(1.0), R(100.0), 0, 0},
+    {offsetof(epahrs_config, gyr_range), R(0.0), R(1e+30), 1, 0},
+    {offsetof(epahrs_config, acc_range), R(0.0), R(1e+30), 1, 0},
 };
 
 static int nonzero_vector(epahrs_real x, epahrs_real y, epahrs_real z) {
@@ -177,7 +186,8 @@ int epahrs_config_check(const epahrs_config *c) {
     for (i = 0; i < sizeof RANGES / sizeof RANGES[0]; ++i) {
         const field_range *r = &RANGES[i];
         epahrs_real v = *(const epahrs_real *)((const char *)c + r->offset);
-        if (r->open ? !(r->lo < v && v < r->hi) : !(r->lo <= v && v <= r->hi)) return EPAHRS_ERR_CONFIG;
+        if (!(r->lo_open ? r->lo < v : r->lo <= v) || !(r->hi_open ? v < r->hi : v <= r->hi))
+            return EPAHRS_ERR_CONFIG;
     }
     if (!nonzero_vector(c->g_x, c->g_y, c->g_z) || !nonzero_vector(c->north_x, c->north_y, c->north_z))
         return EPAHRS_ERR_CONFIG;
@@ -215,6 +225,8 @@ static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_r
     p[30] = c->acc_n_rate;
     p[31] = c->solve_tol;
     p[32] = c->solve_max_iter;
+    p[33] = c->gyr_range;
+    p[34] = c->acc_range;
     p[14] = h[0];
     p[15] = h[1];
     p[16] = h[2];
@@ -236,6 +248,46 @@ static int finite_sum(const epahrs_real *v, int n) {
     return isfinite(sum);
 }
 
+/* Every component strictly inside +-full_scale (a sensor at full scale is saturated). */
+static int within_range(const epahrs_real v[3], epahrs_real full_scale) {
+    return v[0] < full_scale && v[0] > -full_scale && v[1] < full_scale && v[1] > -full_scale &&
+           v[2] < full_scale && v[2] > -full_scale;
+}
+
+/* out = v / |v| for a finite, nonzero v (scaled by its largest component first, so
+ * neither a huge nor a tiny v overflows or underflows); 0 if there is none. */
+static int unit_vector(const epahrs_real *v, int n, epahrs_real *out) {
+    epahrs_real big = 0, sum = 0, inv;
+    int i;
+    if (!finite_vector(v, n)) return 0;
+    for (i = 0; i < n; ++i) {
+        epahrs_real a = v[i] < 0 ? -v[i] : v[i];
+        if (a > big) big = a;
+    }
+    if (!(big > 0)) return 0;
+    for (i = 0; i < n; ++i) {
+        out[i] = v[i] / big;
+        sum += out[i] * out[i];
+    }
+    inv = 1 / EPAHRS_SQRT(sum);
+    for (i = 0; i < n; ++i) out[i] *= inv;
+    return 1;
+}
+
+/* A state to accept: finite, and its quaternion unit-norm (to 1e-3: a series taken
+ * far out of its range can give a finite but wrong one). */
+static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
+    const epahrs_real *q = x + HIST - NX;
+    epahrs_real n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    return finite_sum(x, EPAHRS_STATE_SIZE) && n2 > R(0.999) && n2 < R(1.001);
+}
+
+/* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
+static int valid_dt(epahrs_real dt, const epahrs_real gyr[3]) {
+    return isfinite(dt) && dt > 0 &&
+           (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt <= R(39.47841760435743);
+}
+
 static int nonzero3(const epahrs_real v[3]) {
     return v[0] * v[0] + v[1] * v[1] + v[2] * v[2] > 0;
 }
@@ -249,6 +301,7 @@ static void start(epahrs_state *s, const epahrs_real x[EPAHRS_STATE_SIZE], const
     memcpy(s->x, x, sizeof s->x);
     memcpy(s->h, h, sizeof s->h);
     s->iterations = 0;
+    s->resets = 0;
     s->samples = 0;
 }
 
@@ -273,21 +326,19 @@ int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3
 
 int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_real q[4],
                          const epahrs_real h[3]) {
-    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], hu[3], norm, w[KERNEL_W];
+    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], qu[4], hu[3], w[KERNEL_W];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int iw[KERNEL_IW], status;
-    if (!s || !c || !q) return EPAHRS_ERR_NULL;
+    if (!s || !c || !q || !h) return EPAHRS_ERR_NULL;
     if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
-    if (!finite_vector(q, 4) || !(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 0))
-        return EPAHRS_ERR_NUMERIC;
-    if ((status = check_vector3(h, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
-    norm = EPAHRS_SQRT(h[0] * h[0] + h[1] * h[1] + h[2] * h[2]);
-    hu[0] = h[0] / norm; hu[1] = h[1] / norm; hu[2] = h[2] / norm;
+    if (!unit_vector(q, 4, qu)) return EPAHRS_ERR_NUMERIC;
+    if (!unit_vector(h, 3, hu)) return EPAHRS_ERR_MAG;
     pack_params(c, hu, p);
-    arg[0] = q; arg[1] = p;
+    arg[0] = qu; arg[1] = p;
     res[0] = x;
     if (epahrs_kernel_init_attitude(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    if (!valid_state(x)) return EPAHRS_ERR_NUMERIC;
     start(s, x, hu);
     return EPAHRS_OK;
 }
@@ -302,10 +353,22 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
-    if (!isfinite(dt) || !(dt > 0)) return EPAHRS_ERR_DT;
+    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
+    if (!within_range(gyr, c->gyr_range)) { /* over-range: start again from acc and mag */
+        epahrs_real next[EPAHRS_STATE_SIZE];
+        arg[0] = s->x; arg[1] = acc; arg[2] = mag; arg[3] = p;
+        res[0] = next;
+        if (epahrs_kernel_reinit(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
+        memcpy(s->x, next, sizeof s->x);
+        s->iterations = 0;
+        s->resets++;
+        s->samples++;
+        return EPAHRS_OK;
+    }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
-        epahrs_real y[6], sched[3], x_next[NX], step2, prev2, ratio2, rate2, tol2;
+        epahrs_real y[6], sched[NSCHED], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
         /* Prediction x^, the measurement y of eq. 19, the scheduled mu, w_mag, w_head. */
         arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = p;
@@ -313,8 +376,9 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         if (epahrs_kernel_predict(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
         /* The scheduled values into p: the step takes them, correct does not read them. */
     p[0] = sched[0]; /* mu */
-    p[4] = sched[1]; /* w_mag */
-    p[5] = sched[2]; /* w_head */
+    p[3] = sched[1]; /* w_acc */
+    p[4] = sched[2]; /* w_mag */
+    p[5] = sched[3]; /* w_head */
         /* Gauss-Newton steps on the manifold from x^ until the estimated error left,
          * rate * |d_k|, is below solve_tol; rate is the largest step ratio |d_j| / |d_j-1|
          * so far, with |d_0| = 1/4 rad (epahrs.symbolic.problem.embedded_solve). */
@@ -341,7 +405,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         arg[6] = mag; arg[7] = &dt; arg[8] = p;
         res[0] = next;
         if (epahrs_kernel_correct(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
-        if (!finite_sum(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
+        if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
         memcpy(s->x, next, sizeof s->x);
     }
     s->iterations = iterations;
@@ -355,13 +419,13 @@ int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real 
     epahrs_real *res[KERNEL_RES];
     int iw[KERNEL_IW];
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
-    if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
-    if (!isfinite(dt) || !(dt > 0)) return EPAHRS_ERR_DT;
+    if (!finite_vector(gyr, 3) || !within_range(gyr, c->gyr_range)) return EPAHRS_ERR_GYR;
+    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
     arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = p;
     res[0] = next;
     if (epahrs_kernel_propagate(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
-    if (!finite_sum(next, EPAHRS_STATE_SIZE)) return EPAHRS_ERR_NUMERIC;
+    if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
     memcpy(s->x, next, sizeof s->x);
     s->iterations = 0;
     s->samples++;
@@ -384,6 +448,10 @@ int epahrs_get_iterations(const epahrs_state *s) {
     return s->iterations;
 }
 
+unsigned long epahrs_get_resets(const epahrs_state *s) {
+    return s->resets;
+}
+
 void epahrs_get_euler(const epahrs_state *s, epahrs_real rpy[3]) {
     epahrs_real w[KERNEL_W];
     const epahrs_real *arg[KERNEL_ARG];
@@ -398,11 +466,11 @@ const char *epahrs_strerror(int status) {
     switch (status) {
     case EPAHRS_OK: return "ok";
     case EPAHRS_ERR_NULL: return "NULL argument";
-    case EPAHRS_ERR_GYR: return "gyro sample not finite";
+    case EPAHRS_ERR_GYR: return "gyro sample not finite (or over range, in propagate)";
     case EPAHRS_ERR_ACC: return "accelerometer sample not finite or zero";
     case EPAHRS_ERR_MAG: return "magnetometer sample not finite or zero";
-    case EPAHRS_ERR_DT: return "dt not finite or <= 0";
-    case EPAHRS_ERR_NUMERIC: return "non-finite result";
+    case EPAHRS_ERR_DT: return "dt not finite, <= 0, or so long the gyro turns more than 2 pi";
+    case EPAHRS_ERR_NUMERIC: return "non-finite or invalid result";
     case EPAHRS_ERR_CONFIG: return "config field out of range";
     default: return "unknown status";
     }

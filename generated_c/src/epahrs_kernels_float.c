@@ -36,6 +36,7 @@ extern "C" {
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -75,17 +76,18 @@ CASADI_SYMBOL_EXPORT int epahrs_kernels_float_casadi_real_size(void) { return (i
 static const casadi_int casadi_s0[3] = {43, 1, 1};
 static const casadi_int casadi_s1[3] = {3, 1, 1};
 static const casadi_int casadi_s2[3] = {1, 1, 1};
-static const casadi_int casadi_s3[3] = {33, 1, 1};
+static const casadi_int casadi_s3[3] = {35, 1, 1};
 static const casadi_int casadi_s4[3] = {7, 1, 1};
 static const casadi_int casadi_s5[3] = {4, 1, 1};
 static const casadi_int casadi_s6[3] = {6, 1, 1};
 
-/* epahrs_kernel_predict:(state[43],gyr[3],acc[3],mag[3],dt,p[33])->(xhat[7],q_prop[4],y[6],sched[3],acc_n[3]) */
+/* epahrs_kernel_predict:(state[43],gyr[3],acc[3],mag[3],dt,p[35])->(xhat[7],q_prop[4],y[6],sched[4],acc_n[3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39;
   a00=arg[5][17];
   a01=arg[0][21];
   a02=(2.f*a01);
@@ -327,28 +329,55 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=(a04-a18);
   a13=(2.f*a13);
   a13=(a04+a13);
-  a18=arg[0][40];
-  a27=arg[0][38];
-  a28=(a27<=a11);
-  a29=(a28?a03:0);
-  a28=(!a28);
-  a30=arg[5][2];
-  a31=(a11<a30);
-  a32=9.9999999999999998e-13f;
-  a33=(a32<a30);
-  a30=(a33?a30:0);
-  a33=(!a33);
-  a33=(a33?a32:0);
-  a30=(a30+a33);
-  a27=(a27/a30);
-  a27=(a03-a27);
-  a30=(a27<a11);
+  a18=arg[2][0];
+  a27=(a18<a11);
+  a28=(-a18);
+  a28=(a27?a28:0);
+  a27=(!a27);
+  a27=(a27?a18:0);
+  a28=(a28+a27);
+  a27=arg[5][34];
+  a28=(a28<a27);
+  a29=arg[2][1];
+  a30=(a29<a11);
+  a31=(-a29);
+  a31=(a30?a31:0);
   a30=(!a30);
-  a33=(a30?a27:0);
-  a33=(a31?a33:0);
-  a32=(a11<a33);
-  a34=(a32?a03:0);
-  a35=(!a32);
+  a30=(a30?a29:0);
+  a31=(a31+a30);
+  a31=(a31<a27);
+  a28=(a28&&a31);
+  a31=arg[2][2];
+  a30=(a31<a11);
+  a32=(-a31);
+  a32=(a30?a32:0);
+  a30=(!a30);
+  a30=(a30?a31:0);
+  a32=(a32+a30);
+  a32=(a32<a27);
+  a28=(a28&&a32);
+  a32=arg[0][40];
+  a27=arg[0][38];
+  a30=(a27<=a11);
+  a33=(a30?a03:0);
+  a30=(!a30);
+  a34=arg[5][2];
+  a35=(a11<a34);
+  a36=9.9999999999999998e-13f;
+  a37=(a36<a34);
+  a34=(a37?a34:0);
+  a37=(!a37);
+  a37=(a37?a36:0);
+  a34=(a34+a37);
+  a27=(a27/a34);
+  a27=(a03-a27);
+  a34=(a27<a11);
+  a34=(!a34);
+  a37=(a34?a27:0);
+  a37=(a35?a37:0);
+  a36=(a11<a37);
+  a38=(a36?a03:0);
+  a39=(!a36);
   a07=(a07*a16);
   a16=(a11<a07);
   a16=(a16?a07:0);
@@ -380,239 +409,249 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=casadi_sq(a09);
   a09=(1.f/a09);
   a09=(a03-a09);
-  a35=(a35?a09:0);
-  a34=(a34+a35);
-  a28=(a28?a34:0);
-  a29=(a29+a28);
-  a28=arg[2][0];
-  a34=(a13*a28);
-  a35=(a21*a19);
-  a35=(2.f*a35);
+  a39=(a39?a09:0);
+  a38=(a38+a39);
+  a30=(a30?a38:0);
+  a33=(a33+a30);
+  a30=(a13*a18);
+  a38=(a21*a19);
+  a38=(2.f*a38);
   a05=(2.f*a05);
-  a09=(a05*a01);
-  a35=(a35-a09);
-  a06=arg[2][1];
-  a22=(a35*a06);
-  a34=(a34+a22);
-  a22=(a01*a19);
-  a22=(2.f*a22);
-  a12=(a05*a21);
-  a22=(a22+a12);
-  a15=arg[2][2];
-  a23=(a22*a15);
-  a34=(a34+a23);
-  a34=(a34-a18);
-  a34=(a29*a34);
-  a18=(a18+a34);
-  a13=(a13*a18);
-  a34=(a19*a21);
-  a34=(2.f*a34);
-  a34=(a34+a09);
-  a09=arg[0][41];
-  a23=(a34*a28);
+  a39=(a05*a01);
+  a38=(a38-a39);
+  a09=(a38*a29);
+  a30=(a30+a09);
+  a09=(a01*a19);
+  a09=(2.f*a09);
+  a06=(a05*a21);
+  a09=(a09+a06);
+  a22=(a09*a31);
+  a30=(a30+a22);
+  a30=(a30-a32);
+  a30=(a33*a30);
+  a30=(a32+a30);
+  a30=(a28?a30:0);
+  a22=(!a28);
+  a32=(a22?a32:0);
+  a30=(a30+a32);
+  a13=(a13*a30);
+  a32=(a19*a21);
+  a32=(2.f*a32);
+  a32=(a32+a39);
+  a39=arg[0][41];
+  a12=(a32*a18);
   a10=(2.f*a10);
   a10=(a04+a10);
-  a24=(a10*a06);
-  a23=(a23+a24);
-  a24=(a01*a21);
-  a24=(2.f*a24);
+  a15=(a10*a29);
+  a12=(a12+a15);
+  a15=(a01*a21);
+  a15=(2.f*a15);
   a05=(a05*a19);
-  a24=(a24-a05);
-  a25=(a24*a15);
-  a23=(a23+a25);
-  a23=(a23-a09);
-  a23=(a29*a23);
-  a09=(a09+a23);
-  a34=(a34*a09);
-  a13=(a13+a34);
+  a15=(a15-a05);
+  a23=(a15*a31);
+  a12=(a12+a23);
+  a12=(a12-a39);
+  a12=(a33*a12);
+  a12=(a39+a12);
+  a12=(a28?a12:0);
+  a39=(a22?a39:0);
+  a12=(a12+a39);
+  a32=(a32*a12);
+  a13=(a13+a32);
   a19=(a19*a01);
   a19=(2.f*a19);
-  a19=(a19-a12);
-  a12=arg[0][42];
-  a34=(a19*a28);
+  a19=(a19-a06);
+  a06=arg[0][42];
+  a32=(a19*a18);
   a21=(a21*a01);
   a21=(2.f*a21);
   a21=(a21+a05);
-  a05=(a21*a06);
-  a34=(a34+a05);
+  a05=(a21*a29);
+  a32=(a32+a05);
   a26=(2.f*a26);
   a04=(a04+a26);
-  a26=(a04*a15);
-  a34=(a34+a26);
-  a34=(a34-a12);
-  a29=(a29*a34);
-  a12=(a12+a29);
-  a19=(a19*a12);
+  a26=(a04*a31);
+  a32=(a32+a26);
+  a32=(a32-a06);
+  a33=(a33*a32);
+  a33=(a06+a33);
+  a33=(a28?a33:0);
+  a22=(a22?a06:0);
+  a33=(a33+a22);
+  a19=(a19*a33);
   a13=(a13+a19);
   a13=(a17?a13:0);
   a19=(!a17);
-  a28=(a19?a28:0);
-  a13=(a13+a28);
+  a18=(a19?a18:0);
+  a13=(a13+a18);
   if (res[2]!=0) res[2][0]=a13;
-  a35=(a35*a18);
-  a10=(a10*a09);
-  a35=(a35+a10);
-  a21=(a21*a12);
-  a35=(a35+a21);
-  a35=(a17?a35:0);
-  a06=(a19?a06:0);
-  a35=(a35+a06);
-  if (res[2]!=0) res[2][1]=a35;
-  a22=(a22*a18);
-  a24=(a24*a09);
-  a22=(a22+a24);
-  a04=(a04*a12);
-  a22=(a22+a04);
-  a17=(a17?a22:0);
-  a19=(a19?a15:0);
+  a38=(a38*a30);
+  a10=(a10*a12);
+  a38=(a38+a10);
+  a21=(a21*a33);
+  a38=(a38+a21);
+  a38=(a17?a38:0);
+  a29=(a19?a29:0);
+  a38=(a38+a29);
+  if (res[2]!=0) res[2][1]=a38;
+  a09=(a09*a30);
+  a15=(a15*a12);
+  a09=(a09+a15);
+  a04=(a04*a33);
+  a09=(a09+a04);
+  a17=(a17?a09:0);
+  a19=(a19?a31:0);
   a17=(a17+a19);
   if (res[2]!=0) res[2][2]=a17;
   a17=arg[3][0];
   a19=casadi_sq(a17);
-  a15=arg[3][1];
-  a22=casadi_sq(a15);
-  a19=(a19+a22);
-  a22=arg[3][2];
-  a04=casadi_sq(a22);
+  a31=arg[3][1];
+  a09=casadi_sq(a31);
+  a19=(a19+a09);
+  a09=arg[3][2];
+  a04=casadi_sq(a09);
   a19=(a19+a04);
   a19=sqrtf(a19);
   a04=(a17/a19);
   if (res[2]!=0) res[2][3]=a04;
-  a04=(a15/a19);
+  a04=(a31/a19);
   if (res[2]!=0) res[2][4]=a04;
-  a04=(a22/a19);
+  a04=(a09/a19);
   if (res[2]!=0) res[2][5]=a04;
   a04=arg[5][0];
-  a24=arg[5][1];
-  a24=(a24-a04);
-  a24=(a24*a27);
-  a30=(a30?a24:0);
-  a31=(a31?a30:0);
-  a04=(a04+a31);
+  a15=arg[5][1];
+  a15=(a15-a04);
+  a15=(a15*a27);
+  a34=(a34?a15:0);
+  a35=(a35?a34:0);
+  a04=(a04+a35);
   if (res[3]!=0) res[3][0]=a04;
-  a04=arg[0][39];
-  a31=(a11<a04);
-  a04=(a31?a04:0);
-  a31=(!a31);
-  a31=(a31?a19:0);
-  a04=(a04+a31);
-  a04=(a19/a04);
-  a04=(a04-a03);
-  a03=(a04<a11);
-  a31=(-a04);
-  a31=(a03?a31:0);
+  a04=arg[5][3];
+  a28=(a28?a04:0);
+  if (res[3]!=0) res[3][1]=a28;
+  a28=arg[0][39];
+  a04=(a11<a28);
+  a28=(a04?a28:0);
+  a04=(!a04);
+  a04=(a04?a19:0);
+  a28=(a28+a04);
+  a28=(a19/a28);
+  a28=(a28-a03);
+  a03=(a28<a11);
+  a04=(-a28);
+  a04=(a03?a04:0);
   a03=(!a03);
-  a03=(a03?a04:0);
-  a31=(a31+a03);
+  a03=(a03?a28:0);
+  a04=(a04+a03);
   a03=arg[5][28];
-  a31=(a31<a03);
+  a04=(a04<a03);
   a03=arg[5][14];
-  a04=arg[5][8];
-  a30=-1.f;
-  a24=casadi_sq(a04);
-  a27=arg[5][9];
-  a35=casadi_sq(a27);
-  a24=(a24+a35);
-  a35=arg[5][10];
-  a06=casadi_sq(a35);
-  a24=(a24+a06);
-  a24=sqrtf(a24);
-  a30=(a30/a24);
-  a04=(a04*a30);
-  a24=(a03*a04);
-  a06=arg[5][15];
-  a27=(a27*a30);
-  a21=(a06*a27);
-  a24=(a24+a21);
-  a21=arg[5][16];
-  a35=(a35*a30);
-  a30=(a21*a35);
-  a24=(a24+a30);
+  a28=arg[5][8];
+  a35=-1.f;
+  a34=casadi_sq(a28);
+  a15=arg[5][9];
+  a27=casadi_sq(a15);
+  a34=(a34+a27);
+  a27=arg[5][10];
+  a38=casadi_sq(a27);
+  a34=(a34+a38);
+  a34=sqrtf(a34);
+  a35=(a35/a34);
+  a28=(a28*a35);
+  a34=(a03*a28);
+  a38=arg[5][15];
+  a15=(a15*a35);
+  a29=(a38*a15);
+  a34=(a34+a29);
+  a29=arg[5][16];
+  a27=(a27*a35);
+  a35=(a29*a27);
+  a34=(a34+a35);
   a03=casadi_sq(a03);
-  a06=casadi_sq(a06);
-  a03=(a03+a06);
-  a21=casadi_sq(a21);
-  a03=(a03+a21);
+  a38=casadi_sq(a38);
+  a03=(a03+a38);
+  a29=casadi_sq(a29);
+  a03=(a03+a29);
   a03=sqrtf(a03);
-  a24=(a24/a03);
+  a34=(a34/a03);
   a03=casadi_sq(a02);
-  a21=casadi_sq(a08);
-  a06=casadi_sq(a20);
-  a30=(a21+a06);
-  a10=casadi_sq(a00);
-  a30=(a30+a10);
-  a03=(a03-a30);
-  a21=(2.f*a21);
-  a21=(a03+a21);
-  a21=(a21*a04);
-  a30=(a08*a20);
-  a30=(2.f*a30);
+  a29=casadi_sq(a08);
+  a38=casadi_sq(a20);
+  a35=(a29+a38);
+  a21=casadi_sq(a00);
+  a35=(a35+a21);
+  a03=(a03-a35);
+  a29=(2.f*a29);
+  a29=(a03+a29);
+  a29=(a29*a28);
+  a35=(a08*a20);
+  a35=(2.f*a35);
   a02=(2.f*a02);
-  a13=(a02*a00);
-  a30=(a30+a13);
-  a30=(a30*a27);
-  a21=(a21+a30);
-  a30=(a08*a00);
-  a30=(2.f*a30);
-  a28=(a02*a20);
-  a30=(a30-a28);
-  a30=(a30*a35);
-  a21=(a21+a30);
-  a21=(a21*a17);
+  a10=(a02*a00);
+  a35=(a35+a10);
+  a35=(a35*a15);
+  a29=(a29+a35);
+  a35=(a08*a00);
+  a35=(2.f*a35);
+  a13=(a02*a20);
+  a35=(a35-a13);
+  a35=(a35*a27);
+  a29=(a29+a35);
+  a29=(a29*a17);
   a17=(a20*a08);
   a17=(2.f*a17);
-  a17=(a17-a13);
-  a17=(a17*a04);
-  a06=(2.f*a06);
-  a06=(a03+a06);
-  a06=(a06*a27);
-  a17=(a17+a06);
-  a06=(a20*a00);
-  a06=(2.f*a06);
+  a17=(a17-a10);
+  a17=(a17*a28);
+  a38=(2.f*a38);
+  a38=(a03+a38);
+  a38=(a38*a15);
+  a17=(a17+a38);
+  a38=(a20*a00);
+  a38=(2.f*a38);
   a02=(a02*a08);
-  a06=(a06+a02);
-  a06=(a06*a35);
-  a17=(a17+a06);
-  a17=(a17*a15);
-  a21=(a21+a17);
+  a38=(a38+a02);
+  a38=(a38*a27);
+  a17=(a17+a38);
+  a17=(a17*a31);
+  a29=(a29+a17);
   a08=(a00*a08);
   a08=(2.f*a08);
-  a08=(a08+a28);
-  a08=(a08*a04);
+  a08=(a08+a13);
+  a08=(a08*a28);
   a00=(a00*a20);
   a00=(2.f*a00);
   a00=(a00-a02);
-  a00=(a00*a27);
+  a00=(a00*a15);
   a08=(a08+a00);
-  a10=(2.f*a10);
-  a03=(a03+a10);
-  a03=(a03*a35);
+  a21=(2.f*a21);
+  a03=(a03+a21);
+  a03=(a03*a27);
   a08=(a08+a03);
-  a08=(a08*a22);
-  a21=(a21+a08);
-  a21=(a21/a19);
-  a24=(a24-a21);
-  a21=(a24<a11);
-  a19=(-a24);
-  a19=(a21?a19:0);
-  a21=(!a21);
-  a21=(a21?a24:0);
-  a19=(a19+a21);
-  a21=arg[5][29];
-  a19=(a19<a21);
-  a31=(a31&&a19);
-  a32=(a32||a31);
+  a08=(a08*a09);
+  a29=(a29+a08);
+  a29=(a29/a19);
+  a34=(a34-a29);
+  a29=(a34<a11);
+  a19=(-a34);
+  a19=(a29?a19:0);
+  a29=(!a29);
+  a29=(a29?a34:0);
+  a19=(a19+a29);
+  a29=arg[5][29];
+  a19=(a19<a29);
+  a04=(a04&&a19);
+  a36=(a36||a04);
   a19=arg[5][4];
-  a32=(a32?a19:0);
-  if (res[3]!=0) res[3][1]=a32;
-  a33=(a33<=a11);
-  a33=(a33&&a31);
-  a31=arg[5][5];
-  a33=(a33?a31:0);
-  if (res[3]!=0) res[3][2]=a33;
-  if (res[4]!=0) res[4][0]=a18;
-  if (res[4]!=0) res[4][1]=a09;
-  if (res[4]!=0) res[4][2]=a12;
+  a36=(a36?a19:0);
+  if (res[3]!=0) res[3][2]=a36;
+  a37=(a37<=a11);
+  a37=(a37&&a04);
+  a04=arg[5][5];
+  a37=(a37?a04:0);
+  if (res[3]!=0) res[3][3]=a37;
+  if (res[4]!=0) res[4][0]=a30;
+  if (res[4]!=0) res[4][1]=a12;
+  if (res[4]!=0) res[4][2]=a33;
   return 0;
 }
 
@@ -690,7 +729,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_out(casadi
     case 0: return casadi_s4;
     case 1: return casadi_s5;
     case 2: return casadi_s6;
-    case 3: return casadi_s1;
+    case 3: return casadi_s5;
     case 4: return casadi_s1;
     default: return 0;
   }
@@ -714,7 +753,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* epahrs_kernel_solve_step:(x[7],xhat[7],y[6],p[33])->(x_next[7],step2) */
+/* epahrs_kernel_solve_step:(x[7],xhat[7],y[6],p[35])->(x_next[7],step2) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1331,7 +1370,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
-/* epahrs_kernel_correct:(state[43],x[7],q_prop[4],acc_n[3],gyr[3],acc[3],mag[3],dt,p[33])->(state_next[43]) */
+/* epahrs_kernel_correct:(state[43],x[7],q_prop[4],acc_n[3],gyr[3],acc[3],mag[3],dt,p[35])->(state_next[43]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1786,7 +1825,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* epahrs_kernel_init:(acc[3],mag[3],p[33])->(state[43],h[3]) */
+/* epahrs_kernel_init:(acc[3],mag[3],p[35])->(state[43],h[3]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2226,7 +2265,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casad
   return 0;
 }
 
-/* epahrs_kernel_init_attitude:(q[4],p[33])->(state[43]) */
+/* epahrs_kernel_init_attitude:(q[4],p[35])->(state[43]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2860,7 +2899,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* epahrs_kernel_propagate:(state[43],gyr[3],dt,p[33])->(state_next[43]) */
+/* epahrs_kernel_propagate:(state[43],gyr[3],dt,p[35])->(state_next[43]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -3189,6 +3228,395 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work(casadi_int *sz_arg, casadi
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_reinit:(state[43],acc[3],mag[3],p[35])->(state_next[43]) */
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34;
+  a00=arg[3][8];
+  a01=-1.f;
+  a02=casadi_sq(a00);
+  a03=arg[3][9];
+  a04=casadi_sq(a03);
+  a02=(a02+a04);
+  a04=arg[3][10];
+  a05=casadi_sq(a04);
+  a02=(a02+a05);
+  a02=sqrtf(a02);
+  a01=(a01/a02);
+  a00=(a00*a01);
+  a02=arg[1][0];
+  a05=casadi_sq(a02);
+  a06=arg[1][1];
+  a07=casadi_sq(a06);
+  a05=(a05+a07);
+  a07=arg[1][2];
+  a08=casadi_sq(a07);
+  a05=(a05+a08);
+  a05=sqrtf(a05);
+  a08=(a02/a05);
+  a09=(a00*a08);
+  a10=arg[3][15];
+  a11=arg[3][14];
+  a12=casadi_sq(a11);
+  a13=casadi_sq(a10);
+  a12=(a12+a13);
+  a13=arg[3][16];
+  a14=casadi_sq(a13);
+  a12=(a12+a14);
+  a12=sqrtf(a12);
+  a10=(a10/a12);
+  a04=(a04*a01);
+  a14=(a10*a04);
+  a13=(a13/a12);
+  a03=(a03*a01);
+  a01=(a13*a03);
+  a14=(a14-a01);
+  a01=casadi_sq(a14);
+  a13=(a13*a00);
+  a11=(a11/a12);
+  a12=(a11*a04);
+  a13=(a13-a12);
+  a12=casadi_sq(a13);
+  a01=(a01+a12);
+  a11=(a11*a03);
+  a10=(a10*a00);
+  a11=(a11-a10);
+  a10=casadi_sq(a11);
+  a01=(a01+a10);
+  a01=sqrtf(a01);
+  a14=(a14/a01);
+  a10=arg[2][1];
+  a12=arg[2][0];
+  a15=casadi_sq(a12);
+  a16=casadi_sq(a10);
+  a15=(a15+a16);
+  a16=arg[2][2];
+  a17=casadi_sq(a16);
+  a15=(a15+a17);
+  a15=sqrtf(a15);
+  a10=(a10/a15);
+  a17=(a07/a05);
+  a18=(a10*a17);
+  a16=(a16/a15);
+  a05=(a06/a05);
+  a19=(a16*a05);
+  a18=(a18-a19);
+  a19=casadi_sq(a18);
+  a16=(a16*a08);
+  a12=(a12/a15);
+  a15=(a12*a17);
+  a16=(a16-a15);
+  a15=casadi_sq(a16);
+  a19=(a19+a15);
+  a12=(a12*a05);
+  a10=(a10*a08);
+  a12=(a12-a10);
+  a10=casadi_sq(a12);
+  a19=(a19+a10);
+  a19=sqrtf(a19);
+  a18=(a18/a19);
+  a10=(a14*a18);
+  a09=(a09+a10);
+  a11=(a11/a01);
+  a10=(a03*a11);
+  a13=(a13/a01);
+  a01=(a04*a13);
+  a10=(a10-a01);
+  a12=(a12/a19);
+  a01=(a05*a12);
+  a16=(a16/a19);
+  a19=(a17*a16);
+  a01=(a01-a19);
+  a19=(a10*a01);
+  a09=(a09+a19);
+  a19=(a03*a05);
+  a15=(a13*a16);
+  a19=(a19+a15);
+  a15=(a04*a14);
+  a20=(a00*a11);
+  a15=(a15-a20);
+  a20=(a17*a18);
+  a21=(a08*a12);
+  a20=(a20-a21);
+  a21=(a15*a20);
+  a19=(a19+a21);
+  a21=(a09+a19);
+  a22=(a04*a17);
+  a23=(a11*a12);
+  a22=(a22+a23);
+  a23=(a00*a13);
+  a24=(a03*a14);
+  a23=(a23-a24);
+  a24=(a08*a16);
+  a25=(a05*a18);
+  a24=(a24-a25);
+  a25=(a23*a24);
+  a22=(a22+a25);
+  a21=(a21+a22);
+  a25=(a21<a09);
+  a26=(a25?a09:0);
+  a27=(!a25);
+  a28=(a27?a21:0);
+  a26=(a26+a28);
+  a28=(a26<a19);
+  a29=(a28?a19:0);
+  a30=(!a28);
+  a26=(a30?a26:0);
+  a29=(a29+a26);
+  a29=(a29<a22);
+  a26=(a03*a08);
+  a31=(a13*a18);
+  a26=(a26+a31);
+  a31=(a15*a01);
+  a26=(a26+a31);
+  a31=(a00*a05);
+  a32=(a14*a16);
+  a31=(a31+a32);
+  a32=(a10*a20);
+  a31=(a31+a32);
+  a32=(a26-a31);
+  a33=(a29?a32:0);
+  a34=(!a29);
+  a00=(a00*a17);
+  a14=(a14*a12);
+  a00=(a00+a14);
+  a10=(a10*a24);
+  a00=(a00+a10);
+  a08=(a04*a08);
+  a18=(a11*a18);
+  a08=(a08+a18);
+  a01=(a23*a01);
+  a08=(a08+a01);
+  a01=(a00-a08);
+  a18=(a28?a01:0);
+  a04=(a04*a05);
+  a11=(a11*a16);
+  a04=(a04+a11);
+  a23=(a23*a20);
+  a04=(a04+a23);
+  a03=(a03*a17);
+  a13=(a13*a12);
+  a03=(a03+a13);
+  a15=(a15*a24);
+  a03=(a03+a15);
+  a15=(a04-a03);
+  a24=(a25?a15:0);
+  a13=1.f;
+  a12=(a13+a21);
+  a12=(a27?a12:0);
+  a24=(a24+a12);
+  a24=(a30?a24:0);
+  a18=(a18+a24);
+  a18=(a34?a18:0);
+  a33=(a33+a18);
+  a18=casadi_sq(a33);
+  a00=(a00+a08);
+  a08=(a29?a00:0);
+  a31=(a31+a26);
+  a26=(a28?a31:0);
+  a09=(2.f*a09);
+  a09=(a13+a09);
+  a09=(a09-a21);
+  a09=(a25?a09:0);
+  a15=(a27?a15:0);
+  a09=(a09+a15);
+  a09=(a30?a09:0);
+  a26=(a26+a09);
+  a26=(a34?a26:0);
+  a08=(a08+a26);
+  a26=casadi_sq(a08);
+  a18=(a18+a26);
+  a03=(a03+a04);
+  a04=(a29?a03:0);
+  a19=(2.f*a19);
+  a19=(a13+a19);
+  a19=(a19-a21);
+  a19=(a28?a19:0);
+  a31=(a25?a31:0);
+  a01=(a27?a01:0);
+  a31=(a31+a01);
+  a31=(a30?a31:0);
+  a19=(a19+a31);
+  a19=(a34?a19:0);
+  a04=(a04+a19);
+  a19=casadi_sq(a04);
+  a18=(a18+a19);
+  a22=(2.f*a22);
+  a13=(a13+a22);
+  a13=(a13-a21);
+  a29=(a29?a13:0);
+  a28=(a28?a03:0);
+  a25=(a25?a00:0);
+  a27=(a27?a32:0);
+  a25=(a25+a27);
+  a30=(a30?a25:0);
+  a28=(a28+a30);
+  a34=(a34?a28:0);
+  a29=(a29+a34);
+  a34=casadi_sq(a29);
+  a18=(a18+a34);
+  a18=sqrtf(a18);
+  a33=(a33/a18);
+  a34=0.f;
+  a28=(a33<a34);
+  a30=(-a33);
+  a30=(a28?a30:0);
+  a25=(!a28);
+  a33=(a25?a33:0);
+  a30=(a30+a33);
+  if (res[0]!=0) res[0][0]=a30;
+  a08=(a08/a18);
+  a33=(-a08);
+  a33=(a28?a33:0);
+  a08=(a25?a08:0);
+  a33=(a33+a08);
+  if (res[0]!=0) res[0][1]=a33;
+  a04=(a04/a18);
+  a08=(-a04);
+  a08=(a28?a08:0);
+  a04=(a25?a04:0);
+  a08=(a08+a04);
+  if (res[0]!=0) res[0][2]=a08;
+  a29=(a29/a18);
+  a18=(-a29);
+  a28=(a28?a18:0);
+  a25=(a25?a29:0);
+  a28=(a28+a25);
+  if (res[0]!=0) res[0][3]=a28;
+  if (res[0]!=0) res[0][4]=a34;
+  if (res[0]!=0) res[0][5]=a34;
+  if (res[0]!=0) res[0][6]=a34;
+  if (res[0]!=0) res[0][7]=a30;
+  if (res[0]!=0) res[0][8]=a33;
+  if (res[0]!=0) res[0][9]=a08;
+  if (res[0]!=0) res[0][10]=a28;
+  if (res[0]!=0) res[0][11]=a34;
+  if (res[0]!=0) res[0][12]=a34;
+  if (res[0]!=0) res[0][13]=a34;
+  if (res[0]!=0) res[0][14]=a30;
+  if (res[0]!=0) res[0][15]=a33;
+  if (res[0]!=0) res[0][16]=a08;
+  if (res[0]!=0) res[0][17]=a28;
+  if (res[0]!=0) res[0][18]=a34;
+  if (res[0]!=0) res[0][19]=a34;
+  if (res[0]!=0) res[0][20]=a34;
+  if (res[0]!=0) res[0][21]=a30;
+  if (res[0]!=0) res[0][22]=a33;
+  if (res[0]!=0) res[0][23]=a08;
+  if (res[0]!=0) res[0][24]=a28;
+  if (res[0]!=0) res[0][25]=a34;
+  if (res[0]!=0) res[0][26]=a34;
+  if (res[0]!=0) res[0][27]=a34;
+  a28=arg[0][28];
+  if (res[0]!=0) res[0][28]=a28;
+  a28=arg[0][29];
+  if (res[0]!=0) res[0][29]=a28;
+  a28=arg[0][30];
+  if (res[0]!=0) res[0][30]=a28;
+  if (res[0]!=0) res[0][31]=a34;
+  if (res[0]!=0) res[0][32]=a34;
+  if (res[0]!=0) res[0][33]=a34;
+  if (res[0]!=0) res[0][34]=a02;
+  if (res[0]!=0) res[0][35]=a06;
+  if (res[0]!=0) res[0][36]=a07;
+  if (res[0]!=0) res[0][37]=a34;
+  if (res[0]!=0) res[0][38]=a34;
+  a07=arg[0][39];
+  if (res[0]!=0) res[0][39]=a07;
+  if (res[0]!=0) res[0][40]=a34;
+  if (res[0]!=0) res[0][41]=a34;
+  if (res[0]!=0) res[0][42]=a34;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_reinit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_reinit_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_reinit_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_reinit_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_reinit_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_reinit_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_reinit_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_reinit_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_reinit_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state";
+    case 1: return "acc";
+    case 2: return "mag";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_reinit_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state_next";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_reinit_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s1;
+    case 3: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_reinit_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_reinit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_reinit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);

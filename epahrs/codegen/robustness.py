@@ -1,0 +1,91 @@
+"""``epahrs fuzz`` and ``epahrs longrun``: the generated C under arbitrary input and over
+a long mission (issue 6). Both build a harness of ``generated_c/harness`` against the
+library sources and parse the line it prints.
+
+- ``fuzz``: ``epahrs_fuzz.c`` with AddressSanitizer and UBSan (no recovery: any error
+  aborts), driven by its seeded random main; or with ``libfuzzer_seconds`` by
+  libFuzzer (clang), coverage-guided, for that long.
+- ``longrun``: ``epahrs_longrun.c`` at -O2 (synthetic 285.7 Hz stream, rests and
+  motion), any number of updates.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+
+from .loader import compiler, default_source_dir
+
+SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
+WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+
+
+def _compile(gen, harness, real, flags, out, cc=None):
+    gen = gen or default_source_dir()
+    cc = cc or compiler()
+    srcs = [os.path.join(gen, "harness", harness), os.path.join(gen, "src", "epahrs.c"),
+            os.path.join(gen, "src", f"epahrs_kernels_{real}.c")]
+    real_flag = ["-DEPAHRS_FLOAT"] if real == "float" else []
+    res = subprocess.run([cc, *WARN, *flags, *real_flag, "-I" + os.path.join(gen, "include"),
+                          "-I" + os.path.join(gen, "src"), *srcs, "-lm", "-o", out], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"building {harness} failed:\n{res.stderr}")
+
+
+def _parse(line):
+    """``key value key value ...`` → dict of numbers."""
+    words = line.split()
+    return {k: float(v) for k, v in zip(words[0::2], words[1::2])}
+
+
+def _run(cmd, timeout):
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    if res.returncode != 0:
+        raise RuntimeError(f"{os.path.basename(cmd[0])} failed (exit {res.returncode}):\n"
+                           f"{(res.stdout + res.stderr)[-3000:]}")
+    return res
+
+
+def fuzz(executions=100_000, seed=1, real="double", gen=None, timeout=3600):
+    """The seeded fuzz run under ASan/UBSan; ``{executions, accepted, rejected,
+    worst_norm_error}`` (a violation raises ``RuntimeError`` with the report)."""
+    if executions < 1:
+        raise ValueError(f"executions must be >= 1, got {executions}")
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "epahrs_fuzz")
+        _compile(gen, "epahrs_fuzz.c", real, SANITIZE + ["-DEPAHRS_FUZZ_MAIN"], exe)
+        out = _run([exe, str(executions), str(seed)], timeout).stdout
+    return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed, "driver": "seeded"}
+
+
+def libfuzzer(seconds=600, real="double", gen=None, corpus=None):
+    """libFuzzer (clang) with ASan/UBSan for ``seconds``; ``{executions, coverage,
+    seconds}`` from its final statistics."""
+    if not shutil.which("clang"):
+        raise RuntimeError("libFuzzer needs clang")
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "epahrs_fuzz")
+        _compile(gen, "epahrs_fuzz.c", real, SANITIZE + ["-fsanitize=fuzzer"], exe, cc="clang")
+        corpus = corpus or os.path.join(tmp, "corpus")
+        os.makedirs(corpus, exist_ok=True)
+        res = _run([exe, f"-max_total_time={int(seconds)}", "-print_final_stats=1", corpus], seconds + 600)
+    text = res.stdout + res.stderr
+    execs = int(re.search(r"stat::number_of_executed_units:\s*(\d+)", text).group(1))
+    cov = re.findall(r"cov: (\d+)", text)
+    return {"executions": execs, "coverage": int(cov[-1]) if cov else None, "seconds": seconds, "real": real,
+            "driver": "libfuzzer"}
+
+
+def longrun(updates=10_000_000, real="float", seed=0, gen=None, timeout=7200):
+    """``epahrs_longrun`` figures: ``{updates, hours, rejected, nonfinite,
+    max_norm_deviation, max_abs_bias, final_bias_error, max_error_deg, rms_error_deg}``."""
+    if updates < 1:
+        raise ValueError(f"updates must be >= 1, got {updates}")
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = os.path.join(tmp, "epahrs_longrun")
+        _compile(gen, "epahrs_longrun.c", real, ["-O2"], exe)
+        out = _run([exe, str(updates), str(seed)], timeout).stdout
+    return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed}

@@ -1,0 +1,139 @@
+"""Issue 6 on the estimator itself: the C config check, saturated and over-range
+sensors, recovery after bursts of bad samples, a seeded fuzz run under ASan/UBSan and a
+long run. (Input checks of the Python API: test_estimator; of the CLI: test_cli_errors.)"""
+
+import math
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from epahrs import Estimator, preset
+from epahrs.codegen import robustness
+from epahrs.codegen.generate import CONFIG_NAMES
+from epahrs.codegen.loader import CEstimator, build
+from epahrs.config import PARAM_INDEX, PARAM_RANGES
+from epahrs.evaluation import recovery
+from epahrs.symbolic import initial
+from epahrs.symbolic.dynamics import SCHEDULED, correct_function
+
+ACC, MAG = np.array([0.3, -0.2, 9.7]), np.array([20.0, 5.0, 38.0])
+GYR = np.array([0.01, -0.02, 0.03])
+
+
+@pytest.fixture(scope="module")
+def lib():
+    return build("double")
+
+
+def c_est(lib, config="default"):
+    return CEstimator(config, "double", lib=lib)
+
+
+def test_config_check_accepts_the_presets_and_refuses_each_field(lib):
+    for name in ("default", "paper", "broad"):
+        assert c_est(lib, name).config_check() == 0
+    for field in CONFIG_NAMES:
+        lo, hi, lo_open, _ = PARAM_RANGES[field]
+        for bad in (math.nan, lo if lo_open else lo - max(1.0, abs(lo)), 2e30):
+            c = c_est(lib)
+            setattr(c.c_config, field, bad)
+            assert c.config_check() == -7, (field, bad)
+            with pytest.raises(ValueError, match="C status -7"):
+                c.init(acc=ACC, mag=MAG)
+    c = c_est(lib)
+    c.c_config.g_x = c.c_config.g_y = c.c_config.g_z = 0.0
+    assert c.config_check() == -7
+
+
+def test_correct_does_not_read_the_scheduled_parameters():
+    """epahrs_update writes the scheduled values into p in place before correct."""
+    f = correct_function(4)
+    args = [ca.SX.sym(f.name_in(i), f.size1_in(i)) for i in range(f.n_in())]
+    out = f(*args)
+    p = args[f.index_in("p")]
+    for name in SCHEDULED:
+        assert not ca.depends_on(out, p[PARAM_INDEX[name]]), name
+
+
+def test_saturated_accelerometer_is_left_out_of_the_solve(lib):
+    py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
+    c = c_est(lib).init(acc=ACC, mag=MAG)
+    full = preset("default").acc_range
+    for k in range(60):
+        acc = np.array([full, -full, full]) if 20 <= k < 30 else ACC
+        x_py = py.update(GYR, acc, MAG, 0.01)
+        x_c = c.update(GYR, acc, MAG, 0.01)
+        assert np.abs(x_py - x_c).max() <= 1e-12
+        _, _, _, sched, _ = py._predict(py.state, GYR, acc, MAG, 0.01, py.params)
+        w_acc = float(sched[SCHEDULED.index("w_acc")])
+        assert w_acc == (0.0 if 20 <= k < 30 else preset("default").w_acc)  # off while saturated
+
+
+def test_gyro_over_range_reinitialises_from_acc_and_mag(lib):
+    cfg = preset("default")
+    py = Estimator(cfg, solver="embedded").init(acc=ACC, mag=MAG)
+    c = c_est(lib).init(acc=ACC, mag=MAG)
+    for _ in range(50):
+        py.update(GYR, ACC, MAG, 0.01)
+        c.update(GYR, ACC, MAG, 0.01)
+    bias = py.bias
+    acc2, mag2 = np.array([0.0, 9.8, 0.5]), np.array([10.0, 30.0, -30.0])
+    over = np.array([cfg.gyr_range, 0.0, 0.0])
+    x_py, x_c = py.update(over, acc2, mag2, 0.01), c.update(over, acc2, mag2, 0.01)
+    triad = initial.triad(acc2, mag2, py.reference_field, cfg.up())
+    assert py.resets == 1 and c.resets == 1
+    assert np.abs(np.abs(x_py[:4] @ np.asarray(triad)) - 1) <= 1e-12  # the TRIAD attitude
+    assert np.abs(py.bias - bias).max() == 0.0  # bias kept
+    assert np.abs(x_py - x_c).max() <= 1e-12 and np.abs(c.bias - py.bias).max() <= 1e-12
+    before = bytes(c.state)
+    with pytest.raises(ValueError, match="C status -2"):  # the gyro bridge cannot bridge an over-range
+        c.propagate(over, 0.01)
+    assert bytes(c.state) == before
+    with pytest.raises(ValueError, match="over range"):
+        py.propagate(over, 0.01)
+
+
+def test_a_dt_too_long_for_the_gyro_is_refused(lib):
+    py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
+    c = c_est(lib).init(acc=ACC, mag=MAG)
+    gyr, dt = np.array([7.0, 0.0, 0.0]), 1.0  # 7 rad over one sample: more than 2 pi
+    before, state = bytes(c.state), py.state.copy()
+    with pytest.raises(ValueError, match="C status -5"):
+        c.update(gyr, ACC, MAG, dt)
+    with pytest.raises(ValueError, match="too long for the gyro"):
+        py.update(gyr, ACC, MAG, dt)
+    assert bytes(c.state) == before and np.array_equal(py.state, state)
+
+
+#: Samples to recover after each 0.5-s burst (50 samples) on paper-sim, measured
+#: (README "Robustness") and given 50 % room; None would mean never.
+RECOVERY_BOUND = {"nan": 1836, "nan_acc_mag": 332, "acc_saturated": 318, "mag_spike": 10, "gyro_over_range": 1655}
+
+
+@pytest.mark.parametrize("kind", recovery.BURSTS)
+def test_recovers_after_a_burst_of_bad_samples(kind):
+    r = recovery.recovery(kind)
+    print(kind, r)
+    assert r["samples_to_recover"] is not None and r["samples_to_recover"] <= RECOVERY_BOUND[kind]
+    assert r["resets"] == (r["burst_samples"] if kind == "gyro_over_range" else 0)
+
+
+@pytest.mark.skipif(not shutil.which("cc"), reason="needs a C compiler")
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_seeded_fuzz_under_sanitizers(real):
+    r = robustness.fuzz(5000, seed=7, real=real)  # any violation raises with its report
+    print(r)
+    assert r["executions"] == 5000 and r["accepted"] > 10_000 and r["rejected"] > 10_000
+    assert r["worst_norm_error"] <= (1e-5 if real == "float" else 1e-12)
+
+
+@pytest.mark.skipif(not shutil.which("cc"), reason="needs a C compiler")
+def test_long_run_stays_finite_unit_and_bounded():
+    r = robustness.longrun(300_000, "float")
+    print(r)
+    assert r["rejected"] == 0 and r["nonfinite"] == 0
+    assert r["max_norm_deviation"] <= 1e-6
+    assert r["max_abs_bias"] <= preset("default").bias_max
+    assert r["rms_error_deg"] <= 2.0
