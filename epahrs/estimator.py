@@ -6,8 +6,9 @@
 >>> q = est.update(gyr, acc, mag, dt)[0:4]                    # doctest: +SKIP
 
 ``solver="ipopt"`` solves eq. 19 with IPOPT at every sample (the reference);
-``solver="embedded"`` runs the embedded solver (Gauss-Newton on the manifold until
-the step is below ``Config.solve_tol``), the kernels and the loop of the generated C.
+``solver="embedded"`` runs the embedded solver (Gauss-Newton on the manifold until its
+estimated error is below ``Config.solve_tol``), the kernels and the loop of the
+generated C.
 """
 
 from __future__ import annotations
@@ -166,9 +167,12 @@ class Estimator:
         """Process one sample; returns the estimate ``x = [q, a]``.
 
         Raises ``ValueError`` naming the sample and the field for non-finite or
-        zero vectors and ``dt <= 0``; the state is then left exactly as it was. A gyro
-        over-range (``Config.gyr_range``) re-initialises from ``acc`` and ``mag``
-        (counted in ``resets``).
+        zero vectors, ``dt <= 0`` or a ``dt`` over which the gyro turns more than
+        :data:`MAX_TURN`, and for a result that is not finite or not unit-norm; the
+        state is then left exactly as it was. A saturated accelerometer
+        (``Config.acc_range``) is left out of the solve; a gyro over-range
+        (``Config.gyr_range``) re-initialises from ``acc`` and ``mag`` (counted in
+        ``resets``).
         """
         if self.state is None:
             raise RuntimeError("call init() before update()")
