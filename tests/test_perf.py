@@ -14,7 +14,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
 #: Measured by `epahrs perf` (README "Performance") when set.
-MEASURED = {"x86_double": 2730, "m4f": 2535, "m0": 108796, "m4f_update_flash": 9650}
+MEASURED = {"x86_double": 2652, "m4f": 2528, "m0": 108770, "m4f_update_flash": 9486}
 
 
 @pytest.fixture(scope="module")

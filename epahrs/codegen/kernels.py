@@ -4,8 +4,10 @@ CasADi's ``CodeGenerator`` writes the kernels; textual passes make them fit the
 project's C rules (``-std=c99 -Wall -Wextra -Werror -pedantic``, and for float no
 double arithmetic): unused parameters are marked ``(void)``, and in the float build
 every floating literal gets an ``f`` suffix and ``sqrt`` becomes ``sqrtf``. A third
-drops CasADi's test for a missing input (``arg[i]? arg[i][k] : 0``): the C API passes
-every input, and the test costs a compare and a branch at each of ~200 reads.
+drops CasADi's tests for a missing input (``arg[i]? arg[i][k] : 0``) and a missing
+output (``if (res[i]!=0) ...``): the C API passes every input and output, and each test
+is a compare and a branch at each of ~200 reads and ~250 writes. So a kernel called
+directly (``src/epahrs_kernels_*.h``, not part of the API) needs every input and output.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ def kernel_functions(n):
 
 
 _INPUT_READ = re.compile(r"\barg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
+_OUTPUT_WRITE = re.compile(r"\bif \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)")
 _DEFINITION = re.compile(r"^(?:[A-Za-z_][\w]*[\s\*]+)+(\w+)\(([^()]*)\)\s*\{$")
 _FLOAT_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
 
@@ -73,7 +76,8 @@ def c_sources(name, functions, real):
             with open(os.path.join(tmp, name + ext)) as fh:
                 text = fh.read()
             if ext == ".c":
-                text = _void_unused_parameters(_INPUT_READ.sub(r"arg[\1][\2]", text))
+                text = _OUTPUT_WRITE.sub(r"\2", _INPUT_READ.sub(r"arg[\1][\2]", text))
+                text = _void_unused_parameters(text)
                 if real == "float":
                     text = _single_precision(text)
             files[name + ext] = text

@@ -88,7 +88,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a7=(a7*a8);
   a2=(a2+a7);
   a0=(a0+a2);
-  if (res[0]!=0) res[0][0]=a0;
+  res[0][0]=a0;
   a0=-3.1352891688205931e-02;
   a0=(a0*a1);
   a2=9.7952110980854223e-01;
@@ -106,7 +106,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a7=(a7*a8);
   a2=(a2+a7);
   a0=(a0+a2);
-  if (res[0]!=0) res[0][1]=a0;
+  res[0][1]=a0;
   a0=-9.6330778550229937e-03;
   a0=(a0*a1);
   a2=-1.5604658602277099e-01;
@@ -124,7 +124,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a7=(a7*a8);
   a2=(a2+a7);
   a0=(a0+a2);
-  if (res[0]!=0) res[0][2]=a0;
+  res[0][2]=a0;
   a0=8.5457892860408696e-02;
   a0=(a0*a1);
   a2=-5.2686732160252782e-03;
@@ -142,7 +142,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a7=(a7*a8);
   a2=(a2+a7);
   a0=(a0+a2);
-  if (res[0]!=0) res[0][3]=a0;
+  res[0][3]=a0;
   a0=3.3120627151324622e+00;
   a0=(a0*a1);
   a1=2.0156538726530418e-01;
@@ -157,7 +157,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a1=6.2964955471005348e+00;
   a1=(a1*a6);
   a0=(a0+a1);
-  if (res[1]!=0) res[1][0]=a0;
+  res[1][0]=a0;
   return 0;
 }
 
