@@ -69,7 +69,7 @@ PARAM_DOCS = {
     "acc_n_rate": "1/s, low-pass of the accelerometer in N (0: the raw sample)",
     "solve_tol": "rad, the solve of eq. 19 stops once the error it estimates is below it",
     "solve_max_iter": "most Gauss-Newton steps per sample (an integer >= 1)",
-    "gyr_range": "rad/s, gyro full scale: a reading at or beyond it re-initialises from acc and mag",
+    "gyr_range": "rad/s, gyro full scale: a reading at or beyond it restarts the start-up schedule",
     "acc_range": "m/s^2, accelerometer full scale: a reading at or beyond it is not used",
 }
 
@@ -141,9 +141,10 @@ class Config:
             (``problem.embedded_solve``).
         solve_max_iter: most Gauss-Newton steps per sample.
         gyr_range: rad/s, the gyro's full scale: a sample with a component at or
-            beyond it is an over-range, after which the propagated attitude is lost,
-            so the estimator re-initialises from that sample's accelerometer and
-            magnetometer (TRIAD, start-up ramp again, bias kept). ``inf``: never.
+            beyond it is an over-range, after which the propagated attitude is lost:
+            the sample's gyro is not used and the start-up schedule starts again, whose
+            high gain re-initialises the estimate from the accelerometer and the
+            magnetometer (bias kept). ``inf``: never.
         acc_range: m/s², the accelerometer's full scale: a saturated sample (a
             component at or beyond it) does not enter the solve. ``inf``: never.
     """

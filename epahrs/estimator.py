@@ -23,7 +23,7 @@ from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
 from .symbolic.dynamics import (correct_function, initial_state, predict_function, propagate_function,
-                               reinit_function, scheduled_params, state_layout)
+                               scheduled_params, state_layout)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
@@ -98,7 +98,6 @@ class Estimator:
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
         self._propagate = propagate_function(config.spline_n)
-        self._reinit = reinit_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._check_embedded = bool(check_embedded and self._ipopt)
         self.state = None
@@ -171,8 +170,9 @@ class Estimator:
         :data:`MAX_TURN`, and for a result that is not finite or not unit-norm; the
         state is then left exactly as it was. A saturated accelerometer
         (``Config.acc_range``) is left out of the solve; a gyro over-range
-        (``Config.gyr_range``) re-initialises from ``acc`` and ``mag`` (counted in
-        ``resets``).
+        (``Config.gyr_range``) is left out of the prediction and starts the start-up
+        schedule again, which re-initialises the estimate from ``acc`` and ``mag``
+        (counted in ``resets``).
         """
         if self.state is None:
             raise RuntimeError("call init() before update()")
@@ -181,13 +181,8 @@ class Estimator:
         acc = check_vector(acc, "acc", k, nonzero=True)
         mag = check_vector(mag, "mag", k, nonzero=True)
         dt = check_dt(dt, k, gyr)
-        if not self._gyro_in_range(gyr):
-            self.state = self._accept(self._reinit(self.state, acc, mag, self.params), k)
-            self.prediction, self.iterations = self.estimate, 0
-            self.resets += 1
-            self.samples += 1
-            return self.estimate
-        xhat, q_prop, y, sched, acc_n = self._predict(self.state, gyr, acc, mag, dt, self.params)
+        restart = not self._gyro_in_range(gyr)
+        xhat, q_prop, y, sched, acc_n, time = self._predict(self.state, gyr, acc, mag, dt, self.params)
         p_eff = scheduled_params(self.params, sched)
         if self.solver == "embedded":
             x, self.iterations = embedded_solve(xhat, y, p_eff)
@@ -197,9 +192,10 @@ class Estimator:
             if self._check_embedded:
                 diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
-        state = self._correct(self.state, x, q_prop, acc_n, gyr, acc, mag, dt, self.params)
+        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag, dt, self.params)
         self.state = self._accept(state, k)
         self.prediction = np.array(xhat, dtype=float).ravel()
+        self.resets += restart
         self.samples += 1
         return self.estimate
 

@@ -92,11 +92,11 @@ def test_kernels_equal_their_casadi_functions(name):
 
     for k in range(1, len(rec.t)):
         sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
-        xhat, q_prop, y, sched, acc_n = check("epahrs_kernel_predict", est.state, *sample, est.params)
+        xhat, q_prop, y, sched, acc_n, time = check("epahrs_kernel_predict", est.state, *sample, est.params)
         p_eff = scheduled_params(est.params, sched)
         x = embedded_solve(xhat, y, p_eff)[0]
         check("epahrs_kernel_solve_step", x, xhat, y, p_eff)
-        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, *sample, est.params)
+        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, *sample, est.params)
         est.update(*sample)
     for k in range(0, len(rec.t), 97):
         check("epahrs_kernel_init", rec.acc[k], rec.mag[k], est.params)

@@ -14,7 +14,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
 #: Measured by `epahrs perf` (README "Performance") when set.
-MEASURED = {"x86_double": 2652, "m4f": 2528, "m0": 108770, "m4f_update_flash": 9486}
+MEASURED = {"x86_double": 2682, "m4f": 2598, "m0": 110170}
 
 
 @pytest.fixture(scope="module")
@@ -43,12 +43,11 @@ def test_cortex_m_instructions_within_budget(gen, target):
 
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
 def test_update_memory_within_budget(gen):
-    """State + peak stack of the update ≤ 1 KB (issue 7's limit); the update's code on
-    Cortex-M4F (float) within its measured budget (issue 7 asks ≤ 8 KB: the gyro
-    over-range re-initialisation, TRIAD, costs 2.2 KB of it; see README)."""
+    """Issue 7's limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
+    the update's code and constants ≤ 8 KB (measured 1,020 B and 8,166 B: little room)."""
     perf._bench_elf(gen, "m4f")
     ram = perf.ram(gen)
     flash = perf.linked_flash(gen, "m4f", "update")
     print(f"M4F float: state {ram['state']} B + stack {ram['stack']} B; update code {flash} B")
     assert ram["state"] + ram["stack"] <= 1024
-    assert flash <= 1.10 * MEASURED["m4f_update_flash"]
+    assert flash <= 8192

@@ -16,6 +16,7 @@ from epahrs.codegen.loader import CEstimator, build
 from epahrs.config import PARAM_INDEX, PARAM_RANGES
 from epahrs.evaluation import recovery
 from epahrs.symbolic import initial
+from epahrs.symbolic import quaternion as quat
 from epahrs.symbolic.dynamics import SCHEDULED, correct_function
 
 ACC, MAG = np.array([0.3, -0.2, 9.7]), np.array([20.0, 5.0, 38.0])
@@ -66,33 +67,47 @@ def test_saturated_accelerometer_is_left_out_of_the_solve(lib):
         x_py = py.update(GYR, acc, MAG, 0.01)
         x_c = c.update(GYR, acc, MAG, 0.01)
         assert np.abs(x_py - x_c).max() <= 1e-12
-        _, _, _, sched, _ = py._predict(py.state, GYR, acc, MAG, 0.01, py.params)
+        sched = py._predict(py.state, GYR, acc, MAG, 0.01, py.params)[3]
         w_acc = float(sched[SCHEDULED.index("w_acc")])
         assert w_acc == (0.0 if 20 <= k < 30 else preset("default").w_acc)  # off while saturated
 
 
 def test_gyro_over_range_reinitialises_from_acc_and_mag(lib):
+    """After an over-range the gyro is left out and the start-up schedule starts again:
+    the estimate goes to what the vector measurements say (TRIAD) within a second,
+    where it would take the nominal gain far longer."""
     cfg = preset("default")
-    py = Estimator(cfg, solver="embedded").init(acc=ACC, mag=MAG)
-    c = c_est(lib).init(acc=ACC, mag=MAG)
-    for _ in range(50):
-        py.update(GYR, ACC, MAG, 0.01)
-        c.update(GYR, ACC, MAG, 0.01)
-    bias = py.bias
-    acc2, mag2 = np.array([0.0, 9.8, 0.5]), np.array([10.0, 30.0, -30.0])
+    turn = quat.from_rotvec([0.5, -0.3, 1.2])  # the body turned by 76° while the gyro was over range
+    acc2, mag2 = quat.rotate_to_body(turn, ACC), quat.rotate_to_body(turn, MAG)
     over = np.array([cfg.gyr_range, 0.0, 0.0])
-    x_py, x_c = py.update(over, acc2, mag2, 0.01), c.update(over, acc2, mag2, 0.01)
-    triad = initial.triad(acc2, mag2, py.reference_field, cfg.up())
-    assert py.resets == 1 and c.resets == 1
-    assert np.abs(np.abs(x_py[:4] @ np.asarray(triad)) - 1) <= 1e-12  # the TRIAD attitude
-    assert np.abs(py.bias - bias).max() == 0.0  # bias kept
-    assert np.abs(x_py - x_c).max() <= 1e-12 and np.abs(c.bias - py.bias).max() <= 1e-12
+    errors = {}
+    for first in ("over", "in_range"):
+        py = Estimator(cfg, solver="embedded").init(acc=ACC, mag=MAG)
+        c = c_est(lib).init(acc=ACC, mag=MAG)
+        for _ in range(300):  # past the first start-up ramp
+            py.update(GYR, ACC, MAG, 0.01)
+            c.update(GYR, ACC, MAG, 0.01)
+        bias = py.bias
+        gyr0 = over if first == "over" else np.zeros(3)
+        for k in range(100):
+            gyr = gyr0 if k == 0 else np.zeros(3)
+            x_py, x_c = py.update(gyr, acc2, mag2, 0.01), c.update(gyr, acc2, mag2, 0.01)
+            assert np.abs(x_py - x_c).max() <= 1e-12
+            if k == 0 and first == "over":
+                assert py.state[py.layout["time"]][0] == pytest.approx(0.01)  # schedule restarted
+                assert np.abs(py.bias - bias).max() <= 1e-12  # bias kept
+        triad = initial.triad(acc2, mag2, py.reference_field, cfg.up())
+        errors[first] = math.degrees(2 * math.acos(min(1.0, abs(float(x_py[:4] @ np.asarray(triad))))))
+        assert py.resets == c.resets == (1 if first == "over" else 0)
+    print(errors)
+    assert errors["over"] <= 2.0 and errors["in_range"] >= 10 * errors["over"]  # measured 1.2° and 72°
+    c = c_est(lib).init(acc=ACC, mag=MAG)
     before = bytes(c.state)
     with pytest.raises(ValueError, match="C status -2"):  # the gyro bridge cannot bridge an over-range
         c.propagate(over, 0.01)
     assert bytes(c.state) == before
     with pytest.raises(ValueError, match="over range"):
-        py.propagate(over, 0.01)
+        Estimator(cfg, solver="embedded").init(acc=ACC, mag=MAG).propagate(over, 0.01)
 
 
 def test_a_dt_too_long_for_the_gyro_is_refused(lib):

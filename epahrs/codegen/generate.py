@@ -51,6 +51,8 @@ def api_sources(n, kernel_header):
     layout, state_size = state_layout(n)
     sizes = work_sizes(kernel_header)
     largest = [max(size[i] for size in sizes.values()) for i in range(4)]
+    if largest[2] or largest[3]:
+        raise ValueError(f"a kernel needs work arrays (iw {largest[2]}, w {largest[3]}): epahrs.c.in passes none")
     dummy_h = (1.0, 0.0, 0.0)
 
     def values(name):
@@ -70,7 +72,7 @@ def api_sources(n, kernel_header):
     subst = dict(
         spline_n=n, state_size=state_size, config_fields=fields, n_params=len(PARAM_NAMES),
         bias_at=layout["bias"].start,
-        kernel_arg=largest[0], kernel_res=largest[1], kernel_iw=largest[2], kernel_w=largest[3],
+        kernel_arg=largest[0], kernel_res=largest[1],
         n_sched=len(SCHEDULED), sched_values="\n".join(f"    p[{PARAM_INDEX[k]}] = sched[{i}]; /* {k} */" for i, k in enumerate(SCHEDULED)),
         pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
     )

@@ -19,7 +19,7 @@ import tempfile
 import casadi as ca
 
 from ..symbolic.dynamics import (correct_function, euler_function, init_attitude_function, init_function,
-                                 predict_function, propagate_function, reinit_function)
+                                 predict_function, propagate_function)
 from ..symbolic.problem import solve_step_function
 
 REALS = ("double", "float")
@@ -28,9 +28,9 @@ CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
 
 def kernel_functions(n):
     """The Functions exported to C, in order: the update's three (predict, the
-    solver's step, correct), then init, init_attitude, euler, propagate and reinit."""
+    solver's step, correct), then init, init_attitude, euler and propagate."""
     return [predict_function(n), solve_step_function(), correct_function(n), init_function(n),
-            init_attitude_function(n), euler_function(), propagate_function(n), reinit_function(n)]
+            init_attitude_function(n), euler_function(), propagate_function(n)]
 
 
 _INPUT_READ = re.compile(r"\barg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")

@@ -204,7 +204,7 @@ class CEstimator:
 
     @property
     def resets(self):
-        """Re-initialisations after a gyro over-range (``epahrs_get_resets``)."""
+        """Gyro over-ranges seen, each a restart of the start-up schedule (``epahrs_get_resets``)."""
         return int(self.state.resets)
 
     @property

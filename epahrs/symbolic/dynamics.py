@@ -51,9 +51,11 @@ def _inputs(n):
 def _gyro_step(layout, n, s, gyr, dt, p):
     """``(hist, q_prop, a_held)``: the history as a 7×n matrix, the last attitude
     propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, unit
-    to rounding: the caller normalises) and the last acceleration held and decayed."""
+    to rounding: the caller normalises; an over-range gyro is not used) and the last
+    acceleration held and decayed."""
     hist = ca.reshape(s[layout["hist"]], NX, n)
-    q_prop = product(hist[0:4, n - 1], exp(0.5 * dt * (gyr - s[layout["bias"]])))
+    omega = ca.if_else(gyro_ok(gyr, p), gyr - s[layout["bias"]], ca.DM.zeros(3))
+    q_prop = product(hist[0:4, n - 1], exp(0.5 * dt * omega))
     return hist, q_prop, exp_neg(dt * param(p, "accel_rate")) * hist[4:7, n - 1]
 
 
@@ -66,26 +68,41 @@ def _predict(layout, n, s, gyr, acc, mag, dt, p):
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
     acc_ok = within_range(acc, param(p, "acc_range"))
     # A saturated accelerometer sample leaves the inertial low-pass as it was.
-    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, dt, p), s[layout["acc_n"]])
+    time = elapsed(layout, s, gyr, p)
+    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, dt, p, time), s[layout["acc_n"]])
     y_acc = ca.if_else(param(p, "acc_n_rate") > 0, rotate_to_body(q_prop, acc_n), acc)
     y = ca.vertcat(y_acc, mag * (1 / ca.norm_2(mag)))
-    sched = schedule(p, s[layout["time"]], field_plausible(layout, s, q_hat, mag, p), acc_ok)
-    return ca.vertcat(q_hat, a_hat), q_prop, y, sched, acc_n
+    sched = schedule(p, time, field_plausible(layout, s, q_hat, mag, p), acc_ok)
+    return ca.vertcat(q_hat, a_hat), q_prop, y, sched, acc_n, time
+
+
+def gyro_ok(gyr, p):
+    """The gyro sample inside its full scale ``gyr_range``."""
+    return within_range(gyr, param(p, "gyr_range"))
+
+
+def elapsed(layout, s, gyr, p):
+    """Time since the start, for the start-up schedule. A gyro over-range starts it
+    again: after one the propagated attitude is lost, and the schedule's high gain
+    (with the gyro left out, see :func:`_gyro_step`) re-initialises the estimate from
+    the vector measurements within a few samples, from any attitude."""
+    return ca.if_else(gyro_ok(gyr, p), s[layout["time"]], 0)
 
 
 def within_range(v, full_scale):
     """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
     scale is saturated)."""
-    return ca.logic_and(ca.logic_and(sabs(v[0]) < full_scale, sabs(v[1]) < full_scale), sabs(v[2]) < full_scale)
+    fs2 = full_scale * full_scale
+    return ca.logic_and(ca.logic_and(v[0] * v[0] < fs2, v[1] * v[1] < fs2), v[2] * v[2] < fs2)
 
 
-def inertial_lowpass(layout, s, q_prop, acc, dt, p):
+def inertial_lowpass(layout, s, q_prop, acc, dt, p, time):
     """The accelerometer taken to N with the propagated attitude and low-passed there
     (rate ``acc_n_rate``; an extension after VQF): translational acceleration averages
     out in N, gravity does not. Follows the sample itself during the start-up ramp."""
     acc_n = rotate_to_nav(q_prop, acc)
-    alpha = ca.if_else(startup_ramp(p, s[layout["time"]]) > 0, 1, 1 - exp_neg(dt * param(p, "acc_n_rate")))
-    alpha = ca.if_else(s[layout["time"]] <= 0, 1, alpha)
+    alpha = ca.if_else(startup_ramp(p, time) > 0, 1, 1 - exp_neg(dt * param(p, "acc_n_rate")))
+    alpha = ca.if_else(time <= 0, 1, alpha)
     return s[layout["acc_n"]] + alpha * (acc_n - s[layout["acc_n"]])
 
 
@@ -145,7 +162,7 @@ def schedule(p, time, field_ok=1, acc_ok=1):
     return ca.vertcat(*[values[name] for name in SCHEDULED])
 
 
-def _correct(layout, n, s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p):
+def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
@@ -154,7 +171,7 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p):
     e = ca.if_else(q_e[0] < 0, -2, 2) * q_e[1:4]
     # The observer waits for the start-up ramp to end: large corrections of the
     # initial convergence are not gyro bias.
-    gain = ca.if_else(startup_ramp(p, s[layout["time"]]) > 0, 0, param(p, "bias_gain"))
+    gain = ca.if_else(startup_ramp(p, time) > 0, 0, param(p, "bias_gain"))
     bias_obs = exp_neg(dt * param(p, "bias_rate")) * bias - gain * e
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
@@ -173,56 +190,45 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p):
     at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
-    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, s[layout["time"]] + dt,
+    return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, time + dt,
                       reference_norm(layout, s, mag), acc_n)
 
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y, sched, acc_n) = predict(state, gyr, acc, mag, dt, p)``: the
+    """``(x̂, q_prop, y, sched, acc_n, time) = predict(state, gyr, acc, mag, dt, p)``: the
     prediction ``x̂``, the gyro-propagated attitude, the measurement ``y`` of eq. 19,
     the scheduled parameters (:func:`scheduled_params` makes the solve's parameter
-    vector of them) and the new inertial low-pass of the accelerometer (for ``correct``)."""
+    vector of them), and for ``correct`` the new inertial low-pass of the accelerometer
+    and the start-up schedule's clock (:func:`elapsed`)."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     out = _predict(layout, n, s, gyr, acc, mag, dt, p)
     return ca.Function(
         "epahrs_kernel_predict", [s, gyr, acc, mag, dt, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y", "sched", "acc_n"], {"cse": True},
+        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y", "sched", "acc_n", "time"], {"cse": True},
     )
 
 
 @functools.lru_cache(maxsize=None)
 def correct_function(n):
-    """``state⁺ = correct(state, x̃, q_prop, acc_n, gyr, acc, mag, dt, p)``: the
-    solution ``x̃`` into the history, the bias observer and the rest detector."""
+    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, mag, dt, p)``: the
+    solution ``x̃`` into the history, the bias observer and the rest detector (``time``
+    from ``predict``: the start-up schedule's clock)."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     x_new, q_prop, acc_n = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4), ca.SX.sym("acc_n", 3)
-    out = _correct(layout, n, s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p)
+    time = ca.SX.sym("time")
+    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p)
     return ca.Function(
-        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, gyr, acc, mag, dt, p], [out],
-        ["state", "x", "q_prop", "acc_n", "gyr", "acc", "mag", "dt", "p"], ["state_next"], {"cse": True},
+        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p], [out],
+        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag", "dt", "p"], ["state_next"], {"cse": True},
     )
 
 
-def initial_state(n, q, acc_lp, mag_norm=0, bias=None):
-    """State right after ``init``: the history filled with ``[q, 0]``, the bias (zero
-    by default), low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
+def initial_state(n, q, acc_lp, mag_norm=0):
+    """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
+    low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
     x0 = ca.vertcat(q, ca.DM.zeros(3))
-    bias = ca.DM.zeros(3) if bias is None else bias
-    return ca.vertcat(ca.repmat(x0, n, 1), bias, ca.DM.zeros(3), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
-
-
-@functools.lru_cache(maxsize=None)
-def reinit_function(n):
-    """``state⁺ = reinit(state, acc, mag, p)``: after a gyro over-range the propagated
-    attitude is lost; start again from this sample's accelerometer and magnetometer
-    (TRIAD with the reference field in ``p``), the start-up ramp again, the bias and
-    the reference field norm kept."""
-    layout, s, _, acc, mag, _, p = _inputs(n)
-    q = triad(acc, mag, field_vector(p), up_vector(p))
-    out = initial_state(n, q, acc, s[layout["mag_norm"]], s[layout["bias"]])
-    return ca.Function("epahrs_kernel_reinit", [s, acc, mag, p], [out], ["state", "acc", "mag", "p"],
-                       ["state_next"], {"cse": True})
+    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
 
 
 @functools.lru_cache(maxsize=None)

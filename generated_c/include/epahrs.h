@@ -71,7 +71,7 @@ typedef struct {
     epahrs_real acc_n_rate; /* 1/s, low-pass of the accelerometer in N (0: the raw sample) */
     epahrs_real solve_tol; /* rad, the solve of eq. 19 stops once the error it estimates is below it */
     epahrs_real solve_max_iter; /* most Gauss-Newton steps per sample (an integer >= 1) */
-    epahrs_real gyr_range; /* rad/s, gyro full scale: a reading at or beyond it re-initialises from acc and mag */
+    epahrs_real gyr_range; /* rad/s, gyro full scale: a reading at or beyond it restarts the start-up schedule */
     epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is not used */
 } epahrs_config;
 
@@ -80,7 +80,7 @@ typedef struct {
     epahrs_real x[EPAHRS_STATE_SIZE]; /* history of [q, a], bias, rest detector, timers */
     epahrs_real h[3];                 /* unit reference magnetic field in N */
     int iterations;                   /* Gauss-Newton steps of the last update */
-    unsigned long resets;             /* re-initialisations after a gyro over-range */
+    unsigned long resets;             /* gyro over-ranges (each restarts the start-up schedule) */
     unsigned long samples;            /* updates done since init */
 } epahrs_state;
 
@@ -105,7 +105,8 @@ int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
 
 /* One sample: prediction, the constrained least-squares solve (eq. 19), bias update.
  * A saturated accelerometer (config acc_range) is left out of the solve; a gyro
- * over-range (gyr_range) re-initialises from acc and mag (counted by the getter). */
+ * over-range (gyr_range) is left out and restarts the start-up schedule, whose high
+ * gain re-initialises the estimate from acc and mag (counted by epahrs_get_resets). */
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
 
@@ -119,7 +120,7 @@ void epahrs_get_acceleration(const epahrs_state *state, epahrs_real a[3]); /* in
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]);      /* rad/s */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]);      /* ZYX, rad */
 int epahrs_get_iterations(const epahrs_state *state); /* solver steps of the last update */
-unsigned long epahrs_get_resets(const epahrs_state *state); /* re-initialisations (gyro over-range) */
+unsigned long epahrs_get_resets(const epahrs_state *state); /* gyro over-ranges seen */
 
 /* A short English description of a status code. */
 const char *epahrs_strerror(int status);

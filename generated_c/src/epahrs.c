@@ -22,11 +22,10 @@
 #define HIST (NX * EPAHRS_SPLINE_N)
 #define BIAS_AT 28
 
-/* Work sizes, the largest over the kernels (+1: no zero-length arrays in ISO C). */
-#define KERNEL_ARG (9 + 1)
-#define KERNEL_RES (5 + 1)
-#define KERNEL_IW (0 + 1)
-#define KERNEL_W (0 + 1)
+/* Argument and result slots, the most any kernel takes. The kernels are SX functions:
+ * they need no work arrays (the generator checks), so they get NULL for iw and w. */
+#define KERNEL_ARG 10
+#define KERNEL_RES 6
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -248,10 +247,24 @@ static int finite_sum(const epahrs_real *v, int n) {
     return isfinite(sum);
 }
 
-/* Every component strictly inside +-full_scale (a sensor at full scale is saturated). */
-static int within_range(const epahrs_real v[3], epahrs_real full_scale) {
-    return v[0] < full_scale && v[0] > -full_scale && v[1] < full_scale && v[1] > -full_scale &&
-           v[2] < full_scale && v[2] > -full_scale;
+/* The gyro sample's squared components: the dt and range tests share them. */
+typedef struct {
+    epahrs_real x2, y2, z2;
+} squares3;
+
+static squares3 squares(const epahrs_real v[3]) {
+    squares3 out;
+    out.x2 = v[0] * v[0];
+    out.y2 = v[1] * v[1];
+    out.z2 = v[2] * v[2];
+    return out;
+}
+
+/* Every component strictly inside +-full_scale (a sensor at full scale is saturated),
+ * in squares as the kernels test it (epahrs.symbolic.dynamics.within_range). */
+static int within_range(squares3 g, epahrs_real full_scale) {
+    epahrs_real fs2 = full_scale * full_scale;
+    return g.x2 < fs2 && g.y2 < fs2 && g.z2 < fs2;
 }
 
 /* out = v / |v| for a finite, nonzero v (scaled by its largest component first, so
@@ -283,9 +296,8 @@ static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
 }
 
 /* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
-static int valid_dt(epahrs_real dt, const epahrs_real gyr[3]) {
-    return isfinite(dt) && dt > 0 &&
-           (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt <= R(39.47841760435743);
+static int valid_dt(epahrs_real dt, squares3 g) {
+    return isfinite(dt) && dt > 0 && (g.x2 + g.y2 + g.z2) * dt * dt <= R(39.47841760435743);
 }
 
 static int nonzero3(const epahrs_real v[3]) {
@@ -307,10 +319,10 @@ static void start(epahrs_state *s, const epahrs_real x[EPAHRS_STATE_SIZE], const
 
 int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3],
                 const epahrs_real mag[3]) {
-    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], h[3], zero[3] = {0, 0, 0}, w[KERNEL_W];
+    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], h[3], zero[3] = {0, 0, 0};
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    int iw[KERNEL_IW], status;
+    int status;
     if (!s || !c) return EPAHRS_ERR_NULL;
     if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
@@ -318,7 +330,7 @@ int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3
     pack_params(c, zero, p);
     arg[0] = acc; arg[1] = mag; arg[2] = p;
     res[0] = x; res[1] = h;
-    if (epahrs_kernel_init(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    if (epahrs_kernel_init(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
     if (!finite_vector(x, EPAHRS_STATE_SIZE) || !finite_vector(h, 3)) return EPAHRS_ERR_NUMERIC;
     start(s, x, h);
     return EPAHRS_OK;
@@ -326,10 +338,10 @@ int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3
 
 int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_real q[4],
                          const epahrs_real h[3]) {
-    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], qu[4], hu[3], w[KERNEL_W];
+    epahrs_real p[NP], x[EPAHRS_STATE_SIZE], qu[4], hu[3];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    int iw[KERNEL_IW], status;
+    int status;
     if (!s || !c || !q || !h) return EPAHRS_ERR_NULL;
     if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
     if (!unit_vector(q, 4, qu)) return EPAHRS_ERR_NUMERIC;
@@ -337,7 +349,7 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
     pack_params(c, hu, p);
     arg[0] = qu; arg[1] = p;
     res[0] = x;
-    if (epahrs_kernel_init_attitude(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    if (epahrs_kernel_init_attitude(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
     if (!valid_state(x)) return EPAHRS_ERR_NUMERIC;
     start(s, x, hu);
     return EPAHRS_OK;
@@ -345,35 +357,25 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], x[NX], w[KERNEL_W];
+    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, x[NX];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    int iw[KERNEL_IW], status, iterations;
+    int status, iterations;
+    squares3 g;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
-    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
+    g = squares(gyr);
+    if (!valid_dt(dt, g)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
-    if (!within_range(gyr, c->gyr_range)) { /* over-range: start again from acc and mag */
-        epahrs_real next[EPAHRS_STATE_SIZE];
-        arg[0] = s->x; arg[1] = acc; arg[2] = mag; arg[3] = p;
-        res[0] = next;
-        if (epahrs_kernel_reinit(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
-        if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
-        memcpy(s->x, next, sizeof s->x);
-        s->iterations = 0;
-        s->resets++;
-        s->samples++;
-        return EPAHRS_OK;
-    }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
         epahrs_real y[6], sched[NSCHED], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
         /* Prediction x^, the measurement y of eq. 19, the scheduled mu, w_mag, w_head. */
         arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = p;
-        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = acc_n;
-        if (epahrs_kernel_predict(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = acc_n; res[5] = &time;
+        if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         /* The scheduled values into p: the step takes them, correct does not read them. */
     p[0] = sched[0]; /* mu */
     p[3] = sched[1]; /* w_acc */
@@ -390,7 +392,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = p;
         res[0] = x_next; res[1] = &step2;
         for (it = 1; it <= max_iter; ++it) {
-            if (epahrs_kernel_solve_step(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+            if (epahrs_kernel_solve_step(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
             memcpy(x, x_next, sizeof x);
             ratio2 = step2 / prev2;
             if (ratio2 > rate2) rate2 = ratio2;
@@ -401,30 +403,34 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     }
     { /* The solution into the history, bias observer, rest detector. */
         epahrs_real next[EPAHRS_STATE_SIZE];
-        arg[0] = s->x; arg[1] = x; arg[2] = q_prop; arg[3] = acc_n; arg[4] = gyr; arg[5] = acc;
-        arg[6] = mag; arg[7] = &dt; arg[8] = p;
+        arg[0] = s->x; arg[1] = x; arg[2] = q_prop; arg[3] = acc_n; arg[4] = &time; arg[5] = gyr;
+        arg[6] = acc; arg[7] = mag; arg[8] = &dt; arg[9] = p;
         res[0] = next;
-        if (epahrs_kernel_correct(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        if (epahrs_kernel_correct(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
         memcpy(s->x, next, sizeof s->x);
     }
     s->iterations = iterations;
+    /* An over-range gyro was left out and restarted the start-up schedule (the kernels). */
+    if (!within_range(g, c->gyr_range)) s->resets++;
     s->samples++;
     return EPAHRS_OK;
 }
 
 int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], epahrs_real dt) {
-    epahrs_real p[NP], next[EPAHRS_STATE_SIZE], w[KERNEL_W];
+    epahrs_real p[NP], next[EPAHRS_STATE_SIZE];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    int iw[KERNEL_IW];
+    squares3 g;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
-    if (!finite_vector(gyr, 3) || !within_range(gyr, c->gyr_range)) return EPAHRS_ERR_GYR;
-    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
+    if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
+    g = squares(gyr);
+    if (!within_range(g, c->gyr_range)) return EPAHRS_ERR_GYR;
+    if (!valid_dt(dt, g)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
     arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = p;
     res[0] = next;
-    if (epahrs_kernel_propagate(arg, res, iw, w, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    if (epahrs_kernel_propagate(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
     if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
     memcpy(s->x, next, sizeof s->x);
     s->iterations = 0;
@@ -453,13 +459,11 @@ unsigned long epahrs_get_resets(const epahrs_state *s) {
 }
 
 void epahrs_get_euler(const epahrs_state *s, epahrs_real rpy[3]) {
-    epahrs_real w[KERNEL_W];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    int iw[KERNEL_IW];
     arg[0] = s->x + HIST - NX;
     res[0] = rpy;
-    epahrs_kernel_euler(arg, res, iw, w, 0);
+    epahrs_kernel_euler(arg, res, 0, 0, 0);
 }
 
 const char *epahrs_strerror(int status) {

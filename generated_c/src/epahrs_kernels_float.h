@@ -32,7 +32,7 @@ const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
 int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define epahrs_kernel_predict_SZ_ARG 6
-#define epahrs_kernel_predict_SZ_RES 5
+#define epahrs_kernel_predict_SZ_RES 6
 #define epahrs_kernel_predict_SZ_IW 0
 #define epahrs_kernel_predict_SZ_W 0
 int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -67,7 +67,7 @@ const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i);
 int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_correct_SZ_ARG 9
+#define epahrs_kernel_correct_SZ_ARG 10
 #define epahrs_kernel_correct_SZ_RES 1
 #define epahrs_kernel_correct_SZ_IW 0
 #define epahrs_kernel_correct_SZ_W 0
@@ -143,24 +143,6 @@ int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
 #define epahrs_kernel_propagate_SZ_RES 1
 #define epahrs_kernel_propagate_SZ_IW 0
 #define epahrs_kernel_propagate_SZ_W 0
-int epahrs_kernel_reinit(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_reinit_checkout(void);
-void epahrs_kernel_reinit_release(int mem);
-void epahrs_kernel_reinit_incref(void);
-void epahrs_kernel_reinit_decref(void);
-casadi_int epahrs_kernel_reinit_n_in(void);
-casadi_int epahrs_kernel_reinit_n_out(void);
-casadi_real epahrs_kernel_reinit_default_in(casadi_int i);
-const char* epahrs_kernel_reinit_name_in(casadi_int i);
-const char* epahrs_kernel_reinit_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_reinit_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_reinit_sparsity_out(casadi_int i);
-int epahrs_kernel_reinit_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_reinit_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_reinit_SZ_ARG 4
-#define epahrs_kernel_reinit_SZ_RES 1
-#define epahrs_kernel_reinit_SZ_IW 0
-#define epahrs_kernel_reinit_SZ_W 0
 void epahrs_kernels_float_casadi_version(int* major, int* minor, int* patch);
 int epahrs_kernels_float_casadi_int_size(void);
 int epahrs_kernels_float_casadi_real_size(void);
