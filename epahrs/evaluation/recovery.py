@@ -12,7 +12,8 @@ two runs on the way.
 Bursts: all channels NaN (skipped); accelerometer and magnetometer NaN (bridged by the
 gyro); the accelerometer at full scale (``acc_range``: left out of the solve); a
 magnetometer spike (3× the field and rotated: gated by the field-norm check); the gyro
-over range (``gyr_range``: each sample re-initialises from acc and mag).
+over range (``gyr_range``: each sample is left out of the prediction and restarts the
+start-up schedule, which re-initialises from acc and mag).
 """
 
 from __future__ import annotations
