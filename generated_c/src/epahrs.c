@@ -372,7 +372,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
         epahrs_real y[6], sched[NSCHED], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
-        /* Prediction x^, the measurement y of eq. 19, the scheduled mu, w_mag, w_head. */
+        /* Prediction x^, the measurement y of eq. 19, the scheduled parameters (NSCHED). */
         arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = p;
         res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = acc_n; res[5] = &time;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
