@@ -31,6 +31,16 @@ STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite (or over ran
           -7: "config field out of range"}
 
 
+def run_tool(cmd, **kw):
+    """``subprocess.run`` of a build or measurement tool, its output captured;
+    ``RuntimeError`` with the tail of that output if it fails."""
+    res = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, **kw)
+    if res.returncode != 0:
+        raise RuntimeError(f"{os.path.basename(str(cmd[0]))} failed (exit {res.returncode}):\n"
+                           f"{(res.stdout + res.stderr)[-3000:]}")
+    return res
+
+
 def compiler():
     cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:

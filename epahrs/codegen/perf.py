@@ -28,13 +28,13 @@ import os
 import re
 import shutil
 import statistics
-import subprocess
 import tempfile
 import time
 
 import numpy as np
 
 from .generate import generate
+from .loader import run_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 M0 = ["-mcpu=cortex-m0", "-mthumb"]
@@ -44,23 +44,16 @@ TIMING_REPEATS = 7
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def _run(cmd, **kw):
-    res = subprocess.run(cmd, capture_output=True, text=True, **kw)
-    if res.returncode != 0:
-        raise RuntimeError(f"{' '.join(map(str, cmd))} failed:\n{res.stdout}\n{res.stderr}")
-    return res
-
-
 def x86_instructions(gen, real, updates=10):
     ex = os.path.join(gen, "examples", "cortex-m")
     exe = os.path.join(ex, "build", f"bench_host_{real}")
     os.makedirs(os.path.dirname(exe), exist_ok=True)
     flags = ["-DEPAHRS_FLOAT"] if real == "float" else []
-    _run(["cc", "-std=c99", "-O2", *flags, f"-DBENCH_UPDATES={updates}", "-I" + os.path.join(gen, "include"),
+    run_tool(["cc", "-std=c99", "-O2", *flags, f"-DBENCH_UPDATES={updates}", "-I" + os.path.join(gen, "include"),
           "-I" + os.path.join(gen, "src"), "-I" + ex, os.path.join(ex, "bench.c"),
           os.path.join(gen, "src", "epahrs.c"), os.path.join(gen, "src", f"epahrs_kernels_{real}.c"), "-lm", "-o", exe])
     out = exe + ".callgrind"
-    _run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--toggle-collect=epahrs_update", exe])
+    run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--toggle-collect=epahrs_update", exe])
     with open(out) as fh:
         total = int(re.search(r"^(?:summary|totals): (\d+)", fh.read(), re.M).group(1))
     return total / updates
@@ -68,20 +61,20 @@ def x86_instructions(gen, real, updates=10):
 
 def _bench_elf(gen, target):
     ex = os.path.join(gen, "examples", "cortex-m")
-    _run(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS=-Os -ffunction-sections -fdata-sections "
+    run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS=-Os -ffunction-sections -fdata-sections "
           f"-DEPAHRS_FLOAT -DBENCH_UPDATES={UPDATES[target]}"], cwd=ex)
     return os.path.join(ex, "build", f"bench_{target}.elf")
 
 
 def arm_instructions(gen, target):
     elf = _bench_elf(gen, target)
-    mark = _run(["arm-none-eabi-nm", elf]).stdout
+    mark = run_tool(["arm-none-eabi-nm", elf]).stdout
     addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
     with tempfile.TemporaryDirectory() as tmp:
         trace = os.path.join(tmp, "trace.log")
-        _run(["qemu-system-arm", "-M", MACHINES[target], "-nographic", "-semihosting", "-singlestep",
+        run_tool(["qemu-system-arm", "-M", MACHINES[target], "-nographic", "-semihosting", "-singlestep",
               "-d", "exec,nochain", "-D", trace, "-kernel", elf], timeout=600)
-        lines = _run(["grep", "-n", "-m2", f"/{addr:08x}/", trace]).stdout.splitlines()
+        lines = run_tool(["grep", "-n", "-m2", f"/{addr:08x}/", trace]).stdout.splitlines()
     first, second = (int(line.split(":")[0]) for line in lines[:2])
     return (second - first - 1) / UPDATES[target]
 
@@ -92,7 +85,7 @@ def _objects(gen, target, tmp, extra=()):
     objs = []
     for src in ("src/epahrs.c", "src/epahrs_kernels_float.c"):
         obj = os.path.join(tmp, f"{target}_{os.path.basename(src)}.o")
-        _run(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-DEPAHRS_FLOAT", *extra,
+        run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-DEPAHRS_FLOAT", *extra,
               "-I" + os.path.join(gen, "include"), "-c", os.path.join(gen, src), "-o", obj], cwd=tmp)
         objs.append(obj)
     return objs
@@ -101,7 +94,7 @@ def _objects(gen, target, tmp, extra=()):
 def library_flash(gen, target):
     """``.text`` of the whole library (every entry point and kernel), bytes."""
     with tempfile.TemporaryDirectory() as tmp:
-        return sum(int(_run(["arm-none-eabi-size", o]).stdout.splitlines()[1].split()[0])
+        return sum(int(run_tool(["arm-none-eabi-size", o]).stdout.splitlines()[1].split()[0])
                    for o in _objects(gen, target, tmp))
 
 
@@ -123,7 +116,7 @@ def linked_flash(gen, target, what):
     with tempfile.TemporaryDirectory() as tmp:
         own = set()
         for obj in _objects(gen, target, tmp):
-            for line in _run(["arm-none-eabi-nm", "--defined-only", obj]).stdout.splitlines():
+            for line in run_tool(["arm-none-eabi-nm", "--defined-only", obj]).stdout.splitlines():
                 kind, name = line.split()[-2:]
                 if kind.lower() in "tr":
                     own.add(name)
@@ -131,12 +124,12 @@ def linked_flash(gen, target, what):
         with open(main, "w") as fh:
             fh.write('#include "epahrs.h"\n' + FLASH_MAINS[what])
         elf = os.path.join(tmp, "flash.elf")
-        _run(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", "-DEPAHRS_FLOAT",
+        run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", "-DEPAHRS_FLOAT",
               "-I" + os.path.join(gen, "include"), main, os.path.join(gen, "src", "epahrs.c"),
               os.path.join(gen, "src", "epahrs_kernels_float.c"), os.path.join(ex, "build", f"startup_{target}.o"),
               "-T", os.path.join(ex, "link.ld"), "-nostartfiles", "--specs=rdimon.specs", "-Wl,--gc-sections",
               "-lm", "-o", elf])
-        sizes = _run(["arm-none-eabi-nm", "-S", "--defined-only", elf]).stdout.splitlines()
+        sizes = run_tool(["arm-none-eabi-nm", "-S", "--defined-only", elf]).stdout.splitlines()
     return sum(int(parts[1], 16) for parts in (line.split() for line in sizes)
                if len(parts) == 4 and parts[2].lower() in "tr" and parts[3] in own)
 
@@ -175,7 +168,7 @@ def ns_per_update(gen, rows, q0, h, repeats=TIMING_REPEATS):
     """Median ns per ``epahrs_update`` (double, gcc -O2) and the mean solver steps."""
     with tempfile.TemporaryDirectory() as tmp:
         lib = os.path.join(tmp, "libtiming.so")
-        _run(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-I" + os.path.join(gen, "include"),
+        run_tool(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-I" + os.path.join(gen, "include"),
               os.path.join(HERE, "timing.c"), os.path.join(gen, "src", "epahrs.c"),
               os.path.join(gen, "src", "epahrs_kernels_double.c"), "-lm", "-o", lib])
         dll = ctypes.CDLL(lib)

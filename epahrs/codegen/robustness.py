@@ -14,10 +14,9 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 
-from .loader import compiler, default_source_dir
+from .loader import compiler, default_source_dir, run_tool
 
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -29,24 +28,14 @@ def _compile(gen, harness, real, flags, out, cc=None):
     srcs = [os.path.join(gen, "harness", harness), os.path.join(gen, "src", "epahrs.c"),
             os.path.join(gen, "src", f"epahrs_kernels_{real}.c")]
     real_flag = ["-DEPAHRS_FLOAT"] if real == "float" else []
-    res = subprocess.run([cc, *WARN, *flags, *real_flag, "-I" + os.path.join(gen, "include"),
-                          "-I" + os.path.join(gen, "src"), *srcs, "-lm", "-o", out], capture_output=True, text=True)
-    if res.returncode != 0:
-        raise RuntimeError(f"building {harness} failed:\n{res.stderr}")
+    run_tool([cc, *WARN, *flags, *real_flag, "-I" + os.path.join(gen, "include"), "-I" + os.path.join(gen, "src"),
+              *srcs, "-lm", "-o", out])
 
 
 def _parse(line):
     """``key value key value ...`` → dict of numbers."""
     words = line.split()
     return {k: float(v) for k, v in zip(words[0::2], words[1::2])}
-
-
-def _run(cmd, timeout):
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    if res.returncode != 0:
-        raise RuntimeError(f"{os.path.basename(cmd[0])} failed (exit {res.returncode}):\n"
-                           f"{(res.stdout + res.stderr)[-3000:]}")
-    return res
 
 
 def fuzz(executions=100_000, seed=1, real="double", gen=None, timeout=3600):
@@ -57,7 +46,7 @@ def fuzz(executions=100_000, seed=1, real="double", gen=None, timeout=3600):
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_fuzz")
         _compile(gen, "epahrs_fuzz.c", real, SANITIZE + ["-DEPAHRS_FUZZ_MAIN"], exe)
-        out = _run([exe, str(executions), str(seed)], timeout).stdout
+        out = run_tool([exe, executions, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed, "driver": "seeded"}
 
 
@@ -71,7 +60,7 @@ def libfuzzer(seconds=600, real="double", gen=None, corpus=None):
         _compile(gen, "epahrs_fuzz.c", real, SANITIZE + ["-fsanitize=fuzzer"], exe, cc="clang")
         corpus = corpus or os.path.join(tmp, "corpus")
         os.makedirs(corpus, exist_ok=True)
-        res = _run([exe, f"-max_total_time={int(seconds)}", "-print_final_stats=1", corpus], seconds + 600)
+        res = run_tool([exe, f"-max_total_time={int(seconds)}", "-print_final_stats=1", corpus], timeout=seconds + 600)
     text = res.stdout + res.stderr
     execs = int(re.search(r"stat::number_of_executed_units:\s*(\d+)", text).group(1))
     cov = re.findall(r"cov: (\d+)", text)
@@ -87,5 +76,5 @@ def longrun(updates=10_000_000, real="float", seed=0, gen=None, timeout=7200):
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_longrun")
         _compile(gen, "epahrs_longrun.c", real, ["-O2"], exe)
-        out = _run([exe, str(updates), str(seed)], timeout).stdout
+        out = run_tool([exe, updates, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed}
