@@ -48,36 +48,46 @@ class RunReport:
                                                       part(self.skipped, "skipped, estimate carried forward")) if p)
 
 
-def run_ours(log, config, engine="c", real="double", progress=None):
-    """The project's estimator on a log (``engine``: ``c`` the generated C, ``python``
-    the embedded solver in Python, ``ipopt`` the reference): TRIAD start on sample 0, one update per
-    later sample. Returns ``(x (N, 7), bias (N, 3), report)``. A sample with an
-    unusable accelerometer or magnetometer is bridged by the gyro (``propagate``), one
-    with an unusable gyro or time step is skipped (estimate carried forward, and the next
-    accepted sample gets the time since the last accepted one); both are counted in the
-    report."""
+def make_estimator(config, engine="c", real="double"):
+    """The project's estimator: ``c`` the generated C (``real``), ``python`` the
+    embedded solver in Python, ``ipopt`` the reference."""
     if engine == "c":
         from ..codegen.loader import CEstimator
 
-        est = CEstimator(config, real)
-    elif engine in ("python", "ipopt"):
-        est = Estimator(config, solver="embedded" if engine == "python" else "ipopt")
-    else:
-        raise ValueError(f"engine must be c, python or ipopt, got {engine!r}")
+        return CEstimator(config, real)
+    if engine in ("python", "ipopt"):
+        return Estimator(config, solver="embedded" if engine == "python" else "ipopt")
+    raise ValueError(f"engine must be c, python or ipopt, got {engine!r}")
+
+
+def run_ours(log, config, engine="c", real="double", progress=None):
+    """The project's estimator (:func:`make_estimator`) on a log: TRIAD start on
+    sample 0, then :func:`batch_run`. Returns ``(x (N, 7), bias (N, 3), report)``."""
+    est = make_estimator(config, engine, real)
     est.init(acc=log.acc[0], mag=log.mag[0])
-    n = len(log)
+    return batch_run(est, log.t, log.gyr, log.acc, log.mag, progress)
+
+
+def batch_run(est, t, gyr, acc, mag, progress=None):
+    """A started estimator over samples 1… of a stream, by the rule of ``epahrs run``:
+    a sample with an unusable accelerometer or magnetometer is bridged by the gyro
+    (``propagate``), one with an unusable gyro or time step is skipped (estimate carried
+    forward, and the next accepted sample gets the time since the last accepted one);
+    both are counted in the report. Returns ``(x (N, 7), bias (N, 3), report)``, row 0
+    the start."""
+    n = len(t)
     x, b = np.empty((n, 7)), np.empty((n, 3))
     x[0], b[0] = est.estimate, est.bias
     report = RunReport()
     last = 0  # the last sample accepted: dt is the time since it
     for k in range(1, n):
-        dt = log.t[k] - log.t[last]
+        dt = t[k] - t[last]
         try:
-            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dt)
+            x[k] = est.update(gyr[k], acc[k], mag[k], dt)
             last = k
         except ValueError:
             try:
-                x[k] = est.propagate(log.gyr[k], dt)
+                x[k] = est.propagate(gyr[k], dt)
                 report.bridged.append(k)
                 last = k
             except ValueError:

@@ -2,9 +2,9 @@
 
 The scenario runs twice from the true attitude: clean, and with a burst of bad samples
 (0.5 s from t = 40 s, the rotation going on underneath). Each sample goes through the
-batch rule of ``epahrs run``: ``update``; if refused, ``propagate`` (the gyro alone);
-if that is refused too, the sample is skipped (and the next accepted one gets the time
-since the last accepted one). Recovered: from then on the error against the truth, as
+batch rule of ``epahrs run`` (``bench.batch_run``): ``update``; if refused, ``propagate``
+(the gyro alone); if that is refused too, the sample is skipped (and the next accepted
+one gets the time since the last accepted one). Recovered: from then on the error against the truth, as
 a 1-s running RMS, is within :data:`WITHIN_DEG` of the clean run's; the figure is the
 number of samples after the burst until then, and the largest difference between the
 two runs on the way.
@@ -22,6 +22,7 @@ import numpy as np
 
 from ..config import preset
 from . import metrics, scenarios
+from .bench import batch_run, make_estimator
 
 AT_S, BURST_S = 40.0, 0.5
 WITHIN_DEG = 0.25
@@ -46,39 +47,10 @@ def _corrupt(kind, gyr, acc, mag, config):
     return gyr, acc, mag
 
 
-def _run(est, rec, gyr, acc, mag):
-    q = np.empty((len(rec.t), 4))
-    q[0] = est.quaternion
-    dt = 0.0
-    for k in range(1, len(rec.t)):
-        dt += rec.dt
-        try:
-            est.update(gyr[k], acc[k], mag[k], dt)
-            dt = 0.0
-        except ValueError:
-            try:
-                est.propagate(gyr[k], dt)
-                dt = 0.0
-            except ValueError:
-                pass
-        q[k] = est.quaternion
-    return q
-
-
 def _running_rms(err, n):
     c = np.cumsum(np.concatenate([[0.0], err**2]))
     out = np.sqrt((c[n:] - c[:-n]) / n)
     return np.concatenate([np.full(n - 1, np.nan), out])
-
-
-def _estimator(engine, config):
-    if engine == "c":
-        from ..codegen.loader import CEstimator
-
-        return CEstimator(config, "double")
-    from ..estimator import Estimator
-
-    return Estimator(config, solver="embedded")
 
 
 def recovery(kind, engine="c", config="default"):
@@ -92,8 +64,8 @@ def recovery(kind, engine="c", config="default"):
     gyr[k0:k1], acc[k0:k1], mag[k0:k1] = _corrupt(kind, gyr[k0:k1], acc[k0:k1], mag[k0:k1], cfg)
     runs = []
     for streams in ((rec.gyr, rec.acc, rec.mag), (gyr, acc, mag)):
-        est = _estimator(engine, cfg).init(q=rec.q[0], h=rec.h)
-        runs.append(_run(est, rec, *streams))
+        est = make_estimator(cfg, engine).init(q=rec.q[0], h=rec.h)
+        runs.append(batch_run(est, rec.t, *streams)[0][:, :4])
     diff = metrics.error_angles(runs[1], runs[0])[0]
     n = int(round(WINDOW_S / rec.dt))
     rms_clean, rms_dist = (_running_rms(metrics.error_angles(q, rec.q)[0], n) for q in runs)
