@@ -22,8 +22,8 @@ import numpy as np
 from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
-from .symbolic.dynamics import (correct_function, initial_state, predict_function, propagate_function,
-                               scheduled_params, state_layout)
+from .symbolic.dynamics import (correct_function, decay_function, history_length, initial_state,
+                               predict_function, propagate_function, scheduled_params, state_layout)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
@@ -57,9 +57,9 @@ def check_dt(dt, index=None, gyr=None):
     return dt
 
 
-def valid_state(state, layout, n):
+def valid_state(state, layout):
     """Finite, with a unit quaternion (to 1e-3), as ``epahrs.c`` checks before it accepts."""
-    q = state[layout["hist"]][NX * (n - 1):NX * (n - 1) + 4]
+    q = state[layout["hist"]][-NX:][0:4]
     return bool(np.all(np.isfinite(state))) and 0.999 < float(q @ q) < 1.001
 
 
@@ -97,6 +97,7 @@ class Estimator:
         self.layout, self.state_size = state_layout(config.spline_n)
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
+        self._decay = decay_function()
         self._propagate = propagate_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._check_embedded = bool(check_embedded and self._ipopt)
@@ -148,7 +149,7 @@ class Estimator:
         mag_norm = 0.0 if mag is None else float(np.linalg.norm(mag))
         state = np.array(initial_state(cfg.spline_n, q, acc_lp, mag_norm)).ravel()
         layout = self.layout
-        state[layout["hist"]] = np.tile(np.concatenate([q, a]), cfg.spline_n)
+        state[layout["hist"]] = np.tile(np.concatenate([q, a]), history_length(cfg.spline_n))
         state[layout["bias"]], state[layout["gyr_lp"]] = bias, gyr
         self.state = state
         x0 = np.concatenate([q, a])
@@ -182,17 +183,18 @@ class Estimator:
         mag = check_vector(mag, "mag", k, nonzero=True)
         dt = check_dt(dt, k, gyr)
         restart = not self._gyro_in_range(gyr)
-        xhat, q_prop, y, sched, acc_n, time = self._predict(self.state, gyr, acc, mag, dt, self.params)
+        decay = self._decay(dt, self.params)
+        xhat, q_prop, y, sched, k_step, acc_n, time = self._predict(self.state, gyr, acc, mag, dt, decay, self.params)
         p_eff = scheduled_params(self.params, sched)
         if self.solver == "embedded":
-            x, self.iterations = embedded_solve(xhat, y, p_eff)
+            x, self.iterations = embedded_solve(xhat, y, p_eff, k_step)
         else:
             x = np.array(self.solve_ipopt(xhat, y, p_eff)).ravel()
             self.iterations = 0
             if self._check_embedded:
                 diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
-        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag, dt, self.params)
+        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag, dt, decay, self.params)
         self.state = self._accept(state, k)
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.resets += restart
@@ -216,7 +218,7 @@ class Estimator:
 
     def _accept(self, state, k):
         state = np.array(state, dtype=float).ravel()
-        if not valid_state(state, self.layout, self.config.spline_n):
+        if not valid_state(state, self.layout):
             raise ValueError(f"sample {k}: non-finite or invalid result; the state is unchanged")
         return state
 
@@ -257,8 +259,7 @@ class Estimator:
     @property
     def estimate(self):
         """Current estimate ``x = [q, a]``."""
-        n = self.config.spline_n
-        return self.state[self.layout["hist"]][NX * (n - 1):].copy()
+        return self.state[self.layout["hist"]][-NX:].copy()
 
     @property
     def quaternion(self):

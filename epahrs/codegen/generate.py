@@ -14,9 +14,9 @@ import string
 import tempfile
 
 from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
-from ..symbolic.dynamics import SCHEDULED, state_layout
+from ..symbolic.dynamics import DECAY_RATES, SCHEDULED, state_layout
 from ..estimator import MAX_TURN
-from ..symbolic.problem import FIRST_STEP_PRIOR2
+from ..symbolic.problem import FIRST_STEP_PRIOR2, NK
 from ..symbolic.torque import default_estimator, step_function
 from .kernels import c_sources, kernel_sources, work_sizes
 
@@ -70,10 +70,11 @@ def api_sources(n, kernel_header):
         ranges.append(f"    {{offsetof(epahrs_config, {k}), R({_literal(lo)}), R({_literal(hi)}), "
                       f"{int(lo_open)}, {int(hi_open)}}},")
     subst = dict(
-        spline_n=n, state_size=state_size, config_fields=fields, n_params=len(PARAM_NAMES),
+        spline_n=n, state_size=state_size, hist_size=layout["hist"].stop, config_fields=fields,
+        n_params=len(PARAM_NAMES),
         bias_at=layout["bias"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
-        n_sched=len(SCHEDULED), sched_values="\n".join(f"    p[{PARAM_INDEX[k]}] = sched[{i}]; /* {k} */" for i, k in enumerate(SCHEDULED)),
+        n_sched=len(SCHEDULED), n_k=NK, n_decay=len(DECAY_RATES),
         pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
     )
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)

@@ -1,15 +1,19 @@
 """``epahrs perf``: what one ``epahrs_update`` costs, and how close it stays to IPOPT.
 
+Counts are of tracking updates at a steady ``dt``: the first update (and any with a
+new ``dt``) also computes the decay factors ``e^(−Δt·rate)``, reported apart.
+
 - x86-64 instructions: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on
-  the host build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float).
+  the host build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float), the
+  difference of two runs (20 and 10 updates after the first).
 - x86-64 wall time: the median over several runs of a long batch (``paper-sim``, from
   the true attitude, no start-up ramp, as ``bench.c``) through the compiled library
   (``timing.c``, gcc -O2, double); in the same run VQF's compiled ``updateBatch`` on
   the same samples, so the ratio is measured side by side.
 - Cortex-M4F and M0 instructions (float, ``-Os``): ``bench.c`` under
   ``qemu-system-arm`` with one instruction per translation block and an execution
-  trace; the instructions between the two calls of ``epahrs_bench_mark`` are counted
-  (the update is small enough now for the trace to take a few seconds).
+  trace; the instructions between the last two calls of ``epahrs_bench_mark`` are
+  counted, and the first update's between the first two (a trace takes seconds).
 - Flash: the library's code and constants linked into a program that calls
   ``config_default``, ``init_attitude`` and ``update`` (and one that calls ``update``
   alone), ``--gc-sections``, by ``arm-none-eabi-nm -S``; and the whole library (every
@@ -44,9 +48,10 @@ TIMING_REPEATS = 7
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def x86_instructions(gen, real, updates=10):
+def _callgrind_update(gen, real, updates):
+    """Instructions in all ``epahrs_update`` calls of ``bench.c`` (``updates`` + 1)."""
     ex = os.path.join(gen, "examples", "cortex-m")
-    exe = os.path.join(ex, "build", f"bench_host_{real}")
+    exe = os.path.join(ex, "build", f"bench_host_{real}_{updates}")
     os.makedirs(os.path.dirname(exe), exist_ok=True)
     flags = ["-DEPAHRS_FLOAT"] if real == "float" else []
     run_tool(["cc", "-std=c99", "-O2", *flags, f"-DBENCH_UPDATES={updates}", "-I" + os.path.join(gen, "include"),
@@ -55,8 +60,13 @@ def x86_instructions(gen, real, updates=10):
     out = exe + ".callgrind"
     run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--toggle-collect=epahrs_update", exe])
     with open(out) as fh:
-        total = int(re.search(r"^(?:summary|totals): (\d+)", fh.read(), re.M).group(1))
-    return total / updates
+        return int(re.search(r"^(?:summary|totals): (\d+)", fh.read(), re.M).group(1))
+
+
+def x86_instructions(gen, real, updates=10):
+    """Steady instructions per update: the difference between ``2·updates`` and
+    ``updates`` tracking updates after the first (which also computes the decays)."""
+    return (_callgrind_update(gen, real, 2 * updates) - _callgrind_update(gen, real, updates)) / updates
 
 
 def _bench_elf(gen, target):
@@ -66,7 +76,10 @@ def _bench_elf(gen, target):
     return os.path.join(ex, "build", f"bench_{target}.elf")
 
 
-def arm_instructions(gen, target):
+def arm_instructions(gen, target, first=False):
+    """Instructions per tracking update on ``target`` (the ``UPDATES`` after the first,
+    between the last two marks of ``bench.c``); with ``first``, ``(steady, first)``:
+    also the first update's, which computes the decay factors of its ``dt``."""
     elf = _bench_elf(gen, target)
     mark = run_tool(["arm-none-eabi-nm", elf]).stdout
     addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
@@ -74,9 +87,10 @@ def arm_instructions(gen, target):
         trace = os.path.join(tmp, "trace.log")
         run_tool(["qemu-system-arm", "-M", MACHINES[target], "-nographic", "-semihosting", "-singlestep",
               "-d", "exec,nochain", "-D", trace, "-kernel", elf], timeout=600)
-        lines = run_tool(["grep", "-n", "-m2", f"/{addr:08x}/", trace]).stdout.splitlines()
-    first, second = (int(line.split(":")[0]) for line in lines[:2])
-    return (second - first - 1) / UPDATES[target]
+        lines = run_tool(["grep", "-n", "-m3", f"/{addr:08x}/", trace]).stdout.splitlines()
+    marks = [int(line.split(":")[0]) for line in lines[:3]]
+    steady = (marks[2] - marks[1] - 1) / UPDATES[target]
+    return (steady, marks[1] - marks[0] - 1) if first else steady
 
 
 def _objects(gen, target, tmp, extra=()):
@@ -146,11 +160,13 @@ def ram(gen, target="m4f"):
                     where, size, _ = line.split("\t")
                     frames[where.rsplit(":", 1)[-1]] = int(size)
     with open(os.path.join(gen, "include", "epahrs.h")) as fh:
-        state_size = int(re.search(r"#define EPAHRS_STATE_SIZE (\d+)", fh.read()).group(1))
+        header = fh.read()
+    state_size, n_decay = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
+                           for name in ("STATE_SIZE", "NDECAY"))
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
     wrappers = max(v for k, v in frames.items() if k.startswith("epahrs_kernel_"))
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
-    state = 4 * (state_size + 3) + 4 + 4 + 4  # x, h, iterations, resets, samples
+    state = 4 * (state_size + 3 + n_decay + 1) + 4 + 4 + 4  # x, h, decay, decay_dt, iterations, resets, samples
     return {"state": state, "stack": frames["epahrs_update"] + wrappers + kernels}
 
 
@@ -253,7 +269,8 @@ def measure(gen=None, broad_dir=None, progress=None):
             out["ram_bytes"] = sum(out["ram_detail"].values())
             if shutil.which("qemu-system-arm"):
                 for target in ("m4f", "m0"):
-                    out[f"{target}_instructions_per_update"] = arm_instructions(gen, target)
+                    out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
+                        arm_instructions(gen, target, first=True)
         if progress:
             progress("instructions, time, sizes")
         out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)

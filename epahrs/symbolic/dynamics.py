@@ -2,7 +2,8 @@
 
 Estimator state, one flat vector (``state_layout`` gives the slices)::
 
-    hist   7n   the last n estimates x = [q, a], oldest first (hist[-1] is x_k)
+    hist   7m   the last m estimates x = [q, a], oldest first (the last is x_k); m the
+                ones the spline's extrapolation weighs (:func:`history_length`)
     bias   3    gyro bias estimate υ, rad/s
     gyr_lp 3    low-passed gyro (rest detection)
     acc_lp 3    low-passed accelerometer (rest detection)
@@ -23,17 +24,25 @@ import casadi as ca
 
 import numpy as np
 
-from ..config import PARAM_INDEX
+from ..config import PARAM_INDEX, PARAM_NAMES
 from .initial import field_from_sample, triad
-from .problem import NP, NX, field_vector, gravity_vector, north_vector, param, up_vector
+from .problem import NP, NX, field_vector, gravity_vector, north_vector, param, step_constants, up_vector
 from .quaternion import conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav, to_euler
-from .scalar import clamp, exp_neg, sabs, smax
+from .scalar import clamp, exp_neg, inverse_norm, sabs, smax
 from .spline import extrapolation_coefficients
+
+
+def history_length(n):
+    """How many past estimates the spline of length ``n`` weighs: its extrapolation is
+    a FIR whose older weights are zero (DESIGN §4a: ``2 x_k − x_{k−1}`` for every
+    ``n``), so the state keeps only the last ones."""
+    c = extrapolation_coefficients(n)
+    return n - int(np.flatnonzero(c)[0])
 
 
 def state_layout(n):
     """Slices of the state vector for spline length ``n``, and its size."""
-    sizes = [("hist", NX * n), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1),
+    sizes = [("hist", NX * history_length(n)), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1),
              ("mag_norm", 1), ("acc_n", 3)]
     out, start = {}, 0
     for name, size in sizes:
@@ -48,32 +57,53 @@ def _inputs(n):
     return layout, s, ca.SX.sym("gyr", 3), ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("dt"), ca.SX.sym("p", NP)
 
 
-def _gyro_step(layout, n, s, gyr, dt, p):
-    """``(hist, q_prop, a_held)``: the history as a 7×n matrix, the last attitude
+#: The rates whose per-sample decays ``e^(−Δt·rate)`` :func:`decay_function` computes,
+#: in order: they change only with ``Δt``, so the C update computes them only then.
+DECAY_RATES = ("accel_rate", "acc_n_rate", "bias_rate", "rest_lp_rate")
+
+
+def decays(dt, p):
+    """``e^(−Δt·rate)`` for each of :data:`DECAY_RATES`."""
+    return ca.vertcat(*[exp_neg(dt * param(p, name)) for name in DECAY_RATES])
+
+
+def _decay(decay, name):
+    return decay[DECAY_RATES.index(name)]
+
+
+def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
+    """``(hist, q_prop, a_held)``: the history as a 7×m matrix, the last attitude
     propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, unit
     to rounding: the caller normalises; an over-range gyro is not used) and the last
-    acceleration held and decayed."""
-    hist = ca.reshape(s[layout["hist"]], NX, n)
-    omega = ca.if_else(gyro_ok(gyr, p), gyr - s[layout["bias"]], ca.DM.zeros(3))
-    q_prop = product(hist[0:4, n - 1], exp(0.5 * dt * omega))
-    return hist, q_prop, exp_neg(dt * param(p, "accel_rate")) * hist[4:7, n - 1]
+    acceleration held and decayed by ``accel_decay``."""
+    hist = ca.reshape(s[layout["hist"]], NX, history_length(n))
+    # The gate is a product by the 0/1 test, on one scalar: CasADi carries an if_else
+    # through every product it meets, here every term of the series.
+    half_dt = gyro_ok(gyr, p) * (0.5 * dt)
+    q_prop = product(hist[0:4, -1], exp(half_dt * (gyr - s[layout["bias"]])))
+    return hist, q_prop, accel_decay * hist[4:7, -1]
 
 
-def _predict(layout, n, s, gyr, acc, mag, dt, p):
-    hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p)
+def _predict(layout, n, s, gyr, acc, mag, dt, decay, p):
+    hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, _decay(decay, "accel_rate"))
     # Natural-spline extrapolation: a fixed FIR over the last n estimates.
-    spline = hist @ ca.DM(extrapolation_coefficients(n))
+    spline = hist @ ca.DM(extrapolation_coefficients(n)[n - history_length(n):])
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
     q_hat = normalize(s_q * spline[0:4] + (1 - s_q) * q_prop)
     a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
     acc_ok = within_range(acc, param(p, "acc_range"))
     # A saturated accelerometer sample leaves the inertial low-pass as it was.
     time = elapsed(layout, s, gyr, p)
-    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, dt, p, time), s[layout["acc_n"]])
+    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, p, time, _decay(decay, "acc_n_rate")),
+                       s[layout["acc_n"]])
     y_acc = ca.if_else(param(p, "acc_n_rate") > 0, rotate_to_body(q_prop, acc_n), acc)
-    y = ca.vertcat(y_acc, mag * (1 / ca.norm_2(mag)))
-    sched = schedule(p, time, field_plausible(layout, s, q_hat, mag, p), acc_ok)
-    return ca.vertcat(q_hat, a_hat), q_prop, y, sched, acc_n, time
+    inv_norm = inverse_norm(mag)
+    y = ca.vertcat(y_acc, mag * inv_norm)
+    sched = schedule(p, time, field_plausible(layout, s, q_hat, y[3:6], ca.sumsqr(mag) * inv_norm, p), acc_ok)
+    xhat = ca.vertcat(q_hat, a_hat)
+    p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
+                         for i, name in enumerate(PARAM_NAMES)])
+    return xhat, q_prop, y, sched, step_constants(xhat, y, p_eff), acc_n, time
 
 
 def gyro_ok(gyr, p):
@@ -96,29 +126,30 @@ def within_range(v, full_scale):
     return ca.logic_and(ca.logic_and(v[0] * v[0] < fs2, v[1] * v[1] < fs2), v[2] * v[2] < fs2)
 
 
-def inertial_lowpass(layout, s, q_prop, acc, dt, p, time):
+def inertial_lowpass(layout, s, q_prop, acc, p, time, decay):
     """The accelerometer taken to N with the propagated attitude and low-passed there
-    (rate ``acc_n_rate``; an extension after VQF): translational acceleration averages
-    out in N, gravity does not. Follows the sample itself during the start-up ramp."""
+    (rate ``acc_n_rate``, per-sample ``decay``; an extension after VQF): translational
+    acceleration averages out in N, gravity does not. Follows the sample itself during
+    the start-up ramp."""
     acc_n = rotate_to_nav(q_prop, acc)
-    alpha = ca.if_else(startup_ramp(p, time) > 0, 1, 1 - exp_neg(dt * param(p, "acc_n_rate")))
+    alpha = ca.if_else(startup_ramp(p, time) > 0, 1, 1 - decay)
     alpha = ca.if_else(time <= 0, 1, alpha)
     return s[layout["acc_n"]] + alpha * (acc_n - s[layout["acc_n"]])
 
 
-def reference_norm(layout, s, mag):
-    return ca.if_else(s[layout["mag_norm"]] > 0, s[layout["mag_norm"]], ca.norm_2(mag))
+def reference_norm(layout, s, norm):
+    """The reference field norm: the first sample's, or ``norm`` if none yet."""
+    return ca.if_else(s[layout["mag_norm"]] > 0, s[layout["mag_norm"]], norm)
 
 
-def field_plausible(layout, s, q_hat, mag, p):
-    """Magnetic disturbance check (DESIGN §4a): the field's norm within ``mag_norm_th``
-    (relative) of the first sample's, and ``sin(dip)`` (with the predicted up) within
-    ``mag_dip_th`` of the reference field's."""
+def field_plausible(layout, s, q_hat, y_mag, norm, p):
+    """Magnetic disturbance check (DESIGN §4a): the field's norm ``norm`` within
+    ``mag_norm_th`` (relative) of the first sample's, and ``sin(dip)`` of its direction
+    ``y_mag`` (with the predicted up) within ``mag_dip_th`` of the reference field's."""
     up, h = up_vector(p), field_vector(p)
-    norm = ca.norm_2(mag)
-    sin_dip = -ca.dot(rotate_to_body(q_hat, up), mag) * (1 / norm)
-    sin_dip_ref = -ca.dot(h, up) * (1 / ca.norm_2(h))
-    return ca.logic_and(sabs(norm * (1 / reference_norm(layout, s, mag)) - 1) < param(p, "mag_norm_th"),
+    sin_dip = -ca.dot(rotate_to_body(q_hat, up), y_mag)
+    sin_dip_ref = -ca.dot(h, up) / ca.norm_2(h)
+    return ca.logic_and(sabs(norm / reference_norm(layout, s, norm) - 1) < param(p, "mag_norm_th"),
                         sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
@@ -162,7 +193,7 @@ def schedule(p, time, field_ok=1, acc_ok=1):
     return ca.vertcat(*[values[name] for name in SCHEDULED])
 
 
-def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p):
+def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
@@ -172,11 +203,11 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p):
     # The observer waits for the start-up ramp to end: large corrections of the
     # initial convergence are not gyro bias.
     gain = ca.if_else(startup_ramp(p, time) > 0, 0, param(p, "bias_gain"))
-    bias_obs = exp_neg(dt * param(p, "bias_rate")) * bias - gain * e
+    bias_obs = _decay(decay, "bias_rate") * bias - gain * e
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
     # Either estimate is clamped to the plausible range ±bias_max per axis.
-    alpha = 1 - exp_neg(dt * param(p, "rest_lp_rate"))
+    alpha = 1 - _decay(decay, "rest_lp_rate")
     gyr_lp = s[layout["gyr_lp"]] + alpha * (gyr - s[layout["gyr_lp"]])
     acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
     still = ca.logic_and(
@@ -191,36 +222,49 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p):
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
     return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, time + dt,
-                      reference_norm(layout, s, mag), acc_n)
+                      reference_norm(layout, s, ca.norm_2(mag)), acc_n)
 
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y, sched, acc_n, time) = predict(state, gyr, acc, mag, dt, p)``: the
-    prediction ``x̂``, the gyro-propagated attitude, the measurement ``y`` of eq. 19,
-    the scheduled parameters (:func:`scheduled_params` makes the solve's parameter
-    vector of them), and for ``correct`` the new inertial low-pass of the accelerometer
-    and the start-up schedule's clock (:func:`elapsed`)."""
+    """``(x̂, q_prop, y, sched, k, acc_n, time) = predict(state, gyr, acc, mag, dt,
+    decay, p)``: the prediction ``x̂``, the gyro-propagated attitude, the measurement
+    ``y`` of eq. 19, the scheduled parameters (:func:`scheduled_params` makes the
+    solve's parameter vector of them), the solver step's constants
+    (``problem.step_constants`` with them), and for ``correct`` the new inertial
+    low-pass of the accelerometer and the start-up schedule's clock
+    (:func:`elapsed`); ``decay`` from :func:`decay_function`."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
-    out = _predict(layout, n, s, gyr, acc, mag, dt, p)
+    decay = ca.SX.sym("decay", len(DECAY_RATES))
+    out = _predict(layout, n, s, gyr, acc, mag, dt, decay, p)
     return ca.Function(
-        "epahrs_kernel_predict", [s, gyr, acc, mag, dt, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "p"], ["xhat", "q_prop", "y", "sched", "acc_n", "time"], {"cse": True},
+        "epahrs_kernel_predict", [s, gyr, acc, mag, dt, decay, p], list(out),
+        ["state", "gyr", "acc", "mag", "dt", "decay", "p"], ["xhat", "q_prop", "y", "sched", "k", "acc_n", "time"],
+        {"cse": True},
     )
 
 
 @functools.lru_cache(maxsize=None)
+def decay_function():
+    """``decay = decay(dt, p)``: :func:`decays` (in C: ``epahrs_kernel_decay``, called
+    only when ``dt`` changes)."""
+    dt, p = ca.SX.sym("dt"), ca.SX.sym("p", NP)
+    return ca.Function("epahrs_kernel_decay", [dt, p], [decays(dt, p)], ["dt", "p"], ["decay"], {"cse": True})
+
+
+@functools.lru_cache(maxsize=None)
 def correct_function(n):
-    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, mag, dt, p)``: the
-    solution ``x̃`` into the history, the bias observer and the rest detector (``time``
-    from ``predict``: the start-up schedule's clock)."""
+    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p)``:
+    the solution ``x̃`` into the history, the bias observer and the rest detector
+    (``time`` from ``predict``: the start-up schedule's clock)."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     x_new, q_prop, acc_n = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4), ca.SX.sym("acc_n", 3)
-    time = ca.SX.sym("time")
-    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p)
+    time, decay = ca.SX.sym("time"), ca.SX.sym("decay", len(DECAY_RATES))
+    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p)
     return ca.Function(
-        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, p], [out],
-        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag", "dt", "p"], ["state_next"], {"cse": True},
+        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p], [out],
+        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag", "dt", "decay", "p"], ["state_next"],
+        {"cse": True},
     )
 
 
@@ -228,7 +272,7 @@ def initial_state(n, q, acc_lp, mag_norm=0):
     """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
     low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
     x0 = ca.vertcat(q, ca.DM.zeros(3))
-    return ca.vertcat(ca.repmat(x0, n, 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
+    return ca.vertcat(ca.repmat(x0, history_length(n), 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
 
 
 @functools.lru_cache(maxsize=None)
@@ -250,7 +294,7 @@ def propagate_function(n):
     kinematic step (eq. 9), the acceleration held and decayed, the rest detector
     reset, everything else kept."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
-    _, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p)
+    _, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt * param(p, "accel_rate")))
     x_new = ca.vertcat(normalize(q_prop), a_held)
     out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
                      s[layout["time"]] + dt, s[layout["time"].stop:])

@@ -29,6 +29,7 @@ import numpy as np
 from ..config import PARAM_INDEX
 
 from .quaternion import dcm, normalize, product, rotate_to_body, xi
+from .scalar import inverse_norm
 
 NX = 7  #: size of the decision variable [q, a]
 NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
@@ -47,7 +48,7 @@ def gravity_vector(p):
 def up_vector(p):
     """Unit up vector of N, ``−g/|g|``."""
     g = gravity_vector(p)
-    return g * (-1 / ca.norm_2(g))
+    return g * -inverse_norm(g)
 
 
 def field_vector(p):
@@ -81,7 +82,7 @@ def heading_residual(q, q_hat, y_mag, p):
 def measured_north(q_hat, y_mag, p):
     """``n_B``: the unit magnetometer reading made horizontal with the predicted up."""
     n_b = horizontal(y_mag, rotate_to_body(q_hat, up_vector(p)))
-    return n_b * (1 / ca.norm_2(n_b))
+    return n_b * inverse_norm(n_b)
 
 
 def measurement_model(x, p):
@@ -184,7 +185,31 @@ def ldl_solve(A, b):
     return ca.vertcat(*out)
 
 
-def gauss_newton_step(x, xhat, y, p):
+#: The per-sample constants of :func:`gauss_newton_step`, in order (see
+#: :func:`step_constants`).
+STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_q", "c_acc", "c_pa", "east_x", "east_y", "east_z",
+                  "north_bx", "north_by", "north_bz")
+NK = len(STEP_CONSTANTS)
+
+
+def step_constants(xhat, y, p):
+    """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
+    per sample (in C by the prediction kernel): with ``c_A = μ w_acc²/|g|²``,
+    ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the coefficients ``β = c_A c_a / α``,
+    ``c_M = μ w_mag²``, ``c_H = μ w_head²``, ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``,
+    ``c_a / α``; the east axis ``e = n × u`` of N; the measured north ``n_B``
+    (:func:`measured_north`)."""
+    mu = param(p, "mu")
+    inv_g2 = 1 / ca.sumsqr(gravity_vector(p))
+    c_acc = mu * param(p, "w_acc") ** 2 * inv_g2
+    c_pa = (1 - mu) * param(p, "p_a") ** 2 * inv_g2
+    inv_alpha = 1 / (c_acc + c_pa)
+    return ca.vertcat(c_acc * c_pa * inv_alpha, mu * param(p, "w_mag") ** 2, mu * param(p, "w_head") ** 2,
+                      0.25 * (1 - mu) * param(p, "p_q") ** 2, c_acc * inv_alpha, c_pa * inv_alpha,
+                      ca.cross(north_vector(p), up_vector(p)), measured_north(xhat[0:4], y[3:6], p))
+
+
+def gauss_newton_step(x, xhat, y, p, k=None):
     """One Gauss-Newton step of eq. 19 on the quaternion manifold, in closed form.
 
     ``q⁺ = q ⊗ [1, ½δ]`` (renormalised), ``a⁺ = a + δa``, with ``[δ; δa]`` the
@@ -196,47 +221,51 @@ def gauss_newton_step(x, xhat, y, p):
 
         S δ = −(β (C(â − g) − y_A) × w + c_M (m − y_M) × m + c_H r_H u − ½ c_q Ξ(q)ᵀ q̂)
         S = β (|w|² I − w wᵀ) + c_M (|m|² I − m mᵀ) + c_H u uᵀ + ¼ c_q I
-        δa = −(c_A Cᵀ(w − y_A + w × δ) − c_a (â − a)) / α
+        δa = (c_a (â − a) − c_A Cᵀ(w − y_A + w × δ)) / α
 
-    where ``c_A = μ w_acc²/|g|²``, ``c_a = (1 − μ) p_a²/|g|²``, ``α = c_A + c_a``,
-    ``β = c_A c_a / α``, ``c_M = μ w_mag²``, ``c_H = μ w_head²``, ``c_q = (1 − μ) p_q²``,
-    ``r_H`` the heading residual and ``u = n_B × C(q) e`` its gradient. Returns
-    ``(x⁺, |δ|²)``; a test checks the step against automatic differentiation.
+    with the coefficients of :func:`step_constants` (``k``, computed from ``x̂``, ``y``
+    and ``p`` when not given), ``r_H = ⟨C(q) e, n_B⟩`` the heading residual and
+    ``u = n_B × C(q) e`` its gradient. Returns ``(x⁺, |δ|²)``; a test checks the step
+    against automatic differentiation.
     """
+    if k is None:
+        k = step_constants(xhat, y, p)
     q, a = x[0:4], x[4:7]
-    mu = param(p, "mu")
+    beta, c_mag, c_head, c_q4, c_acc, c_pa = (k[i] for i in range(6))
     g = gravity_vector(p)
-    inv_g2 = 1 / ca.sumsqr(g)
-    c_acc = mu * param(p, "w_acc") ** 2 * inv_g2
-    c_pa = (1 - mu) * param(p, "p_a") ** 2 * inv_g2
-    c_mag = mu * param(p, "w_mag") ** 2
-    c_head = mu * param(p, "w_head") ** 2
-    c_q = (1 - mu) * param(p, "p_q") ** 2
-    inv_alpha = 1 / (c_acc + c_pa)
-    beta = c_acc * c_pa * inv_alpha
     C = dcm(q)
     w = C @ (a - g)
     m = C @ field_vector(p)
-    ce = C @ ca.cross(north_vector(p), up_vector(p))
-    n_b = measured_north(xhat[0:4], y[3:6], p)
+    ce = C @ k[6:9]
+    n_b = k[9:12]
     u = ca.cross(n_b, ce)
     eye = ca.SX.eye(3)
     S = (beta * (ca.sumsqr(w) * eye - w @ w.T) + c_mag * (ca.sumsqr(m) * eye - m @ m.T)
-         + c_head * (u @ u.T) + 0.25 * c_q * eye)
+         + c_head * (u @ u.T) + c_q4 * eye)
     grad = (beta * ca.cross(C @ (xhat[4:7] - g) - y[0:3], w) + c_mag * ca.cross(m - y[3:6], m)
-            + c_head * ca.dot(ce, n_b) * u - 0.5 * c_q * (xi(q).T @ xhat[0:4]))
+            + c_head * ca.dot(ce, n_b) * u - 2 * c_q4 * (xi(q).T @ xhat[0:4]))
     d = ldl_solve(S, -grad)
-    da = (c_pa * (xhat[4:7] - a) - c_acc * (C.T @ (w - y[0:3] + ca.cross(w, d)))) * inv_alpha
+    da = c_pa * (xhat[4:7] - a) - c_acc * (C.T @ (w - y[0:3] + ca.cross(w, d)))
     return ca.vertcat(normalize(product(q, ca.vertcat(1, 0.5 * d))), a + da), ca.sumsqr(d)
 
 
 @functools.lru_cache(maxsize=None)
+def step_constants_function():
+    """``k = step_constants(x̂, y, p)`` as a Function (the Python solver's; in C the
+    prediction kernel writes ``k``)."""
+    _, xhat, y, p = _symbols()
+    return ca.Function("epahrs_step_constants", [xhat, y, p], [step_constants(xhat, y, p)],
+                       ["xhat", "y", "p"], ["k"], {"cse": True})
+
+
+@functools.lru_cache(maxsize=None)
 def solve_step_function():
-    """``(x⁺, |δ|²) = step(x, x̂, y, p)``: :func:`gauss_newton_step` as the kernel the
+    """``(x⁺, |δ|²) = step(x, x̂, y, k, p)``: :func:`gauss_newton_step` as the kernel the
     embedded solver loops over (in C: ``epahrs_kernel_solve_step``)."""
     x, xhat, y, p = _symbols()
-    return ca.Function("epahrs_kernel_solve_step", [x, xhat, y, p], list(gauss_newton_step(x, xhat, y, p)),
-                       ["x", "xhat", "y", "p"], ["x_next", "step2"], {"cse": True})
+    k = ca.SX.sym("k", NK)
+    return ca.Function("epahrs_kernel_solve_step", [x, xhat, y, k, p], list(gauss_newton_step(x, xhat, y, p, k)),
+                       ["x", "xhat", "y", "k", "p"], ["x_next", "step2"], {"cse": True})
 
 
 #: ``|δ₀|²`` of the stopping rule: the first step is rated as if it followed one of
@@ -244,7 +273,7 @@ def solve_step_function():
 FIRST_STEP_PRIOR2 = 1.0 / 16
 
 
-def embedded_solve(xhat, y, p):
+def embedded_solve(xhat, y, p, k=None):
     """The embedded solver of eq. 19, as the generated C runs it: Gauss-Newton steps
     from ``x̂`` until the estimated error left, ``ρ |δ_k|``, is below ``solve_tol``,
     at most ``solve_max_iter`` steps. ``ρ`` is the largest step ratio
@@ -252,14 +281,17 @@ def embedded_solve(xhat, y, p):
     linearly converging iteration it is the rate, so ``ρ |δ_k|`` is the error left,
     and the largest one guards against rates that alternate between the tilt and the
     heading; near the prediction (one short step) it is ``4 |δ₁|``, the quadratic
-    regime. In squares: stop when ``|δ_k|² · ρ² < tol²``. Returns ``(x̃, iterations)``."""
+    regime. In squares: stop when ``|δ_k|² · ρ² < tol²``. ``k``: the step's constants
+    (:func:`step_constants`; computed here when not given). Returns ``(x̃, iterations)``."""
     step = solve_step_function()
     p = np.asarray(p, dtype=float).ravel()
+    if k is None:
+        k = step_constants_function()(xhat, y, p)
     tol2 = param(p, "solve_tol") ** 2
     x = np.asarray(xhat, dtype=float).ravel()
     prev2, rate2 = FIRST_STEP_PRIOR2, 0.0
     for it in range(1, int(param(p, "solve_max_iter")) + 1):
-        x_next, step2 = step(x, xhat, y, p)
+        x_next, step2 = step(x, xhat, y, k, p)
         x, step2 = np.array(x_next).ravel(), float(step2)
         rate2 = max(rate2, step2 / prev2)
         if step2 * rate2 < tol2:

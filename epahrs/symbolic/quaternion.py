@@ -74,7 +74,7 @@ def pure(v):
 @numeric
 def normalize(q):
     """``q / |q|`` (one division)."""
-    return q * (1 / ca.norm_2(q))
+    return q * scalar.inverse_norm(q)
 
 
 @numeric

@@ -15,6 +15,14 @@ _EXP_SQUARINGS = 4  # e^x = (e^(x/16))^16
 _EXP_MAX_ARG = 50.0  # e^(−x) for x > 50 is below 2e-22: treated as e^(−50)
 
 
+def inverse_norm(v):
+    """``1/|v|`` to multiply by, once for several uses. CasADi's simplifier turns
+    ``v * (1/x)`` back into ``v / x``, a division at each use (in soft float a
+    division costs about three multiplications); written ``√(1/vᵀv)`` it stays one
+    division and one square root, then a multiplication per use."""
+    return ca.sqrt(1 / ca.sumsqr(v))
+
+
 def smin(a, b):
     return ca.if_else(a < b, a, b)
 

@@ -19,13 +19,14 @@
 #define NP 35
 #define NX 7
 #define NSCHED 4 /* parameters scheduled by the prediction */
-#define HIST (NX * EPAHRS_SPLINE_N)
-#define BIAS_AT 28
+#define NK 12 /* constants of the solver's step, from the prediction */
+#define HIST 14 /* the history of [q, a]: the estimates the spline weighs */
+#define BIAS_AT 14
 
 /* Argument and result slots, the most any kernel takes. The kernels are SX functions:
  * they need no work arrays (the generator checks), so they get NULL for iw and w. */
-#define KERNEL_ARG 10
-#define KERNEL_RES 6
+#define KERNEL_ARG 11
+#define KERNEL_RES 7
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -312,6 +313,7 @@ static int check_vector3(const epahrs_real *v, int status) {
 static void start(epahrs_state *s, const epahrs_real x[EPAHRS_STATE_SIZE], const epahrs_real h[3]) {
     memcpy(s->x, x, sizeof s->x);
     memcpy(s->h, h, sizeof s->h);
+    s->decay_dt = 0;
     s->iterations = 0;
     s->resets = 0;
     s->samples = 0;
@@ -357,30 +359,33 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, x[NX];
-    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, x[NX], new_decay[EPAHRS_NDECAY];
+    const epahrs_real *arg[KERNEL_ARG], *decay;
     epahrs_real *res[KERNEL_RES];
     int status, iterations;
     squares3 g;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
+    decay = s->decay;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     g = squares(gyr);
     if (!valid_dt(dt, g)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
+    if (dt != s->decay_dt) { /* e^(-dt rate): computed again only when dt changes */
+        arg[0] = &dt; arg[1] = p;
+        res[0] = new_decay;
+        if (epahrs_kernel_decay(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        decay = new_decay;
+    }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
-        epahrs_real y[6], sched[NSCHED], x_next[NX], step2, prev2, ratio2, rate2, tol2;
+        epahrs_real y[6], sched[NSCHED], k[NK], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
-        /* Prediction x^, the measurement y of eq. 19, the scheduled parameters (NSCHED). */
-        arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = p;
-        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = acc_n; res[5] = &time;
+        /* Prediction x^, the measurement y of eq. 19, the scheduled parameters (NSCHED, for
+         * the Python reference solver only) and the constants of the solver's step (NK). */
+        arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = decay; arg[6] = p;
+        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = k; res[5] = acc_n; res[6] = &time;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
-        /* The scheduled values into p: the step takes them, correct does not read them. */
-    p[0] = sched[0]; /* mu */
-    p[3] = sched[1]; /* w_acc */
-    p[4] = sched[2]; /* w_mag */
-    p[5] = sched[3]; /* w_head */
         /* Gauss-Newton steps on the manifold from x^ until the estimated error left,
          * rate * |d_k|, is below solve_tol; rate is the largest step ratio |d_j| / |d_j-1|
          * so far, with |d_0| = 1/4 rad (epahrs.symbolic.problem.embedded_solve). */
@@ -389,7 +394,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         prev2 = R(0.0625);
         rate2 = 0;
         max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? (int)c->solve_max_iter : 1;
-        arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = p;
+        arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = k; arg[4] = p;
         res[0] = x_next; res[1] = &step2;
         for (it = 1; it <= max_iter; ++it) {
             if (epahrs_kernel_solve_step(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
@@ -404,11 +409,15 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     { /* The solution into the history, bias observer, rest detector. */
         epahrs_real next[EPAHRS_STATE_SIZE];
         arg[0] = s->x; arg[1] = x; arg[2] = q_prop; arg[3] = acc_n; arg[4] = &time; arg[5] = gyr;
-        arg[6] = acc; arg[7] = mag; arg[8] = &dt; arg[9] = p;
+        arg[6] = acc; arg[7] = mag; arg[8] = &dt; arg[9] = decay; arg[10] = p;
         res[0] = next;
         if (epahrs_kernel_correct(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
         memcpy(s->x, next, sizeof s->x);
+    }
+    if (decay == new_decay) { /* the state changes only with an accepted update */
+        memcpy(s->decay, new_decay, sizeof s->decay);
+        s->decay_dt = dt;
     }
     s->iterations = iterations;
     /* An over-range gyro was left out and restarted the start-up schedule (the kernels). */

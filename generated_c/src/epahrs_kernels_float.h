@@ -31,8 +31,8 @@ const casadi_int* epahrs_kernel_predict_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
 int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_predict_SZ_ARG 6
-#define epahrs_kernel_predict_SZ_RES 6
+#define epahrs_kernel_predict_SZ_ARG 7
+#define epahrs_kernel_predict_SZ_RES 7
 #define epahrs_kernel_predict_SZ_IW 0
 #define epahrs_kernel_predict_SZ_W 0
 int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -49,7 +49,7 @@ const casadi_int* epahrs_kernel_solve_step_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_solve_step_sparsity_out(casadi_int i);
 int epahrs_kernel_solve_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_solve_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_solve_step_SZ_ARG 4
+#define epahrs_kernel_solve_step_SZ_ARG 5
 #define epahrs_kernel_solve_step_SZ_RES 2
 #define epahrs_kernel_solve_step_SZ_IW 0
 #define epahrs_kernel_solve_step_SZ_W 0
@@ -67,10 +67,28 @@ const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i);
 int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_correct_SZ_ARG 10
+#define epahrs_kernel_correct_SZ_ARG 11
 #define epahrs_kernel_correct_SZ_RES 1
 #define epahrs_kernel_correct_SZ_IW 0
 #define epahrs_kernel_correct_SZ_W 0
+int epahrs_kernel_decay(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_decay_checkout(void);
+void epahrs_kernel_decay_release(int mem);
+void epahrs_kernel_decay_incref(void);
+void epahrs_kernel_decay_decref(void);
+casadi_int epahrs_kernel_decay_n_in(void);
+casadi_int epahrs_kernel_decay_n_out(void);
+casadi_real epahrs_kernel_decay_default_in(casadi_int i);
+const char* epahrs_kernel_decay_name_in(casadi_int i);
+const char* epahrs_kernel_decay_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_decay_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_decay_sparsity_out(casadi_int i);
+int epahrs_kernel_decay_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_decay_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_decay_SZ_ARG 2
+#define epahrs_kernel_decay_SZ_RES 1
+#define epahrs_kernel_decay_SZ_IW 0
+#define epahrs_kernel_decay_SZ_W 0
 int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_checkout(void);
 void epahrs_kernel_init_release(int mem);

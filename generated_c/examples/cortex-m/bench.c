@@ -3,7 +3,9 @@
  * execution trace) and countable by callgrind (--toggle-collect=epahrs_update).
  * The estimator starts at the true attitude without the start-up ramp: the updates
  * counted are those of tracking (the ramp's larger corrections take more solver
- * steps; epahrs_get_iterations reports them). */
+ * steps; epahrs_get_iterations reports them). The first update, between the first
+ * two marks, also computes the decay factors of its dt (again only when dt changes):
+ * the BENCH_UPDATES after it, between the last two marks, are the steady cost. */
 #include "epahrs.h"
 #include "samples.h"
 
@@ -24,9 +26,10 @@ int main(void) {
     config.start_time = 0;
     if (epahrs_init_attitude(&state, &config, SAMPLES_Q_TRUE, SAMPLES_H) != EPAHRS_OK) return 1;
     epahrs_bench_mark();
-    for (i = 1; i <= BENCH_UPDATES; ++i) {
+    for (i = 1; i <= BENCH_UPDATES + 1; ++i) {
         const epahrs_real *s = SAMPLES[i];
         failures += epahrs_update(&state, &config, s, s + 3, s + 6, s[9]) != EPAHRS_OK;
+        if (i == 1) epahrs_bench_mark();
     }
     epahrs_bench_mark();
     return failures;
