@@ -61,7 +61,7 @@ def _perf(args):
     print(f"  Cortex-M4F -Os, float, instructions (QEMU trace)   {fmt(r['m4f_instructions_per_update'])}")
     print(f"  Cortex-M0 -Os, float, instructions (QEMU trace)    {fmt(r['m0_instructions_per_update'])}")
     if r.get("m0_instructions_first_update") is not None:
-        print(f"  the first update, or one with a new dt (decay factors): M4F "
+        print(f"  the first update, or one with a new dt (its constants): M4F "
               f"{fmt(r['m4f_instructions_first_update'])}, M0 {fmt(r['m0_instructions_first_update'])}")
     print(f"flash, float -Os, config_default + init_attitude + update linked: M4F {fmt(r['m4f_flash_bytes'], ' B')}, "
           f"M0 {fmt(r['m0_flash_bytes'], ' B')}; update alone M4F {fmt(r['m4f_update_flash_bytes'], ' B')}; "

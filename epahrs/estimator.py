@@ -22,7 +22,7 @@ import numpy as np
 from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
-from .symbolic.dynamics import (correct_function, decay_function, history_length, initial_state,
+from .symbolic.dynamics import (constants_function, correct_function, history_length, initial_state,
                                predict_function, propagate_function, scheduled_params, state_layout)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
@@ -97,7 +97,7 @@ class Estimator:
         self.layout, self.state_size = state_layout(config.spline_n)
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
-        self._decay = decay_function()
+        self._constants = constants_function()
         self._propagate = propagate_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._check_embedded = bool(check_embedded and self._ipopt)
@@ -183,8 +183,8 @@ class Estimator:
         mag = check_vector(mag, "mag", k, nonzero=True)
         dt = check_dt(dt, k, gyr)
         restart = not self._gyro_in_range(gyr)
-        decay = self._decay(dt, self.params)
-        xhat, q_prop, y, sched, k_step, acc_n, time = self._predict(self.state, gyr, acc, mag, dt, decay, self.params)
+        c = self._constants(dt, self.params)
+        xhat, q_prop, y, sched, k_step, acc_n, time = self._predict(self.state, gyr, acc, mag, dt, c, self.params)
         p_eff = scheduled_params(self.params, sched)
         if self.solver == "embedded":
             x, self.iterations = embedded_solve(xhat, y, p_eff, k_step)
@@ -194,7 +194,7 @@ class Estimator:
             if self._check_embedded:
                 diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
-        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag, dt, decay, self.params)
+        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag, dt, c, self.params)
         self.state = self._accept(state, k)
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.resets += restart

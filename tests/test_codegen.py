@@ -15,7 +15,7 @@ from epahrs.codegen import compare as cmp
 from epahrs.codegen.generate import generate
 from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import scenarios
-from epahrs.symbolic.dynamics import (correct_function, decay_function, euler_function, init_function, predict_function,
+from epahrs.symbolic.dynamics import (constants_function, correct_function, euler_function, init_function, predict_function,
                                      scheduled_params)
 from epahrs.symbolic.problem import embedded_solve, solve_step_function
 
@@ -78,7 +78,7 @@ def test_kernels_equal_their_casadi_functions(name):
     rec = scn.recording
     est = Estimator("default", solver="embedded").init(q=scn.q0_est, h=rec.h)
     pairs = {f.name(): (f, external_kernel(f.name(), lib))
-             for f in (predict_function(4), solve_step_function(), correct_function(4), decay_function(),
+             for f in (predict_function(4), solve_step_function(), correct_function(4), constants_function(),
                        init_function(4), euler_function())}
     worst = 0.0
 
@@ -92,13 +92,12 @@ def test_kernels_equal_their_casadi_functions(name):
 
     for k in range(1, len(rec.t)):
         sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
-        decay = check("epahrs_kernel_decay", rec.dt, est.params)[0]
-        xhat, q_prop, y, sched, k_step, acc_n, time = check("epahrs_kernel_predict", est.state, *sample, decay,
-                                                            est.params)
+        c = check("epahrs_kernel_constants", rec.dt, est.params)[0]
+        xhat, q_prop, y, sched, k_step, acc_n, time = check("epahrs_kernel_predict", est.state, *sample, c, est.params)
         p_eff = scheduled_params(est.params, sched)
         x = embedded_solve(xhat, y, p_eff, k_step)[0]
         check("epahrs_kernel_solve_step", x, xhat, y, k_step, p_eff)
-        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, *sample, decay, est.params)
+        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, *sample, c, est.params)
         est.update(*sample)
     for k in range(0, len(rec.t), 97):
         check("epahrs_kernel_init", rec.acc[k], rec.mag[k], est.params)

@@ -14,7 +14,7 @@ import string
 import tempfile
 
 from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
-from ..symbolic.dynamics import DECAY_RATES, SCHEDULED, state_layout
+from ..symbolic.dynamics import CONSTANTS, SCHEDULED, state_layout
 from ..estimator import MAX_TURN
 from ..symbolic.problem import FIRST_STEP_PRIOR2, NK
 from ..symbolic.torque import default_estimator, step_function
@@ -74,7 +74,7 @@ def api_sources(n, kernel_header):
         n_params=len(PARAM_NAMES),
         bias_at=layout["bias"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
-        n_sched=len(SCHEDULED), n_k=NK, n_decay=len(DECAY_RATES),
+        n_sched=len(SCHEDULED), n_k=NK, n_const=len(CONSTANTS),
         pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
     )
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)

@@ -18,7 +18,7 @@ import tempfile
 
 import casadi as ca
 
-from ..symbolic.dynamics import (correct_function, decay_function, euler_function, init_attitude_function,
+from ..symbolic.dynamics import (constants_function, correct_function, euler_function, init_attitude_function,
                                  init_function, predict_function, propagate_function)
 from ..symbolic.problem import solve_step_function
 
@@ -28,9 +28,9 @@ CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
 
 def kernel_functions(n):
     """The Functions exported to C, in order: the update's three (predict, the
-    solver's step, correct) and its decay factors, then init, init_attitude, euler and
+    solver's step, correct) and its per-dt constants, then init, init_attitude, euler and
     propagate."""
-    return [predict_function(n), solve_step_function(), correct_function(n), decay_function(), init_function(n),
+    return [predict_function(n), solve_step_function(), correct_function(n), constants_function(), init_function(n),
             init_attitude_function(n), euler_function(), propagate_function(n)]
 
 

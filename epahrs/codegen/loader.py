@@ -21,7 +21,7 @@ import numpy as np
 
 from ..config import PARAM_INDEX, PRESETS, Config
 from ..estimator import check_dt, check_vector
-from ..symbolic.dynamics import DECAY_RATES, state_layout
+from ..symbolic.dynamics import CONSTANTS, state_layout
 from .generate import CONFIG_NAMES, generate, spline_n
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
@@ -131,7 +131,7 @@ class CEstimator:
             _fields_ = [(name, r) for name in CONFIG_NAMES]
 
         class State_(ctypes.Structure):
-            _fields_ = [("x", r * ns), ("h", r * 3), ("decay", r * len(DECAY_RATES)), ("decay_dt", r),
+            _fields_ = [("x", r * ns), ("h", r * 3), ("c", r * len(CONSTANTS)), ("c_dt", r),
                         ("iterations", ctypes.c_int),
                         ("resets", ctypes.c_ulong), ("samples", ctypes.c_ulong)]
 

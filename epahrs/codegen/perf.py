@@ -1,7 +1,8 @@
 """``epahrs perf``: what one ``epahrs_update`` costs, and how close it stays to IPOPT.
 
 Counts are of tracking updates at a steady ``dt``: the first update (and any with a
-new ``dt``) also computes the decay factors ``e^(−Δt·rate)``, reported apart.
+new ``dt``) also computes what depends only on ``dt`` and the config (the decays
+``e^(−Δt·rate)``, ``dynamics.constants``), reported apart.
 
 - x86-64 instructions: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on
   the host build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float), the
@@ -79,7 +80,7 @@ def _bench_elf(gen, target):
 def arm_instructions(gen, target, first=False):
     """Instructions per tracking update on ``target`` (the ``UPDATES`` after the first,
     between the last two marks of ``bench.c``); with ``first``, ``(steady, first)``:
-    also the first update's, which computes the decay factors of its ``dt``."""
+    also the first update's, which computes the constants of its ``dt``."""
     elf = _bench_elf(gen, target)
     mark = run_tool(["arm-none-eabi-nm", elf]).stdout
     addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
@@ -161,12 +162,12 @@ def ram(gen, target="m4f"):
                     frames[where.rsplit(":", 1)[-1]] = int(size)
     with open(os.path.join(gen, "include", "epahrs.h")) as fh:
         header = fh.read()
-    state_size, n_decay = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
-                           for name in ("STATE_SIZE", "NDECAY"))
+    state_size, n_const = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
+                           for name in ("STATE_SIZE", "NCONST"))
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
     wrappers = max(v for k, v in frames.items() if k.startswith("epahrs_kernel_"))
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
-    state = 4 * (state_size + 3 + n_decay + 1) + 4 + 4 + 4  # x, h, decay, decay_dt, iterations, resets, samples
+    state = 4 * (state_size + 3 + n_const + 1) + 4 + 4 + 4  # x, h, c, c_dt, iterations, resets, samples
     return {"state": state, "stack": frames["epahrs_update"] + wrappers + kernels}
 
 

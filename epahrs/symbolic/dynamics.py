@@ -57,18 +57,30 @@ def _inputs(n):
     return layout, s, ca.SX.sym("gyr", 3), ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("dt"), ca.SX.sym("p", NP)
 
 
-#: The rates whose per-sample decays ``e^(−Δt·rate)`` :func:`decay_function` computes,
-#: in order: they change only with ``Δt``, so the C update computes them only then.
+#: The rates whose per-sample decays ``e^(−Δt·rate)`` the update takes.
 DECAY_RATES = ("accel_rate", "acc_n_rate", "bias_rate", "rest_lp_rate")
 
+#: What the update needs that depends only on ``Δt`` and the config (:func:`constants`),
+#: in order: the C update computes them (``epahrs_kernel_constants``) only when ``Δt``
+#: changes.
+CONSTANTS = tuple(f"decay_{name}" for name in DECAY_RATES) + (
+    "up_x", "up_y", "up_z", "east_x", "east_y", "east_z", "sin_dip_ref", "inv_start_time", "inv_g2")
 
-def decays(dt, p):
-    """``e^(−Δt·rate)`` for each of :data:`DECAY_RATES`."""
-    return ca.vertcat(*[exp_neg(dt * param(p, name)) for name in DECAY_RATES])
+
+def constants(dt, p):
+    """:data:`CONSTANTS`: the decays ``e^(−Δt·rate)`` of :data:`DECAY_RATES`; the up
+    axis ``u = −g/|g|`` and east axis ``n × u`` of N; ``sin(dip)`` of the reference
+    field, ``−⟨h, u⟩/|h|``; ``1/T_start`` (of the start-up ramp) and ``1/|g|²``."""
+    up, h = up_vector(p), field_vector(p)
+    return ca.vertcat(*[exp_neg(dt * param(p, name)) for name in DECAY_RATES], up, ca.cross(north_vector(p), up),
+                      -ca.dot(h, up) / ca.norm_2(h), 1 / smax(param(p, "start_time"), 1e-12),
+                      1 / ca.sumsqr(gravity_vector(p)))
 
 
-def _decay(decay, name):
-    return decay[DECAY_RATES.index(name)]
+def constant(c, name, size=1):
+    """Entry ``name`` of the constants vector ``c`` (``size`` entries from it)."""
+    i = CONSTANTS.index(name)
+    return c[i] if size == 1 else c[i:i + size]
 
 
 def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
@@ -84,26 +96,27 @@ def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
     return hist, q_prop, accel_decay * hist[4:7, -1]
 
 
-def _predict(layout, n, s, gyr, acc, mag, dt, decay, p):
-    hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, _decay(decay, "accel_rate"))
+def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
+    hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"))
     # Natural-spline extrapolation: a fixed FIR over the last n estimates.
     spline = hist @ ca.DM(extrapolation_coefficients(n)[n - history_length(n):])
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
-    q_hat = normalize(s_q * spline[0:4] + (1 - s_q) * q_prop)
-    a_hat = s_a * spline[4:7] + (1 - s_a) * a_held
+    q_hat = normalize(q_prop + s_q * (spline[0:4] - q_prop))
+    a_hat = a_held + s_a * (spline[4:7] - a_held)
     acc_ok = within_range(acc, param(p, "acc_range"))
     # A saturated accelerometer sample leaves the inertial low-pass as it was.
     time = elapsed(layout, s, gyr, p)
-    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, p, time, _decay(decay, "acc_n_rate")),
-                       s[layout["acc_n"]])
+    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, p, time, c), s[layout["acc_n"]])
     y_acc = ca.if_else(param(p, "acc_n_rate") > 0, rotate_to_body(q_prop, acc_n), acc)
     inv_norm = inverse_norm(mag)
     y = ca.vertcat(y_acc, mag * inv_norm)
-    sched = schedule(p, time, field_plausible(layout, s, q_hat, y[3:6], ca.sumsqr(mag) * inv_norm, p), acc_ok)
+    sched = schedule(p, time, constant(c, "inv_start_time"),
+                     field_plausible(layout, s, q_hat, y[3:6], ca.sumsqr(mag) * inv_norm, p, c), acc_ok)
     xhat = ca.vertcat(q_hat, a_hat)
     p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
                          for i, name in enumerate(PARAM_NAMES)])
-    return xhat, q_prop, y, sched, step_constants(xhat, y, p_eff), acc_n, time
+    k = step_constants(xhat, y, p_eff, constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2"))
+    return xhat, q_prop, y, sched, k, acc_n, time
 
 
 def gyro_ok(gyr, p):
@@ -126,13 +139,13 @@ def within_range(v, full_scale):
     return ca.logic_and(ca.logic_and(v[0] * v[0] < fs2, v[1] * v[1] < fs2), v[2] * v[2] < fs2)
 
 
-def inertial_lowpass(layout, s, q_prop, acc, p, time, decay):
+def inertial_lowpass(layout, s, q_prop, acc, p, time, c):
     """The accelerometer taken to N with the propagated attitude and low-passed there
-    (rate ``acc_n_rate``, per-sample ``decay``; an extension after VQF): translational
-    acceleration averages out in N, gravity does not. Follows the sample itself during
-    the start-up ramp."""
+    (rate ``acc_n_rate``; an extension after VQF): translational acceleration averages
+    out in N, gravity does not. Follows the sample itself during the start-up ramp."""
     acc_n = rotate_to_nav(q_prop, acc)
-    alpha = ca.if_else(startup_ramp(p, time) > 0, 1, 1 - decay)
+    ramp = startup_ramp(p, time, constant(c, "inv_start_time"))
+    alpha = ca.if_else(ramp > 0, 1, 1 - constant(c, "decay_acc_n_rate"))
     alpha = ca.if_else(time <= 0, 1, alpha)
     return s[layout["acc_n"]] + alpha * (acc_n - s[layout["acc_n"]])
 
@@ -142,21 +155,20 @@ def reference_norm(layout, s, norm):
     return ca.if_else(s[layout["mag_norm"]] > 0, s[layout["mag_norm"]], norm)
 
 
-def field_plausible(layout, s, q_hat, y_mag, norm, p):
+def field_plausible(layout, s, q_hat, y_mag, norm, p, c):
     """Magnetic disturbance check (DESIGN §4a): the field's norm ``norm`` within
     ``mag_norm_th`` (relative) of the first sample's, and ``sin(dip)`` of its direction
     ``y_mag`` (with the predicted up) within ``mag_dip_th`` of the reference field's."""
-    up, h = up_vector(p), field_vector(p)
-    sin_dip = -ca.dot(rotate_to_body(q_hat, up), y_mag)
-    sin_dip_ref = -ca.dot(h, up) / ca.norm_2(h)
+    sin_dip = -ca.dot(rotate_to_body(q_hat, constant(c, "up_x", 3)), y_mag)
+    sin_dip_ref = constant(c, "sin_dip_ref")
     return ca.logic_and(sabs(norm / reference_norm(layout, s, norm) - 1) < param(p, "mag_norm_th"),
                         sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
-def startup_ramp(p, time):
-    """1 at init, falling linearly to 0 at ``start_time`` (always 0 when it is 0)."""
-    t_start = param(p, "start_time")
-    return ca.if_else(t_start > 0, smax(0, 1 - time / smax(t_start, 1e-12)), 0)
+def startup_ramp(p, time, inv_start_time):
+    """1 at init, falling linearly to 0 at ``start_time`` (always 0 when it is 0);
+    ``inv_start_time`` from :func:`constants`."""
+    return ca.if_else(param(p, "start_time") > 0, smax(0, 1 - time * inv_start_time), 0)
 
 
 #: The parameters the start-up schedule and the sensor checks change, in the order of
@@ -172,14 +184,14 @@ def scheduled_params(p, sched):
     return out
 
 
-def schedule(p, time, field_ok=1, acc_ok=1):
+def schedule(p, time, inv_start_time, field_ok=1, acc_ok=1):
     """The values of :data:`SCHEDULED` on the start-up schedule (an extension of the paper):
     ``μ_eff = μ + (μ_start − μ) · max(0, 1 − t/T_start)``, a high gain while the
     estimate converges from an arbitrary start, then the nominal one; and no
     heading-only term until the ramp ends. After it, the magnetometer terms are off
     while the field is implausible (``field_ok`` false); the accelerometer term is
     off for a saturated sample (``acc_ok`` false)."""
-    ramp = startup_ramp(p, time)
+    ramp = startup_ramp(p, time, inv_start_time)
     use_mag = ca.logic_or(ramp > 0, field_ok)
     mu = param(p, "mu")
     values = {
@@ -193,7 +205,7 @@ def schedule(p, time, field_ok=1, acc_ok=1):
     return ca.vertcat(*[values[name] for name in SCHEDULED])
 
 
-def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p):
+def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
@@ -202,12 +214,12 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay,
     e = ca.if_else(q_e[0] < 0, -2, 2) * q_e[1:4]
     # The observer waits for the start-up ramp to end: large corrections of the
     # initial convergence are not gyro bias.
-    gain = ca.if_else(startup_ramp(p, time) > 0, 0, param(p, "bias_gain"))
-    bias_obs = _decay(decay, "bias_rate") * bias - gain * e
+    gain = ca.if_else(startup_ramp(p, time, constant(c, "inv_start_time")) > 0, 0, param(p, "bias_gain"))
+    bias_obs = constant(c, "decay_bias_rate") * bias - gain * e
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
     # Either estimate is clamped to the plausible range ±bias_max per axis.
-    alpha = 1 - _decay(decay, "rest_lp_rate")
+    alpha = 1 - constant(c, "decay_rest_lp_rate")
     gyr_lp = s[layout["gyr_lp"]] + alpha * (gyr - s[layout["gyr_lp"]])
     acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
     still = ca.logic_and(
@@ -228,42 +240,42 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay,
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
     """``(x̂, q_prop, y, sched, k, acc_n, time) = predict(state, gyr, acc, mag, dt,
-    decay, p)``: the prediction ``x̂``, the gyro-propagated attitude, the measurement
+    c, p)``: the prediction ``x̂``, the gyro-propagated attitude, the measurement
     ``y`` of eq. 19, the scheduled parameters (:func:`scheduled_params` makes the
     solve's parameter vector of them), the solver step's constants
     (``problem.step_constants`` with them), and for ``correct`` the new inertial
     low-pass of the accelerometer and the start-up schedule's clock
-    (:func:`elapsed`); ``decay`` from :func:`decay_function`."""
+    (:func:`elapsed`); ``c`` from :func:`constants_function`."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
-    decay = ca.SX.sym("decay", len(DECAY_RATES))
-    out = _predict(layout, n, s, gyr, acc, mag, dt, decay, p)
+    c = ca.SX.sym("c", len(CONSTANTS))
+    out = _predict(layout, n, s, gyr, acc, mag, dt, c, p)
     return ca.Function(
-        "epahrs_kernel_predict", [s, gyr, acc, mag, dt, decay, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "decay", "p"], ["xhat", "q_prop", "y", "sched", "k", "acc_n", "time"],
+        "epahrs_kernel_predict", [s, gyr, acc, mag, dt, c, p], list(out),
+        ["state", "gyr", "acc", "mag", "dt", "c", "p"], ["xhat", "q_prop", "y", "sched", "k", "acc_n", "time"],
         {"cse": True},
     )
 
 
 @functools.lru_cache(maxsize=None)
-def decay_function():
-    """``decay = decay(dt, p)``: :func:`decays` (in C: ``epahrs_kernel_decay``, called
-    only when ``dt`` changes)."""
+def constants_function():
+    """``c = constants(dt, p)``: :func:`constants` (in C: ``epahrs_kernel_constants``,
+    called only when ``dt`` changes)."""
     dt, p = ca.SX.sym("dt"), ca.SX.sym("p", NP)
-    return ca.Function("epahrs_kernel_decay", [dt, p], [decays(dt, p)], ["dt", "p"], ["decay"], {"cse": True})
+    return ca.Function("epahrs_kernel_constants", [dt, p], [constants(dt, p)], ["dt", "p"], ["c"], {"cse": True})
 
 
 @functools.lru_cache(maxsize=None)
 def correct_function(n):
-    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p)``:
+    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, mag, dt, c, p)``:
     the solution ``x̃`` into the history, the bias observer and the rest detector
     (``time`` from ``predict``: the start-up schedule's clock)."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     x_new, q_prop, acc_n = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4), ca.SX.sym("acc_n", 3)
-    time, decay = ca.SX.sym("time"), ca.SX.sym("decay", len(DECAY_RATES))
-    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p)
+    time, c = ca.SX.sym("time"), ca.SX.sym("c", len(CONSTANTS))
+    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p)
     return ca.Function(
-        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, decay, p], [out],
-        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag", "dt", "decay", "p"], ["state_next"],
+        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p], [out],
+        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag", "dt", "c", "p"], ["state_next"],
         {"cse": True},
     )
 

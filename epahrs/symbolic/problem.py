@@ -79,9 +79,10 @@ def heading_residual(q, q_hat, y_mag, p):
     return ca.dot(rotate_to_body(q, east), measured_north(q_hat, y_mag, p))
 
 
-def measured_north(q_hat, y_mag, p):
-    """``n_B``: the unit magnetometer reading made horizontal with the predicted up."""
-    n_b = horizontal(y_mag, rotate_to_body(q_hat, up_vector(p)))
+def measured_north(q_hat, y_mag, p, up=None):
+    """``n_B``: the unit magnetometer reading made horizontal with the predicted up
+    (``up``: :func:`up_vector` of ``p`` when not given)."""
+    n_b = horizontal(y_mag, rotate_to_body(q_hat, up_vector(p) if up is None else up))
     return n_b * inverse_norm(n_b)
 
 
@@ -192,21 +193,24 @@ STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_q", "c_acc", "c_pa", "east_x", "
 NK = len(STEP_CONSTANTS)
 
 
-def step_constants(xhat, y, p):
+def step_constants(xhat, y, p, up=None, east=None, inv_g2=None):
     """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
     per sample (in C by the prediction kernel): with ``c_A = μ w_acc²/|g|²``,
     ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the coefficients ``β = c_A c_a / α``,
     ``c_M = μ w_mag²``, ``c_H = μ w_head²``, ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``,
     ``c_a / α``; the east axis ``e = n × u`` of N; the measured north ``n_B``
-    (:func:`measured_north`)."""
+    (:func:`measured_north`). ``up``, ``east`` and ``1/|g|²`` are computed from ``p``
+    when not given (the C update has them from ``dynamics.constants``)."""
     mu = param(p, "mu")
-    inv_g2 = 1 / ca.sumsqr(gravity_vector(p))
+    up = up_vector(p) if up is None else up
+    east = ca.cross(north_vector(p), up) if east is None else east
+    inv_g2 = 1 / ca.sumsqr(gravity_vector(p)) if inv_g2 is None else inv_g2
     c_acc = mu * param(p, "w_acc") ** 2 * inv_g2
     c_pa = (1 - mu) * param(p, "p_a") ** 2 * inv_g2
     inv_alpha = 1 / (c_acc + c_pa)
     return ca.vertcat(c_acc * c_pa * inv_alpha, mu * param(p, "w_mag") ** 2, mu * param(p, "w_head") ** 2,
                       0.25 * (1 - mu) * param(p, "p_q") ** 2, c_acc * inv_alpha, c_pa * inv_alpha,
-                      ca.cross(north_vector(p), up_vector(p)), measured_north(xhat[0:4], y[3:6], p))
+                      east, measured_north(xhat[0:4], y[3:6], p, up))
 
 
 def gauss_newton_step(x, xhat, y, p, k=None):

@@ -24,7 +24,7 @@ typedef double epahrs_real;
 
 #define EPAHRS_SPLINE_N 4      /* past estimates the spline runs through */
 #define EPAHRS_STATE_SIZE 29  /* size of the estimator's state vector */
-#define EPAHRS_NDECAY 4       /* per-sample decay factors the update caches */
+#define EPAHRS_NCONST 13       /* values of dt and the config the update keeps */
 
 /* Status codes of the functions below. On any error the state is unchanged. */
 enum {
@@ -80,8 +80,8 @@ typedef struct {
 typedef struct {
     epahrs_real x[EPAHRS_STATE_SIZE]; /* history of [q, a], bias, rest detector, timers */
     epahrs_real h[3];                 /* unit reference magnetic field in N */
-    epahrs_real decay[EPAHRS_NDECAY]; /* e^(-dt rate) of the rates that decay, at decay_dt */
-    epahrs_real decay_dt;             /* the dt they were computed at (0: not yet) */
+    epahrs_real c[EPAHRS_NCONST];     /* what depends only on dt and the config, at c_dt */
+    epahrs_real c_dt;                 /* the dt it was computed at (0: not yet) */
     int iterations;                   /* Gauss-Newton steps of the last update */
     unsigned long resets;             /* gyro over-ranges (each restarts the start-up schedule) */
     unsigned long samples;            /* updates done since init */

@@ -313,7 +313,7 @@ static int check_vector3(const epahrs_real *v, int status) {
 static void start(epahrs_state *s, const epahrs_real x[EPAHRS_STATE_SIZE], const epahrs_real h[3]) {
     memcpy(s->x, x, sizeof s->x);
     memcpy(s->h, h, sizeof s->h);
-    s->decay_dt = 0;
+    s->c_dt = 0;
     s->iterations = 0;
     s->resets = 0;
     s->samples = 0;
@@ -359,31 +359,31 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, x[NX], new_decay[EPAHRS_NDECAY];
-    const epahrs_real *arg[KERNEL_ARG], *decay;
+    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, x[NX], new_c[EPAHRS_NCONST];
+    const epahrs_real *arg[KERNEL_ARG], *cdt;
     epahrs_real *res[KERNEL_RES];
     int status, iterations;
     squares3 g;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
-    decay = s->decay;
+    cdt = s->c;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     g = squares(gyr);
     if (!valid_dt(dt, g)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
-    if (dt != s->decay_dt) { /* e^(-dt rate): computed again only when dt changes */
+    if (dt != s->c_dt) { /* decays e^(-dt rate), frame axes, ...: again only when dt changes */
         arg[0] = &dt; arg[1] = p;
-        res[0] = new_decay;
-        if (epahrs_kernel_decay(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
-        decay = new_decay;
+        res[0] = new_c;
+        if (epahrs_kernel_constants(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        cdt = new_c;
     }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
         epahrs_real y[6], sched[NSCHED], k[NK], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
         /* Prediction x^, the measurement y of eq. 19, the scheduled parameters (NSCHED, for
          * the Python reference solver only) and the constants of the solver's step (NK). */
-        arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = decay; arg[6] = p;
+        arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = cdt; arg[6] = p;
         res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = k; res[5] = acc_n; res[6] = &time;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         /* Gauss-Newton steps on the manifold from x^ until the estimated error left,
@@ -409,15 +409,15 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     { /* The solution into the history, bias observer, rest detector. */
         epahrs_real next[EPAHRS_STATE_SIZE];
         arg[0] = s->x; arg[1] = x; arg[2] = q_prop; arg[3] = acc_n; arg[4] = &time; arg[5] = gyr;
-        arg[6] = acc; arg[7] = mag; arg[8] = &dt; arg[9] = decay; arg[10] = p;
+        arg[6] = acc; arg[7] = mag; arg[8] = &dt; arg[9] = cdt; arg[10] = p;
         res[0] = next;
         if (epahrs_kernel_correct(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
         memcpy(s->x, next, sizeof s->x);
     }
-    if (decay == new_decay) { /* the state changes only with an accepted update */
-        memcpy(s->decay, new_decay, sizeof s->decay);
-        s->decay_dt = dt;
+    if (cdt == new_c) { /* the state changes only with an accepted update */
+        memcpy(s->c, new_c, sizeof s->c);
+        s->c_dt = dt;
     }
     s->iterations = iterations;
     /* An over-range gyro was left out and restarted the start-up schedule (the kernels). */

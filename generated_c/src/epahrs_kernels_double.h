@@ -71,24 +71,24 @@ int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define epahrs_kernel_correct_SZ_RES 1
 #define epahrs_kernel_correct_SZ_IW 0
 #define epahrs_kernel_correct_SZ_W 0
-int epahrs_kernel_decay(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_decay_checkout(void);
-void epahrs_kernel_decay_release(int mem);
-void epahrs_kernel_decay_incref(void);
-void epahrs_kernel_decay_decref(void);
-casadi_int epahrs_kernel_decay_n_in(void);
-casadi_int epahrs_kernel_decay_n_out(void);
-casadi_real epahrs_kernel_decay_default_in(casadi_int i);
-const char* epahrs_kernel_decay_name_in(casadi_int i);
-const char* epahrs_kernel_decay_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_decay_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_decay_sparsity_out(casadi_int i);
-int epahrs_kernel_decay_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_decay_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_decay_SZ_ARG 2
-#define epahrs_kernel_decay_SZ_RES 1
-#define epahrs_kernel_decay_SZ_IW 0
-#define epahrs_kernel_decay_SZ_W 0
+int epahrs_kernel_constants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_constants_checkout(void);
+void epahrs_kernel_constants_release(int mem);
+void epahrs_kernel_constants_incref(void);
+void epahrs_kernel_constants_decref(void);
+casadi_int epahrs_kernel_constants_n_in(void);
+casadi_int epahrs_kernel_constants_n_out(void);
+casadi_real epahrs_kernel_constants_default_in(casadi_int i);
+const char* epahrs_kernel_constants_name_in(casadi_int i);
+const char* epahrs_kernel_constants_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_constants_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_constants_sparsity_out(casadi_int i);
+int epahrs_kernel_constants_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_constants_SZ_ARG 2
+#define epahrs_kernel_constants_SZ_RES 1
+#define epahrs_kernel_constants_SZ_IW 0
+#define epahrs_kernel_constants_SZ_W 0
 int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_checkout(void);
 void epahrs_kernel_init_release(int mem);

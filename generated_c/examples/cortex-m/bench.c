@@ -4,7 +4,7 @@
  * The estimator starts at the true attitude without the start-up ramp: the updates
  * counted are those of tracking (the ramp's larger corrections take more solver
  * steps; epahrs_get_iterations reports them). The first update, between the first
- * two marks, also computes the decay factors of its dt (again only when dt changes):
+ * two marks, also computes what depends only on dt (again only when dt changes):
  * the BENCH_UPDATES after it, between the last two marks, are the steady cost. */
 #include "epahrs.h"
 #include "samples.h"
