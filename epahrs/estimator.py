@@ -22,8 +22,8 @@ import numpy as np
 from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
-from .symbolic.dynamics import (constants_function, correct_function, history_length, initial_state,
-                               predict_function, propagate_function, scheduled_params, state_layout)
+from .symbolic.dynamics import (constants_function, correct_function, history_length, inertial_function,
+                               initial_state, predict_function, propagate_function, scheduled_params, state_layout)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
@@ -98,6 +98,7 @@ class Estimator:
         self._predict = predict_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
         self._constants = constants_function()
+        self._inertial = inertial_function(config.spline_n)
         self._propagate = propagate_function(config.spline_n)
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._check_embedded = bool(check_embedded and self._ipopt)
@@ -184,7 +185,11 @@ class Estimator:
         dt = check_dt(dt, k, gyr)
         restart = not self._gyro_in_range(gyr)
         c = self._constants(dt, self.params)
-        xhat, q_prop, y, sched, k_step, acc_n, time = self._predict(self.state, gyr, acc, mag, dt, c, self.params)
+        xhat, q_prop, y, sched, k_step, time = self._predict(self.state, gyr, acc, mag, dt, c, self.params)
+        acc_n = self.state[self.layout["acc_n"]]
+        if self.params[PARAM_INDEX["acc_n_rate"]] > 0:  # as epahrs.c: the inertial low-pass
+            y_acc, acc_n = self._inertial(self.state, q_prop, acc, time, c, self.params)
+            y = np.concatenate([np.array(y_acc).ravel(), np.array(y).ravel()[3:]])
         p_eff = scheduled_params(self.params, sched)
         if self.solver == "embedded":
             x, self.iterations = embedded_solve(xhat, y, p_eff, k_step)

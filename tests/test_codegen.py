@@ -15,8 +15,8 @@ from epahrs.codegen import compare as cmp
 from epahrs.codegen.generate import generate
 from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import scenarios
-from epahrs.symbolic.dynamics import (constants_function, correct_function, euler_function, init_function, predict_function,
-                                     scheduled_params)
+from epahrs.symbolic.dynamics import (constants_function, correct_function, euler_function, inertial_function,
+                                     init_function, predict_function, scheduled_params)
 from epahrs.symbolic.problem import embedded_solve, solve_step_function
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -79,7 +79,7 @@ def test_kernels_equal_their_casadi_functions(name):
     est = Estimator("default", solver="embedded").init(q=scn.q0_est, h=rec.h)
     pairs = {f.name(): (f, external_kernel(f.name(), lib))
              for f in (predict_function(4), solve_step_function(), correct_function(4), constants_function(),
-                       init_function(4), euler_function())}
+                       inertial_function(4), init_function(4), euler_function())}
     worst = 0.0
 
     def check(name, *args):
@@ -93,7 +93,8 @@ def test_kernels_equal_their_casadi_functions(name):
     for k in range(1, len(rec.t)):
         sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
         c = check("epahrs_kernel_constants", rec.dt, est.params)[0]
-        xhat, q_prop, y, sched, k_step, acc_n, time = check("epahrs_kernel_predict", est.state, *sample, c, est.params)
+        xhat, q_prop, y, sched, k_step, time = check("epahrs_kernel_predict", est.state, *sample, c, est.params)
+        y_acc, acc_n = check("epahrs_kernel_inertial", est.state, q_prop, sample[1], time, c, est.params)
         p_eff = scheduled_params(est.params, sched)
         x = embedded_solve(xhat, y, p_eff, k_step)[0]
         check("epahrs_kernel_solve_step", x, xhat, y, k_step, p_eff)
@@ -120,6 +121,21 @@ def test_c_whole_run_matches_ipopt_and_float_matches_double(name):
     assert d_py["max_quat_diff"] <= 1e-12  # the same kernels and the same solver loop
     assert d_ref["max_angle_diff_deg"] <= 0.01  # issue 7's bound (measured: 1.0e-3°)
     assert d_float["max_quat_diff"] <= 2e-4 and d_float["max_angle_diff_deg"] <= 0.05
+
+
+@pytest.mark.parametrize("config,bound", [("paper", 1e-10), ("broad", 1e-12)])
+def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, bound):
+    """The branches the default preset does not take: the spline prediction (paper) and
+    the accelerometer low-passed in N (broad: epahrs.c calls epahrs_kernel_inertial
+    only when acc_n_rate > 0, as the Python estimator does). The spline's
+    extrapolation ``2 x_k − x_{k−1}`` amplifies rounding: measured 1.2e-11 (paper),
+    3.3e-16 (broad) on the quaternion."""
+    scn = scenario("paper-sim")
+    c = cmp.c_run(scn, config, "double", lib=build("double", GEN))
+    py = cmp.reference_run(scn, config, "embedded")
+    d = cmp.differences(py, c)
+    print(f"{config}: C vs Python {d['max_quat_diff']:.1e} (q), {d['max_accel_diff']:.1e} (a)")
+    assert d["max_quat_diff"] <= bound and d["max_accel_diff"] <= 100 * bound
 
 
 def test_c_init_and_getters_match_python():

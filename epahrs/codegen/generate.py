@@ -72,7 +72,7 @@ def api_sources(n, kernel_header):
     subst = dict(
         spline_n=n, state_size=state_size, hist_size=layout["hist"].stop, config_fields=fields,
         n_params=len(PARAM_NAMES),
-        bias_at=layout["bias"].start,
+        bias_at=layout["bias"].start, acc_n_at=layout["acc_n"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
         n_sched=len(SCHEDULED), n_k=NK, n_const=len(CONSTANTS),
         pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},

@@ -104,19 +104,17 @@ def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
     q_hat = normalize(q_prop + s_q * (spline[0:4] - q_prop))
     a_hat = a_held + s_a * (spline[4:7] - a_held)
     acc_ok = within_range(acc, param(p, "acc_range"))
-    # A saturated accelerometer sample leaves the inertial low-pass as it was.
     time = elapsed(layout, s, gyr, p)
-    acc_n = ca.if_else(acc_ok, inertial_lowpass(layout, s, q_prop, acc, p, time, c), s[layout["acc_n"]])
-    y_acc = ca.if_else(param(p, "acc_n_rate") > 0, rotate_to_body(q_prop, acc_n), acc)
     inv_norm = inverse_norm(mag)
-    y = ca.vertcat(y_acc, mag * inv_norm)
+    # The accelerometer as sampled: with acc_n_rate > 0, inertial_function replaces it.
+    y = ca.vertcat(acc, mag * inv_norm)
     sched = schedule(p, time, constant(c, "inv_start_time"),
                      field_plausible(layout, s, q_hat, y[3:6], ca.sumsqr(mag) * inv_norm, p, c), acc_ok)
     xhat = ca.vertcat(q_hat, a_hat)
     p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
                          for i, name in enumerate(PARAM_NAMES)])
     k = step_constants(xhat, y, p_eff, constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2"))
-    return xhat, q_prop, y, sched, k, acc_n, time
+    return xhat, q_prop, y, sched, k, time
 
 
 def gyro_ok(gyr, p):
@@ -140,14 +138,17 @@ def within_range(v, full_scale):
 
 
 def inertial_lowpass(layout, s, q_prop, acc, p, time, c):
-    """The accelerometer taken to N with the propagated attitude and low-passed there
-    (rate ``acc_n_rate``; an extension after VQF): translational acceleration averages
-    out in N, gravity does not. Follows the sample itself during the start-up ramp."""
-    acc_n = rotate_to_nav(q_prop, acc)
+    """``(y_A, acc_n)``: the accelerometer taken to N with the propagated attitude and
+    low-passed there (rate ``acc_n_rate`` > 0; an extension after VQF), and back in the
+    body frame, the measurement of eq. 19: translational acceleration averages out in
+    N, gravity does not. Follows the sample itself during the start-up ramp; a
+    saturated sample leaves the low-pass as it was."""
     ramp = startup_ramp(p, time, constant(c, "inv_start_time"))
-    alpha = ca.if_else(ramp > 0, 1, 1 - constant(c, "decay_acc_n_rate"))
-    alpha = ca.if_else(time <= 0, 1, alpha)
-    return s[layout["acc_n"]] + alpha * (acc_n - s[layout["acc_n"]])
+    alpha = ca.if_else(ca.logic_or(ramp > 0, time <= 0), 1, 1 - constant(c, "decay_acc_n_rate"))
+    held = s[layout["acc_n"]]
+    acc_n = ca.if_else(within_range(acc, param(p, "acc_range")), held + alpha * (rotate_to_nav(q_prop, acc) - held),
+                       held)
+    return rotate_to_body(q_prop, acc_n), acc_n
 
 
 def reference_norm(layout, s, norm):
@@ -239,21 +240,33 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p):
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y, sched, k, acc_n, time) = predict(state, gyr, acc, mag, dt,
-    c, p)``: the prediction ``x̂``, the gyro-propagated attitude, the measurement
-    ``y`` of eq. 19, the scheduled parameters (:func:`scheduled_params` makes the
+    """``(x̂, q_prop, y, sched, k, time) = predict(state, gyr, acc, mag, dt, c, p)``:
+    the prediction ``x̂``, the gyro-propagated attitude, the measurement ``y`` of
+    eq. 19 (with ``acc_n_rate`` > 0 :func:`inertial_function` then replaces its
+    accelerometer part), the scheduled parameters (:func:`scheduled_params` makes the
     solve's parameter vector of them), the solver step's constants
-    (``problem.step_constants`` with them), and for ``correct`` the new inertial
-    low-pass of the accelerometer and the start-up schedule's clock
-    (:func:`elapsed`); ``c`` from :func:`constants_function`."""
+    (``problem.step_constants`` with them), and for ``correct`` the start-up schedule's
+    clock (:func:`elapsed`); ``c`` from :func:`constants_function`."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     c = ca.SX.sym("c", len(CONSTANTS))
     out = _predict(layout, n, s, gyr, acc, mag, dt, c, p)
     return ca.Function(
         "epahrs_kernel_predict", [s, gyr, acc, mag, dt, c, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "c", "p"], ["xhat", "q_prop", "y", "sched", "k", "acc_n", "time"],
+        ["state", "gyr", "acc", "mag", "dt", "c", "p"], ["xhat", "q_prop", "y", "sched", "k", "time"],
         {"cse": True},
     )
+
+
+@functools.lru_cache(maxsize=None)
+def inertial_function(n):
+    """``(y_A, acc_n) = inertial(state, q_prop, acc, time, c, p)``:
+    :func:`inertial_lowpass`, which the update runs only with ``acc_n_rate`` > 0 (else
+    ``y_A`` is the sample and ``acc_n`` stays as it is)."""
+    layout, s, _, acc, _, _, p = _inputs(n)
+    q_prop, time, c = ca.SX.sym("q_prop", 4), ca.SX.sym("time"), ca.SX.sym("c", len(CONSTANTS))
+    return ca.Function("epahrs_kernel_inertial", [s, q_prop, acc, time, c, p],
+                       list(inertial_lowpass(layout, s, q_prop, acc, p, time, c)),
+                       ["state", "q_prop", "acc", "time", "c", "p"], ["y_acc", "acc_n"], {"cse": True})
 
 
 @functools.lru_cache(maxsize=None)

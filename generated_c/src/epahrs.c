@@ -22,11 +22,12 @@
 #define NK 12 /* constants of the solver's step, from the prediction */
 #define HIST 14 /* the history of [q, a]: the estimates the spline weighs */
 #define BIAS_AT 14
+#define ACC_N_AT 26
 
 /* Argument and result slots, the most any kernel takes. The kernels are SX functions:
  * they need no work arrays (the generator checks), so they get NULL for iw and w. */
 #define KERNEL_ARG 11
-#define KERNEL_RES 7
+#define KERNEL_RES 6
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -384,8 +385,15 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         /* Prediction x^, the measurement y of eq. 19, the scheduled parameters (NSCHED, for
          * the Python reference solver only) and the constants of the solver's step (NK). */
         arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = cdt; arg[6] = p;
-        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = k; res[5] = acc_n; res[6] = &time;
+        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = k; res[5] = &time;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        if (c->acc_n_rate > 0) { /* the accelerometer low-passed in N replaces the sample in y */
+            arg[0] = s->x; arg[1] = q_prop; arg[2] = acc; arg[3] = &time; arg[4] = cdt; arg[5] = p;
+            res[0] = y; res[1] = acc_n;
+            if (epahrs_kernel_inertial(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        } else {
+            memcpy(acc_n, s->x + ACC_N_AT, sizeof acc_n);
+        }
         /* Gauss-Newton steps on the manifold from x^ until the estimated error left,
          * rate * |d_k|, is below solve_tol; rate is the largest step ratio |d_j| / |d_j-1|
          * so far, with |d_0| = 1/4 rad (epahrs.symbolic.problem.embedded_solve). */

@@ -37,6 +37,7 @@ extern "C" {
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
+#define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -85,13 +86,12 @@ static const casadi_int casadi_s6[3] = {4, 1, 1};
 static const casadi_int casadi_s7[3] = {6, 1, 1};
 static const casadi_int casadi_s8[3] = {12, 1, 1};
 
-/* epahrs_kernel_predict:(state[29],gyr[3],acc[3],mag[3],dt,c[13],p[35])->(xhat[7],q_prop[4],y[6],sched[4],k[12],acc_n[3],time) */
+/* epahrs_kernel_predict:(state[29],gyr[3],acc[3],mag[3],dt,c[13],p[35])->(xhat[7],q_prop[4],y[6],sched[4],k[12],time) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  casadi_real a36;
+  casadi_real a24, a25, a26, a27, a28;
   a00=arg[0][7];
   a01=1.f;
   a02=2.5000000000000000e-01f;
@@ -296,340 +296,227 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][1]=a15;
   res[1][2]=a17;
   res[1][3]=a00;
-  a14=0.f;
-  a12=arg[6][30];
-  a12=(a14<a12);
-  a13=casadi_sq(a08);
-  a05=casadi_sq(a15);
-  a03=casadi_sq(a17);
-  a06=(a05+a03);
-  a10=casadi_sq(a00);
-  a06=(a06+a10);
-  a13=(a13-a06);
-  a05=(2.f*a05);
-  a05=(a13+a05);
-  a06=arg[2][0];
-  a09=casadi_sq(a06);
-  a19=arg[6][34];
-  a19=casadi_sq(a19);
-  a09=(a09<a19);
-  a20=arg[2][1];
-  a21=casadi_sq(a20);
-  a21=(a21<a19);
-  a09=(a09&&a21);
-  a21=arg[2][2];
-  a22=casadi_sq(a21);
-  a22=(a22<a19);
-  a09=(a09&&a22);
-  a22=arg[0][26];
-  a19=arg[0][24];
-  a23=(a04?a19:0);
-  a24=(a23<=a14);
-  a25=(a24?a01:0);
-  a24=(!a24);
-  a26=arg[6][2];
-  a26=(a14<a26);
-  a27=arg[5][11];
-  a19=(a19*a27);
-  a04=(a04?a19:0);
-  a04=(a01-a04);
-  a19=(a04<a14);
+  a00=arg[2][0];
+  res[2][0]=a00;
+  a17=arg[2][1];
+  res[2][1]=a17;
+  a15=arg[2][2];
+  res[2][2]=a15;
+  a08=arg[3][0];
+  a14=casadi_sq(a08);
+  a12=arg[3][1];
+  a13=casadi_sq(a12);
+  a14=(a14+a13);
+  a13=arg[3][2];
+  a05=casadi_sq(a13);
+  a14=(a14+a05);
+  a05=(1.f/a14);
+  a05=sqrtf(a05);
+  a08=(a08*a05);
+  res[2][3]=a08;
+  a12=(a12*a05);
+  res[2][4]=a12;
+  a13=(a13*a05);
+  res[2][5]=a13;
+  a03=arg[6][0];
+  a06=0.f;
+  a10=arg[6][2];
+  a10=(a06<a10);
+  a09=arg[0][24];
+  a19=arg[5][11];
+  a19=(a09*a19);
+  a19=(a04?a19:0);
+  a19=(a01-a19);
+  a20=(a19<a06);
+  a20=(!a20);
+  a21=arg[6][1];
+  a21=(a21-a03);
+  a21=(a21*a19);
+  a21=(a20?a21:0);
+  a21=(a10?a21:0);
+  a03=(a03+a21);
+  res[3][0]=a03;
+  a00=casadi_sq(a00);
+  a21=arg[6][34];
+  a21=casadi_sq(a21);
+  a00=(a00<a21);
+  a17=casadi_sq(a17);
+  a17=(a17<a21);
+  a00=(a00&&a17);
+  a15=casadi_sq(a15);
+  a15=(a15<a21);
+  a00=(a00&&a15);
+  a15=arg[6][3];
+  a21=(a00?a15:0);
+  res[3][1]=a21;
+  a20=(a20?a19:0);
+  a10=(a10?a20:0);
+  a20=(a06<a10);
+  a14=(a14*a05);
+  a05=arg[0][25];
+  a19=(a06<a05);
+  a05=(a19?a05:0);
   a19=(!a19);
-  a27=(a19?a04:0);
-  a27=(a26?a27:0);
-  a28=(a14<a27);
-  a29=(a28?a01:0);
-  a30=(!a28);
-  a31=arg[5][1];
-  a31=(a01-a31);
-  a30=(a30?a31:0);
-  a29=(a29+a30);
-  a24=(a24?a29:0);
-  a25=(a25+a24);
-  a24=(a05*a06);
-  a29=(a17*a15);
-  a29=(2.f*a29);
-  a08=(2.f*a08);
-  a30=(a08*a00);
-  a29=(a29-a30);
-  a31=(a29*a20);
-  a24=(a24+a31);
-  a31=(a00*a15);
-  a31=(2.f*a31);
-  a32=(a08*a17);
-  a31=(a31+a32);
-  a33=(a31*a21);
-  a24=(a24+a33);
-  a24=(a24-a22);
-  a24=(a25*a24);
-  a24=(a22+a24);
-  a24=(a09?a24:0);
-  a33=(!a09);
-  a22=(a33?a22:0);
-  a24=(a24+a22);
-  a05=(a05*a24);
-  a22=(a15*a17);
-  a22=(2.f*a22);
-  a22=(a22+a30);
-  a30=arg[0][27];
-  a34=(a22*a06);
-  a03=(2.f*a03);
-  a03=(a13+a03);
-  a35=(a03*a20);
-  a34=(a34+a35);
-  a35=(a00*a17);
-  a35=(2.f*a35);
-  a08=(a08*a15);
-  a35=(a35-a08);
-  a36=(a35*a21);
-  a34=(a34+a36);
-  a34=(a34-a30);
-  a34=(a25*a34);
-  a34=(a30+a34);
-  a34=(a09?a34:0);
-  a30=(a33?a30:0);
-  a34=(a34+a30);
-  a22=(a22*a34);
-  a05=(a05+a22);
-  a15=(a15*a00);
-  a15=(2.f*a15);
-  a15=(a15-a32);
-  a32=arg[0][28];
-  a22=(a15*a06);
-  a17=(a17*a00);
-  a17=(2.f*a17);
-  a17=(a17+a08);
-  a08=(a17*a20);
-  a22=(a22+a08);
-  a10=(2.f*a10);
-  a13=(a13+a10);
-  a10=(a13*a21);
-  a22=(a22+a10);
-  a22=(a22-a32);
-  a25=(a25*a22);
-  a25=(a32+a25);
-  a25=(a09?a25:0);
-  a33=(a33?a32:0);
-  a25=(a25+a33);
-  a15=(a15*a25);
-  a05=(a05+a15);
-  a05=(a12?a05:0);
-  a15=(!a12);
-  a06=(a15?a06:0);
-  a05=(a05+a06);
-  res[2][0]=a05;
-  a29=(a29*a24);
-  a03=(a03*a34);
-  a29=(a29+a03);
-  a17=(a17*a25);
-  a29=(a29+a17);
-  a29=(a12?a29:0);
-  a20=(a15?a20:0);
-  a29=(a29+a20);
-  res[2][1]=a29;
-  a31=(a31*a24);
-  a35=(a35*a34);
-  a31=(a31+a35);
-  a13=(a13*a25);
-  a31=(a31+a13);
-  a12=(a12?a31:0);
-  a15=(a15?a21:0);
-  a12=(a12+a15);
-  res[2][2]=a12;
-  a12=arg[3][0];
-  a15=casadi_sq(a12);
-  a21=arg[3][1];
-  a31=casadi_sq(a21);
-  a15=(a15+a31);
-  a31=arg[3][2];
-  a13=casadi_sq(a31);
-  a15=(a15+a13);
-  a13=(1.f/a15);
-  a13=sqrtf(a13);
-  a12=(a12*a13);
-  res[2][3]=a12;
-  a21=(a21*a13);
-  res[2][4]=a21;
-  a31=(a31*a13);
-  res[2][5]=a31;
-  a35=arg[6][0];
-  a29=arg[6][1];
-  a29=(a29-a35);
-  a29=(a29*a04);
-  a19=(a19?a29:0);
-  a26=(a26?a19:0);
-  a35=(a35+a26);
-  res[3][0]=a35;
-  a26=arg[6][3];
-  a19=(a09?a26:0);
-  res[3][1]=a19;
-  a15=(a15*a13);
-  a13=arg[0][25];
-  a19=(a14<a13);
-  a13=(a19?a13:0);
-  a19=(!a19);
-  a19=(a19?a15:0);
-  a13=(a13+a19);
-  a15=(a15/a13);
-  a15=(a15-a01);
-  a13=(a15<a14);
-  a19=(-a15);
-  a19=(a13?a19:0);
-  a13=(!a13);
-  a13=(a13?a15:0);
-  a19=(a19+a13);
-  a13=arg[6][28];
-  a19=(a19<a13);
-  a13=casadi_sq(a07);
-  a15=casadi_sq(a16);
-  a29=casadi_sq(a18);
-  a04=(a15+a29);
-  a20=casadi_sq(a11);
-  a04=(a04+a20);
-  a13=(a13-a04);
-  a15=(2.f*a15);
-  a15=(a13+a15);
-  a04=arg[5][4];
-  a15=(a15*a04);
-  a17=(a16*a18);
-  a17=(2.f*a17);
+  a19=(a19?a14:0);
+  a05=(a05+a19);
+  a14=(a14/a05);
+  a14=(a14-a01);
+  a05=(a14<a06);
+  a19=(-a14);
+  a19=(a05?a19:0);
+  a05=(!a05);
+  a05=(a05?a14:0);
+  a19=(a19+a05);
+  a05=arg[6][28];
+  a19=(a19<a05);
+  a05=casadi_sq(a07);
+  a14=casadi_sq(a16);
+  a21=casadi_sq(a18);
+  a17=(a14+a21);
+  a22=casadi_sq(a11);
+  a17=(a17+a22);
+  a05=(a05-a17);
+  a14=(2.f*a14);
+  a14=(a05+a14);
+  a17=arg[5][4];
+  a14=(a14*a17);
+  a23=(a16*a18);
+  a23=(2.f*a23);
   a07=(2.f*a07);
-  a03=(a07*a11);
-  a17=(a17+a03);
-  a05=arg[5][5];
-  a17=(a17*a05);
-  a15=(a15+a17);
-  a17=(a16*a11);
-  a17=(2.f*a17);
-  a06=(a07*a18);
-  a17=(a17-a06);
-  a33=arg[5][6];
-  a17=(a17*a33);
-  a15=(a15+a17);
-  a17=(a15*a12);
-  a32=(a18*a16);
-  a32=(2.f*a32);
-  a32=(a32-a03);
-  a32=(a32*a04);
-  a29=(2.f*a29);
-  a29=(a13+a29);
-  a29=(a29*a05);
-  a32=(a32+a29);
-  a29=(a18*a11);
-  a29=(2.f*a29);
+  a24=(a07*a11);
+  a23=(a23+a24);
+  a25=arg[5][5];
+  a23=(a23*a25);
+  a14=(a14+a23);
+  a23=(a16*a11);
+  a23=(2.f*a23);
+  a26=(a07*a18);
+  a23=(a23-a26);
+  a27=arg[5][6];
+  a23=(a23*a27);
+  a14=(a14+a23);
+  a23=(a14*a08);
+  a28=(a18*a16);
+  a28=(2.f*a28);
+  a28=(a28-a24);
+  a28=(a28*a17);
+  a21=(2.f*a21);
+  a21=(a05+a21);
+  a21=(a21*a25);
+  a28=(a28+a21);
+  a21=(a18*a11);
+  a21=(2.f*a21);
   a07=(a07*a16);
-  a29=(a29+a07);
-  a29=(a29*a33);
-  a32=(a32+a29);
-  a29=(a32*a21);
-  a17=(a17+a29);
+  a21=(a21+a07);
+  a21=(a21*a27);
+  a28=(a28+a21);
+  a21=(a28*a12);
+  a23=(a23+a21);
   a16=(a11*a16);
   a16=(2.f*a16);
-  a16=(a16+a06);
-  a16=(a16*a04);
+  a16=(a16+a26);
+  a16=(a16*a17);
   a11=(a11*a18);
   a11=(2.f*a11);
   a11=(a11-a07);
-  a11=(a11*a05);
+  a11=(a11*a25);
   a16=(a16+a11);
-  a20=(2.f*a20);
-  a13=(a13+a20);
-  a13=(a13*a33);
-  a16=(a16+a13);
-  a13=(a16*a31);
-  a17=(a17+a13);
-  a13=arg[5][10];
-  a17=(a17+a13);
-  a13=(-a17);
-  a33=(a13<a14);
-  a17=(a33?a17:0);
-  a33=(!a33);
-  a33=(a33?a13:0);
-  a17=(a17+a33);
-  a33=arg[6][29];
-  a17=(a17<a33);
-  a19=(a19&&a17);
-  a28=(a28||a19);
-  a17=arg[6][4];
-  a33=(a28?a17:0);
-  res[3][2]=a33;
-  a27=(a27<=a14);
-  a27=(a27&&a19);
+  a22=(2.f*a22);
+  a05=(a05+a22);
+  a05=(a05*a27);
+  a16=(a16+a05);
+  a05=(a16*a13);
+  a23=(a23+a05);
+  a05=arg[5][10];
+  a23=(a23+a05);
+  a05=(-a23);
+  a27=(a05<a06);
+  a23=(a27?a23:0);
+  a27=(!a27);
+  a27=(a27?a05:0);
+  a23=(a23+a27);
+  a27=arg[6][29];
+  a23=(a23<a27);
+  a19=(a19&&a23);
+  a20=(a20||a19);
+  a23=arg[6][4];
+  a27=(a20?a23:0);
+  res[3][2]=a27;
+  a10=(a10<=a06);
+  a10=(a10&&a19);
   a19=arg[6][5];
-  a14=(a27?a19:0);
-  res[3][3]=a14;
-  a26=casadi_sq(a26);
-  a26=(a35*a26);
-  a14=arg[5][12];
-  a26=(a26*a14);
-  a01=(a01-a35);
-  a33=arg[6][7];
-  a33=casadi_sq(a33);
-  a33=(a01*a33);
-  a33=(a33*a14);
-  a14=(a26*a33);
-  a13=(a09?a26:0);
-  a13=(a09?a13:0);
-  a13=(a13+a33);
-  a14=(a14/a13);
-  a14=(a09?a14:0);
-  a14=(a09?a14:0);
-  res[4][0]=a14;
-  a17=casadi_sq(a17);
-  a17=(a35*a17);
-  a17=(a28?a17:0);
-  a28=(a28?a17:0);
-  res[4][1]=a28;
+  a06=(a10?a19:0);
+  res[3][3]=a06;
+  a15=casadi_sq(a15);
+  a15=(a03*a15);
+  a06=arg[5][12];
+  a15=(a15*a06);
+  a01=(a01-a03);
+  a27=arg[6][7];
+  a27=casadi_sq(a27);
+  a27=(a01*a27);
+  a27=(a27*a06);
+  a06=(a15*a27);
+  a05=(a00?a15:0);
+  a05=(a00?a05:0);
+  a05=(a05+a27);
+  a06=(a06/a05);
+  a06=(a00?a06:0);
+  a06=(a00?a06:0);
+  res[4][0]=a06;
+  a23=casadi_sq(a23);
+  a23=(a03*a23);
+  a23=(a20?a23:0);
+  a20=(a20?a23:0);
+  res[4][1]=a20;
   a19=casadi_sq(a19);
-  a35=(a35*a19);
-  a35=(a27?a35:0);
-  a27=(a27?a35:0);
-  res[4][2]=a27;
+  a03=(a03*a19);
+  a03=(a10?a03:0);
+  a10=(a10?a03:0);
+  res[4][2]=a10;
   a02=(a02*a01);
   a01=arg[6][6];
   a01=casadi_sq(a01);
   a02=(a02*a01);
   res[4][3]=a02;
-  a26=(a26/a13);
-  a26=(a09?a26:0);
-  a09=(a09?a26:0);
-  res[4][4]=a09;
-  a33=(a33/a13);
-  res[4][5]=a33;
-  a33=arg[5][7];
-  res[4][6]=a33;
-  a33=arg[5][8];
-  res[4][7]=a33;
-  a33=arg[5][9];
-  res[4][8]=a33;
-  a33=(a12*a15);
-  a13=(a21*a32);
-  a33=(a33+a13);
-  a13=(a31*a16);
-  a33=(a33+a13);
-  a15=(a33*a15);
-  a12=(a12-a15);
-  a15=casadi_sq(a12);
-  a32=(a33*a32);
-  a21=(a21-a32);
-  a32=casadi_sq(a21);
-  a15=(a15+a32);
-  a33=(a33*a16);
-  a31=(a31-a33);
-  a33=casadi_sq(a31);
-  a15=(a15+a33);
-  a15=(1.f/a15);
-  a15=sqrtf(a15);
-  a12=(a12*a15);
-  res[4][9]=a12;
-  a21=(a21*a15);
-  res[4][10]=a21;
-  a31=(a31*a15);
-  res[4][11]=a31;
-  res[5][0]=a24;
-  res[5][1]=a34;
-  res[5][2]=a25;
-  res[6][0]=a23;
+  a15=(a15/a05);
+  a15=(a00?a15:0);
+  a00=(a00?a15:0);
+  res[4][4]=a00;
+  a27=(a27/a05);
+  res[4][5]=a27;
+  a27=arg[5][7];
+  res[4][6]=a27;
+  a27=arg[5][8];
+  res[4][7]=a27;
+  a27=arg[5][9];
+  res[4][8]=a27;
+  a27=(a08*a14);
+  a05=(a12*a28);
+  a27=(a27+a05);
+  a05=(a13*a16);
+  a27=(a27+a05);
+  a14=(a27*a14);
+  a08=(a08-a14);
+  a14=casadi_sq(a08);
+  a28=(a27*a28);
+  a12=(a12-a28);
+  a28=casadi_sq(a12);
+  a14=(a14+a28);
+  a27=(a27*a16);
+  a13=(a13-a27);
+  a27=casadi_sq(a13);
+  a14=(a14+a27);
+  a14=(1.f/a14);
+  a14=sqrtf(a14);
+  a08=(a08*a14);
+  res[4][9]=a08;
+  a12=(a12*a14);
+  res[4][10]=a12;
+  a13=(a13*a14);
+  res[4][11]=a13;
+  a04=(a04?a09:0);
+  res[5][0]=a04;
   return 0;
 }
 
@@ -654,7 +541,7 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_predict_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_in(void) { return 7;}
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_out(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_out(void) { return 6;}
 
 CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_predict_default_in(casadi_int i) {
   (void)i;
@@ -685,8 +572,7 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_predict_name_out(casadi_int i) {
     case 2: return "y";
     case 3: return "sched";
     case 4: return "k";
-    case 5: return "acc_n";
-    case 6: return "time";
+    case 5: return "time";
     default: return 0;
   }
 }
@@ -713,8 +599,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_out(casadi
     case 2: return casadi_s7;
     case 3: return casadi_s6;
     case 4: return casadi_s8;
-    case 5: return casadi_s1;
-    case 6: return casadi_s2;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
@@ -722,7 +607,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_out(casadi
 CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 7;
-  if (sz_res) *sz_res = 7;
+  if (sz_res) *sz_res = 6;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -731,7 +616,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_i
 CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 7*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 6*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
@@ -1897,8 +1782,239 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, 
   return 0;
 }
 
-/* epahrs_kernel_init:(acc[3],mag[3],p[35])->(state[29],h[3]) */
+/* epahrs_kernel_inertial:(state[29],q_prop[4],acc[3],time,c[13],p[35])->(y_acc[3],acc_n[3]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
+  a00=arg[1][0];
+  a01=casadi_sq(a00);
+  a02=arg[1][1];
+  a03=casadi_sq(a02);
+  a04=arg[1][2];
+  a05=casadi_sq(a04);
+  a06=(a03+a05);
+  a07=arg[1][3];
+  a08=casadi_sq(a07);
+  a06=(a06+a08);
+  a01=(a01-a06);
+  a03=(2.f*a03);
+  a03=(a01+a03);
+  a06=arg[2][0];
+  a09=casadi_sq(a06);
+  a10=arg[5][34];
+  a10=casadi_sq(a10);
+  a09=(a09<a10);
+  a11=arg[2][1];
+  a12=casadi_sq(a11);
+  a12=(a12<a10);
+  a09=(a09&&a12);
+  a12=arg[2][2];
+  a13=casadi_sq(a12);
+  a13=(a13<a10);
+  a09=(a09&&a13);
+  a13=arg[0][26];
+  a10=0.f;
+  a14=arg[5][2];
+  a14=(a10<a14);
+  a15=1.f;
+  a16=arg[3][0];
+  a17=arg[4][11];
+  a17=(a16*a17);
+  a17=(a15-a17);
+  a18=(a17<a10);
+  a18=(!a18);
+  a18=(a18?a17:0);
+  a14=(a14?a18:0);
+  a14=(a10<a14);
+  a16=(a16<=a10);
+  a14=(a14||a16);
+  a16=(a14?a15:0);
+  a14=(!a14);
+  a10=arg[4][1];
+  a15=(a15-a10);
+  a14=(a14?a15:0);
+  a16=(a16+a14);
+  a14=(a03*a06);
+  a15=(a04*a02);
+  a15=(2.f*a15);
+  a00=(2.f*a00);
+  a10=(a00*a07);
+  a15=(a15-a10);
+  a18=(a15*a11);
+  a14=(a14+a18);
+  a18=(a07*a02);
+  a18=(2.f*a18);
+  a17=(a00*a04);
+  a18=(a18+a17);
+  a19=(a18*a12);
+  a14=(a14+a19);
+  a14=(a14-a13);
+  a14=(a16*a14);
+  a14=(a13+a14);
+  a14=(a09?a14:0);
+  a19=(!a09);
+  a13=(a19?a13:0);
+  a14=(a14+a13);
+  a03=(a03*a14);
+  a13=(a02*a04);
+  a13=(2.f*a13);
+  a13=(a13+a10);
+  a10=arg[0][27];
+  a20=(a13*a06);
+  a05=(2.f*a05);
+  a05=(a01+a05);
+  a21=(a05*a11);
+  a20=(a20+a21);
+  a21=(a07*a04);
+  a21=(2.f*a21);
+  a00=(a00*a02);
+  a21=(a21-a00);
+  a22=(a21*a12);
+  a20=(a20+a22);
+  a20=(a20-a10);
+  a20=(a16*a20);
+  a20=(a10+a20);
+  a20=(a09?a20:0);
+  a10=(a19?a10:0);
+  a20=(a20+a10);
+  a13=(a13*a20);
+  a03=(a03+a13);
+  a02=(a02*a07);
+  a02=(2.f*a02);
+  a02=(a02-a17);
+  a17=arg[0][28];
+  a06=(a02*a06);
+  a04=(a04*a07);
+  a04=(2.f*a04);
+  a04=(a04+a00);
+  a11=(a04*a11);
+  a06=(a06+a11);
+  a08=(2.f*a08);
+  a01=(a01+a08);
+  a12=(a01*a12);
+  a06=(a06+a12);
+  a06=(a06-a17);
+  a16=(a16*a06);
+  a16=(a17+a16);
+  a09=(a09?a16:0);
+  a19=(a19?a17:0);
+  a09=(a09+a19);
+  a02=(a02*a09);
+  a03=(a03+a02);
+  res[0][0]=a03;
+  a15=(a15*a14);
+  a05=(a05*a20);
+  a15=(a15+a05);
+  a04=(a04*a09);
+  a15=(a15+a04);
+  res[0][1]=a15;
+  a18=(a18*a14);
+  a21=(a21*a20);
+  a18=(a18+a21);
+  a01=(a01*a09);
+  a18=(a18+a01);
+  res[0][2]=a18;
+  res[1][0]=a14;
+  res[1][1]=a20;
+  res[1][2]=a09;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_inertial_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_inertial_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_inertial_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_inertial_n_in(void) { return 6;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_inertial_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_inertial_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_inertial_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state";
+    case 1: return "q_prop";
+    case 2: return "acc";
+    case 3: return "time";
+    case 4: return "c";
+    case 5: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_inertial_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "y_acc";
+    case 1: return "acc_n";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_inertial_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s6;
+    case 2: return casadi_s1;
+    case 3: return casadi_s2;
+    case 4: return casadi_s3;
+    case 5: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_inertial_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_init:(acc[3],mag[3],p[35])->(state[29],h[3]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2246,7 +2362,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_checkout(void) {
@@ -2331,7 +2447,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* epahrs_kernel_init_attitude:(q[4],p[35])->(state[29]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=arg[0][0];
@@ -2448,7 +2564,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_checkout(void) {
@@ -2529,7 +2645,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work_bytes(casadi_int *sz_a
 }
 
 /* epahrs_kernel_euler:(q[4])->(rpy[3]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2873,7 +2989,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_checkout(void) {
@@ -2952,7 +3068,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* epahrs_kernel_propagate:(state[29],gyr[3],dt,p[35])->(state_next[29]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3188,7 +3304,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_checkout(void) {

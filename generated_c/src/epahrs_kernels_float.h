@@ -32,7 +32,7 @@ const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
 int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define epahrs_kernel_predict_SZ_ARG 7
-#define epahrs_kernel_predict_SZ_RES 7
+#define epahrs_kernel_predict_SZ_RES 6
 #define epahrs_kernel_predict_SZ_IW 0
 #define epahrs_kernel_predict_SZ_W 0
 int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -89,6 +89,24 @@ int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
 #define epahrs_kernel_constants_SZ_RES 1
 #define epahrs_kernel_constants_SZ_IW 0
 #define epahrs_kernel_constants_SZ_W 0
+int epahrs_kernel_inertial(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_inertial_checkout(void);
+void epahrs_kernel_inertial_release(int mem);
+void epahrs_kernel_inertial_incref(void);
+void epahrs_kernel_inertial_decref(void);
+casadi_int epahrs_kernel_inertial_n_in(void);
+casadi_int epahrs_kernel_inertial_n_out(void);
+casadi_real epahrs_kernel_inertial_default_in(casadi_int i);
+const char* epahrs_kernel_inertial_name_in(casadi_int i);
+const char* epahrs_kernel_inertial_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_inertial_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_inertial_sparsity_out(casadi_int i);
+int epahrs_kernel_inertial_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_inertial_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_inertial_SZ_ARG 6
+#define epahrs_kernel_inertial_SZ_RES 2
+#define epahrs_kernel_inertial_SZ_IW 0
+#define epahrs_kernel_inertial_SZ_W 0
 int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_checkout(void);
 void epahrs_kernel_init_release(int mem);
