@@ -42,8 +42,8 @@ def history_length(n):
 
 def state_layout(n):
     """Slices of the state vector for spline length ``n``, and its size."""
-    sizes = [("hist", NX * history_length(n)), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1), ("time", 1),
-             ("mag_norm", 1), ("acc_n", 3)]
+    sizes = [("hist", NX * history_length(n)), ("bias", 3), ("gyr_lp", 3), ("acc_lp", 3), ("rest_t", 1),
+             ("time", 1), ("mag_norm", 1), ("acc_n", 3)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -98,7 +98,7 @@ def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
 
 def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
     hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"))
-    # Natural-spline extrapolation: a fixed FIR over the last n estimates.
+    # Natural-spline extrapolation: a fixed FIR over the last estimates.
     spline = hist @ ca.DM(extrapolation_coefficients(n)[n - history_length(n):])
     s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
     q_hat = normalize(q_prop + s_q * (spline[0:4] - q_prop))
@@ -297,7 +297,8 @@ def initial_state(n, q, acc_lp, mag_norm=0):
     """State right after ``init``: the history filled with ``[q, 0]``, zero bias,
     low-passes at (0, ``acc_lp``), timers at zero, the reference field norm."""
     x0 = ca.vertcat(q, ca.DM.zeros(3))
-    return ca.vertcat(ca.repmat(x0, history_length(n), 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm, ca.DM.zeros(3))
+    return ca.vertcat(ca.repmat(x0, history_length(n), 1), ca.DM.zeros(6), acc_lp, ca.DM.zeros(2), mag_norm,
+                      ca.DM.zeros(3))
 
 
 @functools.lru_cache(maxsize=None)

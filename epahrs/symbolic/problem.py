@@ -188,7 +188,7 @@ def ldl_solve(A, b):
 
 #: The per-sample constants of :func:`gauss_newton_step`, in order (see
 #: :func:`step_constants`).
-STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_q", "c_acc", "c_pa", "east_x", "east_y", "east_z",
+STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_q/4", "c_acc/alpha", "c_pa/alpha", "east_x", "east_y", "east_z",
                   "north_bx", "north_by", "north_bz")
 NK = len(STEP_CONSTANTS)
 
@@ -235,7 +235,7 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     if k is None:
         k = step_constants(xhat, y, p)
     q, a = x[0:4], x[4:7]
-    beta, c_mag, c_head, c_q4, c_acc, c_pa = (k[i] for i in range(6))
+    beta, c_mag, c_head, c_q4, c_acc_alpha, c_pa_alpha = (k[i] for i in range(6))
     g = gravity_vector(p)
     C = dcm(q)
     w = C @ (a - g)
@@ -249,7 +249,7 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     grad = (beta * ca.cross(C @ (xhat[4:7] - g) - y[0:3], w) + c_mag * ca.cross(m - y[3:6], m)
             + c_head * ca.dot(ce, n_b) * u - 2 * c_q4 * (xi(q).T @ xhat[0:4]))
     d = ldl_solve(S, -grad)
-    da = c_pa * (xhat[4:7] - a) - c_acc * (C.T @ (w - y[0:3] + ca.cross(w, d)))
+    da = c_pa_alpha * (xhat[4:7] - a) - c_acc_alpha * (C.T @ (w - y[0:3] + ca.cross(w, d)))
     return ca.vertcat(normalize(product(q, ca.vertcat(1, 0.5 * d))), a + da), ca.sumsqr(d)
 
 

@@ -109,7 +109,9 @@ int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
 /* One sample: prediction, the constrained least-squares solve (eq. 19), bias update.
  * A saturated accelerometer (config acc_range) is left out of the solve; a gyro
  * over-range (gyr_range) is left out and restarts the start-up schedule, whose high
- * gain re-initialises the estimate from acc and mag (counted by epahrs_get_resets). */
+ * gain re-initialises the estimate from acc and mag (counted by epahrs_get_resets).
+ * What depends only on dt and the config (the decays e^(-dt rate), ...) is computed
+ * again only when dt changes: at a fixed sample rate pass the nominal period. */
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
 
