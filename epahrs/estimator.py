@@ -185,7 +185,7 @@ class Estimator:
         dt = check_dt(dt, k, gyr)
         restart = not self._gyro_in_range(gyr)
         c = self._constants(dt, self.params)
-        xhat, q_prop, y, sched, k_step, time = self._predict(self.state, gyr, acc, mag, dt, c, self.params)
+        xhat, q_prop, y, sched, k_step, time, mag_norm = self._predict(self.state, gyr, acc, mag, dt, c, self.params)
         acc_n = self.state[self.layout["acc_n"]]
         if self.params[PARAM_INDEX["acc_n_rate"]] > 0:  # as epahrs.c: the inertial low-pass
             y_acc, acc_n = self._inertial(self.state, q_prop, acc, time, c, self.params)
@@ -199,7 +199,7 @@ class Estimator:
             if self._check_embedded:
                 diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
-        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag, dt, c, self.params)
+        state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, self.params)
         self.state = self._accept(state, k)
         self.prediction = np.array(xhat, dtype=float).ravel()
         self.resets += restart

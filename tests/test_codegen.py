@@ -93,12 +93,14 @@ def test_kernels_equal_their_casadi_functions(name):
     for k in range(1, len(rec.t)):
         sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
         c = check("epahrs_kernel_constants", rec.dt, est.params)[0]
-        xhat, q_prop, y, sched, k_step, time = check("epahrs_kernel_predict", est.state, *sample, c, est.params)
+        xhat, q_prop, y, sched, k_step, time, mag_norm = check("epahrs_kernel_predict", est.state, *sample, c,
+                                                               est.params)
         y_acc, acc_n = check("epahrs_kernel_inertial", est.state, q_prop, sample[1], time, c, est.params)
         p_eff = scheduled_params(est.params, sched)
         x = embedded_solve(xhat, y, p_eff, k_step)[0]
         check("epahrs_kernel_solve_step", x, xhat, y, k_step, p_eff)
-        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, *sample, c, est.params)
+        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, sample[0], sample[1], mag_norm, rec.dt, c,
+              est.params)
         est.update(*sample)
     for k in range(0, len(rec.t), 97):
         check("epahrs_kernel_init", rec.acc[k], rec.mag[k], est.params)

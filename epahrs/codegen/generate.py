@@ -16,7 +16,7 @@ import tempfile
 from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
 from ..symbolic.dynamics import CONSTANTS, SCHEDULED, state_layout
 from ..estimator import MAX_TURN
-from ..symbolic.problem import FIRST_STEP_PRIOR2, NK
+from ..symbolic.problem import FIRST_STEP_PRIOR2, NK, NX
 from ..symbolic.torque import default_estimator, step_function
 from .kernels import c_sources, kernel_sources, work_sizes
 
@@ -53,6 +53,8 @@ def api_sources(n, kernel_header):
     largest = [max(size[i] for size in sizes.values()) for i in range(4)]
     if largest[2] or largest[3]:
         raise ValueError(f"a kernel needs work arrays (iw {largest[2]}, w {largest[3]}): epahrs.c.in passes none")
+    if len(SCHEDULED) > NX:
+        raise ValueError(f"epahrs.c.in writes the {len(SCHEDULED)} scheduled parameters into x_next[{NX}]")
     dummy_h = (1.0, 0.0, 0.0)
 
     def values(name):
@@ -74,7 +76,7 @@ def api_sources(n, kernel_header):
         n_params=len(PARAM_NAMES),
         bias_at=layout["bias"].start, acc_n_at=layout["acc_n"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
-        n_sched=len(SCHEDULED), n_k=NK, n_const=len(CONSTANTS),
+        n_k=NK, n_const=len(CONSTANTS),
         pack_values="\n".join(pack), range_values="\n".join(ranges), first_step_prior2=repr(FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
     )
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)

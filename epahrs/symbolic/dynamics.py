@@ -27,7 +27,7 @@ import numpy as np
 from ..config import PARAM_INDEX, PARAM_NAMES
 from .initial import field_from_sample, triad
 from .problem import NP, NX, field_vector, gravity_vector, north_vector, param, step_constants, up_vector
-from .quaternion import conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav, to_euler
+from .quaternion import conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav, rotate_unit_to_body, to_euler
 from .scalar import clamp, exp_neg, inverse_norm, sabs, smax
 from .spline import extrapolation_coefficients
 
@@ -92,7 +92,7 @@ def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
     # The gate is a product by the 0/1 test, on one scalar: CasADi carries an if_else
     # through every product it meets, here every term of the series.
     half_dt = gyro_ok(gyr, p) * (0.5 * dt)
-    q_prop = product(hist[0:4, -1], exp(half_dt * (gyr - s[layout["bias"]])))
+    q_prop = product(hist[0:4, -1], exp(gyr - s[layout["bias"]], half_dt))
     return hist, q_prop, accel_decay * hist[4:7, -1]
 
 
@@ -108,13 +108,14 @@ def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
     inv_norm = inverse_norm(mag)
     # The accelerometer as sampled: with acc_n_rate > 0, inertial_function replaces it.
     y = ca.vertcat(acc, mag * inv_norm)
-    sched = schedule(p, time, constant(c, "inv_start_time"),
-                     field_plausible(layout, s, q_hat, y[3:6], ca.sumsqr(mag) * inv_norm, p, c), acc_ok)
+    norm = ca.sumsqr(mag) * inv_norm
+    sched = schedule(p, time, constant(c, "inv_start_time"), field_plausible(layout, s, q_hat, y[3:6], norm, p, c),
+                     acc_ok)
     xhat = ca.vertcat(q_hat, a_hat)
     p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
                          for i, name in enumerate(PARAM_NAMES)])
     k = step_constants(xhat, y, p_eff, constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2"))
-    return xhat, q_prop, y, sched, k, time
+    return xhat, q_prop, y, sched, k, time, norm
 
 
 def gyro_ok(gyr, p):
@@ -160,7 +161,7 @@ def field_plausible(layout, s, q_hat, y_mag, norm, p, c):
     """Magnetic disturbance check (DESIGN §4a): the field's norm ``norm`` within
     ``mag_norm_th`` (relative) of the first sample's, and ``sin(dip)`` of its direction
     ``y_mag`` (with the predicted up) within ``mag_dip_th`` of the reference field's."""
-    sin_dip = -ca.dot(rotate_to_body(q_hat, constant(c, "up_x", 3)), y_mag)
+    sin_dip = -ca.dot(rotate_unit_to_body(q_hat, constant(c, "up_x", 3)), y_mag)
     sin_dip_ref = constant(c, "sin_dip_ref")
     return ca.logic_and(sabs(norm / reference_norm(layout, s, norm) - 1) < param(p, "mag_norm_th"),
                         sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
@@ -206,17 +207,17 @@ def schedule(p, time, inv_start_time, field_ok=1, acc_ok=1):
     return ca.vertcat(*[values[name] for name in SCHEDULED])
 
 
-def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p):
+def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
     # integrator, with the Gauss-Markov decay of eq. 16.
+    # Its rotation vector 2 vec(q_e) (sign of q_e0 taken positive), times the gain: the
+    # scalars multiplied first. The observer waits for the start-up ramp to end: large
+    # corrections of the initial convergence are not gyro bias.
     q_e = product(conjugate(q_prop), x_new[0:4])
-    e = ca.if_else(q_e[0] < 0, -2, 2) * q_e[1:4]
-    # The observer waits for the start-up ramp to end: large corrections of the
-    # initial convergence are not gyro bias.
     gain = ca.if_else(startup_ramp(p, time, constant(c, "inv_start_time")) > 0, 0, param(p, "bias_gain"))
-    bias_obs = constant(c, "decay_bias_rate") * bias - gain * e
+    bias_obs = constant(c, "decay_bias_rate") * bias - (ca.if_else(q_e[0] < 0, -2, 2) * gain) * q_e[1:4]
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
     # Either estimate is clamped to the plausible range ±bias_max per axis.
@@ -235,24 +236,24 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p):
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
     return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, time + dt,
-                      reference_norm(layout, s, ca.norm_2(mag)), acc_n)
+                      reference_norm(layout, s, mag_norm), acc_n)
 
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y, sched, k, time) = predict(state, gyr, acc, mag, dt, c, p)``:
+    """``(x̂, q_prop, y, sched, k, time, |b_M|) = predict(state, gyr, acc, mag, dt, c, p)``:
     the prediction ``x̂``, the gyro-propagated attitude, the measurement ``y`` of
     eq. 19 (with ``acc_n_rate`` > 0 :func:`inertial_function` then replaces its
     accelerometer part), the scheduled parameters (:func:`scheduled_params` makes the
     solve's parameter vector of them), the solver step's constants
     (``problem.step_constants`` with them), and for ``correct`` the start-up schedule's
-    clock (:func:`elapsed`); ``c`` from :func:`constants_function`."""
+    clock (:func:`elapsed`) and the field's norm; ``c`` from :func:`constants_function`."""
     layout, s, gyr, acc, mag, dt, p = _inputs(n)
     c = ca.SX.sym("c", len(CONSTANTS))
     out = _predict(layout, n, s, gyr, acc, mag, dt, c, p)
     return ca.Function(
         "epahrs_kernel_predict", [s, gyr, acc, mag, dt, c, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "c", "p"], ["xhat", "q_prop", "y", "sched", "k", "time"],
+        ["state", "gyr", "acc", "mag", "dt", "c", "p"], ["xhat", "q_prop", "y", "sched", "k", "time", "mag_norm"],
         {"cse": True},
     )
 
@@ -279,16 +280,16 @@ def constants_function():
 
 @functools.lru_cache(maxsize=None)
 def correct_function(n):
-    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, mag, dt, c, p)``:
+    """``state⁺ = correct(state, x̃, q_prop, acc_n, time, gyr, acc, |b_M|, dt, c, p)``:
     the solution ``x̃`` into the history, the bias observer and the rest detector
-    (``time`` from ``predict``: the start-up schedule's clock)."""
-    layout, s, gyr, acc, mag, dt, p = _inputs(n)
+    (``time`` and the field's norm from ``predict``)."""
+    layout, s, gyr, acc, _, dt, p = _inputs(n)
     x_new, q_prop, acc_n = ca.SX.sym("x", NX), ca.SX.sym("q_prop", 4), ca.SX.sym("acc_n", 3)
-    time, c = ca.SX.sym("time"), ca.SX.sym("c", len(CONSTANTS))
-    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p)
+    time, mag_norm, c = ca.SX.sym("time"), ca.SX.sym("mag_norm"), ca.SX.sym("c", len(CONSTANTS))
+    out = _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, p)
     return ca.Function(
-        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag, dt, c, p], [out],
-        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag", "dt", "c", "p"], ["state_next"],
+        "epahrs_kernel_correct", [s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, p], [out],
+        ["state", "x", "q_prop", "acc_n", "time", "gyr", "acc", "mag_norm", "dt", "c", "p"], ["state_next"],
         {"cse": True},
     )
 

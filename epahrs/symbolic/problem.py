@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import PARAM_INDEX
 
-from .quaternion import dcm, normalize, product, rotate_to_body, xi
+from .quaternion import dcm, normalize, product, rotate_to_body, rotate_unit_to_body, xi
 from .scalar import inverse_norm
 
 NX = 7  #: size of the decision variable [q, a]
@@ -81,8 +81,8 @@ def heading_residual(q, q_hat, y_mag, p):
 
 def measured_north(q_hat, y_mag, p, up=None):
     """``n_B``: the unit magnetometer reading made horizontal with the predicted up
-    (``up``: :func:`up_vector` of ``p`` when not given)."""
-    n_b = horizontal(y_mag, rotate_to_body(q_hat, up_vector(p) if up is None else up))
+    (``up``: :func:`up_vector` of ``p`` when not given; ``q̂`` a unit quaternion)."""
+    n_b = horizontal(y_mag, rotate_unit_to_body(q_hat, up_vector(p) if up is None else up))
     return n_b * inverse_norm(n_b)
 
 
@@ -205,11 +205,12 @@ def step_constants(xhat, y, p, up=None, east=None, inv_g2=None):
     up = up_vector(p) if up is None else up
     east = ca.cross(north_vector(p), up) if east is None else east
     inv_g2 = 1 / ca.sumsqr(gravity_vector(p)) if inv_g2 is None else inv_g2
-    c_acc = mu * param(p, "w_acc") ** 2 * inv_g2
-    c_pa = (1 - mu) * param(p, "p_a") ** 2 * inv_g2
-    inv_alpha = 1 / (c_acc + c_pa)
-    return ca.vertcat(c_acc * c_pa * inv_alpha, mu * param(p, "w_mag") ** 2, mu * param(p, "w_head") ** 2,
-                      0.25 * (1 - mu) * param(p, "p_q") ** 2, c_acc * inv_alpha, c_pa * inv_alpha,
+    # c_A/α = μ w_acc² / (μ w_acc² + (1 − μ) p_a²) (|g|² cancels), c_a/α = 1 − c_A/α and
+    # β = c_a · c_A/α: one division for the three.
+    acc, prior = mu * param(p, "w_acc") ** 2, (1 - mu) * param(p, "p_a") ** 2
+    acc_alpha = acc / (acc + prior)
+    return ca.vertcat(prior * inv_g2 * acc_alpha, mu * param(p, "w_mag") ** 2, mu * param(p, "w_head") ** 2,
+                      0.25 * (1 - mu) * param(p, "p_q") ** 2, acc_alpha, 1 - acc_alpha,
                       east, measured_north(xhat[0:4], y[3:6], p, up))
 
 
@@ -243,11 +244,16 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     ce = C @ k[6:9]
     n_b = k[9:12]
     u = ca.cross(n_b, ce)
-    eye = ca.SX.eye(3)
-    S = (beta * (ca.sumsqr(w) * eye - w @ w.T) + c_mag * (ca.sumsqr(m) * eye - m @ m.T)
-         + c_head * (u @ u.T) + c_q4 * eye)
-    grad = (beta * ca.cross(C @ (xhat[4:7] - g) - y[0:3], w) + c_mag * ca.cross(m - y[3:6], m)
-            + c_head * ca.dot(ce, n_b) * u - 2 * c_q4 * (xi(q).T @ xhat[0:4]))
+    # The weighted vectors once, then every product of S and of the gradient from them.
+    bw, cm, cu = beta * w, c_mag * m, c_head * u
+    S = ca.SX(3, 3)
+    for i in range(3):
+        j, l = (i + 1) % 3, (i + 2) % 3
+        S[i, i] = bw[j] * w[j] + bw[l] * w[l] + cm[j] * m[j] + cm[l] * m[l] + cu[i] * u[i] + c_q4
+        for j in range(i):
+            S[i, j] = S[j, i] = cu[i] * u[j] - bw[i] * w[j] - cm[i] * m[j]
+    grad = (ca.cross(C @ (xhat[4:7] - g) - y[0:3], bw) + ca.cross(m - y[3:6], cm)
+            + ca.dot(ce, n_b) * cu - 2 * c_q4 * (xi(q).T @ xhat[0:4]))
     d = ldl_solve(S, -grad)
     da = c_pa_alpha * (xhat[4:7] - a) - c_acc_alpha * (C.T @ (w - y[0:3] + ca.cross(w, d)))
     return ca.vertcat(normalize(product(q, ca.vertcat(1, 0.5 * d))), a + da), ca.sumsqr(d)

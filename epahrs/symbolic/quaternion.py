@@ -91,6 +91,16 @@ def rotate_to_body(q, r):
 
 
 @numeric
+def rotate_unit_to_body(q, r):
+    """``C(q) r`` for a unit ``q``, without forming ``C``: with ``t = 2 qv × r``,
+    ``r − q0 t + qv × t`` (30 operations against 44 through :func:`dcm`, for a
+    single vector; for a ``q`` off the unit sphere it is not ``C(q) r``)."""
+    q0, qv = q[0], _vec(q)
+    t = 2 * ca.cross(qv, r)
+    return r - q0 * t + ca.cross(qv, t)
+
+
+@numeric
 def rotate_to_nav(q, b):
     """Navigation coordinates ``C(q)ᵀ b = q ⊗ b ⊗ q̄`` of a body vector."""
     return dcm(q).T @ b
@@ -123,15 +133,16 @@ _EXP_HALVINGS = 2  # exp(v) = exp(v/4)², squared twice
 
 
 @numeric
-def exp(v):
-    """``exp([0, v]) = [cos|v|, sin|v| v/|v|]``: the rotation by angle ``2|v|``.
+def exp(v, scale=1.0):
+    """``exp([0, v]) = [cos|v|, sin|v| v/|v|]``: the rotation by angle ``2|v|``; of
+    ``scale·v`` for a scalar ``scale`` (one product more, not three).
 
     Computed without libm, so the generated C needs none: the Taylor series of
     ``cos`` and ``sin(x)/x`` (to x¹², by Horner's rule on the coefficients: no
     division) at ``v/4``, then two quaternion squarings (``[w, u]² = [w² − |u|², 2wu]``).
     Error below 1e-13 for ``|v| ≤ π``; smooth and differentiable at ``v = 0``.
     """
-    u = v * (1.0 / 2**_EXP_HALVINGS)
+    u = (scale * (1.0 / 2**_EXP_HALVINGS)) * v
     n2 = ca.dot(u, u)
     cos, sinc = 1.0 / math.factorial(12), 1.0 / math.factorial(13)
     for k in range(5, -1, -1):  # Horner in |u|² on the coefficients (−1)^k/(2k)!, (−1)^k/(2k+1)!

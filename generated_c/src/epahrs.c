@@ -18,7 +18,6 @@
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
 #define NP 35
 #define NX 7
-#define NSCHED 4 /* parameters scheduled by the prediction */
 #define NK 12 /* constants of the solver's step, from the prediction */
 #define HIST 14 /* the history of [q, a]: the estimates the spline weighs */
 #define BIAS_AT 14
@@ -27,7 +26,7 @@
 /* Argument and result slots, the most any kernel takes. The kernels are SX functions:
  * they need no work arrays (the generator checks), so they get NULL for iw and w. */
 #define KERNEL_ARG 11
-#define KERNEL_RES 6
+#define KERNEL_RES 7
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -360,7 +359,7 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, x[NX], new_c[EPAHRS_NCONST];
+    epahrs_real p[NP], xhat[NX], q_prop[4], acc_n[3], time, mag_norm, x[NX], new_c[EPAHRS_NCONST];
     const epahrs_real *arg[KERNEL_ARG], *cdt;
     epahrs_real *res[KERNEL_RES];
     int status, iterations;
@@ -380,12 +379,13 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         cdt = new_c;
     }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
-        epahrs_real y[6], sched[NSCHED], k[NK], x_next[NX], step2, prev2, ratio2, rate2, tol2;
+        epahrs_real y[6], k[NK], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
-        /* Prediction x^, the measurement y of eq. 19, the scheduled parameters (NSCHED, for
-         * the Python reference solver only) and the constants of the solver's step (NK). */
+        /* Prediction x^, the measurement y of eq. 19, the constants of the solver's step (NK),
+         * the clock and the field's norm for correct. The scheduled parameters are for the
+         * Python reference solver only: they go to x_next, which the first step overwrites. */
         arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = cdt; arg[6] = p;
-        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = sched; res[4] = k; res[5] = &time;
+        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = x_next; res[4] = k; res[5] = &time; res[6] = &mag_norm;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (c->acc_n_rate > 0) { /* the accelerometer low-passed in N replaces the sample in y */
             arg[0] = s->x; arg[1] = q_prop; arg[2] = acc; arg[3] = &time; arg[4] = cdt; arg[5] = p;
@@ -417,7 +417,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     { /* The solution into the history, bias observer, rest detector. */
         epahrs_real next[EPAHRS_STATE_SIZE];
         arg[0] = s->x; arg[1] = x; arg[2] = q_prop; arg[3] = acc_n; arg[4] = &time; arg[5] = gyr;
-        arg[6] = acc; arg[7] = mag; arg[8] = &dt; arg[9] = cdt; arg[10] = p;
+        arg[6] = acc; arg[7] = &mag_norm; arg[8] = &dt; arg[9] = cdt; arg[10] = p;
         res[0] = next;
         if (epahrs_kernel_correct(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (!valid_state(next)) return EPAHRS_ERR_NUMERIC;
