@@ -197,7 +197,7 @@ class Estimator:
             x = np.array(self.solve_ipopt(xhat, y, p_eff)).ravel()
             self.iterations = 0
             if self._check_embedded:
-                diff = float(np.abs(embedded_solve(xhat, y, p_eff)[0] - x).max())
+                diff = float(np.abs(embedded_solve(xhat, y, p_eff, k_step)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
         state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, self.params)
         self.state = self._accept(state, k)

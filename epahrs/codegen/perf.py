@@ -66,7 +66,7 @@ def _callgrind_update(gen, real, updates):
 
 def x86_instructions(gen, real, updates=10):
     """Steady instructions per update: the difference between ``2·updates`` and
-    ``updates`` tracking updates after the first (which also computes the decays)."""
+    ``updates`` tracking updates after the first (which also computes its ``dt``'s constants)."""
     return (_callgrind_update(gen, real, 2 * updates) - _callgrind_update(gen, real, updates)) / updates
 
 

@@ -93,7 +93,7 @@ def rotate_to_body(q, r):
 @numeric
 def rotate_unit_to_body(q, r):
     """``C(q) r`` for a unit ``q``, without forming ``C``: with ``t = 2 qv × r``,
-    ``r − q0 t + qv × t`` (30 operations against 44 through :func:`dcm`, for a
+    ``r − q0 t + qv × t`` (30 operations against 50 through :func:`dcm`, for a
     single vector; for a ``q`` off the unit sphere it is not ``C(q) r``)."""
     q0, qv = q[0], _vec(q)
     t = 2 * ca.cross(qv, r)
