@@ -14,7 +14,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
 #: Measured by `epahrs perf` (README "Performance") when set.
-MEASURED = {"x86_double": 2050, "m4f": 1984, "m0": 75208}
+MEASURED = {"x86_double": 2064, "m4f": 1978, "m0": 75797}
 
 
 @pytest.fixture(scope="module")

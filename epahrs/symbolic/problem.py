@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import PARAM_INDEX
 
-from .quaternion import dcm, product, rotate_to_body, rotate_unit_to_body, xi
+from .quaternion import dcm, normalize, product, rotate_to_body, rotate_unit_to_body, xi
 from .scalar import inverse_norm
 
 NX = 7  #: size of the decision variable [q, a]
@@ -217,8 +217,8 @@ def step_constants(xhat, y, p, up=None, east=None, inv_g2=None):
 def gauss_newton_step(x, xhat, y, p, k=None):
     """One Gauss-Newton step of eq. 19 on the quaternion manifold, in closed form.
 
-    ``q⁺ = q ⊗ [1, ½δ] / √(1 + |δ|²/4)`` (unit for a unit ``q``), ``a⁺ = a + δa``, with
-    ``[δ; δa]`` the Gauss-Newton step ``−(JᵀJ)⁻¹ Jᵀ r`` of :func:`residuals` (``J`` at ``δ = 0``).
+    ``q⁺ = q ⊗ [1, ½δ]`` (renormalised), ``a⁺ = a + δa``, with ``[δ; δa]`` the
+    Gauss-Newton step ``−(JᵀJ)⁻¹ Jᵀ r`` of :func:`residuals` (``J`` at ``δ = 0``).
     The blocks are written out (DESIGN §3): with ``w = C(q)(a − g)``, ``m = C(q) h``,
     the body-frame derivative ``∂(C v)/∂δ = [C v ×]`` and ``Ξ(q)ᵀΞ(q) = I``, the
     acceleration block of ``JᵀJ`` is ``α I``, so ``δa`` is eliminated (a Schur
@@ -257,11 +257,7 @@ def gauss_newton_step(x, xhat, y, p, k=None):
             + ca.dot(ce, n_b) * cu - 2 * c_q4 * (xi(q).T @ dq_prior))
     d = ldl_solve(S, -grad)
     da = c_pa_alpha * da_prior - c_acc_alpha * (C.T @ (w - y[0:3] + ca.cross(w, d)))
-    # |q ⊗ [1, ½δ]|² = |q|² (1 + |δ|²/4): renormalised by the step's own length (q is
-    # unit: x̂ from the prediction, then each step's result).
-    step2 = ca.sumsqr(d)
-    q_next = product(q, ca.vertcat(1, 0.5 * d)) * ca.sqrt(1 / (1 + 0.25 * step2))
-    return ca.vertcat(q_next, a + da), step2
+    return ca.vertcat(normalize(product(q, ca.vertcat(1, 0.5 * d))), a + da), ca.sumsqr(d)
 
 
 @functools.lru_cache(maxsize=None)
