@@ -47,6 +47,9 @@ def _perf(args):
     from .codegen.perf import measure
     from .evaluation.demo import write_json
 
+    if args.profile:
+        return _perf_profile(args)
+
     r = measure(broad_dir=args.data, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
 
     def fmt(v, unit=""):
@@ -72,6 +75,36 @@ def _perf(args):
     print("worst attitude difference, generated C (double) vs IPOPT run:")
     for name, deg in r["angle_to_ipopt_deg"].items():
         print(f"  {name:<40} {deg:.1e} deg")
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def _perf_profile(args):
+    import os
+    import shutil
+    import tempfile
+
+    from .codegen.generate import generate
+    from .codegen.perf import arm_profile
+    from .evaluation.demo import write_json
+
+    tmp = tempfile.mkdtemp(prefix="epahrs_profile_")
+    try:
+        gen = os.path.join(tmp, "generated_c")
+        generate(gen)
+        r = arm_profile(gen, args.profile)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    total = sum(r["functions"].values())
+    print(f"one epahrs_update on {args.profile} (float, -Os, QEMU trace, tracking): {total:,.0f} instructions")
+    print("by function of the library, with the routines it calls:")
+    for name, n in r["owners"].items():
+        print(f"  {name:<32} {n:9,.0f}  {100 * n / total:5.1f} %")
+    print("library routines: calls per update, instructions per call:")
+    for name, n in r["functions"].items():
+        if name in r["calls"] and (name.startswith("__") or name in ("sqrtf", "memcpy", "memset")):
+            print(f"  {name:<32} {r['calls'][name]:7,.1f}  {n / r['calls'][name]:7.1f}")
     if args.json:
         write_json(r, args.json)
     return 0
@@ -249,6 +282,7 @@ def build_parser():
     perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     perf.add_argument("--data", metavar="DIR", help="also compare with IPOPT on the BROAD trials in DIR (slow)")
     perf.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    perf.add_argument("--profile", choices=("m0", "m4f"), help="only where an update's instructions go on the target")
     perf.set_defaults(func=_perf)
     fz = sub.add_parser("fuzz", help="fuzz the generated C (ASan+UBSan): seeded, or libFuzzer for a time")
     fz.add_argument("--execs", type=int, default=100_000, help="seeded executions (default 100000)")

@@ -51,3 +51,18 @@ def test_update_memory_within_budget(gen):
     print(f"M4F float: state {ram['state']} B + stack {ram['stack']} B; update code {flash} B")
     assert ram["state"] + ram["stack"] <= 1024
     assert flash <= 8192
+
+
+@pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
+                    reason="needs arm-none-eabi-gcc and qemu-system-arm")
+def test_m0_profile_accounts_for_every_instruction(gen):
+    """`epahrs perf --profile m0` charges every traced instruction to a function (the
+    same total as the count between the marks) and the update's kernels carry most."""
+    prof = perf.arm_profile(gen, "m0")
+    count = perf.arm_instructions(gen, "m0")
+    assert sum(prof["functions"].values()) == pytest.approx(count)
+    assert sum(prof["owners"].values()) == pytest.approx(count)
+    kernels = sum(v for k, v in prof["owners"].items() if k.startswith("epahrs_kernel_"))
+    print(f"m0: {count:,.0f} instructions, {kernels / count:.0%} in the kernels")
+    assert kernels > 0.8 * count
+    assert prof["calls"]["__aeabi_fmul"] > 100  # soft float: the multiplications are calls

@@ -14,7 +14,9 @@ new ``dt``) also computes what depends only on ``dt`` and the config (the decays
 - Cortex-M4F and M0 instructions (float, ``-Os``): ``bench.c`` under
   ``qemu-system-arm`` with one instruction per translation block and an execution
   trace; the instructions between the last two calls of ``epahrs_bench_mark`` are
-  counted, and the first update's between the first two (a trace takes seconds).
+  counted, and the first update's between the first two (a trace takes seconds);
+  :func:`arm_profile` (``epahrs perf --profile m0``) charges each traced instruction
+  to its function.
 - Flash: the library's code and constants linked into a program that calls
   ``config_default``, ``init_attitude`` and ``update`` (and one that calls ``update``
   alone), ``--gc-sections``, by ``arm-none-eabi-nm -S``; and the whole library (every
@@ -27,6 +29,8 @@ new ``dt``) also computes what depends only on ``dt`` and the config (the decays
 
 from __future__ import annotations
 
+import bisect
+import collections
 import ctypes
 import glob
 import os
@@ -77,21 +81,70 @@ def _bench_elf(gen, target):
     return os.path.join(ex, "build", f"bench_{target}.elf")
 
 
+def _trace(elf, target, tmp):
+    """The QEMU execution trace of ``elf`` (one line per instruction) and the address
+    of ``epahrs_bench_mark``."""
+    mark = run_tool(["arm-none-eabi-nm", elf]).stdout
+    addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
+    trace = os.path.join(tmp, "trace.log")
+    run_tool(["qemu-system-arm", "-M", MACHINES[target], "-nographic", "-semihosting", "-singlestep",
+              "-d", "exec,nochain", "-D", trace, "-kernel", elf], timeout=600)
+    return trace, addr
+
+
 def arm_instructions(gen, target, first=False):
     """Instructions per tracking update on ``target`` (the ``UPDATES`` after the first,
     between the last two marks of ``bench.c``); with ``first``, ``(steady, first)``:
     also the first update's, which computes the constants of its ``dt``."""
     elf = _bench_elf(gen, target)
-    mark = run_tool(["arm-none-eabi-nm", elf]).stdout
-    addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
     with tempfile.TemporaryDirectory() as tmp:
-        trace = os.path.join(tmp, "trace.log")
-        run_tool(["qemu-system-arm", "-M", MACHINES[target], "-nographic", "-semihosting", "-singlestep",
-              "-d", "exec,nochain", "-D", trace, "-kernel", elf], timeout=600)
+        trace, addr = _trace(elf, target, tmp)
         lines = run_tool(["grep", "-n", "-m3", f"/{addr:08x}/", trace]).stdout.splitlines()
     marks = [int(line.split(":")[0]) for line in lines[:3]]
     steady = (marks[2] - marks[1] - 1) / UPDATES[target]
     return (steady, marks[1] - marks[0] - 1) if first else steady
+
+
+def arm_profile(gen, target="m0"):
+    """Where a tracking update's instructions go on ``target``, per update:
+    ``{"functions": {name: instructions}, "calls": {name: calls}, "owners": {name:
+    instructions}}``. ``owners`` charges the library routines (soft float, ``sqrtf``,
+    ``memcpy``) to the function of the library that called them."""
+    elf = _bench_elf(gen, target)
+    starts = []
+    for line in run_tool(["arm-none-eabi-nm", "-n", elf]).stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[1] in "tT":
+            starts.append((int(parts[0], 16) & ~1, parts[2]))
+    starts.sort()
+    addrs, names = [a for a, _ in starts], dict(starts)
+    functions, calls, owners = collections.Counter(), collections.Counter(), collections.Counter()
+    at = re.compile(r"/([0-9a-f]{8})/")
+    with tempfile.TemporaryDirectory() as tmp:
+        trace, mark = _trace(elf, target, tmp)
+        seen, owner = 0, None
+        with open(trace) as fh:
+            for line in fh:
+                m = at.search(line)
+                if not m:
+                    continue
+                a = int(m.group(1), 16)
+                if a == mark:
+                    seen += 1
+                    if seen == 3:
+                        break
+                    continue
+                if seen != 2:
+                    continue
+                name = starts[bisect.bisect_right(addrs, a) - 1][1]
+                functions[name] += 1
+                calls[names.get(a)] += a in names
+                if not name.startswith("__") and name not in ("sqrtf", "memcpy", "memset"):
+                    owner = name
+                owners[owner] += 1
+    n = UPDATES[target]
+    return {key: {k: v / n for k, v in counter.most_common() if k and v}
+            for key, counter in (("functions", functions), ("calls", calls), ("owners", owners))}
 
 
 def _objects(gen, target, tmp, extra=()):
