@@ -26,7 +26,8 @@ import numpy as np
 
 from ..config import PARAM_INDEX, PARAM_NAMES
 from .initial import field_from_sample, triad
-from .problem import NP, NX, field_vector, gravity_vector, north_vector, param, step_constants, up_vector
+from .problem import (NP, NX, field_vector, frame_constants, gravity_vector, north_vector, param, step_constants,
+                      up_vector)
 from .quaternion import conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav, rotate_unit_to_body, to_euler
 from .scalar import clamp, exp_neg, inverse_norm, sabs, smax
 from .spline import extrapolation_coefficients
@@ -71,10 +72,9 @@ def constants(dt, p):
     """:data:`CONSTANTS`: the decays ``e^(−Δt·rate)`` of :data:`DECAY_RATES`; the up
     axis ``u = −g/|g|`` and east axis ``n × u`` of N; ``sin(dip)`` of the reference
     field, ``−⟨h, u⟩/|h|``; ``1/T_start`` (of the start-up ramp) and ``1/|g|²``."""
-    up, h = up_vector(p), field_vector(p)
-    return ca.vertcat(*[exp_neg(dt * param(p, name)) for name in DECAY_RATES], up, ca.cross(north_vector(p), up),
-                      -ca.dot(h, up) / ca.norm_2(h), 1 / smax(param(p, "start_time"), 1e-12),
-                      1 / ca.sumsqr(gravity_vector(p)))
+    (up, east, inv_g2), h = frame_constants(p), field_vector(p)
+    return ca.vertcat(*[exp_neg(dt * param(p, name)) for name in DECAY_RATES], up, east,
+                      -ca.dot(h, up) / ca.norm_2(h), 1 / smax(param(p, "start_time"), 1e-12), inv_g2)
 
 
 def constant(c, name, size=1):
@@ -114,7 +114,7 @@ def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
     xhat = ca.vertcat(q_hat, a_hat)
     p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
                          for i, name in enumerate(PARAM_NAMES)])
-    k = step_constants(xhat, y, p_eff, constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2"))
+    k = step_constants(xhat, y, p_eff, (constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2")))
     return xhat, q_prop, y, sched, k, time, norm
 
 

@@ -64,6 +64,14 @@ def north_vector(p):
     return ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
 
 
+def frame_constants(p):
+    """``(u, e, 1/|g|²)``: the up axis :func:`up_vector`, the east axis ``e = n × u``
+    of N and ``1/|g|²``; from the config alone (the C update keeps them, see
+    ``dynamics.constants``)."""
+    up = up_vector(p)
+    return up, ca.cross(north_vector(p), up), 1 / ca.sumsqr(gravity_vector(p))
+
+
 def heading_residual(q, q_hat, y_mag, p):
     """Heading-only magnetometer residual (DESIGN §4a), ``sin`` of the heading error.
 
@@ -75,7 +83,7 @@ def heading_residual(q, q_hat, y_mag, p):
     from the estimate's own projection would pull the tilt too), and it ignores the
     field's dip and norm.
     """
-    east = ca.cross(north_vector(p), up_vector(p))
+    _, east, _ = frame_constants(p)
     return ca.dot(rotate_to_body(q, east), measured_north(q_hat, y_mag, p))
 
 
@@ -193,18 +201,16 @@ STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_q/4", "c_acc/alpha", "c_pa/alpha
 NK = len(STEP_CONSTANTS)
 
 
-def step_constants(xhat, y, p, up=None, east=None, inv_g2=None):
+def step_constants(xhat, y, p, frame=None):
     """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
     per sample (in C by the prediction kernel): with ``c_A = μ w_acc²/|g|²``,
     ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the coefficients ``β = c_A c_a / α``,
     ``c_M = μ w_mag²``, ``c_H = μ w_head²``, ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``,
     ``c_a / α``; the east axis ``e = n × u`` of N; the measured north ``n_B``
-    (:func:`measured_north`). ``up``, ``east`` and ``1/|g|²`` are computed from ``p``
+    (:func:`measured_north`). ``frame``: :func:`frame_constants`, computed from ``p``
     when not given (the C update has them from ``dynamics.constants``)."""
     mu = param(p, "mu")
-    up = up_vector(p) if up is None else up
-    east = ca.cross(north_vector(p), up) if east is None else east
-    inv_g2 = 1 / ca.sumsqr(gravity_vector(p)) if inv_g2 is None else inv_g2
+    up, east, inv_g2 = frame_constants(p) if frame is None else frame
     # c_A/α = μ w_acc² / (μ w_acc² + (1 − μ) p_a²) (|g|² cancels), c_a/α = 1 − c_A/α and
     # β = c_a · c_A/α: one division for the three.
     acc, prior = mu * param(p, "w_acc") ** 2, (1 - mu) * param(p, "p_a") ** 2
