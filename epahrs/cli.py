@@ -81,21 +81,11 @@ def _perf(args):
 
 
 def _perf_profile(args):
-    import os
-    import shutil
-    import tempfile
-
-    from .codegen.generate import generate
-    from .codegen.perf import arm_profile
+    from .codegen.perf import arm_profile, fresh_generated_c
     from .evaluation.demo import write_json
 
-    tmp = tempfile.mkdtemp(prefix="epahrs_profile_")
-    try:
-        gen = os.path.join(tmp, "generated_c")
-        generate(gen)
+    with fresh_generated_c() as gen:
         r = arm_profile(gen, args.profile)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     total = sum(r["functions"].values())
     print(f"one epahrs_update on {args.profile} (float, -Os, QEMU trace, tracking): {total:,.0f} instructions")
     print("by function of the library, with the routines it calls:")

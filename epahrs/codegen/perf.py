@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import bisect
 import collections
+import contextlib
 import ctypes
 import glob
 import os
@@ -294,42 +295,47 @@ def angle_to_ipopt(broad_dir=None, progress=None):
     return out
 
 
-def measure(gen=None, broad_dir=None, progress=None):
-    """All figures (tools that are not installed give ``None``)."""
-    tmp = None
-    if gen is None:
-        tmp = tempfile.mkdtemp(prefix="epahrs_perf_")
+@contextlib.contextmanager
+def fresh_generated_c():
+    """``generated_c/`` as ``epahrs generate`` writes it today, in a temporary folder
+    removed afterwards (the measurements build into it)."""
+    with tempfile.TemporaryDirectory(prefix="epahrs_perf_") as tmp:
         gen = os.path.join(tmp, "generated_c")
         generate(gen)
+        yield gen
+
+
+def measure(gen=None, broad_dir=None, progress=None):
+    """All figures (tools that are not installed give ``None``), on ``gen`` or on a
+    fresh ``generated_c/``."""
+    if gen is None:
+        with fresh_generated_c() as fresh:
+            return measure(fresh, broad_dir, progress)
     out = {key: None for key in ("x86_instructions_per_update", "x86_instructions_per_update_float",
                                  "m4f_instructions_per_update", "m0_instructions_per_update",
                                  "m4f_flash_bytes", "m4f_update_flash_bytes", "m4f_library_flash_bytes", "m0_flash_bytes",
                                  "ram_bytes")}
-    try:
-        if shutil.which("valgrind"):
-            out["x86_instructions_per_update"] = x86_instructions(gen, "double")
-            out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
-        rows, q0, h, _ = timing_rows()
-        out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
-        out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
-        out["timing_samples"] = len(rows)
-        if shutil.which("arm-none-eabi-gcc"):
+    if shutil.which("valgrind"):
+        out["x86_instructions_per_update"] = x86_instructions(gen, "double")
+        out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+    rows, q0, h, _ = timing_rows()
+    out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
+    out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
+    out["timing_samples"] = len(rows)
+    if shutil.which("arm-none-eabi-gcc"):
+        for target in ("m4f", "m0"):
+            _bench_elf(gen, target)  # also builds the startup object the flash builds link
+            out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
+        out["m4f_update_flash_bytes"] = linked_flash(gen, "m4f", "update")
+        out["m4f_library_flash_bytes"] = library_flash(gen, "m4f")
+        out["ram_detail"] = ram(gen)
+        out["ram_bytes"] = sum(out["ram_detail"].values())
+        if shutil.which("qemu-system-arm"):
             for target in ("m4f", "m0"):
-                _bench_elf(gen, target)  # also builds the startup object the flash builds link
-                out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
-            out["m4f_update_flash_bytes"] = linked_flash(gen, "m4f", "update")
-            out["m4f_library_flash_bytes"] = library_flash(gen, "m4f")
-            out["ram_detail"] = ram(gen)
-            out["ram_bytes"] = sum(out["ram_detail"].values())
-            if shutil.which("qemu-system-arm"):
-                for target in ("m4f", "m0"):
-                    out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
-                        arm_instructions(gen, target, first=True)
-        if progress:
-            progress("instructions, time, sizes")
-        out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)
-        out["max_angle_diff_to_ipopt_deg"] = max(out["angle_to_ipopt_deg"].values())
-    finally:
-        if tmp:
-            shutil.rmtree(tmp, ignore_errors=True)
+                out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
+                    arm_instructions(gen, target, first=True)
+    if progress:
+        progress("instructions, time, sizes")
+    out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)
+    out["max_angle_diff_to_ipopt_deg"] = max(out["angle_to_ipopt_deg"].values())
     return out
