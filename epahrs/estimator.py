@@ -23,7 +23,8 @@ from .config import PARAM_INDEX, PRESETS, Config, preset
 from .symbolic import quaternion as quat
 from .symbolic import initial
 from .symbolic.dynamics import (constants_function, correct_function, history_length, inertial_function,
-                               initial_state, predict_function, propagate_function, scheduled_params, state_layout)
+                               initial_state, measure_function, predict_function, propagate_function,
+                               scheduled_params, spline_function, state_layout, uses_spline)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
@@ -96,6 +97,8 @@ class Estimator:
         self.solver = solver
         self.layout, self.state_size = state_layout(config.spline_n)
         self._predict = predict_function(config.spline_n)
+        self._spline = spline_function(config.spline_n)
+        self._measure = measure_function(config.spline_n)
         self._correct = correct_function(config.spline_n)
         self._constants = constants_function()
         self._inertial = inertial_function(config.spline_n)
@@ -185,7 +188,7 @@ class Estimator:
         dt = check_dt(dt, k, gyr)
         restart = not self._gyro_in_range(gyr)
         c = self._constants(dt, self.params)
-        xhat, q_prop, y, sched, k_step, time, mag_norm = self._predict(self.state, gyr, acc, mag, dt, c, self.params)
+        xhat, q_prop, y, sched, k_step, time, mag_norm = self._prediction(gyr, acc, mag, dt, c)
         acc_n = self.state[self.layout["acc_n"]]
         if self.params[PARAM_INDEX["acc_n_rate"]] > 0:  # as epahrs.c: the inertial low-pass
             y_acc, acc_n = self._inertial(self.state, q_prop, acc, time, c, self.params)
@@ -205,6 +208,15 @@ class Estimator:
         self.resets += restart
         self.samples += 1
         return self.estimate
+
+    def _prediction(self, gyr, acc, mag, dt, c):
+        """``(x̂, q_prop, y, sched, k, time, |b_M|)`` of a sample, by the kernels in the
+        order epahrs.c runs them: predict, spline (only when its weights are not zero),
+        measure; ``c`` the per-dt constants."""
+        x_gyro = np.array(self._predict(self.state, gyr, dt, c, self.params)).ravel()
+        xhat = (np.array(self._spline(self.state, x_gyro, self.params)).ravel() if uses_spline(self.params)
+                else x_gyro)
+        return (xhat, x_gyro[0:4], *self._measure(self.state, xhat, gyr, acc, mag, c, self.params))
 
     def propagate(self, gyr, dt):
         """Bridge a sample whose accelerometer or magnetometer is unusable with the

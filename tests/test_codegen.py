@@ -16,7 +16,8 @@ from epahrs.codegen.generate import generate
 from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import scenarios
 from epahrs.symbolic.dynamics import (constants_function, correct_function, euler_function, inertial_function,
-                                     init_function, predict_function, scheduled_params)
+                                     init_function, measure_function, predict_function, scheduled_params,
+                                     spline_function)
 from epahrs.symbolic.problem import embedded_solve, solve_step_function
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -78,8 +79,9 @@ def test_kernels_equal_their_casadi_functions(name):
     rec = scn.recording
     est = Estimator("default", solver="embedded").init(q=scn.q0_est, h=rec.h)
     pairs = {f.name(): (f, external_kernel(f.name(), lib))
-             for f in (predict_function(4), solve_step_function(), correct_function(4), constants_function(),
-                       inertial_function(4), init_function(4), euler_function())}
+             for f in (predict_function(4), spline_function(4), measure_function(4), solve_step_function(),
+                       correct_function(4), constants_function(), inertial_function(4), init_function(4),
+                       euler_function())}
     worst = 0.0
 
     def check(name, *args):
@@ -93,8 +95,11 @@ def test_kernels_equal_their_casadi_functions(name):
     for k in range(1, len(rec.t)):
         sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
         c = check("epahrs_kernel_constants", rec.dt, est.params)[0]
-        xhat, q_prop, y, sched, k_step, time, mag_norm = check("epahrs_kernel_predict", est.state, *sample, c,
-                                                               est.params)
+        xhat = check("epahrs_kernel_predict", est.state, sample[0], rec.dt, c, est.params)[0]
+        check("epahrs_kernel_spline", est.state, xhat, est.params)  # the default preset blends no spline in
+        q_prop = xhat[0:4]
+        y, sched, k_step, time, mag_norm = check("epahrs_kernel_measure", est.state, xhat, *sample[0:3], c,
+                                                 est.params)
         y_acc, acc_n = check("epahrs_kernel_inertial", est.state, q_prop, sample[1], time, c, est.params)
         p_eff = scheduled_params(est.params, sched)
         x = embedded_solve(xhat, y, p_eff, k_step)[0]

@@ -67,7 +67,7 @@ def test_saturated_accelerometer_is_left_out_of_the_solve(lib):
         x_py = py.update(GYR, acc, MAG, 0.01)
         x_c = c.update(GYR, acc, MAG, 0.01)
         assert np.abs(x_py - x_c).max() <= 1e-12
-        sched = py._predict(py.state, GYR, acc, MAG, 0.01, py._constants(0.01, py.params), py.params)[3]
+        sched = py._prediction(GYR, acc, MAG, 0.01, py._constants(0.01, py.params))[3]
         w_acc = float(sched[SCHEDULED.index("w_acc")])
         assert w_acc == (0.0 if 20 <= k < 30 else preset("default").w_acc)  # off while saturated
 

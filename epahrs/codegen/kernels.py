@@ -19,7 +19,8 @@ import tempfile
 import casadi as ca
 
 from ..symbolic.dynamics import (constants_function, correct_function, euler_function, inertial_function,
-                                 init_attitude_function, init_function, predict_function, propagate_function)
+                                 init_attitude_function, init_function, measure_function, predict_function,
+                                 propagate_function, spline_function)
 from ..symbolic.problem import solve_step_function
 
 REALS = ("double", "float")
@@ -27,11 +28,11 @@ CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
 
 
 def kernel_functions(n):
-    """The Functions exported to C, in order: the update's three (predict, the
-    solver's step, correct), its per-dt constants and inertial low-pass, then init,
-    init_attitude, euler and propagate."""
-    return [predict_function(n), solve_step_function(), correct_function(n), constants_function(),
-            inertial_function(n), init_function(n),
+    """The Functions exported to C, in order: the update's (predict, measure, the
+    solver's step, correct), its per-dt constants, spline blend and inertial
+    low-pass, then init, init_attitude, euler and propagate."""
+    return [predict_function(n), measure_function(n), solve_step_function(), correct_function(n),
+            constants_function(), spline_function(n), inertial_function(n), init_function(n),
             init_attitude_function(n), euler_function(), propagate_function(n)]
 
 

@@ -12,8 +12,9 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     mag_norm 1  norm of the first magnetometer sample (0: take the next one)
     acc_n  3    accelerometer low-passed in N (when acc_n_rate > 0)
 
-One update is ``predict`` → solve eq. 19 (IPOPT, or the embedded solver's loop
-over ``problem.solve_step_function``) → ``correct``: three kernels in C too.
+One update is ``predict`` (the gyro; then ``spline`` when its weights are not zero)
+→ ``measure`` → solve eq. 19 (IPOPT, or the embedded solver's loop over
+``problem.solve_step_function``) → ``correct``: the same kernels in C.
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def constant(c, name, size=1):
 
 
 def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
-    """``(hist, q_prop, a_held)``: the history as a 7×m matrix, the last attitude
+    """``(q_prop, a_held)``: the last attitude
     propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, unit
     to rounding: the caller normalises; an over-range gyro is not used) and the last
     acceleration held and decayed by ``accel_decay``."""
@@ -93,16 +94,28 @@ def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
     # through every product it meets, here every term of the series.
     half_dt = gyro_ok(gyr, p) * (0.5 * dt)
     q_prop = product(hist[0:4, -1], exp(gyr - s[layout["bias"]], half_dt))
-    return hist, q_prop, accel_decay * hist[4:7, -1]
+    return q_prop, accel_decay * hist[4:7, -1]
 
 
-def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
-    hist, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"))
-    # Natural-spline extrapolation: a fixed FIR over the last estimates.
+def spline_blend(layout, n, s, x_gyro, p):
+    """The prediction ``x̂`` with the natural spline's extrapolation (a fixed FIR over
+    the last estimates, paper §4) blended into the gyro's ``x_gyro = [q_prop, â_held]``
+    by ``spline_q`` and ``spline_a``; ``q̂`` renormalised. The update runs it only when
+    either weight is nonzero (the paper preset): else ``x̂ = x_gyro``."""
+    hist = ca.reshape(s[layout["hist"]], NX, history_length(n))
     spline = hist @ ca.DM(extrapolation_coefficients(n)[n - history_length(n):])
-    s_q, s_a = param(p, "spline_q"), param(p, "spline_a")
-    q_hat = normalize(q_prop + s_q * (spline[0:4] - q_prop))
-    a_hat = a_held + s_a * (spline[4:7] - a_held)
+    q_prop, a_held = x_gyro[0:4], x_gyro[4:7]
+    q_hat = normalize(q_prop + param(p, "spline_q") * (spline[0:4] - q_prop))
+    return ca.vertcat(q_hat, a_held + param(p, "spline_a") * (spline[4:7] - a_held))
+
+
+def uses_spline(p):
+    """The update blends the spline in (:func:`spline_blend`) for this ``p``."""
+    return param(p, "spline_q") != 0 or param(p, "spline_a") != 0
+
+
+def _measure(layout, s, xhat, gyr, acc, mag, c, p):
+    q_hat = xhat[0:4]
     acc_ok = within_range(acc, param(p, "acc_range"))
     time = elapsed(layout, s, gyr, p)
     inv_norm = inverse_norm(mag)
@@ -111,11 +124,10 @@ def _predict(layout, n, s, gyr, acc, mag, dt, c, p):
     norm = ca.sumsqr(mag) * inv_norm
     sched = schedule(p, time, constant(c, "inv_start_time"), field_plausible(layout, s, q_hat, y[3:6], norm, p, c),
                      acc_ok)
-    xhat = ca.vertcat(q_hat, a_hat)
     p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
                          for i, name in enumerate(PARAM_NAMES)])
     k = step_constants(xhat, y, p_eff, (constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2")))
-    return xhat, q_prop, y, sched, k, time, norm
+    return y, sched, k, time, norm
 
 
 def gyro_ok(gyr, p):
@@ -163,7 +175,8 @@ def field_plausible(layout, s, q_hat, y_mag, norm, p, c):
     ``y_mag`` (with the predicted up) within ``mag_dip_th`` of the reference field's."""
     sin_dip = -ca.dot(rotate_unit_to_body(q_hat, constant(c, "up_x", 3)), y_mag)
     sin_dip_ref = constant(c, "sin_dip_ref")
-    return ca.logic_and(sabs(norm / reference_norm(layout, s, norm) - 1) < param(p, "mag_norm_th"),
+    ref = reference_norm(layout, s, norm)  # > 0: a product, not a division
+    return ca.logic_and(sabs(norm - ref) < param(p, "mag_norm_th") * ref,
                         sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
@@ -241,20 +254,40 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``(x̂, q_prop, y, sched, k, time, |b_M|) = predict(state, gyr, acc, mag, dt, c, p)``:
-    the prediction ``x̂``, the gyro-propagated attitude, the measurement ``y`` of
-    eq. 19 (with ``acc_n_rate`` > 0 :func:`inertial_function` then replaces its
-    accelerometer part), the scheduled parameters (:func:`scheduled_params` makes the
-    solve's parameter vector of them), the solver step's constants
-    (``problem.step_constants`` with them), and for ``correct`` the start-up schedule's
-    clock (:func:`elapsed`) and the field's norm; ``c`` from :func:`constants_function`."""
-    layout, s, gyr, acc, mag, dt, p = _inputs(n)
+    """``x_gyro = predict(state, gyr, dt, c, p)``: the prediction from the gyro,
+    ``[q_prop, â]``: the last attitude propagated (eq. 9, unit to rounding) and the last
+    acceleration held and decayed; the prediction ``x̂`` of eq. 19 when the spline is
+    not used (else :func:`spline_function`). ``c`` from :func:`constants_function`."""
+    layout, s, gyr, _, _, dt, p = _inputs(n)
     c = ca.SX.sym("c", len(CONSTANTS))
-    out = _predict(layout, n, s, gyr, acc, mag, dt, c, p)
+    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"))
+    return ca.Function("epahrs_kernel_predict", [s, gyr, dt, c, p], [ca.vertcat(q_prop, a_held)],
+                       ["state", "gyr", "dt", "c", "p"], ["x_gyro"], {"cse": True})
+
+
+@functools.lru_cache(maxsize=None)
+def spline_function(n):
+    """``x̂ = spline(state, x_gyro, p)``: :func:`spline_blend`, which the update runs
+    only when :func:`uses_spline`."""
+    layout, s, _, _, _, _, p = _inputs(n)
+    x_gyro = ca.SX.sym("x_gyro", NX)
+    return ca.Function("epahrs_kernel_spline", [s, x_gyro, p], [spline_blend(layout, n, s, x_gyro, p)],
+                       ["state", "x_gyro", "p"], ["xhat"], {"cse": True})
+
+
+@functools.lru_cache(maxsize=None)
+def measure_function(n):
+    """``(y, sched, k, time, |b_M|) = measure(state, x̂, gyr, acc, mag, c, p)``: the
+    measurement ``y`` of eq. 19 (with ``acc_n_rate`` > 0 :func:`inertial_function`
+    then replaces its accelerometer part), the scheduled parameters
+    (:func:`scheduled_params` makes the solve's parameter vector of them), the solver
+    step's constants (``problem.step_constants`` with them), and for ``correct`` the
+    start-up schedule's clock (:func:`elapsed`) and the field's norm."""
+    layout, s, gyr, acc, mag, _, p = _inputs(n)
+    xhat, c = ca.SX.sym("xhat", NX), ca.SX.sym("c", len(CONSTANTS))
     return ca.Function(
-        "epahrs_kernel_predict", [s, gyr, acc, mag, dt, c, p], list(out),
-        ["state", "gyr", "acc", "mag", "dt", "c", "p"], ["xhat", "q_prop", "y", "sched", "k", "time", "mag_norm"],
-        {"cse": True},
+        "epahrs_kernel_measure", [s, xhat, gyr, acc, mag, c, p], list(_measure(layout, s, xhat, gyr, acc, mag, c, p)),
+        ["state", "xhat", "gyr", "acc", "mag", "c", "p"], ["y", "sched", "k", "time", "mag_norm"], {"cse": True},
     )
 
 
@@ -321,7 +354,7 @@ def propagate_function(n):
     kinematic step (eq. 9), the acceleration held and decayed, the rest detector
     reset, everything else kept."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
-    _, q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt * param(p, "accel_rate")))
+    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt * param(p, "accel_rate")))
     x_new = ca.vertcat(normalize(q_prop), a_held)
     out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
                      s[layout["time"]] + dt, s[layout["time"].stop:])

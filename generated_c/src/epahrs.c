@@ -3,6 +3,7 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <string.h>
 
 #ifdef EPAHRS_FLOAT
@@ -26,7 +27,7 @@
 /* Argument and result slots, the most any kernel takes. The kernels are SX functions:
  * they need no work arrays (the generator checks), so they get NULL for iw and w. */
 #define KERNEL_ARG 11
-#define KERNEL_RES 7
+#define KERNEL_RES 5
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -232,20 +233,25 @@ static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_r
     p[16] = h[2];
 }
 
+/* Every v[i] finite: its exponent bits are not all ones (IEEE 754 binary32 or binary64).
+ * Integer operations only: without an FPU (Cortex-M0) each floating-point compare
+ * is a library call of some 20-50 instructions. */
+#ifdef EPAHRS_FLOAT
+typedef uint32_t real_bits;
+#define EXPONENT_BITS UINT32_C(0x7f800000)
+#else
+typedef uint64_t real_bits;
+#define EXPONENT_BITS UINT64_C(0x7ff0000000000000)
+#endif
+
 static int finite_vector(const epahrs_real *v, int n) {
+    union { epahrs_real real; real_bits bits; } u; /* C99 reads the bits through a union */
     int i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(v[i])) return 0;
+        u.real = v[i];
+        if ((u.bits & EXPONENT_BITS) == EXPONENT_BITS) return 0;
     }
     return 1;
-}
-
-/* All finite: a NaN or infinity anywhere makes the sum non-finite. */
-static int finite_sum(const epahrs_real *v, int n) {
-    epahrs_real sum = 0;
-    int i;
-    for (i = 0; i < n; ++i) sum += v[i];
-    return isfinite(sum);
 }
 
 /* The gyro sample's squared components: the dt and range tests share them. */
@@ -293,7 +299,7 @@ static int unit_vector(const epahrs_real *v, int n, epahrs_real *out) {
 static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
     const epahrs_real *q = x + HIST - NX;
     epahrs_real n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
-    return finite_sum(x, EPAHRS_STATE_SIZE) && n2 > R(0.999) && n2 < R(1.001);
+    return finite_vector(x, EPAHRS_STATE_SIZE) && n2 > R(0.999) && n2 < R(1.001);
 }
 
 /* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
@@ -381,12 +387,26 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
         epahrs_real y[6], k[NK], x_next[NX], step2, prev2, ratio2, rate2, tol2;
         int it, max_iter;
-        /* Prediction x^, the measurement y of eq. 19, the constants of the solver's step (NK),
-         * the clock and the field's norm for correct. The scheduled parameters are for the
-         * Python reference solver only: they go to x_next, which the first step overwrites. */
-        arg[0] = s->x; arg[1] = gyr; arg[2] = acc; arg[3] = mag; arg[4] = &dt; arg[5] = cdt; arg[6] = p;
-        res[0] = xhat; res[1] = q_prop; res[2] = y; res[3] = x_next; res[4] = k; res[5] = &time; res[6] = &mag_norm;
+        /* The prediction x^ from the gyro [q_prop, a] (into x, the solver's iterate, until
+         * the solve starts), with the spline's extrapolation blended in when its weights
+         * are not zero (paper preset). */
+        arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = cdt; arg[4] = p;
+        res[0] = x;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        memcpy(q_prop, x, sizeof q_prop);
+        if (c->spline_q != 0 || c->spline_a != 0) {
+            arg[0] = s->x; arg[1] = x; arg[2] = p;
+            res[0] = xhat;
+            if (epahrs_kernel_spline(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        } else {
+            memcpy(xhat, x, sizeof xhat);
+        }
+        /* The measurement y of eq. 19, the constants of the solver's step (NK), the clock
+         * and the field's norm for correct. The scheduled parameters are for the Python
+         * reference solver only: they go to x_next, which the first step overwrites. */
+        arg[0] = s->x; arg[1] = xhat; arg[2] = gyr; arg[3] = acc; arg[4] = mag; arg[5] = cdt; arg[6] = p;
+        res[0] = y; res[1] = x_next; res[2] = k; res[3] = &time; res[4] = &mag_norm;
+        if (epahrs_kernel_measure(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (c->acc_n_rate > 0) { /* the accelerometer low-passed in N replaces the sample in y */
             arg[0] = s->x; arg[1] = q_prop; arg[2] = acc; arg[3] = &time; arg[4] = cdt; arg[5] = p;
             res[0] = y; res[1] = acc_n;

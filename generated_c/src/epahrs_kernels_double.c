@@ -31,6 +31,7 @@ extern "C" {
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
+#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -38,6 +39,7 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
+#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -82,22 +84,21 @@ static const casadi_int casadi_s2[3] = {1, 1, 1};
 static const casadi_int casadi_s3[3] = {13, 1, 1};
 static const casadi_int casadi_s4[3] = {35, 1, 1};
 static const casadi_int casadi_s5[3] = {7, 1, 1};
-static const casadi_int casadi_s6[3] = {4, 1, 1};
-static const casadi_int casadi_s7[3] = {6, 1, 1};
+static const casadi_int casadi_s6[3] = {6, 1, 1};
+static const casadi_int casadi_s7[3] = {4, 1, 1};
 static const casadi_int casadi_s8[3] = {12, 1, 1};
 
-/* epahrs_kernel_predict:(state[29],gyr[3],acc[3],mag[3],dt,c[13],p[35])->(xhat[7],q_prop[4],y[6],sched[4],k[12],time,mag_norm) */
+/* epahrs_kernel_predict:(state[29],gyr[3],dt,c[13],p[35])->(x_gyro[7]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26;
+  casadi_real a12, a13;
   a00=arg[0][7];
   a01=1.;
   a02=2.5000000000000000e-01;
   a03=arg[1][0];
   a04=casadi_sq(a03);
-  a05=arg[6][33];
+  a05=arg[4][33];
   a05=casadi_sq(a05);
   a04=(a04<a05);
   a06=arg[1][1];
@@ -109,387 +110,130 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a08=(a08<a05);
   a04=(a04&&a08);
   a08=5.0000000000000000e-01;
-  a05=arg[4][0];
+  a05=arg[2][0];
   a08=(a08*a05);
-  a08=(a04*a08);
-  a08=(a02*a08);
-  a05=arg[0][14];
-  a03=(a03-a05);
-  a03=(a08*a03);
-  a05=casadi_sq(a03);
-  a09=arg[0][15];
-  a06=(a06-a09);
-  a06=(a08*a06);
-  a09=casadi_sq(a06);
-  a05=(a05+a09);
-  a09=arg[0][16];
-  a07=(a07-a09);
-  a08=(a08*a07);
-  a07=casadi_sq(a08);
-  a05=(a05+a07);
+  a04=(a04*a08);
+  a02=(a02*a04);
+  a04=arg[0][14];
+  a03=(a03-a04);
+  a03=(a02*a03);
+  a04=casadi_sq(a03);
+  a08=arg[0][15];
+  a06=(a06-a08);
+  a06=(a02*a06);
+  a08=casadi_sq(a06);
+  a04=(a04+a08);
+  a08=arg[0][16];
+  a07=(a07-a08);
+  a02=(a02*a07);
+  a07=casadi_sq(a02);
+  a04=(a04+a07);
   a07=-5.0000000000000000e-01;
-  a09=4.1666666666666664e-02;
-  a10=-1.3888888888888889e-03;
-  a11=2.4801587301587302e-05;
-  a12=-2.7557319223985888e-07;
-  a13=2.0876756987868100e-09;
-  a13=(a13*a05);
-  a12=(a12+a13);
-  a12=(a05*a12);
-  a11=(a11+a12);
-  a11=(a05*a11);
+  a08=4.1666666666666664e-02;
+  a05=-1.3888888888888889e-03;
+  a09=2.4801587301587302e-05;
+  a10=-2.7557319223985888e-07;
+  a11=2.0876756987868100e-09;
+  a11=(a11*a04);
   a10=(a10+a11);
-  a10=(a05*a10);
+  a10=(a04*a10);
   a09=(a09+a10);
-  a09=(a05*a09);
-  a07=(a07+a09);
-  a07=(a05*a07);
+  a09=(a04*a09);
+  a05=(a05+a09);
+  a05=(a04*a05);
+  a08=(a08+a05);
+  a08=(a04*a08);
+  a07=(a07+a08);
+  a07=(a04*a07);
   a07=(a01+a07);
-  a09=casadi_sq(a07);
-  a10=-1.6666666666666666e-01;
-  a11=8.3333333333333332e-03;
-  a12=-1.9841269841269841e-04;
-  a13=2.7557319223985893e-06;
-  a14=-2.5052108385441720e-08;
-  a15=1.6059043836821613e-10;
-  a15=(a15*a05);
-  a14=(a14+a15);
-  a14=(a05*a14);
-  a13=(a13+a14);
-  a13=(a05*a13);
+  a08=casadi_sq(a07);
+  a05=-1.6666666666666666e-01;
+  a09=8.3333333333333332e-03;
+  a10=-1.9841269841269841e-04;
+  a11=2.7557319223985893e-06;
+  a12=-2.5052108385441720e-08;
+  a13=1.6059043836821613e-10;
+  a13=(a13*a04);
   a12=(a12+a13);
-  a12=(a05*a12);
+  a12=(a04*a12);
   a11=(a11+a12);
-  a11=(a05*a11);
+  a11=(a04*a11);
   a10=(a10+a11);
-  a05=(a05*a10);
-  a05=(a01+a05);
-  a03=(a05*a03);
-  a10=casadi_sq(a03);
-  a06=(a05*a06);
-  a11=casadi_sq(a06);
-  a10=(a10+a11);
-  a05=(a05*a08);
-  a08=casadi_sq(a05);
-  a10=(a10+a08);
-  a09=(a09-a10);
-  a10=casadi_sq(a09);
+  a10=(a04*a10);
+  a09=(a09+a10);
+  a09=(a04*a09);
+  a05=(a05+a09);
+  a04=(a04*a05);
+  a01=(a01+a04);
+  a03=(a01*a03);
+  a04=casadi_sq(a03);
+  a06=(a01*a06);
+  a05=casadi_sq(a06);
+  a04=(a04+a05);
+  a01=(a01*a02);
+  a02=casadi_sq(a01);
+  a04=(a04+a02);
+  a08=(a08-a04);
+  a04=casadi_sq(a08);
   a07=(2.*a07);
   a03=(a07*a03);
-  a08=casadi_sq(a03);
+  a02=casadi_sq(a03);
   a06=(a07*a06);
-  a11=casadi_sq(a06);
-  a08=(a08+a11);
-  a07=(a07*a05);
-  a05=casadi_sq(a07);
-  a08=(a08+a05);
-  a10=(a10-a08);
-  a08=(a00*a10);
-  a05=arg[0][8];
-  a09=(2.*a09);
-  a03=(a09*a03);
-  a11=(a05*a03);
-  a12=arg[0][9];
-  a06=(a09*a06);
-  a13=(a12*a06);
-  a11=(a11+a13);
-  a13=arg[0][10];
-  a09=(a09*a07);
-  a07=(a13*a09);
-  a11=(a11+a07);
-  a08=(a08-a11);
-  a11=arg[6][17];
-  a07=(2.*a00);
-  a14=arg[0][0];
-  a07=(a07-a14);
-  a07=(a07-a08);
-  a07=(a11*a07);
-  a07=(a08+a07);
-  a14=casadi_sq(a07);
-  a15=(a00*a03);
-  a16=(a10*a05);
-  a15=(a15+a16);
-  a16=(a12*a09);
-  a17=(a13*a06);
-  a16=(a16-a17);
-  a15=(a15+a16);
-  a16=(2.*a05);
-  a17=arg[0][1];
-  a16=(a16-a17);
-  a16=(a16-a15);
-  a16=(a11*a16);
-  a16=(a15+a16);
-  a17=casadi_sq(a16);
-  a14=(a14+a17);
-  a17=(a00*a06);
-  a18=(a10*a12);
-  a17=(a17+a18);
-  a18=(a13*a03);
-  a19=(a05*a09);
-  a18=(a18-a19);
-  a17=(a17+a18);
-  a18=(2.*a12);
-  a19=arg[0][2];
-  a18=(a18-a19);
-  a18=(a18-a17);
-  a18=(a11*a18);
-  a18=(a17+a18);
-  a19=casadi_sq(a18);
-  a14=(a14+a19);
-  a00=(a00*a09);
-  a10=(a10*a13);
-  a00=(a00+a10);
-  a05=(a05*a06);
-  a12=(a12*a03);
-  a05=(a05-a12);
-  a00=(a00+a05);
-  a13=(2.*a13);
-  a05=arg[0][3];
-  a13=(a13-a05);
-  a13=(a13-a00);
-  a11=(a11*a13);
-  a11=(a00+a11);
-  a13=casadi_sq(a11);
-  a14=(a14+a13);
-  a14=(1./a14);
-  a14=sqrt(a14);
-  a07=(a07*a14);
-  res[0][0]=a07;
-  a16=(a16*a14);
-  res[0][1]=a16;
-  a18=(a18*a14);
-  res[0][2]=a18;
-  a11=(a11*a14);
-  res[0][3]=a11;
-  a14=arg[5][0];
-  a13=arg[0][11];
-  a05=(a14*a13);
-  a12=arg[6][18];
-  a13=(2.*a13);
-  a03=arg[0][4];
-  a13=(a13-a03);
-  a13=(a13-a05);
-  a13=(a12*a13);
-  a05=(a05+a13);
-  res[0][4]=a05;
-  a05=arg[0][12];
-  a13=(a14*a05);
-  a05=(2.*a05);
-  a03=arg[0][5];
-  a05=(a05-a03);
-  a05=(a05-a13);
-  a05=(a12*a05);
-  a13=(a13+a05);
-  res[0][5]=a13;
-  a13=arg[0][13];
-  a14=(a14*a13);
-  a13=(2.*a13);
-  a05=arg[0][6];
-  a13=(a13-a05);
-  a13=(a13-a14);
-  a12=(a12*a13);
-  a14=(a14+a12);
-  res[0][6]=a14;
-  res[1][0]=a08;
-  res[1][1]=a15;
-  res[1][2]=a17;
-  res[1][3]=a00;
-  a00=arg[2][0];
-  res[2][0]=a00;
-  a17=arg[2][1];
-  res[2][1]=a17;
-  a15=arg[2][2];
-  res[2][2]=a15;
-  a08=arg[3][0];
-  a14=casadi_sq(a08);
-  a12=arg[3][1];
-  a13=casadi_sq(a12);
-  a14=(a14+a13);
-  a13=arg[3][2];
-  a05=casadi_sq(a13);
-  a14=(a14+a05);
-  a05=(1./a14);
-  a05=sqrt(a05);
-  a08=(a08*a05);
-  res[2][3]=a08;
-  a12=(a12*a05);
-  res[2][4]=a12;
-  a13=(a13*a05);
-  res[2][5]=a13;
-  a03=arg[6][0];
-  a06=0.;
-  a10=arg[6][2];
-  a10=(a06<a10);
-  a09=arg[0][24];
-  a19=arg[5][11];
-  a19=(a09*a19);
-  a19=(a04?a19:0);
-  a19=(a01-a19);
-  a20=(a19<a06);
-  a20=(!a20);
-  a21=arg[6][1];
-  a21=(a21-a03);
-  a21=(a21*a19);
-  a21=(a20?a21:0);
-  a21=(a10?a21:0);
-  a03=(a03+a21);
-  res[3][0]=a03;
-  a00=casadi_sq(a00);
-  a21=arg[6][34];
-  a21=casadi_sq(a21);
-  a00=(a00<a21);
-  a17=casadi_sq(a17);
-  a17=(a17<a21);
-  a00=(a00&&a17);
-  a15=casadi_sq(a15);
-  a15=(a15<a21);
-  a00=(a00&&a15);
-  a15=arg[6][3];
-  a21=(a00?a15:0);
-  res[3][1]=a21;
-  a20=(a20?a19:0);
-  a10=(a10?a20:0);
-  a20=(a06<a10);
-  a14=(a14*a05);
-  a05=arg[0][25];
-  a19=(a06<a05);
-  a05=(a19?a05:0);
-  a19=(!a19);
-  a19=(a19?a14:0);
-  a05=(a05+a19);
-  a05=(a14/a05);
-  a05=(a05-a01);
-  a19=(a05<a06);
-  a21=(-a05);
-  a21=(a19?a21:0);
-  a19=(!a19);
-  a19=(a19?a05:0);
-  a21=(a21+a19);
-  a19=arg[6][28];
-  a21=(a21<a19);
-  a19=arg[5][4];
-  a05=arg[5][6];
-  a17=(a18*a05);
-  a22=arg[5][5];
-  a23=(a11*a22);
-  a17=(a17-a23);
-  a17=(2.*a17);
-  a23=(a07*a17);
-  a23=(a19-a23);
-  a24=(a16*a22);
-  a25=(a18*a19);
-  a24=(a24-a25);
-  a24=(2.*a24);
-  a25=(a18*a24);
-  a19=(a11*a19);
-  a26=(a16*a05);
-  a19=(a19-a26);
-  a19=(2.*a19);
-  a26=(a11*a19);
-  a25=(a25-a26);
-  a23=(a23+a25);
-  a25=(a23*a08);
-  a26=(a07*a19);
-  a22=(a22-a26);
-  a11=(a11*a17);
-  a26=(a16*a24);
-  a11=(a11-a26);
-  a22=(a22+a11);
-  a11=(a22*a12);
-  a25=(a25+a11);
-  a07=(a07*a24);
+  a05=casadi_sq(a06);
+  a02=(a02+a05);
+  a07=(a07*a01);
+  a01=casadi_sq(a07);
+  a02=(a02+a01);
+  a04=(a04-a02);
+  a02=(a00*a04);
+  a01=arg[0][8];
+  a08=(2.*a08);
+  a03=(a08*a03);
+  a05=(a01*a03);
+  a09=arg[0][9];
+  a06=(a08*a06);
+  a10=(a09*a06);
+  a05=(a05+a10);
+  a10=arg[0][10];
+  a08=(a08*a07);
+  a07=(a10*a08);
+  a05=(a05+a07);
+  a02=(a02-a05);
+  res[0][0]=a02;
+  a02=(a00*a03);
+  a05=(a04*a01);
+  a02=(a02+a05);
+  a05=(a09*a08);
+  a07=(a10*a06);
   a05=(a05-a07);
-  a16=(a16*a19);
-  a18=(a18*a17);
-  a16=(a16-a18);
-  a05=(a05+a16);
-  a16=(a05*a13);
-  a25=(a25+a16);
-  a16=arg[5][10];
-  a25=(a25+a16);
-  a16=(-a25);
-  a18=(a16<a06);
-  a25=(a18?a25:0);
-  a18=(!a18);
-  a18=(a18?a16:0);
-  a25=(a25+a18);
-  a18=arg[6][29];
-  a25=(a25<a18);
-  a21=(a21&&a25);
-  a20=(a20||a21);
-  a25=arg[6][4];
-  a18=(a20?a25:0);
-  res[3][2]=a18;
-  a10=(a10<=a06);
-  a10=(a10&&a21);
-  a21=arg[6][5];
-  a06=(a10?a21:0);
-  res[3][3]=a06;
-  a06=(a01-a03);
-  a18=arg[6][7];
-  a18=casadi_sq(a18);
-  a18=(a06*a18);
-  a16=arg[5][12];
-  a16=(a18*a16);
-  a15=casadi_sq(a15);
-  a15=(a03*a15);
-  a15=(a00?a15:0);
-  a00=(a00?a15:0);
-  a18=(a00+a18);
-  a00=(a00/a18);
-  a16=(a16*a00);
-  res[4][0]=a16;
-  a25=casadi_sq(a25);
-  a25=(a03*a25);
-  a25=(a20?a25:0);
-  a20=(a20?a25:0);
-  res[4][1]=a20;
-  a21=casadi_sq(a21);
-  a03=(a03*a21);
-  a03=(a10?a03:0);
-  a10=(a10?a03:0);
-  res[4][2]=a10;
-  a02=(a02*a06);
-  a06=arg[6][6];
-  a06=casadi_sq(a06);
-  a02=(a02*a06);
-  res[4][3]=a02;
-  res[4][4]=a00;
-  a01=(a01-a00);
-  res[4][5]=a01;
-  a01=arg[5][7];
-  res[4][6]=a01;
-  a01=arg[5][8];
-  res[4][7]=a01;
-  a01=arg[5][9];
-  res[4][8]=a01;
-  a01=(a08*a23);
-  a00=(a12*a22);
-  a01=(a01+a00);
-  a00=(a13*a05);
-  a01=(a01+a00);
-  a23=(a01*a23);
-  a08=(a08-a23);
-  a23=casadi_sq(a08);
-  a22=(a01*a22);
-  a12=(a12-a22);
-  a22=casadi_sq(a12);
-  a23=(a23+a22);
-  a01=(a01*a05);
-  a13=(a13-a01);
-  a01=casadi_sq(a13);
-  a23=(a23+a01);
-  a23=(1./a23);
-  a23=sqrt(a23);
-  a08=(a08*a23);
-  res[4][9]=a08;
-  a12=(a12*a23);
-  res[4][10]=a12;
-  a13=(a13*a23);
-  res[4][11]=a13;
-  a04=(a04?a09:0);
-  res[5][0]=a04;
-  res[6][0]=a14;
+  a02=(a02+a05);
+  res[0][1]=a02;
+  a02=(a00*a06);
+  a05=(a04*a09);
+  a02=(a02+a05);
+  a05=(a10*a03);
+  a07=(a01*a08);
+  a05=(a05-a07);
+  a02=(a02+a05);
+  res[0][2]=a02;
+  a00=(a00*a08);
+  a04=(a04*a10);
+  a00=(a00+a04);
+  a01=(a01*a06);
+  a09=(a09*a03);
+  a01=(a01-a09);
+  a00=(a00+a01);
+  res[0][3]=a00;
+  a00=arg[3][0];
+  a01=arg[0][11];
+  a01=(a00*a01);
+  res[0][4]=a01;
+  a01=arg[0][12];
+  a01=(a00*a01);
+  res[0][5]=a01;
+  a01=arg[0][13];
+  a00=(a00*a01);
+  res[0][6]=a00;
   return 0;
 }
 
@@ -512,9 +256,9 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_predict_incref(void) {
 CASADI_SYMBOL_EXPORT void epahrs_kernel_predict_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_in(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_in(void) { return 5;}
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_out(void) { return 7;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_out(void) { return 1;}
 
 CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_predict_default_in(casadi_int i) {
   (void)i;
@@ -528,11 +272,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_predict_name_in(casadi_int i) {
   switch (i) {
     case 0: return "state";
     case 1: return "gyr";
-    case 2: return "acc";
-    case 3: return "mag";
-    case 4: return "dt";
-    case 5: return "c";
-    case 6: return "p";
+    case 2: return "dt";
+    case 3: return "c";
+    case 4: return "p";
     default: return 0;
   }
 }
@@ -540,13 +282,7 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_predict_name_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const char* epahrs_kernel_predict_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "xhat";
-    case 1: return "q_prop";
-    case 2: return "y";
-    case 3: return "sched";
-    case 4: return "k";
-    case 5: return "time";
-    case 6: return "mag_norm";
+    case 0: return "x_gyro";
     default: return 0;
   }
 }
@@ -556,11 +292,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_in(casadi_
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
-    case 2: return casadi_s1;
-    case 3: return casadi_s1;
-    case 4: return casadi_s2;
-    case 5: return casadi_s3;
-    case 6: return casadi_s4;
+    case 2: return casadi_s2;
+    case 3: return casadi_s3;
+    case 4: return casadi_s4;
     default: return 0;
   }
 }
@@ -569,20 +303,14 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_out(casadi
   (void)i;
   switch (i) {
     case 0: return casadi_s5;
-    case 1: return casadi_s6;
-    case 2: return casadi_s7;
-    case 3: return casadi_s6;
-    case 4: return casadi_s8;
-    case 5: return casadi_s2;
-    case 6: return casadi_s2;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7;
-  if (sz_res) *sz_res = 7;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -590,15 +318,339 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_i
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_measure:(state[29],xhat[7],gyr[3],acc[3],mag[3],c[13],p[35])->(y[6],sched[4],k[12],time,mag_norm) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25;
+  a00=arg[3][0];
+  res[0][0]=a00;
+  a01=arg[3][1];
+  res[0][1]=a01;
+  a02=arg[3][2];
+  res[0][2]=a02;
+  a03=arg[4][0];
+  a04=casadi_sq(a03);
+  a05=arg[4][1];
+  a06=casadi_sq(a05);
+  a04=(a04+a06);
+  a06=arg[4][2];
+  a07=casadi_sq(a06);
+  a04=(a04+a07);
+  a07=(1./a04);
+  a07=sqrt(a07);
+  a03=(a03*a07);
+  res[0][3]=a03;
+  a05=(a05*a07);
+  res[0][4]=a05;
+  a06=(a06*a07);
+  res[0][5]=a06;
+  a08=arg[6][0];
+  a09=0.;
+  a10=arg[6][2];
+  a10=(a09<a10);
+  a11=1.;
+  a12=arg[2][0];
+  a12=casadi_sq(a12);
+  a13=arg[6][33];
+  a13=casadi_sq(a13);
+  a12=(a12<a13);
+  a14=arg[2][1];
+  a14=casadi_sq(a14);
+  a14=(a14<a13);
+  a12=(a12&&a14);
+  a14=arg[2][2];
+  a14=casadi_sq(a14);
+  a14=(a14<a13);
+  a12=(a12&&a14);
+  a14=arg[0][24];
+  a13=arg[5][11];
+  a13=(a14*a13);
+  a13=(a12?a13:0);
+  a13=(a11-a13);
+  a15=(a13<a09);
+  a15=(!a15);
+  a16=arg[6][1];
+  a16=(a16-a08);
+  a16=(a16*a13);
+  a16=(a15?a16:0);
+  a16=(a10?a16:0);
+  a08=(a08+a16);
+  res[1][0]=a08;
+  a00=casadi_sq(a00);
+  a16=arg[6][34];
+  a16=casadi_sq(a16);
+  a00=(a00<a16);
+  a01=casadi_sq(a01);
+  a01=(a01<a16);
+  a00=(a00&&a01);
+  a02=casadi_sq(a02);
+  a02=(a02<a16);
+  a00=(a00&&a02);
+  a02=arg[6][3];
+  a16=(a00?a02:0);
+  res[1][1]=a16;
+  a15=(a15?a13:0);
+  a10=(a10?a15:0);
+  a15=(a09<a10);
+  a04=(a04*a07);
+  a07=arg[0][25];
+  a13=(a09<a07);
+  a07=(a13?a07:0);
+  a13=(!a13);
+  a13=(a13?a04:0);
+  a07=(a07+a13);
+  a13=(a04-a07);
+  a16=(a13<a09);
+  a01=(-a13);
+  a01=(a16?a01:0);
+  a16=(!a16);
+  a16=(a16?a13:0);
+  a01=(a01+a16);
+  a16=arg[6][28];
+  a16=(a16*a07);
+  a01=(a01<a16);
+  a16=arg[5][4];
+  a07=arg[1][0];
+  a13=arg[1][2];
+  a17=arg[5][6];
+  a18=(a13*a17);
+  a19=arg[1][3];
+  a20=arg[5][5];
+  a21=(a19*a20);
+  a18=(a18-a21);
+  a18=(2.*a18);
+  a21=(a07*a18);
+  a21=(a16-a21);
+  a22=arg[1][1];
+  a23=(a22*a20);
+  a24=(a13*a16);
+  a23=(a23-a24);
+  a23=(2.*a23);
+  a24=(a13*a23);
+  a16=(a19*a16);
+  a25=(a22*a17);
+  a16=(a16-a25);
+  a16=(2.*a16);
+  a25=(a19*a16);
+  a24=(a24-a25);
+  a21=(a21+a24);
+  a24=(a21*a03);
+  a25=(a07*a16);
+  a20=(a20-a25);
+  a19=(a19*a18);
+  a25=(a22*a23);
+  a19=(a19-a25);
+  a20=(a20+a19);
+  a19=(a20*a05);
+  a24=(a24+a19);
+  a07=(a07*a23);
+  a17=(a17-a07);
+  a22=(a22*a16);
+  a13=(a13*a18);
+  a22=(a22-a13);
+  a17=(a17+a22);
+  a22=(a17*a06);
+  a24=(a24+a22);
+  a22=arg[5][10];
+  a24=(a24+a22);
+  a22=(-a24);
+  a13=(a22<a09);
+  a24=(a13?a24:0);
+  a13=(!a13);
+  a13=(a13?a22:0);
+  a24=(a24+a13);
+  a13=arg[6][29];
+  a24=(a24<a13);
+  a01=(a01&&a24);
+  a15=(a15||a01);
+  a24=arg[6][4];
+  a13=(a15?a24:0);
+  res[1][2]=a13;
+  a10=(a10<=a09);
+  a10=(a10&&a01);
+  a01=arg[6][5];
+  a09=(a10?a01:0);
+  res[1][3]=a09;
+  a09=(a11-a08);
+  a13=arg[6][7];
+  a13=casadi_sq(a13);
+  a13=(a09*a13);
+  a22=arg[5][12];
+  a22=(a13*a22);
+  a02=casadi_sq(a02);
+  a02=(a08*a02);
+  a02=(a00?a02:0);
+  a00=(a00?a02:0);
+  a13=(a00+a13);
+  a00=(a00/a13);
+  a22=(a22*a00);
+  res[2][0]=a22;
+  a24=casadi_sq(a24);
+  a24=(a08*a24);
+  a24=(a15?a24:0);
+  a15=(a15?a24:0);
+  res[2][1]=a15;
+  a01=casadi_sq(a01);
+  a08=(a08*a01);
+  a08=(a10?a08:0);
+  a10=(a10?a08:0);
+  res[2][2]=a10;
+  a10=2.5000000000000000e-01;
+  a10=(a10*a09);
+  a09=arg[6][6];
+  a09=casadi_sq(a09);
+  a10=(a10*a09);
+  res[2][3]=a10;
+  res[2][4]=a00;
+  a11=(a11-a00);
+  res[2][5]=a11;
+  a11=arg[5][7];
+  res[2][6]=a11;
+  a11=arg[5][8];
+  res[2][7]=a11;
+  a11=arg[5][9];
+  res[2][8]=a11;
+  a11=(a03*a21);
+  a00=(a05*a20);
+  a11=(a11+a00);
+  a00=(a06*a17);
+  a11=(a11+a00);
+  a21=(a11*a21);
+  a03=(a03-a21);
+  a21=casadi_sq(a03);
+  a20=(a11*a20);
+  a05=(a05-a20);
+  a20=casadi_sq(a05);
+  a21=(a21+a20);
+  a11=(a11*a17);
+  a06=(a06-a11);
+  a11=casadi_sq(a06);
+  a21=(a21+a11);
+  a21=(1./a21);
+  a21=sqrt(a21);
+  a03=(a03*a21);
+  res[2][9]=a03;
+  a05=(a05*a21);
+  res[2][10]=a05;
+  a06=(a06*a21);
+  res[2][11]=a06;
+  a12=(a12?a14:0);
+  res[3][0]=a12;
+  res[4][0]=a04;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_in(void) { return 7;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_out(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_measure_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state";
+    case 1: return "xhat";
+    case 2: return "gyr";
+    case 3: return "acc";
+    case 4: return "mag";
+    case 5: return "c";
+    case 6: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "y";
+    case 1: return "sched";
+    case 2: return "k";
+    case 3: return "time";
+    case 4: return "mag_norm";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s5;
+    case 2: return casadi_s1;
+    case 3: return casadi_s1;
+    case 4: return casadi_s1;
+    case 5: return casadi_s3;
+    case 6: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
+    case 2: return casadi_s8;
+    case 3: return casadi_s2;
+    case 4: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 5;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 7*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 5*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* epahrs_kernel_solve_step:(x[7],xhat[7],y[6],k[12],p[35])->(x_next[7],step2) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1006,7 +1058,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step_checkout(void) {
@@ -1060,7 +1112,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_solve_step_sparsity_in(casa
   switch (i) {
     case 0: return casadi_s5;
     case 1: return casadi_s5;
-    case 2: return casadi_s7;
+    case 2: return casadi_s6;
     case 3: return casadi_s8;
     case 4: return casadi_s4;
     default: return 0;
@@ -1095,7 +1147,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step_work_bytes(casadi_int *sz_arg,
 }
 
 /* epahrs_kernel_correct:(state[29],x[7],q_prop[4],acc_n[3],time,gyr[3],acc[3],mag_norm,dt,c[13],p[35])->(state_next[29]) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -1345,7 +1397,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_checkout(void) {
@@ -1404,7 +1456,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s5;
-    case 2: return casadi_s6;
+    case 2: return casadi_s7;
     case 3: return casadi_s1;
     case 4: return casadi_s2;
     case 5: return casadi_s1;
@@ -1444,7 +1496,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, ca
 }
 
 /* epahrs_kernel_constants:(dt,p[35])->(c[13]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -1653,7 +1705,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_constants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_checkout(void) {
@@ -1733,8 +1785,177 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, 
   return 0;
 }
 
+/* epahrs_kernel_spline:(state[29],x_gyro[7],p[35])->(xhat[7]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=arg[1][0];
+  a1=arg[2][17];
+  a2=arg[0][7];
+  a2=(2.*a2);
+  a3=arg[0][0];
+  a2=(a2-a3);
+  a2=(a2-a0);
+  a2=(a1*a2);
+  a0=(a0+a2);
+  a2=casadi_sq(a0);
+  a3=arg[1][1];
+  a4=arg[0][8];
+  a4=(2.*a4);
+  a5=arg[0][1];
+  a4=(a4-a5);
+  a4=(a4-a3);
+  a4=(a1*a4);
+  a3=(a3+a4);
+  a4=casadi_sq(a3);
+  a2=(a2+a4);
+  a4=arg[1][2];
+  a5=arg[0][9];
+  a5=(2.*a5);
+  a6=arg[0][2];
+  a5=(a5-a6);
+  a5=(a5-a4);
+  a5=(a1*a5);
+  a4=(a4+a5);
+  a5=casadi_sq(a4);
+  a2=(a2+a5);
+  a5=arg[1][3];
+  a6=arg[0][10];
+  a6=(2.*a6);
+  a7=arg[0][3];
+  a6=(a6-a7);
+  a6=(a6-a5);
+  a1=(a1*a6);
+  a5=(a5+a1);
+  a1=casadi_sq(a5);
+  a2=(a2+a1);
+  a2=(1./a2);
+  a2=sqrt(a2);
+  a0=(a0*a2);
+  res[0][0]=a0;
+  a3=(a3*a2);
+  res[0][1]=a3;
+  a4=(a4*a2);
+  res[0][2]=a4;
+  a5=(a5*a2);
+  res[0][3]=a5;
+  a5=arg[1][4];
+  a2=arg[2][18];
+  a4=arg[0][11];
+  a4=(2.*a4);
+  a3=arg[0][4];
+  a4=(a4-a3);
+  a4=(a4-a5);
+  a4=(a2*a4);
+  a5=(a5+a4);
+  res[0][4]=a5;
+  a5=arg[1][5];
+  a4=arg[0][12];
+  a4=(2.*a4);
+  a3=arg[0][5];
+  a4=(a4-a3);
+  a4=(a4-a5);
+  a4=(a2*a4);
+  a5=(a5+a4);
+  res[0][5]=a5;
+  a5=arg[1][6];
+  a4=arg[0][13];
+  a4=(2.*a4);
+  a3=arg[0][6];
+  a4=(a4-a3);
+  a4=(a4-a5);
+  a2=(a2*a4);
+  a5=(a5+a2);
+  res[0][6]=a5;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_spline(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_spline_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_spline_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_spline_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_spline_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_spline_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_spline_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_spline_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_spline_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "state";
+    case 1: return "x_gyro";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_spline_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "xhat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_spline_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s5;
+    case 2: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_spline_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_spline_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_spline_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 /* epahrs_kernel_inertial:(state[29],q_prop[4],acc[3],time,c[13],p[35])->(y_acc[3],acc_n[3]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
@@ -1874,7 +2095,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_checkout(void) {
@@ -1928,7 +2149,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_inertial_sparsity_in(casadi
   (void)i;
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s6;
+    case 1: return casadi_s7;
     case 2: return casadi_s1;
     case 3: return casadi_s2;
     case 4: return casadi_s3;
@@ -1965,7 +2186,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_work_bytes(casadi_int *sz_arg, c
 }
 
 /* epahrs_kernel_init:(acc[3],mag[3],p[35])->(state[29],h[3]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2313,7 +2534,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_checkout(void) {
@@ -2398,7 +2619,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casad
 }
 
 /* epahrs_kernel_init_attitude:(q[4],p[35])->(state[29]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   a00=arg[0][0];
@@ -2515,7 +2736,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_checkout(void) {
@@ -2563,7 +2784,7 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_attitude_name_out(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     case 1: return casadi_s4;
     default: return 0;
   }
@@ -2596,7 +2817,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work_bytes(casadi_int *sz_a
 }
 
 /* epahrs_kernel_euler:(q[4])->(rpy[3]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -2940,7 +3161,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f9(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_checkout(void) {
@@ -2987,7 +3208,7 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_euler_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_euler_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s6;
+    case 0: return casadi_s7;
     default: return 0;
   }
 }
@@ -3019,7 +3240,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* epahrs_kernel_propagate:(state[29],gyr[3],dt,p[35])->(state_next[29]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3253,7 +3474,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_checkout(void) {

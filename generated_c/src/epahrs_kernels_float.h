@@ -31,10 +31,28 @@ const casadi_int* epahrs_kernel_predict_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
 int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_predict_SZ_ARG 7
-#define epahrs_kernel_predict_SZ_RES 7
+#define epahrs_kernel_predict_SZ_ARG 5
+#define epahrs_kernel_predict_SZ_RES 1
 #define epahrs_kernel_predict_SZ_IW 0
 #define epahrs_kernel_predict_SZ_W 0
+int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_measure_checkout(void);
+void epahrs_kernel_measure_release(int mem);
+void epahrs_kernel_measure_incref(void);
+void epahrs_kernel_measure_decref(void);
+casadi_int epahrs_kernel_measure_n_in(void);
+casadi_int epahrs_kernel_measure_n_out(void);
+casadi_real epahrs_kernel_measure_default_in(casadi_int i);
+const char* epahrs_kernel_measure_name_in(casadi_int i);
+const char* epahrs_kernel_measure_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i);
+int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_measure_SZ_ARG 7
+#define epahrs_kernel_measure_SZ_RES 5
+#define epahrs_kernel_measure_SZ_IW 0
+#define epahrs_kernel_measure_SZ_W 0
 int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_solve_step_checkout(void);
 void epahrs_kernel_solve_step_release(int mem);
@@ -89,6 +107,24 @@ int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
 #define epahrs_kernel_constants_SZ_RES 1
 #define epahrs_kernel_constants_SZ_IW 0
 #define epahrs_kernel_constants_SZ_W 0
+int epahrs_kernel_spline(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_spline_checkout(void);
+void epahrs_kernel_spline_release(int mem);
+void epahrs_kernel_spline_incref(void);
+void epahrs_kernel_spline_decref(void);
+casadi_int epahrs_kernel_spline_n_in(void);
+casadi_int epahrs_kernel_spline_n_out(void);
+casadi_real epahrs_kernel_spline_default_in(casadi_int i);
+const char* epahrs_kernel_spline_name_in(casadi_int i);
+const char* epahrs_kernel_spline_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_spline_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_spline_sparsity_out(casadi_int i);
+int epahrs_kernel_spline_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_spline_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_spline_SZ_ARG 3
+#define epahrs_kernel_spline_SZ_RES 1
+#define epahrs_kernel_spline_SZ_IW 0
+#define epahrs_kernel_spline_SZ_W 0
 int epahrs_kernel_inertial(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_inertial_checkout(void);
 void epahrs_kernel_inertial_release(int mem);
