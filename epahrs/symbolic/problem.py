@@ -28,7 +28,7 @@ import numpy as np
 
 from ..config import PARAM_INDEX
 
-from .quaternion import dcm, normalize, product, rotate_to_body, rotate_unit_to_body, xi
+from .quaternion import normalize, product, psi, rotate_to_body, rotate_unit_to_body, to_matrix_unit
 from .scalar import inverse_norm
 
 NX = 7  #: size of the decision variable [q, a]
@@ -176,21 +176,23 @@ def ipopt_solver(objective_fn=objective):
 
 def ldl_solve(A, b):
     """``A⁻¹ b`` for a symmetric positive-definite ``A`` by an unrolled ``LDLᵀ``
-    factorisation: no square root, one division per pivot."""
+    factorisation: no square root, one division per pivot. The pivots are kept as
+    ``−1/d``: CasADi turns a product by ``1/d`` back into a division at each use (in
+    soft float a division costs about three multiplications), not one by ``−1/d``."""
     n = A.shape[0]
     L = [[None] * n for _ in range(n)]
-    d, inv = [None] * n, [None] * n
+    d, ninv = [None] * n, [None] * n
     for j in range(n):
         d[j] = A[j, j] - sum(L[j][k] ** 2 * d[k] for k in range(j))
-        inv[j] = 1 / d[j]
+        ninv[j] = -1 / d[j]
         for i in range(j + 1, n):
-            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] * d[k] for k in range(j))) * inv[j]
+            L[i][j] = (sum(L[i][k] * L[j][k] * d[k] for k in range(j)) - A[i, j]) * ninv[j]
     z = []
     for i in range(n):
         z.append(b[i] - sum(L[i][k] * z[k] for k in range(i)))
     out = [None] * n
     for i in reversed(range(n)):
-        out[i] = z[i] * inv[i] - sum(L[k][i] * out[k] for k in range(i + 1, n))
+        out[i] = -(z[i] * ninv[i]) - sum(L[k][i] * out[k] for k in range(i + 1, n))
     return ca.vertcat(*out)
 
 
@@ -223,47 +225,50 @@ def step_constants(xhat, y, p, frame=None):
 def gauss_newton_step(x, xhat, y, p, k=None):
     """One Gauss-Newton step of eq. 19 on the quaternion manifold, in closed form.
 
-    ``q⁺ = q ⊗ [1, ½δ]`` (renormalised), ``a⁺ = a + δa``, with ``[δ; δa]`` the
-    Gauss-Newton step ``−(JᵀJ)⁻¹ Jᵀ r`` of :func:`residuals` (``J`` at ``δ = 0``).
-    The blocks are written out (DESIGN §3): with ``w = C(q)(a − g)``, ``m = C(q) h``,
-    the body-frame derivative ``∂(C v)/∂δ = [C v ×]`` and ``Ξ(q)ᵀΞ(q) = I``, the
-    acceleration block of ``JᵀJ`` is ``α I``, so ``δa`` is eliminated (a Schur
-    complement) and ``δ`` solves a 3×3 positive-definite system (:func:`ldl_solve`)::
+    ``q⁺ = [1, ½δ] ⊗ q`` (renormalised), ``a⁺ = a + δa``, with ``[δ; δa]`` the
+    Gauss-Newton step ``−(JᵀJ)⁻¹ Jᵀ r`` of :func:`residuals` (``J`` at ``δ = 0``), written
+    in the navigation frame N (DESIGN §3): the body-frame residuals and their
+    linearisation rotated by ``R = C(q)ᵀ``, which changes neither the norm nor the step,
+    and ``q ⊗ [1, ½ C δ] = [1, ½δ] ⊗ q``, the same update as the body-frame step. In N
+    the references stay as they are and only the three body-frame vectors are rotated,
+    ``v_A = R y_A``, ``v_M = R y_M``, ``v_N = R n_B``. With ``r = a − g``, ``∂(R⁺ C v)/∂δ``
+    giving ``[v×]``, ``Ψ(q)ᵀΨ(q) = I``, the acceleration block of ``JᵀJ`` is ``α I``, so
+    ``δa`` is eliminated (a Schur complement) and ``δ`` solves a 3×3 positive-definite
+    system (:func:`ldl_solve`)::
 
-        S δ = −(β (C(â − g) − y_A) × w + c_M (m − y_M) × m + c_H r_H u − ½ c_q Ξ(q)ᵀ q̂)
-        S = β (|w|² I − w wᵀ) + c_M (|m|² I − m mᵀ) + c_H u uᵀ + ¼ c_q I
-        δa = (c_a (â − a) − c_A Cᵀ(w − y_A + w × δ)) / α
+        S δ = −(β r × (v_A − (â − a)) + c_M h × v_M + c_H r_H u − ½ c_q Ψ(q)ᵀ (q̂ − q))
+        S = β (|r|² I − r rᵀ) + c_M (|h|² I − h hᵀ) + c_H u uᵀ + ¼ c_q I
+        δa = c_a (â − a) / α − c_A (r − v_A + r × δ) / α
 
     with the coefficients of :func:`step_constants` (``k``, computed from ``x̂``, ``y``
-    and ``p`` when not given), ``r_H = ⟨C(q) e, n_B⟩`` the heading residual and
-    ``u = n_B × C(q) e`` its gradient. Returns ``(x⁺, |δ|²)``; a test checks the step
+    and ``p`` when not given), ``r_H = ⟨e, v_N⟩`` the heading residual and
+    ``u = v_N × e`` its gradient. Returns ``(x⁺, |δ|²)``; a test checks the step
     against automatic differentiation.
     """
     if k is None:
         k = step_constants(xhat, y, p)
     q, a = x[0:4], x[4:7]
     beta, c_mag, c_head, c_q4, c_acc_alpha, c_pa_alpha = (k[i] for i in range(6))
-    g = gravity_vector(p)
-    C = dcm(q)
-    w = C @ (a - g)
-    m = C @ field_vector(p)
-    ce = C @ k[6:9]
-    n_b = k[9:12]
-    u = ca.cross(n_b, ce)
+    R = to_matrix_unit(q)
+    v_acc, v_mag, v_north = R @ y[0:3], R @ y[3:6], R @ k[9:12]
+    r, h, east = a - gravity_vector(p), field_vector(p), k[6:9]
+    u = ca.cross(v_north, east)
     # The weighted vectors once, then every product of S and of the gradient from them.
-    bw, cm, cu = beta * w, c_mag * m, c_head * u
+    br, ch, cu = beta * r, c_mag * h, c_head * u
     S = ca.SX(3, 3)
     for i in range(3):
         j, l = (i + 1) % 3, (i + 2) % 3
-        S[i, i] = bw[j] * w[j] + bw[l] * w[l] + cm[j] * m[j] + cm[l] * m[l] + cu[i] * u[i] + c_q4
+        S[i, i] = br[j] * r[j] + br[l] * r[l] + ch[j] * h[j] + ch[l] * h[l] + cu[i] * u[i] + c_q4
         for j in range(i):
-            S[i, j] = S[j, i] = cu[i] * u[j] - bw[i] * w[j] - cm[i] * m[j]
+            S[i, j] = S[j, i] = cu[i] * u[j] - br[i] * r[j] - ch[i] * h[j]
+    # The prior's differences are exactly zero at the first step (a soft-float
+    # product by zero is short).
     da_prior, dq_prior = xhat[4:7] - a, xhat[0:4] - q
-    grad = (ca.cross(w + C @ da_prior - y[0:3], bw) + ca.cross(m - y[3:6], cm)
-            + ca.dot(ce, n_b) * cu - 2 * c_q4 * (xi(q).T @ dq_prior))
+    grad = (ca.cross(br, v_acc - da_prior) + ca.cross(ch, v_mag) + ca.dot(east, v_north) * cu
+            - 2 * c_q4 * (psi(q).T @ dq_prior))
     d = ldl_solve(S, -grad)
-    da = c_pa_alpha * da_prior - c_acc_alpha * (C.T @ (w - y[0:3] + ca.cross(w, d)))
-    return ca.vertcat(normalize(product(q, ca.vertcat(1, 0.5 * d))), a + da), ca.sumsqr(d)
+    da = c_pa_alpha * da_prior - c_acc_alpha * (r - v_acc + ca.cross(r, d))
+    return ca.vertcat(normalize(product(ca.vertcat(1, 0.5 * d), q)), a + da), ca.sumsqr(d)
 
 
 @functools.lru_cache(maxsize=None)

@@ -107,6 +107,22 @@ def rotate_to_nav(q, b):
 
 
 @numeric
+def to_matrix_unit(q):
+    """``R(q) = C(q)ᵀ`` (body → N) for a unit ``q``, from the nine products of ``q``
+    with ``2q``: ``R = I + 2 q0 [qv×] + 2 [qv×]²`` (for a ``q`` off the unit sphere it
+    is not ``to_matrix(q)``)."""
+    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
+    t1, t2, t3 = 2 * q1, 2 * q2, 2 * q3
+    x1, y2, z3, x2, x3, y3 = q1 * t1, q2 * t2, q3 * t3, q1 * t2, q1 * t3, q2 * t3
+    w1, w2, w3 = q0 * t1, q0 * t2, q0 * t3
+    return ca.vertcat(
+        ca.horzcat(1 - y2 - z3, x2 - w3, x3 + w2),
+        ca.horzcat(x2 + w3, 1 - x1 - z3, y3 - w1),
+        ca.horzcat(x3 - w2, y3 + w1, 1 - x1 - y2),
+    )
+
+
+@numeric
 def xi(q):
     """``Ξ(q)`` (eq. 13), the 4×3 matrix with ``q ⊗ [0, ω] = Ξ(q) ω``.
 
@@ -114,6 +130,14 @@ def xi(q):
     """
     q0, qv = q[0], _vec(q)
     return ca.vertcat(-qv.T, q0 * ca.DM.eye(3) + skew(qv))
+
+
+@numeric
+def psi(q):
+    """``Ψ(q)``, the 4×3 matrix with ``[0, ω] ⊗ q = Ψ(q) ω``: :func:`xi`'s twin for a
+    perturbation on the left, ``Ψ(q) = Ξ(q) C(q)``; ``Ψᵀ q = 0``, ``Ψᵀ Ψ = |q|² I₃``."""
+    q0, qv = q[0], _vec(q)
+    return ca.vertcat(-qv.T, q0 * ca.DM.eye(3) - skew(qv))
 
 
 @numeric
