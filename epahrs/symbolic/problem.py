@@ -311,14 +311,15 @@ def embedded_solve(xhat, y, p, k=None):
         k = step_constants_function()(xhat, y, p)
     tol2 = param(p, "solve_tol") ** 2
     x = np.asarray(xhat, dtype=float).ravel()
-    prev2, rate2 = FIRST_STEP_PRIOR2, 0.0
+    inv_prev2, rate2 = 1 / FIRST_STEP_PRIOR2, 0.0
     for it in range(1, int(param(p, "solve_max_iter")) + 1):
         x_next, step2 = step(x, xhat, y, k, p)
         x, step2 = np.array(x_next).ravel(), float(step2)
-        rate2 = max(rate2, step2 / prev2)
+        rate2 = max(rate2, step2 * inv_prev2)
         if step2 * rate2 < tol2:
             break
-        prev2 = step2
+        # As epahrs.c: a division only when another step follows (IEEE: 1/0 = inf).
+        inv_prev2 = 1 / step2 if step2 else np.inf
     return x, it
 
 

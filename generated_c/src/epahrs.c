@@ -385,7 +385,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         cdt = new_c;
     }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
-        epahrs_real y[6], k[NK], x_next[NX], step2, prev2, ratio2, rate2, tol2;
+        epahrs_real y[6], k[NK], x_next[NX], step2, inv_prev2, ratio2, rate2, tol2;
         int it, max_iter;
         /* The prediction x^ from the gyro [q_prop, a] (into x, the solver's iterate, until
          * the solve starts), with the spline's extrapolation blended in when its weights
@@ -419,7 +419,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
          * so far, with |d_0| = 1/4 rad (epahrs.symbolic.problem.embedded_solve). */
         memcpy(x, xhat, sizeof x);
         tol2 = c->solve_tol * c->solve_tol;
-        prev2 = R(0.0625);
+        inv_prev2 = R(16.0);
         rate2 = 0;
         max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? (int)c->solve_max_iter : 1;
         arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = k; arg[4] = p;
@@ -427,10 +427,10 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         for (it = 1; it <= max_iter; ++it) {
             if (epahrs_kernel_solve_step(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
             memcpy(x, x_next, sizeof x);
-            ratio2 = step2 / prev2;
+            ratio2 = step2 * inv_prev2;
             if (ratio2 > rate2) rate2 = ratio2;
             if (step2 * rate2 < tol2) break;
-            prev2 = step2;
+            inv_prev2 = 1 / step2; /* only when another step follows */
         }
         iterations = it > max_iter ? max_iter : it;
     }
