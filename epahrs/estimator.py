@@ -213,10 +213,12 @@ class Estimator:
         """``(x̂, q_prop, y, sched, k, time, |b_M|)`` of a sample, by the kernels in the
         order epahrs.c runs them: predict, spline (only when its weights are not zero),
         measure; ``c`` the per-dt constants."""
-        x_gyro = np.array(self._predict(self.state, gyr, dt, c, self.params)).ravel()
+        x_gyro, time = self._predict(self.state, gyr, dt, c, self.params)
+        x_gyro = np.array(x_gyro).ravel()
         xhat = (np.array(self._spline(self.state, x_gyro, self.params)).ravel() if uses_spline(self.params)
                 else x_gyro)
-        return (xhat, x_gyro[0:4], *self._measure(self.state, xhat, gyr, acc, mag, c, self.params))
+        y, sched, k, mag_norm = self._measure(self.state, xhat, time, acc, mag, c, self.params)
+        return xhat, x_gyro[0:4], y, sched, k, time, mag_norm
 
     def propagate(self, gyr, dt):
         """Bridge a sample whose accelerometer or magnetometer is unusable with the

@@ -95,11 +95,11 @@ def test_kernels_equal_their_casadi_functions(name):
     for k in range(1, len(rec.t)):
         sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
         c = check("epahrs_kernel_constants", rec.dt, est.params)[0]
-        xhat = check("epahrs_kernel_predict", est.state, sample[0], rec.dt, c, est.params)[0]
+        xhat, time = check("epahrs_kernel_predict", est.state, sample[0], rec.dt, c, est.params)
         check("epahrs_kernel_spline", est.state, xhat, est.params)  # the default preset blends no spline in
         q_prop = xhat[0:4]
-        y, sched, k_step, time, mag_norm = check("epahrs_kernel_measure", est.state, xhat, *sample[0:3], c,
-                                                 est.params)
+        y, sched, k_step, mag_norm = check("epahrs_kernel_measure", est.state, xhat, time, *sample[1:3], c,
+                                           est.params)
         y_acc, acc_n = check("epahrs_kernel_inertial", est.state, q_prop, sample[1], time, c, est.params)
         p_eff = scheduled_params(est.params, sched)
         x = embedded_solve(xhat, y, p_eff, k_step)[0]

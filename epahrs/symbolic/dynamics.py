@@ -114,10 +114,9 @@ def uses_spline(p):
     return param(p, "spline_q") != 0 or param(p, "spline_a") != 0
 
 
-def _measure(layout, s, xhat, gyr, acc, mag, c, p):
+def _measure(layout, s, xhat, time, acc, mag, c, p):
     q_hat = xhat[0:4]
     acc_ok = within_range(acc, param(p, "acc_range"))
-    time = elapsed(layout, s, gyr, p)
     inv_norm = inverse_norm(mag)
     # The accelerometer as sampled: with acc_n_rate > 0, inertial_function replaces it.
     y = ca.vertcat(acc, mag * inv_norm)
@@ -127,7 +126,7 @@ def _measure(layout, s, xhat, gyr, acc, mag, c, p):
     p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
                          for i, name in enumerate(PARAM_NAMES)])
     k = step_constants(xhat, y, p_eff, (constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2")))
-    return y, sched, k, time, norm
+    return y, sched, k, norm
 
 
 def gyro_ok(gyr, p):
@@ -254,15 +253,18 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
 
 @functools.lru_cache(maxsize=None)
 def predict_function(n):
-    """``x_gyro = predict(state, gyr, dt, c, p)``: the prediction from the gyro,
-    ``[q_prop, â]``: the last attitude propagated (eq. 9, unit to rounding) and the last
-    acceleration held and decayed; the prediction ``x̂`` of eq. 19 when the spline is
-    not used (else :func:`spline_function`). ``c`` from :func:`constants_function`."""
+    """``(x_gyro, time) = predict(state, gyr, dt, c, p)``: the prediction from the
+    gyro, ``[q_prop, â]``: the last attitude propagated (eq. 9, unit to rounding) and
+    the last acceleration held and decayed; the prediction ``x̂`` of eq. 19 when the
+    spline is not used (else :func:`spline_function`). And the start-up schedule's
+    clock (:func:`elapsed`: its gyro range test is the one the step takes).
+    ``c`` from :func:`constants_function`."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
     c = ca.SX.sym("c", len(CONSTANTS))
     q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"))
-    return ca.Function("epahrs_kernel_predict", [s, gyr, dt, c, p], [ca.vertcat(q_prop, a_held)],
-                       ["state", "gyr", "dt", "c", "p"], ["x_gyro"], {"cse": True})
+    return ca.Function("epahrs_kernel_predict", [s, gyr, dt, c, p],
+                       [ca.vertcat(q_prop, a_held), elapsed(layout, s, gyr, p)],
+                       ["state", "gyr", "dt", "c", "p"], ["x_gyro", "time"], {"cse": True})
 
 
 @functools.lru_cache(maxsize=None)
@@ -277,17 +279,17 @@ def spline_function(n):
 
 @functools.lru_cache(maxsize=None)
 def measure_function(n):
-    """``(y, sched, k, time, |b_M|) = measure(state, x̂, gyr, acc, mag, c, p)``: the
+    """``(y, sched, k, |b_M|) = measure(state, x̂, time, acc, mag, c, p)``: the
     measurement ``y`` of eq. 19 (with ``acc_n_rate`` > 0 :func:`inertial_function`
     then replaces its accelerometer part), the scheduled parameters
     (:func:`scheduled_params` makes the solve's parameter vector of them), the solver
     step's constants (``problem.step_constants`` with them), and for ``correct`` the
-    start-up schedule's clock (:func:`elapsed`) and the field's norm."""
-    layout, s, gyr, acc, mag, _, p = _inputs(n)
-    xhat, c = ca.SX.sym("xhat", NX), ca.SX.sym("c", len(CONSTANTS))
+    field's norm; ``time`` from :func:`predict_function`."""
+    layout, s, _, acc, mag, _, p = _inputs(n)
+    xhat, time, c = ca.SX.sym("xhat", NX), ca.SX.sym("time"), ca.SX.sym("c", len(CONSTANTS))
     return ca.Function(
-        "epahrs_kernel_measure", [s, xhat, gyr, acc, mag, c, p], list(_measure(layout, s, xhat, gyr, acc, mag, c, p)),
-        ["state", "xhat", "gyr", "acc", "mag", "c", "p"], ["y", "sched", "k", "time", "mag_norm"], {"cse": True},
+        "epahrs_kernel_measure", [s, xhat, time, acc, mag, c, p], list(_measure(layout, s, xhat, time, acc, mag, c, p)),
+        ["state", "xhat", "time", "acc", "mag", "c", "p"], ["y", "sched", "k", "mag_norm"], {"cse": True},
     )
 
 

@@ -27,7 +27,7 @@
 /* Argument and result slots, the most any kernel takes. The kernels are SX functions:
  * they need no work arrays (the generator checks), so they get NULL for iw and w. */
 #define KERNEL_ARG 11
-#define KERNEL_RES 5
+#define KERNEL_RES 4
 
 void epahrs_config_default(epahrs_config *c) {
     c->mu = 0.001;
@@ -388,10 +388,10 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         epahrs_real y[6], k[NK], x_next[NX], step2, inv_prev2, ratio2, rate2, tol2;
         int it, max_iter;
         /* The prediction x^ from the gyro [q_prop, a] (into x, the solver's iterate, until
-         * the solve starts), with the spline's extrapolation blended in when its weights
-         * are not zero (paper preset). */
+         * the solve starts) and the start-up schedule's clock; the spline's extrapolation
+         * blended in when its weights are not zero (paper preset). */
         arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = cdt; arg[4] = p;
-        res[0] = x;
+        res[0] = x; res[1] = &time;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         memcpy(q_prop, x, sizeof q_prop);
         if (c->spline_q != 0 || c->spline_a != 0) {
@@ -401,11 +401,11 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         } else {
             memcpy(xhat, x, sizeof xhat);
         }
-        /* The measurement y of eq. 19, the constants of the solver's step (NK), the clock
-         * and the field's norm for correct. The scheduled parameters are for the Python
-         * reference solver only: they go to x_next, which the first step overwrites. */
-        arg[0] = s->x; arg[1] = xhat; arg[2] = gyr; arg[3] = acc; arg[4] = mag; arg[5] = cdt; arg[6] = p;
-        res[0] = y; res[1] = x_next; res[2] = k; res[3] = &time; res[4] = &mag_norm;
+        /* The measurement y of eq. 19, the constants of the solver's step (NK) and the
+         * field's norm for correct. The scheduled parameters are for the Python reference
+         * solver only: they go to x_next, which the first step overwrites. */
+        arg[0] = s->x; arg[1] = xhat; arg[2] = &time; arg[3] = acc; arg[4] = mag; arg[5] = cdt; arg[6] = p;
+        res[0] = y; res[1] = x_next; res[2] = k; res[3] = &mag_norm;
         if (epahrs_kernel_measure(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         if (c->acc_n_rate > 0) { /* the accelerometer low-passed in N replaces the sample in y */
             arg[0] = s->x; arg[1] = q_prop; arg[2] = acc; arg[3] = &time; arg[4] = cdt; arg[5] = p;

@@ -32,7 +32,7 @@ const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
 int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define epahrs_kernel_predict_SZ_ARG 5
-#define epahrs_kernel_predict_SZ_RES 1
+#define epahrs_kernel_predict_SZ_RES 2
 #define epahrs_kernel_predict_SZ_IW 0
 #define epahrs_kernel_predict_SZ_W 0
 int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -50,7 +50,7 @@ const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i);
 int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define epahrs_kernel_measure_SZ_ARG 7
-#define epahrs_kernel_measure_SZ_RES 5
+#define epahrs_kernel_measure_SZ_RES 4
 #define epahrs_kernel_measure_SZ_IW 0
 #define epahrs_kernel_measure_SZ_W 0
 int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
