@@ -2,6 +2,7 @@
 
 import casadi as ca
 import numpy as np
+import pytest
 from conftest import unit_quaternions, vectors
 from hypothesis import assume, given
 
@@ -69,6 +70,29 @@ def test_exp_log_roundtrip(v):
     assert same_rotation(quat.exp(quat.log(q)), q)
     rv = quat.to_rotvec(quat.from_rotvec(v))
     assert np.allclose(rv, v, atol=1e-9)
+
+
+@pytest.mark.parametrize("real,bound", [("double", 1.2e-12), ("float", 1.2e-8)])
+def test_exp_series_error_for_each_precision(real, bound):
+    """The series of the kinematic step against cos and sin, up to |v| = π (the
+    largest turn a dt may give): within what EXP_HALVINGS promises for each precision."""
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for angle in np.linspace(0.0, np.pi, 801):
+        axis = rng.standard_normal(3)
+        axis /= np.linalg.norm(axis)
+        exact = np.concatenate([[np.cos(angle)], np.sin(angle) * axis])
+        worst = max(worst, np.abs(quat.exp(angle * axis, 1.0, quat.EXP_HALVINGS[real]) - exact).max())
+    assert worst <= bound
+
+
+def test_to_matrix_unit_and_psi():
+    """R(q) from the products of q and 2q equals C(q)ᵀ for a unit q; Ψ(q) ω = [0, ω] ⊗ q."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q, w = quat.normalize(rng.standard_normal(4)), rng.standard_normal(3)
+        assert np.abs(quat.to_matrix_unit(q) - quat.to_matrix(q)).max() <= 1e-15
+        assert np.abs(quat.psi(q) @ w - quat.product(np.concatenate([[0.0], w]), q)).max() <= 1e-15
 
 
 def test_exp_is_smooth_at_zero():

@@ -27,13 +27,15 @@ REALS = ("double", "float")
 CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
 
 
-def kernel_functions(n):
-    """The Functions exported to C, in order: the update's (predict, measure, the
-    solver's step, correct), its per-dt constants, spline blend and inertial
-    low-pass, then init, init_attitude, euler and propagate."""
-    return [predict_function(n), measure_function(n), solve_step_function(), correct_function(n),
+def kernel_functions(n, real="double"):
+    """The Functions exported to C for ``real``, in order: the update's (predict,
+    measure, the solver's step, correct), its per-dt constants, spline blend and
+    inertial low-pass, then init, init_attitude, euler and propagate. The float
+    kernels differ only in the kinematic series (one halving less,
+    ``quaternion.EXP_HALVINGS``)."""
+    return [predict_function(n, real), measure_function(n), solve_step_function(), correct_function(n),
             constants_function(), spline_function(n), inertial_function(n), init_function(n),
-            init_attitude_function(n), euler_function(), propagate_function(n)]
+            init_attitude_function(n), euler_function(), propagate_function(n, real)]
 
 
 _INPUT_READ = re.compile(r"\barg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
@@ -89,7 +91,7 @@ def c_sources(name, functions, real):
 
 def kernel_sources(n, real):
     """The attitude estimator's kernels for ``real``."""
-    return c_sources(f"epahrs_kernels_{real}", kernel_functions(n), real)
+    return c_sources(f"epahrs_kernels_{real}", kernel_functions(n, real), real)
 
 
 def work_sizes(header):

@@ -29,7 +29,8 @@ from ..config import PARAM_INDEX, PARAM_NAMES
 from .initial import field_from_sample, triad
 from .problem import (NP, NX, field_vector, frame_constants, gravity_vector, north_vector, param, step_constants,
                       up_vector)
-from .quaternion import conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav, rotate_unit_to_body, to_euler
+from .quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
+                         rotate_unit_to_body, to_euler)
 from .scalar import clamp, exp_neg, inverse_norm, sabs, smax
 from .spline import extrapolation_coefficients
 
@@ -84,16 +85,16 @@ def constant(c, name, size=1):
     return c[i] if size == 1 else c[i:i + size]
 
 
-def _gyro_step(layout, n, s, gyr, dt, p, accel_decay):
+def _gyro_step(layout, n, s, gyr, dt, p, accel_decay, real):
     """``(q_prop, a_held)``: the last attitude
-    propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, unit
-    to rounding: the caller normalises; an over-range gyro is not used) and the last
-    acceleration held and decayed by ``accel_decay``."""
+    propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, its
+    series for the precision ``real``, unit to rounding; an over-range gyro is not
+    used) and the last acceleration held and decayed by ``accel_decay``."""
     hist = ca.reshape(s[layout["hist"]], NX, history_length(n))
     # The gate is a product by the 0/1 test, on one scalar: CasADi carries an if_else
     # through every product it meets, here every term of the series.
     half_dt = gyro_ok(gyr, p) * (0.5 * dt)
-    q_prop = product(hist[0:4, -1], exp(gyr - s[layout["bias"]], half_dt))
+    q_prop = product(hist[0:4, -1], exp(gyr - s[layout["bias"]], half_dt, EXP_HALVINGS[real]))
     return q_prop, accel_decay * hist[4:7, -1]
 
 
@@ -252,16 +253,18 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
 
 
 @functools.lru_cache(maxsize=None)
-def predict_function(n):
+def predict_function(n, real="double"):
     """``(x_gyro, time) = predict(state, gyr, dt, c, p)``: the prediction from the
     gyro, ``[q_prop, â]``: the last attitude propagated (eq. 9, unit to rounding) and
     the last acceleration held and decayed; the prediction ``x̂`` of eq. 19 when the
     spline is not used (else :func:`spline_function`). And the start-up schedule's
     clock (:func:`elapsed`: its gyro range test is the one the step takes).
-    ``c`` from :func:`constants_function`."""
+    ``c`` from :func:`constants_function`; ``real``: the precision the kinematic
+    series is truncated for (``quaternion.EXP_HALVINGS``: the float C kernels take
+    ``"float"``, Python and the double C ``"double"``)."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
     c = ca.SX.sym("c", len(CONSTANTS))
-    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"))
+    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"), real)
     return ca.Function("epahrs_kernel_predict", [s, gyr, dt, c, p],
                        [ca.vertcat(q_prop, a_held), elapsed(layout, s, gyr, p)],
                        ["state", "gyr", "dt", "c", "p"], ["x_gyro", "time"], {"cse": True})
@@ -350,13 +353,13 @@ def init_function(n):
 
 
 @functools.lru_cache(maxsize=None)
-def propagate_function(n):
+def propagate_function(n, real="double"):
     """``state⁺ = propagate(state, gyr, dt, p)``: a sample whose accelerometer or
     magnetometer is unusable, bridged by the gyro alone: the attitude by the
     kinematic step (eq. 9), the acceleration held and decayed, the rest detector
-    reset, everything else kept."""
+    reset, everything else kept; ``real`` as in :func:`predict_function`."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
-    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt * param(p, "accel_rate")))
+    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt * param(p, "accel_rate")), real)
     x_new = ca.vertcat(normalize(q_prop), a_held)
     out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
                      s[layout["time"]] + dt, s[layout["time"].stop:])

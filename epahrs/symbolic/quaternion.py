@@ -153,27 +153,32 @@ def angle(q):
     return 2 * ca.atan2(ca.norm_2(_vec(q)), ca.fabs(q[0]))
 
 
-_EXP_HALVINGS = 2  # exp(v) = exp(v/4)², squared twice
+#: Halvings of :func:`exp`'s argument, by the precision its result is wanted in: the
+#: series to x¹² at ``|v|/4`` is within 1.2e-12 of ``[cos|v|, sin|v| v/|v|]`` for
+#: ``|v| ≤ π`` (double), at ``|v|/2`` within 1.2e-8 (float, whose rounding is 6e-8),
+#: one squaring less (tested).
+EXP_HALVINGS = {"double": 2, "float": 1}
 
 
 @numeric
-def exp(v, scale=1.0):
+def exp(v, scale=1.0, halvings=EXP_HALVINGS["double"]):
     """``exp([0, v]) = [cos|v|, sin|v| v/|v|]``: the rotation by angle ``2|v|``; of
     ``scale·v`` for a scalar ``scale`` (one product more, not three).
 
     Computed without libm, so the generated C needs none: the Taylor series of
     ``cos`` and ``sin(x)/x`` (to x¹², by Horner's rule on the coefficients: no
-    division) at ``v/4``, then two quaternion squarings (``[w, u]² = [w² − |u|², 2wu]``).
-    Error below 1e-13 for ``|v| ≤ π``; smooth and differentiable at ``v = 0``.
+    division) at ``v/2^halvings``, then as many quaternion squarings
+    (``[w, u]² = [w² − |u|², 2wu]``); the error for ``|v| ≤ π``: :data:`EXP_HALVINGS`.
+    Smooth and differentiable at ``v = 0``.
     """
-    u = (scale * (1.0 / 2**_EXP_HALVINGS)) * v
+    u = (scale * (1.0 / 2**halvings)) * v
     n2 = ca.dot(u, u)
     cos, sinc = 1.0 / math.factorial(12), 1.0 / math.factorial(13)
     for k in range(5, -1, -1):  # Horner in |u|² on the coefficients (−1)^k/(2k)!, (−1)^k/(2k+1)!
         cos = (-1) ** k / math.factorial(2 * k) + n2 * cos
         sinc = (-1) ** k / math.factorial(2 * k + 1) + n2 * sinc
     w, u = cos, sinc * u
-    for _ in range(_EXP_HALVINGS):
+    for _ in range(int(halvings)):
         w, u = w * w - ca.dot(u, u), 2 * w * u
     return ca.vertcat(w, u)
 
