@@ -205,10 +205,10 @@ NK = len(STEP_CONSTANTS)
 
 def step_constants(xhat, y, p, frame=None):
     """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
-    per sample (in C by the prediction kernel): with ``c_A = μ w_acc²/|g|²``,
-    ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the coefficients ``β = c_A c_a / α``,
-    ``c_M = μ w_mag²``, ``c_H = μ w_head²``, ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``,
-    ``c_a / α``; the east axis ``e = n × u`` of N; the measured north ``n_B``
+    per sample (in C by the measurement kernel, ``epahrs_kernel_measure``): with
+    ``c_A = μ w_acc²/|g|²``, ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the
+    coefficients ``β = c_A c_a / α``, ``c_M = μ w_mag²``, ``c_H = μ w_head²``,
+    ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of N; the measured north ``n_B``
     (:func:`measured_north`). ``frame``: :func:`frame_constants`, computed from ``p``
     when not given (the C update has them from ``dynamics.constants``)."""
     mu = param(p, "mu")
@@ -274,7 +274,7 @@ def gauss_newton_step(x, xhat, y, p, k=None):
 @functools.lru_cache(maxsize=None)
 def step_constants_function():
     """``k = step_constants(x̂, y, p)`` as a Function (the Python solver's; in C the
-    prediction kernel writes ``k``)."""
+    measurement kernel writes ``k``)."""
     _, xhat, y, p = _symbols()
     return ca.Function("epahrs_step_constants", [xhat, y, p], [step_constants(xhat, y, p)],
                        ["xhat", "y", "p"], ["k"], {"cse": True})
