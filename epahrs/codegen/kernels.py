@@ -3,7 +3,8 @@
 CasADi's ``CodeGenerator`` writes the kernels; textual passes make them fit the
 project's C rules (``-std=c99 -Wall -Wextra -Werror -pedantic``, and for float no
 double arithmetic): unused parameters are marked ``(void)``, and in the float build
-every floating literal gets an ``f`` suffix and ``sqrt`` becomes ``sqrtf``. A third
+every floating literal gets an ``f`` suffix, ``sqrt`` becomes ``sqrtf`` and ``fabs``
+``fabsf`` (a sign-bit operation every compiler inlines: no libm call). A third
 drops CasADi's tests for a missing input (``arg[i]? arg[i][k] : 0``) and a missing
 output (``if (res[i]!=0) ...``): the C API passes every input and output, and each test
 is a compare and a branch at each of ~200 reads and ~250 writes. So a kernel called
@@ -57,10 +58,10 @@ def _void_unused_parameters(text):
 
 
 def _single_precision(text):
-    """Float literals and ``sqrtf``, outside comments and strings."""
+    """Float literals, ``sqrtf`` and ``fabsf``, outside comments and strings."""
     def fix(code):
         code = _FLOAT_LITERAL.sub(r"\1f", code)
-        return re.sub(r"\bsqrt\(", "sqrtf(", code)
+        return re.sub(r"\b(sqrt|fabs)\(", r"\1f(", code)
 
     pieces = re.split(r'(/\*.*?\*/|"(?:\\.|[^"\\])*")', text, flags=re.S)
     return "".join(p if i % 2 else fix(p) for i, p in enumerate(pieces))

@@ -31,7 +31,7 @@ from .problem import (NP, NX, field_vector, frame_constants, gravity_vector, nor
                       up_vector)
 from .quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
                          rotate_unit_to_body, to_euler)
-from .scalar import clamp, exp_neg, inverse_norm, sabs, smax
+from .scalar import clamp, exp_neg, inverse_norm, smax
 from .spline import extrapolation_coefficients
 
 
@@ -145,9 +145,10 @@ def elapsed(layout, s, gyr, p):
 
 def within_range(v, full_scale):
     """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
-    scale is saturated)."""
-    fs2 = full_scale * full_scale
-    return ca.logic_and(ca.logic_and(v[0] * v[0] < fs2, v[1] * v[1] < fs2), v[2] * v[2] < fs2)
+    scale is saturated). ``|x|`` is a sign-bit operation in C (no library call in soft
+    float, unlike a product)."""
+    return ca.logic_and(ca.logic_and(ca.fabs(v[0]) < full_scale, ca.fabs(v[1]) < full_scale),
+                        ca.fabs(v[2]) < full_scale)
 
 
 def inertial_lowpass(layout, s, q_prop, acc, p, time, c):
@@ -176,8 +177,8 @@ def field_plausible(layout, s, q_hat, y_mag, norm, p, c):
     sin_dip = -ca.dot(rotate_unit_to_body(q_hat, constant(c, "up_x", 3)), y_mag)
     sin_dip_ref = constant(c, "sin_dip_ref")
     ref = reference_norm(layout, s, norm)  # > 0: a product, not a division
-    return ca.logic_and(sabs(norm - ref) < param(p, "mag_norm_th") * ref,
-                        sabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
+    return ca.logic_and(ca.fabs(norm - ref) < param(p, "mag_norm_th") * ref,
+                        ca.fabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
 
 
 def startup_ramp(p, time, inv_start_time):

@@ -31,10 +31,6 @@ def smax(a, b):
     return ca.if_else(a > b, a, b)
 
 
-def sabs(x):
-    return ca.if_else(x < 0, -x, x)
-
-
 def clamp(x, lo, hi):
     return smin(smax(x, lo), hi)
 

@@ -9,10 +9,12 @@
 #ifdef EPAHRS_FLOAT
 #define casadi_real float
 #define EPAHRS_SQRT sqrtf
+#define EPAHRS_FABS fabsf
 #include "epahrs_kernels_float.h"
 #else
 #define casadi_real double
 #define EPAHRS_SQRT sqrt
+#define EPAHRS_FABS fabs
 #include "epahrs_kernels_double.h"
 #endif
 
@@ -254,24 +256,10 @@ static int finite_vector(const epahrs_real *v, int n) {
     return 1;
 }
 
-/* The gyro sample's squared components: the dt and range tests share them. */
-typedef struct {
-    epahrs_real x2, y2, z2;
-} squares3;
-
-static squares3 squares(const epahrs_real v[3]) {
-    squares3 out;
-    out.x2 = v[0] * v[0];
-    out.y2 = v[1] * v[1];
-    out.z2 = v[2] * v[2];
-    return out;
-}
-
 /* Every component strictly inside +-full_scale (a sensor at full scale is saturated),
- * in squares as the kernels test it (epahrs.symbolic.dynamics.within_range). */
-static int within_range(squares3 g, epahrs_real full_scale) {
-    epahrs_real fs2 = full_scale * full_scale;
-    return g.x2 < fs2 && g.y2 < fs2 && g.z2 < fs2;
+ * as the kernels test it (epahrs.symbolic.dynamics.within_range). */
+static int within_range(const epahrs_real v[3], epahrs_real full_scale) {
+    return EPAHRS_FABS(v[0]) < full_scale && EPAHRS_FABS(v[1]) < full_scale && EPAHRS_FABS(v[2]) < full_scale;
 }
 
 /* out = v / |v| for a finite, nonzero v (scaled by its largest component first, so
@@ -303,8 +291,8 @@ static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
 }
 
 /* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
-static int valid_dt(epahrs_real dt, squares3 g) {
-    return isfinite(dt) && dt > 0 && (g.x2 + g.y2 + g.z2) * dt * dt <= R(39.47841760435743);
+static int valid_dt(epahrs_real dt, const epahrs_real gyr[3]) {
+    return isfinite(dt) && dt > 0 && (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt <= R(39.47841760435743);
 }
 
 static int nonzero3(const epahrs_real v[3]) {
@@ -369,14 +357,12 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     const epahrs_real *arg[KERNEL_ARG], *cdt;
     epahrs_real *res[KERNEL_RES];
     int status, iterations;
-    squares3 g;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     cdt = s->c;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
-    g = squares(gyr);
-    if (!valid_dt(dt, g)) return EPAHRS_ERR_DT;
+    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
     if (dt != s->c_dt) { /* decays e^(-dt rate), frame axes, ...: again only when dt changes */
         arg[0] = &dt; arg[1] = p;
@@ -449,7 +435,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     }
     s->iterations = iterations;
     /* An over-range gyro was left out and restarted the start-up schedule (the kernels). */
-    if (!within_range(g, c->gyr_range)) s->resets++;
+    if (!within_range(gyr, c->gyr_range)) s->resets++;
     s->samples++;
     return EPAHRS_OK;
 }
@@ -458,12 +444,10 @@ int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real 
     epahrs_real p[NP], next[EPAHRS_STATE_SIZE];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    squares3 g;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
-    g = squares(gyr);
-    if (!within_range(g, c->gyr_range)) return EPAHRS_ERR_GYR;
-    if (!valid_dt(dt, g)) return EPAHRS_ERR_DT;
+    if (!within_range(gyr, c->gyr_range)) return EPAHRS_ERR_GYR;
+    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
     arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = p;
     res[0] = next;

@@ -40,6 +40,7 @@ extern "C" {
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
 #define casadi_f9 CASADI_PREFIX(f9)
+#define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -65,6 +66,16 @@ extern "C" {
     #define CASADI_SYMBOL_EXPORT
   #endif
 #endif
+
+casadi_real casadi_fabs(casadi_real x) {
+  (void)x;
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
+#endif
+}
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
@@ -97,16 +108,15 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a01=1.;
   a02=2.5000000000000000e-01;
   a03=arg[1][0];
-  a04=casadi_sq(a03);
+  a04=casadi_fabs(a03);
   a05=arg[4][33];
-  a05=casadi_sq(a05);
   a04=(a04<a05);
   a06=arg[1][1];
-  a07=casadi_sq(a06);
+  a07=casadi_fabs(a06);
   a07=(a07<a05);
   a04=(a04&&a07);
   a07=arg[1][2];
-  a08=casadi_sq(a07);
+  a08=casadi_fabs(a07);
   a08=(a08<a05);
   a04=(a04&&a08);
   a08=5.0000000000000000e-01;
@@ -375,14 +385,13 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a14=(a10?a14:0);
   a08=(a08+a14);
   res[1][0]=a08;
-  a00=casadi_sq(a00);
+  a00=casadi_fabs(a00);
   a14=arg[6][34];
-  a14=casadi_sq(a14);
   a00=(a00<a14);
-  a01=casadi_sq(a01);
+  a01=casadi_fabs(a01);
   a01=(a01<a14);
   a00=(a00&&a01);
-  a02=casadi_sq(a02);
+  a02=casadi_fabs(a02);
   a02=(a02<a14);
   a00=(a00&&a02);
   a02=arg[6][3];
@@ -399,20 +408,15 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a12?a04:0);
   a07=(a07+a12);
   a12=(a04-a07);
-  a14=(a12<a09);
-  a01=(-a12);
-  a01=(a14?a01:0);
-  a14=(!a14);
-  a14=(a14?a12:0);
-  a01=(a01+a14);
+  a12=casadi_fabs(a12);
   a14=arg[6][28];
   a14=(a14*a07);
-  a01=(a01<a14);
+  a12=(a12<a14);
   a14=arg[5][4];
   a07=arg[1][0];
-  a12=arg[1][2];
+  a01=arg[1][2];
   a15=arg[5][6];
-  a16=(a12*a15);
+  a16=(a01*a15);
   a17=arg[1][3];
   a18=arg[5][5];
   a19=(a17*a18);
@@ -422,10 +426,10 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a19=(a14-a19);
   a20=arg[1][1];
   a21=(a20*a18);
-  a22=(a12*a14);
+  a22=(a01*a14);
   a21=(a21-a22);
   a21=(2.*a21);
-  a22=(a12*a21);
+  a22=(a01*a21);
   a14=(a17*a14);
   a23=(a20*a15);
   a14=(a14-a23);
@@ -445,52 +449,47 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a07=(a07*a21);
   a15=(a15-a07);
   a20=(a20*a14);
-  a12=(a12*a16);
-  a20=(a20-a12);
+  a01=(a01*a16);
+  a20=(a20-a01);
   a15=(a15+a20);
   a20=(a15*a06);
   a22=(a22+a20);
   a20=arg[5][10];
   a22=(a22+a20);
-  a20=(-a22);
-  a12=(a20<a09);
-  a22=(a12?a22:0);
-  a12=(!a12);
-  a12=(a12?a20:0);
-  a22=(a22+a12);
-  a12=arg[6][29];
-  a22=(a22<a12);
-  a01=(a01&&a22);
-  a13=(a13||a01);
+  a22=casadi_fabs(a22);
+  a20=arg[6][29];
+  a22=(a22<a20);
+  a12=(a12&&a22);
+  a13=(a13||a12);
   a22=arg[6][4];
-  a12=(a13?a22:0);
-  res[1][2]=a12;
+  a20=(a13?a22:0);
+  res[1][2]=a20;
   a10=(a10<=a09);
-  a10=(a10&&a01);
-  a01=arg[6][5];
-  a09=(a10?a01:0);
+  a10=(a10&&a12);
+  a12=arg[6][5];
+  a09=(a10?a12:0);
   res[1][3]=a09;
   a09=(a11-a08);
-  a12=arg[6][7];
-  a12=casadi_sq(a12);
-  a12=(a09*a12);
-  a20=arg[5][12];
-  a20=(a12*a20);
+  a20=arg[6][7];
+  a20=casadi_sq(a20);
+  a20=(a09*a20);
+  a01=arg[5][12];
+  a01=(a20*a01);
   a02=casadi_sq(a02);
   a02=(a08*a02);
   a02=(a00?a02:0);
   a00=(a00?a02:0);
-  a12=(a00+a12);
-  a00=(a00/a12);
-  a20=(a20*a00);
-  res[2][0]=a20;
+  a20=(a00+a20);
+  a00=(a00/a20);
+  a01=(a01*a00);
+  res[2][0]=a01;
   a22=casadi_sq(a22);
   a22=(a08*a22);
   a22=(a13?a22:0);
   a13=(a13?a22:0);
   res[2][1]=a13;
-  a01=casadi_sq(a01);
-  a08=(a08*a01);
+  a12=casadi_sq(a12);
+  a08=(a08*a12);
   a08=(a10?a08:0);
   a10=(a10?a08:0);
   res[2][2]=a10;
@@ -1916,16 +1915,15 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(2.*a03);
   a03=(a01+a03);
   a06=arg[2][0];
-  a09=casadi_sq(a06);
+  a09=casadi_fabs(a06);
   a10=arg[5][34];
-  a10=casadi_sq(a10);
   a09=(a09<a10);
   a11=arg[2][1];
-  a12=casadi_sq(a11);
+  a12=casadi_fabs(a11);
   a12=(a12<a10);
   a09=(a09&&a12);
   a12=arg[2][2];
-  a13=casadi_sq(a12);
+  a13=casadi_fabs(a12);
   a13=(a13<a10);
   a09=(a09&&a13);
   a13=arg[0][26];
@@ -3205,16 +3203,15 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
   a07=1.;
   a08=2.5000000000000000e-01;
   a09=arg[1][0];
-  a10=casadi_sq(a09);
+  a10=casadi_fabs(a09);
   a11=arg[3][33];
-  a11=casadi_sq(a11);
   a10=(a10<a11);
   a12=arg[1][1];
-  a13=casadi_sq(a12);
+  a13=casadi_fabs(a12);
   a13=(a13<a11);
   a10=(a10&&a13);
   a13=arg[1][2];
-  a14=casadi_sq(a13);
+  a14=casadi_fabs(a13);
   a14=(a14<a11);
   a10=(a10&&a14);
   a14=5.0000000000000000e-01;
