@@ -135,8 +135,8 @@ def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, 
     """The branches the default preset does not take: the spline prediction (paper) and
     the accelerometer low-passed in N (broad: epahrs.c calls epahrs_kernel_inertial
     only when acc_n_rate > 0, as the Python estimator does). The spline's
-    extrapolation ``2 x_k − x_{k−1}`` amplifies rounding: measured 1.2e-11 (paper),
-    3.3e-16 (broad) on the quaternion."""
+    extrapolation ``2 x_k − x_{k−1}`` amplifies rounding: measured 6.0e-12 (paper),
+    2.2e-16 (broad) on the quaternion."""
     scn = scenario("paper-sim")
     c = cmp.c_run(scn, config, "double", lib=build("double", GEN))
     py = cmp.reference_run(scn, config, "embedded")
