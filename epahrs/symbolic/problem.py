@@ -208,8 +208,8 @@ def step_constants(xhat, y, p, frame=None):
     per sample (in C by the measurement kernel, ``epahrs_kernel_measure``): with
     ``c_A = μ w_acc²/|g|²``, ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the
     coefficients ``β = c_A c_a / α``, ``c_M = μ w_mag²``, ``c_H = μ w_head²``,
-    ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of N; the measured north ``n_B``
-    (:func:`measured_north`). ``frame``: :func:`frame_constants`, computed from ``p``
+    ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
+    N; the measured north ``n_B`` (:func:`measured_north`). ``frame``: :func:`frame_constants`, computed from ``p``
     when not given (the C update has them from ``dynamics.constants``)."""
     mu = param(p, "mu")
     up, east, inv_g2 = frame_constants(p) if frame is None else frame
@@ -231,10 +231,12 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     linearisation rotated by ``R = C(q)ᵀ``, which changes neither the norm nor the step,
     and ``q ⊗ [1, ½ C δ] = [1, ½δ] ⊗ q``, the same update as the body-frame step. In N
     the references stay as they are and only the three body-frame vectors are rotated,
-    ``v_A = R y_A``, ``v_M = R y_M``, ``v_N = R n_B``. With ``r = a − g``, ``∂(R⁺ C v)/∂δ``
-    giving ``[v×]``, ``Ψ(q)ᵀΨ(q) = I``, the acceleration block of ``JᵀJ`` is ``α I``, so
-    ``δa`` is eliminated (a Schur complement) and ``δ`` solves a 3×3 positive-definite
-    system (:func:`ldl_solve`)::
+    ``v_A = R y_A``, ``v_M = R y_M``, ``v_N = R n_B``. With ``r = a − g``, the linearised
+    residuals are ``r − v_A + r × δ + δa`` (accelerometer), ``h − v_M + h × δ``
+    (magnetometer), ``⟨e, v_N⟩ + u·δ`` (heading) and ``q̂ − q − ½ Ψ(q) δ`` (prior, with
+    ``[0, δ] ⊗ q = Ψ(q) δ``, ``Ψ(q)ᵀΨ(q) = I``); the acceleration block of ``JᵀJ`` is
+    ``α I``, so ``δa`` is eliminated (a Schur complement) and ``δ`` solves a 3×3
+    positive-definite system (:func:`ldl_solve`)::
 
         S δ = −(β r × (v_A − (â − a)) + c_M h × v_M + c_H r_H u − ½ c_q Ψ(q)ᵀ (q̂ − q))
         S = β (|r|² I − r rᵀ) + c_M (|h|² I − h hᵀ) + c_H u uᵀ + ¼ c_q I

@@ -259,7 +259,8 @@ static int finite_vector(const epahrs_real *v, int n) {
 /* Every component strictly inside +-full_scale (a sensor at full scale is saturated),
  * as the kernels test it (epahrs.symbolic.dynamics.within_range). */
 static int within_range(const epahrs_real v[3], epahrs_real full_scale) {
-    return EPAHRS_FABS(v[0]) < full_scale && EPAHRS_FABS(v[1]) < full_scale && EPAHRS_FABS(v[2]) < full_scale;
+    return EPAHRS_FABS(v[0]) < full_scale && EPAHRS_FABS(v[1]) < full_scale
+        && EPAHRS_FABS(v[2]) < full_scale;
 }
 
 /* out = v / |v| for a finite, nonzero v (scaled by its largest component first, so
@@ -292,7 +293,8 @@ static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
 
 /* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
 static int valid_dt(epahrs_real dt, const epahrs_real gyr[3]) {
-    return isfinite(dt) && dt > 0 && (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt <= R(39.47841760435743);
+    epahrs_real turn2 = (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt;
+    return isfinite(dt) && dt > 0 && turn2 <= R(39.47841760435743);
 }
 
 static int nonzero3(const epahrs_real v[3]) {
