@@ -86,10 +86,10 @@ def constant(c, name, size=1):
 
 
 def _gyro_step(layout, n, s, gyr, dt, p, accel_decay, real):
-    """``(q_prop, a_held)``: the last attitude
-    propagated with the bias-corrected gyro (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, its
-    series for the precision ``real``, unit to rounding; an over-range gyro is not
-    used) and the last acceleration held and decayed by ``accel_decay``."""
+    """``(q_prop, a_held)``: the last attitude propagated with the bias-corrected gyro
+    (eq. 9, exact step ``q ⊗ exp(½ ω Δt)``, its series for the precision ``real``, unit
+    to rounding; an over-range gyro is not used) and the last acceleration held and
+    decayed by ``accel_decay``."""
     hist = ca.reshape(s[layout["hist"]], NX, history_length(n))
     # The gate is a product by the 0/1 test, on one scalar: CasADi carries an if_else
     # through every product it meets, here every term of the series.
@@ -259,7 +259,7 @@ def predict_function(n, real="double"):
     gyro, ``[q_prop, â]``: the last attitude propagated (eq. 9, unit to rounding) and
     the last acceleration held and decayed; the prediction ``x̂`` of eq. 19 when the
     spline is not used (else :func:`spline_function`). And the start-up schedule's
-    clock (:func:`elapsed`: its gyro range test is the one the step takes).
+    clock (:func:`elapsed`, which shares the gyro step's range test).
     ``c`` from :func:`constants_function`; ``real``: the precision the kinematic
     series is truncated for (``quaternion.EXP_HALVINGS``: the float C kernels take
     ``"float"``, Python and the double C ``"double"``)."""
