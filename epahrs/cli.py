@@ -95,6 +95,12 @@ def _perf_profile(args):
     for name, n in r["functions"].items():
         if name in r["calls"] and (name.startswith("__") or name in ("sqrtf", "memcpy", "memset")):
             print(f"  {name:<32} {r['calls'][name]:7,.1f}  {n / r['calls'][name]:7.1f}")
+    if r["operations"]:
+        symbols = {"__aeabi_fmul": "×", "__aeabi_fadd": "+", "__aeabi_fsub": "−", "__aeabi_fdiv": "÷", "sqrtf": "√"}
+        print("soft-float operations per update, by function of the library:")
+        for name, ops in r["operations"].items():
+            detail = ", ".join(f"{ops[k]:,.0f} {sym}" for k, sym in symbols.items() if k in ops)
+            print(f"  {name:<32} {sum(ops.values()):7,.0f}  ({detail})")
     if args.json:
         write_json(r, args.json)
     return 0

@@ -57,7 +57,8 @@ def test_update_memory_within_budget(gen):
                     reason="needs arm-none-eabi-gcc and qemu-system-arm")
 def test_m0_profile_accounts_for_every_instruction(gen):
     """`epahrs perf --profile m0` charges every traced instruction to a function (the
-    same total as the count between the marks) and the update's kernels carry most."""
+    same total as the count between the marks) and the update's kernels carry most; it
+    charges every soft-float arithmetic call to the function that made it."""
     prof = perf.arm_profile(gen, "m0")
     count = perf.arm_instructions(gen, "m0")
     assert sum(prof["functions"].values()) == pytest.approx(count)
@@ -66,3 +67,8 @@ def test_m0_profile_accounts_for_every_instruction(gen):
     print(f"m0: {count:,.0f} instructions, {kernels / count:.0%} in the kernels")
     assert kernels > 0.8 * count
     assert prof["calls"]["__aeabi_fmul"] > 100  # soft float: the multiplications are calls
+    # Each arithmetic call made by the library is charged to exactly one of its functions.
+    for routine in ("__aeabi_fmul", "__aeabi_fadd", "__aeabi_fsub", "__aeabi_fdiv"):
+        charged = sum(ops.get(routine, 0) for ops in prof["operations"].values())
+        assert charged == pytest.approx(prof["calls"][routine])
+    assert next(iter(prof["operations"])) == "epahrs_kernel_solve_step"  # the step makes the most

@@ -106,11 +106,22 @@ def arm_instructions(gen, target, first=False):
     return (steady, marks[1] - marks[0] - 1) if first else steady
 
 
+#: The soft-float arithmetic routines of libgcc (and libm's square root) whose calls
+#: :func:`arm_profile` counts as operations of the caller.
+SOFT_FLOAT_ARITHMETIC = ("__aeabi_fmul", "__aeabi_fadd", "__aeabi_fsub", "__aeabi_fdiv", "sqrtf")
+
+
+def _library_routine(name):
+    return name.startswith("__") or name in ("sqrtf", "memcpy", "memset")
+
+
 def arm_profile(gen, target="m0"):
     """Where a tracking update's instructions go on ``target``, per update:
     ``{"functions": {name: instructions}, "calls": {name: calls}, "owners": {name:
-    instructions}}``. ``owners`` charges the library routines (soft float, ``sqrtf``,
-    ``memcpy``) to the function of the library that called them."""
+    instructions}, "operations": {name: {routine: calls}}}``. ``owners`` charges the
+    library routines (soft float, ``sqrtf``, ``memcpy``) to the function of the library
+    that called them; ``operations`` counts the calls of :data:`SOFT_FLOAT_ARITHMETIC`
+    each function of the library makes (not the calls between library routines)."""
     elf = _bench_elf(gen, target)
     starts = []
     for line in run_tool(["arm-none-eabi-nm", "-n", elf]).stdout.splitlines():
@@ -120,10 +131,11 @@ def arm_profile(gen, target="m0"):
     starts.sort()
     addrs, names = [a for a, _ in starts], dict(starts)
     functions, calls, owners = collections.Counter(), collections.Counter(), collections.Counter()
+    operations = collections.Counter()
     at = re.compile(r"/([0-9a-f]{8})/")
     with tempfile.TemporaryDirectory() as tmp:
         trace, mark = _trace(elf, target, tmp)
-        seen, owner = 0, None
+        seen, owner, previous = 0, None, None
         with open(trace) as fh:
             for line in fh:
                 m = at.search(line)
@@ -140,12 +152,20 @@ def arm_profile(gen, target="m0"):
                 name = starts[bisect.bisect_right(addrs, a) - 1][1]
                 functions[name] += 1
                 calls[names.get(a)] += a in names
-                if not name.startswith("__") and name not in ("sqrtf", "memcpy", "memset"):
+                if names.get(a) in SOFT_FLOAT_ARITHMETIC and not (previous and _library_routine(previous)):
+                    operations[(owner, names[a])] += 1
+                if not _library_routine(name):
                     owner = name
                 owners[owner] += 1
+                previous = name
     n = UPDATES[target]
-    return {key: {k: v / n for k, v in counter.most_common() if k and v}
-            for key, counter in (("functions", functions), ("calls", calls), ("owners", owners))}
+    out = {key: {k: v / n for k, v in counter.most_common() if k and v}
+           for key, counter in (("functions", functions), ("calls", calls), ("owners", owners))}
+    by_owner = collections.defaultdict(dict)
+    for (who, routine), v in operations.items():
+        by_owner[who][routine] = v / n
+    out["operations"] = dict(sorted(by_owner.items(), key=lambda item: -sum(item[1].values())))
+    return out
 
 
 def _objects(gen, target, tmp, extra=()):
