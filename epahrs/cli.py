@@ -97,7 +97,7 @@ def _perf_profile(args):
             print(f"  {name:<32} {r['calls'][name]:7,.1f}  {n / r['calls'][name]:7.1f}")
     if r["operations"]:
         symbols = {"__aeabi_fmul": "×", "__aeabi_fadd": "+", "__aeabi_fsub": "−", "__aeabi_fdiv": "÷", "sqrtf": "√"}
-        print("soft-float operations per update, by function of the library:")
+        print("floating-point library calls per update (soft float, sqrtf), by function of the library:")
         for name, ops in r["operations"].items():
             detail = ", ".join(f"{ops[k]:,.0f} {sym}" for k, sym in symbols.items() if k in ops)
             print(f"  {name:<32} {sum(ops.values()):7,.0f}  ({detail})")
