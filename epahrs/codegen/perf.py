@@ -111,7 +111,8 @@ def arm_instructions(gen, target, first=False):
 SOFT_FLOAT_ARITHMETIC = ("__aeabi_fmul", "__aeabi_fadd", "__aeabi_fsub", "__aeabi_fdiv", "sqrtf")
 
 
-def _library_routine(name):
+def library_routine(name):
+    """A routine of libgcc or libc (soft float, ``sqrtf``, ``memcpy``), not of the library."""
     return name.startswith("__") or name in ("sqrtf", "memcpy", "memset")
 
 
@@ -152,9 +153,9 @@ def arm_profile(gen, target="m0"):
                 name = starts[bisect.bisect_right(addrs, a) - 1][1]
                 functions[name] += 1
                 calls[names.get(a)] += a in names
-                if names.get(a) in SOFT_FLOAT_ARITHMETIC and not (previous and _library_routine(previous)):
+                if names.get(a) in SOFT_FLOAT_ARITHMETIC and not (previous and library_routine(previous)):
                     operations[(owner, names[a])] += 1
-                if not _library_routine(name):
+                if not library_routine(name):
                     owner = name
                 owners[owner] += 1
                 previous = name
