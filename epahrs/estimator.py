@@ -41,7 +41,7 @@ def check_vector(value, field, index=None, size=3, nonzero=False):
         raise ValueError(f"{where}{field} must have {size} components, got shape {np.shape(value)}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{where}{field} is not finite: {arr.tolist()}")
-    if nonzero and not np.linalg.norm(arr) > 0:
+    if nonzero and not np.any(arr != 0):
         raise ValueError(f"{where}{field} is a zero vector")
     return arr
 

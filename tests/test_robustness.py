@@ -110,16 +110,43 @@ def test_gyro_over_range_reinitialises_from_acc_and_mag(lib):
         Estimator(cfg, solver="embedded").init(acc=ACC, mag=MAG).propagate(over, 0.01)
 
 
-def test_a_dt_too_long_for_the_gyro_is_refused(lib):
+@pytest.mark.parametrize("turn, axis", [(7.0, [1, 0, 0]), (6.4, [1, 1, 1]), (6.2, [1, 1, 1])])
+def test_a_dt_too_long_for_the_gyro_is_refused(lib, turn, axis):
+    """|gyr| dt > 2π is refused by C and Python alike, the state kept. On a diagonal
+    axis the C's first test, (|g_x| + |g_y| + |g_z|) dt ≤ 2π, fails at 6.2 rad too
+    (10.7), and the exact test on the squares must accept it."""
     py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
     c = c_est(lib).init(acc=ACC, mag=MAG)
-    gyr, dt = np.array([7.0, 0.0, 0.0]), 1.0  # 7 rad over one sample: more than 2 pi
+    gyr, dt = turn * np.array(axis) / np.linalg.norm(axis), 1.0
+    if turn < 2 * math.pi:
+        assert np.abs(py.update(gyr, ACC, MAG, dt) - c.update(gyr, ACC, MAG, dt)).max() <= 1e-12
+        return
     before, state = bytes(c.state), py.state.copy()
     with pytest.raises(ValueError, match="C status -5"):
         c.update(gyr, ACC, MAG, dt)
     with pytest.raises(ValueError, match="too long for the gyro"):
         py.update(gyr, ACC, MAG, dt)
     assert bytes(c.state) == before and np.array_equal(py.state, state)
+
+
+@pytest.mark.parametrize("field, status", [("acc", -3), ("mag", -4)])
+def test_a_zero_vector_of_signed_zeros_is_refused(lib, field, status):
+    """A vector whose every component is ±0 (the C tests the bits) is refused by both;
+    one nonzero component, however small, passes the test."""
+    py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
+    c = c_est(lib).init(acc=ACC, mag=MAG)
+    sample = {"acc": ACC, "mag": MAG}
+    small = np.array([0.0, -1e-3, 0.0]) * np.linalg.norm(sample[field])
+    sample[field] = np.array([-0.0, 0.0, -0.0])
+    before = bytes(c.state)
+    with pytest.raises(ValueError, match=f"C status {status}"):
+        c.update(GYR, sample["acc"], sample["mag"], 0.01)
+    with pytest.raises(ValueError, match=f"{field} is a zero vector"):
+        py.update(GYR, sample["acc"], sample["mag"], 0.01)
+    assert bytes(c.state) == before
+    sample[field] = small
+    assert np.abs(py.update(GYR, sample["acc"], sample["mag"], 0.01)
+                  - c.update(GYR, sample["acc"], sample["mag"], 0.01)).max() <= 1e-12
 
 
 #: Samples to recover after each 0.5-s burst (50 samples) on paper-sim, measured

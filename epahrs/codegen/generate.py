@@ -77,7 +77,7 @@ def api_sources(n, kernel_header):
         bias_at=layout["bias"].start, acc_n_at=layout["acc_n"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
         n_k=NK, n_const=len(CONSTANTS),
-        pack_values="\n".join(pack), range_values="\n".join(ranges), inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
+        pack_values="\n".join(pack), range_values="\n".join(ranges), inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn=repr(MAX_TURN), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
     )
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)
 

@@ -4,7 +4,9 @@ CasADi's ``CodeGenerator`` writes the kernels; textual passes make them fit the
 project's C rules (``-std=c99 -Wall -Wextra -Werror -pedantic``, and for float no
 double arithmetic): unused parameters are marked ``(void)``, and in the float build
 every floating literal gets an ``f`` suffix, ``sqrt`` becomes ``sqrtf`` and ``fabs``
-``fabsf`` (a sign-bit operation every compiler inlines: no libm call). A third
+``fabsf`` (a sign-bit operation every compiler inlines: no libm call). CasADi's
+``fmin``/``fmax`` helpers call libm's; they become ternaries (one comparison, the
+same result for numbers; the estimator refuses NaN inputs). A third
 drops CasADi's tests for a missing input (``arg[i]? arg[i][k] : 0``) and a missing
 output (``if (res[i]!=0) ...``): the C API passes every input and output, and each test
 is a compare and a branch at each of ~200 reads and ~250 writes. So a kernel called
@@ -42,6 +44,10 @@ def kernel_functions(n, real="double"):
 _INPUT_READ = re.compile(r"\barg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
 _OUTPUT_WRITE = re.compile(r"\bif \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)")
 _DEFINITION = re.compile(r"^(?:[A-Za-z_][\w]*[\s\*]+)+(\w+)\(([^()]*)\)\s*\{$")
+_MINMAX_BODY = re.compile(
+    r"(casadi_real casadi_f(min|max)\(casadi_real x, casadi_real y\) \{\n)"
+    r"/\* Pre-c99 compatibility \*/\n#if __STDC_VERSION__ < 199901L\n(  return x[<>]y \? x : y;\n)"
+    r"#else\n  return f(?:min|max)\(x, y\);\n#endif\n")
 _FLOAT_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
 
 
@@ -83,6 +89,9 @@ def c_sources(name, functions, real):
                 text = fh.read()
             if ext == ".c":
                 text = _OUTPUT_WRITE.sub(r"\2", _INPUT_READ.sub(r"arg[\1][\2]", text))
+                text = _MINMAX_BODY.sub(r"\1\3", text)
+                if "fmin(" in text.replace("casadi_fmin(", "") or "fmax(" in text.replace("casadi_fmax(", ""):
+                    raise RuntimeError("CasADi's fmin/fmax helpers changed: update kernels._MINMAX_BODY")
                 text = _void_unused_parameters(text)
                 if real == "float":
                     text = _single_precision(text)

@@ -145,10 +145,11 @@ def elapsed(layout, s, gyr, p):
 
 def within_range(v, full_scale):
     """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
-    scale is saturated). ``|x|`` is a sign-bit operation in C (no library call in soft
-    float, unlike a product)."""
-    return ca.logic_and(ca.logic_and(ca.fabs(v[0]) < full_scale, ca.fabs(v[1]) < full_scale),
-                        ca.fabs(v[2]) < full_scale)
+    scale is saturated): the largest ``|v_i|`` below it. ``|x|`` is a sign-bit operation
+    in C (no library call in soft float, unlike a product), the largest of three two
+    comparisons (``scalar.smax``; a logical *and* of three tests carries each through
+    the library as a number)."""
+    return smax(smax(ca.fabs(v[0]), ca.fabs(v[1])), ca.fabs(v[2])) < full_scale
 
 
 def inertial_lowpass(layout, s, q_prop, acc, p, time, c):

@@ -1,8 +1,9 @@
 """Scalar helpers built from +, −, ×, ÷ and comparisons only.
 
 The generated C must need nothing from libm but ``sqrt`` (DESIGN §3, code
-generation): these replace ``exp``, ``fmin`` and ``fmax`` inside the estimator so
-the same expressions run in Python, under IPOPT and in C.
+generation): these replace ``exp`` and ``atan2`` inside the estimator so the same
+expressions run in Python, under IPOPT and in C; ``fmin`` and ``fmax`` become
+ternaries in the C (``codegen.kernels``).
 """
 
 from __future__ import annotations
@@ -24,11 +25,15 @@ def inverse_norm(v):
 
 
 def smin(a, b):
-    return ca.if_else(a < b, a, b)
+    """``min(a, b)``: CasADi's ``fmin``, which the generated C writes as a ternary
+    (``kernels``: one comparison; an ``if_else`` is a comparison, its result as a
+    number tested three times and an addition, a dozen soft-float calls)."""
+    return ca.fmin(a, b)
 
 
 def smax(a, b):
-    return ca.if_else(a > b, a, b)
+    """``max(a, b)``, as :func:`smin`."""
+    return ca.fmax(a, b)
 
 
 def clamp(x, lo, hi):

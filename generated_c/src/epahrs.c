@@ -241,18 +241,23 @@ static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_r
 #ifdef EPAHRS_FLOAT
 typedef uint32_t real_bits;
 #define EXPONENT_BITS UINT32_C(0x7f800000)
+#define MAGNITUDE_BITS UINT32_C(0x7fffffff)
 #else
 typedef uint64_t real_bits;
 #define EXPONENT_BITS UINT64_C(0x7ff0000000000000)
+#define MAGNITUDE_BITS UINT64_C(0x7fffffffffffffff)
 #endif
 
-static int finite_vector(const epahrs_real *v, int n) {
+static real_bits bits_of(epahrs_real x) {
     union { epahrs_real real; real_bits bits; } u; /* C99 reads the bits through a union */
+    u.real = x;
+    return u.bits;
+}
+
+static int finite_vector(const epahrs_real *v, int n) {
     int i;
-    for (i = 0; i < n; ++i) {
-        u.real = v[i];
-        if ((u.bits & EXPONENT_BITS) == EXPONENT_BITS) return 0;
-    }
+    for (i = 0; i < n; ++i)
+        if ((bits_of(v[i]) & EXPONENT_BITS) == EXPONENT_BITS) return 0;
     return 1;
 }
 
@@ -292,13 +297,18 @@ static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
 }
 
 /* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
+/* dt finite and > 0, and the gyro turning at most MAX_TURN over it, |gyr| dt <= MAX_TURN
+ * (epahrs.estimator.check_dt). |gyr| <= |gyr_x| + |gyr_y| + |gyr_z|: when that bound
+ * passes, the squares are not needed (four operations instead of seven). */
 static int valid_dt(epahrs_real dt, const epahrs_real gyr[3]) {
-    epahrs_real turn2 = (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt;
-    return isfinite(dt) && dt > 0 && turn2 <= R(39.47841760435743);
+    if (!finite_vector(&dt, 1) || !(dt > 0)) return 0;
+    if ((EPAHRS_FABS(gyr[0]) + EPAHRS_FABS(gyr[1]) + EPAHRS_FABS(gyr[2])) * dt <= R(6.283185307179586)) return 1;
+    return (gyr[0] * gyr[0] + gyr[1] * gyr[1] + gyr[2] * gyr[2]) * dt * dt <= R(39.47841760435743);
 }
 
+/* Not every component +-0 (epahrs.estimator.check_vector), on the bits: no arithmetic. */
 static int nonzero3(const epahrs_real v[3]) {
-    return v[0] * v[0] + v[1] * v[1] + v[2] * v[2] > 0;
+    return ((bits_of(v[0]) | bits_of(v[1]) | bits_of(v[2])) & MAGNITUDE_BITS) != 0;
 }
 
 static int check_vector3(const epahrs_real *v, int status) {
