@@ -4,6 +4,7 @@ IPOPT reference, safe on bad input, sanitizer-clean, and running on Cortex-M."""
 import filecmp
 import functools
 import os
+import re
 import shutil
 import subprocess
 
@@ -234,6 +235,10 @@ def test_cortex_m_example_under_qemu_matches_host(target, machine, tmp_path):
                         "-I" + str(work / "include"), "-c", str(work / src), "-o", str(obj)], check=True)
         undefined = subprocess.run(["arm-none-eabi-nm", "-u", str(obj)], capture_output=True, text=True).stdout
         assert "__aeabi_d" not in undefined and " sqrt\n" not in undefined
+        # from libm only sqrtf: fabs, copysign and the min/max ternaries are inlined
+        libm = {name for name in re.findall(r"U (\w+)", undefined)
+                if not name.startswith(("__aeabi_", "epahrs_kernel_")) and name not in ("memcpy", "memset")}
+        assert libm <= {"sqrtf"}, libm
 
 
 @pytest.mark.skipif(not shutil.which("cmake"), reason="cmake not installed")

@@ -3,8 +3,9 @@
 CasADi's ``CodeGenerator`` writes the kernels; textual passes make them fit the
 project's C rules (``-std=c99 -Wall -Wextra -Werror -pedantic``, and for float no
 double arithmetic): unused parameters are marked ``(void)``, and in the float build
-every floating literal gets an ``f`` suffix, ``sqrt`` becomes ``sqrtf`` and ``fabs``
-``fabsf`` (a sign-bit operation every compiler inlines: no libm call). CasADi's
+every floating literal gets an ``f`` suffix, ``sqrt`` becomes ``sqrtf``, ``fabs``
+``fabsf`` and ``copysign`` ``copysignf`` (sign-bit operations every compiler inlines:
+no libm call). CasADi's
 ``fmin``/``fmax`` helpers call libm's; they become ternaries (one comparison, the
 same result for numbers; the estimator refuses NaN inputs). A third
 drops CasADi's tests for a missing input (``arg[i]? arg[i][k] : 0``) and a missing
@@ -64,10 +65,10 @@ def _void_unused_parameters(text):
 
 
 def _single_precision(text):
-    """Float literals, ``sqrtf`` and ``fabsf``, outside comments and strings."""
+    """Float literals, ``sqrtf``, ``fabsf`` and ``copysignf``, outside comments and strings."""
     def fix(code):
         code = _FLOAT_LITERAL.sub(r"\1f", code)
-        return re.sub(r"\b(sqrt|fabs)\(", r"\1f(", code)
+        return re.sub(r"\b(sqrt|fabs|copysign)\(", r"\1f(", code)
 
     pieces = re.split(r'(/\*.*?\*/|"(?:\\.|[^"\\])*")', text, flags=re.S)
     return "".join(p if i % 2 else fix(p) for i, p in enumerate(pieces))

@@ -228,11 +228,11 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
     # integrator, with the Gauss-Markov decay of eq. 16.
     # Its rotation vector 2 vec(q_e) (sign of q_e0 taken positive), times the gain: the
-    # scalars multiplied first. The observer waits for the start-up ramp to end: large
+    # scalars multiplied first, the sign by copysign (a sign-bit operation in C). The observer waits for the start-up ramp to end: large
     # corrections of the initial convergence are not gyro bias.
     q_e = product(conjugate(q_prop), x_new[0:4])
     gain = ca.if_else(startup_ramp(p, time, constant(c, "inv_start_time")) > 0, 0, param(p, "bias_gain"))
-    bias_obs = constant(c, "decay_bias_rate") * bias - (ca.if_else(q_e[0] < 0, -2, 2) * gain) * q_e[1:4]
+    bias_obs = constant(c, "decay_bias_rate") * bias - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
     # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
     # Either estimate is clamped to the plausible range ±bias_max per axis.

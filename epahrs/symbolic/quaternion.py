@@ -167,9 +167,11 @@ def exp(v, scale=1.0, halvings=EXP_HALVINGS["double"]):
 
     Computed without libm, so the generated C needs none: the Taylor series of
     ``cos`` and ``sin(x)/x`` (to x¹², by Horner's rule on the coefficients: no
-    division) at ``v/2^halvings``, then as many quaternion squarings
+    division) at ``u = v/2^halvings``, then as many quaternion squarings
     (``[w, u]² = [w² − |u|², 2wu]``); the error for ``|v| ≤ π``: :data:`EXP_HALVINGS`.
-    Smooth and differentiable at ``v = 0``.
+    The vector part stays ``s·u`` with a scalar ``s`` (``sin(x)/x``, then ``2ws`` at
+    each squaring, ``|s u|² = s² |u|²``): three products by ``u`` at the end, not at
+    each squaring. Smooth and differentiable at ``v = 0``.
     """
     u = (scale * (1.0 / 2**halvings)) * v
     n2 = ca.dot(u, u)
@@ -177,10 +179,10 @@ def exp(v, scale=1.0, halvings=EXP_HALVINGS["double"]):
     for k in range(5, -1, -1):  # Horner in |u|² on the coefficients (−1)^k/(2k)!, (−1)^k/(2k+1)!
         cos = (-1) ** k / math.factorial(2 * k) + n2 * cos
         sinc = (-1) ** k / math.factorial(2 * k + 1) + n2 * sinc
-    w, u = cos, sinc * u
+    w, s = cos, sinc
     for _ in range(int(halvings)):
-        w, u = w * w - ca.dot(u, u), 2 * w * u
-    return ca.vertcat(w, u)
+        w, s = w * w - (s * s) * n2, 2 * w * s
+    return ca.vertcat(w, s * u)
 
 
 @numeric
