@@ -14,7 +14,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
 #: Measured by `epahrs perf` (README "Performance") when set.
-MEASURED = {"x86_double": 2046, "m4f": 1935, "m0": 62489}
+MEASURED = {"x86_double": 1964, "m4f": 1871, "m0": 59456}
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_cortex_m_instructions_within_budget(gen, target):
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
 def test_update_memory_within_budget(gen):
     """Issue 7's limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
-    the update's code and constants ≤ 8 KB (measured 972 B and 7,624 B)."""
+    the update's code and constants ≤ 8 KB (measured 972 B and 7,244 B)."""
     perf._bench_elf(gen, "m4f")
     ram = perf.ram(gen)
     flash = perf.linked_flash(gen, "m4f", "update")
