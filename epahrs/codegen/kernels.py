@@ -2,16 +2,16 @@
 
 CasADi's ``CodeGenerator`` writes the kernels; textual passes make them fit the
 project's C rules (``-std=c99 -Wall -Wextra -Werror -pedantic``, and for float no
-double arithmetic): unused parameters are marked ``(void)``, and in the float build
-every floating literal gets an ``f`` suffix, ``sqrt`` becomes ``sqrtf``, ``fabs``
-``fabsf`` and ``copysign`` ``copysignf`` (sign-bit operations every compiler inlines:
-no libm call). CasADi's
-``fmin``/``fmax`` helpers call libm's; they become ternaries (one comparison, the
-same result for numbers; the estimator refuses NaN inputs). A third
-drops CasADi's tests for a missing input (``arg[i]? arg[i][k] : 0``) and a missing
-output (``if (res[i]!=0) ...``): the C API passes every input and output, and each test
-is a compare and a branch at each of ~200 reads and ~250 writes. So a kernel called
-directly (``src/epahrs_kernels_*.h``, not part of the API) needs every input and output.
+double arithmetic). Unused parameters are marked ``(void)``. CasADi's tests for a
+missing input (``arg[i]? arg[i][k] : 0``) and a missing output (``if (res[i]!=0)
+...``) are dropped: the C API passes every input and output, and each test is a
+compare and a branch at each of ~200 reads and ~250 writes, so a kernel called
+directly (``src/epahrs_kernels_*.h``, not part of the API) needs every input and
+output. CasADi's ``fmin``/``fmax`` helpers, which call libm's, become ternaries (one
+comparison; the same result for numbers, and the estimator refuses NaN inputs). In
+the float build every floating literal gets an ``f`` suffix, ``sqrt`` becomes
+``sqrtf``, ``fabs`` ``fabsf`` and ``copysign`` ``copysignf`` (sign-bit operations
+every compiler inlines: no libm call).
 """
 
 from __future__ import annotations

@@ -146,9 +146,9 @@ def elapsed(layout, s, gyr, p):
 def within_range(v, full_scale):
     """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
     scale is saturated): the largest ``|v_i|`` below it. ``|x|`` is a sign-bit operation
-    in C (no library call in soft float, unlike a product), the largest of three two
-    comparisons (``scalar.smax``; a logical *and* of three tests carries each through
-    the library as a number)."""
+    in C (no library call in soft float, unlike a product) and the largest of three two
+    comparisons (``scalar.smax``), where a logical *and* of three tests would carry
+    each result through the library as a number."""
     return smax(smax(ca.fabs(v[0]), ca.fabs(v[1])), ca.fabs(v[2])) < full_scale
 
 
@@ -228,8 +228,9 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
     # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
     # integrator, with the Gauss-Markov decay of eq. 16.
     # Its rotation vector 2 vec(q_e) (sign of q_e0 taken positive), times the gain: the
-    # scalars multiplied first, the sign by copysign (a sign-bit operation in C). The observer waits for the start-up ramp to end: large
-    # corrections of the initial convergence are not gyro bias.
+    # scalars multiplied first, the sign by copysign (a sign-bit operation in C). The
+    # observer waits for the start-up ramp to end: large corrections of the initial
+    # convergence are not gyro bias.
     q_e = product(conjugate(q_prop), x_new[0:4])
     gain = ca.if_else(startup_ramp(p, time, constant(c, "inv_start_time")) > 0, 0, param(p, "bias_gain"))
     bias_obs = constant(c, "decay_bias_rate") * bias - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]

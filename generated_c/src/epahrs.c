@@ -296,7 +296,6 @@ static int valid_state(const epahrs_real x[EPAHRS_STATE_SIZE]) {
     return finite_vector(x, EPAHRS_STATE_SIZE) && n2 > R(0.999) && n2 < R(1.001);
 }
 
-/* dt > 0, finite, and short enough that the gyro turns at most 2 pi over it. */
 /* dt finite and > 0, and the gyro turning at most MAX_TURN over it, |gyr| dt <= MAX_TURN
  * (epahrs.estimator.check_dt). |gyr| <= |gyr_x| + |gyr_y| + |gyr_z|: when that bound
  * passes, the squares are not needed (four operations instead of seven). */
