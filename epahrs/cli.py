@@ -81,7 +81,7 @@ def _perf(args):
 
 
 def _perf_profile(args):
-    from .codegen.perf import arm_profile, fresh_generated_c, library_routine
+    from .codegen.perf import SOFT_FLOAT_ARITHMETIC, arm_profile, fresh_generated_c, library_routine
     from .evaluation.demo import write_json
 
     with fresh_generated_c() as gen:
@@ -96,8 +96,7 @@ def _perf_profile(args):
         if name in r["calls"] and library_routine(name):
             print(f"  {name:<32} {r['calls'][name]:7,.1f}  {n / r['calls'][name]:7.1f}")
     if r["operations"]:
-        symbols = {"__aeabi_fmul": "×", "__aeabi_fadd": "+", "__aeabi_fsub": "−", "__aeabi_fdiv": "÷",
-                   "sqrtf": "√"}
+        symbols = dict(zip(SOFT_FLOAT_ARITHMETIC, "×+−÷√"))
         print("floating-point library calls per update (soft float, sqrtf), by function of the library:")
         for name, ops in r["operations"].items():
             detail = ", ".join(f"{ops[k]:,.0f} {sym}" for k, sym in symbols.items() if k in ops)

@@ -209,8 +209,9 @@ def step_constants(xhat, y, p, frame=None):
     ``c_A = μ w_acc²/|g|²``, ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the
     coefficients ``β = c_A c_a / α``, ``c_M = μ w_mag²``, ``c_H = μ w_head²``,
     ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
-    N; the measured north ``n_B`` (:func:`measured_north`). ``frame``: :func:`frame_constants`, computed from ``p``
-    when not given (the C update has them from ``dynamics.constants``)."""
+    N; the measured north ``n_B`` (:func:`measured_north`). ``frame``:
+    :func:`frame_constants`, computed from ``p`` when not given (the C update has them
+    from ``dynamics.constants``)."""
     mu = param(p, "mu")
     up, east, inv_g2 = frame_constants(p) if frame is None else frame
     # c_A/α = μ w_acc² / (μ w_acc² + (1 − μ) p_a²) (|g|² cancels), c_a/α = 1 − c_A/α and
