@@ -66,6 +66,8 @@ def _perf(args):
     if r.get("m0_instructions_first_update") is not None:
         print(f"  the first update, or one with a new dt (its constants): M4F "
               f"{fmt(r['m4f_instructions_first_update'])}, M0 {fmt(r['m0_instructions_first_update'])}")
+        print(f"  a new dt at every update (a jittery clock): M4F {fmt(r['m4f_instructions_new_dt'])}, "
+              f"M0 {fmt(r['m0_instructions_new_dt'])}")
     print(f"flash, float -Os, config_default + init_attitude + update linked: M4F {fmt(r['m4f_flash_bytes'], ' B')}, "
           f"M0 {fmt(r['m0_flash_bytes'], ' B')}; update alone M4F {fmt(r['m4f_update_flash_bytes'], ' B')}; "
           f"whole library M4F {fmt(r['m4f_library_flash_bytes'], ' B')}")
@@ -186,9 +188,7 @@ def _run(args):
     from .evaluation.data import read_log
 
     log = read_log(args.input, args.format, args.frame)
-    if args.frame:
-        log.frame = args.frame
-    config = preset(args.preset, frame=log.frame)
+    config = preset(args.preset, frame=args.frame)
     output = args.output or f"{log.name}.est.csv"
     check_writable(output)
     bar = tqdm(total=len(log), unit="sample", desc=log.name, leave=False, delay=1.0)
@@ -224,7 +224,7 @@ def _bench(args):
     if unknown or not names:
         raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
     logs = [read_broad(p) for p in broad_trials(args.data)]
-    res = bench(logs, names, args.engine, args.real,
+    res = bench(logs, names, args.engine, args.real, resample=args.resample,
                 progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
     print(format_bench(res))
     if args.json:
@@ -239,25 +239,43 @@ def _bench(args):
 def _tune(args):
     from .evaluation.data import broad_trials, read_broad
     from .evaluation.demo import write_json
-    from .evaluation.tuning import GRID, tune
+    from .evaluation.tuning import FACTORS, GRID, sensitivity, tune
 
     logs = [read_broad(p) for p in broad_trials(args.data)]
-    names = list(GRID)
 
     def show(row):
-        print("  " + "  ".join(f"{n}={row[n]:g}" for n in names) + f"   total {row['total_rmse_deg']:.3f}°  "
-              f"heading {row['heading_rmse_deg']:.3f}°  inclination {row['inclination_rmse_deg']:.3f}°", flush=True)
+        changes = "  ".join(f"{n}={row[n]:g}" for n in row if n not in ("by_factor", "worst_total_deg")) or "default"
+        totals = "  ".join(f"K={k} {v['total_rmse_deg']:.3f}°" for k, v in row["by_factor"].items())
+        print(f"  {changes:<48} {totals}   worst {row['worst_total_deg']:.3f}°", flush=True)
 
-    print(f"grid around the broad preset on {len(logs)} trials (mean RMSE):")
-    rows = tune(logs, progress=show)
-    print("best:")
-    show(rows[0])
+    print(f"mean total RMSE on {len(logs)} trials, resampled by K = {', '.join(map(str, FACTORS))}:")
+    if args.sensitivity:
+        print("the default preset, then each tuned parameter x1/2 and x2:")
+        rows = sensitivity(logs, progress=show)
+    else:
+        print("grid (" + ", ".join(f"{n} {'/'.join(f'{v:g}' for v in vals)}" for n, vals in GRID.items()) + "):")
+        rows = tune(logs, progress=show)
+        print("best (lowest worst rate):")
+        show(rows[0])
     if args.json:
         write_json(rows, args.json)
     return 0
 
 
+def _factor(text):
+    """``--resample``: an integer >= 1."""
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return k
+
+
 def build_parser():
+    from .config import PRESETS
+
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="run the paper's scenarios for every method: table, plots, JSON")
@@ -271,7 +289,8 @@ def build_parser():
     cmp_ = sub.add_parser("compare", help="build the generated C, run it and the IPOPT reference, diff")
     cmp_.add_argument("--scenario", choices=["paper-sim", "paper-exp"], default="paper-sim")
     cmp_.add_argument("--real", choices=["double", "float"], default="double")
-    cmp_.add_argument("--config", choices=["default", "paper", "broad"], default="default")
+    cmp_.add_argument("--config", choices=list(PRESETS), default="scenarios",
+                      help="preset, taken in the scenario's frame (default: scenarios)")
     cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
@@ -303,11 +322,12 @@ def build_parser():
     run.add_argument("--input", required=True, help="a BROAD .hdf5 trial or a CSV log")
     run.add_argument("--format", choices=["broad", "csv"], help="default: from the extension")
     run.add_argument("--output", help="estimates CSV (default: NAME.est.csv)")
-    run.add_argument("--frame", choices=["ENU", "NED"], help="navigation frame (default: ENU)")
+    run.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="navigation frame (default: ENU)")
     run.add_argument("--engine", choices=["c", "python"], default="c")
     run.add_argument("--real", choices=["double", "float"], default="double")
-    run.add_argument("--preset", choices=["broad", "default", "paper"], default="broad",
-                     help="broad: tuned on real data (default); default: tuned on the simulated scenarios")
+    run.add_argument("--preset", choices=list(PRESETS), default="default",
+                     help="default: tuned on real data at 48-286 Hz; scenarios: the simulated scenarios; "
+                          "paper: the paper's method")
     run.set_defaults(func=_run)
     from .evaluation.bench import ESTIMATORS
 
@@ -316,12 +336,17 @@ def build_parser():
     bench.add_argument("--estimators", default=",".join(ESTIMATORS), help="comma-separated, default: all")
     bench.add_argument("--engine", choices=["c", "python"], default="c")
     bench.add_argument("--real", choices=["double", "float"], default="double")
+    bench.add_argument("--resample", type=_factor, default=1, metavar="K",
+                       help="average K consecutive samples first: the trials at 1/K of their rate (default 1)")
     bench.add_argument("--json", metavar="FILE")
     bench.add_argument("--plot", metavar="DIR")
     bench.add_argument("--quiet", action="store_true")
     bench.set_defaults(func=_bench)
-    tune_ = sub.add_parser("tune", help="the grid search behind the broad preset, on a folder of BROAD trials")
+    tune_ = sub.add_parser("tune", help="the search behind the default preset, on a folder of BROAD trials at "
+                                        "several rates")
     tune_.add_argument("--data", required=True)
+    tune_.add_argument("--sensitivity", action="store_true",
+                       help="instead of the grid: the default preset with each tuned parameter x1/2 and x2")
     tune_.add_argument("--json", metavar="FILE")
     tune_.set_defaults(func=_tune)
     return parser

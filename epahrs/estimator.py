@@ -1,4 +1,4 @@
-"""The estimation-prediction AHRS as a Python object (DESIGN §3-4).
+"""The estimation-prediction AHRS as a Python object (paper §3-4).
 
 >>> from epahrs import Estimator
 >>> est = Estimator("default", solver="embedded")
@@ -19,12 +19,13 @@ import math
 import casadi as ca
 import numpy as np
 
-from .config import PARAM_INDEX, PRESETS, Config, preset
+from .config import PRESETS, Config, preset
+from .parameters import FIELD_NAMES, VECTOR_INDEX
 from .symbolic import quaternion as quat
 from .symbolic import initial
 from .symbolic.dynamics import (constants_function, correct_function, history_length, inertial_function,
                                initial_state, measure_function, predict_function, propagate_function,
-                               scheduled_params, spline_function, state_layout, uses_spline)
+                               spline_function, state_layout, uses_spline)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
@@ -79,7 +80,8 @@ class Estimator:
     """Estimation-prediction AHRS: prediction, eq. 19 solved per sample, bias observer.
 
     Args:
-        config: a :class:`Config` or a preset name (``"default"``, ``"paper"``).
+        config: a :class:`Config` or a preset name (``"default"``, ``"scenarios"``,
+            ``"paper"``).
         solver: ``"ipopt"`` (reference) or ``"embedded"`` (the solver of the C code).
         check_embedded: with ``solver="ipopt"``, also run the embedded solver on every
             sample's problem (same prediction, measurement and parameters) and keep
@@ -108,6 +110,7 @@ class Estimator:
         self.state = None
         self.params = None
         self.prediction = None
+        self.problem = None
         self.samples = 0
         self.ipopt_failures = 0
         self.max_embedded_diff = 0.0
@@ -188,37 +191,38 @@ class Estimator:
         dt = check_dt(dt, k, gyr)
         restart = not self._gyro_in_range(gyr)
         c = self._constants(dt, self.params)
-        xhat, q_prop, y, sched, k_step, time, mag_norm = self._prediction(gyr, acc, mag, dt, c)
+        xhat, q_prop, y, w, k_step, time, mag_norm = self._prediction(gyr, acc, mag, dt, c)
         acc_n = self.state[self.layout["acc_n"]]
-        if self.params[PARAM_INDEX["acc_n_rate"]] > 0:  # as epahrs.c: the inertial low-pass
+        if math.isfinite(self.config.acc_lowpass_tau):  # as epahrs.c: the inertial low-pass
             y_acc, acc_n = self._inertial(self.state, q_prop, acc, time, c, self.params)
             y = np.concatenate([np.array(y_acc).ravel(), np.array(y).ravel()[3:]])
-        p_eff = scheduled_params(self.params, sched)
+        w = np.array(w, dtype=float).ravel()
         if self.solver == "embedded":
-            x, self.iterations = embedded_solve(xhat, y, p_eff, k_step)
+            x, self.iterations = embedded_solve(xhat, y, w, k_step)
         else:
-            x = np.array(self.solve_ipopt(xhat, y, p_eff)).ravel()
+            x = np.array(self.solve_ipopt(xhat, y, w)).ravel()
             self.iterations = 0
             if self._check_embedded:
-                diff = float(np.abs(embedded_solve(xhat, y, p_eff, k_step)[0] - x).max())
+                diff = float(np.abs(embedded_solve(xhat, y, w, k_step)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
         state = self._correct(self.state, x, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, self.params)
         self.state = self._accept(state, k)
         self.prediction = np.array(xhat, dtype=float).ravel()
+        self.problem = w
         self.resets += restart
         self.samples += 1
         return self.estimate
 
     def _prediction(self, gyr, acc, mag, dt, c):
-        """``(x̂, q_prop, y, sched, k, time, |b_M|)`` of a sample, by the kernels in the
+        """``(x̂, q_prop, y, w, k, time, |b_M|)`` of a sample, by the kernels in the
         order epahrs.c runs them: predict, spline (only when its weights are not zero),
         measure; ``c`` the per-dt constants."""
         x_gyro, time = self._predict(self.state, gyr, dt, c, self.params)
         x_gyro = np.array(x_gyro).ravel()
         xhat = (np.array(self._spline(self.state, x_gyro, self.params)).ravel() if uses_spline(self.params)
                 else x_gyro)
-        y, sched, k, mag_norm = self._measure(self.state, xhat, time, acc, mag, c, self.params)
-        return xhat, x_gyro[0:4], y, sched, k, time, mag_norm
+        y, w, k, mag_norm = self._measure(self.state, xhat, time, acc, mag, c, self.params)
+        return xhat, x_gyro[0:4], y, w, k, time, mag_norm
 
     def propagate(self, gyr, dt):
         """Bridge a sample whose accelerometer or magnetometer is unusable with the
@@ -242,11 +246,10 @@ class Estimator:
         return state
 
     def _gyro_in_range(self, gyr):
-        full_scale = self.params[PARAM_INDEX["gyr_range"]]
-        return bool(np.all(np.abs(gyr) < full_scale))
+        return bool(np.all(np.abs(gyr) < self.config.gyr_range))
 
     def solve_ipopt(self, xhat, y, p):
-        """The reference solve of eq. 19 at one sample, started at ``x̂``."""
+        """The reference solve of eq. 19 at one sample (problem vector ``p``), started at ``x̂``."""
         sol = self._ipopt(x0=xhat, p=ca.vertcat(xhat, y, p), lbg=0, ubg=0)
         if not self._ipopt.stats()["success"]:
             self.ipopt_failures += 1
@@ -295,7 +298,7 @@ class Estimator:
     @property
     def reference_field(self):
         """Unit reference magnetic field ``h_M`` in N in use."""
-        return self.params[[PARAM_INDEX[n] for n in ("h_x", "h_y", "h_z")]].copy()
+        return self.params[[VECTOR_INDEX[n] for n in FIELD_NAMES]].copy()
 
     @property
     def euler(self):

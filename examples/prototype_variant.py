@@ -14,10 +14,12 @@ import numpy as np
 
 from epahrs import preset
 from epahrs.symbolic import problem, quaternion as quat
+from epahrs.symbolic.dynamics import nominal_problem_function
 from epahrs.symbolic.sensors import gravity, magnetic_field
 
 DELTA = 0.05  # Huber threshold on the unit-field residual (about 3°)
-CONFIG = preset("default", mu=0.05)
+DT = 0.01  # s, the sample period of the problems
+CONFIG = preset("scenarios", tau_acc=0.05, tau_mag=0.05)  # a strong pull: a 5 % correction per sample
 
 
 def huber(r, delta=DELTA):
@@ -28,22 +30,21 @@ def huber(r, delta=DELTA):
 
 def robust_objective(x, xhat, y, p):
     """Eq. 19 with the magnetometer terms under a Huber loss instead of ½‖·‖²."""
-    mu = problem.param(p, "mu")
     g0 = ca.norm_2(problem.gravity_vector(p))
     ms = problem.measurement_model(x, p)
-    acc = 0.5 * problem.param(p, "w_acc") ** 2 * ca.sumsqr((ms[0:3] - y[0:3]) / g0)
-    mag = problem.param(p, "w_mag") ** 2 * huber(ms[3:6] - y[3:6])
-    head = problem.param(p, "w_head") ** 2 * huber(problem.heading_residual(x[0:4], xhat[0:4], y[3:6], p))
-    prior = 0.5 * (problem.param(p, "p_q") ** 2 * ca.sumsqr(xhat[0:4] - x[0:4])
-                   + problem.param(p, "p_a") ** 2 * ca.sumsqr((xhat[4:7] - x[4:7]) / g0))
-    return (mu * (acc + mag + head) + (1 - mu) * prior) / problem.objective_scale(p)
+    acc = 0.5 * problem.param(p, "acc_weight") * ca.sumsqr((ms[0:3] - y[0:3]) / g0)
+    mag = problem.param(p, "mag_weight") * huber(ms[3:6] - y[3:6])
+    head = problem.param(p, "head_weight") * huber(problem.heading_residual(x[0:4], xhat[0:4], y[3:6], p))
+    prior = 0.5 * (ca.sumsqr(xhat[0:4] - x[0:4]) + problem.param(p, "accel_prior") * ca.sumsqr((xhat[4:7] - x[4:7]) / g0))
+    return (acc + mag + head + prior) / problem.objective_scale(p)
 
 
 def samples(count=20, seed=0):
-    """(x̂, y, p): a prediction near the truth, the magnetometer bent by 25°."""
+    """(x̂, y, w): a prediction near the truth, the magnetometer bent by 25°; ``w`` the
+    problem vector of eq. 19 the config gives at ``DT``."""
     rng = np.random.default_rng(seed)
     g, h = gravity("NED"), magnetic_field("NED", 60.0)
-    p = CONFIG.params(h)
+    p = np.array(nominal_problem_function()(DT, CONFIG.params(h))).ravel()
     out = []
     for _ in range(count):
         q = quat.normalize(rng.standard_normal(4))

@@ -124,10 +124,10 @@ def test_peer_conventions():
 @needs_data
 def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
     """`epahrs run` on trial 02, scored by the metric, equals what `bench` reports;
-    regression bound from the measured figure (1.14°, see README) plus 10 %."""
+    regression bound from the measured figure (1.16°, docs/benchmarks.md) plus 10 %."""
     res = bench.bench([read_broad(TRIAL)], ["epahrs", "vqf"])
     fig = res["trials"]["02_undisturbed_slow_rotation_B"]["epahrs"]
-    assert fig["total_rmse_deg"] <= 1.1 * 1.14
+    assert fig["total_rmse_deg"] <= 1.1 * 1.16
     out = tmp_path / "est.csv"
     run = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", TRIAL, "--output", str(out)],
                          capture_output=True, text=True)

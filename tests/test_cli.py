@@ -1,8 +1,15 @@
 """The `epahrs` command line, run as a user runs it."""
 
 import json
+import math
 import subprocess
 import sys
+
+import numpy as np
+import pytest
+
+from epahrs.cli import build_parser
+from epahrs.symbolic import quaternion as quat
 
 
 def run_cli(*args, cwd):
@@ -10,7 +17,8 @@ def run_cli(*args, cwd):
 
 
 def test_demo_writes_table_json_and_plots(tmp_path):
-    res = run_cli("demo", "--quiet", "--out", "plots", "--json", "figures/demo.json", cwd=tmp_path)
+    """`epahrs demo` with its defaults (plots into out/, progress bars) and --json."""
+    res = run_cli("demo", "--json", "figures/demo.json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     data = json.loads((tmp_path / "figures" / "demo.json").read_text())
     for name in ("paper-sim", "paper-exp"):
@@ -54,3 +62,62 @@ def test_torque_json_plot_and_refusal(tmp_path):
 def test_unknown_command_is_a_usage_error(tmp_path):
     res = run_cli("frobnicate", cwd=tmp_path)
     assert res.returncode == 2 and "invalid choice" in res.stderr
+
+
+def synthetic_trial(path, seconds=20.0, rate=100.0):
+    """A small trial in BROAD's HDF5 layout: a slow turn, noise-free, its truth as the
+    reference; the whole of it marked as movement."""
+    import h5py
+
+    t = np.arange(int(seconds * rate)) / rate
+    omega = np.column_stack([0.2 * np.sin(0.5 * t), 0.1 * np.cos(0.3 * t), 0.3 * np.ones_like(t)])
+    q = [quat.from_euler(0.1, -0.2, 0.3)]
+    for k in range(1, len(t)):
+        q.append(quat.normalize(quat.product(q[-1], quat.exp(0.5 * omega[k - 1] / rate))))
+    q = np.array(q)
+    g, h = np.array([0.0, 0.0, -9.81]), np.array([0.0, math.cos(1.0), -math.sin(1.0)])  # ENU, dip 57°
+    with h5py.File(path, "w") as f:
+        f["imu_gyr"] = omega
+        f["imu_acc"] = np.array([quat.rotate_to_body(qk, -g) for qk in q])
+        f["imu_mag"] = 50 * np.array([quat.rotate_to_body(qk, h) for qk in q])
+        f["opt_quat"] = q
+        f["movement"] = np.ones(len(t), dtype=int)
+        f.attrs["sampling_rate"] = rate
+    return path
+
+
+#: Each command with only its required arguments, and what its output must show.
+#: (``demo`` runs in test_demo_writes_table_json_and_plots with --json alone, ``perf``
+#: in test_perf_runs_with_its_defaults.)
+REQUIRED_ONLY = {
+    "generate": ([], "wrote"),
+    "compare": ([], "OK: worst attitude difference"),
+    "torque": ([], "max |symbolic - python-control|"),
+    "run": (["--input", "trial.hdf5"], "against the reference"),
+    "bench": (["--data", "trials"], "mean all"),
+    "tune": (["--data", "trials"], "best (lowest worst rate)"),
+    "fuzz": ([], "no violation"),
+    "longrun": ([], "rejected 0"),
+}
+
+
+def test_every_command_is_covered():
+    commands = set(build_parser()._subparsers._group_actions[0].choices)
+    assert commands == set(REQUIRED_ONLY) | {"demo", "perf"}
+
+
+@pytest.mark.parametrize("command", sorted(REQUIRED_ONLY))
+def test_command_runs_with_only_its_required_arguments(command, tmp_path):
+    (tmp_path / "trials").mkdir()
+    synthetic_trial(tmp_path / "trials" / "01_undisturbed_synthetic.hdf5")
+    synthetic_trial(tmp_path / "trial.hdf5")
+    args, expected = REQUIRED_ONLY[command]
+    res = run_cli(command, *args, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert expected in res.stdout, res.stdout[-2000:]
+    if command == "run":
+        est = np.loadtxt(tmp_path / "trial.est.csv", delimiter=",", skiprows=1)
+        assert est.shape == (2000, 11)
+        assert "total " in res.stdout and float(res.stdout.split("total ")[1].split("°")[0]) < 1.0
+    if command == "generate":
+        assert (tmp_path / "generated_c" / "include" / "epahrs.h").is_file()

@@ -11,14 +11,13 @@ import subprocess
 import numpy as np
 import pytest
 
-from epahrs import Estimator
+from epahrs import Estimator, preset
 from epahrs.codegen import compare as cmp
 from epahrs.codegen.generate import generate
 from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import scenarios
 from epahrs.symbolic.dynamics import (constants_function, correct_function, euler_function, inertial_function,
-                                     init_function, measure_function, predict_function, scheduled_params,
-                                     spline_function)
+                                     init_function, measure_function, predict_function, spline_function)
 from epahrs.symbolic.problem import embedded_solve, solve_step_function
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -33,7 +32,7 @@ def scenario(name):
 
 @functools.lru_cache(maxsize=None)
 def ipopt_reference(name):
-    return cmp.reference_run(scenario(name), "default", "ipopt")
+    return cmp.reference_run(scenario(name), "scenarios", "ipopt")
 
 
 def test_generated_c_is_what_the_generator_writes(tmp_path):
@@ -78,7 +77,7 @@ def test_kernels_equal_their_casadi_functions(name):
     lib = build_kernels_for_casadi(GEN)
     scn = scenario(name)
     rec = scn.recording
-    est = Estimator("default", solver="embedded").init(q=scn.q0_est, h=rec.h)
+    est = Estimator("scenarios", solver="embedded").init(q=scn.q0_est, h=rec.h)
     pairs = {f.name(): (f, external_kernel(f.name(), lib))
              for f in (predict_function(4), spline_function(4), measure_function(4), solve_step_function(),
                        correct_function(4), constants_function(), inertial_function(4), init_function(4),
@@ -99,12 +98,11 @@ def test_kernels_equal_their_casadi_functions(name):
         xhat, time = check("epahrs_kernel_predict", est.state, sample[0], rec.dt, c, est.params)
         check("epahrs_kernel_spline", est.state, xhat, est.params)  # the default preset blends no spline in
         q_prop = xhat[0:4]
-        y, sched, k_step, mag_norm = check("epahrs_kernel_measure", est.state, xhat, time, *sample[1:3], c,
-                                           est.params)
+        y, w, k_step, mag_norm = check("epahrs_kernel_measure", est.state, xhat, time, *sample[1:3], c,
+                                       est.params)
         y_acc, acc_n = check("epahrs_kernel_inertial", est.state, q_prop, sample[1], time, c, est.params)
-        p_eff = scheduled_params(est.params, sched)
-        x = embedded_solve(xhat, y, p_eff, k_step)[0]
-        check("epahrs_kernel_solve_step", x, xhat, y, k_step, p_eff)
+        x = embedded_solve(xhat, y, w, k_step)[0]
+        check("epahrs_kernel_solve_step", x, xhat, y, k_step, w)
         check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, sample[0], sample[1], mag_norm, rec.dt, c,
               est.params)
         est.update(*sample)
@@ -119,25 +117,26 @@ def test_kernels_equal_their_casadi_functions(name):
 def test_c_whole_run_matches_ipopt_and_float_matches_double(name):
     lib_d, lib_f = build("double", GEN), build("float", GEN)
     ref = ipopt_reference(name)
-    double = cmp.c_run(scenario(name), "default", "double", lib=lib_d)
-    single = cmp.c_run(scenario(name), "default", "float", lib=lib_f)
-    py = cmp.reference_run(scenario(name), "default", "embedded")
+    double = cmp.c_run(scenario(name), "scenarios", "double", lib=lib_d)
+    single = cmp.c_run(scenario(name), "scenarios", "float", lib=lib_f)
+    py = cmp.reference_run(scenario(name), "scenarios", "embedded")
     d_ref, d_float = cmp.differences(ref, double), cmp.differences(double, single)
     d_py = cmp.differences(py, double)
     print(f"{name}: C double vs IPOPT {d_ref['max_angle_diff_deg']:.1e}°; vs Python {d_py['max_quat_diff']:.1e}; "
           f"float vs double {d_float['max_quat_diff']:.1e} ({d_float['max_angle_diff_deg']:.1e}°)")
     assert d_py["max_quat_diff"] <= 1e-12  # the same kernels and the same solver loop
-    assert d_ref["max_angle_diff_deg"] <= 0.01  # issue 7's bound (measured: 1.0e-3°)
+    assert d_ref["max_angle_diff_deg"] <= 0.01  # the bound the C keeps (measured: docs/generated-c.md)
     assert d_float["max_quat_diff"] <= 2e-4 and d_float["max_angle_diff_deg"] <= 0.05
 
 
-@pytest.mark.parametrize("config,bound", [("paper", 1e-10), ("broad", 1e-12)])
+@pytest.mark.parametrize("config,bound", [(preset("paper", prediction="spline"), 1e-10),
+                                          (preset("paper"), 1e-10), (preset("default", frame="NED"), 1e-12)])
 def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, bound):
-    """The branches the default preset does not take: the spline prediction (paper) and
-    the accelerometer low-passed in N (broad: epahrs.c calls epahrs_kernel_inertial
-    only when acc_n_rate > 0, as the Python estimator does). The spline's
-    extrapolation ``2 x_k − x_{k−1}`` amplifies rounding: measured 6.0e-12 (paper),
-    2.2e-16 (broad) on the quaternion."""
+    """The branches the scenarios preset does not take: the spline prediction (the
+    paper's literal reading), the paper's weights, and the accelerometer low-passed in
+    N (default: epahrs.c calls epahrs_kernel_inertial only when acc_lowpass_tau is
+    finite, as the Python estimator does). The spline's extrapolation
+    ``2 x_k − x_{k−1}`` amplifies rounding."""
     scn = scenario("paper-sim")
     c = cmp.c_run(scn, config, "double", lib=build("double", GEN))
     py = cmp.reference_run(scn, config, "embedded")
@@ -149,15 +148,15 @@ def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, 
 def test_c_init_and_getters_match_python():
     lib = build("double", GEN)
     acc, mag = np.array([0.3, -0.2, -9.7]), np.array([20.0, 5.0, 38.0])
-    c = CEstimator("default", "double", lib=lib).init(acc=acc, mag=mag)
-    py = Estimator("default", solver="embedded").init(acc=acc, mag=mag)
+    c = CEstimator("scenarios", "double", lib=lib).init(acc=acc, mag=mag)
+    py = Estimator("scenarios", solver="embedded").init(acc=acc, mag=mag)
     assert np.abs(c.state_vector - py.state).max() <= 1e-12
     assert np.abs(c.euler - py.euler).max() <= 1e-12
 
 
 @pytest.mark.parametrize("field,index", [("gyr", 0), ("acc", 1), ("mag", 2)])
 def test_c_rejects_bad_samples_and_keeps_its_state(field, index):
-    c = CEstimator("default", "double", lib=build("double", GEN)).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
+    c = CEstimator("scenarios", "double", lib=build("double", GEN)).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
     good = [np.array([0.01, 0.0, 0.0]), np.array([0, 0, -9.8]), np.array([1.0, 0, 1])]
     c.update(*good, 0.01)
     before = bytes(c.state)
@@ -191,14 +190,14 @@ def test_sanitized_harness_runs_both_scenarios(tmp_path):
         scn = scenario(name)
         rec = scn.recording
         write_samples(tmp_path / "in.csv", rec)
-        args = ["--q0", *(f"{v:.17g}" for v in scn.q0_est), "--h", *(f"{v:.17g}" for v in rec.h)]
+        args = ["--scenarios", "--q0", *(f"{v:.17g}" for v in scn.q0_est), "--h", *(f"{v:.17g}" for v in rec.h)]
         with open(tmp_path / "in.csv") as fin:
             run = subprocess.run([str(work / "build" / "epahrs_harness_sanitize"), *args], stdin=fin,
                                  capture_output=True, text=True)
         assert run.returncode == 0 and run.stderr == "", run.stderr
         out = np.loadtxt(run.stdout.splitlines(), delimiter=",")
         assert out.shape == (len(rec.t), 11) and np.all(out[:, 10] == 0)
-        q, a, b = cmp.c_run(scn, "default", "double", lib=build("double", GEN))
+        q, a, b = cmp.c_run(scn, "scenarios", "double", lib=build("double", GEN))
         assert np.abs(out[:, 0:4] - q).max() <= 1e-12
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from epahrs import Config, Estimator, preset
+from epahrs.parameters import PARAMETERS
 from epahrs.evaluation import metrics, scenarios
 from epahrs.evaluation.methods import run_epahrs
 from epahrs.evaluation.simulator import Noise, simulate
@@ -50,9 +51,10 @@ def test_bad_sample_raises_and_leaves_state_unchanged(started, field, value, mes
 
 @pytest.mark.parametrize(
     "changes,field",
-    [({"mu": 0.0}, "mu"), ({"mu": 1.0}, "mu"), ({"w_acc": -1.0}, "w_acc"), ({"p_q": 0.0}, "p_q"),
+    [({"tau_acc": 0.0}, "tau_acc"), ({"tau_mag": -1.0}, "tau_mag"), ({"w_mag": -1.0}, "w_mag"), ({"p_a": 0.0}, "p_a"),
      ({"spline_n": 2}, "spline_n"), ({"prediction": "kalman"}, "prediction"), ({"frame": "NWU"}, "frame"),
-     ({"mu_start": 1.5}, "mu_start"), ({"bias_tau": 0.0}, "bias_tau"), ({"mu": float("nan")}, "mu")],
+     ({"start_tau_acc": 0.0}, "start_tau_acc"), ({"bias_tau": 0.0}, "bias_tau"),
+     ({"tau_acc": float("nan")}, "tau_acc"), ({"rest_bias": 1}, "rest_bias"), ({"tau_acc": "2"}, "tau_acc")],
 )
 def test_config_rejects_out_of_range_fields(changes, field):
     with pytest.raises(ValueError, match=f"Config.{field}"):
@@ -115,15 +117,14 @@ def test_constant_bias_is_recovered():
     acceleration: the observer's error after 60 s, and the rest detector off."""
     noise = Noise(bias0=(0.02, -0.015, 0.01), bias_tau=math.inf, bias_drive=0.0)
     scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise)
-    est = run_epahrs(scn, "default", "embedded")
+    est = run_epahrs(scn, "scenarios", "embedded")
     err = np.linalg.norm(est.bias - scn.recording.bias, axis=1)
     print(f"bias error after 60 s: {err[-1]:.2e} rad/s (initial {err[0]:.2e})")
     assert err[0] > 0.025
     assert err[-1] < 0.1 * err[0]
 
 
-NUMERIC_FIELDS = [f.name for f in __import__("dataclasses").fields(Config)
-                  if f.name not in ("frame", "prediction", "mag_dip_deg", "mu_start", "rest_bias")]
+NUMERIC_FIELDS = [p.name for p in PARAMETERS if p.kind in ("real", "count") and p.name != "mag_dip_deg"]
 
 
 @pytest.mark.parametrize("field", NUMERIC_FIELDS)
@@ -147,8 +148,8 @@ def test_config_methods_check_their_arguments():
         cfg.params([1.0, 0.0])
     with pytest.raises(ValueError, match="h is not finite"):
         cfg.params([np.nan, 0.0, 1.0])
-    with pytest.raises(ValueError, match="rate_hz"):
-        cfg.time_constants(0.0)
+    with pytest.raises(ValueError, match="unknown Config field"):
+        cfg.replace(mu=0.5)
 
 
 def test_init_and_run_name_the_field_and_the_sample():
@@ -174,3 +175,15 @@ def test_init_and_run_name_the_field_and_the_sample():
         est.run(gyr, acc, mag, 0.01)
     with pytest.raises(ValueError, match="sample 2: gyr is not finite"):
         est.propagate([np.nan, 0, 0], 0.01)
+
+
+def test_the_docs_presets_table_is_made_from_the_parameter_table():
+    """docs/estimator.md shows the presets as `presets_table()` makes them from
+    epahrs/parameters.py, so the documented defaults are the code's."""
+    import os
+
+    from epahrs.config import presets_table
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "estimator.md")
+    with open(path) as fh:
+        assert presets_table() in fh.read()

@@ -1,4 +1,4 @@
-"""Instruction budgets of one ``epahrs_update`` (issue 7). Instruction counts are
+"""Instruction, flash and RAM budgets of one ``epahrs_update``. Instruction counts are
 repeatable (callgrind; a QEMU trace), so a budget can be a test; wall time is not, so
 it is only printed by ``epahrs perf``. Each budget is the count measured when it was
 set plus 10 %: a change that makes the update dearer must say so here."""
@@ -41,9 +41,19 @@ def test_cortex_m_instructions_within_budget(gen, target):
     assert count <= 1.10 * MEASURED[target]
 
 
+@pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
+                    reason="needs arm-none-eabi-gcc and qemu-system-arm")
+def test_m4f_update_with_a_new_dt_every_sample_within_budget(gen):
+    """A jittery clock (a new dt at every update, so the per-sample weights and decays
+    are computed every time) stays within the M4F goal of 2,600 instructions."""
+    count = perf.arm_instructions(gen, "m4f", new_dt=True)
+    print(f"m4f, a new dt every update: {count:,.0f} instructions")
+    assert count <= 2600
+
+
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
 def test_update_memory_within_budget(gen):
-    """Issue 7's limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
+    """The limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
     the update's code and constants ≤ 8 KB (measured 972 B and 7,244 B)."""
     perf._bench_elf(gen, "m4f")
     ram = perf.ram(gen)

@@ -8,9 +8,22 @@ import pytest
 
 from epahrs import preset
 from epahrs.symbolic import quaternion as quat
+from epahrs.symbolic.dynamics import nominal_problem_function
 from epahrs.symbolic.problem import (_symbols, embedded_solve, gauss_newton_step, ipopt_solver, ldl_solve,
                                      problem_functions, residuals)
 from epahrs.symbolic.sensors import gravity, magnetic_field
+
+
+DT = 0.01  #: s, the sample period of the random problems
+
+#: Tilt time constants (s) at DT: per-sample gains k = 1 − e^(−DT/τ) of 0.004, 0.5 and
+#: 0.8 (the paper's μ = 1e-3, 0.2 and 0.5 with unit weights).
+TAUS = (2.5, DT / np.log(2.0), DT / np.log(5.0))
+
+
+def problem(config, h, dt=DT):
+    """The problem vector ``w`` of ``config`` at ``dt`` after the start-up."""
+    return np.array(nominal_problem_function()(dt, config.params(h))).ravel()
 
 
 def random_problem(rng, config, prior_error_deg=3.0):
@@ -24,16 +37,16 @@ def random_problem(rng, config, prior_error_deg=3.0):
     ])
     dq = quat.from_rotvec(np.radians(prior_error_deg) * quat.normalize(rng.standard_normal(3)))
     xhat = np.concatenate([quat.product(q_true, dq), a_true + 0.3 * rng.standard_normal(3)])
-    return xhat, y, config.params(h)
+    return xhat, y, problem(config, h)
 
 
-CASES = [(name, frame) for name in ("default", "paper") for frame in ("NED", "ENU")]
+CASES = [(name, frame) for name in ("default", "scenarios", "paper") for frame in ("NED", "ENU")]
 
 
 @pytest.mark.parametrize("name,frame", CASES)
 def test_ipopt_solution_satisfies_kkt(name, frame):
     rng = np.random.default_rng(0)
-    cfg = preset(name, frame=frame, mu=0.3)  # a strong measurement pull: a real optimisation
+    cfg = preset(name, frame=frame, tau_acc=TAUS[2])  # a strong measurement pull: a real optimisation
     solver, fns = ipopt_solver(), problem_functions()
     for _ in range(10):
         xhat, y, p = random_problem(rng, cfg)
@@ -72,7 +85,7 @@ def test_ldl_solve_matches_numpy():
         assert np.allclose(np.array(f(spd, rhs)).ravel(), np.linalg.solve(spd, rhs), rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.parametrize("name,frame", CASES + [("broad", "ENU")])
+@pytest.mark.parametrize("name,frame", CASES)
 def test_closed_form_step_equals_automatic_differentiation(name, frame):
     """The blocks written out in gauss_newton_step (Schur complement, 3×3 LDLᵀ)
     against the generic 6×6 normal equations, from a point off the prediction."""
@@ -81,7 +94,7 @@ def test_closed_form_step_equals_automatic_differentiation(name, frame):
     x_next, step2 = gauss_newton_step(x, xhat, y, p)
     ours = ca.Function("ours", [x, xhat, y, p], [x_next, step2])
     ref = ad_gauss_newton_step()
-    cfg = preset(name, frame=frame, mu=0.2)
+    cfg = preset(name, frame=frame, tau_acc=TAUS[1], w_mag=max(preset(name).w_mag, 0.5))
     for _ in range(20):
         xhat_v, y_v, p_v = random_problem(rng, cfg)
         x_v = np.concatenate([quat.product(xhat_v[:4], quat.from_rotvec(0.1 * rng.standard_normal(3))),
@@ -95,20 +108,20 @@ def test_closed_form_step_equals_automatic_differentiation(name, frame):
 
 
 @pytest.mark.parametrize("name,frame", CASES)
-@pytest.mark.parametrize("mu", [1e-3, 0.2, 0.5])
-def test_embedded_solver_converges_to_ipopt(name, frame, mu):
+@pytest.mark.parametrize("tau_acc", TAUS)
+def test_embedded_solver_converges_to_ipopt(name, frame, tau_acc):
     """Run to a tight tolerance, the embedded solver reaches IPOPT's optimum; at the
     preset's tolerance it stops within the measured bound of it."""
     rng = np.random.default_rng(1)
     solver = ipopt_solver()
-    tight = preset(name, frame=frame, mu=mu, solve_tol=1e-14, solve_max_iter=100)
+    tight = preset(name, frame=frame, tau_acc=tau_acc, solve_tol=1e-14, solve_max_iter=100)
     worst_tight = worst_default = 0.0
     for _ in range(20):
         xhat, y, p = random_problem(rng, tight)
         x_ip = np.array(solver(x0=xhat, p=ca.vertcat(xhat, y, p), lbg=0, ubg=0)["x"]).ravel()
         worst_tight = max(worst_tight, np.abs(embedded_solve(xhat, y, p)[0] - x_ip).max())
-        p_default = preset(name, frame=frame, mu=mu).params(p[14:17])
+        p_default = problem(preset(name, frame=frame, tau_acc=tau_acc), p[10:13])
         worst_default = max(worst_default, np.abs(embedded_solve(xhat, y, p_default)[0][:4] - x_ip[:4]).max())
-    print(f"{name} {frame} mu={mu}: tight {worst_tight:.1e}, default tolerance {worst_default:.1e}")
+    print(f"{name} {frame} tau_acc={tau_acc:.3g}: tight {worst_tight:.1e}, default tolerance {worst_default:.1e}")
     assert worst_tight <= 1e-9
     assert worst_default <= 1e-4

@@ -1,23 +1,23 @@
-"""Issue 6 on the estimator itself: the C config check, saturated and over-range
+"""Robustness of the estimator itself: the C config check, saturated and over-range
 sensors, recovery after bursts of bad samples, a seeded fuzz run under ASan/UBSan and a
 long run. (Input checks of the Python API: test_estimator; of the CLI: test_cli_errors.)"""
 
 import math
 import shutil
 
-import casadi as ca
 import numpy as np
 import pytest
 
 from epahrs import Estimator, preset
 from epahrs.codegen import robustness
-from epahrs.codegen.generate import CONFIG_NAMES
+from epahrs.codegen.generate import c_type
 from epahrs.codegen.loader import CEstimator, build
-from epahrs.config import PARAM_INDEX, PARAM_RANGES
+from epahrs.config import PRESETS
+from epahrs.parameters import RUNTIME
 from epahrs.evaluation import recovery
 from epahrs.symbolic import initial
 from epahrs.symbolic import quaternion as quat
-from epahrs.symbolic.dynamics import SCHEDULED, correct_function
+from epahrs.symbolic.problem import PROBLEM_INDEX
 
 ACC, MAG = np.array([0.3, -0.2, 9.7]), np.array([20.0, 5.0, 38.0])
 GYR = np.array([0.01, -0.02, 0.03])
@@ -28,55 +28,46 @@ def lib():
     return build("double")
 
 
-def c_est(lib, config="default"):
+def c_est(lib, config="scenarios"):
     return CEstimator(config, "double", lib=lib)
 
 
 def test_config_check_accepts_the_presets_and_refuses_each_field(lib):
-    for name in ("default", "paper", "broad"):
+    """epahrs_config_check refuses each field of the parameter table out of its range
+    (and NaN), as Config does."""
+    for name in PRESETS:
         assert c_est(lib, name).config_check() == 0
-    for field in CONFIG_NAMES:
-        lo, hi, lo_open, _ = PARAM_RANGES[field]
-        for bad in (math.nan, lo if lo_open else lo - max(1.0, abs(lo)), 2e30):
+    for p in RUNTIME:
+        if c_type(p) == "int":
+            bads = (int(p.lo) - 1, int(p.hi) + 1)
+        else:
+            bads = [math.nan, p.lo if p.lo_open else p.lo - max(1.0, abs(p.lo))]
+            bads += [p.hi] if p.hi_open else ([] if math.isinf(p.hi) else [p.hi + 1])
+        for bad in bads:
             c = c_est(lib)
-            setattr(c.c_config, field, bad)
-            assert c.config_check() == -7, (field, bad)
+            setattr(c.c_config, p.name, bad)
+            assert c.config_check() == -7, (p.name, bad)
             with pytest.raises(ValueError, match="C status -7"):
                 c.init(acc=ACC, mag=MAG)
-    c = c_est(lib)
-    c.c_config.g_x = c.c_config.g_y = c.c_config.g_z = 0.0
-    assert c.config_check() == -7
-
-
-def test_correct_does_not_read_the_scheduled_parameters():
-    """epahrs_update writes the scheduled values into p in place before correct."""
-    f = correct_function(4)
-    args = [ca.SX.sym(f.name_in(i), f.size1_in(i)) for i in range(f.n_in())]
-    out = f(*args)
-    p = args[f.index_in("p")]
-    for name in SCHEDULED:
-        assert not ca.depends_on(out, p[PARAM_INDEX[name]]), name
 
 
 def test_saturated_accelerometer_is_left_out_of_the_solve(lib):
-    py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
+    py = Estimator("scenarios", solver="embedded").init(acc=ACC, mag=MAG)
     c = c_est(lib).init(acc=ACC, mag=MAG)
-    full = preset("default").acc_range
+    full = preset("scenarios").acc_range
     for k in range(60):
         acc = np.array([full, -full, full]) if 20 <= k < 30 else ACC
         x_py = py.update(GYR, acc, MAG, 0.01)
         x_c = c.update(GYR, acc, MAG, 0.01)
         assert np.abs(x_py - x_c).max() <= 1e-12
-        sched = py._prediction(GYR, acc, MAG, 0.01, py._constants(0.01, py.params))[3]
-        w_acc = float(sched[SCHEDULED.index("w_acc")])
-        assert w_acc == (0.0 if 20 <= k < 30 else preset("default").w_acc)  # off while saturated
+        assert (py.problem[PROBLEM_INDEX["acc_weight"]] == 0) == (20 <= k < 30)  # off while saturated
 
 
 def test_gyro_over_range_reinitialises_from_acc_and_mag(lib):
     """After an over-range the gyro is left out and the start-up schedule starts again:
     the estimate goes to what the vector measurements say (TRIAD) within a second,
     where it would take the nominal gain far longer."""
-    cfg = preset("default")
+    cfg = preset("scenarios")
     turn = quat.from_rotvec([0.5, -0.3, 1.2])  # the body turned by 76° while the gyro was over range
     acc2, mag2 = quat.rotate_to_body(turn, ACC), quat.rotate_to_body(turn, MAG)
     over = np.array([cfg.gyr_range, 0.0, 0.0])
@@ -115,7 +106,7 @@ def test_a_dt_too_long_for_the_gyro_is_refused(lib, turn, axis):
     """|gyr| dt > 2π is refused by C and Python alike, the state kept. On a diagonal
     axis the C's first test, (|g_x| + |g_y| + |g_z|) dt ≤ 2π, fails at 6.2 rad too
     (10.7), and the exact test on the squares must accept it."""
-    py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
+    py = Estimator("scenarios", solver="embedded").init(acc=ACC, mag=MAG)
     c = c_est(lib).init(acc=ACC, mag=MAG)
     gyr, dt = turn * np.array(axis) / np.linalg.norm(axis), 1.0
     if turn < 2 * math.pi:
@@ -133,7 +124,7 @@ def test_a_dt_too_long_for_the_gyro_is_refused(lib, turn, axis):
 def test_a_zero_vector_of_signed_zeros_is_refused(lib, field, status):
     """A vector whose every component is ±0 (the C tests the bits) is refused by both;
     one nonzero component, however small, passes the test."""
-    py = Estimator("default", solver="embedded").init(acc=ACC, mag=MAG)
+    py = Estimator("scenarios", solver="embedded").init(acc=ACC, mag=MAG)
     c = c_est(lib).init(acc=ACC, mag=MAG)
     sample = {"acc": ACC, "mag": MAG}
     small = np.array([0.0, -1e-3, 0.0]) * np.linalg.norm(sample[field])
@@ -177,5 +168,5 @@ def test_long_run_stays_finite_unit_and_bounded():
     print(r)
     assert r["rejected"] == 0 and r["nonfinite"] == 0
     assert r["max_norm_deviation"] <= 1e-6
-    assert r["max_abs_bias"] <= preset("default").bias_max
+    assert r["max_abs_bias"] <= preset("scenarios").bias_max
     assert r["rms_error_deg"] <= 2.0

@@ -14,7 +14,7 @@ SCENARIOS = {"paper-sim": scenarios.paper_sim(), "paper-exp": scenarios.paper_ex
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-@pytest.mark.parametrize("config", ["default", "paper"])
+@pytest.mark.parametrize("config", ["scenarios", "paper"])
 def test_embedded_solver_matches_ipopt_on_every_sample(name, config):
     scn = SCENARIOS[name]
     ipopt = run_epahrs(scn, config, "ipopt", check_embedded=True)
@@ -22,20 +22,34 @@ def test_embedded_solver_matches_ipopt_on_every_sample(name, config):
     angle = metrics.error_angles(embedded.q, ipopt.q)[0].max()
     print(f"{name} {config}: per sample {ipopt.max_embedded_diff:.1e}, whole run {angle:.1e}°")
     assert ipopt.ipopt_failures == 0
-    assert ipopt.max_embedded_diff <= (5e-4 if config == "default" else 1e-6)  # q and a (m/s²)
-    if config == "default":  # the paper preset diverges on paper-sim
-        assert angle <= 0.01  # issue 7's bound; measured 1.0e-3° (paper-exp), 7.9e-4° (paper-sim)
+    assert ipopt.max_embedded_diff <= (5e-4 if config == "scenarios" else 1e-6)  # q and a (m/s²)
+    assert angle <= 0.01
 
 
 @pytest.mark.parametrize("init_error_deg", [90.0, 180.0])
-def test_default_converges_from_extreme_initial_errors(init_error_deg):
+def test_scenarios_preset_converges_from_extreme_initial_errors(init_error_deg):
     scn = scenarios.paper_sim(init_error_deg=init_error_deg)
     rec = scn.recording
-    est = run_epahrs(scn, "default", "embedded")
+    est = run_epahrs(scn, "scenarios", "embedded")
     m = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
     assert metrics.error_angles(est.q[:1], rec.q[:1])[0][0] == pytest.approx(init_error_deg, abs=1e-6)
     assert m["convergence_time_s"] is not None and m["convergence_time_s"] < 20.0
     assert m["rmse_total_deg"] < 1.0
+
+
+@pytest.mark.parametrize("init_error_deg", [90.0, 180.0])
+def test_paper_preset_converges_within_a_second_where_the_spline_reading_diverges(init_error_deg):
+    """The paper preset (prediction by the kinematic propagation of the last estimate)
+    converges from extreme errors at once, as the seed reports, and stays within the
+    tilt that the 1 m/s² acceleration makes when trusted fully (atan(1/9.81) = 5.8°);
+    the literal reading (the whole state by the spline) diverges."""
+    scn = scenarios.paper_sim(init_error_deg=init_error_deg)
+    rec = scn.recording
+    paper = run_epahrs(scn, "paper", "embedded")
+    total = metrics.error_angles(paper.q, rec.q)[0]
+    assert total[rec.t >= 1.0].max() < math.degrees(math.atan2(1.0, 9.81)) + 1.0
+    spline = run_epahrs(scn, preset("paper", prediction="spline"), "embedded")
+    assert metrics.summary(rec.t, spline.q, rec.q, scn.score_from)["rmse_total_deg"] > 30.0
 
 
 @pytest.mark.parametrize("kind", ["mekf", "aekf"])
@@ -59,10 +73,10 @@ def test_a_constant_accelerometer_offset_alone_is_a_tilt():
     scn = scenarios.paper_exp(sine=0.0)
     rec = scn.recording
     mask = rec.t >= scn.score_from
-    heading_only = run_epahrs(scn, preset("default", w_mag=0.0), "embedded")
+    heading_only = run_epahrs(scn, preset("scenarios", w_mag=0.0), "embedded")
     incl = metrics.error_angles(heading_only.q, rec.q)[1][mask]
     assert np.mean(incl) == pytest.approx(math.degrees(math.atan2(2.0, 9.81)), abs=0.3)
-    full = run_epahrs(scn, "default", "embedded")
+    full = run_epahrs(scn, "scenarios", "embedded")
     assert np.mean(metrics.error_angles(full.q, rec.q)[1][mask]) < 0.7 * np.mean(incl)
 
 

@@ -18,7 +18,7 @@ def test_coefficients_match_scipy_natural_spline(n):
 
 @pytest.mark.parametrize("n", [3, 6, 10])
 def test_natural_end_condition_gives_linear_extrapolation(n):
-    """DESIGN §4a: with S'' = 0 at the end, one step ahead is 2 y_k − y_{k−1}."""
+    """With S'' = 0 at the end, one step ahead is 2 y_k − y_{k−1}."""
     expected = np.zeros(n)
     expected[-2:] = [-1.0, 2.0]
     assert np.array_equal(extrapolation_coefficients(n), expected)

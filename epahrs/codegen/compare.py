@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..evaluation import metrics, scenarios
-from ..evaluation.methods import run_epahrs
+from ..evaluation.methods import run_epahrs, scenario_config
 from .loader import CEstimator
 
 #: Tolerances of the comparison: the worst attitude difference to the IPOPT run, in
@@ -13,15 +13,15 @@ from .loader import CEstimator
 TOLERANCE_DEG = {"double": 0.01, "float": 0.05}
 
 
-def reference_run(scn, config="default", solver="ipopt", progress=None):
+def reference_run(scn, config="scenarios", solver="ipopt", progress=None):
     """The Python estimator started like ``epahrs_init_attitude``: ``(q, a, bias)``."""
     est = run_epahrs(scn, config, solver, progress=progress)
     return est.q, est.a, est.bias
 
 
-def c_run(scn, config="default", real="double", lib=None):
+def c_run(scn, config="scenarios", real="double", lib=None):
     rec = scn.recording
-    est = CEstimator(config, real, lib=lib).init(q=scn.q0_est, h=rec.h)
+    est = CEstimator(scenario_config(config, rec), real, lib=lib).init(q=scn.q0_est, h=rec.h)
     q0, a0, b0 = est.quaternion, est.acceleration, est.bias
     q, a, b = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
     return np.vstack([q0, q]), np.vstack([a0, a]), np.vstack([b0, b])
@@ -38,7 +38,7 @@ def differences(ref, other):
     return out
 
 
-def compare(scenario="paper-sim", real="double", config="default", reference=None, lib=None):
+def compare(scenario="paper-sim", real="double", config="scenarios", reference=None, lib=None):
     """Run both, return the figures (``ok`` is false beyond :data:`TOLERANCE_DEG`)."""
     scn = scenarios.scenario(scenario)
     ref = reference if reference is not None else reference_run(scn, config)

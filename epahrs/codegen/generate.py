@@ -8,25 +8,25 @@ produces.
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import shutil
 import string
 import tempfile
 
-from ..config import PARAM_DOCS, PARAM_INDEX, PARAM_NAMES, PARAM_RANGES, PRESETS
-from ..symbolic.dynamics import CONSTANTS, SCHEDULED, state_layout
+from ..config import PRESETS
 from ..estimator import MAX_TURN
-from ..symbolic.problem import FIRST_STEP_PRIOR2, NK, NX
+from ..parameters import FIELD_NAMES, RUNTIME, VECTOR_INDEX
+from ..symbolic.dynamics import CONSTANTS, NP, state_layout
+from ..symbolic.problem import FIRST_STEP_PRIOR2, NK, NW, NX
 from ..symbolic.torque import default_estimator, step_function
 from .kernels import c_sources, kernel_sources, work_sizes
 
 TEMPLATES = os.path.join(os.path.dirname(__file__), "templates")
-H_NAMES = ("h_x", "h_y", "h_z")
-CONFIG_NAMES = tuple(n for n in PARAM_NAMES if n not in H_NAMES)
 #: Static files copied as they are: (template, destination in generated_c/).
 STATIC = (
     ("epahrs_harness.c", "harness/epahrs_harness.c"),
-    ("epahrs_fuzz.c", "harness/epahrs_fuzz.c"),
     ("epahrs_longrun.c", "harness/epahrs_longrun.c"),
     ("Makefile", "Makefile"),
     ("CMakeLists.txt", "CMakeLists.txt"),
@@ -42,44 +42,96 @@ def spline_n():
 
 
 def _literal(value):
-    return repr(float(value)) if abs(value) < 1e300 else repr(float(1e30 if value > 0 else -1e30))
+    """A C literal of a float: ``INFINITY`` for an infinite one."""
+    value = float(value)
+    return ("INFINITY" if value > 0 else "-INFINITY") if math.isinf(value) else repr(value)
+
+
+def enum_constant(param, choice):
+    """The C name of an enum parameter's choice: ``EPAHRS_FRAME_ENU``,
+    ``EPAHRS_PREDICTION_GYRO_SPLINE``."""
+    return f"EPAHRS_{param.name}_{re.sub(r'[^A-Za-z0-9]', '_', choice)}".upper()
+
+
+def c_type(param):
+    """The C config struct's type of a parameter: ``int`` for enums, flags and
+    counts, ``epahrs_real`` for the rest."""
+    return "epahrs_real" if param.kind == "real" else "int"
+
+
+def _c_value(param, value):
+    if param.kind == "enum":
+        return enum_constant(param, value)
+    if param.kind in ("flag", "count"):
+        return str(int(value))
+    return _literal(value)
+
+
+def _c_doc(param):
+    unit = f"{param.unit}, " if param.unit else ""
+    if param.kind == "enum":
+        return f"{param.doc}: " + " | ".join(enum_constant(param, c) for c in param.choices)
+    return f"{unit}{param.doc}"
+
+
+def config_declarations():
+    """The header's enum constants and the config struct's fields, from
+    ``parameters.RUNTIME``."""
+    enums = []
+    for p in RUNTIME:
+        if p.kind == "enum":
+            names = ", ".join(f"{enum_constant(p, c)} = {i}" for i, c in enumerate(p.choices))
+            enums.append(f"enum {{ {names} }}; /* epahrs_config.{p.name} */")
+    fields = "\n".join(f"    {c_type(p)} {p.name}; /* {_c_doc(p)} */" for p in RUNTIME)
+    return "\n".join(enums), fields
+
+
+def config_checks():
+    """The rows of ``epahrs_config_check``'s range tables: ``(real rows, int rows)``."""
+    reals, ints = [], []
+    for p in RUNTIME:
+        if c_type(p) == "int":
+            ints.append(f"    {{offsetof(epahrs_config, {p.name}), {int(p.lo)}, {int(p.hi)}}},")
+        else:
+            reals.append(f"    {{offsetof(epahrs_config, {p.name}), R({_literal(p.lo)}), R({_literal(p.hi)}), "
+                         f"{int(p.lo_open)}, {int(p.hi_open)}}},")
+    return "\n".join(reals), "\n".join(ints)
 
 
 def api_sources(n, kernel_header):
-    """``epahrs.h`` and ``epahrs.c`` from the templates, with the presets' values and
-    the work sizes ``kernel_header`` declares."""
+    """``epahrs.h``, ``epahrs.c`` and the fuzz target from the templates, with the
+    config struct, its checks and the presets from ``parameters.PARAMETERS`` and the
+    work sizes ``kernel_header`` declares."""
     layout, state_size = state_layout(n)
     sizes = work_sizes(kernel_header)
     largest = [max(size[i] for size in sizes.values()) for i in range(4)]
     if largest[2] or largest[3]:
         raise ValueError(f"a kernel needs work arrays (iw {largest[2]}, w {largest[3]}): epahrs.c.in passes none")
-    if len(SCHEDULED) > NX:
-        raise ValueError(f"epahrs.c.in writes the {len(SCHEDULED)} scheduled parameters into x_next[{NX}]")
-    dummy_h = (1.0, 0.0, 0.0)
 
     def values(name):
-        p = PRESETS[name].params(dummy_h)
-        return "\n".join(f"    c->{k} = {_literal(p[PARAM_INDEX[k]])};" for k in CONFIG_NAMES)
+        cfg = PRESETS[name]
+        return "\n".join(f"    c->{p.name} = {_c_value(p, getattr(cfg, p.name))};" for p in RUNTIME)
 
-    fields = "\n".join(
-        f"    epahrs_real {k};" + (f" /* {PARAM_DOCS[k]} */" if PARAM_DOCS[k] else "") for k in CONFIG_NAMES
-    )
-    pack = [f"    p[{PARAM_INDEX[k]}] = c->{k};" for k in CONFIG_NAMES]
-    pack += [f"    p[{PARAM_INDEX[k]}] = h[{i}];" for i, k in enumerate(H_NAMES)]
-    ranges = []
-    for k in CONFIG_NAMES:
-        lo, hi, lo_open, hi_open = PARAM_RANGES[k]
-        ranges.append(f"    {{offsetof(epahrs_config, {k}), R({_literal(lo)}), R({_literal(hi)}), "
-                      f"{int(lo_open)}, {int(hi_open)}}},")
+    enums, fields = config_declarations()
+    pack = [f"    p[{VECTOR_INDEX[p.name]}] = (epahrs_real)c->{p.name};" for p in RUNTIME]
+    pack += [f"    p[{VECTOR_INDEX[k]}] = h[{i}];" for i, k in enumerate(FIELD_NAMES)]
+    real_ranges, int_ranges = config_checks()
+    fuzz_fields = "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(c_type(p) == 'int')}}},"
+                             for p in RUNTIME)
+    presets = "\n".join(f"void epahrs_config_{name}(epahrs_config *config);" for name in PRESETS)
+    definitions = "\n\n".join(f"void epahrs_config_{name}(epahrs_config *c) {{\n{values(name)}\n}}" for name in PRESETS)
     subst = dict(
-        spline_n=n, state_size=state_size, hist_size=layout["hist"].stop, config_fields=fields,
-        n_params=len(PARAM_NAMES),
+        spline_n=n, state_size=state_size, hist_size=layout["hist"].stop, config_enums=enums,
+        config_fields=fields, n_params=NP, n_w=NW, nx=NX, preset_declarations=presets,
+        preset_definitions=definitions, preset_names=", ".join(f"epahrs.preset(\"{n}\")" for n in PRESETS),
         bias_at=layout["bias"].start, acc_n_at=layout["acc_n"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
-        n_k=NK, n_const=len(CONSTANTS),
-        pack_values="\n".join(pack), range_values="\n".join(ranges), inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn=repr(MAX_TURN), max_turn2=repr(MAX_TURN**2), **{f"{name}_values": values(name) for name in PRESETS},
+        n_k=NK, n_const=len(CONSTANTS), fuzz_fields=fuzz_fields,
+        pack_values="\n".join(pack), real_ranges=real_ranges, int_ranges=int_ranges,
+        inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn=repr(MAX_TURN), max_turn2=repr(MAX_TURN**2),
     )
-    return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c")), subst)
+    return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c"),
+                    ("epahrs_fuzz.c.in", "harness/epahrs_fuzz.c")), subst)
 
 
 def _render(pairs, subst):

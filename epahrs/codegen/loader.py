@@ -14,15 +14,15 @@ import hashlib
 import os
 import shutil
 import subprocess
-import tempfile
 
 import casadi as ca
 import numpy as np
 
-from ..config import PARAM_INDEX, PRESETS, Config
+from ..config import PRESETS, Config
 from ..estimator import check_dt, check_vector
+from ..parameters import RUNTIME
 from ..symbolic.dynamics import CONSTANTS, state_layout
-from .generate import CONFIG_NAMES, generate, spline_n
+from .generate import c_type, generate, spline_n
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite (or over range, in propagate)",
@@ -42,21 +42,43 @@ def run_tool(cmd, **kw):
 
 
 def compiler():
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
     if not cc:
-        raise RuntimeError("no C compiler found (set CC)")
+        raise RuntimeError("no C compiler found: install one (Debian: apt-get install gcc) or set CC; "
+                           "the python engine (--engine python) needs none")
     return cc
 
 
+def cache_dir():
+    """The per-user cache of generated and compiled C: ``$EPAHRS_CACHE``, else
+    ``$XDG_CACHE_HOME/epahrs`` or ``~/.cache/epahrs``."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.environ.get("EPAHRS_CACHE") or os.path.join(base, "epahrs")
+
+
+def _package_digest():
+    """A hash of the package's own files: what the generated C is made from."""
+    digest = hashlib.sha256()
+    top = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for folder, _, names in sorted(os.walk(top)):
+        for name in sorted(names):
+            if name.endswith((".py", ".in", ".c", ".h", ".ld", ".md")) or name in ("Makefile", "CMakeLists.txt"):
+                with open(os.path.join(folder, name), "rb") as fh:
+                    digest.update(name.encode() + fh.read())
+    return digest.hexdigest()[:16]
+
+
 def default_source_dir():
-    """The committed ``generated_c/`` next to the package when present, else a fresh
-    generation in a temporary folder."""
+    """The committed ``generated_c/`` next to the package in a checkout, else the one
+    generated from the installed package into :func:`cache_dir` (once per version of
+    the package's files)."""
     here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                         "generated_c")
     if os.path.isfile(os.path.join(here, "include", "epahrs.h")):
         return here
-    out = os.path.join(tempfile.mkdtemp(prefix="epahrs_gen_"), "generated_c")
-    generate(out)
+    out = os.path.join(cache_dir(), f"generated_c_{_package_digest()}")
+    if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
+        generate(out)
     return out
 
 
@@ -66,7 +88,7 @@ def _compile(files, flags, tag, build_dir, headers=()):
     for path in [*files, *headers]:
         with open(path, "rb") as fh:
             digest.update(fh.read())
-    build_dir = build_dir or os.path.join(tempfile.gettempdir(), "epahrs_build")
+    build_dir = build_dir or os.path.join(cache_dir(), "build")
     os.makedirs(build_dir, exist_ok=True)
     lib = os.path.join(build_dir, f"lib{tag}_{digest.hexdigest()[:16]}.so")
     if not os.path.exists(lib):
@@ -128,7 +150,7 @@ class CEstimator:
         r = self.c_real
 
         class Config_(ctypes.Structure):
-            _fields_ = [(name, r) for name in CONFIG_NAMES]
+            _fields_ = [(p.name, ctypes.c_int if c_type(p) == "int" else r) for p in RUNTIME]
 
         class State_(ctypes.Structure):
             _fields_ = [("x", r * ns), ("h", r * 3), ("c", r * len(CONSTANTS)), ("c_dt", r),
@@ -150,9 +172,9 @@ class CEstimator:
             getattr(self.lib, fn).restype = None
         self.state = State_()
         self.c_config = Config_()
-        params = config.params((1.0, 0.0, 0.0))
-        for name in CONFIG_NAMES:
-            setattr(self.c_config, name, float(min(params[PARAM_INDEX[name]], 1e30)))
+        for p in RUNTIME:
+            value = p.number(getattr(config, p.name))
+            setattr(self.c_config, p.name, int(value) if c_type(p) == "int" else value)
         self.samples = 0
 
     def _vec(self, v, n):

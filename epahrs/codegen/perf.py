@@ -1,8 +1,9 @@
 """``epahrs perf``: what one ``epahrs_update`` costs, and how close it stays to IPOPT.
 
 Counts are of tracking updates at a steady ``dt``: the first update (and any with a
-new ``dt``) also computes what depends only on ``dt`` and the config (the decays
-``e^(−Δt·rate)``, ``dynamics.constants``), reported apart.
+new ``dt``) also computes what depends only on ``dt`` and the config (the per-sample
+weights and decays, ``dynamics.constants``), reported apart, and so is an update
+whose ``dt`` changes every time (a jittery clock).
 
 - x86-64 instructions: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on
   the host build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float), the
@@ -75,11 +76,21 @@ def x86_instructions(gen, real, updates=10):
     return (_callgrind_update(gen, real, 2 * updates) - _callgrind_update(gen, real, updates)) / updates
 
 
-def _bench_elf(gen, target):
+def _bench_elf(gen, target, new_dt=False):
+    """``bench.c`` for ``target``; with ``new_dt`` (``-DBENCH_NEW_DT``) a ``dt`` that
+    changes at every update, built apart (``bench_TARGET_new_dt.elf``)."""
     ex = os.path.join(gen, "examples", "cortex-m")
-    run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS=-Os -ffunction-sections -fdata-sections "
-          f"-DEPAHRS_FLOAT -DBENCH_UPDATES={UPDATES[target]}"], cwd=ex)
-    return os.path.join(ex, "build", f"bench_{target}.elf")
+    elf = os.path.join(ex, "build", f"bench_{target}.elf")
+    flags = f"-Os -ffunction-sections -fdata-sections -DEPAHRS_FLOAT -DBENCH_UPDATES={UPDATES[target]}"
+    if not new_dt:
+        run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS={flags}"], cwd=ex)
+        return elf
+    if os.path.exists(elf):
+        os.remove(elf)  # make would keep it: it was built without the flag
+    run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS={flags} -DBENCH_NEW_DT"], cwd=ex)
+    out = os.path.join(ex, "build", f"bench_{target}_new_dt.elf")
+    os.replace(elf, out)
+    return out
 
 
 def _trace(elf, target, tmp):
@@ -93,11 +104,12 @@ def _trace(elf, target, tmp):
     return trace, addr
 
 
-def arm_instructions(gen, target, first=False):
+def arm_instructions(gen, target, first=False, new_dt=False):
     """Instructions per tracking update on ``target`` (the ``UPDATES`` after the first,
     between the last two marks of ``bench.c``); with ``first``, ``(steady, first)``:
-    also the first update's, which computes the constants of its ``dt``."""
-    elf = _bench_elf(gen, target)
+    also the first update's, which computes the constants of its ``dt``. With
+    ``new_dt``, every update has a ``dt`` of its own (a jittery clock)."""
+    elf = _bench_elf(gen, target, new_dt)
     with tempfile.TemporaryDirectory() as tmp:
         trace, addr = _trace(elf, target, tmp)
         lines = run_tool(["grep", "-n", "-m3", f"/{addr:08x}/", trace]).stdout.splitlines()
@@ -293,8 +305,8 @@ def vqf_ns_per_sample(rows, repeats=TIMING_REPEATS):
 
 def angle_to_ipopt(broad_dir=None, progress=None):
     """``{run: worst attitude difference (deg)}`` of the generated C (double) against
-    the IPOPT-reference run: both scenarios (default preset) and, with ``broad_dir``,
-    the BROAD trials (broad preset)."""
+    the IPOPT-reference run: both scenarios (scenarios preset) and, with ``broad_dir``,
+    the BROAD trials (default preset)."""
     from ..evaluation import bench, data, metrics, scenarios
     from .compare import c_run, reference_run
 
@@ -355,6 +367,7 @@ def measure(gen=None, broad_dir=None, progress=None):
             for target in ("m4f", "m0"):
                 out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
                     arm_instructions(gen, target, first=True)
+                out[f"{target}_instructions_new_dt"] = arm_instructions(gen, target, new_dt=True)
     if progress:
         progress("instructions, time, sizes")
     out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)

@@ -1,5 +1,5 @@
 """``epahrs fuzz`` and ``epahrs longrun``: the generated C under arbitrary input and over
-a long mission (issue 6). Both build a harness of ``generated_c/harness`` against the
+a long mission. Both build a harness of ``generated_c/harness`` against the
 library sources and parse the line it prints.
 
 - ``fuzz``: ``epahrs_fuzz.c`` with AddressSanitizer and UBSan (no recovery: any error

@@ -16,6 +16,7 @@ int epahrs_time_batch(const double *rows, long n, const double q0[4], const doub
     long i;
     int r, failures = 0;
     epahrs_config_default(&config);
+    config.frame = EPAHRS_FRAME_NED; /* the samples' frame (paper-sim) */
     config.start_time = 0;
     for (r = 0; r < repeats; ++r) {
         if (epahrs_init_attitude(&state, &config, q0, h) != EPAHRS_OK) return -1;

@@ -11,7 +11,7 @@ from ..config import preset
 from ..outputs import atomic_open
 from ..estimator import Estimator
 from ..symbolic import initial
-from . import metrics
+from . import data, metrics
 from .data import group_of
 from .methods import ekf_run
 from .peers import PEERS, run_peer
@@ -25,8 +25,9 @@ EKF_REAL_NOISE = np.array([0.005, 0.5, 0.05, 1e-6, 0.0])
 
 
 def config_for(name, log):
-    """``epahrs``: the preset tuned on BROAD; ``epahrs-paper``: the literal method."""
-    return preset("broad" if name == "epahrs" else "paper", frame=log.frame)
+    """``epahrs``: the default preset (tuned on real data); ``epahrs-paper``: the
+    paper's method."""
+    return preset("default" if name == "epahrs" else "paper", frame=log.frame)
 
 
 class RunReport:
@@ -127,13 +128,16 @@ def score(log, q):
             "inclination_rmse_deg": metrics.rmse(incl, mask)}
 
 
-def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None):
-    """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``."""
+def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1):
+    """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
+    each log first taken at ``1/resample`` of its rate (:func:`data.resample`)."""
     for name in estimators:
         if name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
+    logs = [data.resample(log, resample) for log in logs]
     out = {"trials": {}, "groups": {}, "seconds": {name: 0.0 for name in estimators},
-           "engine": engine, "real": real}
+           "engine": engine, "real": real, "resample": resample,
+           "rate_hz": float(np.mean([log.rate for log in logs])) if logs else None}
     for log in logs:
         row = {}
         for name in estimators:
@@ -159,7 +163,8 @@ def format_bench(res):
     """Per-trial rows and group means, ``total/heading/inclination`` per estimator."""
     names = list(next(iter(res["trials"].values())).keys())
     w = max(21, max(len(n) for n in names) + 2)
-    lines = ["total/heading/inclination RMSE in degrees (BROAD metric, movement samples)", "",
+    rate = f", resampled by {res['resample']} to {res['rate_hz']:.1f} Hz" if res.get("resample", 1) > 1 else ""
+    lines = [f"total/heading/inclination RMSE in degrees (BROAD metric, movement samples{rate})", "",
              f"{'trial':<34}" + "".join(f"{n:>{w}}" for n in names)]
 
     def cells(row):

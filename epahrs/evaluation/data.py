@@ -151,6 +151,29 @@ def read_log(path, fmt=None, frame="ENU"):
     raise ValueError(f"unknown format {fmt!r}: use broad or csv")
 
 
+def resample(log, k):
+    """``log`` at ``1/k`` of its rate: each block of ``k`` consecutive samples becomes
+    one, the gyro, accelerometer and magnetometer their block means (the gyro's mean
+    rate over the block: its integral divided by the block's length, for uniform
+    sampling), the time, the reference and the movement flag those of the block's last
+    sample. A trailing partial block is dropped; ``k = 1`` returns ``log``."""
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ValueError(f"resample factor must be an integer >= 1, got {k!r}")
+    if k == 1:
+        return log
+    n = len(log) // k
+    if n < 2:
+        raise ValueError(f"{log.name}: {len(log)} samples are too few to resample by {k}")
+    last = np.arange(n) * k + k - 1
+
+    def mean(arr):
+        return arr[:n * k].reshape(n, k, 3).mean(axis=1)
+
+    return Log(f"{log.name}", log.t[last], mean(log.gyr), mean(log.acc), mean(log.mag),
+               None if log.q_ref is None else log.q_ref[last],
+               None if log.movement is None else log.movement[last], frame=log.frame)
+
+
 def broad_trials(directory):
     """The BROAD trial files in ``directory``, sorted."""
     if not os.path.isdir(directory):

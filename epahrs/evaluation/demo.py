@@ -20,8 +20,8 @@ from .simulator import Noise
 
 #: (label, preset, solver) of the project's estimator; the EKFs are added by name.
 EPAHRS_METHODS = (
-    ("epahrs/ipopt", "default", "ipopt"),
-    ("epahrs/embedded", "default", "embedded"),
+    ("epahrs/ipopt", "scenarios", "ipopt"),
+    ("epahrs/embedded", "scenarios", "embedded"),
     ("epahrs-paper/ipopt", "paper", "ipopt"),
     ("epahrs-paper/embedded", "paper", "embedded"),
 )
@@ -54,7 +54,7 @@ def run_methods(scn, ipopt=True, show_progress=True):
         out[kind] = run_ekf(scn, kind)
     if ipopt and c_compiler_available():
         for real in ("double", "float"):
-            out[f"epahrs/C {real}"] = run_c(scn, "default", real)
+            out[f"epahrs/C {real}"] = run_c(scn, "scenarios", real)
     return out
 
 
@@ -101,6 +101,7 @@ def run_demo(outdir="out", show_progress=True):
         }
         entry["plot"] = plots.scenario_figure(scn, est, "epahrs/ipopt", os.path.join(outdir, figures[name]))
         results["scenarios"][name] = entry
+    results["paper_readings"] = paper_readings()
     results["non_weak_acceleration"] = non_weak_acceleration()
     results["constant_bias"] = constant_bias()
     for err in EXTREME_ERRORS_DEG:
@@ -113,6 +114,42 @@ def run_demo(outdir="out", show_progress=True):
     return results
 
 
+#: The readings of the paper's prediction (§4), each the paper preset with its
+#: ``prediction`` and ``accel_tau``: the whole state by the natural spline through the
+#: last estimates (the literal reading), the quaternion by the kinematic propagation and
+#: the acceleration by the spline, and the kinematic propagation of the last estimate with
+#: its acceleration held (the ``paper`` preset).
+PAPER_READINGS = {
+    "spline (whole state)": {"prediction": "spline"},
+    "kinematic q, spline a": {"prediction": "gyro+spline"},
+    "kinematic q, a held (paper)": {"prediction": "gyro", "accel_tau": math.inf},
+}
+
+
+#: deg: the paper's method trusts the accelerometer fully, so paper-sim's 1 m/s²
+#: acceleration alone tilts it by up to atan(1/9.81) = 5.8°: it "converges" below this.
+READING_SETTLE_DEG = 10.0
+
+
+def paper_readings():
+    """The paper's method under each reading of its prediction (:data:`PAPER_READINGS`)
+    on both scenarios and from 180°: the figures of :func:`metrics.summary`, and the
+    time after which the error stays below :data:`READING_SETTLE_DEG`."""
+    out = {}
+    for label, changes in PAPER_READINGS.items():
+        cfg = preset("paper", **changes)
+        out[label] = {}
+        for name, scn in (("paper-sim", scenarios.paper_sim()), ("paper-exp", scenarios.paper_exp()),
+                          ("paper-sim 180°", scenarios.paper_sim(init_error_deg=180.0))):
+            rec = scn.recording
+            est = run_epahrs(scn, cfg, "embedded")
+            fig = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
+            settle = metrics.convergence_time(rec.t, metrics.error_angles(est.q, rec.q)[0], READING_SETTLE_DEG)
+            fig["settle_time_s"] = None if settle is None else settle - float(rec.t[0])
+            out[label][name] = fig
+    return out
+
+
 def non_weak_acceleration():
     """paper-exp with the constant 2 m/s² offset alone: mean inclination error after
     the return, per method, against the 11.52° tilt that explains the offset."""
@@ -120,8 +157,8 @@ def non_weak_acceleration():
     rec = scn.recording
     mask = rec.t >= scn.score_from
     runs = {
-        "epahrs": lambda: run_epahrs(scn, "default", "embedded"),
-        "epahrs (heading-only mag)": lambda: run_epahrs(scn, preset("default", w_mag=0.0), "embedded"),
+        "epahrs": lambda: run_epahrs(scn, "scenarios", "embedded"),
+        "epahrs (heading-only mag)": lambda: run_epahrs(scn, preset("scenarios", w_mag=0.0), "embedded"),
         "epahrs-paper": lambda: run_epahrs(scn, "paper", "embedded"),
         "mekf": lambda: run_ekf(scn, "mekf"),
         "aekf": lambda: run_ekf(scn, "aekf"),
@@ -138,7 +175,7 @@ def constant_bias():
     noise = Noise(bias_tau=math.inf, bias_drive=0.0)
     scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise)
     rec = scn.recording
-    est = {"epahrs": run_epahrs(scn, "default", "embedded"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
+    est = {"epahrs": run_epahrs(scn, "scenarios", "embedded"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
     return {
         "initial_bias_rad_s": float(np.linalg.norm(rec.bias[0])),
         "bias_error_after_60s_rad_s": {k: float(np.linalg.norm(e.bias[-1] - rec.bias[-1])) for k, e in est.items()},
@@ -170,6 +207,15 @@ def format_tables(results):
         lines.append(f"  worst attitude difference generated C vs IPOPT, whole run: {c_diffs or 'no C compiler'}")
         lines.append(f"  IPOPT failures: {entry['ipopt_failures']}")
         lines.append("")
+    lines.append("Readings of the paper's prediction (paper preset, embedded solver): total RMSE in deg / "
+                 f"time after which the error stays < {READING_SETTLE_DEG:g}° in s")
+    cases = list(next(iter(results["paper_readings"].values())))
+    lines.append(f"  {'reading':<30}" + "".join(f"{c:>22}" for c in cases))
+    for label, row in results["paper_readings"].items():
+        cells = "".join(f"{format(row[c]['rmse_total_deg'], '.2f') + ' / ' + _fmt(row[c]['settle_time_s'], '.2f', ' s'):>22}"
+                        for c in cases)
+        lines.append(f"  {label:<30}{cells}")
+    lines.append("")
     nwa = results["non_weak_acceleration"]
     lines.append(f"Non-weak acceleration (paper-exp, constant 2 m/s² offset alone; it is a tilt of "
                  f"{nwa['unexplained_tilt_deg']:.2f}° if nothing absorbs it): mean inclination error after the return")

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from ..config import preset
 from ..estimator import Estimator
 from ..symbolic.baselines import aekf_function, mekf_function
 
@@ -23,11 +24,17 @@ class Estimates:
     max_embedded_diff: float | None = None  #: per-sample |Newton − IPOPT|, same problem
 
 
-def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
+def scenario_config(config, rec):
+    """A preset name as the preset in the recording's frame; a ``Config`` as it is."""
+    return preset(config, frame=rec.frame) if isinstance(config, str) else config
+
+
+def run_epahrs(scn, config="scenarios", solver="ipopt", progress=None, **kwargs):
     """The estimation-prediction AHRS on a scenario, started at ``scn.q0_est`` with
-    the true field (the start of the C API's ``epahrs_init_attitude``)."""
+    the true field (the start of the C API's ``epahrs_init_attitude``); a preset name
+    is taken in the scenario's frame."""
     rec = scn.recording
-    est = Estimator(config, solver=solver, **kwargs)
+    est = Estimator(scenario_config(config, rec), solver=solver, **kwargs)
     est.init(q=scn.q0_est, h=rec.h)
     x0 = est.estimate
     res = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt, progress=progress)
@@ -41,7 +48,7 @@ def run_epahrs(scn, config="default", solver="ipopt", progress=None, **kwargs):
     )
 
 
-def run_c(scn, config="default", real="double"):
+def run_c(scn, config="scenarios", real="double"):
     """The generated C (built with the system compiler) on a scenario."""
     from ..codegen.compare import c_run
 

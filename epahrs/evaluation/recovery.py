@@ -1,4 +1,4 @@
-"""Recovery after bursts of bad samples (issue 6), measured on ``paper-sim``.
+"""Recovery after bursts of bad samples, measured on ``paper-sim``.
 
 The scenario runs twice from the true attitude: clean, and with a burst of bad samples
 (0.5 s from t = 40 s, the rotation going on underneath). Each sample goes through the
@@ -53,7 +53,7 @@ def _running_rms(err, n):
     return np.concatenate([np.full(n - 1, np.nan), out])
 
 
-def recovery(kind, engine="c", config="default"):
+def recovery(kind, engine="c", config="scenarios"):
     """``{samples_to_recover, seconds_to_recover, max_diff_deg, error_before_deg,
     resets}`` of one burst (``samples_to_recover`` is None if it never recovers)."""
     cfg = preset(config) if isinstance(config, str) else config

@@ -1,4 +1,4 @@
-"""The paper's scenarios (§5, DESIGN §7): seeded, deterministic, documented.
+"""The paper's scenarios (§5; docs/benchmarks.md, "The paper's scenarios"): seeded, deterministic, documented.
 
 - ``paper-sim`` (Fig. 2): a smooth rotation about all three axes, an inertial
   acceleration ``a = [sin(2π f_a t), 0, 0]`` m/s² in N, gyro bias and noise per §2,

@@ -1,4 +1,4 @@
-"""Simulator of the sensor models of DESIGN §2 (paper eqs. 15-18).
+"""Simulator of the sensor models of the paper's eqs. 15-18 (docs/estimator.md, "Sensor models").
 
 The true body rate is held constant over each sample interval, so the truth is
 propagated with the exact step of eq. 9 and a gyro sample describes exactly the

@@ -1,4 +1,4 @@
-"""Simulation and checks of the driver-torque estimator (eqs. 22-23, DESIGN §6)."""
+"""Simulation and checks of the driver-torque estimator (eqs. 22-23, docs/torque.md)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,7 @@
-"""``epahrs tune``: the grid search that set the ``broad`` preset (one parameter set
-for all trials, scored by the mean total RMSE of the BROAD metric)."""
+"""``epahrs tune``: the search behind the ``default`` preset. One parameter set for
+every trial and every rate: each candidate runs on every log at each resampling
+factor (``data.resample``), scored by the mean total RMSE of the BROAD metric at each
+rate; candidates are ranked by their worst rate."""
 
 from __future__ import annotations
 
@@ -9,23 +11,52 @@ import numpy as np
 
 from ..config import preset
 from .bench import run_ours, score
+from .data import resample
 
-#: The grid around the ``broad`` preset: μ (per sample at 285.7 Hz), the heading
-#: weight, and the inertial low-pass of the accelerometer (``inf``: off).
-GRID = {"mu": (2e-4, 5e-4, 1e-3), "w_head": (0.22, 0.32, 0.5), "acc_lowpass_tau": (float("inf"), 3.0)}
+#: The resampling factors of the search (BROAD's 285.7 Hz down to 47.6 Hz).
+FACTORS = (1, 2, 3, 6)
+#: The grid: the tilt and heading time constants and the accelerometer's low-pass in N.
+GRID = {"tau_acc": (1.0, 2.0, 4.0), "tau_mag": (10.0, 20.0, 40.0), "acc_lowpass_tau": (1.5, 3.0, 6.0)}
+#: The parameters the sensitivity table varies (×½ and ×2).
+TUNED = ("tau_acc", "tau_mag", "acc_lowpass_tau", "start_tau_acc", "accel_tau")
+FIGURES = ("total_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg")
 
 
-def tune(logs, grid=GRID, engine="c", progress=None):
-    """Every grid point on every log; rows sorted by mean total RMSE."""
+def evaluate(logs, changes, factors=FACTORS, engine="c"):
+    """The default preset with ``changes`` on every log at every factor:
+    ``{**changes, "by_factor": {K: {figure: mean over logs}}, "worst_total_deg": ...}``."""
+    by_factor = {}
+    for k in factors:
+        figs = []
+        for log in logs:
+            low = resample(log, k)
+            figs.append(score(low, run_ours(low, preset("default", frame=low.frame, **changes), engine)[0][:, :4]))
+        by_factor[k] = {f: float(np.mean([g[f] for g in figs])) for f in FIGURES}
+    return {**changes, "by_factor": by_factor, "worst_total_deg": max(v["total_rmse_deg"] for v in by_factor.values())}
+
+
+def tune(logs, grid=GRID, factors=FACTORS, engine="c", progress=None):
+    """Every grid point (:func:`evaluate`); rows sorted by their worst rate's total."""
     rows = []
     names = list(grid)
     for values in itertools.product(*(grid[n] for n in names)):
-        changes = dict(zip(names, values))
-        figs = [score(log, run_ours(log, preset("broad", frame=log.frame, **changes), engine)[0][:, :4])
-                for log in logs]
-        row = {**changes, **{k: float(np.mean([f[k] for f in figs]))
-                             for k in ("total_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg")}}
+        row = evaluate(logs, dict(zip(names, values)), factors, engine)
         rows.append(row)
         if progress is not None:
             progress(row)
-    return sorted(rows, key=lambda r: r["total_rmse_deg"])
+    return sorted(rows, key=lambda r: r["worst_total_deg"])
+
+
+def sensitivity(logs, names=TUNED, factors=FACTORS, engine="c", progress=None):
+    """The default preset, then each parameter of ``names`` at ½ and 2× its value."""
+    base = preset("default")
+    rows = [evaluate(logs, {}, factors, engine)]
+    if progress is not None:
+        progress(rows[0])
+    for name in names:
+        for scale in (0.5, 2.0):
+            row = evaluate(logs, {name: getattr(base, name) * scale}, factors, engine)
+            rows.append(row)
+            if progress is not None:
+                progress(row)
+    return rows

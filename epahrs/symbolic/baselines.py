@@ -1,4 +1,4 @@
-"""Baselines the paper compares with (DESIGN §5), from the same symbolic blocks.
+"""Baselines the paper compares with (docs/estimator.md, "Baselines"), from the same symbolic blocks.
 
 - MEKF: multiplicative EKF (Lefferts, Markley, Shuster 1982), nominal ``[q, υ]``,
   error state ``[δθ, δυ]`` with ``q_true = q ⊗ exp(δθ/2)`` (δθ in the body frame).

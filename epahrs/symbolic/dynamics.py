@@ -10,7 +10,7 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     rest_t 1    s, time the sensor has been still
     time   1    s, time since init (drives the start-up gain schedule)
     mag_norm 1  norm of the first magnetometer sample (0: take the next one)
-    acc_n  3    accelerometer low-passed in N (when acc_n_rate > 0)
+    acc_n  3    accelerometer low-passed in N (when acc_lowpass_tau is finite)
 
 One update is ``predict`` (the gyro; then ``spline`` when its weights are not zero)
 → ``measure`` → solve eq. 19 (IPOPT, or the embedded solver's loop over
@@ -25,19 +25,38 @@ import casadi as ca
 
 import numpy as np
 
-from ..config import PARAM_INDEX, PARAM_NAMES
+from ..parameters import VECTOR_INDEX, VECTOR_NAMES
 from .initial import field_from_sample, triad
-from .problem import (NP, NX, field_vector, frame_constants, gravity_vector, north_vector, param, step_constants,
-                      up_vector)
+from .problem import NW, NX, frame_axes, step_constants
 from .quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
                          rotate_unit_to_body, to_euler)
-from .scalar import clamp, exp_neg, inverse_norm, smax
+from .scalar import clamp, exp_neg, expm1, inverse_norm, smax, smin
 from .spline import extrapolation_coefficients
+
+NP = len(VECTOR_NAMES)  #: size of the runtime parameter vector
+
+
+def param(p, name):
+    """Entry ``name`` of the runtime parameter vector ``p`` (``parameters.VECTOR_NAMES``)."""
+    return p[VECTOR_INDEX[name]]
+
+
+def frame_vectors(p):
+    """``(g, n)``: gravity and the unit north of N for the runtime vector's ``frame``
+    (0: NED, ``g = [0, 0, g0]``, ``n = [1, 0, 0]``; 1: ENU, ``g = [0, 0, −g0]``,
+    ``n = [0, 1, 0]``), by arithmetic on the index."""
+    e = param(p, "frame")
+    return ca.vertcat(0, 0, param(p, "g0") * (1 - 2 * e)), ca.vertcat(1 - e, e, 0)
+
+
+def field_vector(p):
+    """The unit reference field ``h`` the runtime vector carries."""
+    return ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
 
 
 def history_length(n):
     """How many past estimates the spline of length ``n`` weighs: its extrapolation is
-    a FIR whose older weights are zero (DESIGN §4a: ``2 x_k − x_{k−1}`` for every
+    a FIR whose older weights are zero (docs/estimator.md: ``2 x_k − x_{k−1}`` for every
     ``n``), so the state keeps only the last ones."""
     c = extrapolation_coefficients(n)
     return n - int(np.flatnonzero(c)[0])
@@ -60,22 +79,43 @@ def _inputs(n):
     return layout, s, ca.SX.sym("gyr", 3), ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("dt"), ca.SX.sym("p", NP)
 
 
-#: The rates whose per-sample decays ``e^(−Δt·rate)`` the update takes.
-DECAY_RATES = ("accel_rate", "acc_n_rate", "bias_rate", "rest_lp_rate")
+#: The time constants whose per-sample decays ``e^(−Δt/τ)`` the update takes.
+DECAYS = ("accel_tau", "acc_lowpass_tau", "bias_tau", "rest_lp_tau")
+
+#: The time constants of eq. 19's corrections and the per-sample weights they give
+#: (:func:`weight`).
+WEIGHTS = (("acc_weight", "tau_acc"), ("start_acc_weight", "start_tau_acc"), ("head_weight", "tau_mag"))
 
 #: What the update needs that depends only on ``Δt`` and the config (:func:`constants`),
 #: in order: the C update computes them (``epahrs_kernel_constants``) only when ``Δt``
-#: changes.
-CONSTANTS = tuple(f"decay_{name}" for name in DECAY_RATES) + (
+#: changes, so a ``Δt`` that changes at every sample costs this kernel at every sample.
+CONSTANTS = tuple(f"decay_{name}" for name in DECAYS) + tuple(name for name, _ in WEIGHTS) + (
     "up_x", "up_y", "up_z", "east_x", "east_y", "east_z", "sin_dip_ref", "inv_start_time", "inv_g2")
 
 
+#: ``Δt/τ`` beyond which a correction is whole: its weight stops at ``(e^16 − 1)/4``
+#: (2.2e6, a per-sample gain of 1 − 1e-7), so the per-sample problem stays well
+#: conditioned when ``Δt`` is far longer than ``τ``.
+MAX_STEPS_PER_TAU = 16.0
+
+
+def weight(dt, tau):
+    """The per-sample weight of a correction with time constant ``τ`` (the attitude
+    prior's weight 1): ``(e^(Δt/τ) − 1)/4``. For a small error the solve of eq. 19 then
+    keeps ``¼/(W + ¼) = e^(−Δt/τ)`` of it per sample, ``e^(−t/τ)`` after ``t`` seconds at
+    any rate; ``τ = inf`` gives 0 (no correction); ``Δt/τ`` is capped at
+    :data:`MAX_STEPS_PER_TAU`."""
+    return 0.25 * expm1(smin(dt / tau, MAX_STEPS_PER_TAU))
+
+
 def constants(dt, p):
-    """:data:`CONSTANTS`: the decays ``e^(−Δt·rate)`` of :data:`DECAY_RATES`; the up
-    axis ``u = −g/|g|`` and east axis ``n × u`` of N; ``sin(dip)`` of the reference
-    field, ``−⟨h, u⟩/|h|``; ``1/T_start`` (of the start-up ramp) and ``1/|g|²``."""
-    (up, east, inv_g2), h = frame_constants(p), field_vector(p)
-    return ca.vertcat(*[exp_neg(dt * param(p, name)) for name in DECAY_RATES], up, east,
+    """:data:`CONSTANTS`: the decays ``e^(−Δt/τ)`` of :data:`DECAYS`; the weights of
+    :data:`WEIGHTS`; the up axis ``u = −g/|g|`` and east axis ``n × u`` of N
+    (:func:`frame_vectors`); ``sin(dip)`` of the reference field, ``−⟨h, u⟩/|h|``;
+    ``1/T_start`` (of the start-up ramp) and ``1/|g|²``."""
+    (up, east, inv_g2), h = frame_axes(*frame_vectors(p)), field_vector(p)
+    return ca.vertcat(*[exp_neg(dt / param(p, name)) for name in DECAYS],
+                      *[weight(dt, param(p, tau)) for _, tau in WEIGHTS], up, east,
                       -ca.dot(h, up) / ca.norm_2(h), 1 / smax(param(p, "start_time"), 1e-12), inv_g2)
 
 
@@ -106,28 +146,27 @@ def spline_blend(layout, n, s, x_gyro, p):
     hist = ca.reshape(s[layout["hist"]], NX, history_length(n))
     spline = hist @ ca.DM(extrapolation_coefficients(n)[n - history_length(n):])
     q_prop, a_held = x_gyro[0:4], x_gyro[4:7]
-    q_hat = normalize(q_prop + param(p, "spline_q") * (spline[0:4] - q_prop))
-    return ca.vertcat(q_hat, a_held + param(p, "spline_a") * (spline[4:7] - a_held))
+    prediction = param(p, "prediction")  # 0: gyro, 1: spline, 2: gyro+spline
+    q_hat = normalize(q_prop + (prediction == 1) * (spline[0:4] - q_prop))
+    return ca.vertcat(q_hat, a_held + (prediction >= 1) * (spline[4:7] - a_held))
 
 
 def uses_spline(p):
-    """The update blends the spline in (:func:`spline_blend`) for this ``p``."""
-    return param(p, "spline_q") != 0 or param(p, "spline_a") != 0
+    """The update blends the spline in (:func:`spline_blend`) for this ``p``: the
+    prediction is not ``gyro``."""
+    return param(p, "prediction") != 0
 
 
 def _measure(layout, s, xhat, time, acc, mag, c, p):
     q_hat = xhat[0:4]
     acc_ok = within_range(acc, param(p, "acc_range"))
     inv_norm = inverse_norm(mag)
-    # The accelerometer as sampled: with acc_n_rate > 0, inertial_function replaces it.
+    # The accelerometer as sampled: with acc_lowpass_tau finite, inertial_function replaces it.
     y = ca.vertcat(acc, mag * inv_norm)
     norm = ca.sumsqr(mag) * inv_norm
-    sched = schedule(p, time, constant(c, "inv_start_time"), field_plausible(layout, s, q_hat, y[3:6], norm, p, c),
-                     acc_ok)
-    p_eff = ca.vertcat(*[sched[SCHEDULED.index(name)] if name in SCHEDULED else p[i]
-                         for i, name in enumerate(PARAM_NAMES)])
-    k = step_constants(xhat, y, p_eff, (constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2")))
-    return y, sched, k, norm
+    w = problem_vector(p, time, c, field_plausible(layout, s, q_hat, y[3:6], norm, p, c), acc_ok)
+    k = step_constants(xhat, y, w, (constant(c, "up_x", 3), constant(c, "east_x", 3), constant(c, "inv_g2")))
+    return y, w, k, norm
 
 
 def gyro_ok(gyr, p):
@@ -154,12 +193,12 @@ def within_range(v, full_scale):
 
 def inertial_lowpass(layout, s, q_prop, acc, p, time, c):
     """``(y_A, acc_n)``: the accelerometer taken to N with the propagated attitude and
-    low-passed there (rate ``acc_n_rate`` > 0; an extension after VQF), and back in the
+    low-passed there (``acc_lowpass_tau`` finite; an extension after VQF), and back in the
     body frame, the measurement of eq. 19: translational acceleration averages out in
     N, gravity does not. Follows the sample itself during the start-up ramp; a
     saturated sample leaves the low-pass as it was."""
     ramp = startup_ramp(p, time, constant(c, "inv_start_time"))
-    alpha = ca.if_else(ca.logic_or(ramp > 0, time <= 0), 1, 1 - constant(c, "decay_acc_n_rate"))
+    alpha = ca.if_else(ca.logic_or(ramp > 0, time <= 0), 1, 1 - constant(c, "decay_acc_lowpass_tau"))
     held = s[layout["acc_n"]]
     acc_n = ca.if_else(within_range(acc, param(p, "acc_range")), held + alpha * (rotate_to_nav(q_prop, acc) - held),
                        held)
@@ -172,14 +211,14 @@ def reference_norm(layout, s, norm):
 
 
 def field_plausible(layout, s, q_hat, y_mag, norm, p, c):
-    """Magnetic disturbance check (DESIGN §4a): the field's norm ``norm`` within
-    ``mag_norm_th`` (relative) of the first sample's, and ``sin(dip)`` of its direction
-    ``y_mag`` (with the predicted up) within ``mag_dip_th`` of the reference field's."""
+    """Magnetic disturbance check (docs/estimator.md, "The per-sample problem"): the field's norm ``norm`` within
+    ``mag_norm_tol`` (relative) of the first sample's, and ``sin(dip)`` of its direction
+    ``y_mag`` (with the predicted up) within ``mag_dip_tol`` of the reference field's."""
     sin_dip = -ca.dot(rotate_unit_to_body(q_hat, constant(c, "up_x", 3)), y_mag)
     sin_dip_ref = constant(c, "sin_dip_ref")
     ref = reference_norm(layout, s, norm)  # > 0: a product, not a division
-    return ca.logic_and(ca.fabs(norm - ref) < param(p, "mag_norm_th") * ref,
-                        ca.fabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_th"))
+    return ca.logic_and(ca.fabs(norm - ref) < param(p, "mag_norm_tol") * ref,
+                        ca.fabs(sin_dip - sin_dip_ref) < param(p, "mag_dip_tol"))
 
 
 def startup_ramp(p, time, inv_start_time):
@@ -188,44 +227,44 @@ def startup_ramp(p, time, inv_start_time):
     return ca.if_else(param(p, "start_time") > 0, smax(0, 1 - time * inv_start_time), 0)
 
 
-#: The parameters the start-up schedule and the sensor checks change, in the order of
-#: :func:`schedule`'s output.
-SCHEDULED = ("mu", "w_acc", "w_mag", "w_head")
-
-
-def scheduled_params(p, sched):
-    """``p`` with the entries :data:`SCHEDULED` replaced by ``sched`` (numpy): the
-    parameters the solve of eq. 19 takes."""
-    out = np.array(p, dtype=float).ravel().copy()
-    out[[PARAM_INDEX[name] for name in SCHEDULED]] = np.asarray(sched, dtype=float).ravel()
-    return out
-
-
-def schedule(p, time, inv_start_time, field_ok=1, acc_ok=1):
-    """The values of :data:`SCHEDULED` on the start-up schedule (an extension of the paper):
-    ``μ_eff = μ + (μ_start − μ) · max(0, 1 − t/T_start)``, a high gain while the
-    estimate converges from an arbitrary start, then the nominal one; and no
-    heading-only term until the ramp ends. After it, the magnetometer terms are off
-    while the field is implausible (``field_ok`` false); the accelerometer term is
-    off for a saturated sample (``acc_ok`` false)."""
-    ramp = startup_ramp(p, time, inv_start_time)
+def problem_vector(p, time, c, field_ok=1, acc_ok=1):
+    """The problem vector ``w`` of eq. 19 at this sample (``problem.PROBLEM_NAMES``):
+    the weights on the start-up schedule (an extension of the paper),
+    ``A = A_τ + (A_start − A_τ) · max(0, 1 − t/T_start)``, a high gain while the
+    estimate converges from an arbitrary start, then the nominal one; ``M = w_mag² A``;
+    no heading-only term ``H`` until the ramp ends. After it, the magnetometer terms
+    are off while the field is implausible (``field_ok`` false); the accelerometer term
+    is off for a saturated sample (``acc_ok`` false). Then ``P = p_a²``, the frame and
+    field, and the solver's tolerance and step limit."""
+    ramp = startup_ramp(p, time, constant(c, "inv_start_time"))
     use_mag = ca.logic_or(ramp > 0, field_ok)
-    mu = param(p, "mu")
-    values = {
-        "mu": mu + (param(p, "mu_start") - mu) * ramp,
-        "w_acc": ca.if_else(acc_ok, param(p, "w_acc"), 0),
+    nominal = constant(c, "acc_weight")
+    acc = nominal + (constant(c, "start_acc_weight") - nominal) * ramp
+    return ca.vertcat(
+        ca.if_else(acc_ok, acc, 0),
+        ca.if_else(use_mag, param(p, "w_mag") ** 2 * acc, 0),
         # Heading-only term off during start-up: alone, the vector terms form a
         # Wahba problem, whose only local minimum is the global one.
-        "w_head": ca.if_else(ca.logic_and(ramp <= 0, field_ok), param(p, "w_head"), 0),
-        "w_mag": ca.if_else(use_mag, param(p, "w_mag"), 0),
-    }
-    return ca.vertcat(*[values[name] for name in SCHEDULED])
+        ca.if_else(ca.logic_and(ramp <= 0, field_ok), constant(c, "head_weight"), 0),
+        param(p, "p_a") ** 2, frame_vectors(p)[0], constant(c, "east_x", 3), field_vector(p),
+        param(p, "solve_tol"), param(p, "solve_max_iter"))
+
+
+@functools.lru_cache(maxsize=None)
+def nominal_problem_function():
+    """``w = nominal_problem(dt, p)``: the problem vector of eq. 19 after the start-up
+    ramp, every sensor usable (:func:`problem_vector`): the per-sample problem a
+    config poses at a sample period ``dt``."""
+    dt, p = ca.SX.sym("dt"), ca.SX.sym("p", NP)
+    c = constants(dt, p)
+    w = problem_vector(p, param(p, "start_time"), c)
+    return ca.Function("epahrs_nominal_problem", [dt, p], [w], ["dt", "p"], ["w"])
 
 
 def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c, p):
     hist = s[layout["hist"]]
     bias = s[layout["bias"]]
-    # Bias observer (DESIGN §4): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
+    # Bias observer (docs/estimator.md, "Prediction and bias"): the correction q_e = q̄_prop ⊗ q̃ (eq. 8) drives an
     # integrator, with the Gauss-Markov decay of eq. 16.
     # Its rotation vector 2 vec(q_e) (sign of q_e0 taken positive), times the gain: the
     # scalars multiplied first, the sign by copysign (a sign-bit operation in C). The
@@ -233,11 +272,11 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
     # convergence are not gyro bias.
     q_e = product(conjugate(q_prop), x_new[0:4])
     gain = ca.if_else(startup_ramp(p, time, constant(c, "inv_start_time")) > 0, 0, param(p, "bias_gain"))
-    bias_obs = constant(c, "decay_bias_rate") * bias - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
-    # Rest detection (DESIGN §4a): gyro and accelerometer close to their low-pass
+    bias_obs = constant(c, "decay_bias_tau") * bias - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
+    # Rest detection: gyro and accelerometer close to their low-pass
     # for rest_time seconds, and a plausible bias: then the bias is the low-pass.
     # Either estimate is clamped to the plausible range ±bias_max per axis.
-    alpha = 1 - constant(c, "decay_rest_lp_rate")
+    alpha = 1 - constant(c, "decay_rest_lp_tau")
     gyr_lp = s[layout["gyr_lp"]] + alpha * (gyr - s[layout["gyr_lp"]])
     acc_lp = s[layout["acc_lp"]] + alpha * (acc - s[layout["acc_lp"]])
     still = ca.logic_and(
@@ -248,7 +287,7 @@ def _correct(layout, n, s, x_new, q_prop, acc_n, time, gyr, acc, mag_norm, dt, c
         ca.sumsqr(gyr_lp) < param(p, "bias_max") ** 2,
     )
     rest_t = ca.if_else(still, s[layout["rest_t"]] + dt, 0)
-    at_rest = ca.logic_and(param(p, "rest_on") > 0.5, rest_t >= param(p, "rest_time"))
+    at_rest = ca.logic_and(param(p, "rest_bias") > 0.5, rest_t >= param(p, "rest_time"))
     bias_max = param(p, "bias_max")
     bias_new = clamp(ca.if_else(at_rest, gyr_lp, bias_obs), -bias_max, bias_max)
     return ca.vertcat(hist[NX:], x_new, bias_new, gyr_lp, acc_lp, rest_t, time + dt,
@@ -267,7 +306,7 @@ def predict_function(n, real="double"):
     ``"float"``, Python and the double C ``"double"``)."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
     c = ca.SX.sym("c", len(CONSTANTS))
-    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_rate"), real)
+    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, constant(c, "decay_accel_tau"), real)
     return ca.Function("epahrs_kernel_predict", [s, gyr, dt, c, p],
                        [ca.vertcat(q_prop, a_held), elapsed(layout, s, gyr, p)],
                        ["state", "gyr", "dt", "c", "p"], ["x_gyro", "time"], {"cse": True})
@@ -285,24 +324,24 @@ def spline_function(n):
 
 @functools.lru_cache(maxsize=None)
 def measure_function(n):
-    """``(y, sched, k, |b_M|) = measure(state, x̂, time, acc, mag, c, p)``: the
-    measurement ``y`` of eq. 19 (with ``acc_n_rate`` > 0 :func:`inertial_function`
-    then replaces its accelerometer part), the scheduled parameters
-    (:func:`scheduled_params` makes the solve's parameter vector of them), the solver
-    step's constants (``problem.step_constants`` with them), and for ``correct`` the
-    field's norm; ``time`` from :func:`predict_function`."""
+    """``(y, w, k, |b_M|) = measure(state, x̂, time, acc, mag, c, p)``: the
+    measurement ``y`` of eq. 19 (with ``acc_lowpass_tau`` finite :func:`inertial_function`
+    then replaces its accelerometer part), the problem vector ``w`` every solver of
+    eq. 19 takes (:func:`problem_vector`), the solver step's constants
+    (``problem.step_constants`` of it), and for ``correct`` the field's norm; ``time``
+    from :func:`predict_function`."""
     layout, s, _, acc, mag, _, p = _inputs(n)
     xhat, time, c = ca.SX.sym("xhat", NX), ca.SX.sym("time"), ca.SX.sym("c", len(CONSTANTS))
     return ca.Function(
         "epahrs_kernel_measure", [s, xhat, time, acc, mag, c, p], list(_measure(layout, s, xhat, time, acc, mag, c, p)),
-        ["state", "xhat", "time", "acc", "mag", "c", "p"], ["y", "sched", "k", "mag_norm"], {"cse": True},
+        ["state", "xhat", "time", "acc", "mag", "c", "p"], ["y", "w", "k", "mag_norm"], {"cse": True},
     )
 
 
 @functools.lru_cache(maxsize=None)
 def inertial_function(n):
     """``(y_A, acc_n) = inertial(state, q_prop, acc, time, c, p)``:
-    :func:`inertial_lowpass`, which the update runs only with ``acc_n_rate`` > 0 (else
+    :func:`inertial_lowpass`, which the update runs only with ``acc_lowpass_tau`` finite (else
     ``y_A`` is the sample and ``acc_n`` stays as it is)."""
     layout, s, _, acc, _, _, p = _inputs(n)
     q_prop, time, c = ca.SX.sym("q_prop", 4), ca.SX.sym("time"), ca.SX.sym("c", len(CONSTANTS))
@@ -348,8 +387,9 @@ def init_function(n):
     """``(state, h) = init(acc, mag, p)``: TRIAD attitude and the reference field with
     the dip of one sample (``p``'s ``h`` entries are not used)."""
     acc, mag, p = ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("p", NP)
-    up = up_vector(p)
-    h = field_from_sample(acc, mag, up, north_vector(p))
+    g, north = frame_vectors(p)
+    up = g * -inverse_norm(g)
+    h = field_from_sample(acc, mag, up, north)
     q = triad(acc, mag, h, up)
     return ca.Function("epahrs_kernel_init", [acc, mag, p], [initial_state(n, q, acc, ca.norm_2(mag)), h],
                        ["acc", "mag", "p"], ["state", "h"])
@@ -362,7 +402,7 @@ def propagate_function(n, real="double"):
     kinematic step (eq. 9), the acceleration held and decayed, the rest detector
     reset, everything else kept; ``real`` as in :func:`predict_function`."""
     layout, s, gyr, _, _, dt, p = _inputs(n)
-    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt * param(p, "accel_rate")), real)
+    q_prop, a_held = _gyro_step(layout, n, s, gyr, dt, p, exp_neg(dt / param(p, "accel_tau")), real)
     x_new = ca.vertcat(normalize(q_prop), a_held)
     out = ca.vertcat(s[layout["hist"]][NX:], x_new, s[layout["hist"].stop:layout["rest_t"].start], 0,
                      s[layout["time"]] + dt, s[layout["time"].stop:])
@@ -377,7 +417,7 @@ def init_attitude_function(n):
     q, p = ca.SX.sym("q", 4), ca.SX.sym("p", NP)
     q_unit = normalize(q)
     return ca.Function("epahrs_kernel_init_attitude", [q, p],
-                       [initial_state(n, q_unit, rotate_to_body(q_unit, -gravity_vector(p)))],
+                       [initial_state(n, q_unit, rotate_to_body(q_unit, -frame_vectors(p)[0]))],
                        ["q", "p"], ["state"])
 
 

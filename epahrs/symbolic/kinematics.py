@@ -1,4 +1,4 @@
-"""Attitude kinematics (paper eq. 9, written scalar-first as in DESIGN §1).
+"""Attitude kinematics (paper eq. 9, written scalar-first as in docs/estimator.md).
 
 The paper's eqs. (9)-(11) use a scalar-last quaternion; here the equation is
 derived for ``q`` scalar first rotating body vectors into N:

@@ -1,11 +1,16 @@
-"""The per-sample estimation problem (paper eqs. 19-21, DESIGN §3) and its solvers.
+"""The per-sample estimation problem (paper eqs. 19-21) and its solvers.
 
 Decision variable ``x = [q0, q1, q2, q3, a_x, a_y, a_z]``; given the prediction
-``x̂`` and the measurement ``y = [b_A; b_M/|b_M|]``::
+``x̂``, the measurement ``y = [b_A; b_M/|b_M|]`` and the problem vector ``w``
+(:data:`PROBLEM_NAMES`)::
 
-    x̃ = argmin_x f(x; x̂, y, p)   s.t.   qᵀq = 1                  (eq. 19)
+    x̃ = argmin_x f(x; x̂, y, w)   s.t.   qᵀq = 1                  (eq. 19)
 
-with ``f`` documented in :mod:`epahrs.config`. Two solvers of the same problem:
+    f = ½ [ A ‖(C(q)(a − g) − y_A)/|g|‖² + M ‖C(q) h − y_M‖² + H e_head(q)²
+            + ‖q̂ − q‖² + P ‖(â − a)/|g|‖² ] / (1 + A)
+
+the paper's ``½ [μ ‖W (MS(x) − y)‖² + (1 − μ) ‖P (x̂ − x)‖²]`` divided by ``1 − μ``, the
+weights made dimensionless (``docs/estimator.md``). Two solvers of the same problem:
 
 - :func:`ipopt_solver`: IPOPT through ``casadi.nlpsol``, tight tolerance, started at
   ``x̂``: the reference.
@@ -26,19 +31,26 @@ import casadi as ca
 
 import numpy as np
 
-from ..config import PARAM_INDEX
-
 from .quaternion import normalize, product, psi, rotate_to_body, rotate_unit_to_body, to_matrix_unit
 from .scalar import inverse_norm
 
 NX = 7  #: size of the decision variable [q, a]
 NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
-NP = len(PARAM_INDEX)  #: size of the runtime parameter vector
+
+#: The problem vector ``w`` of one sample, in order: the weights of eq. 19 at this
+#: sample (``A``, ``M``, ``H``, ``P``; the attitude prior's weight is 1), the frame's
+#: gravity and east axis, the unit reference field, and how precisely to solve. The update
+#: makes it (``dynamics.measure_function``, from the time constants, ``Δt``, the start-up
+#: ramp and the sensor checks); every solver of eq. 19 takes it as it is.
+PROBLEM_NAMES = ("acc_weight", "mag_weight", "head_weight", "accel_prior", "g_x", "g_y", "g_z",
+                 "east_x", "east_y", "east_z", "h_x", "h_y", "h_z", "solve_tol", "solve_max_iter")
+PROBLEM_INDEX = {name: i for i, name in enumerate(PROBLEM_NAMES)}
+NW = len(PROBLEM_NAMES)  #: size of the problem vector
 
 
 def param(p, name):
-    """Entry ``name`` of the runtime parameter vector ``p`` (see ``PARAM_NAMES``)."""
-    return p[PARAM_INDEX[name]]
+    """Entry ``name`` of the problem vector ``p`` (:data:`PROBLEM_NAMES`)."""
+    return p[PROBLEM_INDEX[name]]
 
 
 def gravity_vector(p):
@@ -60,20 +72,27 @@ def horizontal(v, up):
     return v - ca.dot(v, up) * up
 
 
-def north_vector(p):
-    return ca.vertcat(param(p, "north_x"), param(p, "north_y"), param(p, "north_z"))
+def east_vector(p):
+    return ca.vertcat(param(p, "east_x"), param(p, "east_y"), param(p, "east_z"))
 
 
 def frame_constants(p):
-    """``(u, e, 1/|g|²)``: the up axis :func:`up_vector`, the east axis ``e = n × u``
-    of N and ``1/|g|²``; from the config alone (the C update keeps them, see
+    """``(u, e, 1/|g|²)`` of the problem vector: the up axis :func:`up_vector`, its east
+    axis and ``1/|g|²`` (in C the update has them from ``dynamics.constants``)."""
+    g = gravity_vector(p)
+    return up_vector(p), east_vector(p), 1 / ca.sumsqr(g)
+
+
+def frame_axes(g, north):
+    """``(u, e, 1/|g|²)``: the up axis ``u = −g/|g|``, the east axis ``e = n × u`` of N
+    and ``1/|g|²``, from the frame alone (the C update keeps them, see
     ``dynamics.constants``)."""
-    up = up_vector(p)
-    return up, ca.cross(north_vector(p), up), 1 / ca.sumsqr(gravity_vector(p))
+    up = g * -inverse_norm(g)
+    return up, ca.cross(north, up), 1 / ca.sumsqr(g)
 
 
 def heading_residual(q, q_hat, y_mag, p):
-    """Heading-only magnetometer residual (DESIGN §4a), ``sin`` of the heading error.
+    """Heading-only magnetometer residual (docs/estimator.md), ``sin`` of the heading error.
 
     ``⟨C(q) e_N, n_B⟩``: the estimated east axis in the body frame against the measured
     north ``n_B``, the magnetometer reading made horizontal with the *predicted* up
@@ -100,25 +119,29 @@ def measurement_model(x, p):
     return ca.vertcat(rotate_to_body(q, a - gravity_vector(p)), rotate_to_body(q, field_vector(p)))
 
 
-def residuals(x, xhat, y, p):
-    """The stacked, weighted residual ``r`` with ``f = ½ ‖r‖² / scale`` (see
-    :func:`objective`): measurement part times ``√μ``, prior part times ``√(1 − μ)``."""
-    mu = param(p, "mu")
+def terms(x, xhat, y, p):
+    """The terms of eq. 19 as ``(weight, residual)`` pairs: accelerometer, full
+    magnetometer, heading-only magnetometer, attitude prior, acceleration prior."""
     g0 = ca.norm_2(gravity_vector(p))
     ms = measurement_model(x, p)
-    fit = ca.vertcat(
-        param(p, "w_acc") * (ms[0:3] - y[0:3]) / g0,
-        param(p, "w_mag") * (ms[3:6] - y[3:6]),
-        param(p, "w_head") * heading_residual(x[0:4], xhat[0:4], y[3:6], p),
-    )
-    prior = ca.vertcat(param(p, "p_q") * (xhat[0:4] - x[0:4]), param(p, "p_a") * (xhat[4:7] - x[4:7]) / g0)
-    return ca.vertcat(ca.sqrt(mu) * fit, ca.sqrt(1 - mu) * prior)
+    return [
+        (param(p, "acc_weight"), (ms[0:3] - y[0:3]) / g0),
+        (param(p, "mag_weight"), ms[3:6] - y[3:6]),
+        (param(p, "head_weight"), heading_residual(x[0:4], xhat[0:4], y[3:6], p)),
+        (1, xhat[0:4] - x[0:4]),
+        (param(p, "accel_prior"), (xhat[4:7] - x[4:7]) / g0),
+    ]
+
+
+def residuals(x, xhat, y, p):
+    """The stacked residual ``r`` of Gauss-Newton, ``f = ½ ‖r‖² / scale`` (see
+    :func:`objective`): each term times the square root of its weight."""
+    return ca.vertcat(*[ca.sqrt(w) * r for w, r in terms(x, xhat, y, p)])
 
 
 def objective_scale(p):
-    """``(1 − μ) p_q² + μ w_acc²``: makes the objective's Hessian of order one."""
-    mu = param(p, "mu")
-    return (1 - mu) * param(p, "p_q") ** 2 + mu * param(p, "w_acc") ** 2
+    """``1 + A``: makes the objective's Hessian of order one."""
+    return 1 + param(p, "acc_weight")
 
 
 def objective(x, xhat, y, p):
@@ -126,7 +149,7 @@ def objective(x, xhat, y, p):
     ``½ ‖residuals‖²``, divided by :func:`objective_scale` so its Hessian is of order
     one whatever the ratios (the minimiser is unchanged, IPOPT's tolerances stay
     meaningful)."""
-    return 0.5 * ca.sumsqr(residuals(x, xhat, y, p)) / objective_scale(p)
+    return 0.5 * sum(w * ca.sumsqr(r) for w, r in terms(x, xhat, y, p)) / objective_scale(p)
 
 
 def constraint(x):
@@ -135,7 +158,7 @@ def constraint(x):
 
 
 def _symbols():
-    return ca.SX.sym("x", NX), ca.SX.sym("xhat", NX), ca.SX.sym("y", NY), ca.SX.sym("p", NP)
+    return ca.SX.sym("x", NX), ca.SX.sym("xhat", NX), ca.SX.sym("y", NY), ca.SX.sym("w", NW)
 
 
 @functools.lru_cache(maxsize=None)
@@ -198,7 +221,7 @@ def ldl_solve(A, b):
 
 #: The per-sample constants of :func:`gauss_newton_step`, in order (see
 #: :func:`step_constants`).
-STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_q/4", "c_acc/alpha", "c_pa/alpha", "east_x", "east_y", "east_z",
+STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_acc/alpha", "c_pa/alpha", "east_x", "east_y", "east_z",
                   "north_bx", "north_by", "north_bz")
 NK = len(STEP_CONSTANTS)
 
@@ -206,21 +229,18 @@ NK = len(STEP_CONSTANTS)
 def step_constants(xhat, y, p, frame=None):
     """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
     per sample (in C by the measurement kernel, ``epahrs_kernel_measure``): with
-    ``c_A = μ w_acc²/|g|²``, ``c_a = (1 − μ) p_a²/|g|²`` and ``α = c_A + c_a``, the
-    coefficients ``β = c_A c_a / α``, ``c_M = μ w_mag²``, ``c_H = μ w_head²``,
-    ``¼ c_q = ¼ (1 − μ) p_q²``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
+    ``c_A = A/|g|²``, ``c_a = P/|g|²`` and ``α = c_A + c_a``, the coefficients
+    ``β = c_A c_a / α``, ``c_M = M``, ``c_H = H``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
     N; the measured north ``n_B`` (:func:`measured_north`). ``frame``:
     :func:`frame_constants`, computed from ``p`` when not given (the C update has them
     from ``dynamics.constants``)."""
-    mu = param(p, "mu")
     up, east, inv_g2 = frame_constants(p) if frame is None else frame
-    # c_A/α = μ w_acc² / (μ w_acc² + (1 − μ) p_a²) (|g|² cancels), c_a/α = 1 − c_A/α and
-    # β = c_a · c_A/α: one division for the three.
-    acc, prior = mu * param(p, "w_acc") ** 2, (1 - mu) * param(p, "p_a") ** 2
+    # c_A/α = A / (A + P) (|g|² cancels), c_a/α = 1 − c_A/α and β = c_a · c_A/α: one
+    # division for the three.
+    acc, prior = param(p, "acc_weight"), param(p, "accel_prior")
     acc_alpha = acc / (acc + prior)
-    return ca.vertcat(prior * inv_g2 * acc_alpha, mu * param(p, "w_mag") ** 2, mu * param(p, "w_head") ** 2,
-                      0.25 * (1 - mu) * param(p, "p_q") ** 2, acc_alpha, 1 - acc_alpha,
-                      east, measured_north(xhat[0:4], y[3:6], p, up))
+    return ca.vertcat(prior * inv_g2 * acc_alpha, param(p, "mag_weight"), param(p, "head_weight"),
+                      acc_alpha, 1 - acc_alpha, east, measured_north(xhat[0:4], y[3:6], p, up))
 
 
 def gauss_newton_step(x, xhat, y, p, k=None):
@@ -228,7 +248,7 @@ def gauss_newton_step(x, xhat, y, p, k=None):
 
     ``q⁺ = [1, ½δ] ⊗ q`` (renormalised), ``a⁺ = a + δa``, with ``[δ; δa]`` the
     Gauss-Newton step ``−(JᵀJ)⁻¹ Jᵀ r`` of :func:`residuals` (``J`` at ``δ = 0``), written
-    in the navigation frame N (DESIGN §3): the body-frame residuals and their
+    in the navigation frame N (docs/estimator.md, "Solvers"): the body-frame residuals and their
     linearisation rotated by ``R = C(q)ᵀ``, which changes neither the norm nor the step,
     and ``q ⊗ [1, ½ C δ] = [1, ½δ] ⊗ q``, the same update as the body-frame step. In N
     the references stay as they are and only the three body-frame vectors are rotated,
@@ -239,8 +259,8 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     ``α I``, so ``δa`` is eliminated (a Schur complement) and ``δ`` solves a 3×3
     positive-definite system (:func:`ldl_solve`)::
 
-        S δ = −(β r × (v_A − (â − a)) + c_M h × v_M + c_H r_H u − ½ c_q Ψ(q)ᵀ (q̂ − q))
-        S = β (|r|² I − r rᵀ) + c_M (|h|² I − h hᵀ) + c_H u uᵀ + ¼ c_q I
+        S δ = −(β r × (v_A − (â − a)) + c_M h × v_M + c_H r_H u − ½ Ψ(q)ᵀ (q̂ − q))
+        S = β (|r|² I − r rᵀ) + c_M (|h|² I − h hᵀ) + c_H u uᵀ + ¼ I
         δa = c_a (â − a) / α − c_A (r − v_A + r × δ) / α
 
     with the coefficients of :func:`step_constants` (``k``, computed from ``x̂``, ``y``
@@ -251,24 +271,24 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     if k is None:
         k = step_constants(xhat, y, p)
     q, a = x[0:4], x[4:7]
-    beta, c_mag, c_head, c_q4, c_acc_alpha, c_pa_alpha = (k[i] for i in range(6))
+    beta, c_mag, c_head, c_acc_alpha, c_pa_alpha = (k[i] for i in range(5))
     R = to_matrix_unit(q)
-    v_acc, v_mag, v_north = R @ y[0:3], R @ y[3:6], R @ k[9:12]
-    r, h, east = a - gravity_vector(p), field_vector(p), k[6:9]
+    v_acc, v_mag, v_north = R @ y[0:3], R @ y[3:6], R @ k[8:11]
+    r, h, east = a - gravity_vector(p), field_vector(p), k[5:8]
     u = ca.cross(v_north, east)
     # The weighted vectors once, then every product of S and of the gradient from them.
     br, ch, cu = beta * r, c_mag * h, c_head * u
     S = ca.SX(3, 3)
     for i in range(3):
         j, l = (i + 1) % 3, (i + 2) % 3
-        S[i, i] = br[j] * r[j] + br[l] * r[l] + ch[j] * h[j] + ch[l] * h[l] + cu[i] * u[i] + c_q4
+        S[i, i] = br[j] * r[j] + br[l] * r[l] + ch[j] * h[j] + ch[l] * h[l] + cu[i] * u[i] + 0.25
         for j in range(i):
             S[i, j] = S[j, i] = cu[i] * u[j] - br[i] * r[j] - ch[i] * h[j]
     # The prior's differences are exactly zero at the first step (a soft-float
     # product by zero is short).
     da_prior, dq_prior = xhat[4:7] - a, xhat[0:4] - q
     grad = (ca.cross(br, v_acc - da_prior) + ca.cross(ch, v_mag) + ca.dot(east, v_north) * cu
-            - 2 * c_q4 * (psi(q).T @ dq_prior))
+            - 0.5 * (psi(q).T @ dq_prior))
     d = ldl_solve(S, -grad)
     da = c_pa_alpha * da_prior - c_acc_alpha * (r - v_acc + ca.cross(r, d))
     return ca.vertcat(normalize(product(ca.vertcat(1, 0.5 * d), q)), a + da), ca.sumsqr(d)
@@ -276,21 +296,21 @@ def gauss_newton_step(x, xhat, y, p, k=None):
 
 @functools.lru_cache(maxsize=None)
 def step_constants_function():
-    """``k = step_constants(x̂, y, p)`` as a Function (the Python solver's; in C the
+    """``k = step_constants(x̂, y, w)`` as a Function (the Python solver's; in C the
     measurement kernel writes ``k``)."""
     _, xhat, y, p = _symbols()
     return ca.Function("epahrs_step_constants", [xhat, y, p], [step_constants(xhat, y, p)],
-                       ["xhat", "y", "p"], ["k"], {"cse": True})
+                       ["xhat", "y", "w"], ["k"], {"cse": True})
 
 
 @functools.lru_cache(maxsize=None)
 def solve_step_function():
-    """``(x⁺, |δ|²) = step(x, x̂, y, k, p)``: :func:`gauss_newton_step` as the kernel the
+    """``(x⁺, |δ|²) = step(x, x̂, y, k, w)``: :func:`gauss_newton_step` as the kernel the
     embedded solver loops over (in C: ``epahrs_kernel_solve_step``)."""
     x, xhat, y, p = _symbols()
     k = ca.SX.sym("k", NK)
     return ca.Function("epahrs_kernel_solve_step", [x, xhat, y, k, p], list(gauss_newton_step(x, xhat, y, p, k)),
-                       ["x", "xhat", "y", "k", "p"], ["x_next", "step2"], {"cse": True})
+                       ["x", "xhat", "y", "k", "w"], ["x_next", "step2"], {"cse": True})
 
 
 #: ``|δ₀|²`` of the stopping rule: the first step is rated as if it followed one of
@@ -336,12 +356,12 @@ def kkt_solver(objective_fn, iterations, name="newton"):
     ``λ = −(q·∇_q f)/(2 qᵀq)``."""
     kkt_step, lam0 = _kkt_functions(objective_fn)
     # An MX graph of calls to the SX step: the generated C holds it once.
-    xhat, y, p = ca.MX.sym("xhat", NX), ca.MX.sym("y", NY), ca.MX.sym("p", NP)
+    xhat, y, p = ca.MX.sym("xhat", NX), ca.MX.sym("y", NY), ca.MX.sym("w", NW)
     xs = xhat
     lams = lam0(xs, xhat, y, p)
     for _ in range(iterations):
         xs, lams = kkt_step(xs, lams, xhat, y, p)
-    return ca.Function(name, [xhat, y, p], [xs], ["xhat", "y", "p"], ["x"])
+    return ca.Function(name, [xhat, y, p], [xs], ["xhat", "y", "w"], ["x"])
 
 
 @functools.lru_cache(maxsize=None)

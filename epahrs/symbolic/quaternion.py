@@ -1,4 +1,4 @@
-"""Quaternion algebra (paper eqs. 1-8, 13-14) in the convention of DESIGN §1.
+"""Quaternion algebra (paper eqs. 1-8, 13-14) in the convention of docs/estimator.md, "Conventions".
 
 ``q = [q0, q1, q2, q3]``, scalar first, Hamilton product, unit norm.
 A vector ``r`` given in the navigation frame N has body coordinates

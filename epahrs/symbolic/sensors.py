@@ -1,4 +1,4 @@
-"""Sensor models (paper eqs. 15-18, DESIGN §2), shared by simulator and estimator.
+"""Sensor models (paper eqs. 15-18, docs/estimator.md), shared by simulator and estimator.
 
 - gyro:          ω_G = ω + υ + η_G,      υ̇ = −υ/τ + η_υ         (eqs. 15-16)
 - accelerometer: b_A = C(q)(a − g) + η_A                         (eq. 17)

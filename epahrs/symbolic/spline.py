@@ -1,4 +1,4 @@
-"""Natural cubic spline prediction (paper §4, DESIGN §4).
+"""Natural cubic spline prediction (paper §4; docs/estimator.md, "Prediction and bias").
 
 On a uniform grid, the natural cubic spline (``S''`` = 0 at both ends) through the
 last ``n`` values, evaluated one sample past the end, is a fixed linear combination
@@ -8,7 +8,7 @@ derivatives, eqs. of the spline), evaluated at ``t = n``, and differentiated wit
 respect to the values. The generated C therefore holds a short FIR.
 
 (With ``S''(t_end) = 0`` the last cubic piece is odd about the end point, so the
-result is ``2 y_k − y_{k−1}`` for every ``n``: see the tests and DESIGN §4a.)
+result is ``2 y_k − y_{k−1}`` for every ``n``: see the tests and docs/estimator.md.)
 """
 
 from __future__ import annotations

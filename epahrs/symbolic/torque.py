@@ -1,4 +1,4 @@
-"""Driver-torque estimator of the paper's eqs. 22-23 (DESIGN §6).
+"""Driver-torque estimator of the paper's eqs. 22-23 (docs/torque.md).
 
     Γ̂ = G⁻¹(z) · G_c(z) · (Γ_LZ(z) − H(z) Γ_Mot(z))                    (eq. 23)
 

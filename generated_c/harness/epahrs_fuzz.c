@@ -63,6 +63,40 @@ static void take_vector(bytes *b, epahrs_real *v, int n, double scale) {
     for (i = 0; i < n; ++i) v[i] = take_real(b, scale);
 }
 
+/* The config's fields (generated from epahrs.parameters): where each is, and whether an int. */
+typedef struct {
+    size_t offset;
+    int is_int;
+} field;
+
+static const field FIELDS[] = {
+    {offsetof(epahrs_config, frame), 1},
+    {offsetof(epahrs_config, g0), 0},
+    {offsetof(epahrs_config, tau_acc), 0},
+    {offsetof(epahrs_config, tau_mag), 0},
+    {offsetof(epahrs_config, w_mag), 0},
+    {offsetof(epahrs_config, p_a), 0},
+    {offsetof(epahrs_config, start_tau_acc), 0},
+    {offsetof(epahrs_config, start_time), 0},
+    {offsetof(epahrs_config, prediction), 1},
+    {offsetof(epahrs_config, accel_tau), 0},
+    {offsetof(epahrs_config, bias_gain), 0},
+    {offsetof(epahrs_config, bias_tau), 0},
+    {offsetof(epahrs_config, rest_bias), 1},
+    {offsetof(epahrs_config, rest_gyr_th), 0},
+    {offsetof(epahrs_config, rest_acc_th), 0},
+    {offsetof(epahrs_config, bias_max), 0},
+    {offsetof(epahrs_config, rest_time), 0},
+    {offsetof(epahrs_config, rest_lp_tau), 0},
+    {offsetof(epahrs_config, mag_norm_tol), 0},
+    {offsetof(epahrs_config, mag_dip_tol), 0},
+    {offsetof(epahrs_config, acc_lowpass_tau), 0},
+    {offsetof(epahrs_config, solve_tol), 0},
+    {offsetof(epahrs_config, solve_max_iter), 1},
+    {offsetof(epahrs_config, gyr_range), 0},
+    {offsetof(epahrs_config, acc_range), 0},
+};
+
 static unsigned long accepted, rejected;
 static double worst_norm_error;
 static const char *last_call;   /* for the report of a violation */
@@ -111,12 +145,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     switch (take_byte(&b) % 3) {
     case 0: epahrs_config_default(&c); break;
     case 1: epahrs_config_paper(&c); break;
-    default: epahrs_config_broad(&c); break;
+    default: epahrs_config_scenarios(&c); break;
     }
     n_override = take_byte(&b) % 4;
     for (i = 0; i < n_override; ++i) {
-        size_t field = take_byte(&b) % (sizeof c / sizeof(epahrs_real));
-        ((epahrs_real *)&c)[field] = take_real(&b, 10.0);
+        const field *f = &FIELDS[take_byte(&b) % (sizeof FIELDS / sizeof FIELDS[0])];
+        if (f->is_int) *(int *)((char *)&c + f->offset) = (int)take_byte(&b) % 8 - 2; /* in and out of range */
+        else *(epahrs_real *)((char *)&c + f->offset) = take_real(&b, 10.0);
     }
     memset(&s, 0, sizeof s);
     if (take_byte(&b) % 2) {

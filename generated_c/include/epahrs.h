@@ -24,7 +24,7 @@ typedef double epahrs_real;
 
 #define EPAHRS_SPLINE_N 4      /* past estimates the spline runs through */
 #define EPAHRS_STATE_SIZE 29  /* size of the estimator's state vector */
-#define EPAHRS_NCONST 13       /* values of dt and the config the update keeps */
+#define EPAHRS_NCONST 16       /* values of dt and the config the update keeps */
 
 /* Status codes of the functions below. On any error the state is unchanged. */
 enum {
@@ -38,42 +38,39 @@ enum {
     EPAHRS_ERR_CONFIG = -7    /* a config field out of range (epahrs_config_check) */
 };
 
-/* Settings: the runtime parameters of the estimator, in the order of
- * epahrs.config.PARAM_NAMES (the reference field h lives in the state).
- * Fill with epahrs_config_default() or epahrs_config_paper(), then change fields. */
+enum { EPAHRS_FRAME_NED = 0, EPAHRS_FRAME_ENU = 1 }; /* epahrs_config.frame */
+enum { EPAHRS_PREDICTION_GYRO = 0, EPAHRS_PREDICTION_SPLINE = 1, EPAHRS_PREDICTION_GYRO_SPLINE = 2 }; /* epahrs_config.prediction */
+
+/* Settings, the same names and units as the Python epahrs.Config (epahrs.parameters):
+ * time constants in s, rates in rad/s, accelerations in m/s^2; an infinite time
+ * constant (INFINITY) means "never". Every one is independent of the sample rate.
+ * Fill with a preset (epahrs_config_default() and the others below), then change fields. */
 typedef struct {
-    epahrs_real mu; /* trade-off mu of eq. 19 in (0, 1), after the start-up ramp */
-    epahrs_real mu_start; /* mu right after init, ramped linearly down to mu */
+    int frame; /* navigation frame N: NED (x north, z down) or ENU (x east, y north, z up): EPAHRS_FRAME_NED | EPAHRS_FRAME_ENU */
+    epahrs_real g0; /* m/s^2, gravity magnitude */
+    epahrs_real tau_acc; /* s, tilt time constant: how fast the accelerometer corrects the attitude (inf: never) */
+    epahrs_real tau_mag; /* s, heading time constant of the heading-only magnetometer term (inf: off) */
+    epahrs_real w_mag; /* weight of the full magnetometer vector term, relative to the accelerometer's (0: off) */
+    epahrs_real p_a; /* weight of the acceleration prior, relative to the attitude prior */
+    epahrs_real start_tau_acc; /* s, tilt time constant right after init, ramped to tau_acc over start_time */
     epahrs_real start_time; /* s, length of the start-up ramp (0: none) */
-    epahrs_real w_acc; /* weight of the accelerometer residual (dimensionless) */
-    epahrs_real w_mag; /* weight of the full magnetometer residual */
-    epahrs_real w_head; /* weight of the heading-only magnetometer residual */
-    epahrs_real p_q; /* weight of the quaternion prior */
-    epahrs_real p_a; /* weight of the acceleration prior */
-    epahrs_real g_x; /* gravity in N, m/s^2 (NED: 0 0 9.81, ENU: 0 0 -9.81) */
-    epahrs_real g_y;
-    epahrs_real g_z;
-    epahrs_real north_x; /* unit north vector of N (NED: 1 0 0, ENU: 0 1 0) */
-    epahrs_real north_y;
-    epahrs_real north_z;
-    epahrs_real spline_q; /* 1: quaternion predicted by the spline, 0: by the gyro */
-    epahrs_real spline_a; /* 1: acceleration predicted by the spline, 0: held and decayed */
-    epahrs_real accel_rate; /* 1/s, decay rate of the held acceleration (1/accel_tau) */
-    epahrs_real bias_gain; /* 1/s, gain of the correction-driven bias observer */
-    epahrs_real bias_rate; /* 1/s, Gauss-Markov decay rate of the bias estimate (1/tau, eq. 16) */
-    epahrs_real rest_on; /* 1: bias from rest detection, 0: off */
-    epahrs_real rest_gyr_th; /* rad/s, max deviation of the gyro from its low-pass at rest */
-    epahrs_real rest_acc_th; /* m/s^2, max deviation of the accelerometer from its low-pass at rest */
-    epahrs_real bias_max; /* rad/s, largest plausible bias (clamp; no rest above it) */
-    epahrs_real rest_time; /* s, how long the sensor must be still */
-    epahrs_real rest_lp_rate; /* 1/s, rate of the rest detector's low-pass filters */
-    epahrs_real mag_norm_th; /* relative field-norm tolerance; beyond it the magnetometer is ignored */
-    epahrs_real mag_dip_th; /* tolerance on sin(dip) against the reference; beyond it the magnetometer is ignored */
-    epahrs_real acc_n_rate; /* 1/s, low-pass of the accelerometer in N (0: the raw sample) */
-    epahrs_real solve_tol; /* rad, the solve of eq. 19 stops once the error it estimates is below it */
-    epahrs_real solve_max_iter; /* most Gauss-Newton steps per sample (an integer >= 1) */
-    epahrs_real gyr_range; /* rad/s, gyro full scale: a reading at or beyond it restarts the start-up schedule */
-    epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is not used */
+    int prediction; /* gyro: q by the kinematic step, a held and decayed; spline: the whole state by the natural spline; gyro+spline: q by the kinematic step, a by the spline: EPAHRS_PREDICTION_GYRO | EPAHRS_PREDICTION_SPLINE | EPAHRS_PREDICTION_GYRO_SPLINE */
+    epahrs_real accel_tau; /* s, decay of the held acceleration in gyro prediction (0: predicted as zero, inf: held) */
+    epahrs_real bias_gain; /* 1/s, gain of the correction-driven gyro-bias observer (0: off) */
+    epahrs_real bias_tau; /* s, Gauss-Markov decay of the bias estimate (eq. 16; inf: none) */
+    int rest_bias; /* take the gyro bias from rest detection */
+    epahrs_real rest_gyr_th; /* rad/s, at rest: the gyro within this of its low-pass */
+    epahrs_real rest_acc_th; /* m/s^2, at rest: the accelerometer within this of its low-pass */
+    epahrs_real bias_max; /* rad/s, largest plausible gyro bias (clamp; no rest above it) */
+    epahrs_real rest_time; /* s, how long the sensor must be still before the bias is taken */
+    epahrs_real rest_lp_tau; /* s, time constant of the rest detector's low-pass filters */
+    epahrs_real mag_norm_tol; /* magnetometer off while the field norm is more than this fraction from the first sample's */
+    epahrs_real mag_dip_tol; /* magnetometer off while sin(dip) is more than this from the reference's */
+    epahrs_real acc_lowpass_tau; /* s, low-pass of the accelerometer in N before the solve (inf: the raw sample) */
+    epahrs_real solve_tol; /* rad, the solve stops once the error it estimates is below this */
+    int solve_max_iter; /* most Gauss-Newton steps per sample */
+    epahrs_real gyr_range; /* rad/s, gyro full scale: a reading at or beyond it restarts the start-up ramp */
+    epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is left out */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
@@ -87,13 +84,13 @@ typedef struct {
     unsigned long samples;            /* updates done since init */
 } epahrs_state;
 
-/* The presets of the Python package (epahrs.preset("default"), "paper", "broad"). */
+/* The presets of the Python package (epahrs.preset("default"), epahrs.preset("scenarios"), epahrs.preset("paper")). */
 void epahrs_config_default(epahrs_config *config);
+void epahrs_config_scenarios(epahrs_config *config);
 void epahrs_config_paper(epahrs_config *config);
-void epahrs_config_broad(epahrs_config *config);
 
-/* EPAHRS_OK, or EPAHRS_ERR_CONFIG if a field is out of range or not finite (the
- * ranges of epahrs.Config). epahrs_init and epahrs_init_attitude call it; update
+/* EPAHRS_OK, or EPAHRS_ERR_CONFIG if a field is out of range or NaN (the ranges of
+ * epahrs.Config). epahrs_init and epahrs_init_attitude call it; update
  * and propagate expect the config the estimator was started with. */
 int epahrs_config_check(const epahrs_config *config);
 
@@ -110,8 +107,9 @@ int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
  * A saturated accelerometer (config acc_range) is left out of the solve; a gyro
  * over-range (gyr_range) is left out and restarts the start-up schedule, whose high
  * gain re-initialises the estimate from acc and mag (counted by epahrs_get_resets).
- * What depends only on dt and the config (the decays e^(-dt rate), ...) is computed
- * again only when dt changes: at a fixed sample rate pass the nominal period. */
+ * dt may change at every sample (jitter, gaps): the per-sample weights and decays
+ * follow from the time constants and dt. They are computed again only when dt
+ * changes, so at a fixed sample rate passing the nominal period saves that work. */
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
 

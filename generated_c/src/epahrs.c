@@ -19,9 +19,10 @@
 #endif
 
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
-#define NP 35
+#define NP 28
 #define NX 7
-#define NK 12 /* constants of the solver's step, from the prediction */
+#define NW 15 /* the problem vector of eq. 19 at one sample (epahrs.symbolic.problem.PROBLEM_NAMES) */
+#define NK 11 /* constants of the solver's step, from the prediction */
 #define HIST 14 /* the history of [q, a]: the estimates the spline weighs */
 #define BIAS_AT 14
 #define ACC_N_AT 26
@@ -32,207 +33,179 @@
 #define KERNEL_RES 4
 
 void epahrs_config_default(epahrs_config *c) {
-    c->mu = 0.001;
-    c->mu_start = 0.2;
-    c->start_time = 2.0;
-    c->w_acc = 1.0;
-    c->w_mag = 1.0;
-    c->w_head = 1.0;
-    c->p_q = 1.0;
+    c->frame = EPAHRS_FRAME_ENU;
+    c->g0 = 9.81;
+    c->tau_acc = 1.5;
+    c->tau_mag = 15.0;
+    c->w_mag = 0.0;
     c->p_a = 1.0;
-    c->g_x = 0.0;
-    c->g_y = 0.0;
-    c->g_z = 9.81;
-    c->north_x = 1.0;
-    c->north_y = 0.0;
-    c->north_z = 0.0;
-    c->spline_q = 0.0;
-    c->spline_a = 0.0;
-    c->accel_rate = 20.0;
-    c->bias_gain = 0.2;
-    c->bias_rate = 0.0;
-    c->rest_on = 1.0;
+    c->start_tau_acc = 0.02;
+    c->start_time = 2.0;
+    c->prediction = EPAHRS_PREDICTION_GYRO;
+    c->accel_tau = 0.05;
+    c->bias_gain = 0.0;
+    c->bias_tau = INFINITY;
+    c->rest_bias = 1;
     c->rest_gyr_th = 0.03490658503988659;
     c->rest_acc_th = 0.5;
     c->bias_max = 0.08726646259971647;
     c->rest_time = 1.5;
-    c->rest_lp_rate = 2.0;
-    c->mag_norm_th = 0.1;
-    c->mag_dip_th = 0.1;
-    c->acc_n_rate = 0.0;
+    c->rest_lp_tau = 0.5;
+    c->mag_norm_tol = 0.1;
+    c->mag_dip_tol = 0.1;
+    c->acc_lowpass_tau = 3.0;
     c->solve_tol = 1e-05;
-    c->solve_max_iter = 10.0;
+    c->solve_max_iter = 10;
+    c->gyr_range = 34.90658503988659;
+    c->acc_range = 156.96;
+}
+
+void epahrs_config_scenarios(epahrs_config *c) {
+    c->frame = EPAHRS_FRAME_NED;
+    c->g0 = 9.81;
+    c->tau_acc = 2.5;
+    c->tau_mag = 2.5;
+    c->w_mag = 1.0;
+    c->p_a = 1.0;
+    c->start_tau_acc = 0.015;
+    c->start_time = 2.0;
+    c->prediction = EPAHRS_PREDICTION_GYRO;
+    c->accel_tau = 0.05;
+    c->bias_gain = 0.2;
+    c->bias_tau = INFINITY;
+    c->rest_bias = 1;
+    c->rest_gyr_th = 0.03490658503988659;
+    c->rest_acc_th = 0.5;
+    c->bias_max = 0.08726646259971647;
+    c->rest_time = 1.5;
+    c->rest_lp_tau = 0.5;
+    c->mag_norm_tol = 0.1;
+    c->mag_dip_tol = 0.1;
+    c->acc_lowpass_tau = INFINITY;
+    c->solve_tol = 1e-05;
+    c->solve_max_iter = 10;
     c->gyr_range = 34.90658503988659;
     c->acc_range = 156.96;
 }
 
 void epahrs_config_paper(epahrs_config *c) {
-    c->mu = 0.5;
-    c->mu_start = 0.5;
-    c->start_time = 0.0;
-    c->w_acc = 1.0;
+    c->frame = EPAHRS_FRAME_NED;
+    c->g0 = 9.81;
+    c->tau_acc = 0.001679065637980857;
+    c->tau_mag = INFINITY;
     c->w_mag = 0.1019367991845056;
-    c->w_head = 0.0;
-    c->p_q = 0.1019367991845056;
-    c->p_a = 1.0;
-    c->g_x = 0.0;
-    c->g_y = 0.0;
-    c->g_z = 9.81;
-    c->north_x = 1.0;
-    c->north_y = 0.0;
-    c->north_z = 0.0;
-    c->spline_q = 1.0;
-    c->spline_a = 1.0;
-    c->accel_rate = 20.0;
+    c->p_a = 9.81;
+    c->start_tau_acc = 0.001679065637980857;
+    c->start_time = 0.0;
+    c->prediction = EPAHRS_PREDICTION_GYRO;
+    c->accel_tau = INFINITY;
     c->bias_gain = 0.1;
-    c->bias_rate = 0.01;
-    c->rest_on = 0.0;
+    c->bias_tau = 100.0;
+    c->rest_bias = 0;
     c->rest_gyr_th = 0.03490658503988659;
     c->rest_acc_th = 0.5;
     c->bias_max = 0.08726646259971647;
     c->rest_time = 1.5;
-    c->rest_lp_rate = 2.0;
-    c->mag_norm_th = 1e+30;
-    c->mag_dip_th = 1e+30;
-    c->acc_n_rate = 0.0;
+    c->rest_lp_tau = 0.5;
+    c->mag_norm_tol = INFINITY;
+    c->mag_dip_tol = INFINITY;
+    c->acc_lowpass_tau = INFINITY;
     c->solve_tol = 1e-07;
-    c->solve_max_iter = 10.0;
+    c->solve_max_iter = 10;
     c->gyr_range = 34.90658503988659;
     c->acc_range = 156.96;
 }
 
-void epahrs_config_broad(epahrs_config *c) {
-    c->mu = 0.0005;
-    c->mu_start = 0.2;
-    c->start_time = 2.0;
-    c->w_acc = 1.0;
-    c->w_mag = 0.0;
-    c->w_head = 0.32;
-    c->p_q = 1.0;
-    c->p_a = 1.0;
-    c->g_x = 0.0;
-    c->g_y = 0.0;
-    c->g_z = -9.81;
-    c->north_x = 0.0;
-    c->north_y = 1.0;
-    c->north_z = -0.0;
-    c->spline_q = 0.0;
-    c->spline_a = 0.0;
-    c->accel_rate = 20.0;
-    c->bias_gain = 0.0;
-    c->bias_rate = 0.0;
-    c->rest_on = 1.0;
-    c->rest_gyr_th = 0.03490658503988659;
-    c->rest_acc_th = 0.5;
-    c->bias_max = 0.08726646259971647;
-    c->rest_time = 1.5;
-    c->rest_lp_rate = 2.0;
-    c->mag_norm_th = 0.1;
-    c->mag_dip_th = 0.1;
-    c->acc_n_rate = 0.3333333333333333;
-    c->solve_tol = 1e-05;
-    c->solve_max_iter = 10.0;
-    c->gyr_range = 34.90658503988659;
-    c->acc_range = 156.96;
-}
-
-/* The range of each config field (epahrs.config.PARAM_RANGES): lo < v if lo_open
- * else lo <= v, likewise at hi. A NaN fails every test. */
+/* The range of each real config field (epahrs.parameters.PARAMETERS): lo < v if
+ * lo_open else lo <= v, likewise at hi. A NaN fails every test. */
 typedef struct {
     size_t offset;
     epahrs_real lo, hi;
     int lo_open, hi_open;
-} field_range;
+} real_range;
 
-static const field_range RANGES[] = {
-    {offsetof(epahrs_config, mu), R(0.0), R(1.0), 1, 1},
-    {offsetof(epahrs_config, mu_start), R(0.0), R(1.0), 1, 1},
-    {offsetof(epahrs_config, start_time), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, w_acc), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, w_mag), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, w_head), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, p_q), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, p_a), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, g_x), R(-1e+30), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, g_y), R(-1e+30), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, g_z), R(-1e+30), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, north_x), R(-1e+30), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, north_y), R(-1e+30), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, north_z), R(-1e+30), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, spline_q), R(0.0), R(1.0), 0, 0},
-    {offsetof(epahrs_config, spline_a), R(0.0), R(1.0), 0, 0},
-    {offsetof(epahrs_config, accel_rate), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, bias_gain), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, bias_rate), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, rest_on), R(0.0), R(1.0), 0, 0},
-    {offsetof(epahrs_config, rest_gyr_th), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, rest_acc_th), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, bias_max), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, rest_time), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, rest_lp_rate), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, mag_norm_th), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, mag_dip_th), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, acc_n_rate), R(0.0), R(1e+30), 0, 0},
-    {offsetof(epahrs_config, solve_tol), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, solve_max_iter), R(1.0), R(100.0), 0, 0},
-    {offsetof(epahrs_config, gyr_range), R(0.0), R(1e+30), 1, 0},
-    {offsetof(epahrs_config, acc_range), R(0.0), R(1e+30), 1, 0},
+static const real_range REAL_RANGES[] = {
+    {offsetof(epahrs_config, g0), R(0.0), R(INFINITY), 1, 1},
+    {offsetof(epahrs_config, tau_acc), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, tau_mag), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, w_mag), R(0.0), R(INFINITY), 0, 1},
+    {offsetof(epahrs_config, p_a), R(0.0), R(INFINITY), 1, 1},
+    {offsetof(epahrs_config, start_tau_acc), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, start_time), R(0.0), R(INFINITY), 0, 1},
+    {offsetof(epahrs_config, accel_tau), R(0.0), R(INFINITY), 0, 0},
+    {offsetof(epahrs_config, bias_gain), R(0.0), R(INFINITY), 0, 1},
+    {offsetof(epahrs_config, bias_tau), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, rest_gyr_th), R(0.0), R(INFINITY), 1, 1},
+    {offsetof(epahrs_config, rest_acc_th), R(0.0), R(INFINITY), 1, 1},
+    {offsetof(epahrs_config, bias_max), R(0.0), R(INFINITY), 1, 1},
+    {offsetof(epahrs_config, rest_time), R(0.0), R(INFINITY), 0, 1},
+    {offsetof(epahrs_config, rest_lp_tau), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, mag_norm_tol), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, mag_dip_tol), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, acc_lowpass_tau), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, solve_tol), R(0.0), R(INFINITY), 1, 1},
+    {offsetof(epahrs_config, gyr_range), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, acc_range), R(0.0), R(INFINITY), 1, 0},
 };
 
-static int nonzero_vector(epahrs_real x, epahrs_real y, epahrs_real z) {
-    return x * x + y * y + z * z > 0;
-}
+/* The range lo <= v <= hi of each integer field (enums, flags, counts). */
+typedef struct {
+    size_t offset;
+    int lo, hi;
+} int_range;
+
+static const int_range INT_RANGES[] = {
+    {offsetof(epahrs_config, frame), 0, 1},
+    {offsetof(epahrs_config, prediction), 0, 2},
+    {offsetof(epahrs_config, rest_bias), 0, 1},
+    {offsetof(epahrs_config, solve_max_iter), 1, 100},
+};
 
 int epahrs_config_check(const epahrs_config *c) {
     size_t i;
     if (!c) return EPAHRS_ERR_NULL;
-    for (i = 0; i < sizeof RANGES / sizeof RANGES[0]; ++i) {
-        const field_range *r = &RANGES[i];
+    for (i = 0; i < sizeof REAL_RANGES / sizeof REAL_RANGES[0]; ++i) {
+        const real_range *r = &REAL_RANGES[i];
         epahrs_real v = *(const epahrs_real *)((const char *)c + r->offset);
         if (!(r->lo_open ? r->lo < v : r->lo <= v) || !(r->hi_open ? v < r->hi : v <= r->hi))
             return EPAHRS_ERR_CONFIG;
     }
-    if (!nonzero_vector(c->g_x, c->g_y, c->g_z) || !nonzero_vector(c->north_x, c->north_y, c->north_z))
-        return EPAHRS_ERR_CONFIG;
+    for (i = 0; i < sizeof INT_RANGES / sizeof INT_RANGES[0]; ++i) {
+        int v = *(const int *)((const char *)c + INT_RANGES[i].offset);
+        if (v < INT_RANGES[i].lo || v > INT_RANGES[i].hi) return EPAHRS_ERR_CONFIG;
+    }
     return EPAHRS_OK;
 }
 
 static void pack_params(const epahrs_config *c, const epahrs_real h[3], epahrs_real p[NP]) {
-    p[0] = c->mu;
-    p[1] = c->mu_start;
-    p[2] = c->start_time;
-    p[3] = c->w_acc;
-    p[4] = c->w_mag;
-    p[5] = c->w_head;
-    p[6] = c->p_q;
-    p[7] = c->p_a;
-    p[8] = c->g_x;
-    p[9] = c->g_y;
-    p[10] = c->g_z;
-    p[11] = c->north_x;
-    p[12] = c->north_y;
-    p[13] = c->north_z;
-    p[17] = c->spline_q;
-    p[18] = c->spline_a;
-    p[19] = c->accel_rate;
-    p[20] = c->bias_gain;
-    p[21] = c->bias_rate;
-    p[22] = c->rest_on;
-    p[23] = c->rest_gyr_th;
-    p[24] = c->rest_acc_th;
-    p[25] = c->bias_max;
-    p[26] = c->rest_time;
-    p[27] = c->rest_lp_rate;
-    p[28] = c->mag_norm_th;
-    p[29] = c->mag_dip_th;
-    p[30] = c->acc_n_rate;
-    p[31] = c->solve_tol;
-    p[32] = c->solve_max_iter;
-    p[33] = c->gyr_range;
-    p[34] = c->acc_range;
-    p[14] = h[0];
-    p[15] = h[1];
-    p[16] = h[2];
+    p[0] = (epahrs_real)c->frame;
+    p[1] = (epahrs_real)c->g0;
+    p[2] = (epahrs_real)c->tau_acc;
+    p[3] = (epahrs_real)c->tau_mag;
+    p[4] = (epahrs_real)c->w_mag;
+    p[5] = (epahrs_real)c->p_a;
+    p[6] = (epahrs_real)c->start_tau_acc;
+    p[7] = (epahrs_real)c->start_time;
+    p[8] = (epahrs_real)c->prediction;
+    p[9] = (epahrs_real)c->accel_tau;
+    p[10] = (epahrs_real)c->bias_gain;
+    p[11] = (epahrs_real)c->bias_tau;
+    p[12] = (epahrs_real)c->rest_bias;
+    p[13] = (epahrs_real)c->rest_gyr_th;
+    p[14] = (epahrs_real)c->rest_acc_th;
+    p[15] = (epahrs_real)c->bias_max;
+    p[16] = (epahrs_real)c->rest_time;
+    p[17] = (epahrs_real)c->rest_lp_tau;
+    p[18] = (epahrs_real)c->mag_norm_tol;
+    p[19] = (epahrs_real)c->mag_dip_tol;
+    p[20] = (epahrs_real)c->acc_lowpass_tau;
+    p[21] = (epahrs_real)c->solve_tol;
+    p[22] = (epahrs_real)c->solve_max_iter;
+    p[23] = (epahrs_real)c->gyr_range;
+    p[24] = (epahrs_real)c->acc_range;
+    p[25] = h[0];
+    p[26] = h[1];
+    p[27] = h[2];
 }
 
 /* Every v[i] finite: its exponent bits are not all ones (IEEE 754 binary32 or binary64).
@@ -375,36 +348,36 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
     pack_params(c, s->h, p);
-    if (dt != s->c_dt) { /* decays e^(-dt rate), frame axes, ...: again only when dt changes */
+    if (dt != s->c_dt) { /* weights and decays at this dt, frame axes, ...: again only when dt changes */
         arg[0] = &dt; arg[1] = p;
         res[0] = new_c;
         if (epahrs_kernel_constants(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         cdt = new_c;
     }
     { /* Prediction and the solve of eq. 19 (this block's arrays share the stack with the next's). */
-        epahrs_real y[6], k[NK], x_next[NX], step2, inv_prev2, ratio2, rate2, tol2;
+        epahrs_real y[6], w[NW], k[NK], x_next[NX], step2, inv_prev2, ratio2, rate2, tol2;
         int it, max_iter;
         /* The prediction x^ from the gyro [q_prop, a] (into x, the solver's iterate, until
          * the solve starts) and the start-up schedule's clock; the spline's extrapolation
-         * blended in when its weights are not zero (paper preset). */
+         * blended in unless the prediction is the gyro's. */
         arg[0] = s->x; arg[1] = gyr; arg[2] = &dt; arg[3] = cdt; arg[4] = p;
         res[0] = x; res[1] = &time;
         if (epahrs_kernel_predict(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         memcpy(q_prop, x, sizeof q_prop);
-        if (c->spline_q != 0 || c->spline_a != 0) {
+        if (c->prediction != EPAHRS_PREDICTION_GYRO) {
             arg[0] = s->x; arg[1] = x; arg[2] = p;
             res[0] = xhat;
             if (epahrs_kernel_spline(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
         } else {
             memcpy(xhat, x, sizeof xhat);
         }
-        /* The measurement y of eq. 19, the constants of the solver's step (NK) and the
-         * field's norm for correct. The scheduled parameters are for the Python reference
-         * solver only: they go to x_next, which the first step overwrites. */
+        /* The measurement y of eq. 19, its problem vector w (the weights at this sample,
+         * on the start-up schedule and after the sensor checks), the constants of the
+         * solver's step (NK) and the field's norm for correct. */
         arg[0] = s->x; arg[1] = xhat; arg[2] = &time; arg[3] = acc; arg[4] = mag; arg[5] = cdt; arg[6] = p;
-        res[0] = y; res[1] = x_next; res[2] = k; res[3] = &mag_norm;
+        res[0] = y; res[1] = w; res[2] = k; res[3] = &mag_norm;
         if (epahrs_kernel_measure(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
-        if (c->acc_n_rate > 0) { /* the accelerometer low-passed in N replaces the sample in y */
+        if (finite_vector(&c->acc_lowpass_tau, 1)) { /* the accelerometer low-passed in N replaces the sample in y */
             arg[0] = s->x; arg[1] = q_prop; arg[2] = acc; arg[3] = &time; arg[4] = cdt; arg[5] = p;
             res[0] = y; res[1] = acc_n;
             if (epahrs_kernel_inertial(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
@@ -418,8 +391,8 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
         tol2 = c->solve_tol * c->solve_tol;
         inv_prev2 = R(16.0);
         rate2 = 0;
-        max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? (int)c->solve_max_iter : 1;
-        arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = k; arg[4] = p;
+        max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? c->solve_max_iter : 1;
+        arg[0] = x; arg[1] = xhat; arg[2] = y; arg[3] = k; arg[4] = w;
         res[0] = x_next; res[1] = &step2;
         for (it = 1; it <= max_iter; ++it) {
             if (epahrs_kernel_solve_step(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;

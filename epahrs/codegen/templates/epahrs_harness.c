@@ -1,9 +1,10 @@
 /* Host harness: run the estimator on a CSV of samples, write a CSV of estimates.
  *
- *   epahrs_harness [--paper] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
+ *   epahrs_harness [--scenarios | --paper] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
  *
  * Input rows: gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z,dt (a header row
- * that does not start with a number is skipped). Row 0 starts the estimator (TRIAD
+ * that does not start with a number is skipped). The config is the default preset, or
+ * the scenarios' or the paper's (both NED). Row 0 starts the estimator (TRIAD
  * from its acc/mag, or the given --q0/--h); every later row is one update. Output:
  * one row per input row, qw,qx,qy,qz,ax,ay,az,bx,by,bz,status.
  */
@@ -46,6 +47,8 @@ int main(int argc, char **argv) {
     for (i = 1; i < argc; ++i) {
         if (!strcmp(argv[i], "--paper")) {
             epahrs_config_paper(&config);
+        } else if (!strcmp(argv[i], "--scenarios")) {
+            epahrs_config_scenarios(&config);
         } else if (!strcmp(argv[i], "--q0") && i + 4 < argc) {
             int k;
             for (k = 0; k < 4; ++k) q0[k] = (epahrs_real)atof(argv[++i]);
@@ -55,7 +58,8 @@ int main(int argc, char **argv) {
             for (k = 0; k < 3; ++k) h[k] = (epahrs_real)atof(argv[++i]);
             have_h = 1;
         } else {
-            fprintf(stderr, "usage: %s [--paper] [--q0 W X Y Z --h HX HY HZ] < in.csv > out.csv\n", argv[0]);
+            fprintf(stderr, "usage: %s [--scenarios | --paper] [--q0 W X Y Z --h HX HY HZ] < in.csv > out.csv\n",
+                    argv[0]);
             return 2;
         }
     }

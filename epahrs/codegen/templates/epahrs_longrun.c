@@ -87,6 +87,7 @@ int main(int argc, char **argv) {
             amp[i][j] = 0.5 * uniform();
         }
     epahrs_config_default(&config);
+    config.frame = EPAHRS_FRAME_NED; /* the stream's gravity g = [0, 0, 9.81] */
     for (k = 0; k <= n; ++k) {
         double t = k * dt, w[3] = {0, 0, 0}, a[3] = {0, 0, 0}, f[3], fb[3], hb[3], norm, err;
         int moving = fmod(t, 80.0) < 60.0;

@@ -23,12 +23,18 @@ int main(void) {
     epahrs_state state;
     int i, failures = 0;
     epahrs_config_default(&config);
+    config.frame = EPAHRS_FRAME_NED; /* the samples' frame (paper-sim) */
     config.start_time = 0;
     if (epahrs_init_attitude(&state, &config, SAMPLES_Q_TRUE, SAMPLES_H) != EPAHRS_OK) return 1;
     epahrs_bench_mark();
     for (i = 1; i <= BENCH_UPDATES + 1; ++i) {
         const epahrs_real *s = SAMPLES[i];
-        failures += epahrs_update(&state, &config, s, s + 3, s + 6, s[9]) != EPAHRS_OK;
+#ifdef BENCH_NEW_DT /* a new dt at every update (a jittery clock): the constants each time */
+        epahrs_real dt = s[9] * (i % 2 ? (epahrs_real)1.02 : (epahrs_real)0.98);
+#else
+        epahrs_real dt = s[9];
+#endif
+        failures += epahrs_update(&state, &config, s, s + 3, s + 6, dt) != EPAHRS_OK;
         if (i == 1) epahrs_bench_mark();
     }
     epahrs_bench_mark();

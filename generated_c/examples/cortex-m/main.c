@@ -17,6 +17,7 @@ int main(void) {
     epahrs_real q[4];
     int i, status;
     epahrs_config_default(&config);
+    config.frame = EPAHRS_FRAME_NED; /* the samples' frame (paper-sim) */
     status = epahrs_init_attitude(&state, &config, SAMPLES_Q0, SAMPLES_H);
     if (status != EPAHRS_OK) {
         printf("init: %s\n", epahrs_strerror(status));
