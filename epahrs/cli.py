@@ -7,7 +7,8 @@ import sys
 
 
 def _demo(args):
-    from .evaluation.demo import format_tables, run_demo, write_json
+    from .evaluation.demo import format_tables, run_demo
+    from .outputs import write_json
 
     results = run_demo(args.out, show_progress=not args.quiet)
     print(format_tables(results))
@@ -28,7 +29,7 @@ def _generate(args):
 
 def _compare(args):
     from .codegen.compare import compare
-    from .evaluation.demo import write_json
+    from .outputs import write_json
 
     result = compare(args.scenario, args.real, args.config)
     print(f"generated C ({args.real}) vs IPOPT reference, {args.scenario}, preset {args.config}, "
@@ -45,7 +46,7 @@ def _compare(args):
 
 def _perf(args):
     from .codegen.perf import measure
-    from .evaluation.demo import write_json
+    from .outputs import write_json
 
     if args.profile:
         return _perf_profile(args)
@@ -84,7 +85,7 @@ def _perf(args):
 
 def _perf_profile(args):
     from .codegen.perf import SOFT_FLOAT_ARITHMETIC, arm_profile, fresh_generated_c, library_routine
-    from .evaluation.demo import write_json
+    from .outputs import write_json
 
     with fresh_generated_c() as gen:
         r = arm_profile(gen, args.profile)
@@ -110,7 +111,7 @@ def _perf_profile(args):
 
 def _fuzz(args):
     from .codegen import robustness
-    from .evaluation.demo import write_json
+    from .outputs import write_json
 
     if args.libfuzzer:
         r = robustness.libfuzzer(args.libfuzzer, args.real)
@@ -128,7 +129,7 @@ def _fuzz(args):
 
 def _longrun(args):
     from .codegen import robustness
-    from .evaluation.demo import write_json
+    from .outputs import write_json
 
     r = robustness.longrun(args.updates, args.real, args.seed)
     print(f"{r['updates']:,.0f} updates ({r['hours']:.2f} h at 285.7 Hz, {args.real}): rejected {r['rejected']:.0f}, "
@@ -144,7 +145,8 @@ def _torque(args):
     import os
 
     from .evaluation import plots
-    from .evaluation.demo import c_compiler_available, write_json
+    from .codegen.loader import c_compiler_available
+    from .outputs import write_json
     from .evaluation.torque import evaluate
     from .symbolic.torque import default_estimator
 
@@ -217,7 +219,7 @@ def _bench(args):
     from .evaluation import plots
     from .evaluation.bench import ESTIMATORS, bench, format_bench
     from .evaluation.data import broad_trials, read_broad
-    from .evaluation.demo import write_json
+    from .outputs import write_json
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
     unknown = [n for n in names if n not in ESTIMATORS]
@@ -238,7 +240,7 @@ def _bench(args):
 
 def _tune(args):
     from .evaluation.data import broad_trials, read_broad
-    from .evaluation.demo import write_json
+    from .outputs import write_json
     from .evaluation.tuning import FACTORS, GRID, sensitivity, tune
 
     logs = [read_broad(p) for p in broad_trials(args.data)]

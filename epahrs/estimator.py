@@ -19,6 +19,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from .checks import check_dt, check_vector, valid_state
 from .config import PRESETS, Config, preset
 from .parameters import FIELD_NAMES, VECTOR_INDEX
 from .symbolic import quaternion as quat
@@ -29,40 +30,6 @@ from .symbolic.dynamics import (constants_function, correct_function, history_le
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
 
 SOLVERS = ("ipopt", "embedded")
-#: rad, the most the gyro may turn over one sample (the kinematic step's series is
-#: exact to ~1e-13 up to this): a longer ``dt`` is refused.
-MAX_TURN = 2 * math.pi
-
-
-def check_vector(value, field, index=None, size=3, nonzero=False):
-    """``value`` as a finite float vector of ``size``, or ``ValueError`` naming it."""
-    where = f"sample {index}: " if index is not None else ""
-    arr = np.asarray(value, dtype=float).ravel()
-    if arr.shape != (size,):
-        raise ValueError(f"{where}{field} must have {size} components, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{where}{field} is not finite: {arr.tolist()}")
-    if nonzero and not np.any(arr != 0):
-        raise ValueError(f"{where}{field} is a zero vector")
-    return arr
-
-
-def check_dt(dt, index=None, gyr=None):
-    """``dt`` as a float, or ``ValueError``: not finite, ``<= 0``, or (with ``gyr``) so
-    long that the gyro turns more than :data:`MAX_TURN` over it."""
-    where = f"sample {index}: " if index is not None else ""
-    dt = float(dt)
-    if not np.isfinite(dt) or dt <= 0:
-        raise ValueError(f"{where}dt must be finite and > 0, got {dt}")
-    if gyr is not None and float(np.dot(gyr, gyr)) * dt * dt > MAX_TURN**2:
-        raise ValueError(f"{where}dt = {dt:g} s is too long for the gyro: it turns more than 2 pi")
-    return dt
-
-
-def valid_state(state, layout):
-    """Finite, with a unit quaternion (to 1e-3), as ``epahrs.c`` checks before it accepts."""
-    q = state[layout["hist"]][-NX:][0:4]
-    return bool(np.all(np.isfinite(state))) and 0.999 < float(q @ q) < 1.001
 
 
 @dataclasses.dataclass

@@ -5,6 +5,7 @@ neither a partial file nor a stray temporary)."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import tempfile
 
@@ -46,3 +47,9 @@ def save_figure(fig, path):
     """``fig.savefig`` through :func:`atomic_open` (the format from the extension)."""
     with atomic_open(path, "wb", make_dirs=True) as fh:
         fig.savefig(fh, dpi=90, format=os.path.splitext(path)[1].lstrip(".") or "png")
+
+
+def write_json(results, path):
+    """``results`` as JSON at ``path`` (folders created), written atomically."""
+    with atomic_open(path, make_dirs=True) as fh:
+        json.dump(results, fh, indent=2)

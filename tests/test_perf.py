@@ -13,8 +13,11 @@ from epahrs.codegen import perf
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
-#: Measured by `epahrs perf` (README "Performance") when set.
-MEASURED = {"x86_double": 1964, "m4f": 1871, "m0": 59456}
+#: Measured by `epahrs perf` (docs/performance.md) when set. Dearer than the 1,964 /
+#: 1,871 / 59,456 before: the benchmark now runs the default preset, whose
+#: accelerometer low-pass in N is a kernel of its own (the scenarios preset, the former
+#: default, costs 1,847 on M4F and 58,436 on M0 with the rate-independent weights).
+MEASURED = {"x86_double": 2155, "m4f": 2031, "m0": 64498}
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..evaluation import metrics, scenarios
-from ..evaluation.methods import run_epahrs, scenario_config
-from .loader import CEstimator
+from ..evaluation.methods import run_c, run_epahrs
 
 #: Tolerances of the comparison: the worst attitude difference to the IPOPT run, in
 #: degrees (the embedded solver stops within ``solve_tol`` of each optimum).
@@ -20,11 +19,9 @@ def reference_run(scn, config="scenarios", solver="ipopt", progress=None):
 
 
 def c_run(scn, config="scenarios", real="double", lib=None):
-    rec = scn.recording
-    est = CEstimator(scenario_config(config, rec), real, lib=lib).init(q=scn.q0_est, h=rec.h)
-    q0, a0, b0 = est.quaternion, est.acceleration, est.bias
-    q, a, b = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
-    return np.vstack([q0, q]), np.vstack([a0, a]), np.vstack([b0, b])
+    """The generated C on a scenario (``methods.run_c``): ``(q, a, bias)``."""
+    est = run_c(scn, config, real, lib)
+    return est.q, est.a, est.bias
 
 
 def differences(ref, other):

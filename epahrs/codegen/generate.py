@@ -16,7 +16,7 @@ import string
 import tempfile
 
 from ..config import PRESETS
-from ..estimator import MAX_TURN
+from ..checks import MAX_TURN
 from ..parameters import FIELD_NAMES, RUNTIME, VECTOR_INDEX
 from ..symbolic.dynamics import CONSTANTS, NP, state_layout
 from ..symbolic.problem import FIRST_STEP_PRIOR2, NK, NW, NX

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..config import PRESETS, Config
-from ..estimator import check_dt, check_vector
+from ..checks import check_dt, check_vector
 from ..parameters import RUNTIME
 from ..symbolic.dynamics import CONSTANTS, state_layout
 from .generate import c_type, generate, spline_n
@@ -47,6 +47,11 @@ def compiler():
         raise RuntimeError("no C compiler found: install one (Debian: apt-get install gcc) or set CC; "
                            "the python engine (--engine python) needs none")
     return cc
+
+
+def c_compiler_available():
+    """A C compiler is on the path (or named by ``CC``)."""
+    return bool(os.environ.get("CC") or any(shutil.which(cc) for cc in ("cc", "gcc", "clang")))
 
 
 def cache_dir():

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import shutil
 import time
 
 import numpy as np
 from tqdm import tqdm
 
 from ..config import preset
-from ..outputs import atomic_open
+from ..codegen.loader import c_compiler_available
 from ..symbolic.sensors import G0
 from . import metrics, plots, scenarios
 from .methods import run_c, run_ekf, run_epahrs
@@ -56,10 +54,6 @@ def run_methods(scn, ipopt=True, show_progress=True):
         for real in ("double", "float"):
             out[f"epahrs/C {real}"] = run_c(scn, "scenarios", real)
     return out
-
-
-def c_compiler_available():
-    return any(shutil.which(cc) for cc in ("cc", "gcc", "clang"))
 
 
 def embedded_ipopt_angle(estimates, preset_label):
@@ -238,9 +232,3 @@ def format_tables(results):
         )
         lines.append(f"  {err + '°':<8}{cells}")
     return "\n".join(lines)
-
-
-def write_json(results, path):
-    """``results`` as JSON at ``path`` (folders created), written atomically."""
-    with atomic_open(path, make_dirs=True) as fh:
-        json.dump(results, fh, indent=2)

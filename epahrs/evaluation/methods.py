@@ -48,12 +48,16 @@ def run_epahrs(scn, config="scenarios", solver="ipopt", progress=None, **kwargs)
     )
 
 
-def run_c(scn, config="scenarios", real="double"):
-    """The generated C (built with the system compiler) on a scenario."""
-    from ..codegen.compare import c_run
+def run_c(scn, config="scenarios", real="double", lib=None):
+    """The generated C (built with the system compiler) on a scenario, started like
+    :func:`run_epahrs`."""
+    from ..codegen.loader import CEstimator
 
-    q, a, b = c_run(scn, config, real)
-    return Estimates(q=q, bias=b, a=a)
+    rec = scn.recording
+    est = CEstimator(scenario_config(config, rec), real, lib=lib).init(q=scn.q0_est, h=rec.h)
+    x0, b0 = est.estimate, est.bias
+    q, a, b = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
+    return Estimates(q=np.vstack([x0[0:4], q]), bias=np.vstack([b0, b]), a=np.vstack([x0[4:7], a]))
 
 
 def ekf_noise(rec):

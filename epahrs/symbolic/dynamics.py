@@ -27,7 +27,7 @@ import numpy as np
 
 from ..parameters import VECTOR_INDEX, VECTOR_NAMES
 from .initial import field_from_sample, triad
-from .problem import NW, NX, frame_axes, step_constants
+from .problem import NX, frame_axes, step_constants
 from .quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
                          rotate_unit_to_body, to_euler)
 from .scalar import clamp, exp_neg, expm1, inverse_norm, smax, smin
