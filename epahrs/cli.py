@@ -189,7 +189,10 @@ def _run(args):
     from .outputs import check_writable
     from .evaluation.data import read_log
 
-    log = read_log(args.input, args.format, args.frame)
+    from .evaluation.columns import parse_mapping
+
+    log = read_log(args.input, args.format, args.frame, parse_mapping(args.columns, "--columns"),
+                   parse_mapping(args.units, "--units"))
     config = preset(args.preset, frame=args.frame)
     output = args.output or f"{log.name}.est.csv"
     check_writable(output)
@@ -210,6 +213,12 @@ def _run(args):
         print(f"  against the reference: total {fig['total_rmse_deg']:.3f}°, heading "
               f"{fig['heading_rmse_deg']:.3f}°, inclination {fig['inclination_rmse_deg']:.3f}° RMSE")
     print(f"  estimates: {os.path.abspath(output)}")
+    if args.plot:
+        from .evaluation import plots
+
+        png = plots.run_figure(log.name, log.t, x[:, :4], bias, os.path.join(args.plot, f"{log.name}.png"),
+                               log.q_ref)
+        print(f"  plot: {os.path.abspath(png)}")
     return 0
 
 
@@ -325,6 +334,12 @@ def build_parser():
     run.add_argument("--format", choices=["broad", "csv"], help="default: from the extension")
     run.add_argument("--output", help="estimates CSV (default: NAME.est.csv)")
     run.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="navigation frame (default: ENU)")
+    run.add_argument("--columns", metavar="NAME=HEADER,...",
+                     help="CSV columns the header does not name, e.g. t=Time,gyr_x=GX (names: t, gyr_x..z, "
+                          "acc_x..z, mag_x..z, qw..qz, movement)")
+    run.add_argument("--units", metavar="SENSOR=UNIT,...",
+                     help="units the header does not give, e.g. gyr=deg/s,acc=g,t=ms (default: s, rad/s, m/s^2)")
+    run.add_argument("--plot", metavar="DIR", help="also write DIR/NAME.png: roll, pitch, yaw and the bias over time")
     run.add_argument("--engine", choices=["c", "python"], default="c")
     run.add_argument("--real", choices=["double", "float"], default="double")
     run.add_argument("--preset", choices=list(PRESETS), default="default",

@@ -146,3 +146,61 @@ def test_run_cli_errors_are_one_line(tmp_path):
                           str(tmp_path / "o.csv")], capture_output=True, text=True)
     assert res.returncode == 2 and "missing column" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o.csv").exists()
+
+
+XIO_HEADER = ("Time (s),Gyroscope X (deg/s),Gyroscope Y (deg/s),Gyroscope Z (deg/s),Accelerometer X (g),"
+              "Accelerometer Y (g),Accelerometer Z (g),Magnetometer X (uT),Magnetometer Y (uT),Magnetometer Z (uT)")
+
+
+def write_xio(path, log):
+    """``log`` as x-io's CSV export writes one (°/s, g, µT), Fusion's sample log format."""
+    cols = np.column_stack([log.t, np.degrees(log.gyr), log.acc / 9.80665, log.mag])
+    np.savetxt(path, cols, delimiter=",", header=XIO_HEADER, comments="", fmt="%.9g")
+
+
+def test_vendor_csv_with_units_in_the_header(tmp_path):
+    log = synthetic_log()
+    write_xio(tmp_path / "xio.csv", log)
+    back = read_csv(str(tmp_path / "xio.csv"))
+    assert np.allclose(back.gyr, log.gyr, atol=1e-9) and np.allclose(back.acc, log.acc, atol=1e-7)
+    assert np.allclose(back.mag, log.mag) and np.allclose(back.t, log.t)
+
+
+def test_columns_and_units_name_what_the_header_does_not(tmp_path):
+    log = synthetic_log()
+    names = "ms,GX,GY,GZ,AX,AY,AZ,MX,MY,MZ"
+    cols = np.column_stack([log.t * 1e3, np.degrees(log.gyr), log.acc / 9.80665, log.mag])
+    np.savetxt(tmp_path / "own.csv", cols, delimiter=",", header=names, comments="", fmt="%.9g")
+    with pytest.raises(ValueError, match="missing column.*--columns"):
+        read_csv(str(tmp_path / "own.csv"))
+    mapping = {"t": "ms", **{f"{s}_{a}": f"{s[0].upper()}{a.upper()}" for s in ("gyr", "acc", "mag") for a in "xyz"}}
+    back = read_csv(str(tmp_path / "own.csv"), columns=mapping, units={"t": "ms", "gyr": "deg/s", "acc": "g"})
+    assert np.allclose(back.gyr, log.gyr, atol=1e-9) and np.allclose(back.t, log.t)
+
+
+def test_unknown_units_are_refused_by_name(tmp_path):
+    log = synthetic_log()
+    write_xio(tmp_path / "bad.csv", log)
+    text = (tmp_path / "bad.csv").read_text().replace("Gyroscope Y (deg/s)", "Gyroscope Y (furlong/s)", 1)
+    text = text.replace("(deg/s)", "(furlong/s)")
+    (tmp_path / "bad.csv").write_text(text)
+    with pytest.raises(ValueError, match=r"unknown unit 'furlong/s' for gyr"):
+        read_csv(str(tmp_path / "bad.csv"))
+    with pytest.raises(ValueError, match=r"unknown unit 'parsec' for acc \(--units\)"):
+        read_csv(str(tmp_path / "bad.csv"), units={"gyr": "deg/s", "acc": "parsec"})
+
+
+def test_run_reads_a_vendor_csv_as_it_is(tmp_path):
+    """`epahrs run` on an x-io export, not rewritten: the same estimates as on the same
+    samples in the project's own CSV format."""
+    log = synthetic_log()
+    write_xio(tmp_path / "xio.csv", log)
+    write_csv(tmp_path / "own.csv", read_csv(str(tmp_path / "xio.csv")))
+    for name, extra in (("xio", ["--plot", "plots"]), ("own", [])):
+        res = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", f"{name}.csv", *extra],
+                             cwd=tmp_path, capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+    xio, own = (np.loadtxt(tmp_path / f"{n}.est.csv", delimiter=",", skiprows=1) for n in ("xio", "own"))
+    assert xio.shape == (len(log), 11) and np.abs(xio - own).max() < 1e-6
+    png = (tmp_path / "plots" / "xio.png").read_bytes()  # roll, pitch, yaw and the bias
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000

@@ -1,10 +1,12 @@
-"""Recorded IMU logs: the BROAD benchmark's HDF5 trials and a documented CSV format.
+"""Recorded IMU logs: the BROAD benchmark's HDF5 trials and CSV logs.
 
 CSV format: a header row naming the columns ``t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,
 mag_x,mag_y,mag_z`` in any order (time in s, gyro in rad/s, accelerometer in m/s²,
 magnetometer in any unit, all in the sensor frame), optionally ``qw,qx,qy,qz`` (a
 reference quaternion, body → N) and ``movement`` (0/1: samples to score); one row per
-sample. Every reader checks what it reads and raises ``ValueError`` with the reason.
+sample. Vendor headers with units (``Gyroscope X (deg/s)``) are read too
+(:mod:`.columns`). Every reader checks what it reads and raises ``ValueError`` with the
+reason.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import os
 
 import numpy as np
 
-CSV_COLUMNS = ("t", "gyr_x", "gyr_y", "gyr_z", "acc_x", "acc_y", "acc_z", "mag_x", "mag_y", "mag_z")
+from .columns import resolve
+
 REF_COLUMNS = ("qw", "qx", "qy", "qz")
 GYRO_MAX_RAD_S = 35.0  #: 2000 °/s: larger readings are a gyro in °/s
 ACC_REST_RANGE = (5.0, 15.0)  #: m/s², plausible median |acc|; near 1 is an accelerometer in g
@@ -99,43 +102,62 @@ def read_broad(path):
     return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU"))
 
 
-def read_csv(path, frame="ENU"):
-    """A CSV log in the format of the module docstring."""
+def read_csv(path, frame="ENU", columns=None, units=None):
+    """A CSV log: a header row, then one row per sample. The columns are found from the
+    header (``columns.resolve``: the project's names or a vendor's such as ``Gyroscope X
+    (deg/s)``, units from their suffixes), ``columns`` and ``units`` override it; the
+    values are converted to s, rad/s and m/s²."""
     name = os.path.splitext(os.path.basename(path))[0]
     fname = os.path.basename(path)
     with open(path, newline="") as fh:
-        reader = csv.reader(fh)
         try:
-            header = [h.strip() for h in next(reader)]
+            header = [h.strip() for h in next(csv.reader(fh))]
         except StopIteration:
             raise ValueError(f"{fname}: empty file") from None
-        missing = [c for c in CSV_COLUMNS if c not in header]
-        if missing:
-            raise ValueError(f"{fname}: missing column(s) {', '.join(missing)} (header: {','.join(header)})")
-        rows = []
+        index, factors = resolve(header, columns, units, fname)
+        try:  # numpy's C parser; empty fields or a bad line fall back to the checks below
+            data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=float)
+        except ValueError:
+            data = None
+    if data is None:
+        data = _read_rows(path, len(header), fname)
+    elif data.size and data.shape[1] != len(header):
+        raise ValueError(f"{fname}: the rows have {data.shape[1]} fields, the header {len(header)}")
+    data = data.reshape(-1, len(header))
+
+    def cols(names, factor=1.0):
+        return np.column_stack([data[:, index[c]] for c in names]) * factor
+
+    axes = ("_x", "_y", "_z")
+    q_ref = cols(REF_COLUMNS) if all(c in index for c in REF_COLUMNS) else None
+    movement = data[:, index["movement"]].astype(bool) if "movement" in index else None
+    return check_log(Log(name, data[:, index["t"]] * factors["t"], cols([f"gyr{a}" for a in axes], factors["gyr"]),
+                         cols([f"acc{a}" for a in axes], factors["acc"]), cols([f"mag{a}" for a in axes]),
+                         q_ref, movement, frame=frame))
+
+
+def _read_rows(path, width, fname):
+    """The rows after the header, field by field: an empty field is NaN; a line of the
+    wrong width or with a field that is not a number is refused by its number."""
+    rows = []
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        next(reader)
         for i, row in enumerate(reader, start=2):
             if not row:
                 continue
-            if len(row) != len(header):
-                raise ValueError(f"{fname}: line {i} has {len(row)} fields, the header {len(header)}")
+            if len(row) != width:
+                raise ValueError(f"{fname}: line {i} has {len(row)} fields, the header {width}")
             try:
                 rows.append([float(v) if v.strip() else math.nan for v in row])
             except ValueError:
                 raise ValueError(f"{fname}: line {i} has a field that is not a number") from None
-    data = np.array(rows, dtype=float).reshape(-1, len(header))
-    col = {h: data[:, i] for i, h in enumerate(header)}
-
-    def cols(names):
-        return np.column_stack([col[c] for c in names])
-
-    q_ref = cols(REF_COLUMNS) if all(c in col for c in REF_COLUMNS) else None
-    movement = col["movement"].astype(bool) if "movement" in col else None
-    return check_log(Log(name, col["t"], cols(CSV_COLUMNS[1:4]), cols(CSV_COLUMNS[4:7]), cols(CSV_COLUMNS[7:10]),
-                         q_ref, movement, frame=frame))
+    return np.array(rows, dtype=float)
 
 
-def read_log(path, fmt=None, frame="ENU"):
-    """Read ``path`` as ``fmt`` (``"broad"`` or ``"csv"``; default: by extension)."""
+def read_log(path, fmt=None, frame="ENU", columns=None, units=None):
+    """Read ``path`` as ``fmt`` (``"broad"`` or ``"csv"``; default: by extension);
+    ``columns`` and ``units`` as in :func:`read_csv`."""
     if not os.path.isfile(path):
         raise ValueError(f"{path}: no such file")
     if fmt is None:
@@ -147,7 +169,7 @@ def read_log(path, fmt=None, frame="ENU"):
     if fmt == "broad":
         return read_broad(path)
     if fmt == "csv":
-        return read_csv(path, frame)
+        return read_csv(path, frame, columns, units)
     raise ValueError(f"unknown format {fmt!r}: use broad or csv")
 
 

@@ -1,4 +1,5 @@
-"""Figures of the paper's scenarios (Figs. 2 and 4): truth, estimate, prediction, errors."""
+"""Figures: the paper's scenarios (Figs. 2 and 4: truth, estimate, prediction, errors),
+the torque estimator, the BROAD bench, and a run of `epahrs run`."""
 
 from __future__ import annotations
 
@@ -105,6 +106,41 @@ def bench_figure(res, path):
         ax.set_ylabel("RMSE [deg] (clipped at 30)")
         ax.set_title(f"BROAD, {group}")
         ax.legend(fontsize=8)
+    save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def euler_deg(q):
+    """ZYX Euler angles (roll, pitch, yaw) in degrees of unit quaternions (N, 4), the
+    formulas of ``quaternion.to_euler`` in numpy."""
+    q0, q1, q2, q3 = q.T
+    roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1**2 + q2**2))
+    pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1, 1))
+    yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2**2 + q3**2))
+    return np.degrees(np.column_stack([roll, pitch, yaw]))
+
+
+def run_figure(name, t, q, bias, path, q_ref=None):
+    """One PNG of a run (``epahrs run --plot``): roll, pitch and yaw over time (and the
+    reference's, when the log has one), and the estimated gyro bias."""
+    fig, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True, constrained_layout=True)
+    rpy = euler_deg(q)
+    ref = None if q_ref is None else euler_deg(q_ref)
+    for i, label in enumerate(("roll", "pitch", "yaw")):
+        ax = axes[i]
+        if ref is not None:
+            ax.plot(t, ref[:, i], "k", lw=1.2, label="reference")
+        ax.plot(t, rpy[:, i], "C0", lw=0.9, label="epahrs")
+        ax.set_ylabel(f"{label} [deg]")
+        if i == 0:
+            ax.legend(fontsize=8, loc="upper right")
+    for i, axis in enumerate("xyz"):
+        axes[3].plot(t, np.degrees(bias[:, i]), f"C{i}", lw=0.9, label=f"b_{axis}")
+    axes[3].set_ylabel("gyro bias [deg/s]")
+    axes[3].set_xlabel("t [s]")
+    axes[3].legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"{name}: attitude (ZYX Euler angles, body → N) and gyro bias")
     save_figure(fig, path)
     plt.close(fig)
     return path
