@@ -50,6 +50,8 @@ def _perf(args):
 
     if args.profile:
         return _perf_profile(args)
+    if args.batch:
+        return _perf_batch(args)
 
     r = measure(broad_dir=args.data, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
 
@@ -78,6 +80,21 @@ def _perf(args):
     print("worst attitude difference, generated C (double) vs IPOPT run:")
     for name, deg in r["angle_to_ipopt_deg"].items():
         print(f"  {name:<40} {deg:.1e} deg")
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def _perf_batch(args):
+    from .codegen.perf import batch_figures
+    from .outputs import write_json
+
+    r = batch_figures(args.batch, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
+    print(f"a CSV log of {r['samples']:,} samples (1 kHz, ±5 % jitter, 1 % dropped), {r['file_mb']:.0f} MB:")
+    print(f"  epahrs run (C engine, double): {r['run_seconds']:.2f} s wall, peak memory {r['run_peak_mb']:.0f} MB "
+          f"({r['run_peak_mb'] / r['file_mb']:.1f}x the file)")
+    print(f"  CEstimator.run (batch updates): {r['run_samples_per_s']:,.0f} samples/s")
+    print(f"  CEstimator.run_log (the rule of epahrs run): {r['run_log_samples_per_s']:,.0f} samples/s")
     if args.json:
         write_json(r, args.json)
     return 0
@@ -309,6 +326,9 @@ def build_parser():
     perf.add_argument("--data", metavar="DIR", help="also compare with IPOPT on the BROAD trials in DIR (slow)")
     perf.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     perf.add_argument("--profile", choices=("m0", "m4f"), help="only where an update's instructions go on the target")
+    perf.add_argument("--batch", type=int, metavar="SAMPLES", nargs="?", const=1_000_000,
+                      help="only the cost of a long log: epahrs run on a CSV of SAMPLES (default 1000000) and "
+                           "the C engine's batch calls")
     perf.set_defaults(func=_perf)
     fz = sub.add_parser("fuzz", help="fuzz the generated C (ASan+UBSan): seeded, or libFuzzer for a time")
     fz.add_argument("--execs", type=int, default=100_000, help="seeded executions (default 100000)")

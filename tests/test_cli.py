@@ -87,8 +87,7 @@ def synthetic_trial(path, seconds=20.0, rate=100.0):
 
 
 #: Each command with only its required arguments, and what its output must show.
-#: (``demo`` runs in test_demo_writes_table_json_and_plots with --json alone, ``perf``
-#: in test_perf_runs_with_its_defaults.)
+#: (``demo`` runs in test_demo_writes_table_json_and_plots with --json alone.)
 REQUIRED_ONLY = {
     "generate": ([], "wrote"),
     "compare": ([], "OK: worst attitude difference"),
@@ -98,12 +97,13 @@ REQUIRED_ONLY = {
     "tune": (["--data", "trials"], "best (lowest worst rate)"),
     "fuzz": ([], "no violation"),
     "longrun": ([], "rejected 0"),
+    "perf": ([], "worst attitude difference, generated C (double) vs IPOPT run"),
 }
 
 
 def test_every_command_is_covered():
     commands = set(build_parser()._subparsers._group_actions[0].choices)
-    assert commands == set(REQUIRED_ONLY) | {"demo", "perf"}
+    assert commands == set(REQUIRED_ONLY) | {"demo"}
 
 
 @pytest.mark.parametrize("command", sorted(REQUIRED_ONLY))
@@ -121,3 +121,12 @@ def test_command_runs_with_only_its_required_arguments(command, tmp_path):
         assert "total " in res.stdout and float(res.stdout.split("total ")[1].split("°")[0]) < 1.0
     if command == "generate":
         assert (tmp_path / "generated_c" / "include" / "epahrs.h").is_file()
+
+
+def test_perf_batch_prints_the_cost_of_a_long_log(tmp_path):
+    """`epahrs perf --batch N` (here a short log): the figures it prints are those of its JSON."""
+    res = run_cli("perf", "--batch", "20000", "--quiet", "--json", "b.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    data = json.loads((tmp_path / "b.json").read_text())
+    assert 19_000 < data["samples"] < 20_000 and data["run_seconds"] > 0 and data["run_peak_mb"] > 0
+    assert f"{data['run_samples_per_s']:,.0f} samples/s" in res.stdout

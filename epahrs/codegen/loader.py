@@ -19,7 +19,6 @@ import casadi as ca
 import numpy as np
 
 from ..config import PRESETS, Config
-from ..checks import check_dt, check_vector
 from ..parameters import RUNTIME
 from ..symbolic.dynamics import CONSTANTS, state_layout
 from .generate import c_type, generate, spline_n
@@ -106,8 +105,13 @@ def _compile(files, flags, tag, build_dir, headers=()):
     return lib
 
 
+#: The batch entry points compiled beside the generated C (not part of it).
+BATCH_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch.c")
+
+
 def build(real="double", source_dir=None, build_dir=None, opt="-O2"):
-    """Compile the C API and kernels into a shared library; returns its path.
+    """Compile the C API, the kernels and the batch entry points (``batch.c``) into a
+    shared library; returns its path.
 
     Compiled with the project's warning flags (``-Werror``), plus
     ``-Wdouble-promotion`` for float. Cached by the sources' hash.
@@ -117,6 +121,7 @@ def build(real="double", source_dir=None, build_dir=None, opt="-O2"):
     src = source_dir or default_source_dir()
     files = [os.path.join(src, "src", name) for name in
              ("epahrs.c", f"epahrs_kernels_{real}.c", "epahrs_torque.c", f"epahrs_torque_kernels_{real}.c")]
+    files.append(BATCH_SOURCE)
     flags = WARNINGS + [opt, "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":
         flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
@@ -170,6 +175,15 @@ class CEstimator:
                          ("epahrs_propagate", [ctypes.POINTER(State_), ctypes.POINTER(Config_), vec, r])):
             getattr(self.lib, fn).argtypes = args
             getattr(self.lib, fn).restype = ctypes.c_int
+        arr, f64 = np.ctypeslib.ndpointer(self.dtype, flags="C_CONTIGUOUS"), np.ctypeslib.ndpointer(
+            np.float64, flags="C_CONTIGUOUS")
+        self.lib.epahrs_batch_update.argtypes = [ctypes.POINTER(State_), ctypes.POINTER(Config_), ctypes.c_long,
+                                                 arr, arr, arr, arr, arr, arr, ctypes.POINTER(ctypes.c_long)]
+        self.lib.epahrs_batch_update.restype = ctypes.c_int
+        self.lib.epahrs_batch_log.argtypes = [ctypes.POINTER(State_), ctypes.POINTER(Config_), ctypes.c_long, f64,
+                                              arr, arr, arr, ctypes.POINTER(ctypes.c_double), arr, arr,
+                                              np.ctypeslib.ndpointer(np.int8, flags="C_CONTIGUOUS")]
+        self.lib.epahrs_batch_log.restype = ctypes.c_long
         self.lib.epahrs_config_check.argtypes = [ctypes.POINTER(Config_)]
         self.lib.epahrs_config_check.restype = ctypes.c_int
         for fn in ("epahrs_get_quaternion", "epahrs_get_acceleration", "epahrs_get_bias", "epahrs_get_euler"):
@@ -258,18 +272,59 @@ class CEstimator:
     def state_vector(self):
         return np.array(self.state.x[:], dtype=float)
 
+    #: Samples per call of the batch entry points: the progress callback's step.
+    BATCH_CHUNK = 100_000
+
+    def _rows(self, name, value, n):
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (n, 3):
+            raise ValueError(f"{name} must be an (N, 3) array with N = {n}, got {arr.shape}")
+        return np.ascontiguousarray(arr, dtype=self.dtype)
+
     def run(self, gyr, acc, mag, dt, progress=None):
-        """Batch updates; returns ``(q, a, bias)`` arrays of N rows."""
+        """N updates in C (``epahrs_batch_update``, in chunks of :data:`BATCH_CHUNK`),
+        ``dt`` a scalar or N values: ``(q, a, bias)`` arrays of N rows, the same as N
+        calls of :meth:`update`. A refused sample raises ``ValueError`` naming it; the
+        state is then that after the samples before it."""
         n = len(gyr)
-        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
-        q, a, b = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
-        for i in range(n):
-            x = self.update(check_vector(gyr[i], "gyr", i), check_vector(acc[i], "acc", i),
-                            check_vector(mag[i], "mag", i), check_dt(dts[i], i))
-            q[i], a[i], b[i] = x[:4], x[4:], self.bias
-            if progress is not None and (i + 1) % 1000 == 0:
-                progress(i + 1)
-        return q, a, b
+        gyr, acc, mag = (self._rows(k, v, n) for k, v in (("gyr", gyr), ("acc", acc), ("mag", mag)))
+        dts = np.ascontiguousarray(np.broadcast_to(np.asarray(dt, dtype=float), (n,)), dtype=self.dtype)
+        x, b = np.empty((n, 7), self.dtype), np.empty((n, 3), self.dtype)
+        done = ctypes.c_long()
+        for start in range(0, n, self.BATCH_CHUNK):
+            end = min(n, start + self.BATCH_CHUNK)
+            status = self.lib.epahrs_batch_update(self.state, self.c_config, end - start, gyr[start:end],
+                                                  acc[start:end], mag[start:end], dts[start:end], x[start:end],
+                                                  b[start:end], ctypes.byref(done))
+            self.samples += done.value
+            self._check(status, f"sample {start + done.value}")
+            if progress is not None:
+                progress(end)
+        x = x.astype(float, copy=False)
+        return x[:, :4], x[:, 4:], b.astype(float, copy=False)
+
+    def run_log(self, t, gyr, acc, mag, progress=None):
+        """Samples 1… of a log through the rule of ``epahrs run`` in C
+        (``epahrs_batch_log``: updated, else bridged by the gyro, else skipped; ``dt``
+        from the times ``t``), the same as ``bench.batch_run`` sample by sample.
+        Returns ``(x (N, 7), bias (N, 3), outcome (N,))``, row 0 the start; outcome 0
+        updated, 1 bridged, 2 skipped."""
+        n = len(t)
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        gyr, acc, mag = (self._rows(k, v, n) for k, v in (("gyr", gyr), ("acc", acc), ("mag", mag)))
+        x, b = np.empty((n, 7), self.dtype), np.empty((n, 3), self.dtype)
+        outcome = np.zeros(n, np.int8)
+        x[0], b[0] = self.estimate, self.bias
+        t_last = ctypes.c_double(t[0])
+        for start in range(1, n, self.BATCH_CHUNK):
+            end = min(n, start + self.BATCH_CHUNK)
+            self.lib.epahrs_batch_log(self.state, self.c_config, end - start, t[start:end], gyr[start:end],
+                                      acc[start:end], mag[start:end], ctypes.byref(t_last), x[start:end],
+                                      b[start:end], outcome[start:end])
+            if progress is not None:
+                progress(end)
+        self.samples += n - 1
+        return x.astype(float, copy=False), b.astype(float, copy=False), outcome
 
 
 class CTorqueEstimator:

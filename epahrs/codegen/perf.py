@@ -373,3 +373,66 @@ def measure(gen=None, broad_dir=None, progress=None):
     out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)
     out["max_angle_diff_to_ipopt_deg"] = max(out["angle_to_ipopt_deg"].values())
     return out
+
+
+def synthetic_log_csv(path, samples=1_000_000, rate=1000.0, seed=0):
+    """A CSV log of ``samples`` at ``rate`` with ±5 % jitter and 1 % of the samples
+    dropped (a slow rotation, noisy sensors); returns the number of rows written."""
+    from ..outputs import atomic_open
+
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(np.full(samples, 1 / rate) * (1 + rng.uniform(-0.05, 0.05, samples)))[rng.random(samples) >= 0.01]
+    n = len(t)
+    cols = np.column_stack([t, 0.3 * np.sin(0.5 * t), 0.2 * np.cos(0.3 * t), 0.1 * np.sin(0.1 * t),
+                            0.05 * rng.standard_normal((n, 3)) + [0.0, 0.0, 9.81],
+                            0.2 * rng.standard_normal((n, 3)) + [0.0, 20.0, -40.0]])
+    with atomic_open(path) as fh:
+        fh.write("t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z\n")
+        np.savetxt(fh, cols, delimiter=",", fmt="%.6f")
+    return n
+
+
+def batch_figures(samples=1_000_000, progress=None):
+    """What a long log costs: ``epahrs run`` on a CSV of ``samples`` (1 kHz, jitter,
+    gaps) as a subprocess (wall time, peak memory against the file's size), and the C
+    engine's batch calls on its samples (``CEstimator.run`` and ``run_log``, samples/s,
+    best of three)."""
+    import resource
+    import subprocess
+    import sys
+
+    from ..config import preset
+    from ..evaluation.data import read_csv
+    from .loader import CEstimator
+
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="epahrs_batch_") as tmp:
+        path = os.path.join(tmp, "log.csv")
+        out["samples"] = synthetic_log_csv(path, samples)
+        out["file_mb"] = os.path.getsize(path) / 1e6
+        if progress:
+            progress("log written")
+        cmd = [sys.executable, "-m", "epahrs.cli", "run", "--input", path, "--output", os.path.join(tmp, "est.csv")]
+        subprocess.run(cmd, capture_output=True, text=True, check=True)  # builds and caches the library first
+        t0 = time.perf_counter()
+        subprocess.run(cmd, capture_output=True, text=True, check=True)
+        out["run_seconds"] = time.perf_counter() - t0
+        # The largest resident set of the children (both runs are the same command); KiB on Linux.
+        out["run_peak_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e6
+        if progress:
+            progress("epahrs run")
+        log = read_csv(path)
+    est = CEstimator(preset("default"))
+    rates = {"run": [], "run_log": []}
+    for _ in range(3):
+        est.init(acc=log.acc[0], mag=log.mag[0])
+        t0 = time.perf_counter()
+        est.run(log.gyr[1:], log.acc[1:], log.mag[1:], np.diff(log.t))
+        rates["run"].append((len(log) - 1) / (time.perf_counter() - t0))
+        est.init(acc=log.acc[0], mag=log.mag[0])
+        t0 = time.perf_counter()
+        est.run_log(log.t, log.gyr, log.acc, log.mag)
+        rates["run_log"].append((len(log) - 1) / (time.perf_counter() - t0))
+    out["run_samples_per_s"] = max(rates["run"])
+    out["run_log_samples_per_s"] = max(rates["run_log"])
+    return out

@@ -75,11 +75,22 @@ def batch_run(est, t, gyr, acc, mag, progress=None):
     (``propagate``), one with an unusable gyro or time step is skipped (estimate carried
     forward, and the next accepted sample gets the time since the last accepted one);
     both are counted in the report. Returns ``(x (N, 7), bias (N, 3), report)``, row 0
-    the start."""
+    the start. The C engine runs the same rule in C (``CEstimator.run_log``), the
+    Python one :func:`batch_run_per_sample`."""
+    if not hasattr(est, "run_log"):
+        return batch_run_per_sample(est, t, gyr, acc, mag, progress)
+    x, b, outcome = est.run_log(t, gyr, acc, mag, progress)
+    report = RunReport()
+    report.bridged, report.skipped = np.flatnonzero(outcome == 1).tolist(), np.flatnonzero(outcome == 2).tolist()
+    return x, b, report
+
+
+def batch_run_per_sample(est, t, gyr, acc, mag, progress=None):
+    """:func:`batch_run`'s rule, one ``update`` (or ``propagate``) call per sample."""
+    report = RunReport()
     n = len(t)
     x, b = np.empty((n, 7)), np.empty((n, 3))
     x[0], b[0] = est.estimate, est.bias
-    report = RunReport()
     last = 0  # the last sample accepted: dt is the time since it
     for k in range(1, n):
         dt = t[k] - t[last]
@@ -182,8 +193,17 @@ def format_bench(res):
     return "\n".join(lines)
 
 
+#: Rows formatted at once by :func:`write_estimates_csv` (a bound on its extra memory).
+CSV_CHUNK = 20_000
+
+
 def write_estimates_csv(path, t, x, bias):
-    """``t,qw,qx,qy,qz,ax,ay,az,bx,by,bz``, one row per sample, written atomically."""
+    """``t,qw,qx,qy,qz,ax,ay,az,bx,by,bz``, one row per sample (``%.10g``), written
+    atomically, :data:`CSV_CHUNK` rows per formatting call."""
+    row = ",".join(["%.10g"] * 11) + "\n"
     with atomic_open(path) as fh:
         fh.write("t,qw,qx,qy,qz,ax,ay,az,bx,by,bz\n")
-        np.savetxt(fh, np.column_stack([t, x, bias]), delimiter=",", fmt="%.10g")
+        for start in range(0, len(t), CSV_CHUNK):
+            block = np.column_stack([t[start:start + CSV_CHUNK], x[start:start + CSV_CHUNK],
+                                     bias[start:start + CSV_CHUNK]])
+            fh.write((row * len(block)) % tuple(block.ravel().tolist()))
