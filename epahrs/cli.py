@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 
@@ -159,7 +160,6 @@ def _longrun(args):
 
 
 def _torque(args):
-    import os
 
     from .evaluation import plots
     from .codegen.loader import c_compiler_available
@@ -197,8 +197,6 @@ def _torque(args):
 
 
 def _run(args):
-    import os
-
     from tqdm import tqdm
 
     from .config import preset
@@ -208,11 +206,20 @@ def _run(args):
 
     from .evaluation.columns import parse_mapping
 
+    topics = None
+    if args.topics:
+        topics = tuple(p.strip() or None for p in args.topics.split(","))
+        if len(topics) != 2:
+            raise ValueError(f"--topics: expected IMU,MAG, got {args.topics!r}")
     log = read_log(args.input, args.format, args.frame, parse_mapping(args.columns, "--columns"),
-                   parse_mapping(args.units, "--units"))
+                   parse_mapping(args.units, "--units"), topics)
     config = preset(args.preset, frame=args.frame)
     output = args.output or f"{log.name}.est.csv"
-    check_writable(output)
+    kind = output_kind(output)
+    if kind == "csv":
+        check_writable(output)
+    elif os.path.exists(output):
+        raise ValueError(f"{output}: exists; a bag is written only to a new path")
     bar = tqdm(total=len(log), unit="sample", desc=log.name, leave=False, delay=1.0)
     last = [0]
 
@@ -222,7 +229,12 @@ def _run(args):
 
     x, bias, report = run_ours(log, config, args.engine, args.real, progress=progress)
     bar.close()
-    write_estimates_csv(output, log.t, x, bias)
+    if kind == "csv":
+        write_estimates_csv(output, log.t, x, bias)
+    else:
+        from .evaluation.rosbag import write_bag
+
+        write_bag(output, log.t, x[:, :4])
     print(f"{log.name}: {len(log)} samples, {args.preset} preset, {args.engine} engine"
           f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report}")
     if log.q_ref is not None:
@@ -239,9 +251,16 @@ def _run(args):
     return 0
 
 
-def _bench(args):
-    import os
+def output_kind(path):
+    """``epahrs run``'s output by its name: ``NAME.csv`` a CSV, ``NAME.bag`` a ROS 1 bag, a
+    name without extension a ROS 2 bag (a folder)."""
+    ext = os.path.splitext(os.path.normpath(path))[1].lower()
+    if ext in (".csv", ".bag", ""):
+        return {".csv": "csv", ".bag": "bag1", "": "bag2"}[ext]
+    raise ValueError(f"{path}: write estimates to NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder)")
 
+
+def _bench(args):
     from .evaluation import plots
     from .evaluation.bench import ESTIMATORS, bench, format_bench
     from .evaluation.data import broad_trials, read_broad
@@ -350,9 +369,12 @@ def build_parser():
     torque.add_argument("--plot", metavar="DIR", help="write torque.png into DIR")
     torque.set_defaults(func=_torque)
     run = sub.add_parser("run", help="run the estimator on a recorded log, write its estimates as CSV")
-    run.add_argument("--input", required=True, help="a BROAD .hdf5 trial or a CSV log")
-    run.add_argument("--format", choices=["broad", "csv"], help="default: from the extension")
-    run.add_argument("--output", help="estimates CSV (default: NAME.est.csv)")
+    run.add_argument("--input", required=True, help="a CSV log, a BROAD .hdf5 trial, or a ROS 1 (.bag) or ROS 2 "
+                                                  "(folder) bag with sensor_msgs/Imu and MagneticField")
+    run.add_argument("--format", choices=["broad", "csv", "bag"], help="default: from the name")
+    run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
+                                      "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv)")
+    run.add_argument("--topics", metavar="IMU,MAG", help="the bag's topics (default: the only one of each type)")
     run.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="navigation frame (default: ENU)")
     run.add_argument("--columns", metavar="NAME=HEADER,...",
                      help="CSV columns the header does not name, e.g. t=Time,gyr_x=GX (names: t, gyr_x..z, "

@@ -155,22 +155,29 @@ def _read_rows(path, width, fname):
     return np.array(rows, dtype=float)
 
 
-def read_log(path, fmt=None, frame="ENU", columns=None, units=None):
-    """Read ``path`` as ``fmt`` (``"broad"`` or ``"csv"``; default: by extension);
-    ``columns`` and ``units`` as in :func:`read_csv`."""
-    if not os.path.isfile(path):
+def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None):
+    """Read ``path`` as ``fmt`` (``"broad"``, ``"csv"`` or ``"bag"``, a ROS 1 or ROS 2 bag;
+    default: by extension); ``columns`` and ``units`` as in :func:`read_csv`, ``topics``
+    as in ``rosbag.read_bag``."""
+    from . import rosbag
+
+    if not os.path.exists(path):
         raise ValueError(f"{path}: no such file")
     if fmt is None:
-        ext = os.path.splitext(path)[1].lower()
-        fmt = {".hdf5": "broad", ".h5": "broad", ".csv": "csv"}.get(ext)
+        ext = os.path.splitext(os.path.normpath(path))[1].lower()
+        fmt = "bag" if rosbag.is_bag(path) else {".hdf5": "broad", ".h5": "broad", ".csv": "csv"}.get(ext)
         if fmt is None:
             raise ValueError(f"{path}: cannot tell the format from the extension {ext or '(none)'}; "
-                             "give --format broad or csv")
+                             "give --format broad, csv or bag")
+    if fmt == "bag":
+        return rosbag.read_bag(path, topics, frame)
+    if not os.path.isfile(path):
+        raise ValueError(f"{path}: not a file")
     if fmt == "broad":
         return read_broad(path)
     if fmt == "csv":
         return read_csv(path, frame, columns, units)
-    raise ValueError(f"unknown format {fmt!r}: use broad or csv")
+    raise ValueError(f"unknown format {fmt!r}: use broad, csv or bag")
 
 
 def resample(log, k):
