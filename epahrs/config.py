@@ -115,6 +115,14 @@ PAPER = Config(
 PRESETS = {"default": DEFAULT, "scenarios": SCENARIOS, "paper": PAPER}
 
 
+def spline_n():
+    """The spline length of the C build, which every preset shares (``EPAHRS_SPLINE_N``)."""
+    sizes = {cfg.spline_n for cfg in PRESETS.values()}
+    if len(sizes) != 1:
+        raise ValueError(f"the presets must share one spline length for the C build, got {sizes}")
+    return sizes.pop()
+
+
 def preset(name="default", **changes):
     """A preset by name (:data:`PRESETS`), optionally with changes (validated)."""
     if name not in PRESETS:

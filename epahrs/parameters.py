@@ -79,6 +79,12 @@ class Parameter:
         lo = f"{'(' if self.lo_open else '['}{_num(self.lo)}"
         return f"{lo}, {_num(self.hi)}{')' if self.hi_open else ']'}"
 
+    @property
+    def c_type(self):
+        """The C config struct's type: ``int`` for enums, flags and counts,
+        ``epahrs_real`` for the rest."""
+        return "epahrs_real" if self.kind == "real" else "int"
+
     def number(self, value):
         """The value as the runtime vector holds it: the index of an enum, 0/1 for a
         flag, the float itself (``inf`` included) otherwise."""

@@ -10,7 +10,6 @@ import pytest
 
 from epahrs import Estimator, preset
 from epahrs.codegen import robustness
-from epahrs.codegen.generate import c_type
 from epahrs.codegen.loader import CEstimator, build
 from epahrs.config import PRESETS
 from epahrs.parameters import RUNTIME
@@ -38,7 +37,7 @@ def test_config_check_accepts_the_presets_and_refuses_each_field(lib):
     for name in PRESETS:
         assert c_est(lib, name).config_check() == 0
     for p in RUNTIME:
-        if c_type(p) == "int":
+        if p.c_type == "int":
             bads = (int(p.lo) - 1, int(p.hi) + 1)
         else:
             bads = [math.nan, p.lo if p.lo_open else p.lo - max(1.0, abs(p.lo))]

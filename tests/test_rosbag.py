@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from epahrs.evaluation import rosbag
-from epahrs.evaluation.data import read_csv
 from epahrs.symbolic import quaternion as quat
 
 

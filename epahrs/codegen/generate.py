@@ -15,7 +15,7 @@ import shutil
 import string
 import tempfile
 
-from ..config import PRESETS
+from ..config import PRESETS, spline_n
 from ..checks import MAX_TURN
 from ..parameters import FIELD_NAMES, RUNTIME, VECTOR_INDEX
 from ..symbolic.dynamics import CONSTANTS, NP, state_layout
@@ -34,13 +34,6 @@ STATIC = (
 )
 
 
-def spline_n():
-    sizes = {cfg.spline_n for cfg in PRESETS.values()}
-    if len(sizes) != 1:
-        raise ValueError(f"the presets must share one spline length for the C build, got {sizes}")
-    return sizes.pop()
-
-
 def _literal(value):
     """A C literal of a float: ``INFINITY`` for an infinite one."""
     value = float(value)
@@ -51,12 +44,6 @@ def enum_constant(param, choice):
     """The C name of an enum parameter's choice: ``EPAHRS_FRAME_ENU``,
     ``EPAHRS_PREDICTION_GYRO_SPLINE``."""
     return f"EPAHRS_{param.name}_{re.sub(r'[^A-Za-z0-9]', '_', choice)}".upper()
-
-
-def c_type(param):
-    """The C config struct's type of a parameter: ``int`` for enums, flags and
-    counts, ``epahrs_real`` for the rest."""
-    return "epahrs_real" if param.kind == "real" else "int"
 
 
 def _c_value(param, value):
@@ -82,7 +69,7 @@ def config_declarations():
         if p.kind == "enum":
             names = ", ".join(f"{enum_constant(p, c)} = {i}" for i, c in enumerate(p.choices))
             enums.append(f"enum {{ {names} }}; /* epahrs_config.{p.name} */")
-    fields = "\n".join(f"    {c_type(p)} {p.name}; /* {_c_doc(p)} */" for p in RUNTIME)
+    fields = "\n".join(f"    {p.c_type} {p.name}; /* {_c_doc(p)} */" for p in RUNTIME)
     return "\n".join(enums), fields
 
 
@@ -90,7 +77,7 @@ def config_checks():
     """The rows of ``epahrs_config_check``'s range tables: ``(real rows, int rows)``."""
     reals, ints = [], []
     for p in RUNTIME:
-        if c_type(p) == "int":
+        if p.c_type == "int":
             ints.append(f"    {{offsetof(epahrs_config, {p.name}), {int(p.lo)}, {int(p.hi)}}},")
         else:
             reals.append(f"    {{offsetof(epahrs_config, {p.name}), R({_literal(p.lo)}), R({_literal(p.hi)}), "
@@ -116,7 +103,7 @@ def api_sources(n, kernel_header):
     pack = [f"    p[{VECTOR_INDEX[p.name]}] = (epahrs_real)c->{p.name};" for p in RUNTIME]
     pack += [f"    p[{VECTOR_INDEX[k]}] = h[{i}];" for i, k in enumerate(FIELD_NAMES)]
     real_ranges, int_ranges = config_checks()
-    fuzz_fields = "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(c_type(p) == 'int')}}},"
+    fuzz_fields = "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(p.c_type == 'int')}}},"
                              for p in RUNTIME)
     presets = "\n".join(f"void epahrs_config_{name}(epahrs_config *config);" for name in PRESETS)
     definitions = "\n\n".join(f"void epahrs_config_{name}(epahrs_config *c) {{\n{values(name)}\n}}" for name in PRESETS)

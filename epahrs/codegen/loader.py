@@ -18,10 +18,9 @@ import subprocess
 import casadi as ca
 import numpy as np
 
-from ..config import PRESETS, Config
+from ..config import PRESETS, Config, spline_n
 from ..parameters import RUNTIME
 from ..symbolic.dynamics import CONSTANTS, state_layout
-from .generate import c_type, generate, spline_n
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite (or over range, in propagate)",
@@ -82,6 +81,8 @@ def default_source_dir():
         return here
     out = os.path.join(cache_dir(), f"generated_c_{_package_digest()}")
     if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
+        from .generate import generate  # the generator and what it needs, only when it runs
+
         generate(out)
     return out
 
@@ -160,7 +161,7 @@ class CEstimator:
         r = self.c_real
 
         class Config_(ctypes.Structure):
-            _fields_ = [(p.name, ctypes.c_int if c_type(p) == "int" else r) for p in RUNTIME]
+            _fields_ = [(p.name, ctypes.c_int if p.c_type == "int" else r) for p in RUNTIME]
 
         class State_(ctypes.Structure):
             _fields_ = [("x", r * ns), ("h", r * 3), ("c", r * len(CONSTANTS)), ("c_dt", r),
@@ -193,7 +194,7 @@ class CEstimator:
         self.c_config = Config_()
         for p in RUNTIME:
             value = p.number(getattr(config, p.name))
-            setattr(self.c_config, p.name, int(value) if c_type(p) == "int" else value)
+            setattr(self.c_config, p.name, int(value) if p.c_type == "int" else value)
         self.samples = 0
 
     def _vec(self, v, n):
@@ -279,7 +280,12 @@ class CEstimator:
         arr = np.asarray(value, dtype=float)
         if arr.shape != (n, 3):
             raise ValueError(f"{name} must be an (N, 3) array with N = {n}, got {arr.shape}")
-        return np.ascontiguousarray(arr, dtype=self.dtype)
+        return arr
+
+    def _chunk(self, arr, start, end):
+        """Rows ``start:end`` as the C wants them (contiguous, its precision): converted
+        a chunk at a time, so a long log is not copied whole."""
+        return np.ascontiguousarray(arr[start:end], dtype=self.dtype)
 
     def run(self, gyr, acc, mag, dt, progress=None):
         """N updates in C (``epahrs_batch_update``, in chunks of :data:`BATCH_CHUNK`),
@@ -288,14 +294,14 @@ class CEstimator:
         state is then that after the samples before it."""
         n = len(gyr)
         gyr, acc, mag = (self._rows(k, v, n) for k, v in (("gyr", gyr), ("acc", acc), ("mag", mag)))
-        dts = np.ascontiguousarray(np.broadcast_to(np.asarray(dt, dtype=float), (n,)), dtype=self.dtype)
+        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
         x, b = np.empty((n, 7), self.dtype), np.empty((n, 3), self.dtype)
         done = ctypes.c_long()
         for start in range(0, n, self.BATCH_CHUNK):
             end = min(n, start + self.BATCH_CHUNK)
-            status = self.lib.epahrs_batch_update(self.state, self.c_config, end - start, gyr[start:end],
-                                                  acc[start:end], mag[start:end], dts[start:end], x[start:end],
-                                                  b[start:end], ctypes.byref(done))
+            status = self.lib.epahrs_batch_update(self.state, self.c_config, end - start,
+                                                  *(self._chunk(v, start, end) for v in (gyr, acc, mag, dts)),
+                                                  x[start:end], b[start:end], ctypes.byref(done))
             self.samples += done.value
             self._check(status, f"sample {start + done.value}")
             if progress is not None:
@@ -318,9 +324,9 @@ class CEstimator:
         t_last = ctypes.c_double(t[0])
         for start in range(1, n, self.BATCH_CHUNK):
             end = min(n, start + self.BATCH_CHUNK)
-            self.lib.epahrs_batch_log(self.state, self.c_config, end - start, t[start:end], gyr[start:end],
-                                      acc[start:end], mag[start:end], ctypes.byref(t_last), x[start:end],
-                                      b[start:end], outcome[start:end])
+            self.lib.epahrs_batch_log(self.state, self.c_config, end - start, t[start:end],
+                                      *(self._chunk(v, start, end) for v in (gyr, acc, mag)), ctypes.byref(t_last),
+                                      x[start:end], b[start:end], outcome[start:end])
             if progress is not None:
                 progress(end)
         self.samples += n - 1

@@ -397,7 +397,6 @@ def batch_figures(samples=1_000_000, progress=None):
     gaps) as a subprocess (wall time, peak memory against the file's size), and the C
     engine's batch calls on its samples (``CEstimator.run`` and ``run_log``, samples/s,
     best of three)."""
-    import resource
     import subprocess
     import sys
 
@@ -412,13 +411,22 @@ def batch_figures(samples=1_000_000, progress=None):
         out["file_mb"] = os.path.getsize(path) / 1e6
         if progress:
             progress("log written")
-        cmd = [sys.executable, "-m", "epahrs.cli", "run", "--input", path, "--output", os.path.join(tmp, "est.csv")]
-        subprocess.run(cmd, capture_output=True, text=True, check=True)  # builds and caches the library first
+        args = ["run", "--input", path, "--output", os.path.join(tmp, "est.csv")]
+        # The command as a user runs it, reporting its own peak resident set at exit: VmHWM
+        # (kB) of its address space, not getrusage's, which keeps the parent's from before exec.
+        wrapper = ("import runpy, sys\n"
+                   f"sys.argv = ['epahrs'] + {args!r}\n"
+                   "try:\n    runpy.run_module('epahrs.cli', run_name='__main__')\n"
+                   "finally:\n    hwm = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]\n"
+                   "    print('peak_kib', hwm[0], file=sys.stderr)\n")
+        subprocess.run([sys.executable, "-m", "epahrs.cli", *args], capture_output=True, text=True,
+                       check=True)  # builds and caches the library first
         t0 = time.perf_counter()
-        subprocess.run(cmd, capture_output=True, text=True, check=True)
+        res = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True)
         out["run_seconds"] = time.perf_counter() - t0
-        # The largest resident set of the children (both runs are the same command); KiB on Linux.
-        out["run_peak_mb"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024 / 1e6
+        if res.returncode != 0:
+            raise RuntimeError(f"epahrs run failed:\n{res.stderr[-2000:]}")
+        out["run_peak_mb"] = int(res.stderr.rsplit("peak_kib", 1)[1].split()[0]) * 1024 / 1e6
         if progress:
             progress("epahrs run")
         log = read_csv(path)

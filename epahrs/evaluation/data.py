@@ -126,7 +126,16 @@ def read_csv(path, frame="ENU", columns=None, units=None):
     data = data.reshape(-1, len(header))
 
     def cols(names, factor=1.0):
-        return np.column_stack([data[:, index[c]] for c in names]) * factor
+        """The columns ``names``: a view of ``data`` when they are adjacent and in order
+        (a long log is not copied), scaled in place by ``factor``."""
+        first = index[names[0]]
+        if [index[c] for c in names] == list(range(first, first + len(names))):
+            out = data[:, first:first + len(names)]
+        else:
+            out = np.column_stack([data[:, index[c]] for c in names])
+        if factor != 1.0:
+            out *= factor
+        return out
 
     axes = ("_x", "_y", "_z")
     q_ref = cols(REF_COLUMNS) if all(c in index for c in REF_COLUMNS) else None
