@@ -182,7 +182,7 @@ class Estimator:
 
     def _prediction(self, gyr, acc, mag, dt, c):
         """``(x̂, q_prop, y, w, k, time, |b_M|)`` of a sample, by the kernels in the
-        order epahrs.c runs them: predict, spline (only when its weights are not zero),
+        order epahrs.c runs them: predict, spline (unless the prediction is the gyro's),
         measure; ``c`` the per-dt constants."""
         x_gyro, time = self._predict(self.state, gyr, dt, c, self.params)
         x_gyro = np.array(x_gyro).ravel()

@@ -12,7 +12,7 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
     mag_norm 1  norm of the first magnetometer sample (0: take the next one)
     acc_n  3    accelerometer low-passed in N (when acc_lowpass_tau is finite)
 
-One update is ``predict`` (the gyro; then ``spline`` when its weights are not zero)
+One update is ``predict`` (the gyro; then ``spline`` unless the prediction is the gyro's)
 → ``measure`` → solve eq. 19 (IPOPT, or the embedded solver's loop over
 ``problem.solve_step_function``) → ``correct``: the same kernels in C.
 """
@@ -140,9 +140,10 @@ def _gyro_step(layout, n, s, gyr, dt, p, accel_decay, real):
 
 def spline_blend(layout, n, s, x_gyro, p):
     """The prediction ``x̂`` with the natural spline's extrapolation (a fixed FIR over
-    the last estimates, paper §4) blended into the gyro's ``x_gyro = [q_prop, â_held]``
-    by ``spline_q`` and ``spline_a``; ``q̂`` renormalised. The update runs it only when
-    either weight is nonzero (the paper preset): else ``x̂ = x_gyro``."""
+    the last estimates, paper §4) blended into the gyro's ``x_gyro = [q_prop, â_held]``:
+    the whole state for ``prediction = spline``, the acceleration alone for
+    ``gyro+spline``; ``q̂`` renormalised. The update runs it only then: for ``gyro``,
+    ``x̂ = x_gyro``."""
     hist = ca.reshape(s[layout["hist"]], NX, history_length(n))
     spline = hist @ ca.DM(extrapolation_coefficients(n)[n - history_length(n):])
     q_prop, a_held = x_gyro[0:4], x_gyro[4:7]
