@@ -291,9 +291,10 @@ def _tune(args):
     logs = [read_broad(p) for p in broad_trials(args.data)]
 
     def show(row):
-        changes = "  ".join(f"{n}={row[n]:g}" for n in row if n not in ("by_factor", "worst_total_deg")) or "default"
+        changes = "  ".join(f"{n}={row[n]:g}" for n in row if n not in ("by_factor", "mean_total_deg",
+                                                                           "worst_total_deg")) or "default"
         totals = "  ".join(f"K={k} {v['total_rmse_deg']:.3f}°" for k, v in row["by_factor"].items())
-        print(f"  {changes:<48} {totals}   worst {row['worst_total_deg']:.3f}°", flush=True)
+        print(f"  {changes:<48} {totals}   mean {row['mean_total_deg']:.3f}°", flush=True)
 
     print(f"mean total RMSE on {len(logs)} trials, resampled by K = {', '.join(map(str, FACTORS))}:")
     if args.sensitivity:
@@ -302,7 +303,7 @@ def _tune(args):
     else:
         print("grid (" + ", ".join(f"{n} {'/'.join(f'{v:g}' for v in vals)}" for n, vals in GRID.items()) + "):")
         rows = tune(logs, progress=show)
-        print("best (lowest worst rate):")
+        print("best (lowest mean over the rates):")
         show(rows[0])
     if args.json:
         write_json(rows, args.json)

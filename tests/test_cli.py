@@ -94,7 +94,7 @@ REQUIRED_ONLY = {
     "torque": ([], "max |symbolic - python-control|"),
     "run": (["--input", "trial.hdf5"], "against the reference"),
     "bench": (["--data", "trials"], "mean all"),
-    "tune": (["--data", "trials"], "best (lowest worst rate)"),
+    "tune": (["--data", "trials"], "best (lowest mean over the rates)"),
     "fuzz": ([], "no violation"),
     "longrun": ([], "rejected 0"),
     "perf": ([], "worst attitude difference, generated C (double) vs IPOPT run"),

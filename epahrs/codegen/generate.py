@@ -110,7 +110,7 @@ def api_sources(n, kernel_header):
     subst = dict(
         spline_n=n, state_size=state_size, hist_size=layout["hist"].stop, config_enums=enums,
         config_fields=fields, n_params=NP, n_w=NW, nx=NX, preset_declarations=presets,
-        preset_definitions=definitions, preset_names=", ".join(f"epahrs.preset(\"{n}\")" for n in PRESETS),
+        preset_definitions=definitions, preset_names=", ".join(f"epahrs.preset(\"{name}\")" for name in PRESETS),
         bias_at=layout["bias"].start, acc_n_at=layout["acc_n"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
         n_k=NK, n_const=len(CONSTANTS), fuzz_fields=fuzz_fields,
