@@ -188,6 +188,11 @@ def test_unknown_units_are_refused_by_name(tmp_path):
         read_csv(str(tmp_path / "bad.csv"))
     with pytest.raises(ValueError, match=r"unknown unit 'parsec' for acc \(--units\)"):
         read_csv(str(tmp_path / "bad.csv"), units={"gyr": "deg/s", "acc": "parsec"})
+    write_xio(tmp_path / "mixed.csv", log)
+    text = (tmp_path / "mixed.csv").read_text().replace("Gyroscope Y (deg/s)", "Gyroscope Y (rad/s)", 1)
+    (tmp_path / "mixed.csv").write_text(text)
+    with pytest.raises(ValueError, match="give gyr in different units"):
+        read_csv(str(tmp_path / "mixed.csv"))
 
 
 def test_run_reads_a_vendor_csv_as_it_is(tmp_path):

@@ -110,8 +110,12 @@ def resolve(header, columns=None, units=None, fname="log"):
     for canon, i in index.items():
         unit = stripped[i][1]
         sensor = canon.split("_")[0]
-        if unit is not None and sensor in UNITS:
-            found_units.setdefault(sensor, (unit, header[i]))
+        if unit is None or sensor not in UNITS or sensor in units:  # --units overrides the header
+            continue
+        if sensor in found_units and found_units[sensor][0] != unit:
+            raise ValueError(f"{fname}: {found_units[sensor][1]!r} and {header[i]!r} give {sensor} in different "
+                             "units; give one with --units")
+        found_units.setdefault(sensor, (unit, header[i]))
     missing = [c for c in REQUIRED if c not in index]
     if missing:
         raise ValueError(f"{fname}: missing column(s) {', '.join(missing)} (header: {','.join(header)}); "
