@@ -18,9 +18,9 @@ import os
 
 import numpy as np
 
-from .columns import resolve
+from .columns import REFERENCE, resolve
 
-REF_COLUMNS = ("qw", "qx", "qy", "qz")
+REF_COLUMNS = tuple(REFERENCE)  #: the reference quaternion's columns, qw, qx, qy, qz
 GYRO_MAX_RAD_S = 35.0  #: 2000 °/s: larger readings are a gyro in °/s
 ACC_REST_RANGE = (5.0, 15.0)  #: m/s², plausible median |acc|; near 1 is an accelerometer in g
 
