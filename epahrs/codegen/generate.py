@@ -46,7 +46,7 @@ def enum_constant(param, choice):
     return f"EPAHRS_{param.name}_{re.sub(r'[^A-Za-z0-9]', '_', choice)}".upper()
 
 
-def _c_value(param, value):
+def c_value(param, value):
     if param.kind == "enum":
         return enum_constant(param, value)
     if param.kind in ("flag", "count"):
@@ -61,22 +61,22 @@ def _c_doc(param):
     return f"{unit}{param.doc}"
 
 
-def config_declarations():
-    """The header's enum constants and the config struct's fields, from
-    ``parameters.RUNTIME``."""
+def config_declarations(params=RUNTIME):
+    """The header's enum constants and the config struct's fields, from ``params``
+    (``parameters.RUNTIME``, or a model's)."""
     enums = []
-    for p in RUNTIME:
+    for p in params:
         if p.kind == "enum":
             names = ", ".join(f"{enum_constant(p, c)} = {i}" for i, c in enumerate(p.choices))
             enums.append(f"enum {{ {names} }}; /* epahrs_config.{p.name} */")
-    fields = "\n".join(f"    {p.c_type} {p.name}; /* {_c_doc(p)} */" for p in RUNTIME)
+    fields = "\n".join(f"    {p.c_type} {p.name}; /* {_c_doc(p)} */" for p in params)
     return "\n".join(enums), fields
 
 
-def config_checks():
+def config_checks(params=RUNTIME):
     """The rows of ``epahrs_config_check``'s range tables: ``(real rows, int rows)``."""
     reals, ints = [], []
-    for p in RUNTIME:
+    for p in params:
         if p.c_type == "int":
             ints.append(f"    {{offsetof(epahrs_config, {p.name}), {int(p.lo)}, {int(p.hi)}}},")
         else:
@@ -97,7 +97,7 @@ def api_sources(n, kernel_header):
 
     def values(name):
         cfg = PRESETS[name]
-        return "\n".join(f"    c->{p.name} = {_c_value(p, getattr(cfg, p.name))};" for p in RUNTIME)
+        return "\n".join(f"    c->{p.name} = {c_value(p, getattr(cfg, p.name))};" for p in RUNTIME)
 
     enums, fields = config_declarations()
     pack = [f"    p[{VECTOR_INDEX[p.name]}] = (epahrs_real)c->{p.name};" for p in RUNTIME]
@@ -144,12 +144,13 @@ def torque_sources():
     return files
 
 
-def sources():
-    """``{path in generated_c/: text}`` of every generated file."""
+def sources(step="closed_form"):
+    """``{path in generated_c/: text}`` of every generated file; ``step``: the solver's
+    step (``toolkit.builtin.STEPS``; the closed form is what ``generated_c/`` holds)."""
     n = spline_n()
     files = {}
     for real in ("double", "float"):
-        files.update({f"src/{k}": v for k, v in kernel_sources(n, real).items()})
+        files.update({f"src/{k}": v for k, v in kernel_sources(n, real, step).items()})
     files.update(api_sources(n, files["src/epahrs_kernels_double.h"]))
     files.update(torque_sources())
     for template, dest in STATIC:
@@ -164,12 +165,22 @@ def sources():
 MARKER = "# generated_c"
 
 
-def generate(out_dir):
-    """Write ``generated_c/`` into ``out_dir`` (replaced whole); returns the paths.
+def generate(out_dir, step="closed_form"):
+    """Write ``generated_c/`` into ``out_dir`` (replaced whole; ``step`` as in
+    :func:`sources`); returns the paths.
 
     An existing ``out_dir`` is replaced only if it is empty or was written here
     (its README.md starts with the marker line), so no user folder is wiped.
     """
+    files = sources(step)
+    write_tree(out_dir, files)
+    return sorted(files)
+
+
+def write_tree(out_dir, files):
+    """Write ``{path: text}`` into ``out_dir``, replaced whole, only if it is empty or
+    was written here (its README.md starts with :data:`MARKER`): no user folder is
+    wiped, and a failed write leaves the old folder as it was."""
     if os.path.isdir(out_dir) and os.listdir(out_dir):
         readme = os.path.join(out_dir, "README.md")
         head = open(readme).readline().rstrip() if os.path.isfile(readme) else ""
@@ -177,7 +188,6 @@ def generate(out_dir):
             raise ValueError(f"refusing to replace {out_dir}: not a folder written by epahrs generate")
     elif os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise ValueError(f"{out_dir} exists and is not a folder")
-    files = sources()
     # Written into a fresh sibling folder, then swapped in: a failed write leaves the
     # old folder as it was.
     parent = os.path.dirname(os.path.abspath(out_dir))
@@ -199,4 +209,3 @@ def generate(out_dir):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return sorted(files)

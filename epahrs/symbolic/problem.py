@@ -320,23 +320,30 @@ FIRST_STEP_PRIOR2 = 1.0 / 16
 
 def embedded_solve(xhat, y, p, k=None):
     """The embedded solver of eq. 19, as the generated C runs it: Gauss-Newton steps
-    from ``x̂`` until the estimated error left, ``ρ |δ_k|``, is below ``solve_tol``,
-    at most ``solve_max_iter`` steps. ``ρ`` is the largest step ratio
-    ``|δ_j| / |δ_{j−1}|`` seen so far (``|δ₀|²`` = :data:`FIRST_STEP_PRIOR2`): for a
-    linearly converging iteration it is the rate, so ``ρ |δ_k|`` is the error left,
-    and the largest one guards against rates that alternate between the tilt and the
-    heading; near the prediction (one short step) it is ``4 |δ₁|``, the quadratic
-    regime. In squares: stop when ``|δ_k|² · ρ² < tol²``. ``k``: the step's constants
+    (:func:`solve_step_function`) from ``x̂`` by the stopping rule of :func:`iterate`,
+    ``solve_tol`` and ``solve_max_iter`` from ``p``. ``k``: the step's constants
     (:func:`step_constants`; computed here when not given). Returns ``(x̃, iterations)``."""
     step = solve_step_function()
     p = np.asarray(p, dtype=float).ravel()
     if k is None:
         k = step_constants_function()(xhat, y, p)
-    tol2 = param(p, "solve_tol") ** 2
-    x = np.asarray(xhat, dtype=float).ravel()
+    return iterate(lambda x: step(x, xhat, y, k, p), xhat, param(p, "solve_tol"), param(p, "solve_max_iter"))
+
+
+def iterate(step, x0, tol, max_iter):
+    """The embedded solver's loop, as the generated C runs it: ``x, |δ|² = step(x)``
+    from ``x0`` until the estimated error left, ``ρ |δ_k|``, is below ``tol``, at most
+    ``max_iter`` steps. ``ρ`` is the largest step ratio ``|δ_j| / |δ_{j−1}|`` seen so far
+    (``|δ₀|²`` = :data:`FIRST_STEP_PRIOR2`): for a linearly converging iteration it is
+    the rate, so ``ρ |δ_k|`` is the error left, and the largest one guards against rates
+    that alternate between the tilt and the heading; near the prediction (one short
+    step) it is ``4 |δ₁|``, the quadratic regime. In squares: stop when
+    ``|δ_k|² · ρ² < tol²``. Returns ``(x̃, iterations)``."""
+    tol2 = float(tol) ** 2
+    x = np.asarray(x0, dtype=float).ravel()
     inv_prev2, rate2 = 1 / FIRST_STEP_PRIOR2, 0.0
-    for it in range(1, int(param(p, "solve_max_iter")) + 1):
-        x_next, step2 = step(x, xhat, y, k, p)
+    for it in range(1, int(max_iter) + 1):
+        x_next, step2 = step(x)
         x, step2 = np.array(x_next).ravel(), float(step2)
         rate2 = max(rate2, step2 * inv_prev2)
         if step2 * rate2 < tol2:

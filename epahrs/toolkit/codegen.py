@@ -1,0 +1,112 @@
+"""A model's C library: its kernels and the C API of the built-in one.
+
+``include/epahrs.h`` and ``src/epahrs.c`` (``epahrs_config``, ``epahrs_config_default``,
+``epahrs_config_check``, ``epahrs_init``, ``epahrs_init_state``, ``epahrs_update``, one
+``epahrs_get_<block>`` per state block, ``epahrs_get_euler``, ``epahrs_get_iterations``,
+``epahrs_strerror``) from the templates beside this module, the kernels in double and
+float from the model's Functions (``codegen.kernels.c_sources``). Each kernel call is
+written from the Function's own input and output names (:func:`kernel_call`): the
+template holds no positional wiring.
+"""
+
+from __future__ import annotations
+
+import os
+import string
+
+from ..checks import MAX_TURN
+from ..codegen.generate import c_value, config_checks, config_declarations, write_tree
+from ..codegen.kernels import REALS, c_sources, work_sizes
+from ..symbolic.problem import FIRST_STEP_PRIOR2
+
+TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
+#: The kernels of the C library, in the order they are written.
+KERNELS = ("init", "predict", "weights", "step", "euler")
+
+#: Where each kernel input and output lives in the C API's functions: the names the
+#: Functions of ``toolkit.derive`` use, and the C expression of each.
+C_NAMES = {
+    "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h"},
+    "predict": {"x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
+                "xhat": "xhat"},
+    "weights": {"xhat": "xhat", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
+                "w": "w"},
+    "step": {"x": "x", "xhat": "xhat", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
+             "w": "w", "x_next": "x_next", "step2": "&step2"},
+    "euler": {"q": "q", "rpy": "rpy"},
+}
+
+
+def kernel_call(fn, names, indent="    ", checked=True):
+    """The C lines that call the generated kernel ``fn``: ``arg[i]``/``res[i]`` from its
+    input and output names through ``names`` (``{name: C expression}``), then the call
+    (a failure returns ``EPAHRS_ERR_NUMERIC`` when ``checked``)."""
+    lines = []
+    for what, slot, labels in (("input", "arg", fn.name_in()), ("output", "res", fn.name_out())):
+        for i, label in enumerate(labels):
+            if label not in names:
+                raise ValueError(f"kernel {fn.name()}: no C value for its {what} {label!r}")
+            lines.append(f"{slot}[{i}] = {names[label]};")
+    call = f"{fn.name()}(arg, res, 0, 0, 0)"
+    lines.append(f"if ({call} != 0) return EPAHRS_ERR_NUMERIC;" if checked else f"(void){call};")
+    return "\n".join(indent + line for line in lines)
+
+
+def _getters(model):
+    decls, defs = [], []
+    for block, sl in zip(model.blocks, model.slices().values()):
+        unit = f", {block.unit}" if block.unit else ""
+        sig = f"void epahrs_get_{block.name}(const epahrs_state *state, epahrs_real {block.name}[{block.size}])"
+        decls.append(f"{sig}; /* {block.doc or block.kind}{unit} */")
+        defs.append(f"{sig.replace('state,', 's,')} {{\n    memcpy({block.name}, s->x + {sl.start}, "
+                    f"{block.size} * sizeof *{block.name});\n}}")
+    return "\n".join(decls), "\n\n".join(defs)
+
+
+def _render(template, subst):
+    with open(os.path.join(TEMPLATES, template)) as fh:
+        return string.Template(fh.read()).substitute(subst)
+
+
+def sources(model):
+    """``{path: text}`` of the model's C library."""
+    built = model.build()
+    fns = [built[k] for k in KERNELS]
+    files = {}
+    for real in REALS:
+        kernels = c_sources(f"{model.name}_kernels_{real}", fns, real)
+        files.update({f"src/{k}": v for k, v in kernels.items()})
+    sizes = work_sizes(files[f"src/{model.name}_kernels_double.h"])
+    largest = [max(size[i] for size in sizes.values()) for i in range(4)]
+    if largest[2] or largest[3]:
+        raise ValueError(f"a kernel needs work arrays (iw {largest[2]}, w {largest[3]}): epahrs.c.in passes none")
+    params = model.parameters
+    enums, fields = config_declarations(params)
+    real_ranges, int_ranges = config_checks(params)
+    getter_decls, getter_defs = _getters(model)
+    calls = {f"call_{k}": kernel_call(built[k], C_NAMES[k], "        " if k == "step" else "    ", k != "euler")
+             for k in KERNELS}
+    subst = dict(
+        model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
+        blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
+        getter_declarations=getter_decls, getter_definitions=getter_defs, n_params=len(params), n_w=built.nw,
+        terms=", ".join(t.name for t in model.terms), q_at=model.slices()[model.quaternion_block.name].start,
+        kernel_arg=largest[0], kernel_res=largest[1], real_ranges=real_ranges, int_ranges=int_ranges,
+        default_values="\n".join(f"    c->{p.name} = {c_value(p, p.default)};" for p in params),
+        pack_values="\n".join(f"    p[{i}] = (epahrs_real)c->{p.name};" for i, p in enumerate(params)),
+        inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **calls,
+    )
+    files["include/epahrs.h"] = _render("epahrs.h.in", subst)
+    files["src/epahrs.c"] = _render("epahrs.c.in", subst)
+    files["README.md"] = _render("README.md.in", subst)
+    files["Makefile"] = _render("Makefile.in", subst)
+    return files
+
+
+def generate(model, out_dir):
+    """Write the model's C library into ``out_dir`` (replaced whole if it was written
+    by ``epahrs generate``); returns the paths."""
+    files = sources(model)
+    write_tree(out_dir, files)
+    return sorted(files)
+

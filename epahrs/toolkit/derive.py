@@ -1,0 +1,196 @@
+"""What a model's declaration gives: its checks and its CasADi Functions.
+
+:func:`build` refuses a model that cannot work (:class:`ModelError`, naming the culprit)
+and derives the Functions every engine runs, each with named inputs and outputs, which
+the C library and the ctypes loader are generated from:
+
+- ``init(acc, mag, p) → (x, h)``: TRIAD attitude and the field's dip from one sample,
+  the other blocks at their ``init``;
+- ``predict(x_prev, gyr, acc, mag, dt, h, p) → xhat``: every block's prediction;
+- ``weights(xhat, gyr, acc, mag, dt, h, p) → w``: each term's weight at this sample,
+  0 where its gate is false (computed once per sample);
+- ``step(x, xhat, gyr, acc, mag, dt, h, p, w) → (x_next, step2)``: one Gauss-Newton
+  step on the manifold (``solvers.gauss_newton_step``);
+- ``objective(x, xhat, gyr, acc, mag, dt, h, p, w) → f``: ``½ Σ w_i ρ_i(‖r_i‖²) / Σ w_i``,
+  what the IPOPT reference minimises under ``qᵀq = 1``;
+- ``euler(q) → rpy``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..symbolic.initial import field_from_sample, triad
+from ..symbolic.quaternion import normalize, to_euler
+from ..symbolic.scalar import inverse_norm
+from .solvers import gauss_newton_step, normal_equations
+
+#: The inputs of the per-sample Functions, in order, after the state: ``x`` (or
+#: ``x_prev``), then these.
+SAMPLE = ("gyr", "acc", "mag", "dt", "h", "p")
+
+
+class ModelError(ValueError):
+    """A model that cannot be built; the message names the culprit."""
+
+
+class Built:
+    """A checked model's Functions (:mod:`epahrs.toolkit.derive`) and sizes."""
+
+    def __init__(self, model, functions):
+        self.model = model
+        self.functions = functions
+        self.nx, self.nw, self.np = model.nx, len(model.terms), len(model.parameters)
+
+    def __getitem__(self, name):
+        return self.functions[name]
+
+
+def _sample_symbols(model):
+    """The symbols of :data:`SAMPLE`."""
+    return [model.gyr, model.acc, model.mag, model.dt, model.field, model.p]
+
+
+def _depends(expr, symbols):
+    expr = ca.SX(expr)
+    return any(ca.depends_on(expr, s) for s in symbols if s.numel())
+
+
+def _free_names(expr, allowed):
+    """Names of the symbols of ``expr`` that are not the model's."""
+    ids = {s.element_hash() for a in allowed for s in ca.symvar(a)}
+    return sorted({s.name() for s in ca.symvar(ca.SX(expr)) if s.element_hash() not in ids})
+
+
+def check(model):
+    """Refuse what cannot be built, naming it: no quaternion block, no term, a wrong
+    size, a residual that does not depend on the state, a weight or gate that does, a
+    prediction that reads the solve's own variables, a foreign symbol, or blocks the
+    terms do not determine (a singular Gauss-Newton matrix at a random point)."""
+    name = f"model {model.name!r}"
+    if not any(b.kind == "quaternion" for b in model.blocks):
+        raise ModelError(f"{name} has no quaternion block: declare one with model.quaternion()")
+    if not model.terms:
+        raise ModelError(f"{name} has no residual term: add one with model.term()")
+    x, hat, prev = model.stacked("x"), model.stacked("hat"), model.stacked("prev")
+    inputs = _sample_symbols(model)
+    for b in model.blocks:
+        pred = ca.SX(b.prediction)
+        if pred.shape != (b.size, 1):
+            raise ModelError(f"{name}: the prediction of block {b.name!r} has shape {pred.shape}, "
+                             f"the block ({b.size}, 1)")
+        if _depends(pred, [x, hat]):
+            raise ModelError(f"{name}: the prediction of block {b.name!r} reads a block's x or hat; "
+                             "a prediction is made from the previous estimates (.prev)")
+        foreign = _free_names(pred, [prev, *inputs])
+        if foreign:
+            raise ModelError(f"{name}: the prediction of block {b.name!r} uses {foreign[0]!r}, not a symbol "
+                             "of this model")
+        if b.init is not None:
+            init = ca.SX(b.init)
+            if init.shape != (b.size, 1):
+                raise ModelError(f"{name}: the init of block {b.name!r} has shape {init.shape}, the block "
+                                 f"({b.size}, 1)")
+            foreign = _free_names(init, [model.acc, model.mag, model.p])
+            if foreign:
+                raise ModelError(f"{name}: the init of block {b.name!r} uses {foreign[0]!r}: an init is made "
+                                 "from the first acc, mag and the parameters")
+    for t in model.terms:
+        what = f"{name}: term {t.name!r}"
+        if t.residual.shape[1] != 1 or t.residual.numel() == 0:
+            raise ModelError(f"{what}: the residual must be a column vector, got shape {t.residual.shape}")
+        if not ca.depends_on(t.residual, x):
+            raise ModelError(f"{what}: the residual does not depend on the state (no block's x in it)")
+        if _depends(t.residual, [prev]):
+            raise ModelError(f"{what}: the residual reads a previous estimate (.prev); use the prediction (.hat)")
+        foreign = _free_names(t.residual, [x, hat, *inputs])
+        if foreign:
+            raise ModelError(f"{what}: the residual uses {foreign[0]!r}, not a symbol of this model")
+        for label, expr in (("weight", t.weight), ("gate", t.gate)):
+            if expr is None:
+                continue
+            expr = ca.SX(expr)
+            if expr.shape != (1, 1):
+                raise ModelError(f"{what}: the {label} must be a scalar, got shape {expr.shape}")
+            if _depends(expr, [x, prev]):
+                raise ModelError(f"{what}: the {label} depends on the state; it must be fixed for the sample "
+                                 "(the prediction, the sample, the parameters)")
+            foreign = _free_names(expr, [hat, *inputs])
+            if foreign:
+                raise ModelError(f"{what}: the {label} uses {foreign[0]!r}, not a symbol of this model")
+        s = ca.SX.sym("s")
+        foreign = _free_names(t.loss.weight(s), [s, model.p])
+        if foreign:
+            raise ModelError(f"{what}: the loss uses {foreign[0]!r}, not a symbol of this model")
+
+
+def _random_point(model, built, rng):
+    """A plausible sample: unit quaternions, the frame's gravity, a unit field."""
+    x = rng.normal(size=built.nx)
+    for b, sl in zip(model.blocks, model.slices().values()):
+        if b.kind == "quaternion":
+            x[sl] /= np.linalg.norm(x[sl])
+    h = rng.normal(size=3)
+    return x, rng.normal(size=3) * 0.1, rng.normal(size=3) * 3, rng.normal(size=3), 0.01, h / np.linalg.norm(h)
+
+
+def check_determined(model, built):
+    """Refuse a model whose terms leave a direction of the state free: the Gauss-Newton
+    matrix, at three random points with every gate on, is singular."""
+    blocks = [(b.kind, b.x) for b in model.blocks]
+    terms = [(ca.SX(t.weight), t.residual, t.loss) for t in model.terms]
+    H, _ = normal_equations(blocks, terms)
+    H = ca.tril2symm(ca.tril(H))
+    fn = ca.Function("H", [model.stacked("x"), model.stacked("hat"), *_sample_symbols(model)], [H])
+    rng = np.random.default_rng(0)
+    p = model.defaults()
+    names = [f"{b.name}[{i}]" if b.kind == "vector" else f"{b.name} (rotation {i})"
+             for b in model.blocks for i in range(b.dof)]
+    for _ in range(3):
+        x, gyr, acc, mag, dt, h = _random_point(model, built, rng)
+        Hn = np.array(fn(x, x, gyr, acc, mag, dt, h, p))
+        vals, vecs = np.linalg.eigh(Hn)
+        if not np.all(np.isfinite(vals)):
+            raise ModelError(f"model {model.name!r}: the Gauss-Newton matrix is not finite at a random point")
+        if vals[0] > 1e-9 * max(vals[-1], 1e-300):
+            return
+    free = names[int(np.argmax(np.abs(vecs[:, 0])))]
+    raise ModelError(f"model {model.name!r}: the terms do not determine {free}: give it a prior or a residual "
+                     "that depends on it")
+
+
+def build(model):
+    """Check ``model`` and derive its Functions: a :class:`Built`."""
+    check(model)
+    x, hat, prev = model.stacked("x"), model.stacked("hat"), model.stacked("prev")
+    sample = _sample_symbols(model)
+    names = list(SAMPLE)
+    w = ca.SX.sym("w", len(model.terms))
+    fns = {}
+    q_block = model.quaternion_block
+    # init: TRIAD attitude; the field with the sample's dip (initial.field_from_sample).
+    up = -model.gravity * inverse_norm(model.gravity)
+    h0 = field_from_sample(model.acc, model.mag, up, model.north)
+    q0 = triad(model.acc, model.mag, h0, up)
+    x0 = ca.vertcat(*[q0 if b is q_block else ca.SX(b.init) for b in model.blocks])
+    fns["init"] = ca.Function(f"{model.name}_kernel_init", [model.acc, model.mag, model.p], [x0, h0],
+                              ["acc", "mag", "p"], ["x", "h"], {"cse": True})
+    xhat = ca.vertcat(*[normalize(b.prediction) if b is q_block else ca.SX(b.prediction) for b in model.blocks])
+    fns["predict"] = ca.Function(f"{model.name}_kernel_predict", [prev, *sample], [xhat],
+                                 ["x_prev", *names], ["xhat"], {"cse": True})
+    fns["weights"] = ca.Function(f"{model.name}_kernel_weights", [hat, *sample],
+                                 [ca.vertcat(*[t.gated_weight for t in model.terms])],
+                                 ["xhat", *names], ["w"], {"cse": True})
+    terms = [(w[i], t.residual, t.loss) for i, t in enumerate(model.terms)]
+    blocks_next, step2 = gauss_newton_step([(b.kind, b.x) for b in model.blocks], terms)
+    fns["step"] = ca.Function(f"{model.name}_kernel_step", [x, hat, *sample, w], [ca.vertcat(*blocks_next), step2],
+                              ["x", "xhat", *names, "w"], ["x_next", "step2"], {"cse": True})
+    cost = sum(w[i] * t.loss.rho(ca.sumsqr(t.residual)) for i, t in enumerate(model.terms))
+    fns["objective"] = ca.Function(f"{model.name}_objective", [x, hat, *sample, w],
+                                   [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], ["x", "xhat", *names, "w"], ["f"])
+    qs = ca.SX.sym("q", 4)
+    fns["euler"] = ca.Function(f"{model.name}_kernel_euler", [qs], [to_euler(qs)], ["q"], ["rpy"])
+    built = Built(model, fns)
+    check_determined(model, built)
+    return built

@@ -1,0 +1,140 @@
+"""A model's estimator in Python: the same update as its generated C.
+
+>>> est = ModelEstimator(model, solver="embedded")          # doctest: +SKIP
+>>> est.init(acc=acc0, mag=mag0)                             # doctest: +SKIP
+>>> x = est.update(gyr, acc, mag, dt)                        # doctest: +SKIP
+>>> est.block("b")                                           # doctest: +SKIP
+
+One update: ``predict`` → ``weights`` → solve (IPOPT, or the embedded Gauss-Newton
+loop over ``step`` with the stopping rule of ``problem.iterate``) → the estimate,
+refused (state unchanged) unless finite with a unit quaternion.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..checks import check_dt, check_vector
+from ..symbolic.problem import IPOPT_OPTIONS, iterate
+from .derive import SAMPLE
+
+SOLVERS = ("ipopt", "embedded")
+
+
+def ipopt_solver(built):
+    """The model's IPOPT reference: ``min objective`` over ``x`` under ``qᵀq = 1``, its
+    parameters the objective's other inputs stacked in their order, ``[x̂; gyr; acc;
+    mag; dt; h; p; w]`` (``derive.SAMPLE``)."""
+    model = built.model
+    obj = built["objective"]
+    x = ca.SX.sym("x", built.nx)
+    data = [ca.SX.sym(n, obj.size1_in(i)) for i, n in enumerate(obj.name_in()) if n != "x"]
+    q = x[model.slices()[model.quaternion_block.name]]
+    nlp = {"x": x, "p": ca.vertcat(*data), "f": obj(x, *data), "g": ca.sumsqr(q) - 1}
+    return ca.nlpsol(f"{model.name}_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
+
+
+class ModelEstimator:
+    """A model's estimator. ``solver``: ``"ipopt"`` (reference) or ``"embedded"`` (the
+    solver of its C); ``params``: ``{name: value}`` over the model's defaults."""
+
+    def __init__(self, model, solver="embedded", params=None):
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        self.model, self.built = model, model.build()
+        self.solver = solver
+        self.params = model.param_vector(params)
+        self._ipopt = ipopt_solver(self.built) if solver == "ipopt" else None
+        self.slices = model.slices()
+        self._q = self.slices[model.quaternion_block.name]
+        self._index = {par.name: i for i, par in enumerate(model.parameters)}
+        self.x = self.h = None
+        self.samples = self.iterations = self.ipopt_failures = 0
+
+    def init(self, acc=None, mag=None, x=None, h=None):
+        """Start from one accelerometer and magnetometer sample (the ``init`` Function:
+        TRIAD, the field's dip), or from a given state ``x`` and unit field ``h``."""
+        if x is not None and h is not None:
+            x = check_vector(x, "x", size=self.built.nx)
+            h = check_vector(h, "h", nonzero=True)
+            x = x.copy()
+            x[self._q] /= np.linalg.norm(x[self._q])
+            self.x, self.h = x, h / np.linalg.norm(h)
+        elif acc is not None and mag is not None:
+            acc = check_vector(acc, "acc", nonzero=True)
+            mag = check_vector(mag, "mag", nonzero=True)
+            x0, h0 = self.built["init"](acc, mag, self.params)
+            self.x, self.h = np.array(x0).ravel(), np.array(h0).ravel()
+        else:
+            raise ValueError("init needs an acc and mag sample, or x and h")
+        self.samples = self.iterations = self.ipopt_failures = 0
+        return self
+
+    def update(self, gyr, acc, mag, dt):
+        """One sample; returns the estimate ``x`` (every block, stacked). A bad input or
+        result raises ``ValueError`` naming the sample; the state is then unchanged."""
+        if self.x is None:
+            raise RuntimeError("call init() before update()")
+        k = self.samples
+        gyr = check_vector(gyr, "gyr", k)
+        acc = check_vector(acc, "acc", k, nonzero=True)
+        mag = check_vector(mag, "mag", k, nonzero=True)
+        dt = check_dt(dt, k, gyr)
+        # Every Function is called by its inputs' names (derive.SAMPLE and the state).
+        sample = dict(gyr=gyr, acc=acc, mag=mag, dt=dt, h=self.h, p=self.params)
+        xhat = np.array(self.built["predict"](x_prev=self.x, **sample)["xhat"]).ravel()
+        w = np.array(self.built["weights"](xhat=xhat, **sample)["w"]).ravel()
+        if self.solver == "embedded":
+            step = self.built["step"]
+
+            def one_step(x):
+                out = step(x=x, xhat=xhat, w=w, **sample)
+                return out["x_next"], out["step2"]
+
+            x, self.iterations = iterate(one_step, xhat, self.params[self._index["solve_tol"]],
+                                         self.params[self._index["solve_max_iter"]])
+        else:
+            data = [xhat] + [np.atleast_1d(sample[name]) for name in SAMPLE] + [w]
+            sol = self._ipopt(x0=xhat, p=np.concatenate(data), lbg=0, ubg=0)
+            self.ipopt_failures += not self._ipopt.stats()["success"]
+            x = np.array(sol["x"]).ravel()
+            x[self._q] /= np.linalg.norm(x[self._q])
+            self.iterations = 0
+        q2 = float(x[self._q] @ x[self._q])
+        if not (np.all(np.isfinite(x)) and 0.999 < q2 < 1.001):
+            raise ValueError(f"sample {k}: non-finite or invalid result; the state is unchanged")
+        self.x, self.prediction, self.weights = x, xhat, w
+        self.samples += 1
+        return self.x.copy()
+
+    def run(self, gyr, acc, mag, dt, progress=None):
+        """N updates (``dt`` a scalar or N values): the estimates, an (N, nx) array."""
+        gyr, acc, mag = (np.asarray(v, dtype=float) for v in (gyr, acc, mag))
+        n = len(gyr)
+        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+        out = np.empty((n, self.built.nx))
+        for i in range(n):
+            out[i] = self.update(gyr[i], acc[i], mag[i], dts[i])
+            if progress is not None and (i + 1) % 100 == 0:
+                progress(i + 1)
+        return out
+
+    def block(self, name):
+        """The current estimate of block ``name``."""
+        if name not in self.slices:
+            raise ValueError(f"model {self.model.name!r} has no block {name!r}: {sorted(self.slices)}")
+        return self.x[self.slices[name]].copy()
+
+    @property
+    def quaternion(self):
+        return self.x[self._q].copy()
+
+    @property
+    def estimate(self):
+        return self.x.copy()
+
+    @property
+    def euler(self):
+        return np.array(self.built["euler"](self.quaternion)).ravel()
+

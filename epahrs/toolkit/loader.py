@@ -1,0 +1,138 @@
+"""A model's generated C, compiled and driven through ctypes.
+
+The structs and signatures come from the model's declaration (its parameters, its
+blocks): the same that ``toolkit.codegen`` writes into ``epahrs.h``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+
+import numpy as np
+
+from ..codegen.loader import STATUS, WARNINGS, _compile, cache_dir
+from .codegen import generate, sources
+
+
+def source_dir(model):
+    """The model's C library generated into the cache, once per content."""
+    files = sources(model)
+    digest = hashlib.sha256("".join(k + v for k, v in sorted(files.items())).encode()).hexdigest()[:16]
+    out = os.path.join(cache_dir(), f"model_{model.name}_{digest}")
+    if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
+        generate(model, out)
+    return out
+
+
+def build(model, real="double", src=None):
+    """Compile the model's C library (``real``: double or float) into a shared
+    library with the project's warning flags; returns its path (cached)."""
+    src = src or source_dir(model)
+    files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"{model.name}_kernels_{real}.c")]
+    flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
+    if real == "float":
+        flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
+    return _compile(files, flags, f"model_{model.name}_{real}", None, headers=[os.path.join(src, "include", "epahrs.h")])
+
+
+class CModel:
+    """The model's generated C (``epahrs_init``, ``epahrs_update``, the getters) with the
+    methods of :class:`~epahrs.toolkit.ModelEstimator`; ``params``: ``{name: value}``
+    over the defaults."""
+
+    def __init__(self, model, real="double", params=None, lib=None):
+        if real not in ("double", "float"):
+            raise ValueError(f"real must be 'double' or 'float', got {real!r}")
+        self.model, self.real = model, real
+        built = model.build()
+        r = self.c_real = ctypes.c_double if real == "double" else ctypes.c_float
+        self.nx = built.nx
+
+        class Config_(ctypes.Structure):
+            _fields_ = [(p.name, ctypes.c_int if p.c_type == "int" else r) for p in model.parameters]
+
+        class State_(ctypes.Structure):
+            _fields_ = [("x", r * built.nx), ("h", r * 3), ("iterations", ctypes.c_int), ("samples", ctypes.c_ulong)]
+
+        self.lib = ctypes.CDLL(lib or build(model, real))
+        vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
+        for fn, args in (("epahrs_init", [st, cf, vec, vec]), ("epahrs_init_state", [st, cf, vec, vec]),
+                         ("epahrs_update", [st, cf, vec, vec, vec, r]), ("epahrs_config_check", [cf]),
+                         ("epahrs_config_default", [cf])):
+            getattr(self.lib, fn).argtypes = args
+            getattr(self.lib, fn).restype = None if fn == "epahrs_config_default" else ctypes.c_int
+        for name in [b.name for b in model.blocks] + ["euler"]:
+            getattr(self.lib, f"epahrs_get_{name}").argtypes = [st, vec]
+            getattr(self.lib, f"epahrs_get_{name}").restype = None
+        self.state, self.c_config = State_(), Config_()
+        values = model.param_vector(params)
+        for p, v in zip(model.parameters, values):
+            setattr(self.c_config, p.name, int(v) if p.c_type == "int" else float(v))
+        self.samples = 0
+
+    def _vec(self, v, n):
+        return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
+
+    def _check(self, status, what):
+        if status != 0:
+            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
+
+    def init(self, acc=None, mag=None, x=None, h=None):
+        """``epahrs_init`` from a sample, or ``epahrs_init_state`` from ``x`` and ``h``."""
+        if x is not None and h is not None:
+            status = self.lib.epahrs_init_state(self.state, self.c_config, self._vec(x, self.nx), self._vec(h, 3))
+        elif acc is not None and mag is not None:
+            status = self.lib.epahrs_init(self.state, self.c_config, self._vec(acc, 3), self._vec(mag, 3))
+        else:
+            raise ValueError("init needs an acc and mag sample, or x and h")
+        self._check(status, "epahrs_init")
+        self.samples = 0
+        return self
+
+    def update(self, gyr, acc, mag, dt):
+        status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                        self._vec(mag, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
+
+    def run(self, gyr, acc, mag, dt, progress=None):
+        """N updates (``dt`` a scalar or N values): the estimates, an (N, nx) array."""
+        n = len(gyr)
+        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+        out = np.empty((n, self.nx))
+        for i in range(n):
+            out[i] = self.update(gyr[i], acc[i], mag[i], dts[i])
+            if progress is not None and (i + 1) % 1000 == 0:
+                progress(i + 1)
+        return out
+
+    def block(self, name):
+        """``epahrs_get_<name>``."""
+        size = {b.name: b.size for b in self.model.blocks}.get(name) if name != "euler" else 3
+        if size is None:
+            raise ValueError(f"model {self.model.name!r} has no block {name!r}")
+        out = (self.c_real * size)()
+        getattr(self.lib, f"epahrs_get_{name}")(self.state, out)
+        return np.array(out[:], dtype=float)
+
+    @property
+    def estimate(self):
+        return np.array(self.state.x[:], dtype=float)
+
+    @property
+    def quaternion(self):
+        return self.block(self.model.quaternion_block.name)
+
+    @property
+    def euler(self):
+        return self.block("euler")
+
+    @property
+    def iterations(self):
+        return int(self.state.iterations)
+
+    def config_check(self):
+        return int(self.lib.epahrs_config_check(self.c_config))

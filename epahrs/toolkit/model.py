@@ -1,0 +1,261 @@
+"""A user's estimator, declared once: state blocks, parameters, residual terms.
+
+The per-sample problem every model poses (``docs/toolkit.md``)::
+
+    x̃ = argmin_x  Σ_i w_i ρ_i(‖r_i(x, x̂, u, h, p)‖²)   s.t.  qᵀq = 1
+
+over the state blocks ``x_j`` (one unit quaternion ``q``, on its manifold; Euclidean
+blocks), each predicted from the previous estimate, ``x̂_j = f_j(x⁻, u, Δt, p)``; ``u``
+the sample (gyro, accelerometer, magnetometer, ``Δt``), ``h`` the unit reference field
+of N (read at init), ``p`` the declared parameters. A prior is a term like any other
+(``x̂_j − x_j``). Everything else is derived from the declaration
+(:mod:`epahrs.toolkit.solvers`): the IPOPT reference, the Gauss-Newton solver on the
+manifold (AD Jacobians, IRLS for robust losses), the Python estimator, the C library.
+
+>>> m = Model("tilt")
+>>> q = m.quaternion("q")
+>>> tau = m.parameter("tau_acc")
+>>> m.term("acc", rotate_to_body(q.x, -m.gravity) - m.acc, weight=time_weight(m.dt, tau) / m.g0**2)
+>>> m.term("prior", q.hat - q.x)
+"""
+
+from __future__ import annotations
+
+import keyword
+import math
+import re
+
+import casadi as ca
+import numpy as np
+
+from ..parameters import BY_NAME, Parameter
+from ..symbolic.initial import field_from_sample, triad
+from ..symbolic.quaternion import exp, normalize, product
+from ..symbolic.scalar import expm1, inverse_norm, smin
+from .derive import ModelError, build
+from .losses import Loss, Quadratic
+
+#: Every model has these parameters of ``parameters.PARAMETERS``: its frame, gravity
+#: and how precisely to solve.
+BASE_PARAMETERS = ("frame", "g0", "solve_tol", "solve_max_iter")
+#: Kinds of state block.
+KINDS = ("quaternion", "vector")
+_IDENTIFIER = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def propagate(q, omega, dt):
+    """``q ⊗ exp(½ ω Δt)``: the attitude turned by the body rate ``ω`` over ``Δt``
+    (eq. 9), without libm (``quaternion.exp``)."""
+    return product(q, exp(omega, 0.5 * dt))
+
+
+def time_weight(dt, tau):
+    """The per-sample weight of a correction with time constant ``τ`` against a prior
+    of weight 1: ``(e^(min(Δt/τ, 16)) − 1)/4`` (``docs/estimator.md``, "Rates"): a small
+    error keeps ``e^(−Δt/τ)`` per sample, ``e^(−t/τ)`` after ``t`` seconds at any rate."""
+    return 0.25 * expm1(smin(dt / tau, 16.0))
+
+
+def decay(dt, tau):
+    """``e^(−Δt/τ)``, a first-order decay over one sample (1 for ``τ = inf``)."""
+    return 1 / (1 + expm1(smin(dt / tau, 50.0)))
+
+
+class Block:
+    """A state block: ``x`` its value in the solve, ``hat`` its prediction, ``prev``
+    the previous estimate (for predictions only)."""
+
+    def __init__(self, name, kind, size, unit, doc):
+        self.name, self.kind, self.size, self.unit, self.doc = name, kind, size, unit, doc
+        self.x = ca.SX.sym(name, size)
+        self.hat = ca.SX.sym(name + "_hat", size)
+        self.prev = ca.SX.sym(name + "_prev", size)
+        self.prediction = None
+        self.init = None
+
+    @property
+    def dof(self):
+        """Size of its tangent space: 3 for the quaternion."""
+        return 3 if self.kind == "quaternion" else self.size
+
+    def __repr__(self):
+        return f"Block({self.name!r}, {self.kind}, {self.size})"
+
+
+class Term:
+    """A residual term ``w · ρ(‖r‖²)``, switched off (weight 0) where ``gate`` is false."""
+
+    def __init__(self, name, residual, weight, loss, gate):
+        self.name, self.residual, self.weight, self.loss, self.gate = name, residual, weight, loss, gate
+
+    @property
+    def gated_weight(self):
+        w = ca.SX(self.weight)
+        return w if self.gate is None else ca.if_else(self.gate, w, 0)
+
+    def __repr__(self):
+        return f"Term({self.name!r}, {self.residual.numel()}, {self.loss!r})"
+
+
+class Model:
+    """The declaration of an estimator. Symbols to write expressions with: the sample
+    ``gyr``, ``acc``, ``mag`` (3 each, the sensor's units) and ``dt`` (s); the unit
+    reference field ``field`` in N; the frame's ``gravity`` (m/s²), ``up``, ``north``
+    and ``east``; ``g0``; each block's ``x``, ``hat`` and ``prev``; each parameter's
+    symbol (:meth:`parameter`)."""
+
+    def __init__(self, name, doc=""):
+        if not isinstance(name, str) or not _IDENTIFIER.match(name):
+            raise ModelError(f"model name {name!r}: use lower-case letters, digits and _ (a C identifier)")
+        self.name, self.doc = name, doc
+        self.gyr, self.acc, self.mag = (ca.SX.sym(n, 3) for n in ("gyr", "acc", "mag"))
+        self.dt = ca.SX.sym("dt")
+        self.field = ca.SX.sym("h", 3)
+        self.blocks, self.terms, self.parameters = [], [], []
+        self._symbols = {}
+        self._functions = {}
+        for pname in BASE_PARAMETERS:
+            self.parameter(pname)
+        frame, self.g0 = self.symbol("frame"), self.symbol("g0")
+        self.gravity = ca.vertcat(0, 0, self.g0 * (1 - 2 * frame))  # NED: +g0 z, ENU: −g0 z
+        self.north = ca.vertcat(1 - frame, frame, 0)
+        self.up = ca.vertcat(0, 0, 2 * frame - 1)
+        self.east = ca.cross(self.north, self.up)
+
+    # --------------------------------------------------------------- declaring
+    def parameter(self, name, default=None, unit="", lo=None, hi=None, doc="", lo_open=False, hi_open=False):
+        """The symbol of parameter ``name``: one of ``parameters.PARAMETERS`` (give the
+        name alone), or a new one with its default, unit, range ``[lo, hi]`` (open ends
+        with ``lo_open``/``hi_open``; ``math.inf`` allowed) and one line of doc. It
+        becomes a field of the model's config (Python and C)."""
+        if not isinstance(name, str) or not _IDENTIFIER.match(name) or keyword.iskeyword(name):
+            raise ModelError(f"parameter name {name!r}: use lower-case letters, digits and _")
+        if name in self._symbols:
+            raise ModelError(f"parameter {name!r} declared twice")
+        if default is None:
+            if name not in BY_NAME or not BY_NAME[name].runtime:
+                raise ModelError(f"parameter {name!r} is not in epahrs.parameters.PARAMETERS: give its default, "
+                                 "unit, range (lo, hi) and doc")
+            par = BY_NAME[name]
+        else:
+            if lo is None or hi is None:
+                raise ModelError(f"parameter {name!r} has no range: give lo and hi (math.inf for none)")
+            if isinstance(default, bool) or not isinstance(default, (int, float)):
+                raise ModelError(f"parameter {name!r}: the default must be a number, got {default!r}")
+            par = Parameter(name, float(default), unit, float(lo), float(hi), bool(lo_open), bool(hi_open), doc)
+            if not par.contains(float(default)):
+                raise ModelError(f"parameter {name!r}: default {default!r} outside its range {par.range_text()}")
+        sym = ca.SX.sym(name)
+        self.parameters.append(par)
+        self._symbols[name] = sym
+        return sym
+
+    def symbol(self, name):
+        """The symbol of a declared parameter."""
+        if name not in self._symbols:
+            raise ModelError(f"no parameter {name!r} in model {self.name!r}")
+        return self._symbols[name]
+
+    def quaternion(self, name="q", doc="attitude, body to N"):
+        """The attitude block (exactly one per model): unit quaternion, scalar first.
+        Predicted by the gyro, ``q⁻ ⊗ exp(½ ω Δt)``, unless :meth:`predict` says
+        otherwise; started by TRIAD from the first sample."""
+        if any(b.kind == "quaternion" for b in self.blocks):
+            raise ModelError(f"block {name!r}: a model has exactly one quaternion block")
+        block = self._block(name, "quaternion", 4, "", doc)
+        block.prediction = propagate(block.prev, self.gyr, self.dt)
+        return block
+
+    def vector(self, name, size=3, unit="", doc="", init=None):
+        """A Euclidean block of ``size`` entries; predicted as the previous estimate
+        (a random walk) unless :meth:`predict` says otherwise; started at ``init``
+        (an expression of the first ``acc``, ``mag`` and the parameters; default 0)."""
+        if not isinstance(size, int) or isinstance(size, bool) or size < 1:
+            raise ModelError(f"block {name!r}: size must be a positive integer, got {size!r}")
+        block = self._block(name, "vector", size, unit, doc)
+        block.prediction = block.prev
+        block.init = ca.SX.zeros(size) if init is None else init
+        return block
+
+    def _block(self, name, kind, size, unit, doc):
+        if not isinstance(name, str) or not _IDENTIFIER.match(name) or keyword.iskeyword(name):
+            raise ModelError(f"block name {name!r}: use lower-case letters, digits and _")
+        if name in {b.name for b in self.blocks}:
+            raise ModelError(f"block {name!r} declared twice")
+        if name in ("euler", "iterations", "resets", "state"):
+            raise ModelError(f"block name {name!r} is taken by the C API's getters")
+        block = Block(name, kind, size, unit, doc)
+        self.blocks.append(block)
+        self._functions.clear()
+        return block
+
+    def predict(self, block, expression):
+        """The prediction ``x̂`` of ``block``: an expression of the blocks' ``prev``, the
+        sample, the field and the parameters."""
+        block.prediction = expression
+        self._functions.clear()
+
+    def term(self, name, residual, weight=1.0, loss=None, gate=None):
+        """Add the residual term ``weight · loss(‖residual‖²)``: ``residual`` a column of
+        the blocks' ``x`` (and ``hat``, the sample, the field, the parameters);
+        ``weight`` a scalar that does not depend on ``x`` (e.g. :func:`time_weight`);
+        ``loss`` a :class:`~epahrs.toolkit.losses.Loss` (default quadratic); ``gate``
+        a condition on the sample and the prediction, false to leave the term out."""
+        if not isinstance(name, str) or not _IDENTIFIER.match(name):
+            raise ModelError(f"term name {name!r}: use lower-case letters, digits and _")
+        if name in {t.name for t in self.terms}:
+            raise ModelError(f"term {name!r} added twice")
+        loss = Quadratic() if loss is None else loss
+        if not isinstance(loss, Loss):
+            raise ModelError(f"term {name!r}: loss must be an epahrs.toolkit Loss (Huber, Cauchy, Loss(rho)), "
+                             f"got {loss!r}")
+        term = Term(name, ca.SX(residual), weight, loss, gate)
+        self.terms.append(term)
+        self._functions.clear()
+        return term
+
+    # --------------------------------------------------------------- derived
+    @property
+    def quaternion_block(self):
+        return next(b for b in self.blocks if b.kind == "quaternion")
+
+    @property
+    def nx(self):
+        return sum(b.size for b in self.blocks)
+
+    def slices(self):
+        """``{block name: slice}`` of the stacked state ``x``."""
+        out, start = {}, 0
+        for b in self.blocks:
+            out[b.name] = slice(start, start + b.size)
+            start += b.size
+        return out
+
+    def stacked(self, what):
+        """``x``, ``hat`` or ``prev`` of every block, stacked."""
+        return ca.vertcat(*[getattr(b, what) for b in self.blocks])
+
+    @property
+    def p(self):
+        return ca.vertcat(*[self._symbols[par.name] for par in self.parameters])
+
+    def defaults(self):
+        """The parameters' defaults as the runtime vector holds them."""
+        return np.array([par.number(par.default) for par in self.parameters])
+
+    def param_vector(self, values=None):
+        """The runtime vector of the defaults with ``values`` (``{name: value}``)
+        changed, each checked against its range."""
+        values = dict(values or {})
+        unknown = set(values) - {par.name for par in self.parameters}
+        if unknown:
+            raise ValueError(f"model {self.name!r} has no parameter {sorted(unknown)[0]!r}")
+        return np.array([par.number(par.check(values.get(par.name, par.default))) for par in self.parameters])
+
+    def build(self):
+        """Check the model and derive its Functions (:func:`~epahrs.toolkit.derive.build`,
+        cached until the model changes): a :class:`ModelError` naming the culprit if
+        it cannot be built."""
+        if "built" not in self._functions:
+            self._functions["built"] = build(self)
+        return self._functions["built"]
