@@ -20,17 +20,58 @@ def _demo(args):
     return 0
 
 
+def _model(args):
+    """The model of ``--model FILE.py:NAME``, or ``None`` for the built-in one."""
+    if not getattr(args, "model", None):
+        return None
+    from .toolkit.files import load_model
+
+    return load_model(args.model)
+
+
 def _generate(args):
+    model = _model(args)
+    if model is not None:
+        if args.step != "closed_form":
+            raise ValueError("--step chooses the built-in model's step; a model from --model has the generic one")
+        from .toolkit.codegen import generate as generate_model
+
+        files = generate_model(model, args.out)
+        print(f"wrote {len(files)} files of the model {model.name} into {args.out}/")
+        return 0
     from .codegen.generate import generate
 
-    files = generate(args.out)
+    files = generate(args.out, args.step)
     print(f"wrote {len(files)} files into {args.out}/")
     return 0
+
+
+def _compare_model(args, model):
+    from .outputs import write_json
+    from .toolkit.compare import TOLERANCE_VS_PYTHON, compare_model
+
+    r = compare_model(model, args.scenario, args.real, args.config, args.samples)
+    print(f"model {model.name}: generated C ({args.real}) vs its IPOPT reference and its Python Gauss-Newton run, "
+          f"{args.scenario}, preset {args.config}, {r['samples']} samples")
+    print(f"  worst attitude difference, C vs IPOPT       {r['max_angle_diff_deg']:.3e} deg "
+          f"(tolerance {r['tolerance_deg']:g})")
+    print(f"  worst attitude difference, Python vs IPOPT  {r['max_angle_diff_python_vs_ipopt_deg']:.3e} deg")
+    print(f"  largest quaternion difference, C vs Python  {r['max_quat_diff_vs_python']:.3e}"
+          + (f" (whole state {r['max_state_diff_vs_python']:.3e}, tolerance {TOLERANCE_VS_PYTHON:g})"
+             if args.real == "double" else ""))
+    print(f"  {'OK' if r['ok'] else 'FAIL'}")
+    if args.json:
+        write_json(r, args.json)
+    return 0 if r["ok"] else 1
 
 
 def _compare(args):
     from .codegen.compare import compare
     from .outputs import write_json
+
+    model = _model(args)
+    if model is not None:
+        return _compare_model(args, model)
 
     result = compare(args.scenario, args.real, args.config)
     print(f"generated C ({args.real}) vs IPOPT reference, {args.scenario}, preset {args.config}, "
@@ -53,13 +94,18 @@ def _perf(args):
         return _perf_profile(args)
     if args.batch:
         return _perf_batch(args)
+    model = _model(args)
+    progress = None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr))
+    if model is not None:
+        return _perf_model(args, model, progress)
 
-    r = measure(broad_dir=args.data, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
+    r = measure(broad_dir=args.data, progress=progress, step=args.step)
 
     def fmt(v, unit=""):
         return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
 
-    print("one epahrs_update (tracking, paper-sim samples; see epahrs/codegen/perf.py):")
+    print(f"one epahrs_update (tracking, paper-sim samples, {args.step.replace('_', ' ')} step; "
+          "see epahrs/codegen/perf.py):")
     print(f"  x86-64 gcc -O2, double, instructions (callgrind)   {fmt(r['x86_instructions_per_update'])}")
     print(f"  x86-64 gcc -O2, float, instructions (callgrind)    {fmt(r['x86_instructions_per_update_float'])}")
     print(f"  x86-64 gcc -O2, double, wall time (median of runs) {r['ns_per_update']:.0f} ns"
@@ -81,6 +127,31 @@ def _perf(args):
     print("worst attitude difference, generated C (double) vs IPOPT run:")
     for name, deg in r["angle_to_ipopt_deg"].items():
         print(f"  {name:<40} {deg:.1e} deg")
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def _perf_model(args, model, progress):
+    from .codegen.perf import measure_model
+    from .outputs import write_json
+
+    r = measure_model(model, progress)
+
+    def fmt(key, unit=""):
+        v = r.get(key)
+        return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
+
+    print(f"model {model.name}: one epahrs_update (tracking, paper-sim samples; see epahrs/codegen/perf.py):")
+    print(f"  x86-64 gcc -O2, double / float, instructions (callgrind)  {fmt('x86_instructions_per_update')} / "
+          f"{fmt('x86_instructions_per_update_float')}")
+    print(f"  Cortex-M4F -Os, float, instructions (QEMU trace)          {fmt('m4f_instructions_per_update')}")
+    print(f"  Cortex-M0 -Os, float, instructions (QEMU trace)           {fmt('m0_instructions_per_update')}")
+    print(f"flash, float -Os, M4F: update alone {fmt('m4f_update_flash_bytes', ' B')}, whole library "
+          f"{fmt('m4f_library_flash_bytes', ' B')}")
+    if r.get("ram_detail"):
+        d = r["ram_detail"]
+        print(f"RAM (float, M4F): state {d['state']} B + peak stack of the update {d['stack']} B = {r['ram_bytes']} B")
     if args.json:
         write_json(r, args.json)
     return 0
@@ -227,26 +298,38 @@ def _run(args):
         bar.update(k - last[0])
         last[0] = k
 
-    x, bias, report = run_ours(log, config, args.engine, args.real, progress=progress)
+    model = _model(args)
+    if model is None:
+        x, bias, report = run_ours(log, config, args.engine, args.real, progress=progress)
+        q, what = x[:, :4], f"{args.preset} preset"
+    else:
+        from .toolkit.logs import run_model_log, write_model_csv
+
+        x, skipped = run_model_log(model, log, args.engine, args.real, progress=progress)
+        q, what = x[:, model.slices()[model.quaternion_block.name]], f"model {model.name}"
+        report = f"{len(skipped)} samples refused and skipped" if skipped else "no bad sample"
     bar.close()
     if kind == "csv":
-        write_estimates_csv(output, log.t, x, bias)
+        if model is None:
+            write_estimates_csv(output, log.t, x, bias)
+        else:
+            write_model_csv(output, model, log.t, x)
     else:
         from .evaluation.rosbag import write_bag
 
-        write_bag(output, log.t, x[:, :4])
-    print(f"{log.name}: {len(log)} samples, {args.preset} preset, {args.engine} engine"
+        write_bag(output, log.t, q)
+    print(f"{log.name}: {len(log)} samples, {what}, {args.engine} engine"
           f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report}")
     if log.q_ref is not None:
-        fig = score(log, x[:, :4])
+        fig = score(log, q)
         print(f"  against the reference: total {fig['total_rmse_deg']:.3f}°, heading "
               f"{fig['heading_rmse_deg']:.3f}°, inclination {fig['inclination_rmse_deg']:.3f}° RMSE")
     print(f"  estimates: {os.path.abspath(output)}")
     if args.plot:
         from .evaluation import plots
 
-        png = plots.run_figure(log.name, log.t, x[:, :4], bias, os.path.join(args.plot, f"{log.name}.png"),
-                               log.q_ref)
+        png = plots.run_figure(log.name, log.t, q, bias if model is None else None,
+                               os.path.join(args.plot, f"{log.name}.png"), log.q_ref)
         print(f"  plot: {os.path.abspath(png)}")
     return 0
 
@@ -271,7 +354,8 @@ def _bench(args):
     if unknown or not names:
         raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
     logs = [read_broad(p) for p in broad_trials(args.data)]
-    res = bench(logs, names, args.engine, args.real, resample=args.resample,
+    model = _model(args)
+    res = bench(logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
                 progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
     print(format_bench(res))
     if args.json:
@@ -321,6 +405,10 @@ def _factor(text):
     return k
 
 
+MODEL_HELP = ("a model of your own: FILE.py:NAME, a Python file that builds an epahrs.toolkit.Model "
+              "(default: the built-in model)")
+
+
 def build_parser():
     from .config import PRESETS
 
@@ -333,6 +421,10 @@ def build_parser():
     demo.set_defaults(func=_demo)
     gen = sub.add_parser("generate", help="write the generated C (kernels, API, build files, examples)")
     gen.add_argument("--out", default="generated_c", help="target folder (default: generated_c)")
+    gen.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+    gen.add_argument("--step", choices=("closed_form", "generic"), default="closed_form",
+                     help="the built-in model's solver step: its closed form (default, what generated_c/ holds) or "
+                          "the generic Gauss-Newton of the same terms")
     gen.set_defaults(func=_generate)
     cmp_ = sub.add_parser("compare", help="build the generated C, run it and the IPOPT reference, diff")
     cmp_.add_argument("--scenario", choices=["paper-sim", "paper-exp"], default="paper-sim")
@@ -340,12 +432,18 @@ def build_parser():
     cmp_.add_argument("--config", choices=list(PRESETS), default="scenarios",
                       help="preset, taken in the scenario's frame (default: scenarios)")
     cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    cmp_.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+    cmp_.add_argument("--samples", type=int, metavar="N", help="with --model: the first N updates only (default: all)")
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
     perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     perf.add_argument("--data", metavar="DIR", help="also compare with IPOPT on the BROAD trials in DIR (slow)")
     perf.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     perf.add_argument("--profile", choices=("m0", "m4f"), help="only where an update's instructions go on the target")
+    perf.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+    perf.add_argument("--step", choices=("closed_form", "generic"), default="closed_form",
+                      help="the built-in model's solver step (default: its closed form; generic: the AD Gauss-Newton "
+                           "of the same terms)")
     perf.add_argument("--batch", type=int, metavar="SAMPLES", nargs="?", const=1_000_000,
                       help="only the cost of a long log: epahrs run on a CSV of SAMPLES (default 1000000) and "
                            "the C engine's batch calls")
@@ -388,6 +486,7 @@ def build_parser():
     run.add_argument("--preset", choices=list(PRESETS), default="default",
                      help="default: tuned on real data at 48-286 Hz; scenarios: the simulated scenarios; "
                           "paper: the paper's method")
+    run.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     run.set_defaults(func=_run)
     from .evaluation.bench import ESTIMATORS
 
@@ -401,6 +500,7 @@ def build_parser():
     bench.add_argument("--json", metavar="FILE")
     bench.add_argument("--plot", metavar="DIR")
     bench.add_argument("--quiet", action="store_true")
+    bench.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     bench.set_defaults(func=_bench)
     tune_ = sub.add_parser("tune", help="the search behind the default preset, on a folder of BROAD trials at "
                                         "several rates")

@@ -55,6 +55,15 @@ TIMING_REPEATS = 7
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
+def kernels_source(gen, real):
+    """``src/NAME_kernels_REAL.c`` of a generated library: the built-in model's
+    ``epahrs_kernels_REAL.c`` or a toolkit model's (the torque estimator's aside)."""
+    found = [f for f in glob.glob(os.path.join(gen, "src", f"*_kernels_{real}.c")) if "torque" not in f]
+    if len(found) != 1:
+        raise ValueError(f"{gen}: expected one estimator kernel source for {real}, found {found}")
+    return found[0]
+
+
 def _callgrind_update(gen, real, updates):
     """Instructions in all ``epahrs_update`` calls of ``bench.c`` (``updates`` + 1)."""
     ex = os.path.join(gen, "examples", "cortex-m")
@@ -63,7 +72,7 @@ def _callgrind_update(gen, real, updates):
     flags = ["-DEPAHRS_FLOAT"] if real == "float" else []
     run_tool(["cc", "-std=c99", "-O2", *flags, f"-DBENCH_UPDATES={updates}", "-I" + os.path.join(gen, "include"),
           "-I" + os.path.join(gen, "src"), "-I" + ex, os.path.join(ex, "bench.c"),
-          os.path.join(gen, "src", "epahrs.c"), os.path.join(gen, "src", f"epahrs_kernels_{real}.c"), "-lm", "-o", exe])
+          os.path.join(gen, "src", "epahrs.c"), kernels_source(gen, real), "-lm", "-o", exe])
     out = exe + ".callgrind"
     run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--toggle-collect=epahrs_update", exe])
     with open(out) as fh:
@@ -185,10 +194,10 @@ def _objects(gen, target, tmp, extra=()):
     """The library's two float objects for ``target``; returns their paths."""
     flags = {"m4f": M4F, "m0": M0}[target]
     objs = []
-    for src in ("src/epahrs.c", "src/epahrs_kernels_float.c"):
+    for src in (os.path.join(gen, "src", "epahrs.c"), kernels_source(gen, "float")):
         obj = os.path.join(tmp, f"{target}_{os.path.basename(src)}.o")
         run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-DEPAHRS_FLOAT", *extra,
-              "-I" + os.path.join(gen, "include"), "-c", os.path.join(gen, src), "-o", obj], cwd=tmp)
+              "-I" + os.path.join(gen, "include"), "-c", src, "-o", obj], cwd=tmp)
         objs.append(obj)
     return objs
 
@@ -228,7 +237,7 @@ def linked_flash(gen, target, what):
         elf = os.path.join(tmp, "flash.elf")
         run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", "-DEPAHRS_FLOAT",
               "-I" + os.path.join(gen, "include"), main, os.path.join(gen, "src", "epahrs.c"),
-              os.path.join(gen, "src", "epahrs_kernels_float.c"), os.path.join(ex, "build", f"startup_{target}.o"),
+              kernels_source(gen, "float"), os.path.join(ex, "build", f"startup_{target}.o"),
               "-T", os.path.join(ex, "link.ld"), "-nostartfiles", "--specs=rdimon.specs", "-Wl,--gc-sections",
               "-lm", "-o", elf])
         sizes = run_tool(["arm-none-eabi-nm", "-S", "--defined-only", elf]).stdout.splitlines()
@@ -249,12 +258,16 @@ def ram(gen, target="m4f"):
                     frames[where.rsplit(":", 1)[-1]] = int(size)
     with open(os.path.join(gen, "include", "epahrs.h")) as fh:
         header = fh.read()
-    state_size, n_const = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
-                           for name in ("STATE_SIZE", "NCONST"))
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
-    wrappers = max(v for k, v in frames.items() if k.startswith("epahrs_kernel_"))
+    wrappers = max(v for k, v in frames.items() if "_kernel_" in k)
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
-    state = 4 * (state_size + 3 + n_const + 1) + 4 + 4 + 4  # x, h, c, c_dt, iterations, resets, samples
+    model_nx = re.search(r"#define EPAHRS_NX (\d+)", header)
+    if model_nx:  # a toolkit model's state: x, h, iterations, samples
+        state = 4 * (int(model_nx.group(1)) + 3) + 4 + 4
+    else:
+        state_size, n_const = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
+                               for name in ("STATE_SIZE", "NCONST"))
+        state = 4 * (state_size + 3 + n_const + 1) + 4 + 4 + 4  # x, h, c, c_dt, iterations, resets, samples
     return {"state": state, "stack": frames["epahrs_update"] + wrappers + kernels}
 
 
@@ -329,20 +342,48 @@ def angle_to_ipopt(broad_dir=None, progress=None):
 
 
 @contextlib.contextmanager
-def fresh_generated_c():
-    """``generated_c/`` as ``epahrs generate`` writes it today, in a temporary folder
-    removed afterwards (the measurements build into it)."""
+def fresh_generated_c(step="closed_form", model=None):
+    """``generated_c/`` as ``epahrs generate`` writes it today (``step``: the built-in
+    model's solver step; ``model``: a toolkit model's library instead), in a temporary
+    folder removed afterwards (the measurements build into it)."""
     with tempfile.TemporaryDirectory(prefix="epahrs_perf_") as tmp:
         gen = os.path.join(tmp, "generated_c")
-        generate(gen)
+        if model is None:
+            generate(gen, step)
+        else:
+            from ..toolkit.codegen import generate as generate_model
+
+            generate_model(model, gen)
         yield gen
 
 
-def measure(gen=None, broad_dir=None, progress=None):
+def measure_model(model, progress=None):
+    """A toolkit model's figures: instructions per tracking update (x86 double and
+    float, M4F, M0), the flash of a program calling ``update`` alone, RAM."""
+    out = {"model": model.name}
+    with fresh_generated_c(model=model) as gen:
+        if shutil.which("valgrind"):
+            out["x86_instructions_per_update"] = x86_instructions(gen, "double")
+            out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+        if shutil.which("arm-none-eabi-gcc"):
+            _bench_elf(gen, "m4f")
+            out["m4f_update_flash_bytes"] = linked_flash(gen, "m4f", "update")
+            out["m4f_library_flash_bytes"] = library_flash(gen, "m4f")
+            out["ram_detail"] = ram(gen)
+            out["ram_bytes"] = sum(out["ram_detail"].values())
+            if shutil.which("qemu-system-arm"):
+                for target in ("m4f", "m0"):
+                    out[f"{target}_instructions_per_update"] = arm_instructions(gen, target)
+        if progress:
+            progress("instructions, sizes")
+    return out
+
+
+def measure(gen=None, broad_dir=None, progress=None, step="closed_form"):
     """All figures (tools that are not installed give ``None``), on ``gen`` or on a
-    fresh ``generated_c/``."""
+    fresh ``generated_c/`` with the solver ``step``."""
     if gen is None:
-        with fresh_generated_c() as fresh:
+        with fresh_generated_c(step) as fresh:
             return measure(fresh, broad_dir, progress)
     out = {key: None for key in ("x86_instructions_per_update", "x86_instructions_per_update_float",
                                  "m4f_instructions_per_update", "m0_instructions_per_update",

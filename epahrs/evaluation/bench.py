@@ -129,6 +129,13 @@ def estimate(name, log, engine="c", real="double"):
     return run_peer(name, log)
 
 
+def model_quaternions(model, log, engine="c", real="double"):
+    """Quaternions (N, 4) of a toolkit model on ``log`` (``toolkit.logs.run_model_log``)."""
+    from ..toolkit.logs import run_model_log
+
+    return run_model_log(model, log, engine, real)[0][:, model.slices()[model.quaternion_block.name]]
+
+
 def score(log, q):
     """The BROAD figures of one run (degrees)."""
     if log.q_ref is None:
@@ -139,12 +146,18 @@ def score(log, q):
             "inclination_rmse_deg": metrics.rmse(incl, mask)}
 
 
-def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1):
+def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1, models=()):
     """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
-    each log first taken at ``1/resample`` of its rate (:func:`data.resample`)."""
+    each log first taken at ``1/resample`` of its rate (:func:`data.resample`);
+    ``models``: toolkit models run beside the estimators, each under its name."""
     for name in estimators:
         if name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
+    by_name = {m.name: m for m in models}
+    clash = set(by_name) & set(estimators)
+    if clash:
+        raise ValueError(f"a model is named like an estimator: {sorted(clash)[0]!r}")
+    estimators = list(estimators) + list(by_name)
     logs = [data.resample(log, resample) for log in logs]
     out = {"trials": {}, "groups": {}, "seconds": {name: 0.0 for name in estimators},
            "engine": engine, "real": real, "resample": resample,
@@ -153,7 +166,8 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
         row = {}
         for name in estimators:
             t0 = time.perf_counter()
-            row[name] = score(log, estimate(name, log, engine, real))
+            row[name] = score(log, estimate(name, log, engine, real) if name not in by_name
+                              else model_quaternions(by_name[name], log, engine, real))
             out["seconds"][name] += time.perf_counter() - t0
             if progress is not None:
                 progress(log.name, name)

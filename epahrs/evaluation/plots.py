@@ -123,8 +123,10 @@ def euler_deg(q):
 
 def run_figure(name, t, q, bias, path, q_ref=None):
     """One PNG of a run (``epahrs run --plot``): roll, pitch and yaw over time (and the
-    reference's, when the log has one), and the estimated gyro bias."""
-    fig, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True, constrained_layout=True)
+    reference's, when the log has one), and the estimated gyro bias (unless ``bias`` is
+    ``None``: a model without one)."""
+    rows = 3 if bias is None else 4
+    fig, axes = plt.subplots(rows, 1, figsize=(11, 2.5 * rows), sharex=True, constrained_layout=True)
     rpy = euler_deg(q)
     ref = None if q_ref is None else euler_deg(q_ref)
     for i, label in enumerate(("roll", "pitch", "yaw")):
@@ -135,12 +137,13 @@ def run_figure(name, t, q, bias, path, q_ref=None):
         ax.set_ylabel(f"{label} [deg]")
         if i == 0:
             ax.legend(fontsize=8, loc="upper right")
-    for i, axis in enumerate("xyz"):
-        axes[3].plot(t, np.degrees(bias[:, i]), f"C{i}", lw=0.9, label=f"b_{axis}")
-    axes[3].set_ylabel("gyro bias [deg/s]")
-    axes[3].set_xlabel("t [s]")
-    axes[3].legend(fontsize=8, loc="upper right")
-    fig.suptitle(f"{name}: attitude (ZYX Euler angles, body → N) and gyro bias")
+    if bias is not None:
+        for i, axis in enumerate("xyz"):
+            axes[3].plot(t, np.degrees(bias[:, i]), f"C{i}", lw=0.9, label=f"b_{axis}")
+        axes[3].set_ylabel("gyro bias [deg/s]")
+        axes[3].legend(fontsize=8, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{name}: attitude (ZYX Euler angles, body → N)" + ("" if bias is None else " and gyro bias"))
     save_figure(fig, path)
     plt.close(fig)
     return path

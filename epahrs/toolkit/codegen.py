@@ -16,10 +16,12 @@ import string
 
 from ..checks import MAX_TURN
 from ..codegen.generate import c_value, config_checks, config_declarations, write_tree
+from ..codegen.cortex_m import samples_header
 from ..codegen.kernels import REALS, c_sources, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
 
 TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
+CORTEX_M = os.path.join(os.path.dirname(TEMPLATES), "..", "codegen", "templates", "cortex-m")
 #: The kernels of the C library, in the order they are written.
 KERNELS = ("init", "predict", "weights", "step", "euler")
 
@@ -29,9 +31,9 @@ C_NAMES = {
     "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h"},
     "predict": {"x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
                 "xhat": "xhat"},
-    "weights": {"xhat": "xhat", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
+    "weights": {"xhat": "xhat", "x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
                 "w": "w"},
-    "step": {"x": "x", "xhat": "xhat", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
+    "step": {"x": "x", "xhat": "xhat", "x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
              "w": "w", "x_next": "x_next", "step2": "&step2"},
     "euler": {"q": "q", "rpy": "rpy"},
 }
@@ -100,6 +102,12 @@ def sources(model):
     files["src/epahrs.c"] = _render("epahrs.c.in", subst)
     files["README.md"] = _render("README.md.in", subst)
     files["Makefile"] = _render("Makefile.in", subst)
+    files["examples/cortex-m/bench.c"] = _render("cortex-m/bench.c.in", subst)
+    files["examples/cortex-m/Makefile"] = _render("cortex-m/Makefile.in", subst)
+    files["examples/cortex-m/samples.h"] = samples_header()
+    for name in ("startup.c", "link.ld"):  # the built-in library's bare-metal start-up
+        with open(os.path.join(CORTEX_M, name)) as fh:
+            files[f"examples/cortex-m/{name}"] = fh.read()
     return files
 
 

@@ -7,11 +7,11 @@ the C library and the ctypes loader are generated from:
 - ``init(acc, mag, p) → (x, h)``: TRIAD attitude and the field's dip from one sample,
   the other blocks at their ``init``;
 - ``predict(x_prev, gyr, acc, mag, dt, h, p) → xhat``: every block's prediction;
-- ``weights(xhat, gyr, acc, mag, dt, h, p) → w``: each term's weight at this sample,
-  0 where its gate is false (computed once per sample);
-- ``step(x, xhat, gyr, acc, mag, dt, h, p, w) → (x_next, step2)``: one Gauss-Newton
-  step on the manifold (``solvers.gauss_newton_step``);
-- ``objective(x, xhat, gyr, acc, mag, dt, h, p, w) → f``: ``½ Σ w_i ρ_i(‖r_i‖²) / Σ w_i``,
+- ``weights(xhat, x_prev, gyr, acc, mag, dt, h, p) → w``: each term's weight at this
+  sample, 0 where its gate is false (computed once per sample);
+- ``step(x, xhat, x_prev, gyr, acc, mag, dt, h, p, w) → (x_next, step2)``: one
+  Gauss-Newton step on the manifold (``solvers.gauss_newton_step``);
+- ``objective(x, xhat, x_prev, gyr, acc, mag, dt, h, p, w) → f``: ``½ Σ w_i ρ_i(‖r_i‖²) / Σ w_i``,
   what the IPOPT reference minimises under ``qᵀq = 1``;
 - ``euler(q) → rpy``.
 """
@@ -66,8 +66,8 @@ def _free_names(expr, allowed):
 def check(model):
     """Refuse what cannot be built, naming it: no quaternion block, no term, a wrong
     size, a residual that does not depend on the state, a weight or gate that does, a
-    prediction that reads the solve's own variables, a foreign symbol, or blocks the
-    terms do not determine (a singular Gauss-Newton matrix at a random point)."""
+    prediction that reads the solve's own variables, a foreign symbol (:func:`build`
+    then refuses blocks the terms do not determine)."""
     name = f"model {model.name!r}"
     if not any(b.kind == "quaternion" for b in model.blocks):
         raise ModelError(f"{name} has no quaternion block: declare one with model.quaternion()")
@@ -102,9 +102,7 @@ def check(model):
             raise ModelError(f"{what}: the residual must be a column vector, got shape {t.residual.shape}")
         if not ca.depends_on(t.residual, x):
             raise ModelError(f"{what}: the residual does not depend on the state (no block's x in it)")
-        if _depends(t.residual, [prev]):
-            raise ModelError(f"{what}: the residual reads a previous estimate (.prev); use the prediction (.hat)")
-        foreign = _free_names(t.residual, [x, hat, *inputs])
+        foreign = _free_names(t.residual, [x, hat, prev, *inputs])
         if foreign:
             raise ModelError(f"{what}: the residual uses {foreign[0]!r}, not a symbol of this model")
         for label, expr in (("weight", t.weight), ("gate", t.gate)):
@@ -113,10 +111,10 @@ def check(model):
             expr = ca.SX(expr)
             if expr.shape != (1, 1):
                 raise ModelError(f"{what}: the {label} must be a scalar, got shape {expr.shape}")
-            if _depends(expr, [x, prev]):
+            if _depends(expr, [x]):
                 raise ModelError(f"{what}: the {label} depends on the state; it must be fixed for the sample "
                                  "(the prediction, the sample, the parameters)")
-            foreign = _free_names(expr, [hat, *inputs])
+            foreign = _free_names(expr, [hat, prev, *inputs])
             if foreign:
                 raise ModelError(f"{what}: the {label} uses {foreign[0]!r}, not a symbol of this model")
         s = ca.SX.sym("s")
@@ -142,14 +140,15 @@ def check_determined(model, built):
     terms = [(ca.SX(t.weight), t.residual, t.loss) for t in model.terms]
     H, _ = normal_equations(blocks, terms)
     H = ca.tril2symm(ca.tril(H))
-    fn = ca.Function("H", [model.stacked("x"), model.stacked("hat"), *_sample_symbols(model)], [H])
+    fn = ca.Function("H", [model.stacked("x"), model.stacked("hat"), model.stacked("prev"), *_sample_symbols(model)],
+                     [H])
     rng = np.random.default_rng(0)
     p = model.defaults()
     names = [f"{b.name}[{i}]" if b.kind == "vector" else f"{b.name} (rotation {i})"
              for b in model.blocks for i in range(b.dof)]
     for _ in range(3):
         x, gyr, acc, mag, dt, h = _random_point(model, built, rng)
-        Hn = np.array(fn(x, x, gyr, acc, mag, dt, h, p))
+        Hn = np.array(fn(x, x, x, gyr, acc, mag, dt, h, p))
         vals, vecs = np.linalg.eigh(Hn)
         if not np.all(np.isfinite(vals)):
             raise ModelError(f"model {model.name!r}: the Gauss-Newton matrix is not finite at a random point")
@@ -179,16 +178,18 @@ def build(model):
     xhat = ca.vertcat(*[normalize(b.prediction) if b is q_block else ca.SX(b.prediction) for b in model.blocks])
     fns["predict"] = ca.Function(f"{model.name}_kernel_predict", [prev, *sample], [xhat],
                                  ["x_prev", *names], ["xhat"], {"cse": True})
-    fns["weights"] = ca.Function(f"{model.name}_kernel_weights", [hat, *sample],
+    fns["weights"] = ca.Function(f"{model.name}_kernel_weights", [hat, prev, *sample],
                                  [ca.vertcat(*[t.gated_weight for t in model.terms])],
-                                 ["xhat", *names], ["w"], {"cse": True})
+                                 ["xhat", "x_prev", *names], ["w"], {"cse": True})
     terms = [(w[i], t.residual, t.loss) for i, t in enumerate(model.terms)]
     blocks_next, step2 = gauss_newton_step([(b.kind, b.x) for b in model.blocks], terms)
-    fns["step"] = ca.Function(f"{model.name}_kernel_step", [x, hat, *sample, w], [ca.vertcat(*blocks_next), step2],
-                              ["x", "xhat", *names, "w"], ["x_next", "step2"], {"cse": True})
+    fns["step"] = ca.Function(f"{model.name}_kernel_step", [x, hat, prev, *sample, w],
+                              [ca.vertcat(*blocks_next), step2], ["x", "xhat", "x_prev", *names, "w"],
+                              ["x_next", "step2"], {"cse": True})
     cost = sum(w[i] * t.loss.rho(ca.sumsqr(t.residual)) for i, t in enumerate(model.terms))
-    fns["objective"] = ca.Function(f"{model.name}_objective", [x, hat, *sample, w],
-                                   [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], ["x", "xhat", *names, "w"], ["f"])
+    fns["objective"] = ca.Function(f"{model.name}_objective", [x, hat, prev, *sample, w],
+                                   [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], ["x", "xhat", "x_prev", *names, "w"],
+                                   ["f"])
     qs = ca.SX.sym("q", 4)
     fns["euler"] = ca.Function(f"{model.name}_kernel_euler", [qs], [to_euler(qs)], ["q"], ["rpy"])
     built = Built(model, fns)

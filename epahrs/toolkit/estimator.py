@@ -17,22 +17,22 @@ import numpy as np
 
 from ..checks import check_dt, check_vector
 from ..symbolic.problem import IPOPT_OPTIONS, iterate
-from .derive import SAMPLE
 
 SOLVERS = ("ipopt", "embedded")
 
 
 def ipopt_solver(built):
-    """The model's IPOPT reference: ``min objective`` over ``x`` under ``qᵀq = 1``, its
-    parameters the objective's other inputs stacked in their order, ``[x̂; gyr; acc;
-    mag; dt; h; p; w]`` (``derive.SAMPLE``)."""
+    """The model's IPOPT reference, ``min objective`` over ``x`` under ``qᵀq = 1``:
+    ``(solver, names)``, its parameters the objective's other inputs stacked in the
+    order of ``names`` (``xhat``, ``x_prev``, ``derive.SAMPLE``, ``w``)."""
     model = built.model
     obj = built["objective"]
+    names = [n for n in obj.name_in() if n != "x"]
     x = ca.SX.sym("x", built.nx)
-    data = [ca.SX.sym(n, obj.size1_in(i)) for i, n in enumerate(obj.name_in()) if n != "x"]
+    data = {n: ca.SX.sym(n, obj.size1_in(n)) for n in names}
     q = x[model.slices()[model.quaternion_block.name]]
-    nlp = {"x": x, "p": ca.vertcat(*data), "f": obj(x, *data), "g": ca.sumsqr(q) - 1}
-    return ca.nlpsol(f"{model.name}_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
+    nlp = {"x": x, "p": ca.vertcat(*data.values()), "f": obj(x=x, **data)["f"], "g": ca.sumsqr(q) - 1}
+    return ca.nlpsol(f"{model.name}_ipopt", "ipopt", nlp, IPOPT_OPTIONS), names
 
 
 class ModelEstimator:
@@ -45,7 +45,7 @@ class ModelEstimator:
         self.model, self.built = model, model.build()
         self.solver = solver
         self.params = model.param_vector(params)
-        self._ipopt = ipopt_solver(self.built) if solver == "ipopt" else None
+        self._ipopt, self._ipopt_names = ipopt_solver(self.built) if solver == "ipopt" else (None, ())
         self.slices = model.slices()
         self._q = self.slices[model.quaternion_block.name]
         self._index = {par.name: i for i, par in enumerate(model.parameters)}
@@ -84,19 +84,20 @@ class ModelEstimator:
         # Every Function is called by its inputs' names (derive.SAMPLE and the state).
         sample = dict(gyr=gyr, acc=acc, mag=mag, dt=dt, h=self.h, p=self.params)
         xhat = np.array(self.built["predict"](x_prev=self.x, **sample)["xhat"]).ravel()
-        w = np.array(self.built["weights"](xhat=xhat, **sample)["w"]).ravel()
+        w = np.array(self.built["weights"](xhat=xhat, x_prev=self.x, **sample)["w"]).ravel()
         if self.solver == "embedded":
             step = self.built["step"]
 
             def one_step(x):
-                out = step(x=x, xhat=xhat, w=w, **sample)
+                out = step(x=x, xhat=xhat, x_prev=self.x, w=w, **sample)
                 return out["x_next"], out["step2"]
 
             x, self.iterations = iterate(one_step, xhat, self.params[self._index["solve_tol"]],
                                          self.params[self._index["solve_max_iter"]])
         else:
-            data = [xhat] + [np.atleast_1d(sample[name]) for name in SAMPLE] + [w]
-            sol = self._ipopt(x0=xhat, p=np.concatenate(data), lbg=0, ubg=0)
+            values = dict(xhat=xhat, x_prev=self.x, w=w, **sample)
+            data = np.concatenate([np.atleast_1d(values[name]) for name in self._ipopt_names])
+            sol = self._ipopt(x0=xhat, p=data, lbg=0, ubg=0)
             self.ipopt_failures += not self._ipopt.stats()["success"]
             x = np.array(sol["x"]).ravel()
             x[self._q] /= np.linalg.norm(x[self._q])

@@ -22,16 +22,14 @@ manifold (AD Jacobians, IRLS for robust losses), the Python estimator, the C lib
 from __future__ import annotations
 
 import keyword
-import math
 import re
 
 import casadi as ca
 import numpy as np
 
 from ..parameters import BY_NAME, Parameter
-from ..symbolic.initial import field_from_sample, triad
-from ..symbolic.quaternion import exp, normalize, product
-from ..symbolic.scalar import expm1, inverse_norm, smin
+from ..symbolic.quaternion import exp, product
+from ..symbolic.scalar import expm1, smin
 from .derive import ModelError, build
 from .losses import Loss, Quadratic
 

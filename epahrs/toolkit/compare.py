@@ -1,0 +1,69 @@
+"""``epahrs compare --model``: a model's generated C against its IPOPT reference and
+against its Python Gauss-Newton run, on a scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import preset
+from ..evaluation import metrics, scenarios
+from .estimator import ModelEstimator
+from .loader import CModel
+
+#: Worst attitude difference of the C to the IPOPT run, degrees.
+TOLERANCE_DEG = {"double": 0.01, "float": 0.05}
+#: Largest state difference of the double C to the Python run of the same solver.
+TOLERANCE_VS_PYTHON = 1e-10
+
+
+def scenario_params(model, config, frame):
+    """The model's parameters for a scenario: those of the parameter table from the
+    preset ``config`` (in the scenario's ``frame``), the model's own at their defaults."""
+    cfg = preset(config, frame=frame)
+    table = {p.name for p in model.parameters} & set(vars(cfg))
+    return {name: getattr(cfg, name) for name in table}
+
+
+def start(model, scn):
+    """The scenario's start: the quaternion block at ``scn.q0_est``, every other block 0."""
+    x0 = np.zeros(model.nx)
+    x0[model.slices()[model.quaternion_block.name]] = scn.q0_est
+    return x0
+
+
+def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("double", "float"), progress=None):
+    """``{engine: (N, nx) estimates}`` for ``ipopt``, ``python`` (the Gauss-Newton
+    solver) and the C in each of ``reals``, all from the same start; the first
+    ``samples`` updates (all when ``None``)."""
+    scn = scenarios.scenario(scenario)
+    rec = scn.recording
+    n = len(rec.t) if samples is None else min(len(rec.t), samples + 1)
+    params = scenario_params(model, config, rec.frame)
+    engines = {"ipopt": ModelEstimator(model, "ipopt", params), "python": ModelEstimator(model, "embedded", params)}
+    engines.update({f"c_{real}": CModel(model, real, params) for real in reals})
+    out = {}
+    for name, est in engines.items():
+        est.init(x=start(model, scn), h=rec.h)
+        out[name] = est.run(rec.gyr[1:n], rec.acc[1:n], rec.mag[1:n], rec.dt,
+                            progress=None if progress is None else (lambda k, name=name: progress(name, k)))
+    return out
+
+
+def compare_model(model, scenario="paper-sim", real="double", config="scenarios", samples=None, progress=None):
+    """The figures of ``epahrs compare --model``: ``max_angle_diff_deg`` (the C against
+    IPOPT), ``max_quat_diff_vs_python`` (the C against the Python run of the same
+    solver), ``ok`` within :data:`TOLERANCE_DEG` (and, in double,
+    :data:`TOLERANCE_VS_PYTHON`)."""
+    res = runs(model, scenario, config, samples, (real,), progress)
+    c, q = res[f"c_{real}"], model.slices()[model.quaternion_block.name]
+    out = {"model": model.name, "scenario": scenario, "real": real, "config": config, "samples": len(c),
+           "reference": "ipopt",
+           "max_angle_diff_deg": float(metrics.error_angles(c[:, q], res["ipopt"][:, q])[0].max()),
+           "max_angle_diff_python_vs_ipopt_deg": float(metrics.error_angles(res["python"][:, q],
+                                                                           res["ipopt"][:, q])[0].max()),
+           "max_quat_diff_vs_python": float(np.abs(c[:, q] - res["python"][:, q]).max()),
+           "max_state_diff_vs_python": float(np.abs(c - res["python"]).max()),
+           "tolerance_deg": TOLERANCE_DEG[real]}
+    out["ok"] = out["max_angle_diff_deg"] <= TOLERANCE_DEG[real] and (
+        real == "float" or out["max_state_diff_vs_python"] <= TOLERANCE_VS_PYTHON)
+    return out

@@ -1,0 +1,30 @@
+"""``--model FILE.py:NAME``: a model from a Python file outside the package."""
+
+from __future__ import annotations
+
+import os
+import runpy
+
+from .model import Model
+
+
+def load_model(spec):
+    """The :class:`~epahrs.toolkit.Model` named ``NAME`` in the Python file ``FILE.py``
+    (``spec = "FILE.py:NAME"``; ``NAME`` may also be a function that returns one),
+    built (checked) before it is returned. ``ValueError`` naming what is wrong."""
+    path, sep, name = spec.rpartition(":")
+    if not sep or not path or not name:
+        raise ValueError(f"--model takes FILE.py:NAME, got {spec!r}")
+    if not os.path.isfile(path):
+        raise ValueError(f"--model: no file {path!r}")
+    namespace = runpy.run_path(path, run_name=f"epahrs_model_{os.path.splitext(os.path.basename(path))[0]}")
+    if name not in namespace:
+        models = sorted(k for k, v in namespace.items() if isinstance(v, Model))
+        raise ValueError(f"--model: {path} defines no {name!r}" + (f" (its models: {', '.join(models)})" if models else ""))
+    model = namespace[name]
+    if callable(model) and not isinstance(model, Model):
+        model = model()
+    if not isinstance(model, Model):
+        raise ValueError(f"--model: {path}:{name} is not an epahrs.toolkit.Model, got {type(model).__name__}")
+    model.build()
+    return model
