@@ -19,8 +19,9 @@ weights made dimensionless (``docs/estimator.md``). Two solvers of the same prob
   until the step is below a tolerance: the step is a CasADi Function exported to C,
   the loop is a few lines of C.
 
-:func:`kkt_solver` (Newton on the KKT system) solves eq. 19 for any other objective,
-such as the variants prototyped in ``examples/``.
+Other objectives, states and losses are the toolkit's (``epahrs.toolkit``): a model
+declared once, solved by IPOPT and by the generic Gauss-Newton of which
+:func:`gauss_newton_step` is the closed form.
 """
 
 from __future__ import annotations
@@ -351,39 +352,3 @@ def iterate(step, x0, tol, max_iter):
         # As epahrs.c: a division only when another step follows (IEEE: 1/0 = inf).
         inv_prev2 = 1 / step2 if step2 else np.inf
     return x, it
-
-
-def kkt_solver(objective_fn, iterations, name="newton"):
-    """``x̃ = solver(x̂, y, p)`` for any objective ``objective_fn(x, x̂, y, p)`` under
-    ``qᵀq = 1`` (e.g. a variant prototyped in ``examples/``): ``iterations`` unrolled
-    Newton-KKT steps from ``x̂``, one Function.
-
-    Each step solves ``[∇²L  ∇c; ∇cᵀ 0] [Δx; Δλ] = −[∇L; c]`` (the Hessian blocks of
-    eqs. 20-21); the multiplier starts at its least-squares value
-    ``λ = −(q·∇_q f)/(2 qᵀq)``."""
-    kkt_step, lam0 = _kkt_functions(objective_fn)
-    # An MX graph of calls to the SX step: the generated C holds it once.
-    xhat, y, p = ca.MX.sym("xhat", NX), ca.MX.sym("y", NY), ca.MX.sym("w", NW)
-    xs = xhat
-    lams = lam0(xs, xhat, y, p)
-    for _ in range(iterations):
-        xs, lams = kkt_step(xs, lams, xhat, y, p)
-    return ca.Function(name, [xhat, y, p], [xs], ["xhat", "y", "w"], ["x"])
-
-
-@functools.lru_cache(maxsize=None)
-def _kkt_functions(objective_fn):
-    """The Newton-KKT step and the least-squares multiplier, as SX Functions."""
-    x, xhat, y, p = _symbols()
-    lam = ca.SX.sym("lam")
-    f = objective_fn(x, xhat, y, p)
-    c = constraint(x)
-    grad_f = ca.gradient(f, x)
-    grad_c = ca.gradient(c, x)
-    grad_l = grad_f + lam * grad_c
-    hess_l = ca.hessian(f + lam * c, x)[0]
-    kkt = ca.blockcat([[hess_l, grad_c], [grad_c.T, ca.SX.zeros(1, 1)]])
-    dz = -ca.solve(kkt, ca.vertcat(grad_l, c))
-    kkt_step = ca.Function("epahrs_kkt_step", [x, lam, xhat, y, p], [x + dz[0:NX], lam + dz[NX]])
-    lam0 = ca.Function("epahrs_lambda0", [x, xhat, y, p], [-ca.dot(x[0:4], grad_f[0:4]) / (2 * ca.sumsqr(x[0:4]))])
-    return kkt_step, lam0

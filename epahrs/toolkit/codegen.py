@@ -71,7 +71,15 @@ def _render(template, subst):
 
 
 def sources(model):
-    """``{path: text}`` of the model's C library."""
+    """``{path: text}`` of the model's C library (kept with the model's derived
+    Functions, until the model changes)."""
+    cache = model.derived
+    if "sources" not in cache:
+        cache["sources"] = _sources(model)
+    return dict(cache["sources"])
+
+
+def _sources(model):
     built = model.build()
     fns = [built[k] for k in KERNELS]
     files = {}

@@ -111,7 +111,7 @@ class Model:
         self.field = ca.SX.sym("h", 3)
         self.blocks, self.terms, self.parameters = [], [], []
         self._symbols = {}
-        self._functions = {}
+        self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
         for pname in BASE_PARAMETERS:
             self.parameter(pname)
         frame, self.g0 = self.symbol("frame"), self.symbol("g0")
@@ -184,14 +184,14 @@ class Model:
             raise ModelError(f"block name {name!r} is taken by the C API's getters")
         block = Block(name, kind, size, unit, doc)
         self.blocks.append(block)
-        self._functions.clear()
+        self.derived.clear()
         return block
 
     def predict(self, block, expression):
         """The prediction ``x̂`` of ``block``: an expression of the blocks' ``prev``, the
         sample, the field and the parameters."""
         block.prediction = expression
-        self._functions.clear()
+        self.derived.clear()
 
     def term(self, name, residual, weight=1.0, loss=None, gate=None):
         """Add the residual term ``weight · loss(‖residual‖²)``: ``residual`` a column of
@@ -209,7 +209,7 @@ class Model:
                              f"got {loss!r}")
         term = Term(name, ca.SX(residual), weight, loss, gate)
         self.terms.append(term)
-        self._functions.clear()
+        self.derived.clear()
         return term
 
     # --------------------------------------------------------------- derived
@@ -254,6 +254,6 @@ class Model:
         """Check the model and derive its Functions (:func:`~epahrs.toolkit.derive.build`,
         cached until the model changes): a :class:`ModelError` naming the culprit if
         it cannot be built."""
-        if "built" not in self._functions:
-            self._functions["built"] = build(self)
-        return self._functions["built"]
+        if "built" not in self.derived:
+            self.derived["built"] = build(self)
+        return self.derived["built"]

@@ -1,0 +1,301 @@
+"""The toolkit: a model declared once, through IPOPT, the generic Gauss-Newton and C.
+
+Independent references: the built-in model's hand-derived step, IPOPT's optimum (the
+fixed point of IRLS is the minimiser of the robust cost), automatic differentiation
+against finite differences, and the model checks against models broken on purpose.
+"""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from epahrs.codegen.loader import c_compiler_available
+from epahrs.symbolic import problem
+from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, rotate_to_body, time_weight
+from epahrs.toolkit.builtin import STEPS
+from epahrs.toolkit.compare import compare_model, runs
+from epahrs.toolkit.files import load_model
+
+needs_cc = pytest.mark.skipif(not c_compiler_available(), reason="needs a C compiler")
+
+TILT_MODEL = textwrap.dedent('''
+    import casadi as ca
+    from epahrs.toolkit import Huber, Model, normalize, rotate_to_body, time_weight
+
+    def build():
+        m = Model("tilt_heading")
+        q = m.quaternion("q")
+        tau_acc, tau_mag = m.parameter("tau_acc"), m.parameter("tau_mag")
+        delta = m.parameter("delta", 0.05, lo=0, hi=ca.inf, lo_open=True, hi_open=True, doc="Huber threshold")
+        m.term("acc", rotate_to_body(q.x, -m.gravity) / m.g0 - m.acc / m.g0,
+               weight=time_weight(m.dt, tau_acc), loss=Huber(delta))
+        up_b = rotate_to_body(q.hat, m.up)
+        north_b = normalize(m.mag - ca.dot(m.mag, up_b) * up_b)
+        m.term("heading", ca.dot(rotate_to_body(q.x, m.east), north_b), weight=time_weight(m.dt, tau_mag))
+        m.term("prior", q.hat - q.x)
+        return m
+''')
+
+
+def _random_problem(rng):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    qh = q + 0.05 * rng.normal(size=4)
+    qh /= np.linalg.norm(qh)
+    m = rng.normal(size=3)
+    h = rng.normal(size=3)
+    y = np.r_[rng.normal(size=3) * 3 + [0, 0, 9.81], m / np.linalg.norm(m)]
+    w = np.r_[rng.uniform(0, 2, 4), 0, 0, -9.81, 1, 0, 0, h / np.linalg.norm(h), 1e-5, 10]
+    return np.r_[q, rng.normal(size=3)], np.r_[qh, rng.normal(size=3)], y, w
+
+
+def test_closed_form_step_is_the_generic_step():
+    """The built-in model's registered closed form against the generic AD Gauss-Newton
+    of the same terms, on random problems: equal to rounding."""
+    closed, generic = STEPS["closed_form"](), STEPS["generic"]()
+    assert closed.name_in() == generic.name_in() and closed.name_out() == generic.name_out()
+    k_fn = problem.step_constants_function()
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(300):
+        x, xh, y, w = _random_problem(rng)
+        k = k_fn(xh, y, w)
+        a, b = closed(x, xh, y, k, w), generic(x, xh, y, k, w)
+        worst = max(worst, float(np.abs(np.array(a[0]) - np.array(b[0])).max()), abs(float(a[1]) - float(b[1])))
+    assert worst <= 1e-12
+
+
+@pytest.mark.parametrize("loss", [Huber(0.3), Cauchy(0.3), Loss(lambda s: 2 * (ca.sqrt(1 + s) - 1), "soft_l1")])
+def test_loss_weight_is_the_derivative(loss):
+    """``ρ'`` (the IRLS weight) against a central finite difference of ``ρ``."""
+    s = ca.SX.sym("s")
+    rho, weight = ca.Function("r", [s], [loss.rho(s)]), ca.Function("w", [s], [ca.SX(loss.weight(s))])
+    for v in (1e-4, 0.05, 0.5, 3.0):
+        fd = (float(rho(v + 1e-7)) - float(rho(v - 1e-7))) / 2e-7
+        assert float(weight(v)) == pytest.approx(fd, rel=1e-6)
+    assert float(weight(1e-9)) == pytest.approx(1.0, rel=1e-6)  # least squares near zero
+
+
+def test_irls_reaches_the_robust_optimum(tmp_path):
+    """Gauss-Newton with IRLS weights converges to IPOPT's minimiser of the robust
+    cost, also where the Huber loss is far in its linear part (a 2 g disturbance)."""
+    path = tmp_path / "tilt.py"
+    path.write_text(TILT_MODEL)
+    model = load_model(f"{path}:build")
+    params = {"frame": "NED", "tau_acc": 0.01, "solve_tol": 1e-12, "solve_max_iter": 100}
+    gn, ip = ModelEstimator(model, "embedded", params), ModelEstimator(model, "ipopt", params)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        acc = rotate_to_body(q, np.array([0, 0, -9.81])) + rng.normal(size=3) * 20
+        mag, gyr = rotate_to_body(q, np.array([0.5, 0, 0.866])), rng.normal(size=3) * 0.1
+        for est in (gn, ip):
+            est.init(x=q, h=[0.5, 0, 0.866])
+            est.update(gyr, acc, mag, 0.01)
+        assert np.abs(gn.x - ip.x).max() <= 1e-8
+        assert gn.iterations > 1
+
+
+@needs_cc
+def test_model_outside_the_package_end_to_end(tmp_path):
+    """A model file in a temporary folder: IPOPT, Gauss-Newton, C double and float,
+    through the public API and the command line."""
+    path = tmp_path / "my_model.py"
+    path.write_text(TILT_MODEL)
+    model = load_model(f"{path}:build")
+    res = runs(model, samples=300)
+    q = slice(0, 4)
+    from epahrs.evaluation import metrics
+
+    for real, tol in (("double", 0.01), ("float", 0.05)):
+        assert metrics.error_angles(res[f"c_{real}"][:, q], res["ipopt"][:, q])[0].max() <= tol
+    assert np.abs(res["c_double"] - res["python"]).max() <= 1e-10
+    assert metrics.error_angles(res["python"][:, q], res["ipopt"][:, q])[0].max() <= 0.01
+    # The estimate converges from the scenario's 90° start toward the truth.
+    from epahrs.evaluation import scenarios
+
+    truth = scenarios.scenario("paper-sim").recording.q[1:301]
+    err = metrics.error_angles(res["c_double"][:, q], truth)[0]
+    assert err[-1] < err[0]
+    # The command line, with the same file.
+    out = tmp_path / "gen"
+    cli = subprocess.run([sys.executable, "-m", "epahrs.cli", "generate", "--model", f"{path}:build", "--out",
+                          str(out)], capture_output=True, text=True)
+    assert cli.returncode == 0, cli.stderr
+    header = (out / "include" / "epahrs.h").read_text()
+    for api in ("epahrs_init(", "epahrs_update(", "epahrs_get_q(", "epahrs_strerror(", "epahrs_real delta;"):
+        assert api in header
+    make = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True)
+    assert make.returncode == 0, make.stderr
+    assert compare_model(model, samples=100)["ok"]
+
+
+def _base():
+    m = Model("broken")
+    q = m.quaternion("q")
+    return m, q
+
+
+def _refused(build, match):
+    with pytest.raises(ModelError, match=match):
+        m = build()
+        m.build()
+
+
+def test_bad_models_are_refused_naming_the_culprit():
+    def no_state():
+        m, q = _base()
+        m.term("prior", q.hat - q.x)
+        m.term("acc_only", m.acc / m.g0)
+        return m
+
+    _refused(no_state, "term 'acc_only'.*does not depend on the state")
+
+    def row_residual():
+        m, q = _base()
+        m.term("prior", (q.hat - q.x).T)
+        return m
+
+    _refused(row_residual, "term 'prior'.*column vector")
+
+    def wrong_prediction():
+        m, q = _base()
+        a = m.vector("a", 3)
+        m.predict(a, ca.vertcat(a.prev, 0))
+        m.term("prior", q.hat - q.x)
+        m.term("a_prior", a.hat - a.x)
+        return m
+
+    _refused(wrong_prediction, "prediction of block 'a' has shape")
+
+    def no_range():
+        m, _ = _base()
+        m.parameter("gain", 1.0)
+        return m
+
+    _refused(no_range, "parameter 'gain' has no range")
+
+    def twice():
+        m, q = _base()
+        m.term("prior", q.hat - q.x)
+        m.term("prior", q.hat - q.x)
+        return m
+
+    _refused(twice, "term 'prior' added twice")
+
+    def twice_param():
+        m, _ = _base()
+        m.parameter("tau_acc")
+        m.parameter("tau_acc")
+        return m
+
+    _refused(twice_param, "parameter 'tau_acc' declared twice")
+
+    def state_weight():
+        m, q = _base()
+        m.term("prior", q.hat - q.x, weight=q.x[0] ** 2)
+        return m
+
+    _refused(state_weight, "term 'prior'.*weight depends on the state")
+
+    def foreign():
+        m, q = _base()
+        k = ca.SX.sym("k")
+        m.term("prior", k * (q.hat - q.x))
+        return m
+
+    _refused(foreign, "uses 'k', not a symbol of this model")
+
+    def undetermined():
+        m, q = _base()
+        m.vector("b", 3)
+        m.term("prior", q.hat - q.x)
+        return m
+
+    _refused(undetermined, "do not determine b")
+
+    def no_quaternion():
+        m = Model("broken")
+        a = m.vector("a", 3)
+        m.term("a_prior", a.hat - a.x)
+        return m
+
+    _refused(no_quaternion, "no quaternion block")
+
+    def two_quaternions():
+        m, _ = _base()
+        m.quaternion("p")
+        return m
+
+    _refused(two_quaternions, "exactly one quaternion")
+
+
+def test_load_model_errors(tmp_path):
+    path = tmp_path / "m.py"
+    path.write_text("x = 1\n")
+    with pytest.raises(ValueError, match="defines no 'model'"):
+        load_model(f"{path}:model")
+    with pytest.raises(ValueError, match="is not an epahrs.toolkit.Model"):
+        load_model(f"{path}:x")
+    with pytest.raises(ValueError, match="no file"):
+        load_model(f"{tmp_path / 'missing.py'}:model")
+    with pytest.raises(ValueError, match="FILE.py:NAME"):
+        load_model(str(path))
+
+
+@needs_cc
+def test_a_term_added_in_one_place_reaches_every_engine():
+    """One more term (a pull of the acceleration to zero) in the declaration: IPOPT,
+    the Python solver and the C all move, and agree."""
+    def model(extra):
+        m = Model("extra_term" if extra else "base_term")
+        q, a = m.quaternion("q"), m.vector("a", 3)
+        m.term("acc", rotate_to_body(q.x, a.x - m.gravity) / m.g0 - m.acc / m.g0, weight=time_weight(m.dt, 0.5))
+        m.term("q_prior", q.hat - q.x)
+        m.term("a_prior", (a.hat - a.x) / m.g0)
+        if extra:
+            m.term("a_zero", a.x / m.g0, weight=10.0)
+        return m
+
+    base, extra = runs(model(False), samples=50), runs(model(True), samples=50)
+    for r in (base, extra):
+        assert np.abs(r["c_double"] - r["python"]).max() <= 1e-10
+        assert np.abs(r["python"] - r["ipopt"]).max() <= 1e-3  # each solve within solve_tol
+    # The extra term shrinks the acceleration estimate in all three.
+    for engine in ("ipopt", "python", "c_double"):
+        assert np.abs(extra[engine][:, 4:7]).mean() < 0.5 * np.abs(base[engine][:, 4:7]).mean()
+
+
+@needs_cc
+def test_c_getters_and_errors_match_python():
+    """One getter per block, the status codes of bad input, and the parameters' ranges
+    in C as in Python."""
+    from epahrs.toolkit.loader import CModel
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
+    c, py = CModel(model, "double"), ModelEstimator(model, "embedded")
+    acc, mag = np.array([0.1, 0.2, 9.8]), np.array([0.3, 0.1, -0.5])
+    for est in (c, py):
+        est.init(acc=acc, mag=mag)
+        for k in range(5):
+            est.update([0.01, -0.02, 0.03 * k], acc, mag, 0.01)
+    for name in ("q", "a", "b"):
+        assert np.abs(c.block(name) - py.block(name)).max() <= 1e-12
+    assert np.abs(c.euler - py.euler).max() <= 1e-12
+    before = c.estimate
+    with pytest.raises(ValueError, match="accelerometer sample not finite or zero"):
+        c.update([0, 0, 0], [0, 0, 0], mag, 0.01)
+    with pytest.raises(ValueError, match="dt not finite"):
+        c.update([0, 0, 0], acc, mag, -1)
+    assert np.array_equal(c.estimate, before)
+    bad = CModel(model, "double", params={"tau_bias": 5.0})
+    bad.c_config.tau_bias = -1.0
+    assert bad.config_check() == -7
+    with pytest.raises(ValueError, match="out of range"):
+        ModelEstimator(model, params={"tau_bias": -1.0})
