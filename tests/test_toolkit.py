@@ -299,3 +299,13 @@ def test_c_getters_and_errors_match_python():
     assert bad.config_check() == -7
     with pytest.raises(ValueError, match="out of range"):
         ModelEstimator(model, params={"tau_bias": -1.0})
+
+
+@needs_cc
+def test_readme_model_runs(tmp_path):
+    """The README's model, as a user copies it into a file."""
+    readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md")).read()
+    code = readme.split("# my_model.py\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "my_model.py").write_text(code)
+    res = compare_model(load_model(f"{tmp_path / 'my_model.py'}:model"), samples=100)
+    assert res["ok"] and res["max_angle_diff_deg"] <= 0.01

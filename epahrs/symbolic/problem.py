@@ -331,7 +331,7 @@ def embedded_solve(xhat, y, p, k=None):
     return iterate(lambda x: step(x, xhat, y, k, p), xhat, param(p, "solve_tol"), param(p, "solve_max_iter"))
 
 
-def iterate(step, x0, tol, max_iter):
+def iterate(step, x0, tol, max_iter, min_iter=1):
     """The embedded solver's loop, as the generated C runs it: ``x, |δ|² = step(x)``
     from ``x0`` until the estimated error left, ``ρ |δ_k|``, is below ``tol``, at most
     ``max_iter`` steps. ``ρ`` is the largest step ratio ``|δ_j| / |δ_{j−1}|`` seen so far
@@ -339,7 +339,9 @@ def iterate(step, x0, tol, max_iter):
     the rate, so ``ρ |δ_k|`` is the error left, and the largest one guards against rates
     that alternate between the tilt and the heading; near the prediction (one short
     step) it is ``4 |δ₁|``, the quadratic regime. In squares: stop when
-    ``|δ_k|² · ρ² < tol²``. Returns ``(x̃, iterations)``."""
+    ``|δ_k|² · ρ² < tol²``, and not before ``min_iter`` steps (2 for a robust loss,
+    whose iteratively reweighted steps converge linearly: the rate must be measured,
+    ``toolkit.derive.Built.min_iterations``). Returns ``(x̃, iterations)``."""
     tol2 = float(tol) ** 2
     x = np.asarray(x0, dtype=float).ravel()
     inv_prev2, rate2 = 1 / FIRST_STEP_PRIOR2, 0.0
@@ -347,7 +349,7 @@ def iterate(step, x0, tol, max_iter):
         x_next, step2 = step(x)
         x, step2 = np.array(x_next).ravel(), float(step2)
         rate2 = max(rate2, step2 * inv_prev2)
-        if step2 * rate2 < tol2:
+        if it >= min_iter and step2 * rate2 < tol2:
             break
         # As epahrs.c: a division only when another step follows (IEEE: 1/0 = inf).
         inv_prev2 = 1 / step2 if step2 else np.inf

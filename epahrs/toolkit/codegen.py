@@ -104,7 +104,7 @@ def _sources(model):
         kernel_arg=largest[0], kernel_res=largest[1], real_ranges=real_ranges, int_ranges=int_ranges,
         default_values="\n".join(f"    c->{p.name} = {c_value(p, p.default)};" for p in params),
         pack_values="\n".join(f"    p[{i}] = (epahrs_real)c->{p.name};" for i, p in enumerate(params)),
-        inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn2=repr(MAX_TURN**2), **calls,
+        inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
     )
     files["include/epahrs.h"] = _render("epahrs.h.in", subst)
     files["src/epahrs.c"] = _render("epahrs.c.in", subst)

@@ -93,7 +93,7 @@ class ModelEstimator:
                 return out["x_next"], out["step2"]
 
             x, self.iterations = iterate(one_step, xhat, self.params[self._index["solve_tol"]],
-                                         self.params[self._index["solve_max_iter"]])
+                                         self.params[self._index["solve_max_iter"]], self.built.min_iterations)
         else:
             values = dict(xhat=xhat, x_prev=self.x, w=w, **sample)
             data = np.concatenate([np.atleast_1d(values[name]) for name in self._ipopt_names])
