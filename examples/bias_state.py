@@ -18,7 +18,7 @@ q = model.quaternion("q")
 a = model.vector("a", 3, unit="m/s^2", doc="inertial acceleration in N")
 b = model.vector("b", 3, unit="rad/s", doc="gyro bias")
 tau_acc, tau_mag, accel_tau, p_a = (model.parameter(n) for n in ("tau_acc", "tau_mag", "accel_tau", "p_a"))
-tau_bias = model.parameter("tau_bias", 100.0, "s", lo=0, hi=ca.inf, lo_open=True,
+tau_bias = model.parameter("tau_bias", 1000.0, "s", lo=0, hi=ca.inf, lo_open=True,
                            doc="how slowly the bias follows a persistent attitude correction (inf: bias fixed)")
 
 model.predict(q, propagate(q.prev, model.gyr - b.prev, model.dt))  # the gyro, less the bias
