@@ -79,6 +79,7 @@ def _compare(args):
     for name in ("quat", "accel", "bias"):
         print(f"  {name:<6} max {result[f'max_{name}_diff']:.3e}   rms {result[f'rms_{name}_diff']:.3e}")
     print(f"  worst attitude difference {result['max_angle_diff_deg']:.3e} deg")
+    print(f"  largest quaternion difference to the Python run of the same solver {result['max_quat_diff_vs_python']:.3e}")
     print(f"  {'OK' if result['ok'] else 'FAIL'}: worst attitude difference "
           f"{'<=' if result['ok'] else '>'} {result['tolerance_deg']:g} deg")
     if args.json:

@@ -44,6 +44,7 @@ def test_compare_json_and_exit_code(tmp_path):
     data = json.loads((tmp_path / "c.json").read_text())
     assert data["real"] == "float" and data["scenario"] == "paper-exp" and data["samples"] == 4001
     assert data["max_quat_diff"] <= 2e-4 and data["max_angle_diff_deg"] <= 0.05
+    assert data["max_quat_diff_vs_python"] <= 2e-4  # float C against the double Python run
     assert f"{data['max_quat_diff']:.3e}" in res.stdout
 
 
@@ -130,3 +131,31 @@ def test_perf_batch_prints_the_cost_of_a_long_log(tmp_path):
     data = json.loads((tmp_path / "b.json").read_text())
     assert 19_000 < data["samples"] < 20_000 and data["run_seconds"] > 0 and data["run_peak_mb"] > 0
     assert f"{data['run_samples_per_s']:,.0f} samples/s" in res.stdout
+
+
+def test_run_and_bench_take_a_model(tmp_path):
+    """`run --model` and `bench --model` on a synthetic trial: the model's estimates,
+    scored like the built-in's, and its column beside the estimators'."""
+    import os
+
+    example = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "bias_state.py")
+    (tmp_path / "trials").mkdir()
+    synthetic_trial(tmp_path / "trials" / "01_undisturbed_synthetic.hdf5")
+    synthetic_trial(tmp_path / "trial.hdf5")
+    res = run_cli("run", "--model", f"{example}:model", "--input", "trial.hdf5", "--output", "m.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    head = (tmp_path / "m.csv").read_text().splitlines()[0]
+    assert head == "t,qw,qx,qy,qz,a_0,a_1,a_2,b_0,b_1,b_2"
+    est = np.loadtxt(tmp_path / "m.csv", delimiter=",", skiprows=1)
+    assert est.shape == (2000, 11)
+    total = float(res.stdout.split("total ")[1].split("°")[0])
+    assert total < 1.0  # noise-free: the model follows the truth
+    res = run_cli("bench", "--data", "trials", "--estimators", "epahrs", "--model", f"{example}:model",
+                  "--json", "b.json", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    data = json.loads((tmp_path / "b.json").read_text())
+    row = data["trials"]["01_undisturbed_synthetic"]
+    assert set(row) == {"epahrs", "bias_state"}
+    assert row["bias_state"]["total_rmse_deg"] == pytest.approx(total, abs=5e-4)  # run prints 3 decimals
+    bad = run_cli("compare", "--model", "nothing.py:model", cwd=tmp_path)
+    assert bad.returncode == 2 and "no file 'nothing.py'" in bad.stderr and "Traceback" not in bad.stderr

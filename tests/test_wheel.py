@@ -68,3 +68,24 @@ def test_generate_from_the_installed_package_builds_with_cmake_and_make(installe
     assert list((work / "cmake-build").glob("libepahrs.a"))
     run(["make", "-C", work / "gen", "-s"], cwd=work)
     assert (work / "gen" / "build" / "epahrs_harness_double").is_file()
+
+
+@pytest.mark.skipif(not (shutil.which("cc") and shutil.which("make")), reason="needs a C compiler and make")
+def test_a_model_file_with_the_installed_package(installed):
+    """A model file of the user's, outside the checkout: run on a log and generated."""
+    bin_, work = installed
+    shutil.copy(os.path.join(ROOT, "examples", "huber_accelerometer.py"), work / "my_model.py")
+    n = 200
+    t = np.arange(n) * 0.01
+    cols = np.column_stack([t, np.zeros((n, 3)), np.tile([0, 0, 9.81], (n, 1)), np.tile([0.0, 20.0, -40.0], (n, 1))])
+    np.savetxt(work / "log2.csv", cols, delimiter=",", header="t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z",
+               comments="", fmt="%.6g")
+    res = run([bin_ / "epahrs", "run", "--model", "my_model.py:model", "--input", "log2.csv", "--output", "m.csv"],
+              cwd=work, env=env(work))
+    assert "model huber_accelerometer" in res.stdout
+    est = np.loadtxt(work / "m.csv", delimiter=",", skiprows=1)
+    assert est.shape == (n, 8) and np.allclose(np.linalg.norm(est[:, 1:5], axis=1), 1)
+    assert open(work / "m.csv").readline().strip() == "t,qw,qx,qy,qz,a_0,a_1,a_2"
+    run([bin_ / "epahrs", "generate", "--model", "my_model.py:model", "--out", "gm"], cwd=work, env=env(work))
+    run(["make", "-C", work / "gm", "-s"], cwd=work)
+    assert (work / "gm" / "build" / "libepahrs_float.a").is_file()

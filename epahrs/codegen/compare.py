@@ -36,12 +36,18 @@ def differences(ref, other):
 
 
 def compare(scenario="paper-sim", real="double", config="scenarios", reference=None, lib=None):
-    """Run both, return the figures (``ok`` is false beyond :data:`TOLERANCE_DEG`)."""
+    """Run the C, the IPOPT reference and the Python run of the C's solver; return the
+    figures (``ok`` is false beyond :data:`TOLERANCE_DEG`): the differences to IPOPT,
+    and ``max_quat_diff_vs_python``, the C's largest quaternion difference to the Python
+    embedded solver's run."""
     scn = scenarios.scenario(scenario)
     ref = reference if reference is not None else reference_run(scn, config)
     result = {"scenario": scenario, "real": real, "config": config if isinstance(config, str) else "custom",
               "samples": len(scn.recording.t), "reference": "ipopt"}
-    result.update(differences(ref, c_run(scn, config, real, lib=lib)))
+    c = c_run(scn, config, real, lib=lib)
+    result.update(differences(ref, c))
+    python = reference_run(scn, config, solver="embedded")
+    result["max_quat_diff_vs_python"] = float(np.abs(np.asarray(c[0]) - python[0]).max())
     result["tolerance_deg"] = TOLERANCE_DEG[real]
     result["ok"] = result["max_angle_diff_deg"] <= TOLERANCE_DEG[real]
     return result
