@@ -23,10 +23,18 @@ def _demo(args):
 def _model(args):
     """The model of ``--model FILE.py:NAME``, or ``None`` for the built-in one."""
     if not getattr(args, "model", None):
+        if getattr(args, "param", None):
+            raise ValueError("--param sets a model's parameters: give --model too (the built-in's are its presets)")
         return None
     from .toolkit.files import load_model
 
     return load_model(args.model)
+
+
+def _model_params(args, model):
+    from .toolkit.files import parse_params
+
+    return parse_params(model, getattr(args, "param", None))
 
 
 def _generate(args):
@@ -50,7 +58,7 @@ def _compare_model(args, model):
     from .outputs import write_json
     from .toolkit.compare import TOLERANCE_VS_PYTHON, compare_model
 
-    r = compare_model(model, args.scenario, args.real, args.config, args.samples)
+    r = compare_model(model, args.scenario, args.real, args.config, args.samples, params=_model_params(args, model))
     print(f"model {model.name}: generated C ({args.real}) vs its IPOPT reference and its Python Gauss-Newton run, "
           f"{args.scenario}, preset {args.config}, {r['samples']} samples")
     print(f"  worst attitude difference, C vs IPOPT       {r['max_angle_diff_deg']:.3e} deg "
@@ -306,7 +314,7 @@ def _run(args):
     else:
         from .toolkit.logs import run_model_log, write_model_csv
 
-        x, skipped = run_model_log(model, log, args.engine, args.real, progress=progress)
+        x, skipped = run_model_log(model, log, args.engine, args.real, _model_params(args, model), progress)
         q, what = x[:, model.slices()[model.quaternion_block.name]], f"model {model.name}"
         report = f"{len(skipped)} samples refused and skipped" if skipped else "no bad sample"
     bar.close()
@@ -357,6 +365,7 @@ def _bench(args):
     logs = [read_broad(p) for p in broad_trials(args.data)]
     model = _model(args)
     res = bench(logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
+                model_params={model.name: _model_params(args, model)} if model else None,
                 progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
     print(format_bench(res))
     if args.json:
@@ -410,6 +419,9 @@ MODEL_HELP = ("a model of your own: FILE.py:NAME, a Python file that builds an e
               "(default: the built-in model)")
 
 
+PARAM_HELP = "with --model: the model's parameters, over its defaults (e.g. huber_acc=0.1,tau_acc=2)"
+
+
 def build_parser():
     from .config import PRESETS
 
@@ -434,6 +446,7 @@ def build_parser():
                       help="preset, taken in the scenario's frame (default: scenarios)")
     cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     cmp_.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+    cmp_.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
     cmp_.add_argument("--samples", type=int, metavar="N", help="with --model: the first N updates only (default: all)")
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
@@ -488,6 +501,7 @@ def build_parser():
                      help="default: tuned on real data at 48-286 Hz; scenarios: the simulated scenarios; "
                           "paper: the paper's method")
     run.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+    run.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
     run.set_defaults(func=_run)
     from .evaluation.bench import ESTIMATORS
 
@@ -502,6 +516,7 @@ def build_parser():
     bench.add_argument("--plot", metavar="DIR")
     bench.add_argument("--quiet", action="store_true")
     bench.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+    bench.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
     bench.set_defaults(func=_bench)
     tune_ = sub.add_parser("tune", help="the search behind the default preset, on a folder of BROAD trials at "
                                         "several rates")

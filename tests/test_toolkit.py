@@ -309,3 +309,17 @@ def test_readme_model_runs(tmp_path):
     (tmp_path / "my_model.py").write_text(code)
     res = compare_model(load_model(f"{tmp_path / 'my_model.py'}:model"), samples=100)
     assert res["ok"] and res["max_angle_diff_deg"] <= 0.01
+
+
+def test_param_option_parses_by_kind():
+    from epahrs.toolkit.files import parse_params
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
+    assert parse_params(model, "huber_acc=0.1, frame=NED,solve_max_iter=3,tau_mag=inf") == {
+        "huber_acc": 0.1, "frame": "NED", "solve_max_iter": 3, "tau_mag": float("inf")}
+    with pytest.raises(ValueError, match="no parameter 'nope'"):
+        parse_params(model, "nope=1")
+    with pytest.raises(ValueError, match="huber_acc must be a number"):
+        parse_params(model, "huber_acc=big")
+    with pytest.raises(ValueError, match="out of range"):
+        ModelEstimator(model, params=parse_params(model, "huber_acc=-1"))

@@ -129,11 +129,11 @@ def estimate(name, log, engine="c", real="double"):
     return run_peer(name, log)
 
 
-def model_quaternions(model, log, engine="c", real="double"):
+def model_quaternions(model, log, engine="c", real="double", params=None):
     """Quaternions (N, 4) of a toolkit model on ``log`` (``toolkit.logs.run_model_log``)."""
     from ..toolkit.logs import run_model_log
 
-    return run_model_log(model, log, engine, real)[0][:, model.slices()[model.quaternion_block.name]]
+    return run_model_log(model, log, engine, real, params)[0][:, model.slices()[model.quaternion_block.name]]
 
 
 def score(log, q):
@@ -146,10 +146,12 @@ def score(log, q):
             "inclination_rmse_deg": metrics.rmse(incl, mask)}
 
 
-def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1, models=()):
+def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1, models=(),
+          model_params=None):
     """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
     each log first taken at ``1/resample`` of its rate (:func:`data.resample`);
-    ``models``: toolkit models run beside the estimators, each under its name."""
+    ``models``: toolkit models run beside the estimators, each under its name, with
+    ``model_params[name]`` over its defaults."""
     for name in estimators:
         if name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
@@ -167,7 +169,8 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
         for name in estimators:
             t0 = time.perf_counter()
             row[name] = score(log, estimate(name, log, engine, real) if name not in by_name
-                              else model_quaternions(by_name[name], log, engine, real))
+                              else model_quaternions(by_name[name], log, engine, real,
+                                                     (model_params or {}).get(name)))
             out["seconds"][name] += time.perf_counter() - t0
             if progress is not None:
                 progress(log.name, name)

@@ -31,14 +31,15 @@ def start(model, scn):
     return x0
 
 
-def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("double", "float"), progress=None):
+def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("double", "float"), progress=None,
+         params=None):
     """``{engine: (N, nx) estimates}`` for ``ipopt``, ``python`` (the Gauss-Newton
     solver) and the C in each of ``reals``, all from the same start; the first
-    ``samples`` updates (all when ``None``)."""
+    ``samples`` updates (all when ``None``); ``params`` over :func:`scenario_params`."""
     scn = scenarios.scenario(scenario)
     rec = scn.recording
     n = len(rec.t) if samples is None else min(len(rec.t), samples + 1)
-    params = scenario_params(model, config, rec.frame)
+    params = {**scenario_params(model, config, rec.frame), **(params or {})}
     engines = {"ipopt": ModelEstimator(model, "ipopt", params), "python": ModelEstimator(model, "embedded", params)}
     engines.update({f"c_{real}": CModel(model, real, params) for real in reals})
     out = {}
@@ -49,12 +50,13 @@ def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("
     return out
 
 
-def compare_model(model, scenario="paper-sim", real="double", config="scenarios", samples=None, progress=None):
+def compare_model(model, scenario="paper-sim", real="double", config="scenarios", samples=None, progress=None,
+                  params=None):
     """The figures of ``epahrs compare --model``: ``max_angle_diff_deg`` (the C against
     IPOPT), ``max_quat_diff_vs_python`` (the C against the Python run of the same
     solver), ``ok`` within :data:`TOLERANCE_DEG` (and, in double,
     :data:`TOLERANCE_VS_PYTHON`)."""
-    res = runs(model, scenario, config, samples, (real,), progress)
+    res = runs(model, scenario, config, samples, (real,), progress, params)
     c, q = res[f"c_{real}"], model.slices()[model.quaternion_block.name]
     out = {"model": model.name, "scenario": scenario, "real": real, "config": config, "samples": len(c),
            "reference": "ipopt",

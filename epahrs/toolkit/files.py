@@ -28,3 +28,24 @@ def load_model(spec):
         raise ValueError(f"--model: {path}:{name} is not an epahrs.toolkit.Model, got {type(model).__name__}")
     model.build()
     return model
+
+
+def parse_params(model, text):
+    """``--param NAME=VALUE,...`` as ``{name: value}`` for ``model``: a number, ``inf``,
+    an enum's choice (``frame=NED``); each checked against its range later, by the
+    estimator."""
+    out = {}
+    by_name = {p.name: p for p in model.parameters}
+    for item in filter(None, (p.strip() for p in (text or "").split(","))):
+        name, sep, value = (s.strip() for s in item.partition("="))
+        if not sep:
+            raise ValueError(f"--param: expected NAME=VALUE, got {item!r}")
+        if name not in by_name:
+            raise ValueError(f"--param: model {model.name!r} has no parameter {name!r}; "
+                             f"its parameters: {', '.join(by_name)}")
+        par = by_name[name]
+        try:
+            out[name] = value if par.kind == "enum" else int(value) if par.kind == "count" else float(value)
+        except ValueError:
+            raise ValueError(f"--param: {name} must be a number, got {value!r}") from None
+    return out
