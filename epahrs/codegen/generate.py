@@ -117,8 +117,23 @@ def api_sources(n, kernel_header):
         pack_values="\n".join(pack), real_ranges=real_ranges, int_ranges=int_ranges,
         inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn=repr(MAX_TURN), max_turn2=repr(MAX_TURN**2),
     )
+    subst.update(c_parts(subst))
     return _render((("epahrs.h.in", "include/epahrs.h"), ("epahrs.c.in", "src/epahrs.c"),
                     ("epahrs_fuzz.c.in", "harness/epahrs_fuzz.c")), subst)
+
+
+#: The C both libraries share (the built-in's and a toolkit model's), substituted into
+#: their templates as ``$NAME_code``: the config's range check, the bit-level checks.
+C_PARTS = ("config_check", "real_bits", "nonzero")
+
+
+def c_parts(subst):
+    """``{NAME_code: text}`` of :data:`C_PARTS`, filled with ``subst``."""
+    out = {}
+    for name in C_PARTS:
+        with open(os.path.join(TEMPLATES, f"{name}.c.part")) as fh:
+            out[f"{name}_code"] = string.Template(fh.read()).substitute(subst).rstrip("\n")
+    return out
 
 
 def _render(pairs, subst):

@@ -15,7 +15,7 @@ import os
 import string
 
 from ..checks import MAX_TURN
-from ..codegen.generate import c_value, config_checks, config_declarations, write_tree
+from ..codegen.generate import c_parts, c_value, config_checks, config_declarations, write_tree
 from ..codegen.cortex_m import samples_header
 from ..codegen.kernels import REALS, c_sources, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
@@ -67,7 +67,7 @@ def _getters(model):
 
 def _render(template, subst):
     with open(os.path.join(TEMPLATES, template)) as fh:
-        return string.Template(fh.read()).substitute(subst)
+        return string.Template(fh.read()).substitute({**subst, **c_parts(subst)})
 
 
 def sources(model):

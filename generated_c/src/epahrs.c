@@ -116,7 +116,7 @@ void epahrs_config_paper(epahrs_config *c) {
     c->acc_range = 156.96;
 }
 
-/* The range of each real config field (epahrs.parameters.PARAMETERS): lo < v if
+/* The range of each real config field (its parameter table): lo < v if
  * lo_open else lo <= v, likewise at hi. A NaN fails every test. */
 typedef struct {
     size_t offset;
