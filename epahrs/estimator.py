@@ -28,6 +28,7 @@ from .symbolic.dynamics import (constants_function, correct_function, history_le
                                initial_state, measure_function, predict_function, propagate_function,
                                spline_function, state_layout, uses_spline)
 from .symbolic.problem import NX, embedded_solve, ipopt_solver
+from .toolkit import ModelEstimator
 
 SOLVERS = ("ipopt", "embedded")
 
@@ -53,9 +54,19 @@ class Estimator:
         check_embedded: with ``solver="ipopt"``, also run the embedded solver on every
             sample's problem (same prediction, measurement and parameters) and keep
             the largest difference in ``max_embedded_diff``.
+        model: an ``epahrs.toolkit.Model`` of your own instead of the built-in one: the
+            estimator is then its :class:`~epahrs.toolkit.ModelEstimator` (``params``:
+            its parameters over the defaults; ``config`` is not used).
     """
 
-    def __init__(self, config="default", solver="ipopt", check_embedded=False):
+    def __new__(cls, config="default", solver="ipopt", check_embedded=False, model=None, params=None):
+        if model is not None:
+            return ModelEstimator(model, solver, params)
+        if params is not None:
+            raise ValueError("params sets a model's parameters: give model= too (the built-in's are its config)")
+        return super().__new__(cls)
+
+    def __init__(self, config="default", solver="ipopt", check_embedded=False, model=None, params=None):
         if isinstance(config, str):
             config = preset(config)
         if not isinstance(config, Config):

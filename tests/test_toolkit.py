@@ -323,3 +323,15 @@ def test_param_option_parses_by_kind():
         parse_params(model, "huber_acc=big")
     with pytest.raises(ValueError, match="out of range"):
         ModelEstimator(model, params=parse_params(model, "huber_acc=-1"))
+
+
+def test_estimator_takes_a_model():
+    from epahrs import Estimator
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
+    est = Estimator(model=model, solver="embedded", params={"tau_bias": 50.0})
+    assert isinstance(est, ModelEstimator) and est.params[[p.name for p in model.parameters].index("tau_bias")] == 50
+    est.init(acc=[0, 0, 9.81], mag=[0.3, 0, -0.5])
+    assert est.update([0.01, 0, 0], [0, 0, 9.81], [0.3, 0, -0.5], 0.01).shape == (10,)
+    with pytest.raises(ValueError, match="give model= too"):
+        Estimator(params={"tau_acc": 1.0})
