@@ -6,14 +6,16 @@
 Gauss-Newton solver (:class:`ModelEstimator`), the C library with the API of the
 built-in one (``epahrs generate --model FILE.py:NAME``) and the comparison of the
 three (``epahrs compare --model ...``). ``docs/toolkit.md`` walks through an example.
-The expression helpers below are those the built-in model is written with.
+The expression helpers below are those the built-in model is written with
+(``time_weight(Δt, τ)``: its per-sample weight of a time constant, ``dynamics.weight``).
 """
 
+from ..symbolic.dynamics import weight as time_weight
 from ..symbolic.quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav
 from .derive import ModelError
 from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic
-from .model import Model, decay, propagate, time_weight
+from .model import Model, decay, propagate
 
 __all__ = ["Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "conjugate", "decay",
            "normalize", "product", "propagate", "rotate_to_body", "rotate_to_nav", "time_weight"]

@@ -12,11 +12,14 @@ of N (read at init), ``p`` the declared parameters. A prior is a term like any o
 (:mod:`epahrs.toolkit.solvers`): the IPOPT reference, the Gauss-Newton solver on the
 manifold (AD Jacobians, IRLS for robust losses), the Python estimator, the C library.
 
->>> m = Model("tilt")
->>> q = m.quaternion("q")
->>> tau = m.parameter("tau_acc")
->>> m.term("acc", rotate_to_body(q.x, -m.gravity) - m.acc, weight=time_weight(m.dt, tau) / m.g0**2)
->>> m.term("prior", q.hat - q.x)
+``time_weight(Δt, τ)`` is the built-in estimator's per-sample weight of a time constant
+(``dynamics.weight``, ``docs/estimator.md``, "Rates")::
+
+    m = Model("tilt")
+    q = m.quaternion("q")
+    tau = m.parameter("tau_acc")
+    m.term("acc", rotate_to_body(q.x, -m.gravity) - m.acc, weight=time_weight(m.dt, tau) / m.g0**2)
+    m.term("prior", q.hat - q.x)
 """
 
 from __future__ import annotations
@@ -29,15 +32,13 @@ import numpy as np
 
 from ..parameters import BY_NAME, Parameter
 from ..symbolic.quaternion import exp, product
-from ..symbolic.scalar import expm1, smin
+from ..symbolic.scalar import exp_neg
 from .derive import ModelError, build
 from .losses import Loss, Quadratic
 
 #: Every model has these parameters of ``parameters.PARAMETERS``: its frame, gravity
 #: and how precisely to solve.
 BASE_PARAMETERS = ("frame", "g0", "solve_tol", "solve_max_iter")
-#: Kinds of state block.
-KINDS = ("quaternion", "vector")
 _IDENTIFIER = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
@@ -47,16 +48,10 @@ def propagate(q, omega, dt):
     return product(q, exp(omega, 0.5 * dt))
 
 
-def time_weight(dt, tau):
-    """The per-sample weight of a correction with time constant ``τ`` against a prior
-    of weight 1: ``(e^(min(Δt/τ, 16)) − 1)/4`` (``docs/estimator.md``, "Rates"): a small
-    error keeps ``e^(−Δt/τ)`` per sample, ``e^(−t/τ)`` after ``t`` seconds at any rate."""
-    return 0.25 * expm1(smin(dt / tau, 16.0))
-
-
 def decay(dt, tau):
-    """``e^(−Δt/τ)``, a first-order decay over one sample (1 for ``τ = inf``)."""
-    return 1 / (1 + expm1(smin(dt / tau, 50.0)))
+    """``e^(−Δt/τ)``, a first-order decay over one sample (1 for ``τ = inf``), as the
+    built-in estimator computes it (``scalar.exp_neg``)."""
+    return exp_neg(dt / tau)
 
 
 class Block:
