@@ -80,6 +80,8 @@ def _compare(args):
     model = _model(args)
     if model is not None:
         return _compare_model(args, model)
+    if args.samples is not None:
+        raise ValueError("--samples shortens a model's comparison: give --model too")
 
     result = compare(args.scenario, args.real, args.config)
     print(f"generated C ({args.real}) vs IPOPT reference, {args.scenario}, preset {args.config}, "
@@ -106,6 +108,8 @@ def _perf(args):
     model = _model(args)
     progress = None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr))
     if model is not None:
+        if args.step != "closed_form":
+            raise ValueError("--step chooses the built-in model's step; a model from --model has the generic one")
         return _perf_model(args, model, progress)
 
     r = measure(broad_dir=args.data, progress=progress, step=args.step)
