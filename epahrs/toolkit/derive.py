@@ -1,8 +1,8 @@
 """What a model's declaration gives: its checks and its CasADi Functions.
 
 :func:`build` refuses a model that cannot work (:class:`ModelError`, naming the culprit)
-and derives the Functions every engine runs, each with named inputs and outputs, which
-the C library and the ctypes loader are generated from:
+and derives the Functions every engine runs, each with named inputs and outputs (the
+Python estimator calls them by name, the C library's kernel calls are written from them):
 
 - ``init(acc, mag, p) → (x, h)``: TRIAD attitude and the field's dip from one sample,
   the other blocks at their ``init``;
@@ -41,7 +41,7 @@ class Built:
     def __init__(self, model, functions):
         self.model = model
         self.functions = functions
-        self.nx, self.nw, self.np = model.nx, len(model.terms), len(model.parameters)
+        self.nx, self.nw = model.nx, len(model.terms)
         #: Gauss-Newton steps before the stopping rule may stop: 1 for least squares (the
         #: first step is rated as quadratic convergence, ``problem.FIRST_STEP_PRIOR2``),
         #: 2 with a robust loss (IRLS converges linearly: its rate must be measured).
