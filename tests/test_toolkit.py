@@ -335,3 +335,45 @@ def test_estimator_takes_a_model():
     assert est.update([0.01, 0, 0], [0, 0, 9.81], [0.3, 0, -0.5], 0.01).shape == (10,)
     with pytest.raises(ValueError, match="give model= too"):
         Estimator(params={"tau_acc": 1.0})
+
+
+_BAD = [float("nan"), float("inf"), -float("inf"), 0.0, 1e300, -1e-300, 3.0]
+
+
+def _as_c(v, real):
+    """``v`` as the C receives it (1e300 is inf in float)."""
+    with np.errstate(over="ignore"):
+        return np.asarray(v, dtype=np.float32 if real == "float" else float)
+
+
+@needs_cc
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_model_c_refuses_bad_input_and_keeps_its_state(real):
+    """Seeded garbage (NaN, inf, zero, huge) into a model's C: every refusal has the
+    status the inputs call for and leaves the state bit for bit; every accepted update
+    leaves a finite state with a unit quaternion."""
+    from epahrs.toolkit.loader import CModel
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "cauchy_magnetometer.py") + ":model")
+    c = CModel(model, real)
+    c.init(acc=[0.1, 0.2, 9.8], mag=[0.3, 0.1, -0.5])
+    rng = np.random.default_rng(7)
+    accepted = refused = 0
+    for _ in range(3000):
+        gyr, acc, mag = (np.where(rng.random(3) < 0.15, rng.choice(_BAD, 3), rng.normal(size=3) * s)
+                         for s in (1.0, 10.0, 1.0))
+        dt = rng.choice([0.01, 0.0, -0.01, float("nan"), 1e9]) if rng.random() < 0.2 else 0.01
+        before = c.estimate
+        try:
+            x = c.update(gyr, acc, mag, dt)
+        except ValueError as err:
+            refused += 1
+            assert np.array_equal(c.estimate, before)
+            if not np.all(np.isfinite(_as_c(gyr, real))):
+                assert "gyro sample" in str(err)
+            elif not (np.all(np.isfinite(_as_c(acc, real))) and np.any(_as_c(acc, real) != 0)):
+                assert "accelerometer sample" in str(err)
+            continue
+        accepted += 1
+        assert np.all(np.isfinite(x)) and abs(np.linalg.norm(x[0:4]) - 1) < 1e-3
+    assert accepted > 500 and refused > 500
