@@ -377,3 +377,31 @@ def test_model_c_refuses_bad_input_and_keeps_its_state(real):
         accepted += 1
         assert np.all(np.isfinite(x)) and abs(np.linalg.norm(x[0:4]) - 1) < 1e-3
     assert accepted > 500 and refused > 500
+
+
+def test_the_builtin_problem_declared_with_the_public_api():
+    """The Huber example with its threshold out of reach is the built-in per-sample
+    problem written with the public API: on the same prediction and sample its IPOPT
+    optimum is the built-in IPOPT's (``problem.ipopt_solver`` on the built-in's weights
+    after the start-up ramp)."""
+    from epahrs.config import preset
+    from epahrs.symbolic.dynamics import nominal_problem_function
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
+    dt, h = 0.01, np.array([0.0, 0.5, -0.866])
+    est = ModelEstimator(model, "ipopt", {"huber_acc": 1e9, "tau_acc": 0.05, "tau_mag": 0.2})
+    cfg = preset("default", tau_acc=0.05, tau_mag=0.2)
+    w = np.array(nominal_problem_function()(dt, cfg.params(h))).ravel()
+    builtin = problem.ipopt_solver()
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        x_prev = np.r_[q, rng.normal(size=3)]
+        acc, mag = rng.normal(size=3) * 3 + rotate_to_body(q, [0, 0, 9.81]), rng.normal(size=3)
+        est.init(x=x_prev, h=h)
+        x = est.update([0, 0, 0], acc, mag, dt)
+        xhat = est.prediction
+        assert np.allclose(xhat[4:7], x_prev[4:7] * np.exp(-dt / cfg.accel_tau), rtol=1e-12)
+        ref = np.array(builtin(x0=xhat, p=np.r_[xhat, acc, mag / np.linalg.norm(mag), w], lbg=0, ubg=0)["x"]).ravel()
+        assert np.abs(x - ref).max() <= 1e-8
