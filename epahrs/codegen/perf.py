@@ -26,6 +26,11 @@ whose ``dt`` changes every time (a jittery clock).
   frame plus the largest kernel's), float build on M4F.
 - Attitude: the generated C (double) against the IPOPT-reference run on both
   scenarios (and on BROAD trials with ``data``).
+
+The same measurements run on the built-in library generated with the generic step
+(``epahrs perf --step generic``) and on a toolkit model's library
+(:func:`measure_model`, ``epahrs perf --model``: its ``bench.c`` starts at the true
+attitude, every other block at 0).
 """
 
 from __future__ import annotations
