@@ -405,3 +405,11 @@ def test_the_builtin_problem_declared_with_the_public_api():
         assert np.allclose(xhat[4:7], x_prev[4:7] * np.exp(-dt / cfg.accel_tau), rtol=1e-12)
         ref = np.array(builtin(x0=xhat, p=np.r_[xhat, acc, mag / np.linalg.norm(mag), w], lbg=0, ubg=0)["x"]).ravel()
         assert np.abs(x - ref).max() <= 1e-8
+
+
+def test_python_init_refuses_a_zero_quaternion():
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
+    with pytest.raises(ValueError, match="quaternion block 'q' is zero"):
+        ModelEstimator(model).init(x=np.zeros(model.nx), h=[1, 0, 0])
+    with pytest.raises(ValueError, match="acc is a zero vector"):
+        ModelEstimator(model).init(acc=[0, 0, 0], mag=[1, 0, 0])

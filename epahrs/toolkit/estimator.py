@@ -56,16 +56,17 @@ class ModelEstimator:
         """Start from one accelerometer and magnetometer sample (the ``init`` Function:
         TRIAD, the field's dip), or from a given state ``x`` and unit field ``h``."""
         if x is not None and h is not None:
-            x = check_vector(x, "x", size=self.built.nx)
+            x = check_vector(x, "x", size=self.built.nx).copy()
             h = check_vector(h, "h", nonzero=True)
-            x = x.copy()
+            if not np.any(x[self._q] != 0):
+                raise ValueError(f"x: the quaternion block {self.model.quaternion_block.name!r} is zero")
             x[self._q] /= np.linalg.norm(x[self._q])
             self.x, self.h = x, h / np.linalg.norm(h)
         elif acc is not None and mag is not None:
             acc = check_vector(acc, "acc", nonzero=True)
             mag = check_vector(mag, "mag", nonzero=True)
-            x0, h0 = self.built["init"](acc, mag, self.params)
-            self.x, self.h = np.array(x0).ravel(), np.array(h0).ravel()
+            out = self.built["init"](acc=acc, mag=mag, p=self.params)
+            self.x, self.h = np.array(out["x"]).ravel(), np.array(out["h"]).ravel()
         else:
             raise ValueError("init needs an acc and mag sample, or x and h")
         self.samples = self.iterations = self.ipopt_failures = 0
