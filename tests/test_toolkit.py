@@ -413,3 +413,30 @@ def test_python_init_refuses_a_zero_quaternion():
         ModelEstimator(model).init(x=np.zeros(model.nx), h=[1, 0, 0])
     with pytest.raises(ValueError, match="acc is a zero vector"):
         ModelEstimator(model).init(acc=[0, 0, 0], mag=[1, 0, 0])
+
+
+@needs_cc
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_model_batch_log_is_the_per_sample_rule(real):
+    """``CModel.run_log`` (the rule of ``run --model`` in C) against per-sample
+    ``update`` calls with the same rule: equal bit for bit, a refused sample skipped
+    and the next ``dt`` from the last accepted one."""
+    from epahrs.toolkit.loader import CModel
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
+    rng = np.random.default_rng(2)
+    n = 400
+    t = np.cumsum(rng.uniform(0.008, 0.012, n))
+    gyr, acc, mag = rng.normal(size=(n, 3)) * 0.3, rng.normal(size=(n, 3)) + [0, 0, 9.81], rng.normal(size=(n, 3))
+    acc[[50, 51, 200]] = np.nan
+    batch, single = CModel(model, real).init(acc=acc[0], mag=mag[0]), CModel(model, real).init(acc=acc[0], mag=mag[0])
+    x, skipped = batch.run_log(t, gyr, acc, mag)
+    assert np.flatnonzero(skipped).tolist() == [50, 51, 200]
+    last, expect = 0, [single.estimate]
+    for k in range(1, n):
+        try:
+            expect.append(single.update(gyr[k], acc[k], mag[k], t[k] - t[last]))
+            last = k
+        except ValueError:
+            expect.append(expect[-1])
+    assert np.array_equal(x, np.array(expect))

@@ -26,11 +26,17 @@ def source_dir(model):
     return out
 
 
+#: The batch entry point compiled beside a model's generated C (not part of it).
+BATCH_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch.c")
+
+
 def build(model, real="double", src=None):
-    """Compile the model's C library (``real``: double or float) into a shared
-    library with the project's warning flags; returns its path (cached)."""
+    """Compile the model's C library (``real``: double or float) and the batch entry
+    point (``batch.c``) into a shared library with the project's warning flags;
+    returns its path (cached)."""
     src = src or source_dir(model)
-    files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"{model.name}_kernels_{real}.c")]
+    files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"{model.name}_kernels_{real}.c"),
+             BATCH_SOURCE]
     flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":
         flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
@@ -48,6 +54,7 @@ class CModel:
         self.model, self.real = model, real
         built = model.build()
         r = self.c_real = ctypes.c_double if real == "double" else ctypes.c_float
+        self.dtype = np.float64 if real == "double" else np.float32
         self.nx = built.nx
 
         class Config_(ctypes.Structure):
@@ -63,6 +70,11 @@ class CModel:
                          ("epahrs_config_default", [cf])):
             getattr(self.lib, fn).argtypes = args
             getattr(self.lib, fn).restype = None if fn == "epahrs_config_default" else ctypes.c_int
+        arr = np.ctypeslib.ndpointer(self.dtype, flags="C_CONTIGUOUS")
+        self.lib.epahrs_batch_log.argtypes = [st, cf, ctypes.c_long, np.ctypeslib.ndpointer(np.float64), arr, arr,
+                                              arr, ctypes.POINTER(ctypes.c_double), arr,
+                                              np.ctypeslib.ndpointer(np.int8, flags="C_CONTIGUOUS")]
+        self.lib.epahrs_batch_log.restype = ctypes.c_long
         for name in [b.name for b in model.blocks] + ["euler"]:
             getattr(self.lib, f"epahrs_get_{name}").argtypes = [st, vec]
             getattr(self.lib, f"epahrs_get_{name}").restype = None
@@ -108,6 +120,30 @@ class CModel:
             if progress is not None and (i + 1) % 1000 == 0:
                 progress(i + 1)
         return out
+
+    #: Samples per call of the batch entry point: the progress callback's step.
+    BATCH_CHUNK = 100_000
+
+    def run_log(self, t, gyr, acc, mag, progress=None):
+        """Samples 1… of a log by the rule of ``epahrs run --model`` in C
+        (``epahrs_batch_log``: updated, else skipped with the estimate carried forward;
+        ``dt`` from the times ``t``), the same as per-sample calls. Returns ``(x (N, nx),
+        skipped (N,) bool)``, row 0 the start."""
+        n = len(t)
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        x = np.empty((n, self.nx), self.dtype)
+        skipped = np.zeros(n, np.int8)
+        x[0] = self.estimate
+        t_last = ctypes.c_double(t[0])
+        for start in range(1, n, self.BATCH_CHUNK):
+            end = min(n, start + self.BATCH_CHUNK)
+            rows = [np.ascontiguousarray(np.asarray(v, dtype=float)[start:end], dtype=self.dtype) for v in (gyr, acc, mag)]
+            self.lib.epahrs_batch_log(self.state, self.c_config, end - start, t[start:end], *rows, ctypes.byref(t_last),
+                                      x[start:end], skipped[start:end])
+            if progress is not None:
+                progress(end)
+        self.samples += n - 1
+        return x.astype(float, copy=False), skipped.astype(bool)
 
     def block(self, name):
         """``epahrs_get_<name>``."""

@@ -22,10 +22,15 @@ def make_model_estimator(model, engine="c", real="double", params=None):
 def run_model_log(model, log, engine="c", real="double", params=None, progress=None):
     """The model on ``log``: started by ``init`` on sample 0, then one update per
     sample; a refused sample is skipped (the estimate carried forward, the next ``dt``
-    from the last accepted one). Returns ``(x (N, nx), skipped indices)``."""
+    from the last accepted one). The C engine runs the rule in C
+    (``CModel.run_log``), the Python one sample by sample. Returns ``(x (N, nx),
+    skipped indices)``."""
     params = {"frame": log.frame, **(params or {})}
     est = make_model_estimator(model, engine, real, params)
     est.init(acc=log.acc[0], mag=log.mag[0])
+    if hasattr(est, "run_log"):
+        x, skipped = est.run_log(log.t, log.gyr, log.acc, log.mag, progress)
+        return x, np.flatnonzero(skipped).tolist()
     n = len(log.t)
     x = np.empty((n, model.nx))
     x[0] = est.estimate
