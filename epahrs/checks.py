@@ -39,7 +39,24 @@ def check_dt(dt, index=None, gyr=None):
     return dt
 
 
-def valid_state(state, layout):
-    """Finite, with a unit quaternion (to 1e-3), as ``epahrs.c`` checks before it accepts."""
-    q = state[layout["hist"]][-NX:][0:4]
+def check_sample(gyr, acc, mag, dt, index):
+    """``(gyr, acc, mag, dt)`` of sample ``index`` checked as every ``update`` checks
+    them (:func:`check_vector`, the accelerometer and magnetometer nonzero, :func:`check_dt`)."""
+    gyr = check_vector(gyr, "gyr", index)
+    acc = check_vector(acc, "acc", index, nonzero=True)
+    mag = check_vector(mag, "mag", index, nonzero=True)
+    return gyr, acc, mag, check_dt(dt, index, gyr)
+
+
+def finite_with_unit(state, q):
+    """``state`` finite and its quaternion ``q`` (a slice of it) unit to 1e-3, as the
+    generated C checks before it accepts a state."""
+    q = state[q]
     return bool(np.all(np.isfinite(state))) and 0.999 < float(q @ q) < 1.001
+
+
+def valid_state(state, layout):
+    """:func:`finite_with_unit` of the built-in estimator's state (its last estimate's
+    quaternion), as ``epahrs.c`` checks before it accepts."""
+    end = layout["hist"].stop
+    return finite_with_unit(state, slice(end - NX, end - NX + 4))

@@ -19,7 +19,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from .checks import check_dt, check_vector, valid_state
+from .checks import check_dt, check_sample, check_vector, valid_state
 from .config import PRESETS, Config, preset
 from .parameters import FIELD_NAMES, VECTOR_INDEX
 from .symbolic import quaternion as quat
@@ -163,10 +163,7 @@ class Estimator:
         if self.state is None:
             raise RuntimeError("call init() before update()")
         k = self.samples
-        gyr = check_vector(gyr, "gyr", k)
-        acc = check_vector(acc, "acc", k, nonzero=True)
-        mag = check_vector(mag, "mag", k, nonzero=True)
-        dt = check_dt(dt, k, gyr)
+        gyr, acc, mag, dt = check_sample(gyr, acc, mag, dt, k)
         restart = not self._gyro_in_range(gyr)
         c = self._constants(dt, self.params)
         xhat, q_prop, y, w, k_step, time, mag_norm = self._prediction(gyr, acc, mag, dt, c)

@@ -144,7 +144,27 @@ def external_kernel(name, lib=None):
     return ca.external(name, lib or build_kernels_for_casadi())
 
 
-class CEstimator:
+class CApi:
+    """What the ctypes drivers of a generated library share (``lib``, ``state``,
+    ``c_config``, ``c_real`` and ``samples`` theirs): vectors in the build's precision,
+    a status code as a ``ValueError`` naming it, ``epahrs_update``."""
+
+    def _vec(self, v, n):
+        return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
+
+    def _check(self, status, what):
+        if status != 0:
+            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
+
+    def update(self, gyr, acc, mag, dt):
+        status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                        self._vec(mag, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
+
+
+class CEstimator(CApi):
     """The generated C estimator, driven through ctypes (same API as ``Estimator``)."""
 
     def __init__(self, config="default", real="double", lib=None):
@@ -197,12 +217,6 @@ class CEstimator:
             setattr(self.c_config, p.name, int(value) if p.c_type == "int" else value)
         self.samples = 0
 
-    def _vec(self, v, n):
-        return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
-
-    def _check(self, status, what):
-        if status != 0:
-            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
 
     def init(self, q=None, acc=None, mag=None, h=None):
         """TRIAD from ``acc``/``mag`` (``epahrs_init``), or ``q`` and ``h``
@@ -216,13 +230,6 @@ class CEstimator:
         self._check(status, "epahrs_init")
         self.samples = 0
         return self
-
-    def update(self, gyr, acc, mag, dt):
-        status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
-                                        self._vec(mag, 3), self.c_real(dt))
-        self._check(status, f"sample {self.samples}")
-        self.samples += 1
-        return self.estimate
 
     def propagate(self, gyr, dt):
         status = self.lib.epahrs_propagate(self.state, self.c_config, self._vec(gyr, 3), self.c_real(dt))

@@ -362,20 +362,32 @@ def fresh_generated_c(step="closed_form", model=None):
         yield gen
 
 
+def _x86_figures(gen):
+    """Steady x86 instructions per update, double and float (none without valgrind)."""
+    if not shutil.which("valgrind"):
+        return {}
+    return {"x86_instructions_per_update": x86_instructions(gen, "double"),
+            "x86_instructions_per_update_float": x86_instructions(gen, "float")}
+
+
+def _size_figures(gen):
+    """The update's flash on the M4F (alone and the whole library) and the RAM; the
+    startup object built (:func:`_bench_elf`)."""
+    detail = ram(gen)
+    return {"m4f_update_flash_bytes": linked_flash(gen, "m4f", "update"),
+            "m4f_library_flash_bytes": library_flash(gen, "m4f"), "ram_detail": detail,
+            "ram_bytes": sum(detail.values())}
+
+
 def measure_model(model, progress=None):
     """A toolkit model's figures: instructions per tracking update (x86 double and
     float, M4F, M0), the flash of a program calling ``update`` alone, RAM."""
     out = {"model": model.name}
     with fresh_generated_c(model=model) as gen:
-        if shutil.which("valgrind"):
-            out["x86_instructions_per_update"] = x86_instructions(gen, "double")
-            out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+        out.update(_x86_figures(gen))
         if shutil.which("arm-none-eabi-gcc"):
-            _bench_elf(gen, "m4f")
-            out["m4f_update_flash_bytes"] = linked_flash(gen, "m4f", "update")
-            out["m4f_library_flash_bytes"] = library_flash(gen, "m4f")
-            out["ram_detail"] = ram(gen)
-            out["ram_bytes"] = sum(out["ram_detail"].values())
+            _bench_elf(gen, "m4f")  # also builds the startup object the flash builds link
+            out.update(_size_figures(gen))
             if shutil.which("qemu-system-arm"):
                 for target in ("m4f", "m0"):
                     out[f"{target}_instructions_per_update"] = arm_instructions(gen, target)
@@ -394,9 +406,7 @@ def measure(gen=None, broad_dir=None, progress=None, step="closed_form"):
                                  "m4f_instructions_per_update", "m0_instructions_per_update",
                                  "m4f_flash_bytes", "m4f_update_flash_bytes", "m4f_library_flash_bytes", "m0_flash_bytes",
                                  "ram_bytes")}
-    if shutil.which("valgrind"):
-        out["x86_instructions_per_update"] = x86_instructions(gen, "double")
-        out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+    out.update(_x86_figures(gen))
     rows, q0, h, _ = timing_rows()
     out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
     out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
@@ -405,10 +415,7 @@ def measure(gen=None, broad_dir=None, progress=None, step="closed_form"):
         for target in ("m4f", "m0"):
             _bench_elf(gen, target)  # also builds the startup object the flash builds link
             out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
-        out["m4f_update_flash_bytes"] = linked_flash(gen, "m4f", "update")
-        out["m4f_library_flash_bytes"] = library_flash(gen, "m4f")
-        out["ram_detail"] = ram(gen)
-        out["ram_bytes"] = sum(out["ram_detail"].values())
+        out.update(_size_figures(gen))
         if shutil.which("qemu-system-arm"):
             for target in ("m4f", "m0"):
                 out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \

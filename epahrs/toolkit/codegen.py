@@ -70,13 +70,21 @@ def _render(template, subst):
         return string.Template(fh.read()).substitute({**subst, **c_parts(subst)})
 
 
-def sources(model):
-    """``{path: text}`` of the model's C library (kept with the model's derived
-    Functions, until the model changes)."""
+def sources(model, examples=True):
+    """``{path: text}`` of the model's C library, and with ``examples`` its bare-metal
+    benchmark (``examples/cortex-m/``: its samples are a simulation of ``paper-sim``,
+    seconds of work the host build does not need). Kept with the model's derived
+    Functions, until the model changes."""
     cache = model.derived
     if "sources" not in cache:
         cache["sources"] = _sources(model)
-    return dict(cache["sources"])
+    files, subst = cache["sources"]
+    files = dict(files)
+    if examples:
+        if "examples" not in cache:
+            cache["examples"] = _example_sources(subst)
+        files.update(cache["examples"])
+    return files
 
 
 def _sources(model):
@@ -110,19 +118,25 @@ def _sources(model):
     files["src/epahrs.c"] = _render("epahrs.c.in", subst)
     files["README.md"] = _render("README.md.in", subst)
     files["Makefile"] = _render("Makefile.in", subst)
-    files["examples/cortex-m/bench.c"] = _render("cortex-m/bench.c.in", subst)
-    files["examples/cortex-m/Makefile"] = _render("cortex-m/Makefile.in", subst)
-    files["examples/cortex-m/samples.h"] = samples_header()
+    return files, subst
+
+
+def _example_sources(subst):
+    """``examples/cortex-m/``: the benchmark ``epahrs perf --model`` runs."""
+    files = {"examples/cortex-m/bench.c": _render("cortex-m/bench.c.in", subst),
+             "examples/cortex-m/Makefile": _render("cortex-m/Makefile.in", subst),
+             "examples/cortex-m/samples.h": samples_header()}
     for name in ("startup.c", "link.ld"):  # the built-in library's bare-metal start-up
         with open(os.path.join(CORTEX_M, name)) as fh:
             files[f"examples/cortex-m/{name}"] = fh.read()
     return files
 
 
-def generate(model, out_dir):
-    """Write the model's C library into ``out_dir`` (replaced whole if it was written
-    by ``epahrs generate``); returns the paths."""
-    files = sources(model)
+def generate(model, out_dir, examples=True):
+    """Write the model's C library (``examples`` as in :func:`sources`) into
+    ``out_dir`` (replaced whole if it was written by ``epahrs generate``); returns the
+    paths."""
+    files = sources(model, examples)
     write_tree(out_dir, files)
     return sorted(files)
 

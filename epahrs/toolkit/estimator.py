@@ -15,7 +15,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..checks import check_dt, check_vector
+from ..checks import check_sample, check_vector, finite_with_unit
 from ..symbolic.problem import IPOPT_OPTIONS, iterate
 
 SOLVERS = ("ipopt", "embedded")
@@ -33,6 +33,20 @@ def ipopt_solver(built):
     q = x[model.slices()[model.quaternion_block.name]]
     nlp = {"x": x, "p": ca.vertcat(*data.values()), "f": obj(x=x, **data)["f"], "g": ca.sumsqr(q) - 1}
     return ca.nlpsol(f"{model.name}_ipopt", "ipopt", nlp, IPOPT_OPTIONS), names
+
+
+def run_updates(est, nx, gyr, acc, mag, dt, progress=None):
+    """N calls of ``est.update`` (``dt`` a scalar or N values): an (N, nx) array;
+    ``progress(k)`` every 100 samples. Python's and the C's ``run``."""
+    gyr, acc, mag = (np.asarray(v, dtype=float) for v in (gyr, acc, mag))
+    n = len(gyr)
+    dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
+    out = np.empty((n, nx))
+    for i in range(n):
+        out[i] = est.update(gyr[i], acc[i], mag[i], dts[i])
+        if progress is not None and (i + 1) % 100 == 0:
+            progress(i + 1)
+    return out
 
 
 class ModelEstimator:
@@ -78,10 +92,7 @@ class ModelEstimator:
         if self.x is None:
             raise RuntimeError("call init() before update()")
         k = self.samples
-        gyr = check_vector(gyr, "gyr", k)
-        acc = check_vector(acc, "acc", k, nonzero=True)
-        mag = check_vector(mag, "mag", k, nonzero=True)
-        dt = check_dt(dt, k, gyr)
+        gyr, acc, mag, dt = check_sample(gyr, acc, mag, dt, k)
         # Every Function is called by its inputs' names (derive.SAMPLE and the state).
         sample = dict(gyr=gyr, acc=acc, mag=mag, dt=dt, h=self.h, p=self.params)
         xhat = np.array(self.built["predict"](x_prev=self.x, **sample)["xhat"]).ravel()
@@ -103,8 +114,7 @@ class ModelEstimator:
             x = np.array(sol["x"]).ravel()
             x[self._q] /= np.linalg.norm(x[self._q])
             self.iterations = 0
-        q2 = float(x[self._q] @ x[self._q])
-        if not (np.all(np.isfinite(x)) and 0.999 < q2 < 1.001):
+        if not finite_with_unit(x, self._q):
             raise ValueError(f"sample {k}: non-finite or invalid result; the state is unchanged")
         self.x, self.prediction, self.weights = x, xhat, w
         self.samples += 1
@@ -112,15 +122,7 @@ class ModelEstimator:
 
     def run(self, gyr, acc, mag, dt, progress=None):
         """N updates (``dt`` a scalar or N values): the estimates, an (N, nx) array."""
-        gyr, acc, mag = (np.asarray(v, dtype=float) for v in (gyr, acc, mag))
-        n = len(gyr)
-        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
-        out = np.empty((n, self.built.nx))
-        for i in range(n):
-            out[i] = self.update(gyr[i], acc[i], mag[i], dts[i])
-            if progress is not None and (i + 1) % 100 == 0:
-                progress(i + 1)
-        return out
+        return run_updates(self, self.built.nx, gyr, acc, mag, dt, progress)
 
     def block(self, name):
         """The current estimate of block ``name``."""

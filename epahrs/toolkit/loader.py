@@ -12,17 +12,19 @@ import os
 
 import numpy as np
 
-from ..codegen.loader import STATUS, WARNINGS, _compile, cache_dir
+from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir
 from .codegen import generate, sources
+from .estimator import run_updates
 
 
 def source_dir(model):
-    """The model's C library generated into the cache, once per content."""
-    files = sources(model)
+    """The model's C library (without the bare-metal example) generated into the
+    cache, once per content."""
+    files = sources(model, examples=False)
     digest = hashlib.sha256("".join(k + v for k, v in sorted(files.items())).encode()).hexdigest()[:16]
     out = os.path.join(cache_dir(), f"model_{model.name}_{digest}")
     if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
-        generate(model, out)
+        generate(model, out, examples=False)
     return out
 
 
@@ -43,7 +45,7 @@ def build(model, real="double", src=None):
     return _compile(files, flags, f"model_{model.name}_{real}", None, headers=[os.path.join(src, "include", "epahrs.h")])
 
 
-class CModel:
+class CModel(CApi):
     """The model's generated C (``epahrs_init``, ``epahrs_update``, the getters) with the
     methods of :class:`~epahrs.toolkit.ModelEstimator`; ``params``: ``{name: value}``
     over the defaults."""
@@ -84,13 +86,6 @@ class CModel:
             setattr(self.c_config, p.name, int(v) if p.c_type == "int" else float(v))
         self.samples = 0
 
-    def _vec(self, v, n):
-        return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
-
-    def _check(self, status, what):
-        if status != 0:
-            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
-
     def init(self, acc=None, mag=None, x=None, h=None):
         """``epahrs_init`` from a sample, or ``epahrs_init_state`` from ``x`` and ``h``."""
         if x is not None and h is not None:
@@ -103,23 +98,9 @@ class CModel:
         self.samples = 0
         return self
 
-    def update(self, gyr, acc, mag, dt):
-        status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
-                                        self._vec(mag, 3), self.c_real(dt))
-        self._check(status, f"sample {self.samples}")
-        self.samples += 1
-        return self.estimate
-
     def run(self, gyr, acc, mag, dt, progress=None):
         """N updates (``dt`` a scalar or N values): the estimates, an (N, nx) array."""
-        n = len(gyr)
-        dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
-        out = np.empty((n, self.nx))
-        for i in range(n):
-            out[i] = self.update(gyr[i], acc[i], mag[i], dts[i])
-            if progress is not None and (i + 1) % 1000 == 0:
-                progress(i + 1)
-        return out
+        return run_updates(self, self.nx, gyr, acc, mag, dt, progress)
 
     #: Samples per call of the batch entry point: the progress callback's step.
     BATCH_CHUNK = 100_000
