@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/epahrs demo --json out/demo.json
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -rs
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

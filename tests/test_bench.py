@@ -9,7 +9,7 @@ import pytest
 
 from epahrs import preset
 from epahrs.evaluation import bench, peers
-from epahrs.evaluation.data import Log, read_broad, read_csv
+from epahrs.evaluation.data import Log, broad_trials, read_broad, read_csv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BROAD = os.environ.get("EPAHRS_BROAD", os.path.join(ROOT, "..", "shared", "data", "broad"))
@@ -110,12 +110,16 @@ def test_broad_reader_refuses_corrupted_copies(tmp_path, corrupt, message):
 
 @needs_data
 def test_peer_conventions():
-    """Each peer, converted, is within a few degrees of the reference on trial 02;
-    left in its own frame it would be 90-180° off."""
+    """Each peer, converted, is as close to the reference on trial 02 as measured
+    (VQF 1.38°, Fusion 1.71°, Madgwick 1.72°, Mahony 1.67°) plus 15 %; a frame error of
+    a degree or two in the conversion fails, and left in its own frame a peer is
+    90-180° off."""
     log = read_broad(TRIAL)
+    measured = {"vqf": 1.38, "fusion": 1.71, "madgwick": 1.72, "mahony": 1.67}
+    assert set(measured) == set(peers.PEERS)
     for name in peers.PEERS:
         q = peers.run_peer(name, log)
-        assert bench.score(log, q)["total_rmse_deg"] < 3.0, name
+        assert bench.score(log, q)["total_rmse_deg"] <= 1.15 * measured[name], name
     raw = np.asarray(__import__("ahrs").filters.Madgwick(gyr=log.gyr, acc=log.acc, mag=log.mag,
                                                          frequency=log.rate).Q)
     assert bench.score(log, raw)["total_rmse_deg"] > 45.0
@@ -137,6 +141,51 @@ def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
     again = bench.score(read_broad(TRIAL), est[:, 1:5])
     assert again["total_rmse_deg"] == pytest.approx(fig["total_rmse_deg"], abs=1e-6)
     assert f"total {fig['total_rmse_deg']:.3f}°" in run.stdout
+
+
+#: Regression guard: each BROAD trial's total RMSE (default preset, C double), measured
+#: on this commit's code at the README's two rates (``epahrs bench --data DIR
+#: [--resample 6]``). A trial may not get worse by more than :data:`TRIAL_MARGIN`: a
+#: change that costs one trial 20 % fails, although it moves the mean by only 1-3 %.
+TRIAL_TOTALS = {
+    1: {"02": 1.1619, "07": 1.8771, "11": 1.2116, "16": 1.0862, "25": 1.6059, "27": 6.9318, "31": 2.8425,
+        "33": 1.1877},
+    6: {"02": 1.2906, "07": 3.2925, "11": 1.1923, "16": 0.8618, "25": 1.4159, "27": 7.0988, "31": 3.3244,
+        "33": 1.8004},
+}
+TRIAL_MARGIN = 0.05
+ALL_TRIALS = all(os.path.isfile(os.path.join(BROAD, f"{n}.hdf5")) for n in (
+    "02_undisturbed_slow_rotation_B", "07_undisturbed_fast_rotation_B", "11_undisturbed_slow_translation_B",
+    "16_undisturbed_fast_translation_B", "25_disturbed_tapping_B", "27_disturbed_phone_vibration_B",
+    "31_disturbed_stationary_magnet_D", "33_disturbed_attached_magnet_2cm"))
+
+
+def readme_broad_figures():
+    """``{row: (figure at 285.7 Hz, figure at 47.6 Hz)}`` of the README's first table,
+    for the rows of epahrs and VQF."""
+    out = {}
+    for line in open(os.path.join(ROOT, "README.md"), encoding="utf-8"):
+        cells = [c.strip().strip("*").rstrip("°") for c in line.split("|")[1:-1]]
+        if len(cells) == 5 and cells[0].startswith(("epahrs", "VQF")):
+            out[cells[0].split()[0].strip("*")] = (float(cells[1]), float(cells[2]))
+    return out
+
+
+@pytest.mark.skipif(not ALL_TRIALS, reason=f"the 8 BROAD trials not found in {BROAD} (set EPAHRS_BROAD)")
+@pytest.mark.parametrize("resample", [1, 6])
+def test_broad_figures_of_the_readme(resample):
+    """The 8-trial means of epahrs and VQF are the README's figures (to their two
+    decimals), and no trial is worse than :data:`TRIAL_TOTALS` by more than 5 %."""
+    logs = [read_broad(p) for p in broad_trials(BROAD)]
+    res = bench.bench(logs, ["epahrs", "vqf"], resample=resample)
+    for trial, row in res["trials"].items():
+        bound = (1 + TRIAL_MARGIN) * TRIAL_TOTALS[resample][trial[:2]]
+        assert row["epahrs"]["total_rmse_deg"] <= bound, (trial, row["epahrs"]["total_rmse_deg"], bound)
+    readme = readme_broad_figures()
+    column = {1: 0, 6: 1}[resample]
+    for name, row in (("epahrs", "epahrs"), ("vqf", "VQF")):
+        mean = res["groups"]["all"][name]["total_rmse_deg"]
+        assert abs(mean - readme[row][column]) <= 0.005, (name, mean, readme[row][column])
 
 
 def test_run_cli_errors_are_one_line(tmp_path):

@@ -87,8 +87,57 @@ def synthetic_trial(path, seconds=20.0, rate=100.0):
     return path
 
 
-#: Each command with only its required arguments, and what its output must show.
-#: (``demo`` runs in test_demo_writes_table_json_and_plots with --json alone.)
+def _after(text, marker):
+    """The number printed right after ``marker`` in ``text``."""
+    return float(text.split(marker, 1)[1].split()[0].rstrip("°,"))
+
+
+def _check_run(out):
+    # Noise-free synthetic trial: measured 0.088° (default preset, C double). A frame or
+    # sign error costs degrees; 0.11° is the measured value plus 25 %.
+    assert "total " in out and _after(out, "total ") <= 0.11
+
+
+def _check_bench(out):
+    # The epahrs cell of the mean: the same trial as `run`'s, so the same bound.
+    line = next(l for l in out.splitlines() if l.startswith("mean all"))
+    assert float(line.split()[2].split("/")[0]) <= 0.11
+
+
+def _check_tune(out):
+    """The row printed as best is the lowest mean of every grid row printed before it."""
+    lines = out.splitlines()
+    k = lines.index("best (lowest mean over the rates):")
+    grid = [l for l in lines[:k] if "mean " in l and l.startswith("  ")]
+    assert len(grid) == 27  # 3 × 3 × 3
+    means = [_after(l, "mean ") for l in grid]
+    best = lines[k + 1]
+    assert _after(best, "mean ") == min(means)
+    assert best.split("K=1")[0].split() == grid[means.index(min(means))].split("K=1")[0].split()
+
+
+def _check_torque(out):
+    # measured 3.3e-12 N m; test_torque.py holds the same bound on the same figure
+    assert _after(out, "max |symbolic - python-control|: ") <= 1e-10
+
+
+def _check_perf(out):
+    # the C against IPOPT: measured 1.3e-3° and 2.2e-3°, the product's tolerance 0.01°
+    lines = out.splitlines()
+    k = next(i for i, l in enumerate(lines) if l.startswith("worst attitude difference"))
+    worst = [float(lines[i].split()[1]) for i in (k + 1, k + 2)]
+    assert max(worst) <= 5e-3
+
+
+def _check_compare(out):
+    assert _after(out, "worst attitude difference ") <= 5e-3  # measured 1.3e-3°, as perf's
+
+
+#: Each command with only its required arguments, what its output must show, and what
+#: must hold of the figures it prints. (``demo`` runs in
+#: test_demo_writes_table_json_and_plots with --json alone.)
+CHECKS = {"run": _check_run, "bench": _check_bench, "tune": _check_tune, "torque": _check_torque,
+          "perf": _check_perf, "compare": _check_compare}
 REQUIRED_ONLY = {
     "generate": ([], "wrote"),
     "compare": ([], "OK: worst attitude difference"),
@@ -116,10 +165,11 @@ def test_command_runs_with_only_its_required_arguments(command, tmp_path):
     res = run_cli(command, *args, cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     assert expected in res.stdout, res.stdout[-2000:]
+    if command in CHECKS:
+        CHECKS[command](res.stdout)
     if command == "run":
         est = np.loadtxt(tmp_path / "trial.est.csv", delimiter=",", skiprows=1)
         assert est.shape == (2000, 11)
-        assert "total " in res.stdout and float(res.stdout.split("total ")[1].split("°")[0]) < 1.0
     if command == "generate":
         assert (tmp_path / "generated_c" / "include" / "epahrs.h").is_file()
 
@@ -149,7 +199,7 @@ def test_run_and_bench_take_a_model(tmp_path):
     est = np.loadtxt(tmp_path / "m.csv", delimiter=",", skiprows=1)
     assert est.shape == (2000, 11)
     total = float(res.stdout.split("total ")[1].split("°")[0])
-    assert total < 1.0  # noise-free: the model follows the truth
+    assert total <= 0.10  # noise-free: measured 0.076°; a model off its truth by a frame error is degrees away
     res = run_cli("bench", "--data", "trials", "--estimators", "epahrs", "--model", f"{example}:model",
                   "--json", "b.json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]

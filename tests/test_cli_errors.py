@@ -82,11 +82,25 @@ def test_unwritable_outputs_fail_before_the_work(tmp_path, where):
 
 
 def test_run_writes_estimates_for_a_good_log(tmp_path):
+    """A still sensor read in NED and in ENU: each run at the attitude the sample
+    implies (NED: body z up, so rolled by π; ENU: level, body x north, so yawed by
+    90°), and the two related by the fixed NED → ENU rotation."""
     good_csv(tmp_path / "log.csv")
-    res = run_cli("run", "--input", "log.csv", "--output", "est.csv", "--frame", "NED", cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
-    est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
-    assert est.shape == (50, 11) and np.all(np.isfinite(est))
+    est = {}
+    for frame in ("NED", "ENU"):
+        res = run_cli("run", "--input", "log.csv", "--output", f"{frame}.csv", "--frame", frame, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        est[frame] = np.loadtxt(tmp_path / f"{frame}.csv", delimiter=",", skiprows=1)
+        assert est[frame].shape == (50, 11)
+    from epahrs.symbolic import quaternion as quat
+
+    s = np.sqrt(0.5)
+    for frame, q in (("NED", [0.0, 1.0, 0.0, 0.0]), ("ENU", [s, 0.0, 0.0, s])):
+        worst = max(quat.angle(quat.error(qk, q)) for qk in est[frame][:, 1:5])
+        assert worst <= 1e-9, (frame, worst)  # measured 0 to rounding: no motion, no noise
+    m = quat.from_rotvec(np.pi * np.array([1.0, 1.0, 0.0]) / np.sqrt(2))  # r_ENU = M r_NED
+    mapped = [quat.product(m, qk) for qk in est["NED"][:, 1:5]]
+    assert max(quat.angle(quat.error(a, b)) for a, b in zip(mapped, est["ENU"][:, 1:5])) <= 1e-12
     assert not leftovers(tmp_path)
 
 

@@ -121,7 +121,7 @@ def test_constant_bias_is_recovered():
     err = np.linalg.norm(est.bias - scn.recording.bias, axis=1)
     print(f"bias error after 60 s: {err[-1]:.2e} rad/s (initial {err[0]:.2e})")
     assert err[0] > 0.025
-    assert err[-1] < 0.1 * err[0]
+    assert err[-1] <= 3e-4  # regression guard: measured 2.4e-4 rad/s (0.9 % of the initial 0.027)
 
 
 NUMERIC_FIELDS = [p.name for p in PARAMETERS if p.kind in ("real", "count") and p.name != "mag_dip_deg"]

@@ -57,7 +57,7 @@ def test_m4f_update_with_a_new_dt_every_sample_within_budget(gen):
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
 def test_update_memory_within_budget(gen):
     """The limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
-    the update's code and constants ≤ 8 KB (measured 972 B and 7,244 B)."""
+    the update's code and constants ≤ 8 KB (measured 1,016 B and 7,676 B: `epahrs perf`)."""
     perf._bench_elf(gen, "m4f")
     ram = perf.ram(gen)
     flash = perf.linked_flash(gen, "m4f", "update")

@@ -90,7 +90,7 @@ def test_gyro_over_range_reinitialises_from_acc_and_mag(lib):
         errors[first] = math.degrees(2 * math.acos(min(1.0, abs(float(x_py[:4] @ np.asarray(triad))))))
         assert py.resets == c.resets == (1 if first == "over" else 0)
     print(errors)
-    assert errors["over"] <= 2.0 and errors["in_range"] >= 10 * errors["over"]  # measured 1.2° and 72°
+    assert errors["over"] <= 1.5 and errors["in_range"] >= 10 * errors["over"]  # measured 1.2° and 72°
     c = c_est(lib).init(acc=ACC, mag=MAG)
     before = bytes(c.state)
     with pytest.raises(ValueError, match="C status -2"):  # the gyro bridge cannot bridge an over-range
@@ -168,4 +168,6 @@ def test_long_run_stays_finite_unit_and_bounded():
     assert r["rejected"] == 0 and r["nonfinite"] == 0
     assert r["max_norm_deviation"] <= 1e-6
     assert r["max_abs_bias"] <= preset("scenarios").bias_max
-    assert r["rms_error_deg"] <= 2.0
+    # Regression guard: measured 0.842° (scenarios preset, float, 300,000 samples); the
+    # former preset's 1.34° must fail, so the bound is the measured value plus 13 %.
+    assert r["rms_error_deg"] <= 0.95

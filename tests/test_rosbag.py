@@ -83,7 +83,10 @@ def test_run_on_a_ros2_bag_writes_csv_and_a_bag(tmp_path):
     est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
     assert est.shape == (len(t), 11)
     err = [quat.angle(quat.error(est[k, 1:5], q_true[k])) for k in range(300, len(t))]
-    assert np.degrees(max(err)) < 5.0  # TRIAD start, then tracking (the heading's frame is the bag's field)
+    # TRIAD start, then tracking of noise-free samples (the heading's frame is the bag's
+    # field): measured 3.6e-4°. The bound is 3× that; a frame or interpolation error in
+    # the reader of even 0.1° exceeds it.
+    assert np.degrees(max(err)) <= 1e-3
     from rosbags.highlevel import AnyReader
 
     with AnyReader([tmp_path / "est_bag"]) as reader:

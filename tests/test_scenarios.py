@@ -33,8 +33,9 @@ def test_scenarios_preset_converges_from_extreme_initial_errors(init_error_deg):
     est = run_epahrs(scn, "scenarios", "embedded")
     m = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
     assert metrics.error_angles(est.q[:1], rec.q[:1])[0][0] == pytest.approx(init_error_deg, abs=1e-6)
-    assert m["convergence_time_s"] is not None and m["convergence_time_s"] < 20.0
-    assert m["rmse_total_deg"] < 1.0
+    # Regression guard: measured 10.8 s and 10.3 s, 0.543° (90° and 180°); bounds +15 %.
+    assert m["convergence_time_s"] is not None and m["convergence_time_s"] <= 12.5
+    assert m["rmse_total_deg"] <= 0.62
 
 
 @pytest.mark.parametrize("init_error_deg", [90.0, 180.0])
@@ -63,6 +64,10 @@ def test_ekfs_converge_without_acceleration(kind):
     m = metrics.summary(rec.t, run_ekf(scn, kind).q, rec.q, scn.score_from)
     assert m["convergence_time_s"] is not None and m["convergence_time_s"] < 10.0
     assert m["rmse_total_deg"] < math.degrees(0.05 / 9.81)
+    # Regression guard beside the physical bound: measured 2.5 s / 0.043° (MEKF) and
+    # 2.0 s / 0.041° (AEKF); bounds +20 %.
+    assert m["convergence_time_s"] <= {"mekf": 3.0, "aekf": 2.4}[kind]
+    assert m["rmse_total_deg"] <= 0.052
 
 
 def test_a_constant_accelerometer_offset_alone_is_a_tilt():
@@ -77,7 +82,8 @@ def test_a_constant_accelerometer_offset_alone_is_a_tilt():
     incl = metrics.error_angles(heading_only.q, rec.q)[1][mask]
     assert np.mean(incl) == pytest.approx(math.degrees(math.atan2(2.0, 9.81)), abs=0.3)
     full = run_epahrs(scn, "scenarios", "embedded")
-    assert np.mean(metrics.error_angles(full.q, rec.q)[1][mask]) < 0.7 * np.mean(incl)
+    # measured 5.81° against 11.49°: the full vector halves the tilt
+    assert np.mean(metrics.error_angles(full.q, rec.q)[1][mask]) <= 0.55 * np.mean(incl)
 
 
 def test_metrics_split_heading_and_inclination():

@@ -6,6 +6,7 @@ against finite differences, and the model checks against models broken on purpos
 """
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -122,7 +123,9 @@ def test_model_outside_the_package_end_to_end(tmp_path):
 
     truth = scenarios.scenario("paper-sim").recording.q[1:301]
     err = metrics.error_angles(res["c_double"][:, q], truth)[0]
-    assert err[-1] < err[0]
+    # Measured 89.96° → 85.52° over 3 s (the Huber loss caps the correction of a large
+    # error); a term that lost its effect or its sign would leave the error near 90°.
+    assert err[0] - err[-1] >= 4.0
     # The command line, with the same file.
     out = tmp_path / "gen"
     cli = subprocess.run([sys.executable, "-m", "epahrs.cli", "generate", "--model", f"{path}:build", "--out",
@@ -269,7 +272,8 @@ def test_a_term_added_in_one_place_reaches_every_engine():
         assert np.abs(r["python"] - r["ipopt"]).max() <= 1e-3  # each solve within solve_tol
     # The extra term shrinks the acceleration estimate in all three.
     for engine in ("ipopt", "python", "c_double"):
-        assert np.abs(extra[engine][:, 4:7]).mean() < 0.5 * np.abs(base[engine][:, 4:7]).mean()
+        # measured 0.0037 of the base in each; without the term's effect it is 1
+        assert np.abs(extra[engine][:, 4:7]).mean() <= 0.01 * np.abs(base[engine][:, 4:7]).mean()
 
 
 @needs_cc
@@ -331,8 +335,18 @@ def test_estimator_takes_a_model():
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
     est = Estimator(model=model, solver="embedded", params={"tau_bias": 50.0})
     assert isinstance(est, ModelEstimator) and est.params[[p.name for p in model.parameters].index("tau_bias")] == 50
-    est.init(acc=[0, 0, 9.81], mag=[0.3, 0, -0.5])
-    assert est.update([0.01, 0, 0], [0, 0, 9.81], [0.3, 0, -0.5], 0.01).shape == (10,)
+    est.init(acc=[0, 0, 9.81], mag=[0.3, 0, -0.5])  # level in ENU, body x north: yawed by 90°
+    x = est.update([0.01, 0, 0], [0, 0, 9.81], [0.3, 0, -0.5], 0.01)
+    assert x.shape == (10,)
+    # One sample turned by the gyro (1e-4 rad about body x), pulled back toward level
+    # by the tilt gain 1 − e^(−Δt/τ_acc) (measured 1.01 times it; the bias and the
+    # acceleration, free too, take little of the correction at the first sample).
+    from epahrs.symbolic import quaternion as quat
+
+    q0 = np.array([np.sqrt(0.5), 0, 0, np.sqrt(0.5)])
+    turned = quat.product(q0, quat.exp(0.5 * np.array([1e-4, 0, 0])))
+    gain = 1 - np.exp(-0.01 / est.params[[p.name for p in model.parameters].index("tau_acc")])
+    assert 0.9 * gain * 1e-4 <= quat.angle(quat.error(x[:4], turned)) <= 1.1 * gain * 1e-4
     with pytest.raises(ValueError, match="give model= too"):
         Estimator(params={"tau_acc": 1.0})
 
@@ -440,3 +454,49 @@ def test_model_batch_log_is_the_per_sample_rule(real):
         except ValueError:
             expect.append(expect[-1])
     assert np.array_equal(x, np.array(expect))
+
+
+DIP_MODEL = textwrap.dedent('''
+    import casadi as ca
+    from epahrs.toolkit import Model, normalize, rotate_to_body, time_weight
+
+    model = Model("dip_state", doc="attitude and the field's dip")
+    q = model.quaternion("q")
+    tau_acc, tau_mag = model.parameter("tau_acc"), model.parameter("tau_mag")
+    a_n, m_n = normalize(model.acc), normalize(model.mag)
+    up_dot = ca.dot(a_n, m_n)  # at rest the accelerometer reads +up: −sin(dip)
+    dip = model.vector("dip", 1, unit="rad", doc="the field's dip below the horizontal",
+                       init=ca.atan2(-up_dot, ca.norm_2(m_n - up_dot * a_n)))
+    field = ca.cos(dip.x) * model.north - ca.sin(dip.x) * model.up
+    model.term("acc", (rotate_to_body(q.x, -model.gravity) - model.acc) / model.g0,
+               weight=time_weight(model.dt, tau_acc))
+    model.term("mag", rotate_to_body(q.x, field) - m_n, weight=time_weight(model.dt, tau_mag))
+    model.term("q_prior", q.hat - q.x)
+    model.term("dip_prior", dip.hat - dip.x, weight=100.0)
+''')
+
+
+@needs_cc
+def test_float_c_of_a_model_does_float_arithmetic_only(tmp_path):
+    """A model whose terms call cos and sin, and its init atan2: the float kernels call
+    their float twins, build with -Wdouble-promotion -Werror (the model's Makefile),
+    link no double libm function, and the header names what it takes from libm."""
+    path = tmp_path / "dip.py"
+    path.write_text(DIP_MODEL)
+    out = tmp_path / "gen"
+    cli = subprocess.run([sys.executable, "-m", "epahrs.cli", "generate", "--model", f"{path}:model", "--out",
+                          str(out)], capture_output=True, text=True)
+    assert cli.returncode == 0, cli.stderr
+    header = (out / "include" / "epahrs.h").read_text()
+    assert "From libm (double/float build): atan2/atan2f, cos/cosf, sin/sinf, sqrt/sqrtf." in header
+    make = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True)
+    assert make.returncode == 0, make.stderr
+    assert "-Wdouble-promotion" in (out / "Makefile").read_text()
+    # (the compiler may fuse sin and cos of one angle into sincos)
+    for real, suffix in (("float", "f"), ("double", "")):
+        nm = subprocess.run(["nm", "-u", str(out / "build" / f"libepahrs_{real}.a")], capture_output=True,
+                            text=True).stdout
+        called = {n for n in re.findall(r"U (\w+)", nm) if not n.startswith("_") and n not in ("memcpy", "memset")
+                  and "kernel" not in n}
+        assert {"atan2" + suffix, "sqrt" + suffix} <= called, (real, called)
+        assert called <= {f + suffix for f in ("atan2", "cos", "sin", "sincos", "sqrt")}, (real, called)

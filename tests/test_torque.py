@@ -58,13 +58,35 @@ def test_symbolic_step_matches_python_control(m, p):
 def test_reconstruction_unit_dc_gain_and_lag():
     figures, series = evaluate()
     assert figures["steady_state_error"] <= 1e-9
-    assert figures["lag_s"] == pytest.approx(figures["m"] * figures["ts"] / (1 - figures["p"]))
-    assert 0 < figures["step_delay_50pct_s"] <= 2 * figures["lag_s"]
+    # G_c = (1 − p)/(z − p) (m = 1): k samples after a step it has reached 1 − p^k, so
+    # 50 % at the first k with p^k ≤ ½
+    assert figures["m"] == 1
+    k50 = next(k for k in range(1, 100) if figures["p"] ** k <= 0.5)
+    assert figures["step_delay_50pct_s"] == pytest.approx(k50 * figures["ts"], abs=1e-12)
     # the estimate is G_c applied to the true driver torque
     est = default_estimator()
     gc = ct.tf([1 - est.p], [1, -est.p], MODEL.ts) ** est.m
     expected = np.asarray(ct.forced_response(gc, T=series["t"], U=series["driver"]).outputs).ravel()
     assert np.abs(series["symbolic"] - expected).max() <= 1e-9
+
+
+@pytest.mark.parametrize("m,p", [(None, 0.7), (2, 0.5), (3, 0.2)])
+def test_lag_is_the_measured_delay_of_a_ramp(m, p):
+    """``lag_s()`` (the DC group delay ``m Ts / (1 − p)``) against an independent
+    measurement: a driver-torque ramp through the simulated column and the estimator
+    (no motor torque); once the transient has died out the estimate is the ramp
+    delayed by the lag, ``Γ_d(t) − Γ̂(t) = slope · lag``. Measured to 1e-9 s; a lag
+    off by 1 % (a tenth of the regression the bound must catch) is 1e-4 s away."""
+    G, H = MODEL.transfer_functions()
+    est = design(G, H, m=m, p=p)
+    t = np.arange(int(round(3.0 / MODEL.ts)) + 1) * MODEL.ts
+    slope = 2.0  # N m/s
+    driver = slope * t
+    column = np.asarray(ct.forced_response(MODEL.discrete(), T=t, U=np.vstack([driver, 0 * t])).outputs).ravel()
+    y = run_symbolic(est, column, 0 * t)
+    measured = (driver - y)[-100:] / slope
+    assert np.ptp(measured) <= 1e-9  # settled: a constant delay
+    assert abs(measured.mean() - est.lag_s()) <= 1e-3 * est.lag_s()
 
 
 def test_generated_c_matches_symbolic():

@@ -56,7 +56,8 @@ def test_run_with_the_c_engine_from_the_installed_package(installed):
     res = run([bin_ / "epahrs", "run", "--input", "log.csv", "--output", "est.csv"], cwd=work, env=env(work))
     assert "c engine" in res.stdout
     est = np.loadtxt(work / "est.csv", delimiter=",", skiprows=1)
-    assert est.shape == (n, 11) and np.allclose(np.linalg.norm(est[:, 1:5], axis=1), 1)
+    # still and level in ENU, the field's horizontal part along body y: the identity
+    assert est.shape == (n, 11) and np.abs(est[:, 1:5] - [1, 0, 0, 0]).max() <= 1e-9
 
 
 @pytest.mark.skipif(not (shutil.which("cmake") and shutil.which("make")), reason="needs cmake and make")
@@ -84,7 +85,7 @@ def test_a_model_file_with_the_installed_package(installed):
               cwd=work, env=env(work))
     assert "model huber_accelerometer" in res.stdout
     est = np.loadtxt(work / "m.csv", delimiter=",", skiprows=1)
-    assert est.shape == (n, 8) and np.allclose(np.linalg.norm(est[:, 1:5], axis=1), 1)
+    assert est.shape == (n, 8) and np.abs(est[:, 1:5] - [1, 0, 0, 0]).max() <= 1e-9  # as above
     assert open(work / "m.csv").readline().strip() == "t,qw,qx,qy,qz,a_0,a_1,a_2"
     run([bin_ / "epahrs", "generate", "--model", "my_model.py:model", "--out", "gm"], cwd=work, env=env(work))
     run(["make", "-C", work / "gm", "-s"], cwd=work)

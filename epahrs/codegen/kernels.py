@@ -9,9 +9,11 @@ compare and a branch at each of ~200 reads and ~250 writes, so a kernel called
 directly (``src/epahrs_kernels_*.h``, not part of the API) needs every input and
 output. CasADi's ``fmin``/``fmax`` helpers, which call libm's, become ternaries (one
 comparison; the same result for numbers, and the estimator refuses NaN inputs). In
-the float build every floating literal gets an ``f`` suffix, ``sqrt`` becomes
-``sqrtf``, ``fabs`` ``fabsf`` and ``copysign`` ``copysignf`` (sign-bit operations
-every compiler inlines: no libm call).
+the float build every floating literal gets an ``f`` suffix and every libm call its
+float twin (:data:`LIBM`: ``sqrt`` becomes ``sqrtf``, ``sin`` ``sinf``, ``atan2``
+``atan2f``, ...), so that float C does float arithmetic only; ``fabs`` and
+``copysign`` are sign-bit operations every compiler inlines (no libm call).
+:func:`libm_functions` names what a kernel takes from libm, for its header.
 """
 
 from __future__ import annotations
@@ -50,6 +52,13 @@ _MINMAX_BODY = re.compile(
     r"(casadi_real casadi_f(min|max)\(casadi_real x, casadi_real y\) \{\n)"
     r"/\* Pre-c99 compatibility \*/\n#if __STDC_VERSION__ < 199901L\n(  return x[<>]y \? x : y;\n)"
     r"#else\n  return f(?:min|max)\(x, y\);\n#endif\n")
+#: The libm functions CasADi's C may call, each with a float twin ``NAMEf`` (C99).
+LIBM = ("sqrt", "fabs", "copysign", "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh",
+        "asinh", "acosh", "atanh", "exp", "expm1", "log", "log1p", "log10", "pow", "cbrt", "hypot", "erf", "erfc",
+        "floor", "ceil", "fmod", "round", "trunc")
+#: Of :data:`LIBM`, those every compiler inlines as sign-bit operations.
+INLINED = ("fabs", "copysign")
+_LIBM_CALL = re.compile(r"\b(" + "|".join(LIBM) + r")(f?)\(")
 _FLOAT_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])")
 
 
@@ -65,14 +74,26 @@ def _void_unused_parameters(text):
     return "\n".join(out) + "\n"
 
 
+def _code_pieces(text):
+    """``text`` split into code (even indices) and comments or strings (odd)."""
+    return re.split(r'(/\*.*?\*/|"(?:\\.|[^"\\])*")', text, flags=re.S)
+
+
 def _single_precision(text):
-    """Float literals, ``sqrtf``, ``fabsf`` and ``copysignf``, outside comments and strings."""
+    """Float literals and the float twin of every libm call (:data:`LIBM`), outside
+    comments and strings."""
     def fix(code):
         code = _FLOAT_LITERAL.sub(r"\1f", code)
-        return re.sub(r"\b(sqrt|fabs|copysign)\(", r"\1f(", code)
+        return _LIBM_CALL.sub(lambda m: f"{m.group(1)}f(", code)
 
-    pieces = re.split(r'(/\*.*?\*/|"(?:\\.|[^"\\])*")', text, flags=re.S)
-    return "".join(p if i % 2 else fix(p) for i, p in enumerate(pieces))
+    return "".join(p if i % 2 else fix(p) for i, p in enumerate(_code_pieces(text)))
+
+
+def libm_functions(text):
+    """The libm functions (double names, :data:`LIBM`) that the C ``text`` calls,
+    sorted, without the inlined :data:`INLINED`."""
+    names = {m.group(1) for i, p in enumerate(_code_pieces(text)) if not i % 2 for m in _LIBM_CALL.finditer(p)}
+    return sorted(names - set(INLINED))
 
 
 def c_sources(name, functions, real):

@@ -168,24 +168,53 @@ def balanced_realization(est: TorqueEstimator):
     Gramians (square-root balancing of the observable canonical form). With poles
     close to ``z = 1`` the polynomial (direct-form) version loses precision, in float
     badly (measured: 2.6e-4 relative where 1e-4 is needed); the balanced one does not.
-    """
-    from scipy.linalg import cholesky, solve_discrete_lyapunov, svd
 
-    n, a = est.order, est.den
-    A = np.zeros((n, n))
-    A[:, 0] = -a[1:]
-    A[:-1, 1:] = np.eye(n - 1)
-    B = np.column_stack([b[1:] - b[0] * a[1:] for b in (est.num_lz, est.num_mot)])
-    C = np.zeros((1, n))
-    C[0, 0] = 1.0
+    The realisation (not the system it realises) is ill-conditioned: one ulp of one
+    coefficient moves its entries by 1e-10, and so do the ulps by which LAPACK's
+    results differ between CPUs. So that the generated C is the same on every machine
+    that computes the same coefficients, the balancing is done in 50-digit arithmetic
+    (mpmath, no LAPACK), then rounded to double.
+    """
+    import mpmath as mp
+
+    with mp.workdps(50):
+        def coeffs(v):
+            return [mp.mpf(float(c)) for c in v]
+
+        n = est.order
+        a, b_lz, b_mot = coeffs(est.den), coeffs(est.num_lz), coeffs(est.num_mot)
+        A = mp.zeros(n, n)
+        for i in range(n):
+            A[i, 0] = -a[i + 1]
+            if i + 1 < n:
+                A[i, i + 1] = 1
+        B = mp.matrix([[b[i + 1] - b[0] * a[i + 1] for b in (b_lz, b_mot)] for i in range(n)])
+        C = mp.zeros(1, n)
+        C[0, 0] = 1
+
+        def lyapunov(F, Q):
+            """``W = F W Fᵀ + Q``, as the linear system ``(I − F ⊗ F) vec W = vec Q``."""
+            K = mp.eye(n * n)
+            for i in range(n):
+                for j in range(n):
+                    for k in range(n):
+                        for m in range(n):
+                            K[i * n + j, k * n + m] -= F[i, k] * F[j, m]
+            w = mp.lu_solve(K, mp.matrix([Q[i, j] for i in range(n) for j in range(n)]))
+            W = mp.matrix(n, n)
+            for i in range(n):
+                for j in range(n):
+                    W[i, j] = (w[i * n + j] + w[j * n + i]) / 2
+            return W
+
+        lc, lo = mp.cholesky(lyapunov(A, B * B.T)), mp.cholesky(lyapunov(A.T, C.T * C))
+        u, sig, vt = mp.svd_r(lo.T * lc)
+        root = mp.diag([1 / mp.sqrt(x) for x in sig])
+        T, T_inv = lc * vt.T * root, root * u.T * lo.T
+        out = [T_inv * A * T, T_inv * B, C * T]
+        as_np = [np.array(M.tolist(), dtype=float) for M in out]
     D = np.array([[est.num_lz[0], est.num_mot[0]]])
-    wc = solve_discrete_lyapunov(A, B @ B.T)
-    wo = solve_discrete_lyapunov(A.T, C.T @ C)
-    lc, lo = cholesky(wc, lower=True), cholesky(wo, lower=True)
-    u, sig, vt = svd(lo.T @ lc)
-    T = lc @ vt.T / np.sqrt(sig)
-    T_inv = (u / np.sqrt(sig)).T @ lo.T
-    return T_inv @ A @ T, T_inv @ B, C @ T, D
+    return (*as_np, D)
 
 
 def step_function(est: TorqueEstimator, name="epahrs_torque_kernel_step"):

@@ -17,7 +17,7 @@ import string
 from ..checks import MAX_TURN
 from ..codegen.generate import c_parts, c_value, config_checks, config_declarations, write_tree
 from ..codegen.cortex_m import samples_header
-from ..codegen.kernels import REALS, c_sources, work_sizes
+from ..codegen.kernels import REALS, c_sources, libm_functions, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
 
 TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
@@ -98,6 +98,7 @@ def _sources(model):
     largest = [max(size[i] for size in sizes.values()) for i in range(4)]
     if largest[2] or largest[3]:
         raise ValueError(f"a kernel needs work arrays (iw {largest[2]}, w {largest[3]}): epahrs.c.in passes none")
+    libm = sorted({"sqrt", *libm_functions(files[f"src/{model.name}_kernels_double.c"])})
     params = model.parameters
     enums, fields = config_declarations(params)
     real_ranges, int_ranges = config_checks(params)
@@ -105,7 +106,7 @@ def _sources(model):
     calls = {f"call_{k}": kernel_call(built[k], C_NAMES[k], "        " if k == "step" else "    ", k != "euler")
              for k in KERNELS}
     subst = dict(
-        model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
+        libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
         blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
         getter_declarations=getter_decls, getter_definitions=getter_defs, n_params=len(params), n_w=built.nw,
         terms=", ".join(t.name for t in model.terms), q_at=model.slices()[model.quaternion_block.name].start,
