@@ -23,8 +23,6 @@ def _demo(args):
 def _model(args):
     """The model of ``--model FILE.py:NAME``, or ``None`` for the built-in one."""
     if not getattr(args, "model", None):
-        if getattr(args, "param", None):
-            raise ValueError("--param sets a model's parameters: give --model too (the built-in's are its presets)")
         return None
     from .toolkit.files import load_model
 
@@ -82,6 +80,9 @@ def _compare(args):
         return _compare_model(args, model)
     if args.samples is not None:
         raise ValueError("--samples shortens a model's comparison: give --model too")
+    if args.param:
+        raise ValueError("--param on compare sets a model's parameters: give --model too (the built-in's "
+                         "comparison runs its presets, --config)")
 
     result = compare(args.scenario, args.real, args.config)
     print(f"generated C ({args.real}) vs IPOPT reference, {args.scenario}, preset {args.config}, "
@@ -297,7 +298,8 @@ def _run(args):
             raise ValueError(f"--topics: expected IMU,MAG, got {args.topics!r}")
     log = read_log(args.input, args.format, args.frame, parse_mapping(args.columns, "--columns"),
                    parse_mapping(args.units, "--units"), topics)
-    config = preset(args.preset, frame=args.frame)
+    model = _model(args)
+    config = preset(args.preset, **{"frame": args.frame, **_model_params(args, None)}) if model is None else None
     output = args.output or f"{log.name}.est.csv"
     kind = output_kind(output)
     if kind == "csv":
@@ -311,7 +313,6 @@ def _run(args):
         bar.update(k - last[0])
         last[0] = k
 
-    model = _model(args)
     if model is None:
         x, bias, report = run_ours(log, config, args.engine, args.real, progress=progress)
         q, what = x[:, :4], f"{args.preset} preset"
@@ -370,6 +371,7 @@ def _bench(args):
     model = _model(args)
     res = bench(logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
                 model_params={model.name: _model_params(args, model)} if model else None,
+                changes=None if model else _model_params(args, None),
                 progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
     print(format_bench(res))
     if args.json:
@@ -423,7 +425,8 @@ MODEL_HELP = ("a model of your own: FILE.py:NAME, a Python file that builds an e
               "(default: the built-in model)")
 
 
-PARAM_HELP = "with --model: the model's parameters, over its defaults (e.g. huber_acc=0.1,tau_acc=2)"
+PARAM_HELP = ("parameters over their defaults (e.g. tau_acc=2,rest_bias=false): the preset's, or with --model "
+              "the model's (e.g. huber_acc=0.1)")
 
 
 def build_parser():

@@ -209,3 +209,35 @@ def test_run_and_bench_take_a_model(tmp_path):
     assert row["bias_state"]["total_rmse_deg"] == pytest.approx(total, abs=5e-4)  # run prints 3 decimals
     bad = run_cli("compare", "--model", "nothing.py:model", cwd=tmp_path)
     assert bad.returncode == 2 and "no file 'nothing.py'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_param_sets_the_built_in_model_on_run_and_bench(tmp_path):
+    """`--param` without `--model`: the preset's fields changed, as `preset(...)` changes
+    them in Python; a name not in the table, or a flag given a number, refused by name."""
+    from epahrs import preset
+    from epahrs.evaluation.bench import run_ours
+    from epahrs.evaluation.data import read_broad
+
+    synthetic_trial(tmp_path / "trial.hdf5")
+    res = run_cli("run", "--input", "trial.hdf5", "--output", "p.csv", "--param", "tau_acc=3,rest_bias=false",
+                  cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    est = np.loadtxt(tmp_path / "p.csv", delimiter=",", skiprows=1)
+    log = read_broad(str(tmp_path / "trial.hdf5"))
+    changed = run_ours(log, preset("default", frame=log.frame, tau_acc=3.0, rest_bias=False))[0]
+    default = run_ours(log, preset("default", frame=log.frame))[0]
+    assert np.abs(est[:, 1:8] - changed).max() <= 1e-9  # the CSV's 10 digits
+    assert np.abs(est[:, 1:8] - default).max() > 1e-4  # and the change did something
+    (tmp_path / "trials").mkdir()
+    synthetic_trial(tmp_path / "trials" / "01_undisturbed_synthetic.hdf5")
+    res = run_cli("bench", "--data", "trials", "--estimators", "epahrs", "--param", "tau_acc=3,rest_bias=false",
+                  "--json", "b.json", "--quiet", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    fig = json.loads((tmp_path / "b.json").read_text())["trials"]["01_undisturbed_synthetic"]["epahrs"]
+    from epahrs.evaluation.bench import score
+
+    assert fig["total_rmse_deg"] == pytest.approx(score(log, changed[:, :4])["total_rmse_deg"], abs=1e-12)
+    for param, words in (("nope=1", "the built-in model has no parameter 'nope'"),
+                         ("rest_bias=2", "rest_bias is a flag: give true or false")):
+        bad = run_cli("run", "--input", "trial.hdf5", "--output", "q.csv", "--param", param, cwd=tmp_path)
+        assert bad.returncode == 2 and words in bad.stderr and "Traceback" not in bad.stderr, bad.stderr

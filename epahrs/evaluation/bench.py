@@ -24,10 +24,12 @@ GROUPS = ("all", "undisturbed", "disturbed")
 EKF_REAL_NOISE = np.array([0.005, 0.5, 0.05, 1e-6, 0.0])
 
 
-def config_for(name, log):
-    """``epahrs``: the default preset (tuned on real data); ``epahrs-paper``: the
-    paper's method."""
-    return preset("default" if name == "epahrs" else "paper", frame=log.frame)
+def config_for(name, log, changes=None):
+    """``epahrs``: the default preset (tuned on real data) with ``changes``
+    (``{field: value}``); ``epahrs-paper``: the paper's method."""
+    if name == "epahrs":
+        return preset("default", **{"frame": log.frame, **(changes or {})})
+    return preset("paper", frame=log.frame)
 
 
 class RunReport:
@@ -120,10 +122,11 @@ def run_ekf_log(log, kind):
     return ekf_run(kind, q0, P0, log.gyr, log.acc, log.mag, np.diff(log.t), cfg.gravity(), h, EKF_REAL_NOISE)[0]
 
 
-def estimate(name, log, engine="c", real="double"):
-    """Quaternions (N, 4), body → N, of estimator ``name`` on ``log``."""
+def estimate(name, log, engine="c", real="double", changes=None):
+    """Quaternions (N, 4), body → N, of estimator ``name`` on ``log`` (``changes``:
+    :func:`config_for`)."""
     if name in OURS:
-        return run_ours(log, config_for(name, log), engine, real)[0][:, :4]
+        return run_ours(log, config_for(name, log, changes), engine, real)[0][:, :4]
     if name in ("mekf", "aekf"):
         return run_ekf_log(log, name)
     return run_peer(name, log)
@@ -147,11 +150,12 @@ def score(log, q):
 
 
 def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1, models=(),
-          model_params=None):
+          model_params=None, changes=None):
     """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
     each log first taken at ``1/resample`` of its rate (:func:`data.resample`);
     ``models``: toolkit models run beside the estimators, each under its name, with
-    ``model_params[name]`` over its defaults."""
+    ``model_params[name]`` over its defaults; ``changes``: fields of the ``epahrs``
+    row's preset (:func:`config_for`)."""
     for name in estimators:
         if name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
@@ -168,7 +172,7 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
         row = {}
         for name in estimators:
             t0 = time.perf_counter()
-            row[name] = score(log, estimate(name, log, engine, real) if name not in by_name
+            row[name] = score(log, estimate(name, log, engine, real, changes) if name not in by_name
                               else model_quaternions(by_name[name], log, engine, real,
                                                      (model_params or {}).get(name)))
             out["seconds"][name] += time.perf_counter() - t0

@@ -5,7 +5,11 @@ from __future__ import annotations
 import os
 import runpy
 
+from ..parameters import PARAMETERS
 from .model import Model
+
+#: What ``--param`` takes for a flag.
+FLAG_WORDS = {"true": True, "1": True, "false": False, "0": False}
 
 
 def load_model(spec):
@@ -32,18 +36,25 @@ def load_model(spec):
 
 def parse_params(model, text):
     """``--param NAME=VALUE,...`` as ``{name: value}`` for ``model``: a number, ``inf``,
-    an enum's choice (``frame=NED``); each checked against its range later, by the
-    estimator."""
+    an enum's choice (``frame=NED``), a flag's ``true``/``false``; each checked against
+    its range later, by the estimator. ``model=None``: the built-in model, whose
+    parameters are the table's (``parameters.PARAMETERS``), set over its preset."""
     out = {}
-    by_name = {p.name: p for p in model.parameters}
+    params = PARAMETERS if model is None else model.parameters
+    owner = "the built-in model" if model is None else f"model {model.name!r}"
+    by_name = {p.name: p for p in params}
     for item in filter(None, (p.strip() for p in (text or "").split(","))):
         name, sep, value = (s.strip() for s in item.partition("="))
         if not sep:
             raise ValueError(f"--param: expected NAME=VALUE, got {item!r}")
         if name not in by_name:
-            raise ValueError(f"--param: model {model.name!r} has no parameter {name!r}; "
-                             f"its parameters: {', '.join(by_name)}")
+            raise ValueError(f"--param: {owner} has no parameter {name!r}; its parameters: {', '.join(by_name)}")
         par = by_name[name]
+        if par.kind == "flag":
+            if value.lower() not in FLAG_WORDS:
+                raise ValueError(f"--param: {name} is a flag: give true or false, got {value!r}")
+            out[name] = FLAG_WORDS[value.lower()]
+            continue
         try:
             out[name] = value if par.kind == "enum" else int(value) if par.kind == "count" else float(value)
         except ValueError:
