@@ -19,6 +19,7 @@ from epahrs.codegen.loader import c_compiler_available
 from epahrs.symbolic import problem
 from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, rotate_to_body, time_weight
 from epahrs.toolkit.builtin import STEPS
+from epahrs.toolkit.codegen import sources
 from epahrs.toolkit.compare import compare_model, runs
 from epahrs.toolkit.files import load_model
 
@@ -500,3 +501,27 @@ def test_float_c_of_a_model_does_float_arithmetic_only(tmp_path):
                   and "kernel" not in n}
         assert {"atan2" + suffix, "sqrt" + suffix} <= called, (real, called)
         assert called <= {f + suffix for f in ("atan2", "cos", "sin", "sincos", "sqrt")}, (real, called)
+
+
+def test_a_model_sets_its_own_solver_settings(tmp_path):
+    """The dip model's full-field residual is nonlinear in the dip: with the default
+    rule (one step may stop) its C lands 0.058° from IPOPT on paper-sim (measured). With
+    ``model.solver(min_steps=2)`` the rate is measured before stopping: 2.8e-4° in
+    double and float (bound 1e-3°). The settings are the defaults of its config."""
+    path = tmp_path / "dip.py"
+    path.write_text(DIP_MODEL + "model.solver(tol=1e-6, min_steps=2, max_steps=8)\n")
+    model = load_model(f"{path}:model")
+    defaults = dict(zip([p.name for p in model.parameters], model.defaults()))
+    assert defaults["solve_tol"] == 1e-6 and defaults["solve_max_iter"] == 8 and model.build().min_iterations == 2
+    assert "MIN_ITER 2 " in sources(model, examples=False)["src/epahrs.c"]
+    path.write_text(DIP_MODEL + "model.solver(min_steps=2)\n")
+    res = runs(load_model(f"{path}:model"))
+    from epahrs.evaluation import metrics
+
+    for real in ("c_double", "c_float"):
+        assert metrics.error_angles(res[real][:, :4], res["ipopt"][:, :4])[0].max() <= 1e-3, real
+    for call, words in (("model.solver(tol=-1)", "solve_tol"), ("model.solver(min_steps=0)", "min_steps"),
+                        ("model.solver(min_steps=20)", "min_steps")):
+        path.write_text(DIP_MODEL + call + "\n")
+        with pytest.raises(ModelError, match=words):
+            load_model(f"{path}:model")

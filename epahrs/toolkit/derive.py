@@ -42,10 +42,11 @@ class Built:
         self.model = model
         self.functions = functions
         self.nx, self.nw = model.nx, len(model.terms)
-        #: Gauss-Newton steps before the stopping rule may stop: 1 for least squares (the
-        #: first step is rated as quadratic convergence, ``problem.FIRST_STEP_PRIOR2``),
-        #: 2 with a robust loss (IRLS converges linearly: its rate must be measured).
-        self.min_iterations = 1 if all(t.loss.quadratic for t in model.terms) else 2
+        #: Gauss-Newton steps before the stopping rule may stop: the model's own
+        #: (``Model.solver``), else 1 for least squares (the first step is rated as
+        #: quadratic convergence, ``problem.FIRST_STEP_PRIOR2``), 2 with a robust loss
+        #: (IRLS converges linearly: its rate must be measured).
+        self.min_iterations = model.min_steps or (1 if all(t.loss.quadratic for t in model.terms) else 2)
 
     def __getitem__(self, name):
         return self.functions[name]

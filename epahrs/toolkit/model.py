@@ -24,6 +24,7 @@ manifold (AD Jacobians, IRLS for robust losses), the Python estimator, the C lib
 
 from __future__ import annotations
 
+import dataclasses
 import keyword
 import re
 
@@ -105,6 +106,7 @@ class Model:
         self.dt = ca.SX.sym("dt")
         self.field = ca.SX.sym("h", 3)
         self.blocks, self.terms, self.parameters = [], [], []
+        self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
         for pname in BASE_PARAMETERS:
@@ -142,6 +144,32 @@ class Model:
         self.parameters.append(par)
         self._symbols[name] = sym
         return sym
+
+    def solver(self, tol=None, min_steps=None, max_steps=None):
+        """The model's own solver settings: the defaults of its ``solve_tol`` (the
+        estimated error left at which the Gauss-Newton loop stops, rad) and
+        ``solve_max_iter`` (most steps per sample) parameters, and the least steps per
+        sample before the stopping rule may stop, ``min_steps`` (default 1 for least
+        squares, 2 with a robust loss: ``problem.iterate``). A model whose residual is
+        strongly nonlinear in a block sets ``min_steps=2``, so that the rate of
+        convergence is measured rather than assumed from one step."""
+        for name, value in (("solve_tol", tol), ("solve_max_iter", max_steps)):
+            if value is None:
+                continue
+            i = next(i for i, par in enumerate(self.parameters) if par.name == name)
+            par = self.parameters[i]
+            try:
+                value = par.check(value)
+            except ValueError as err:
+                raise ModelError(f"model {self.name!r}: {err}") from None
+            self.parameters[i] = dataclasses.replace(par, default=value)
+        if min_steps is not None:
+            max_default = next(p.default for p in self.parameters if p.name == "solve_max_iter")
+            if isinstance(min_steps, bool) or not isinstance(min_steps, int) or not 1 <= min_steps <= max_default:
+                raise ModelError(f"model {self.name!r}: min_steps must be an integer in [1, solve_max_iter = "
+                                 f"{max_default}], got {min_steps!r}")
+            self.min_steps = min_steps
+        self.derived.clear()
 
     def symbol(self, name):
         """The symbol of a declared parameter."""
