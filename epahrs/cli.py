@@ -56,9 +56,16 @@ def _compare_model(args, model):
     from .outputs import write_json
     from .toolkit.compare import TOLERANCE_VS_PYTHON, compare_model
 
-    r = compare_model(model, args.scenario, args.real, args.config, args.samples, params=_model_params(args, model))
+    log = None
+    if args.input:
+        from .evaluation.data import read_log
+
+        log = read_log(args.input, frame=args.frame)
+    r = compare_model(model, args.scenario, args.real, args.config, args.samples, params=_model_params(args, model),
+                      log=log)
+    where = f"{log.name}, frame {log.frame}" if log else f"{args.scenario}, preset {args.config}"
     print(f"model {model.name}: generated C ({args.real}) vs its IPOPT reference and its Python Gauss-Newton run, "
-          f"{args.scenario}, preset {args.config}, {r['samples']} samples")
+          f"{where}, {r['samples']} samples")
     print(f"  worst attitude difference, C vs IPOPT       {r['max_angle_diff_deg']:.3e} deg "
           f"(tolerance {r['tolerance_deg']:g})")
     print(f"  worst attitude difference, Python vs IPOPT  {r['max_angle_diff_python_vs_ipopt_deg']:.3e} deg")
@@ -78,8 +85,9 @@ def _compare(args):
     model = _model(args)
     if model is not None:
         return _compare_model(args, model)
-    if args.samples is not None:
-        raise ValueError("--samples shortens a model's comparison: give --model too")
+    if args.samples is not None or args.input:
+        raise ValueError(f"{'--samples' if args.input is None else '--input'} is for a model's comparison: "
+                         "give --model too")
     if args.param:
         raise ValueError("--param on compare sets a model's parameters: give --model too (the built-in's "
                          "comparison runs its presets, --config)")
@@ -455,6 +463,9 @@ def build_parser():
     cmp_.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     cmp_.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
     cmp_.add_argument("--samples", type=int, metavar="N", help="with --model: the first N updates only (default: all)")
+    cmp_.add_argument("--input", metavar="LOG", help="with --model: your own log (CSV, bag, BROAD HDF5) in place of "
+                                                      "--scenario")
+    cmp_.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="with --input: its navigation frame")
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
     perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")

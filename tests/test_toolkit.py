@@ -525,3 +525,33 @@ def test_a_model_sets_its_own_solver_settings(tmp_path):
         path.write_text(DIP_MODEL + call + "\n")
         with pytest.raises(ModelError, match=words):
             load_model(f"{path}:model")
+
+
+@needs_cc
+def test_compare_a_model_on_the_users_own_log(tmp_path):
+    """`compare --model M --input LOG`: the C and the Python run against IPOPT on a CSV
+    log of the user's (a slow turn with noise, one sample with a NaN gyro that every
+    engine skips alike), the figures as on a scenario."""
+    from epahrs.evaluation.simulator import simulate
+
+    rec = simulate(lambda t: np.array([0.2, -0.1, 0.3 * np.sin(t)]), lambda t: np.zeros(3), 4.0, 100.0,
+                   frame="ENU", seed=5)
+    n = len(rec.t)
+    cols = np.column_stack([rec.t, rec.gyr, rec.acc, rec.mag])
+    cols[150, 1] = np.nan
+    np.savetxt(tmp_path / "log.csv", cols, delimiter=",", comments="", fmt="%.12g",
+               header="t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z")
+    example = os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py")
+    res = subprocess.run([sys.executable, "-m", "epahrs.cli", "compare", "--model", f"{example}:model", "--input",
+                          "log.csv", "--json", "c.json"], cwd=tmp_path, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    import json
+
+    data = json.loads((tmp_path / "c.json").read_text())
+    assert data["scenario"] == "log" and data["samples"] == n - 1 and data["ok"]
+    # measured 1.2e-6° and 0: a skipped sample handled differently by one engine is degrees off
+    assert data["max_angle_diff_deg"] <= 1e-5 and data["max_state_diff_vs_python"] <= 1e-10
+    assert "log, frame ENU" in res.stdout
+    bad = subprocess.run([sys.executable, "-m", "epahrs.cli", "compare", "--input", "log.csv"], cwd=tmp_path,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "--input is for a model's comparison" in bad.stderr

@@ -1,7 +1,9 @@
 """``epahrs compare --model``: a model's generated C against its IPOPT reference and
-against its Python Gauss-Newton run, on a scenario."""
+against its Python Gauss-Newton run, on a scenario or on the user's own log."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -9,6 +11,7 @@ from ..config import preset
 from ..evaluation import metrics, scenarios
 from .estimator import ModelEstimator
 from .loader import CModel
+from .logs import run_model_log
 
 #: Worst attitude difference of the C to the IPOPT run, degrees.
 TOLERANCE_DEG = {"double": 0.01, "float": 0.05}
@@ -50,13 +53,34 @@ def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("
     return out
 
 
+def log_runs(model, log, samples=None, reals=("double", "float"), progress=None, params=None):
+    """``{engine: (N, nx) estimates}`` as :func:`runs`, on ``log`` (a
+    :class:`~epahrs.evaluation.data.Log`) by the rule of ``epahrs run --model``
+    (``toolkit.logs.run_model_log``: started on sample 0, a refused sample skipped); its
+    first ``samples + 1`` samples (all when ``None``)."""
+    n = len(log) if samples is None else min(len(log), samples + 1)
+    head = dataclasses.replace(log, **{f: getattr(log, f)[:n] for f in ("t", "gyr", "acc", "mag")},
+                               q_ref=None, movement=None)
+    engines = [("ipopt", "ipopt", None), ("python", "python", None)] + [(f"c_{r}", "c", r) for r in reals]
+    out = {}
+    for name, engine, real in engines:
+        out[name] = run_model_log(model, head, engine, real or "double", params,
+                                  None if progress is None else (lambda k, name=name: progress(name, k)))[0][1:]
+    return out
+
+
 def compare_model(model, scenario="paper-sim", real="double", config="scenarios", samples=None, progress=None,
-                  params=None):
+                  params=None, log=None):
     """The figures of ``epahrs compare --model``: ``max_angle_diff_deg`` (the C against
     IPOPT), ``max_quat_diff_vs_python`` (the C against the Python run of the same
     solver), ``ok`` within :data:`TOLERANCE_DEG` (and, in double,
-    :data:`TOLERANCE_VS_PYTHON`)."""
-    res = runs(model, scenario, config, samples, (real,), progress, params)
+    :data:`TOLERANCE_VS_PYTHON`); on ``log`` (:func:`log_runs`) if given, else on
+    ``scenario`` with the parameters of preset ``config``."""
+    if log is None:
+        res = runs(model, scenario, config, samples, (real,), progress, params)
+    else:
+        res = log_runs(model, log, samples, (real,), progress, params)
+        scenario, config = log.name, None
     c, q = res[f"c_{real}"], model.slices()[model.quaternion_block.name]
     out = {"model": model.name, "scenario": scenario, "real": real, "config": config, "samples": len(c),
            "reference": "ipopt",
