@@ -325,11 +325,12 @@ def _run(args):
         x, bias, report = run_ours(log, config, args.engine, args.real, progress=progress)
         q, what = x[:, :4], f"{args.preset} preset"
     else:
-        from .toolkit.logs import run_model_log, write_model_csv
+        from .toolkit.logs import report as refusals, run_model_log, write_model_csv
 
-        x, skipped = run_model_log(model, log, args.engine, args.real, _model_params(args, model), progress)
+        params = _model_params(args, model)
+        x, skipped = run_model_log(model, log, args.engine, args.real, params, progress)
         q, what = x[:, model.slices()[model.quaternion_block.name]], f"model {model.name}"
-        report = f"{len(skipped)} samples refused and skipped" if skipped else "no bad sample"
+        report = refusals(model, log, x, skipped, params)
     bar.close()
     if kind == "csv":
         if model is None:

@@ -555,3 +555,46 @@ def test_compare_a_model_on_the_users_own_log(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "epahrs.cli", "compare", "--input", "log.csv"], cwd=tmp_path,
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "--input is for a model's comparison" in bad.stderr
+
+
+GATED_MODEL = textwrap.dedent('''
+    import casadi as ca
+    from epahrs.toolkit import Model, rotate_to_body, time_weight
+
+    model = Model("gated_offset")
+    q, c = model.quaternion("q"), model.vector("c", 1)
+    model.term("acc", (rotate_to_body(q.x, -model.gravity) - model.acc) / model.g0, weight=time_weight(model.dt, 1.0))
+    model.term("heading", rotate_to_body(q.x, model.field) - model.mag / ca.norm_2(model.mag), weight=0.01)
+    model.term("q_prior", q.hat - q.x)
+    model.term("c_obs", c.x - 1, gate=ca.norm_2(model.acc) < 20)  # the only term on c
+''')
+
+
+@needs_cc
+def test_a_refused_sample_names_its_cause(tmp_path):
+    """Parameters that make a weight infinite are refused before the run, naming the
+    term; a sample whose gate leaves a block free is refused by the C and the Python
+    alike, and `run` says which block and which term, not only how many."""
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
+    with pytest.raises(ValueError, match="with tau_bias=inf: the weight of term 'b_prior' is inf"):
+        ModelEstimator(model, params={"tau_bias": float("inf")})
+    (tmp_path / "gated.py").write_text(GATED_MODEL)
+    n = 300
+    t = np.arange(n) * 0.01
+    acc = np.tile([0.0, 0.0, 9.81], (n, 1))
+    acc[100] *= 3  # 29 m/s²: the gate of c_obs is off at this sample alone
+    cols = np.column_stack([t, np.zeros((n, 3)), acc, np.tile([0.0, 20.0, -40.0], (n, 1))])
+    np.savetxt(tmp_path / "log.csv", cols, delimiter=",", comments="", fmt="%.9g",
+               header="t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z")
+    for engine in ("c", "python"):
+        res = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--model", "gated.py:model", "--input",
+                              "log.csv", "--output", "m.csv", "--engine", engine], cwd=tmp_path, capture_output=True,
+                             text=True)
+        assert res.returncode == 0, res.stderr
+        assert ("1 samples refused and skipped; the first, sample 100: no Gauss-Newton step: the terms do not "
+                "determine c[0] (weighted 0 here: c_obs)") in res.stdout, res.stdout
+    bad = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--model", "examples/bias_state.py:model",
+                          "--input", str(tmp_path / "log.csv"), "--output", str(tmp_path / "b.csv"), "--param",
+                          "tau_bias=inf"], cwd=os.path.join(os.path.dirname(__file__), ".."), capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and "the weight of term 'b_prior' is inf" in bad.stderr, bad.stderr

@@ -138,30 +138,57 @@ def _random_point(model, built, rng):
     return x, rng.normal(size=3) * 0.1, rng.normal(size=3) * 3, rng.normal(size=3), 0.01, h / np.linalg.norm(h)
 
 
-def check_determined(model, built):
-    """Refuse a model whose terms leave a direction of the state free: the Gauss-Newton
-    matrix, at three random points with every gate on, is singular."""
+def _tangent_names(model):
+    """A name for each direction of the tangent space, in the order of ``x``."""
+    return [f"{b.name}[{i}]" if b.kind == "vector" else f"{b.name} (rotation {i})"
+            for b in model.blocks for i in range(b.dof)]
+
+
+def normal_matrix_function(model, weights):
+    """``H(x, xhat, x_prev, sample…)``: the Gauss-Newton matrix (tangent space) of the
+    terms with ``weights`` (one expression per term; symbols become inputs ``w``)."""
     blocks = [(b.kind, b.x) for b in model.blocks]
-    terms = [(ca.SX(t.weight), t.residual, t.loss) for t in model.terms]
-    H, _ = normal_equations(blocks, terms)
-    H = ca.tril2symm(ca.tril(H))
-    fn = ca.Function("H", [model.stacked("x"), model.stacked("hat"), model.stacked("prev"), *_sample_symbols(model)],
-                     [H])
+    H, _ = normal_equations(blocks, [(wt, t.residual, t.loss) for wt, t in zip(weights, model.terms)])
+    inputs = [model.stacked("x"), model.stacked("hat"), model.stacked("prev"), *_sample_symbols(model)]
+    return ca.tril2symm(ca.tril(H)), inputs
+
+
+def why_singular(model, H, w):
+    """Why the Gauss-Newton matrix ``H`` (numbers) with the term weights ``w`` gives no
+    step, in words naming the term or block; ``None`` if it is regular."""
+    bad = [(t.name, v) for t, v in zip(model.terms, w) if not np.isfinite(v)]
+    if bad:
+        return f"the weight of term {bad[0][0]!r} is {bad[0][1]:g}"
+    if not np.all(np.isfinite(H)):
+        return "the Gauss-Newton matrix is not finite"
+    vals, vecs = np.linalg.eigh(H)
+    if vals[0] > 1e-9 * max(vals[-1], 1e-300):
+        return None
+    off = [t.name for t, v in zip(model.terms, w) if v == 0]
+    return (f"the terms do not determine {_tangent_names(model)[int(np.argmax(np.abs(vecs[:, 0])))]}"
+            + (f" (weighted 0 here: {', '.join(off)})" if off else ""))
+
+
+def check_determined(model, built, p=None, error=ModelError, where=""):
+    """Refuse parameters ``p`` (default: the model's defaults) with which the terms
+    leave a direction of the state free, or weigh a term by a non-finite number: the
+    Gauss-Newton matrix at three random points with every gate on is singular (raises
+    ``error`` naming the term or block)."""
+    if "check_H" not in built.functions:
+        weights = [ca.SX(t.weight) for t in model.terms]
+        H, inputs = normal_matrix_function(model, weights)
+        built.functions["check_H"] = ca.Function("check_H", inputs, [H, ca.vertcat(*weights)])
+    fn = built.functions["check_H"]
     rng = np.random.default_rng(0)
-    p = model.defaults()
-    names = [f"{b.name}[{i}]" if b.kind == "vector" else f"{b.name} (rotation {i})"
-             for b in model.blocks for i in range(b.dof)]
+    p = model.defaults() if p is None else p
     for _ in range(3):
         x, gyr, acc, mag, dt, h = _random_point(model, built, rng)
-        Hn = np.array(fn(x, x, x, gyr, acc, mag, dt, h, p))
-        vals, vecs = np.linalg.eigh(Hn)
-        if not np.all(np.isfinite(vals)):
-            raise ModelError(f"model {model.name!r}: the Gauss-Newton matrix is not finite at a random point")
-        if vals[0] > 1e-9 * max(vals[-1], 1e-300):
+        Hn, w = (np.array(v) for v in fn(x, x, x, gyr, acc, mag, dt, h, p))
+        reason = why_singular(model, Hn, w.ravel())
+        if reason is None:
             return
-    free = names[int(np.argmax(np.abs(vecs[:, 0])))]
-    raise ModelError(f"model {model.name!r}: the terms do not determine {free}: give it a prior or a residual "
-                     "that depends on it")
+    raise error(f"model {model.name!r}{where}: {reason}: give the block a prior or a residual that depends on it"
+                if reason.startswith("the terms") else f"model {model.name!r}{where}: {reason}")
 
 
 def build(model):
@@ -197,6 +224,9 @@ def build(model):
                                    ["f"])
     qs = ca.SX.sym("q", 4)
     fns["euler"] = ca.Function(f"{model.name}_kernel_euler", [qs], [to_euler(qs)], ["q"], ["rpy"])
+    H, inputs = normal_matrix_function(model, [w[i] for i in range(len(model.terms))])
+    fns["normal"] = ca.Function(f"{model.name}_normal", [*inputs, w], [H], ["x", "xhat", "x_prev", *names, "w"],
+                                ["H"])
     built = Built(model, fns)
     check_determined(model, built)
     return built

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..checks import check_sample, check_vector, finite_with_unit
 from ..symbolic.problem import IPOPT_OPTIONS, iterate
+from .derive import why_singular
 
 SOLVERS = ("ipopt", "embedded")
 
@@ -115,7 +116,10 @@ class ModelEstimator:
             x[self._q] /= np.linalg.norm(x[self._q])
             self.iterations = 0
         if not finite_with_unit(x, self._q):
-            raise ValueError(f"sample {k}: non-finite or invalid result; the state is unchanged")
+            H = np.array(self.built["normal"](x=xhat, xhat=xhat, x_prev=self.x, w=w, **sample)["H"])
+            reason = why_singular(self.model, H, w)
+            raise ValueError(f"sample {k}: " + (f"no Gauss-Newton step: {reason}" if reason else
+                                                "non-finite or invalid result") + "; the state is unchanged")
         self.x, self.prediction, self.weights = x, xhat, w
         self.samples += 1
         return self.x.copy()

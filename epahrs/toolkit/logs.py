@@ -47,6 +47,28 @@ def run_model_log(model, log, engine="c", real="double", params=None, progress=N
     return x, skipped
 
 
+def refusal(model, log, x, k, params=None):
+    """Why sample ``k`` of ``log`` was refused after the estimates ``x`` (of
+    :func:`run_model_log`): the sample replayed in Python from ``x[k − 1]``, whose
+    message names the field, or the term or block that gave no step."""
+    est = ModelEstimator(model, "embedded", {"frame": log.frame, **(params or {})})
+    est.init(acc=log.acc[0], mag=log.mag[0])
+    est.init(x=x[k - 1], h=est.h)
+    est.samples = k
+    try:
+        est.update(log.gyr[k], log.acc[k], log.mag[k], log.t[k] - log.t[k - 1])
+    except ValueError as err:
+        return str(err)
+    return f"sample {k}: refused by the C, accepted by the Python run of the same solver"
+
+
+def report(model, log, x, skipped, params=None):
+    """One line on the refused samples of a run: how many, and why the first was."""
+    if not skipped:
+        return "no bad sample"
+    return f"{len(skipped)} samples refused and skipped; the first, {refusal(model, log, x, skipped[0], params)}"
+
+
 def csv_header(model):
     """``t``, then each block's entries: ``qw,qx,qy,qz`` for the quaternion, ``NAME_i``
     for the others."""

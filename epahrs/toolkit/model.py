@@ -34,7 +34,7 @@ import numpy as np
 from ..parameters import BY_NAME, Parameter
 from ..symbolic.quaternion import exp, product
 from ..symbolic.scalar import exp_neg
-from .derive import ModelError, build
+from .derive import ModelError, build, check_determined
 from .losses import Loss, Quadratic
 
 #: Every model has these parameters of ``parameters.PARAMETERS``: its frame, gravity
@@ -266,12 +266,20 @@ class Model:
 
     def param_vector(self, values=None):
         """The runtime vector of the defaults with ``values`` (``{name: value}``)
-        changed, each checked against its range."""
+        changed, each checked against its range, and refused (``ValueError`` naming the
+        term or block) if with them the terms weigh a term by a non-finite number or
+        leave a direction of the state free (``derive.check_determined``)."""
         values = dict(values or {})
         unknown = set(values) - {par.name for par in self.parameters}
         if unknown:
             raise ValueError(f"model {self.name!r} has no parameter {sorted(unknown)[0]!r}")
-        return np.array([par.number(par.check(values.get(par.name, par.default))) for par in self.parameters])
+        p = np.array([par.number(par.check(values.get(par.name, par.default))) for par in self.parameters])
+        changed = {k: v for k, v in values.items() if k not in ("frame", "solve_tol", "solve_max_iter")}
+        if changed:
+            check_determined(self, self.build(), p, ValueError,
+                             " with " + ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                                                  for k, v in changed.items()))
+        return p
 
     def build(self):
         """Check the model and derive its Functions (:func:`~epahrs.toolkit.derive.build`,
