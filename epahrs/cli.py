@@ -164,7 +164,7 @@ def _perf_model(args, model, progress):
         v = r.get(key)
         return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
 
-    print(f"model {model.name}: one epahrs_update (tracking, paper-sim samples; see epahrs/codegen/perf.py):")
+    print(f"model {model.name}: one {model.name}_update (tracking, paper-sim samples; see epahrs/codegen/perf.py):")
     print(f"  x86-64 gcc -O2, double / float, instructions (callgrind)  {fmt('x86_instructions_per_update')} / "
           f"{fmt('x86_instructions_per_update_float')}")
     print(f"  Cortex-M4F -Os, float, instructions (QEMU trace)          {fmt('m4f_instructions_per_update')}")

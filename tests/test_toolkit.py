@@ -132,8 +132,9 @@ def test_model_outside_the_package_end_to_end(tmp_path):
     cli = subprocess.run([sys.executable, "-m", "epahrs.cli", "generate", "--model", f"{path}:build", "--out",
                           str(out)], capture_output=True, text=True)
     assert cli.returncode == 0, cli.stderr
-    header = (out / "include" / "epahrs.h").read_text()
-    for api in ("epahrs_init(", "epahrs_update(", "epahrs_get_q(", "epahrs_strerror(", "epahrs_real delta;"):
+    header = (out / "include" / "tilt_heading.h").read_text()
+    for api in ("tilt_heading_init(", "tilt_heading_update(", "tilt_heading_get_q(", "tilt_heading_strerror(",
+                "tilt_heading_real delta;", "TILT_HEADING_OK"):
         assert api in header
     make = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True)
     assert make.returncode == 0, make.stderr
@@ -488,14 +489,14 @@ def test_float_c_of_a_model_does_float_arithmetic_only(tmp_path):
     cli = subprocess.run([sys.executable, "-m", "epahrs.cli", "generate", "--model", f"{path}:model", "--out",
                           str(out)], capture_output=True, text=True)
     assert cli.returncode == 0, cli.stderr
-    header = (out / "include" / "epahrs.h").read_text()
+    header = (out / "include" / "dip_state.h").read_text()
     assert "From libm (double/float build): atan2/atan2f, cos/cosf, sin/sinf, sqrt/sqrtf." in header
     make = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True)
     assert make.returncode == 0, make.stderr
     assert "-Wdouble-promotion" in (out / "Makefile").read_text()
     # (the compiler may fuse sin and cos of one angle into sincos)
     for real, suffix in (("float", "f"), ("double", "")):
-        nm = subprocess.run(["nm", "-u", str(out / "build" / f"libepahrs_{real}.a")], capture_output=True,
+        nm = subprocess.run(["nm", "-u", str(out / "build" / f"libdip_state_{real}.a")], capture_output=True,
                             text=True).stdout
         called = {n for n in re.findall(r"U (\w+)", nm) if not n.startswith("_") and n not in ("memcpy", "memset")
                   and "kernel" not in n}
@@ -513,7 +514,7 @@ def test_a_model_sets_its_own_solver_settings(tmp_path):
     model = load_model(f"{path}:model")
     defaults = dict(zip([p.name for p in model.parameters], model.defaults()))
     assert defaults["solve_tol"] == 1e-6 and defaults["solve_max_iter"] == 8 and model.build().min_iterations == 2
-    assert "MIN_ITER 2 " in sources(model, examples=False)["src/epahrs.c"]
+    assert "MIN_ITER 2 " in sources(model, examples=False)["src/dip_state.c"]
     path.write_text(DIP_MODEL + "model.solver(min_steps=2)\n")
     res = runs(load_model(f"{path}:model"))
     from epahrs.evaluation import metrics
@@ -598,3 +599,59 @@ def test_a_refused_sample_names_its_cause(tmp_path):
                           "tau_bias=inf"], cwd=os.path.join(os.path.dirname(__file__), ".."), capture_output=True,
                          text=True)
     assert bad.returncode == 2 and "the weight of term 'b_prior' is inf" in bad.stderr, bad.stderr
+
+
+TWO_MODELS_MAIN = r"""
+#include <stdio.h>
+#include "bias_state.h"
+#include "huber_accelerometer.h"
+int main(void) {
+    bias_state_config ca; bias_state_state sa;
+    huber_accelerometer_config cb; huber_accelerometer_state sb;
+    const double gyr[3] = {0.01, -0.02, 0.03}, acc[3] = {0.3, -0.2, 9.8}, mag[3] = {5, 20, -40};
+    double qa[4], qb[4];
+    bias_state_config_default(&ca);
+    huber_accelerometer_config_default(&cb);
+    if (bias_state_init(&sa, &ca, acc, mag) != BIAS_STATE_OK) return 1;
+    if (huber_accelerometer_init(&sb, &cb, acc, mag) != HUBER_ACCELEROMETER_OK) return 2;
+    for (int k = 0; k < 100; k++) {
+        if (bias_state_update(&sa, &ca, gyr, acc, mag, 0.01) != BIAS_STATE_OK) return 3;
+        if (huber_accelerometer_update(&sb, &cb, gyr, acc, mag, 0.01) != HUBER_ACCELEROMETER_OK) return 4;
+    }
+    bias_state_get_q(&sa, qa);
+    huber_accelerometer_get_q(&sb, qb);
+    printf("%.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", qa[0], qa[1], qa[2], qa[3], qb[0], qb[1], qb[2], qb[3]);
+    return 0;
+}
+"""
+
+
+@needs_cc
+def test_two_models_link_into_one_program(tmp_path):
+    """Each model's C names carry its name (`bias_state_update`, `BIAS_STATE_OK`,
+    `bias_state.h`, `libbias_state_double.a`): two generated libraries link into one
+    program (-Werror), and each gives what its Python Gauss-Newton run gives."""
+    examples = os.path.join(os.path.dirname(__file__), "..", "examples")
+    libs = []
+    for name in ("bias_state", "huber_accelerometer"):
+        out = tmp_path / name
+        gen = subprocess.run([sys.executable, "-m", "epahrs.cli", "generate", "--model",
+                              os.path.join(examples, f"{name}.py") + ":model", "--out", str(out)],
+                             capture_output=True, text=True)
+        assert gen.returncode == 0, gen.stderr
+        make = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True)
+        assert make.returncode == 0, make.stderr
+        libs += ["-I" + str(out / "include"), str(out / "build" / f"lib{name}_double.a")]
+    (tmp_path / "main.c").write_text(TWO_MODELS_MAIN)
+    cc = subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", str(tmp_path / "main.c"),
+                         *libs, "-lm", "-o", str(tmp_path / "two")], capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr
+    run = subprocess.run([str(tmp_path / "two")], capture_output=True, text=True)
+    assert run.returncode == 0, run.returncode
+    got = np.array(run.stdout.split(), dtype=float)
+    for i, name in enumerate(("bias_state", "huber_accelerometer")):
+        est = ModelEstimator(load_model(os.path.join(examples, f"{name}.py") + ":model"), "embedded")
+        est.init(acc=[0.3, -0.2, 9.8], mag=[5, 20, -40])
+        for _ in range(100):
+            est.update([0.01, -0.02, 0.03], [0.3, -0.2, 9.8], [5, 20, -40], 0.01)
+        assert np.abs(got[4 * i:4 * i + 4] - est.quaternion).max() <= 1e-12, name

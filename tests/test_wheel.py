@@ -89,4 +89,4 @@ def test_a_model_file_with_the_installed_package(installed):
     assert open(work / "m.csv").readline().strip() == "t,qw,qx,qy,qz,a_0,a_1,a_2"
     run([bin_ / "epahrs", "generate", "--model", "my_model.py:model", "--out", "gm"], cwd=work, env=env(work))
     run(["make", "-C", work / "gm", "-s"], cwd=work)
-    assert (work / "gm" / "build" / "libepahrs_float.a").is_file()
+    assert (work / "gm" / "build" / "libhuber_accelerometer_float.a").is_file()  # C names carry the model's

@@ -192,6 +192,34 @@ def generate(out_dir, step="closed_form"):
     return sorted(files)
 
 
+#: The prefix of the built-in library's C names; a toolkit model's are its name.
+PREFIX = "epahrs"
+
+
+def c_prefixed(text, prefix):
+    """``text`` (C, a Makefile, a README) with the names of the C API carrying
+    ``prefix`` in place of :data:`PREFIX`: ``epahrs_update`` → ``PREFIX_update``,
+    ``EPAHRS_OK`` → ``PREFIX_OK``, ``epahrs.h``/``epahrs.c``, ``libepahrs_``; so that two
+    generated libraries link into one program."""
+    if prefix == PREFIX:
+        return text
+    text = re.sub(rf"\b{PREFIX}_", f"{prefix}_", text)
+    text = re.sub(rf"(?:\b|(?<=-D)){PREFIX.upper()}_", f"{prefix.upper()}_", text)  # -DEPAHRS_FLOAT too
+    text = re.sub(rf"\blib{PREFIX}_", f"lib{prefix}_", text)
+    return re.sub(rf"\b{PREFIX}\.([ch])\b", rf"{prefix}.\1", text)
+
+
+def api_prefix(gen):
+    """The prefix of the C names of the library generated into ``gen``: the name of its
+    API header (``include/PREFIX.h``; the built-in's also has ``epahrs_torque.h``)."""
+    if os.path.isfile(os.path.join(gen, "include", f"{PREFIX}.h")):
+        return PREFIX
+    found = [f[:-2] for f in os.listdir(os.path.join(gen, "include")) if f.endswith(".h")]
+    if len(found) != 1:
+        raise ValueError(f"{gen}/include: expected one API header, found {sorted(found)}")
+    return found[0]
+
+
 def write_tree(out_dir, files):
     """Write ``{path: text}`` into ``out_dir``, replaced whole, only if it is empty or
     was written here (its README.md starts with :data:`MARKER`): no user folder is

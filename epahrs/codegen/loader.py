@@ -147,7 +147,14 @@ def external_kernel(name, lib=None):
 class CApi:
     """What the ctypes drivers of a generated library share (``lib``, ``state``,
     ``c_config``, ``c_real`` and ``samples`` theirs): vectors in the build's precision,
-    a status code as a ``ValueError`` naming it, ``epahrs_update``."""
+    a status code as a ``ValueError`` naming it, ``PREFIX_update``; ``prefix`` the
+    library's C names' (``codegen.generate.c_prefixed``)."""
+
+    prefix = "epahrs"
+
+    def _fn(self, name):
+        """The library's function ``PREFIX_name``."""
+        return getattr(self.lib, f"{self.prefix}_{name}")
 
     def _vec(self, v, n):
         return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
@@ -157,8 +164,8 @@ class CApi:
             raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
 
     def update(self, gyr, acc, mag, dt):
-        status = self.lib.epahrs_update(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
-                                        self._vec(mag, 3), self.c_real(dt))
+        status = self._fn("update")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                    self._vec(mag, 3), self.c_real(dt))
         self._check(status, f"sample {self.samples}")
         self.samples += 1
         return self.estimate

@@ -49,7 +49,7 @@ import time
 
 import numpy as np
 
-from .generate import generate
+from .generate import api_prefix, c_prefixed, generate
 from .loader import run_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
@@ -74,12 +74,13 @@ def _callgrind_update(gen, real, updates):
     ex = os.path.join(gen, "examples", "cortex-m")
     exe = os.path.join(ex, "build", f"bench_host_{real}_{updates}")
     os.makedirs(os.path.dirname(exe), exist_ok=True)
-    flags = ["-DEPAHRS_FLOAT"] if real == "float" else []
+    api = api_prefix(gen)
+    flags = [f"-D{api.upper()}_FLOAT"] if real == "float" else []
     run_tool(["cc", "-std=c99", "-O2", *flags, f"-DBENCH_UPDATES={updates}", "-I" + os.path.join(gen, "include"),
           "-I" + os.path.join(gen, "src"), "-I" + ex, os.path.join(ex, "bench.c"),
-          os.path.join(gen, "src", "epahrs.c"), kernels_source(gen, real), "-lm", "-o", exe])
+          os.path.join(gen, "src", f"{api}.c"), kernels_source(gen, real), "-lm", "-o", exe])
     out = exe + ".callgrind"
-    run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--toggle-collect=epahrs_update", exe])
+    run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", f"--toggle-collect={api}_update", exe])
     with open(out) as fh:
         return int(re.search(r"^(?:summary|totals): (\d+)", fh.read(), re.M).group(1))
 
@@ -95,7 +96,7 @@ def _bench_elf(gen, target, new_dt=False):
     changes at every update, built apart (``bench_TARGET_new_dt.elf``)."""
     ex = os.path.join(gen, "examples", "cortex-m")
     elf = os.path.join(ex, "build", f"bench_{target}.elf")
-    flags = f"-Os -ffunction-sections -fdata-sections -DEPAHRS_FLOAT -DBENCH_UPDATES={UPDATES[target]}"
+    flags = f"-Os -ffunction-sections -fdata-sections -D{api_prefix(gen).upper()}_FLOAT -DBENCH_UPDATES={UPDATES[target]}"
     if not new_dt:
         run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS={flags}"], cwd=ex)
         return elf
@@ -111,7 +112,7 @@ def _trace(elf, target, tmp):
     """The QEMU execution trace of ``elf`` (one line per instruction) and the address
     of ``epahrs_bench_mark``."""
     mark = run_tool(["arm-none-eabi-nm", elf]).stdout
-    addr = int(re.search(r"^([0-9a-f]+) T epahrs_bench_mark$", mark, re.M).group(1), 16) & ~1
+    addr = int(re.search(r"^([0-9a-f]+) T \w+_bench_mark$", mark, re.M).group(1), 16) & ~1
     trace = os.path.join(tmp, "trace.log")
     run_tool(["qemu-system-arm", "-M", MACHINES[target], "-nographic", "-semihosting", "-singlestep",
               "-d", "exec,nochain", "-D", trace, "-kernel", elf], timeout=600)
@@ -199,9 +200,10 @@ def _objects(gen, target, tmp, extra=()):
     """The library's two float objects for ``target``; returns their paths."""
     flags = {"m4f": M4F, "m0": M0}[target]
     objs = []
-    for src in (os.path.join(gen, "src", "epahrs.c"), kernels_source(gen, "float")):
+    api = api_prefix(gen)
+    for src in (os.path.join(gen, "src", f"{api}.c"), kernels_source(gen, "float")):
         obj = os.path.join(tmp, f"{target}_{os.path.basename(src)}.o")
-        run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-DEPAHRS_FLOAT", *extra,
+        run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", f"-D{api.upper()}_FLOAT", *extra,
               "-I" + os.path.join(gen, "include"), "-c", src, "-o", obj], cwd=tmp)
         objs.append(obj)
     return objs
@@ -237,11 +239,12 @@ def linked_flash(gen, target, what):
                 if kind.lower() in "tr":
                     own.add(name)
         main = os.path.join(tmp, "main.c")
+        api = api_prefix(gen)
         with open(main, "w") as fh:
-            fh.write('#include "epahrs.h"\n' + FLASH_MAINS[what])
+            fh.write(c_prefixed('#include "epahrs.h"\n' + FLASH_MAINS[what], api))
         elf = os.path.join(tmp, "flash.elf")
-        run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", "-DEPAHRS_FLOAT",
-              "-I" + os.path.join(gen, "include"), main, os.path.join(gen, "src", "epahrs.c"),
+        run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", f"-D{api.upper()}_FLOAT",
+              "-I" + os.path.join(gen, "include"), main, os.path.join(gen, "src", f"{api}.c"),
               kernels_source(gen, "float"), os.path.join(ex, "build", f"startup_{target}.o"),
               "-T", os.path.join(ex, "link.ld"), "-nostartfiles", "--specs=rdimon.specs", "-Wl,--gc-sections",
               "-lm", "-o", elf])
@@ -261,19 +264,20 @@ def ram(gen, target="m4f"):
                 for line in fh:
                     where, size, _ = line.split("\t")
                     frames[where.rsplit(":", 1)[-1]] = int(size)
-    with open(os.path.join(gen, "include", "epahrs.h")) as fh:
+    api = api_prefix(gen)
+    with open(os.path.join(gen, "include", f"{api}.h")) as fh:
         header = fh.read()
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
     wrappers = max(v for k, v in frames.items() if "_kernel_" in k)
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
-    model_nx = re.search(r"#define EPAHRS_NX (\d+)", header)
+    model_nx = re.search(rf"#define {api.upper()}_NX (\d+)", header)
     if model_nx:  # a toolkit model's state: x, h, iterations, samples
         state = 4 * (int(model_nx.group(1)) + 3) + 4 + 4
     else:
         state_size, n_const = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
                                for name in ("STATE_SIZE", "NCONST"))
         state = 4 * (state_size + 3 + n_const + 1) + 4 + 4 + 4  # x, h, c, c_dt, iterations, resets, samples
-    return {"state": state, "stack": frames["epahrs_update"] + wrappers + kernels}
+    return {"state": state, "stack": frames[f"{api}_update"] + wrappers + kernels}
 
 
 def timing_rows(samples=None):

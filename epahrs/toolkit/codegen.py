@@ -1,12 +1,14 @@
 """A model's C library: its kernels and the C API of the built-in one.
 
-``include/epahrs.h`` and ``src/epahrs.c`` (``epahrs_config``, ``epahrs_config_default``,
-``epahrs_config_check``, ``epahrs_init``, ``epahrs_init_state``, ``epahrs_update``, one
-``epahrs_get_<block>`` per state block, ``epahrs_get_euler``, ``epahrs_get_iterations``,
-``epahrs_strerror``) from the templates beside this module, the kernels in double and
-float from the model's Functions (``codegen.kernels.c_sources``). Each kernel call is
-written from the Function's own input and output names (:func:`kernel_call`): the
-template holds no positional wiring.
+``include/NAME.h`` and ``src/NAME.c`` (``NAME_config``, ``NAME_config_default``,
+``NAME_config_check``, ``NAME_init``, ``NAME_init_state``, ``NAME_update``, one
+``NAME_get_<block>`` per state block, ``NAME_get_euler``, ``NAME_get_iterations``,
+``NAME_strerror``; ``NAME`` the model's name, so two models link into one program) from
+the templates beside this module (written with the built-in's ``epahrs_`` names,
+``codegen.generate.c_prefixed``), the kernels in double and float from the model's
+Functions (``codegen.kernels.c_sources``). Each kernel call is written from the
+Function's own input and output names (:func:`kernel_call`): the template holds no
+positional wiring.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import os
 import string
 
 from ..checks import MAX_TURN
-from ..codegen.generate import c_parts, c_value, config_checks, config_declarations, write_tree
+from ..codegen.generate import c_parts, c_prefixed, c_value, config_checks, config_declarations, write_tree
 from ..codegen.cortex_m import samples_header
 from ..codegen.kernels import REALS, c_sources, libm_functions, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
@@ -67,7 +69,8 @@ def _getters(model):
 
 def _render(template, subst):
     with open(os.path.join(TEMPLATES, template)) as fh:
-        return string.Template(fh.read()).substitute({**subst, **c_parts(subst)})
+        text = string.Template(fh.read()).substitute({**subst, **c_parts(subst)})
+    return c_prefixed(text, subst["model_name"])
 
 
 def sources(model, examples=True):
@@ -115,8 +118,8 @@ def _sources(model):
         pack_values="\n".join(f"    p[{i}] = (epahrs_real)c->{p.name};" for i, p in enumerate(params)),
         inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
     )
-    files["include/epahrs.h"] = _render("epahrs.h.in", subst)
-    files["src/epahrs.c"] = _render("epahrs.c.in", subst)
+    files[f"include/{model.name}.h"] = _render("epahrs.h.in", subst)
+    files[f"src/{model.name}.c"] = _render("epahrs.c.in", subst)
     files["README.md"] = _render("README.md.in", subst)
     files["Makefile"] = _render("Makefile.in", subst)
     return files, subst
@@ -126,7 +129,7 @@ def _example_sources(subst):
     """``examples/cortex-m/``: the benchmark ``epahrs perf --model`` runs."""
     files = {"examples/cortex-m/bench.c": _render("cortex-m/bench.c.in", subst),
              "examples/cortex-m/Makefile": _render("cortex-m/Makefile.in", subst),
-             "examples/cortex-m/samples.h": samples_header()}
+             "examples/cortex-m/samples.h": c_prefixed(samples_header(), subst["model_name"])}
     for name in ("startup.c", "link.ld"):  # the built-in library's bare-metal start-up
         with open(os.path.join(CORTEX_M, name)) as fh:
             files[f"examples/cortex-m/{name}"] = fh.read()

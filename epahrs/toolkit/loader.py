@@ -1,7 +1,7 @@
 """A model's generated C, compiled and driven through ctypes.
 
 The structs and signatures come from the model's declaration (its parameters, its
-blocks): the same that ``toolkit.codegen`` writes into ``epahrs.h``.
+blocks): the same that ``toolkit.codegen`` writes into ``NAME.h``.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 
+from ..codegen.generate import c_prefixed
 from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir
 from .codegen import generate, sources
 from .estimator import run_updates
@@ -23,7 +24,7 @@ def source_dir(model):
     files = sources(model, examples=False)
     digest = hashlib.sha256("".join(k + v for k, v in sorted(files.items())).encode()).hexdigest()[:16]
     out = os.path.join(cache_dir(), f"model_{model.name}_{digest}")
-    if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
+    if not os.path.isfile(os.path.join(out, "include", f"{model.name}.h")):
         generate(model, out, examples=False)
     return out
 
@@ -34,26 +35,31 @@ BATCH_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch.c
 
 def build(model, real="double", src=None):
     """Compile the model's C library (``real``: double or float) and the batch entry
-    point (``batch.c``) into a shared library with the project's warning flags;
-    returns its path (cached)."""
+    point (``batch.c``, with the model's C names, beside the library's sources) into a
+    shared library with the project's warning flags; returns its path (cached)."""
     src = src or source_dir(model)
-    files = [os.path.join(src, "src", "epahrs.c"), os.path.join(src, "src", f"{model.name}_kernels_{real}.c"),
-             BATCH_SOURCE]
+    name = model.name
+    batch = os.path.join(src, "src", f"{name}_batch.c")
+    if not os.path.isfile(batch):
+        with open(BATCH_SOURCE) as fh, open(batch + ".tmp", "w") as out:
+            out.write(c_prefixed(fh.read(), name))
+        os.replace(batch + ".tmp", batch)
+    files = [os.path.join(src, "src", f"{name}.c"), os.path.join(src, "src", f"{name}_kernels_{real}.c"), batch]
     flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":
-        flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
-    return _compile(files, flags, f"model_{model.name}_{real}", None, headers=[os.path.join(src, "include", "epahrs.h")])
+        flags += [f"-D{name.upper()}_FLOAT", "-Wdouble-promotion"]
+    return _compile(files, flags, f"model_{name}_{real}", None, headers=[os.path.join(src, "include", f"{name}.h")])
 
 
 class CModel(CApi):
-    """The model's generated C (``epahrs_init``, ``epahrs_update``, the getters) with the
+    """The model's generated C (``NAME_init``, ``NAME_update``, the getters) with the
     methods of :class:`~epahrs.toolkit.ModelEstimator`; ``params``: ``{name: value}``
     over the defaults."""
 
     def __init__(self, model, real="double", params=None, lib=None):
         if real not in ("double", "float"):
             raise ValueError(f"real must be 'double' or 'float', got {real!r}")
-        self.model, self.real = model, real
+        self.model, self.real, self.prefix = model, real, model.name
         built = model.build()
         r = self.c_real = ctypes.c_double if real == "double" else ctypes.c_float
         self.dtype = np.float64 if real == "double" else np.float32
@@ -67,19 +73,18 @@ class CModel(CApi):
 
         self.lib = ctypes.CDLL(lib or build(model, real))
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
-        for fn, args in (("epahrs_init", [st, cf, vec, vec]), ("epahrs_init_state", [st, cf, vec, vec]),
-                         ("epahrs_update", [st, cf, vec, vec, vec, r]), ("epahrs_config_check", [cf]),
-                         ("epahrs_config_default", [cf])):
-            getattr(self.lib, fn).argtypes = args
-            getattr(self.lib, fn).restype = None if fn == "epahrs_config_default" else ctypes.c_int
+        for fn, args in (("init", [st, cf, vec, vec]), ("init_state", [st, cf, vec, vec]),
+                         ("update", [st, cf, vec, vec, vec, r]), ("config_check", [cf]), ("config_default", [cf])):
+            self._fn(fn).argtypes = args
+            self._fn(fn).restype = None if fn == "config_default" else ctypes.c_int
         arr = np.ctypeslib.ndpointer(self.dtype, flags="C_CONTIGUOUS")
-        self.lib.epahrs_batch_log.argtypes = [st, cf, ctypes.c_long, np.ctypeslib.ndpointer(np.float64), arr, arr,
-                                              arr, ctypes.POINTER(ctypes.c_double), arr,
-                                              np.ctypeslib.ndpointer(np.int8, flags="C_CONTIGUOUS")]
-        self.lib.epahrs_batch_log.restype = ctypes.c_long
+        self._fn("batch_log").argtypes = [st, cf, ctypes.c_long, np.ctypeslib.ndpointer(np.float64), arr, arr, arr,
+                                          ctypes.POINTER(ctypes.c_double), arr,
+                                          np.ctypeslib.ndpointer(np.int8, flags="C_CONTIGUOUS")]
+        self._fn("batch_log").restype = ctypes.c_long
         for name in [b.name for b in model.blocks] + ["euler"]:
-            getattr(self.lib, f"epahrs_get_{name}").argtypes = [st, vec]
-            getattr(self.lib, f"epahrs_get_{name}").restype = None
+            self._fn(f"get_{name}").argtypes = [st, vec]
+            self._fn(f"get_{name}").restype = None
         self.state, self.c_config = State_(), Config_()
         values = model.param_vector(params)
         for p, v in zip(model.parameters, values):
@@ -87,14 +92,14 @@ class CModel(CApi):
         self.samples = 0
 
     def init(self, acc=None, mag=None, x=None, h=None):
-        """``epahrs_init`` from a sample, or ``epahrs_init_state`` from ``x`` and ``h``."""
+        """``NAME_init`` from a sample, or ``NAME_init_state`` from ``x`` and ``h``."""
         if x is not None and h is not None:
-            status = self.lib.epahrs_init_state(self.state, self.c_config, self._vec(x, self.nx), self._vec(h, 3))
+            status = self._fn("init_state")(self.state, self.c_config, self._vec(x, self.nx), self._vec(h, 3))
         elif acc is not None and mag is not None:
-            status = self.lib.epahrs_init(self.state, self.c_config, self._vec(acc, 3), self._vec(mag, 3))
+            status = self._fn("init")(self.state, self.c_config, self._vec(acc, 3), self._vec(mag, 3))
         else:
             raise ValueError("init needs an acc and mag sample, or x and h")
-        self._check(status, "epahrs_init")
+        self._check(status, f"{self.prefix}_init")
         self.samples = 0
         return self
 
@@ -107,7 +112,7 @@ class CModel(CApi):
 
     def run_log(self, t, gyr, acc, mag, progress=None):
         """Samples 1… of a log by the rule of ``epahrs run --model`` in C
-        (``epahrs_batch_log``: updated, else skipped with the estimate carried forward;
+        (``NAME_batch_log``: updated, else skipped with the estimate carried forward;
         ``dt`` from the times ``t``), the same as per-sample calls. Returns ``(x (N, nx),
         skipped (N,) bool)``, row 0 the start."""
         n = len(t)
@@ -119,20 +124,20 @@ class CModel(CApi):
         for start in range(1, n, self.BATCH_CHUNK):
             end = min(n, start + self.BATCH_CHUNK)
             rows = [np.ascontiguousarray(np.asarray(v, dtype=float)[start:end], dtype=self.dtype) for v in (gyr, acc, mag)]
-            self.lib.epahrs_batch_log(self.state, self.c_config, end - start, t[start:end], *rows, ctypes.byref(t_last),
-                                      x[start:end], skipped[start:end])
+            self._fn("batch_log")(self.state, self.c_config, end - start, t[start:end], *rows, ctypes.byref(t_last),
+                                  x[start:end], skipped[start:end])
             if progress is not None:
                 progress(end)
         self.samples += n - 1
         return x.astype(float, copy=False), skipped.astype(bool)
 
     def block(self, name):
-        """``epahrs_get_<name>``."""
+        """``NAME_get_<name>``."""
         size = {b.name: b.size for b in self.model.blocks}.get(name) if name != "euler" else 3
         if size is None:
             raise ValueError(f"model {self.model.name!r} has no block {name!r}")
         out = (self.c_real * size)()
-        getattr(self.lib, f"epahrs_get_{name}")(self.state, out)
+        self._fn(f"get_{name}")(self.state, out)
         return np.array(out[:], dtype=float)
 
     @property
@@ -152,4 +157,4 @@ class CModel(CApi):
         return int(self.state.iterations)
 
     def config_check(self):
-        return int(self.lib.epahrs_config_check(self.c_config))
+        return int(self._fn("config_check")(self.c_config))
