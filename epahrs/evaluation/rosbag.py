@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import Log, check_log
+from .log import Log, check_log
 
 IMU, MAG, OUT = "sensor_msgs/msg/Imu", "sensor_msgs/msg/MagneticField", "geometry_msgs/msg/QuaternionStamped"
 
@@ -55,7 +55,7 @@ def _choose(connections, msgtype, wanted, what, fname):
 
 
 def read_bag(path, topics=None, frame="ENU"):
-    """A bag as a :class:`~.data.Log`; ``topics`` = ``(imu, mag)`` names, either ``None``
+    """A bag as a :class:`~.log.Log`; ``topics`` = ``(imu, mag)`` names, either ``None``
     to take the only topic of its type."""
     from rosbags.highlevel import AnyReader
 
