@@ -198,9 +198,10 @@ PREFIX = "epahrs"
 
 def c_prefixed(text, prefix):
     """``text`` (C, a Makefile, a README) with the names of the C API carrying
-    ``prefix`` in place of :data:`PREFIX`: ``epahrs_update`` → ``PREFIX_update``,
-    ``EPAHRS_OK`` → ``PREFIX_OK``, ``epahrs.h``/``epahrs.c``, ``libepahrs_``; so that two
-    generated libraries link into one program."""
+    ``prefix`` in place of :data:`PREFIX`: for ``prefix = "my_model"``, ``epahrs_update``
+    → ``my_model_update``, ``EPAHRS_OK`` (and ``-DEPAHRS_FLOAT``) → ``MY_MODEL_OK``,
+    ``epahrs.h``/``epahrs.c`` → ``my_model.h``/``.c``, ``libepahrs_`` → ``libmy_model_``;
+    so that two generated libraries link into one program."""
     if prefix == PREFIX:
         return text
     text = re.sub(rf"\b{PREFIX}_", f"{prefix}_", text)
