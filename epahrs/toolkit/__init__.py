@@ -10,12 +10,17 @@ The expression helpers below are those the built-in model is written with
 (``time_weight(Δt, τ)``: its per-sample weight of a time constant, ``dynamics.weight``).
 """
 
+from ..symbolic.dynamics import history_length, within_range
 from ..symbolic.dynamics import weight as time_weight
-from ..symbolic.quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav
+from ..symbolic.quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav, rotate_unit_to_body
+from ..symbolic.scalar import clamp, inverse_norm, smax, smin
+from ..symbolic.spline import extrapolation_coefficients as spline_coefficients
 from .derive import ModelError
 from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic
 from .model import Model, decay, propagate
 
-__all__ = ["Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "conjugate", "decay",
-           "normalize", "product", "propagate", "rotate_to_body", "rotate_to_nav", "time_weight"]
+__all__ = ["Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "clamp", "conjugate",
+           "decay", "history_length", "inverse_norm", "normalize", "product", "propagate", "rotate_to_body",
+           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "spline_coefficients", "time_weight",
+           "within_range"]

@@ -2,7 +2,7 @@
 
 ``include/NAME.h`` and ``src/NAME.c`` (``NAME_config``, ``NAME_config_default``,
 ``NAME_config_check``, ``NAME_init``, ``NAME_init_state``, ``NAME_update``, one
-``NAME_get_<block>`` per state block, ``NAME_get_euler``, ``NAME_get_iterations``,
+``NAME_get_<block>`` per state block and per signal, ``NAME_get_euler``, ``NAME_get_iterations``,
 ``NAME_strerror``; ``NAME`` the model's name, so two models link into one program) from
 the templates beside this module (written with the built-in's ``epahrs_`` names,
 ``codegen.generate.c_prefixed``), the kernels in double and float from the model's
@@ -25,18 +25,19 @@ from ..symbolic.problem import FIRST_STEP_PRIOR2
 TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
 CORTEX_M = os.path.join(os.path.dirname(TEMPLATES), "..", "codegen", "templates", "cortex-m")
 #: The kernels of the C library, in the order they are written.
-KERNELS = ("init", "predict", "weights", "step", "euler")
+KERNELS = ("init", "init_state", "predict", "weights", "step", "correct", "euler")
 
 #: Where each kernel input and output lives in the C API's functions: the names the
 #: Functions of ``toolkit.derive`` use, and the C expression of each.
+_SAMPLE = {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h",
+           "p": "p", "xhat": "xhat", "s": "sig"}
 C_NAMES = {
-    "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h"},
-    "predict": {"x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
-                "xhat": "xhat"},
-    "weights": {"xhat": "xhat", "x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
-                "w": "w"},
-    "step": {"x": "x", "xhat": "xhat", "x_prev": "s->x", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h", "p": "p",
-             "w": "w", "x_next": "x_next", "step2": "&step2"},
+    "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h", "s": "sig"},
+    "init_state": {"x": "xu", "h": "hu", "p": "p", "s": "sig"},
+    "predict": _SAMPLE,
+    "weights": {**_SAMPLE, "w": "w"},
+    "step": {**_SAMPLE, "x": "x", "w": "w", "x_next": "x_next", "step2": "&step2"},
+    "correct": {**_SAMPLE, "x": "x", "s_next": "s_next"},
     "euler": {"q": "q", "rpy": "rpy"},
 }
 
@@ -58,12 +59,13 @@ def kernel_call(fn, names, indent="    ", checked=True):
 
 def _getters(model):
     decls, defs = [], []
-    for block, sl in zip(model.blocks, model.slices().values()):
-        unit = f", {block.unit}" if block.unit else ""
-        sig = f"void epahrs_get_{block.name}(const epahrs_state *state, epahrs_real {block.name}[{block.size}])"
-        decls.append(f"{sig}; /* {block.doc or block.kind}{unit} */")
-        defs.append(f"{sig.replace('state,', 's,')} {{\n    memcpy({block.name}, s->x + {sl.start}, "
-                    f"{block.size} * sizeof *{block.name});\n}}")
+    for of, where in (("blocks", "x"), ("signals", "s")):
+        for item, sl in zip(getattr(model, of), model.slices(of).values()):
+            unit = f", {item.unit}" if item.unit else ""
+            sig = f"void epahrs_get_{item.name}(const epahrs_state *state, epahrs_real {item.name}[{item.size}])"
+            decls.append(f"{sig}; /* {item.doc or getattr(item, 'kind', 'signal')}{unit} */")
+            defs.append(f"{sig.replace('state,', 's,')} {{\n    memcpy({item.name}, s->{where} + {sl.start}, "
+                        f"{item.size} * sizeof *{item.name});\n}}")
     return "\n".join(decls), "\n\n".join(defs)
 
 
@@ -108,9 +110,11 @@ def _sources(model):
     getter_decls, getter_defs = _getters(model)
     calls = {f"call_{k}": kernel_call(built[k], C_NAMES[k], "        " if k == "step" else "    ", k != "euler")
              for k in KERNELS}
+    signals = ", ".join(f"{g.name} ({g.size})" for g in model.signals) or "none"
     subst = dict(
         libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
         blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
+        ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals,
         getter_declarations=getter_decls, getter_definitions=getter_defs, n_params=len(params), n_w=built.nw,
         terms=", ".join(t.name for t in model.terms), q_at=model.slices()[model.quaternion_block.name].start,
         kernel_arg=largest[0], kernel_res=largest[1], real_ranges=real_ranges, int_ranges=int_ranges,

@@ -2,17 +2,24 @@
 
 :func:`build` refuses a model that cannot work (:class:`ModelError`, naming the culprit)
 and derives the Functions every engine runs, each with named inputs and outputs (the
-Python estimator calls them by name, the C library's kernel calls are written from them):
+Python estimator calls them by name, the C library's kernel calls are written from them).
+One update is the sequence of DESIGN §12: predict, measure (the signals that run before
+the solve, the weights), solve, correct (the signals that read the solution):
 
-- ``init(acc, mag, p) → (x, h)``: TRIAD attitude and the field's dip from one sample,
-  the other blocks at their ``init``;
-- ``predict(x_prev, gyr, acc, mag, dt, h, p) → xhat``: every block's prediction;
-- ``weights(xhat, x_prev, gyr, acc, mag, dt, h, p) → w``: each term's weight at this
-  sample, 0 where its gate is false (computed once per sample);
-- ``step(x, xhat, x_prev, gyr, acc, mag, dt, h, p, w) → (x_next, step2)``: one
-  Gauss-Newton step on the manifold (``solvers.gauss_newton_step``);
-- ``objective(x, xhat, x_prev, gyr, acc, mag, dt, h, p, w) → f``: ``½ Σ w_i ρ_i(‖r_i‖²) / Σ w_i``,
+- ``init(acc, mag, p) → (x, h, s)``: TRIAD attitude and the field's dip from one sample,
+  the other blocks and the signals at their ``init``;
+- ``init_state(x, h, p) → s``: the signals' ``init`` for a given state (the sample the
+  attitude implies: gravity and the field in the body frame);
+- ``predict(x_prev, s_prev, gyr, acc, mag, dt, h, p) → xhat``: every block's prediction;
+- ``weights(xhat, x_prev, s_prev, …) → (w, s)``: each term's weight at this sample, 0
+  where its gate is false, and the signals after the rules that run before the solve
+  (``s``; the others still at ``s_prev``), computed once per sample;
+- ``step(x, xhat, x_prev, s_prev, s, …, w) → (x_next, step2)``: one Gauss-Newton step
+  on the manifold (``solvers.gauss_newton_step``);
+- ``objective(x, xhat, x_prev, s_prev, s, …, w) → f``: ``½ Σ w_i ρ_i(‖r_i‖²) / Σ w_i``,
   what the IPOPT reference minimises under ``qᵀq = 1``;
+- ``correct(x, xhat, x_prev, s_prev, s, …) → s_next``: the signals after the rules
+  that read the solution ``x``;
 - ``euler(q) → rpy``.
 """
 
@@ -22,12 +29,12 @@ import casadi as ca
 import numpy as np
 
 from ..symbolic.initial import field_from_sample, triad
-from ..symbolic.quaternion import normalize, to_euler
+from ..symbolic.quaternion import normalize, rotate_to_body, to_euler
 from ..symbolic.scalar import inverse_norm
 from .solvers import gauss_newton_step, normal_equations
 
-#: The inputs of the per-sample Functions, in order, after the state: ``x`` (or
-#: ``x_prev``), then these.
+#: The inputs of the per-sample Functions, in order, after the state (``x``, ``xhat``,
+#: ``x_prev``, ``s_prev``, ``s``, as each needs them).
 SAMPLE = ("gyr", "acc", "mag", "dt", "h", "p")
 
 
@@ -41,7 +48,7 @@ class Built:
     def __init__(self, model, functions):
         self.model = model
         self.functions = functions
-        self.nx, self.nw = model.nx, len(model.terms)
+        self.nx, self.nw, self.ns = model.nx, len(model.terms), model.ns
         #: Gauss-Newton steps before the stopping rule may stop: the model's own
         #: (``Model.solver``), else 1 for least squares (the first step is rated as
         #: quadratic convergence, ``problem.FIRST_STEP_PRIOR2``), 2 with a robust loss
@@ -79,15 +86,18 @@ def check(model):
     if not model.terms:
         raise ModelError(f"{name} has no residual term: add one with model.term()")
     x, hat, prev = model.stacked("x"), model.stacked("hat"), model.stacked("prev")
-    inputs = _sample_symbols(model)
+    s_prev, s_now = model.stacked("prev", "signals"), model.stacked("now", "signals")
+    inputs = [s_prev, *_sample_symbols(model)]
+    post = _check_signals(model, name, x, hat, prev, inputs)
+    pre_now = [sig.now for sig in model.signals if sig not in post]
     for b in model.blocks:
         pred = ca.SX(b.prediction)
         if pred.shape != (b.size, 1):
             raise ModelError(f"{name}: the prediction of block {b.name!r} has shape {pred.shape}, "
                              f"the block ({b.size}, 1)")
-        if _depends(pred, [x, hat]):
-            raise ModelError(f"{name}: the prediction of block {b.name!r} reads a block's x or hat; "
-                             "a prediction is made from the previous estimates (.prev)")
+        if _depends(pred, [x, hat, s_now]):
+            raise ModelError(f"{name}: the prediction of block {b.name!r} reads a block's x or hat or a signal's "
+                             "now; a prediction is made from the previous estimates (.prev)")
         foreign = _free_names(pred, [prev, *inputs])
         if foreign:
             raise ModelError(f"{name}: the prediction of block {b.name!r} uses {foreign[0]!r}, not a symbol "
@@ -107,7 +117,7 @@ def check(model):
             raise ModelError(f"{what}: the residual must be a column vector, got shape {t.residual.shape}")
         if not ca.depends_on(t.residual, x):
             raise ModelError(f"{what}: the residual does not depend on the state (no block's x in it)")
-        foreign = _free_names(t.residual, [x, hat, prev, *inputs])
+        foreign = _free_names(t.residual, [x, hat, prev, *pre_now, *inputs])
         if foreign:
             raise ModelError(f"{what}: the residual uses {foreign[0]!r}, not a symbol of this model")
         for label, expr in (("weight", t.weight), ("gate", t.gate)):
@@ -119,13 +129,44 @@ def check(model):
             if _depends(expr, [x]):
                 raise ModelError(f"{what}: the {label} depends on the state; it must be fixed for the sample "
                                  "(the prediction, the sample, the parameters)")
-            foreign = _free_names(expr, [hat, prev, *inputs])
+            foreign = _free_names(expr, [hat, prev, *pre_now, *inputs])
             if foreign:
                 raise ModelError(f"{what}: the {label} uses {foreign[0]!r}, not a symbol of this model")
         s = ca.SX.sym("s")
         foreign = _free_names(t.loss.weight(s), [s, model.p])
         if foreign:
             raise ModelError(f"{what}: the loss uses {foreign[0]!r}, not a symbol of this model")
+
+
+def _check_signals(model, name, x, hat, prev, inputs):
+    """Check each signal's init and rule; the signals whose rule runs after the solve
+    (:func:`post_solve`)."""
+    allowed = [x, hat, prev, *inputs]
+    init_allowed = [model.acc, model.mag, model.field, model.p, x]
+    for sig in model.signals:
+        what = f"{name}: signal {sig.name!r}"
+        for label, expr, ok in (("init", sig.init, init_allowed), ("rule", sig.rule, allowed)):
+            if expr.shape != (sig.size, 1):
+                raise ModelError(f"{what}: the {label} has shape {expr.shape}, the signal ({sig.size}, 1)")
+            foreign = _free_names(expr, ok)
+            if foreign:
+                later = {s.now.name() for s in model.signals[model.signals.index(sig):]}
+                raise ModelError(f"{what}: the {label} uses {foreign[0]!r}" + (
+                    ": a rule reads the now of signals declared before it" if foreign[0] in later else
+                    ", not a symbol it may read" + (" (an init reads the first acc, mag, the field, the parameters "
+                                                    "and the blocks' x)" if label == "init" else "")))
+        allowed.append(sig.now)
+    return post_solve(model)
+
+
+def post_solve(model):
+    """The signals whose rule reads the solution (a block's ``x``, or the ``now`` of
+    such a signal), so runs after the solve."""
+    x, post = model.stacked("x"), []
+    for sig in model.signals:
+        if _depends(sig.rule, [x, *[s.now for s in post]]):
+            post.append(sig)
+    return post
 
 
 def _random_point(model, built, rng):
@@ -135,7 +176,8 @@ def _random_point(model, built, rng):
         if b.kind == "quaternion":
             x[sl] /= np.linalg.norm(x[sl])
     h = rng.normal(size=3)
-    return x, rng.normal(size=3) * 0.1, rng.normal(size=3) * 3, rng.normal(size=3), 0.01, h / np.linalg.norm(h)
+    return (x, np.abs(rng.normal(size=built.ns)), rng.normal(size=3) * 0.1, rng.normal(size=3) * 3,
+            rng.normal(size=3), 0.01, h / np.linalg.norm(h))
 
 
 def _tangent_names(model):
@@ -149,7 +191,8 @@ def normal_matrix_function(model, weights):
     terms with ``weights`` (one expression per term; symbols become inputs ``w``)."""
     blocks = [(b.kind, b.x) for b in model.blocks]
     H, _ = normal_equations(blocks, [(wt, t.residual, t.loss) for wt, t in zip(weights, model.terms)])
-    inputs = [model.stacked("x"), model.stacked("hat"), model.stacked("prev"), *_sample_symbols(model)]
+    inputs = [model.stacked("x"), model.stacked("hat"), model.stacked("prev"), model.stacked("prev", "signals"),
+              model.stacked("now", "signals"), *_sample_symbols(model)]
     return ca.tril2symm(ca.tril(H)), inputs
 
 
@@ -182,8 +225,8 @@ def check_determined(model, built, p=None, error=ModelError, where=""):
     rng = np.random.default_rng(0)
     p = model.defaults() if p is None else p
     for _ in range(3):
-        x, gyr, acc, mag, dt, h = _random_point(model, built, rng)
-        Hn, w = (np.array(v) for v in fn(x, x, x, gyr, acc, mag, dt, h, p))
+        x, sig, gyr, acc, mag, dt, h = _random_point(model, built, rng)
+        Hn, w = (np.array(v) for v in fn(x, x, x, sig, sig, gyr, acc, mag, dt, h, p))
         reason = why_singular(model, Hn, w.ravel())
         if reason is None:
             return
@@ -191,10 +234,32 @@ def check_determined(model, built, p=None, error=ModelError, where=""):
                 if reason.startswith("the terms") else f"model {model.name!r}{where}: {reason}")
 
 
+def _signal_expressions(model):
+    """``(s_mid, s_next, substitute)``: the signals after the rules that run before the
+    solve (the others at ``prev``), after all rules (in terms of ``s_mid``'s ``now``
+    symbols), and a function that writes an expression's ``now`` of the signals that
+    run before the solve as their rules (for the weights, computed before ``s``)."""
+    post = post_solve(model)
+    nows, exprs = [], []  # the pre-solve rules, each with the earlier ones substituted
+    for sig in model.signals:
+        if sig not in post:
+            exprs.append(ca.substitute(sig.rule, ca.vertcat(*nows), ca.vertcat(*exprs)) if nows else sig.rule)
+            nows.append(sig.now)
+
+    def substitute(expr):
+        return ca.substitute(ca.SX(expr), ca.vertcat(*nows), ca.vertcat(*exprs)) if nows else ca.SX(expr)
+
+    mid = [substitute(sig.now) if sig not in post else sig.prev for sig in model.signals]
+    after = [sig.rule if sig in post else sig.now for sig in model.signals]
+    stack = lambda parts: ca.vertcat(*parts) if parts else ca.SX(0, 1)  # noqa: E731
+    return stack(mid), stack(after), substitute
+
+
 def build(model):
     """Check ``model`` and derive its Functions: a :class:`Built`."""
     check(model)
     x, hat, prev = model.stacked("x"), model.stacked("hat"), model.stacked("prev")
+    s_prev, s_now = model.stacked("prev", "signals"), model.stacked("now", "signals")
     sample = _sample_symbols(model)
     names = list(SAMPLE)
     w = ca.SX.sym("w", len(model.terms))
@@ -205,28 +270,36 @@ def build(model):
     h0 = field_from_sample(model.acc, model.mag, up, model.north)
     q0 = triad(model.acc, model.mag, h0, up)
     x0 = ca.vertcat(*[q0 if b is q_block else ca.SX(b.init) for b in model.blocks])
-    fns["init"] = ca.Function(f"{model.name}_kernel_init", [model.acc, model.mag, model.p], [x0, h0],
-                              ["acc", "mag", "p"], ["x", "h"], {"cse": True})
+    s0 = model.stacked("init", "signals")
+    fns["init"] = ca.Function(f"{model.name}_kernel_init", [model.acc, model.mag, model.p],
+                              [x0, h0, ca.substitute(s0, ca.vertcat(x, model.field), ca.vertcat(x0, h0))],
+                              ["acc", "mag", "p"], ["x", "h", "s"], {"cse": True})
+    q = x[model.slices()[q_block.name]]
+    implied = ca.substitute(s0, ca.vertcat(model.acc, model.mag),
+                            ca.vertcat(rotate_to_body(q, -model.gravity), rotate_to_body(q, model.field)))
+    fns["init_state"] = ca.Function(f"{model.name}_kernel_init_state", [x, model.field, model.p], [implied],
+                                    ["x", "h", "p"], ["s"], {"cse": True})
     xhat = ca.vertcat(*[normalize(b.prediction) if b is q_block else ca.SX(b.prediction) for b in model.blocks])
-    fns["predict"] = ca.Function(f"{model.name}_kernel_predict", [prev, *sample], [xhat],
-                                 ["x_prev", *names], ["xhat"], {"cse": True})
-    fns["weights"] = ca.Function(f"{model.name}_kernel_weights", [hat, prev, *sample],
-                                 [ca.vertcat(*[t.gated_weight for t in model.terms])],
-                                 ["xhat", "x_prev", *names], ["w"], {"cse": True})
+    fns["predict"] = ca.Function(f"{model.name}_kernel_predict", [prev, s_prev, *sample], [xhat],
+                                 ["x_prev", "s_prev", *names], ["xhat"], {"cse": True})
+    s_mid, s_next, pre = _signal_expressions(model)
+    fns["weights"] = ca.Function(f"{model.name}_kernel_weights", [hat, prev, s_prev, *sample],
+                                 [pre(ca.vertcat(*[t.gated_weight for t in model.terms])), s_mid],
+                                 ["xhat", "x_prev", "s_prev", *names], ["w", "s"], {"cse": True})
     terms = [(w[i], t.residual, t.loss) for i, t in enumerate(model.terms)]
     blocks_next, step2 = gauss_newton_step([(b.kind, b.x) for b in model.blocks], terms)
-    fns["step"] = ca.Function(f"{model.name}_kernel_step", [x, hat, prev, *sample, w],
-                              [ca.vertcat(*blocks_next), step2], ["x", "xhat", "x_prev", *names, "w"],
-                              ["x_next", "step2"], {"cse": True})
+    solve_in, solve_names = [x, hat, prev, s_prev, s_now, *sample], ["x", "xhat", "x_prev", "s_prev", "s", *names]
+    fns["step"] = ca.Function(f"{model.name}_kernel_step", [*solve_in, w], [ca.vertcat(*blocks_next), step2],
+                              [*solve_names, "w"], ["x_next", "step2"], {"cse": True})
     cost = sum(w[i] * t.loss.rho(ca.sumsqr(t.residual)) for i, t in enumerate(model.terms))
-    fns["objective"] = ca.Function(f"{model.name}_objective", [x, hat, prev, *sample, w],
-                                   [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], ["x", "xhat", "x_prev", *names, "w"],
-                                   ["f"])
+    fns["objective"] = ca.Function(f"{model.name}_objective", [*solve_in, w],
+                                   [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], [*solve_names, "w"], ["f"])
+    fns["correct"] = ca.Function(f"{model.name}_kernel_correct", solve_in, [s_next], solve_names, ["s_next"],
+                                 {"cse": True})
     qs = ca.SX.sym("q", 4)
     fns["euler"] = ca.Function(f"{model.name}_kernel_euler", [qs], [to_euler(qs)], ["q"], ["rpy"])
     H, inputs = normal_matrix_function(model, [w[i] for i in range(len(model.terms))])
-    fns["normal"] = ca.Function(f"{model.name}_normal", [*inputs, w], [H], ["x", "xhat", "x_prev", *names, "w"],
-                                ["H"])
+    fns["normal"] = ca.Function(f"{model.name}_normal", [*inputs, w], [H], [*solve_names, "w"], ["H"])
     built = Built(model, fns)
     check_determined(model, built)
     return built

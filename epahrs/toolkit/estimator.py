@@ -5,9 +5,11 @@
 >>> x = est.update(gyr, acc, mag, dt)                        # doctest: +SKIP
 >>> est.block("b")                                           # doctest: +SKIP
 
-One update: ``predict`` → ``weights`` → solve (IPOPT, or the embedded Gauss-Newton
-loop over ``step`` with the stopping rule of ``problem.iterate``) → the estimate,
-refused (state unchanged) unless finite with a unit quaternion.
+One update (DESIGN §12): ``predict`` → ``weights`` (and the signals whose rules run
+before the solve) → solve (IPOPT, or the embedded Gauss-Newton loop over ``step`` with
+the stopping rule of ``problem.iterate``) → ``correct`` (the signals that read the
+solution) → the estimate, refused (state unchanged) unless finite with a unit
+quaternion.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ SOLVERS = ("ipopt", "embedded")
 def ipopt_solver(built):
     """The model's IPOPT reference, ``min objective`` over ``x`` under ``qᵀq = 1``:
     ``(solver, names)``, its parameters the objective's other inputs stacked in the
-    order of ``names`` (``xhat``, ``x_prev``, ``derive.SAMPLE``, ``w``)."""
+    order of ``names`` (``xhat``, ``x_prev``, ``s_prev``, ``s``, ``derive.SAMPLE``,
+    ``w``)."""
     model = built.model
     obj = built["objective"]
     names = [n for n in obj.name_in() if n != "x"]
@@ -64,12 +67,14 @@ class ModelEstimator:
         self.slices = model.slices()
         self._q = self.slices[model.quaternion_block.name]
         self._index = {par.name: i for i, par in enumerate(model.parameters)}
-        self.x = self.h = None
+        self.signal_slices = model.slices("signals")
+        self.x = self.h = self.s = None
         self.samples = self.iterations = self.ipopt_failures = 0
 
     def init(self, acc=None, mag=None, x=None, h=None):
         """Start from one accelerometer and magnetometer sample (the ``init`` Function:
-        TRIAD, the field's dip), or from a given state ``x`` and unit field ``h``."""
+        TRIAD, the field's dip), or from a given state ``x`` and unit field ``h`` (the
+        signals from the sample they imply, ``init_state``)."""
         if x is not None and h is not None:
             x = check_vector(x, "x", size=self.built.nx).copy()
             h = check_vector(h, "h", nonzero=True)
@@ -77,11 +82,12 @@ class ModelEstimator:
                 raise ValueError(f"x: the quaternion block {self.model.quaternion_block.name!r} is zero")
             x[self._q] /= np.linalg.norm(x[self._q])
             self.x, self.h = x, h / np.linalg.norm(h)
+            self.s = np.array(self.built["init_state"](x=self.x, h=self.h, p=self.params)["s"]).ravel()
         elif acc is not None and mag is not None:
             acc = check_vector(acc, "acc", nonzero=True)
             mag = check_vector(mag, "mag", nonzero=True)
             out = self.built["init"](acc=acc, mag=mag, p=self.params)
-            self.x, self.h = np.array(out["x"]).ravel(), np.array(out["h"]).ravel()
+            self.x, self.h, self.s = (np.array(out[k]).ravel() for k in ("x", "h", "s"))
         else:
             raise ValueError("init needs an acc and mag sample, or x and h")
         self.samples = self.iterations = self.ipopt_failures = 0
@@ -95,32 +101,35 @@ class ModelEstimator:
         k = self.samples
         gyr, acc, mag, dt = check_sample(gyr, acc, mag, dt, k)
         # Every Function is called by its inputs' names (derive.SAMPLE and the state).
-        sample = dict(gyr=gyr, acc=acc, mag=mag, dt=dt, h=self.h, p=self.params)
-        xhat = np.array(self.built["predict"](x_prev=self.x, **sample)["xhat"]).ravel()
-        w = np.array(self.built["weights"](xhat=xhat, x_prev=self.x, **sample)["w"]).ravel()
+        sample = dict(gyr=gyr, acc=acc, mag=mag, dt=dt, h=self.h, p=self.params, x_prev=self.x, s_prev=self.s)
+        xhat = np.array(self.built["predict"](**sample)["xhat"]).ravel()
+        measured = self.built["weights"](xhat=xhat, **sample)
+        w, s = (np.array(measured[k]).ravel() for k in ("w", "s"))
+        sample.update(xhat=xhat, s=s)
         if self.solver == "embedded":
             step = self.built["step"]
 
             def one_step(x):
-                out = step(x=x, xhat=xhat, x_prev=self.x, w=w, **sample)
+                out = step(x=x, w=w, **sample)
                 return out["x_next"], out["step2"]
 
             x, self.iterations = iterate(one_step, xhat, self.params[self._index["solve_tol"]],
                                          self.params[self._index["solve_max_iter"]], self.built.min_iterations)
         else:
-            values = dict(xhat=xhat, x_prev=self.x, w=w, **sample)
+            values = dict(w=w, **sample)
             data = np.concatenate([np.atleast_1d(values[name]) for name in self._ipopt_names])
             sol = self._ipopt(x0=xhat, p=data, lbg=0, ubg=0)
             self.ipopt_failures += not self._ipopt.stats()["success"]
             x = np.array(sol["x"]).ravel()
             x[self._q] /= np.linalg.norm(x[self._q])
             self.iterations = 0
-        if not finite_with_unit(x, self._q):
-            H = np.array(self.built["normal"](x=xhat, xhat=xhat, x_prev=self.x, w=w, **sample)["H"])
+        s_next = np.array(self.built["correct"](x=x, **sample)["s_next"]).ravel()
+        if not finite_with_unit(x, self._q) or not np.all(np.isfinite(s_next)):
+            H = np.array(self.built["normal"](**{**sample, "x": xhat}, w=w)["H"])
             reason = why_singular(self.model, H, w)
             raise ValueError(f"sample {k}: " + (f"no Gauss-Newton step: {reason}" if reason else
                                                 "non-finite or invalid result") + "; the state is unchanged")
-        self.x, self.prediction, self.weights = x, xhat, w
+        self.x, self.s, self.prediction, self.weights = x, s_next, xhat, w
         self.samples += 1
         return self.x.copy()
 
@@ -133,6 +142,12 @@ class ModelEstimator:
         if name not in self.slices:
             raise ValueError(f"model {self.model.name!r} has no block {name!r}: {sorted(self.slices)}")
         return self.x[self.slices[name]].copy()
+
+    def signal(self, name):
+        """The current value of signal ``name``."""
+        if name not in self.signal_slices:
+            raise ValueError(f"model {self.model.name!r} has no signal {name!r}: {sorted(self.signal_slices)}")
+        return self.s[self.signal_slices[name]].copy()
 
     @property
     def quaternion(self):

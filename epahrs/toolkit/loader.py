@@ -69,7 +69,8 @@ class CModel(CApi):
             _fields_ = [(p.name, ctypes.c_int if p.c_type == "int" else r) for p in model.parameters]
 
         class State_(ctypes.Structure):
-            _fields_ = [("x", r * built.nx), ("h", r * 3), ("iterations", ctypes.c_int), ("samples", ctypes.c_ulong)]
+            _fields_ = [("x", r * built.nx), ("s", r * max(built.ns, 1)), ("h", r * 3), ("iterations", ctypes.c_int),
+                        ("samples", ctypes.c_ulong)]
 
         self.lib = ctypes.CDLL(lib or build(model, real))
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
@@ -82,7 +83,7 @@ class CModel(CApi):
                                           ctypes.POINTER(ctypes.c_double), arr,
                                           np.ctypeslib.ndpointer(np.int8, flags="C_CONTIGUOUS")]
         self._fn("batch_log").restype = ctypes.c_long
-        for name in [b.name for b in model.blocks] + ["euler"]:
+        for name in [b.name for b in model.blocks] + [g.name for g in model.signals] + ["euler"]:
             self._fn(f"get_{name}").argtypes = [st, vec]
             self._fn(f"get_{name}").restype = None
         self.state, self.c_config = State_(), Config_()
@@ -132,8 +133,8 @@ class CModel(CApi):
         return x.astype(float, copy=False), skipped.astype(bool)
 
     def block(self, name):
-        """``NAME_get_<name>``."""
-        size = {b.name: b.size for b in self.model.blocks}.get(name) if name != "euler" else 3
+        """``NAME_get_<name>`` of a block (or a signal, or ``euler``)."""
+        size = {b.name: b.size for b in self.model.blocks + self.model.signals}.get(name) if name != "euler" else 3
         if size is None:
             raise ValueError(f"model {self.model.name!r} has no block {name!r}")
         out = (self.c_real * size)()
@@ -143,6 +144,12 @@ class CModel(CApi):
     @property
     def estimate(self):
         return np.array(self.state.x[:], dtype=float)
+
+    def signal(self, name):
+        """``NAME_get_<name>`` of a signal."""
+        if name not in {g.name for g in self.model.signals}:
+            raise ValueError(f"model {self.model.name!r} has no signal {name!r}")
+        return self.block(name)
 
     @property
     def quaternion(self):

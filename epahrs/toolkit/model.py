@@ -76,6 +76,24 @@ class Block:
         return f"Block({self.name!r}, {self.kind}, {self.size})"
 
 
+class Signal:
+    """A state that is not solved for but follows its declared rule (DESIGN §12):
+    ``prev`` its value before this sample, ``now`` its value after this sample's rule
+    ``s_k = g(s_{k−1}, u_k, x̂_k or x̃_k, p)`` (:meth:`Model.update`). A rule that reads
+    a block's ``x`` runs after the solve (an observer); any other runs before it, and
+    the terms, weights and gates may read its ``now``."""
+
+    def __init__(self, name, size, unit, doc, init):
+        self.name, self.size, self.unit, self.doc = name, size, unit, doc
+        self.prev = ca.SX.sym(name + "_prev", size)
+        self.now = ca.SX.sym(name + "_now", size)
+        self.init = init
+        self.rule = self.prev
+
+    def __repr__(self):
+        return f"Signal({self.name!r}, {self.size})"
+
+
 class Term:
     """A residual term ``w · ρ(‖r‖²)``, switched off (weight 0) where ``gate`` is false."""
 
@@ -105,7 +123,7 @@ class Model:
         self.gyr, self.acc, self.mag = (ca.SX.sym(n, 3) for n in ("gyr", "acc", "mag"))
         self.dt = ca.SX.sym("dt")
         self.field = ca.SX.sym("h", 3)
-        self.blocks, self.terms, self.parameters = [], [], []
+        self.blocks, self.terms, self.parameters, self.signals = [], [], [], []
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
@@ -198,13 +216,38 @@ class Model:
         block.init = ca.SX.zeros(size) if init is None else init
         return block
 
-    def _block(self, name, kind, size, unit, doc):
+    def signal(self, name, size=1, init=None, unit="", doc=""):
+        """A signal (:class:`Signal`): a state with a rule, not solved for (a filter,
+        a timer, an observer, a history). It starts at ``init``, an expression of the
+        first ``acc`` and ``mag``, the field, the parameters and the blocks' first
+        ``x`` (default 0); it keeps its value until :meth:`update` gives its rule."""
+        self._check_name(name, "signal")
+        if not isinstance(size, int) or isinstance(size, bool) or size < 1:
+            raise ModelError(f"signal {name!r}: size must be a positive integer, got {size!r}")
+        sig = Signal(name, size, unit, doc, ca.SX.zeros(size) if init is None else ca.SX(init))
+        self.signals.append(sig)
+        self.derived.clear()
+        return sig
+
+    def update(self, signal, rule):
+        """The rule of ``signal``: its value after this sample, an expression of the
+        signals' ``prev`` (and the ``now`` of those declared before it), the blocks'
+        ``prev``, ``hat`` and ``x``, the sample, the field and the parameters."""
+        if signal not in self.signals:
+            raise ModelError(f"update: {signal!r} is not a signal of model {self.name!r}")
+        signal.rule = ca.SX(rule)
+        self.derived.clear()
+
+    def _check_name(self, name, what):
         if not isinstance(name, str) or not _IDENTIFIER.match(name) or keyword.iskeyword(name):
-            raise ModelError(f"block name {name!r}: use lower-case letters, digits and _")
-        if name in {b.name for b in self.blocks}:
-            raise ModelError(f"block {name!r} declared twice")
+            raise ModelError(f"{what} name {name!r}: use lower-case letters, digits and _")
+        if name in {b.name for b in self.blocks} | {s.name for s in self.signals}:
+            raise ModelError(f"{what} {name!r}: the name is taken by a block or a signal")
         if name in ("euler", "iterations", "resets", "state"):
-            raise ModelError(f"block name {name!r} is taken by the C API's getters")
+            raise ModelError(f"{what} name {name!r} is taken by the C API's getters")
+
+    def _block(self, name, kind, size, unit, doc):
+        self._check_name(name, "block")
         block = Block(name, kind, size, unit, doc)
         self.blocks.append(block)
         self.derived.clear()
@@ -244,17 +287,24 @@ class Model:
     def nx(self):
         return sum(b.size for b in self.blocks)
 
-    def slices(self):
-        """``{block name: slice}`` of the stacked state ``x``."""
+    @property
+    def ns(self):
+        return sum(s.size for s in self.signals)
+
+    def slices(self, of="blocks"):
+        """``{name: slice}`` of the stacked state ``x`` (``of="blocks"``) or of the
+        stacked signals (``of="signals"``)."""
         out, start = {}, 0
-        for b in self.blocks:
+        for b in getattr(self, of):
             out[b.name] = slice(start, start + b.size)
             start += b.size
         return out
 
-    def stacked(self, what):
-        """``x``, ``hat`` or ``prev`` of every block, stacked."""
-        return ca.vertcat(*[getattr(b, what) for b in self.blocks])
+    def stacked(self, what, of="blocks"):
+        """``x``, ``hat`` or ``prev`` of every block (``prev`` or ``now`` of every
+        signal, ``of="signals"``), stacked."""
+        parts = [getattr(b, what) for b in getattr(self, of)]
+        return ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
     @property
     def p(self):

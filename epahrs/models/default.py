@@ -1,0 +1,119 @@
+"""The built-in estimator as a toolkit model (DESIGN §3, §4, §12; ``docs/toolkit.md``).
+
+>>> from epahrs.models.default import model, preset
+>>> est = ModelEstimator(model, params=preset("default"))       # doctest: +SKIP
+
+Eq. 19 at every sample over the state ``x = [q, a]``: the accelerometer, the full
+magnetometer vector and the heading-only magnetometer terms, the attitude and
+acceleration priors, with the weights of time constants (``time_weight``). Around the
+solve, the signals (states with a rule, not solved for) the built-in estimator keeps:
+
+- ``hist``: the estimates before the last, for the spline's extrapolation (paper §4);
+- ``time``: the time since the start (the start-up schedule), restarted by a gyro
+  over-range;
+- ``acc_n``: the accelerometer low-passed in N with the propagated attitude
+  (``acc_lowpass_tau``; translational acceleration averages out in N, gravity does not);
+- ``mag_norm``: the reference field's norm (the first sample's), for the disturbance gate;
+- ``gyr_lp``, ``acc_lp``, ``rest_t``: the rest detector;
+- ``bias``: the gyro bias, from the correction-driven observer (eq. 8, eq. 16) or, at
+  rest, the low-passed gyro.
+
+The presets ``default``, ``scenarios`` and ``paper`` of ``epahrs.config`` are its
+parameter sets (:func:`preset`).
+"""
+
+import casadi as ca
+
+from epahrs.config import PRESETS
+from epahrs.toolkit import (Model, clamp, conjugate, decay, history_length, inverse_norm, normalize, product,
+                            propagate, rotate_to_body, rotate_to_nav, rotate_unit_to_body, smax, spline_coefficients,
+                            time_weight, within_range)
+
+#: The built-in's runtime parameters after the base ones (``epahrs.parameters``).
+PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time", "prediction", "accel_tau",
+              "bias_gain", "bias_tau", "rest_bias", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time",
+              "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range")
+SPLINE_N = PRESETS["default"].spline_n
+
+model = Model("epahrs", doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
+m = model
+p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
+p.update({name: m.parameter(name) for name in PARAMETERS})
+
+q = m.quaternion("q")
+a = m.vector("a", 3, unit="m/s^2", doc="inertial acceleration in N")
+
+# ------------------------------------------------------------------ signals, before the solve
+older = history_length(SPLINE_N) - 1
+hist = m.signal("hist", 7 * older, init=ca.repmat(ca.vertcat(q.x, a.x), older, 1),
+                doc="the estimates [q, a] before the last, oldest first")
+time = m.signal("time", doc="time since the start (the start-up schedule)", unit="s")
+acc_n = m.signal("acc_n", 3, doc="accelerometer low-passed in N", unit="m/s^2")
+mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), doc="reference field norm (the first sample's)")
+gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
+acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
+rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
+bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s")
+
+# ------------------------------------------------------------------ prediction (paper §4, eq. 9)
+gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule
+q_prop = propagate(q.prev, m.gyr - bias.prev, gyro_ok * m.dt)
+a_held = decay(m.dt, p["accel_tau"]) * a.prev
+coef = spline_coefficients(SPLINE_N)[-(older + 1):]
+spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
+                                          + [ca.vertcat(q.prev, a.prev)]))
+mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
+m.predict(q, normalize(q_prop + (mode == 1) * (spline[0:4] - q_prop)))
+m.predict(a, a_held + (mode >= 1) * (spline[4:7] - a_held))
+m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
+
+# ------------------------------------------------------------------ measurement, gates, schedule
+t = ca.if_else(gyro_ok, time.prev, 0)
+m.update(time, t + m.dt)
+ramp = ca.if_else(p["start_time"] > 0, smax(0, 1 - t * (1 / smax(p["start_time"], 1e-12))), 0)
+acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
+lowpass = p["acc_lowpass_tau"] < ca.inf
+alpha = ca.if_else(ca.logic_or(ramp > 0, t <= 0), 1, 1 - decay(m.dt, p["acc_lowpass_tau"]))
+moved = ca.if_else(acc_ok, acc_n.prev + alpha * (rotate_to_nav(q_prop, m.acc) - acc_n.prev), acc_n.prev)
+m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
+y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
+inv_norm = inverse_norm(m.mag)
+y_mag, norm = m.mag * inv_norm, ca.sumsqr(m.mag) * inv_norm
+m.update(mag_norm, ca.if_else(mag_norm.prev > 0, mag_norm.prev, norm))
+up_body = rotate_unit_to_body(q.hat, m.up)
+field_ok = ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,
+                        ca.fabs(-ca.dot(up_body, y_mag) + ca.dot(m.field, m.up) / ca.norm_2(m.field))
+                        < p["mag_dip_tol"])
+acc_weight = time_weight(m.dt, p["tau_acc"])
+acc_weight = acc_weight + (time_weight(m.dt, p["start_tau_acc"]) - acc_weight) * ramp
+
+# ------------------------------------------------------------------ the terms of eq. 19
+g0 = ca.norm_2(m.gravity)
+m.term("acc", (rotate_to_body(q.x, a.x - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
+m.term("mag", rotate_to_body(q.x, m.field) - y_mag, weight=p["w_mag"] ** 2 * acc_weight,
+       gate=ca.logic_or(ramp > 0, field_ok))
+north = y_mag - ca.dot(y_mag, up_body) * up_body  # the reading made horizontal with the predicted up
+m.term("head", ca.dot(rotate_to_body(q.x, m.east), north * inverse_norm(north)),
+       weight=time_weight(m.dt, p["tau_mag"]), gate=ca.logic_and(ramp <= 0, field_ok))
+m.term("prior", q.hat - q.x)
+m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2)
+
+# ------------------------------------------------------------------ rest detector, bias observer
+alpha_rest = 1 - decay(m.dt, p["rest_lp_tau"])
+m.update(gyr_lp, gyr_lp.prev + alpha_rest * (m.gyr - gyr_lp.prev))
+m.update(acc_lp, acc_lp.prev + alpha_rest * (m.acc - acc_lp.prev))
+still = ca.logic_and(ca.logic_and(ca.sumsqr(m.gyr - gyr_lp.now) < p["rest_gyr_th"] ** 2,
+                                  ca.sumsqr(m.acc - acc_lp.now) < p["rest_acc_th"] ** 2),
+                     ca.sumsqr(gyr_lp.now) < p["bias_max"] ** 2)
+m.update(rest_t, ca.if_else(still, rest_t.prev + m.dt, 0))
+at_rest = ca.logic_and(p["rest_bias"] > 0.5, rest_t.now >= p["rest_time"])
+q_e = product(conjugate(q_prop), q.x)  # the correction (eq. 8), after the solve
+gain = ca.if_else(ramp > 0, 0, p["bias_gain"])  # the observer waits for the start-up ramp to end
+observed = decay(m.dt, p["bias_tau"]) * bias.prev - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
+m.update(bias, clamp(ca.if_else(at_rest, gyr_lp.now, observed), -p["bias_max"], p["bias_max"]))
+
+
+def preset(name="default"):
+    """The parameters of preset ``name`` (``epahrs.config.PRESETS``) as ``{name: value}``."""
+    cfg = PRESETS[name]
+    return {par.name: getattr(cfg, par.name) for par in model.parameters}
