@@ -270,14 +270,22 @@ def ram(gen, target="m4f"):
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
     wrappers = max(v for k, v in frames.items() if "_kernel_" in k)
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
-    model_nx = re.search(rf"#define {api.upper()}_NX (\d+)", header)
-    if model_nx:  # a toolkit model's state: x, h, iterations, samples
-        state = 4 * (int(model_nx.group(1)) + 3) + 4 + 4
-    else:
-        state_size, n_const = (int(re.search(rf"#define EPAHRS_{name} (\d+)", header).group(1))
-                               for name in ("STATE_SIZE", "NCONST"))
-        state = 4 * (state_size + 3 + n_const + 1) + 4 + 4 + 4  # x, h, c, c_dt, iterations, resets, samples
+    state = state_bytes(gen, target)
     return {"state": state, "stack": frames[f"{api}_update"] + wrappers + kernels}
+
+
+def state_bytes(gen, target="m4f"):
+    """``sizeof`` the library's state struct in the float build for ``target``, read
+    from the size of one compiled (``arm-none-eabi-nm -S``)."""
+    api = api_prefix(gen)
+    with tempfile.TemporaryDirectory() as tmp:
+        src, obj = os.path.join(tmp, "state.c"), os.path.join(tmp, "state.o")
+        with open(src, "w") as fh:
+            fh.write(f'#include "{api}.h"\n{api}_state the_state;\n')
+        run_tool(["arm-none-eabi-gcc", *{"m4f": M4F, "m0": M0}[target], f"-D{api.upper()}_FLOAT",
+                  "-I" + os.path.join(gen, "include"), "-c", src, "-o", obj], cwd=tmp)
+        line = next(ln for ln in run_tool(["arm-none-eabi-nm", "-S", obj]).stdout.splitlines() if "the_state" in ln)
+    return int(line.split()[1], 16)
 
 
 def timing_rows(samples=None):

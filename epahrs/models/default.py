@@ -25,7 +25,7 @@ parameter sets (:func:`preset`).
 import casadi as ca
 
 from epahrs.config import PRESETS
-from epahrs.toolkit import (Model, clamp, conjugate, decay, history_length, inverse_norm, normalize, product,
+from epahrs.toolkit import (Model, clamp, closed_form_step, conjugate, decay, history_length, inverse_norm, product,
                             propagate, rotate_to_body, rotate_to_nav, rotate_unit_to_body, smax, spline_coefficients,
                             time_weight, within_range)
 
@@ -49,7 +49,8 @@ hist = m.signal("hist", 7 * older, init=ca.repmat(ca.vertcat(q.x, a.x), older, 1
                 doc="the estimates [q, a] before the last, oldest first")
 time = m.signal("time", doc="time since the start (the start-up schedule)", unit="s")
 acc_n = m.signal("acc_n", 3, doc="accelerometer low-passed in N", unit="m/s^2")
-mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), doc="reference field norm (the first sample's)")
+mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
+                    doc="reference field norm (the first sample's)")
 gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
 acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
 rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
@@ -63,7 +64,7 @@ coef = spline_coefficients(SPLINE_N)[-(older + 1):]
 spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
                                           + [ca.vertcat(q.prev, a.prev)]))
 mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
-m.predict(q, normalize(q_prop + (mode == 1) * (spline[0:4] - q_prop)))
+m.predict(q, q_prop + (mode == 1) * (spline[0:4] - q_prop))  # renormalised by the toolkit
 m.predict(a, a_held + (mode >= 1) * (spline[4:7] - a_held))
 m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
 
@@ -111,6 +112,18 @@ q_e = product(conjugate(q_prop), q.x)  # the correction (eq. 8), after the solve
 gain = ca.if_else(ramp > 0, 0, p["bias_gain"])  # the observer waits for the start-up ramp to end
 observed = decay(m.dt, p["bias_tau"]) * bias.prev - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
 m.update(bias, clamp(ca.if_else(at_rest, gyr_lp.now, observed), -p["bias_max"], p["bias_max"]))
+
+
+def closed_form(w):
+    """The Gauss-Newton step of these terms derived by hand (``docs/estimator.md``,
+    "Solvers"; ``epahrs.toolkit.closed_form_step``): the acceleration eliminated by a
+    Schur complement, a 3×3 solve. ``w``: the terms' weights (acc, mag, head, prior,
+    accel_prior)."""
+    return closed_form_step(ca.vertcat(q.x, a.x), ca.vertcat(q.hat, a.hat), y_acc, y_mag, w[0], w[1], w[2], w[4],
+                            m.gravity, m.east, m.up, m.field)
+
+
+m.register_step(closed_form)
 
 
 def preset(name="default"):

@@ -295,6 +295,16 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     return ca.vertcat(normalize(product(ca.vertcat(1, 0.5 * d), q)), a + da), ca.sumsqr(d)
 
 
+def closed_form_step(x, xhat, y_acc, y_mag, acc_weight, mag_weight, head_weight, accel_prior, g, east, up, h):
+    """:func:`gauss_newton_step` from its terms' parts, as a model registers it
+    (``epahrs/models/default.py``): the state ``x = [q, a]`` and its prediction, the
+    accelerometer and the unit magnetometer reading, the weights ``A``, ``M``, ``H``,
+    ``P``, gravity, the east and up axes of N and the unit field ``h``."""
+    w = ca.vertcat(acc_weight, mag_weight, head_weight, accel_prior, g, east, h, 0, 0)
+    y = ca.vertcat(y_acc, y_mag)
+    return gauss_newton_step(x, xhat, y, w, step_constants(xhat, y, w, (up, east, 1 / ca.sumsqr(g))))
+
+
 @functools.lru_cache(maxsize=None)
 def step_constants_function():
     """``k = step_constants(x̂, y, w)`` as a Function (the Python solver's; in C the

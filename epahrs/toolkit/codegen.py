@@ -21,23 +21,24 @@ from ..codegen.generate import c_parts, c_prefixed, c_value, config_checks, conf
 from ..codegen.cortex_m import samples_header
 from ..codegen.kernels import REALS, c_sources, libm_functions, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
+from .staging import stage
 
 TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
 CORTEX_M = os.path.join(os.path.dirname(TEMPLATES), "..", "codegen", "templates", "cortex-m")
 #: The kernels of the C library, in the order they are written.
-KERNELS = ("init", "init_state", "predict", "weights", "step", "correct", "euler")
+KERNELS = ("init", "init_state", "constants", "measure", "step", "correct", "euler")
 
 #: Where each kernel input and output lives in the C API's functions: the names the
 #: Functions of ``toolkit.derive`` use, and the C expression of each.
 _SAMPLE = {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h",
-           "p": "p", "xhat": "xhat", "s": "sig"}
+           "p": "p", "xhat": "xhat", "s": "sig", "c": "cdt", "k": "k", "w": "w"}
 C_NAMES = {
     "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h", "s": "sig"},
     "init_state": {"x": "xu", "h": "hu", "p": "p", "s": "sig"},
-    "predict": _SAMPLE,
-    "weights": {**_SAMPLE, "w": "w"},
-    "step": {**_SAMPLE, "x": "x", "w": "w", "x_next": "x_next", "step2": "&step2"},
-    "correct": {**_SAMPLE, "x": "x", "s_next": "s_next"},
+    "constants": {"dt": "&dt", "h": "s->h", "p": "p", "c": "new_c"},
+    "measure": _SAMPLE,
+    "step": {**_SAMPLE, "x": "x", "x_next": "x_next", "step2": "&step2"},
+    "correct": {**_SAMPLE, "x": "x", "s_post": "s_post"},
     "euler": {"q": "q", "rpy": "rpy"},
 }
 
@@ -93,8 +94,9 @@ def sources(model, examples=True):
 
 
 def _sources(model):
-    built = model.build()
-    fns = [built[k] for k in KERNELS]
+    built, staged = model.build(), stage(model)
+    fn_of = {k: staged[k] if k in staged.functions else built[k] for k in KERNELS}
+    fns = [fn_of[k] for k in KERNELS]
     files = {}
     for real in REALS:
         kernels = c_sources(f"{model.name}_kernels_{real}", fns, real)
@@ -108,13 +110,21 @@ def _sources(model):
     enums, fields = config_declarations(params)
     real_ranges, int_ranges = config_checks(params)
     getter_decls, getter_defs = _getters(model)
-    calls = {f"call_{k}": kernel_call(built[k], C_NAMES[k], "        " if k == "step" else "    ", k != "euler")
-             for k in KERNELS}
+    indent = {"step": " " * 8, "constants": " " * 8}
+    calls = {f"call_{k}": kernel_call(fn_of[k], C_NAMES[k], indent.get(k, "    "), k != "euler") for k in KERNELS}
+    n_post = sum(size for _, size in staged.post)
+    scatter, at = [], 0
+    for start, size in staged.post:
+        scatter.append(f"    memcpy(sig + {start}, s_post + {at}, {size} * sizeof *sig);")
+        at += size
     signals = ", ".join(f"{g.name} ({g.size})" for g in model.signals) or "none"
     subst = dict(
         libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
         blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
-        ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals,
+        ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals, nc_alloc=max(staged.nc, 1), nc=staged.nc,
+        bench_settings="    config.start_time = 0; /* tracking: no start-up ramp */" if any(
+            par.name == "start_time" for par in params) else "",
+        nk_alloc=max(staged.nk, 1), npost_alloc=max(n_post, 1), scatter_post="\n".join(scatter),
         getter_declarations=getter_decls, getter_definitions=getter_defs, n_params=len(params), n_w=built.nw,
         terms=", ".join(t.name for t in model.terms), q_at=model.slices()[model.quaternion_block.name].start,
         kernel_arg=largest[0], kernel_res=largest[1], real_ranges=real_ranges, int_ranges=int_ranges,

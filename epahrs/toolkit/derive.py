@@ -15,7 +15,8 @@ the solve, the weights), solve, correct (the signals that read the solution):
   where its gate is false, and the signals after the rules that run before the solve
   (``s``; the others still at ``s_prev``), computed once per sample;
 - ``step(x, xhat, x_prev, s_prev, s, …, w) → (x_next, step2)``: one Gauss-Newton step
-  on the manifold (``solvers.gauss_newton_step``);
+  on the manifold: the model's registered one (``Model.register_step``), else
+  ``generic_step`` (``solvers.gauss_newton_step``);
 - ``objective(x, xhat, x_prev, s_prev, s, …, w) → f``: ``½ Σ w_i ρ_i(‖r_i‖²) / Σ w_i``,
   what the IPOPT reference minimises under ``qᵀq = 1``;
 - ``correct(x, xhat, x_prev, s_prev, s, …) → s_next``: the signals after the rules
@@ -145,7 +146,10 @@ def _check_signals(model, name, x, hat, prev, inputs):
     init_allowed = [model.acc, model.mag, model.field, model.p, x]
     for sig in model.signals:
         what = f"{name}: signal {sig.name!r}"
-        for label, expr, ok in (("init", sig.init, init_allowed), ("rule", sig.rule, allowed)):
+        for label, expr, ok in (("init", sig.init, init_allowed), ("start", sig.start, init_allowed),
+                                ("rule", sig.rule, allowed)):
+            if expr is None:
+                continue
             if expr.shape != (sig.size, 1):
                 raise ModelError(f"{what}: the {label} has shape {expr.shape}, the signal ({sig.size}, 1)")
             foreign = _free_names(expr, ok)
@@ -234,6 +238,10 @@ def check_determined(model, built, p=None, error=ModelError, where=""):
                 if reason.startswith("the terms") else f"model {model.name!r}{where}: {reason}")
 
 
+def _stack(parts):
+    return ca.vertcat(*parts) if parts else ca.SX(0, 1)
+
+
 def _signal_expressions(model):
     """``(s_mid, s_next, substitute)``: the signals after the rules that run before the
     solve (the others at ``prev``), after all rules (in terms of ``s_mid``'s ``now``
@@ -251,8 +259,7 @@ def _signal_expressions(model):
 
     mid = [substitute(sig.now) if sig not in post else sig.prev for sig in model.signals]
     after = [sig.rule if sig in post else sig.now for sig in model.signals]
-    stack = lambda parts: ca.vertcat(*parts) if parts else ca.SX(0, 1)  # noqa: E731
-    return stack(mid), stack(after), substitute
+    return _stack(mid), _stack(after), substitute
 
 
 def build(model):
@@ -270,12 +277,13 @@ def build(model):
     h0 = field_from_sample(model.acc, model.mag, up, model.north)
     q0 = triad(model.acc, model.mag, h0, up)
     x0 = ca.vertcat(*[q0 if b is q_block else ca.SX(b.init) for b in model.blocks])
-    s0 = model.stacked("init", "signals")
+    s0 = _stack([sig.init for sig in model.signals])
     fns["init"] = ca.Function(f"{model.name}_kernel_init", [model.acc, model.mag, model.p],
                               [x0, h0, ca.substitute(s0, ca.vertcat(x, model.field), ca.vertcat(x0, h0))],
                               ["acc", "mag", "p"], ["x", "h", "s"], {"cse": True})
     q = x[model.slices()[q_block.name]]
-    implied = ca.substitute(s0, ca.vertcat(model.acc, model.mag),
+    started = _stack([sig.init if sig.start is None else sig.start for sig in model.signals])
+    implied = ca.substitute(started, ca.vertcat(model.acc, model.mag),
                             ca.vertcat(rotate_to_body(q, -model.gravity), rotate_to_body(q, model.field)))
     fns["init_state"] = ca.Function(f"{model.name}_kernel_init_state", [x, model.field, model.p], [implied],
                                     ["x", "h", "p"], ["s"], {"cse": True})
@@ -289,8 +297,20 @@ def build(model):
     terms = [(w[i], t.residual, t.loss) for i, t in enumerate(model.terms)]
     blocks_next, step2 = gauss_newton_step([(b.kind, b.x) for b in model.blocks], terms)
     solve_in, solve_names = [x, hat, prev, s_prev, s_now, *sample], ["x", "xhat", "x_prev", "s_prev", "s", *names]
-    fns["step"] = ca.Function(f"{model.name}_kernel_step", [*solve_in, w], [ca.vertcat(*blocks_next), step2],
-                              [*solve_names, "w"], ["x_next", "step2"], {"cse": True})
+    fns["generic_step"] = ca.Function(f"{model.name}_kernel_step", [*solve_in, w], [ca.vertcat(*blocks_next), step2],
+                                      [*solve_names, "w"], ["x_next", "step2"], {"cse": True})
+    fns["step"] = fns["generic_step"]
+    if model.closed_form is not None:
+        x_next, step2 = (ca.SX(v) for v in model.closed_form(w))
+        if x_next.shape != (x.numel(), 1) or step2.shape != (1, 1):
+            raise ModelError(f"model {model.name!r}: the registered step gives shapes {x_next.shape} and "
+                             f"{step2.shape}, not ({x.numel()}, 1) and (1, 1)")
+        foreign = _free_names(ca.vertcat(x_next, step2), [*solve_in, w])
+        if foreign:
+            raise ModelError(f"model {model.name!r}: the registered step uses {foreign[0]!r}, not a symbol of this "
+                             "model")
+        fns["step"] = ca.Function(f"{model.name}_kernel_step", [*solve_in, w], [x_next, step2],
+                                  [*solve_names, "w"], ["x_next", "step2"], {"cse": True})
     cost = sum(w[i] * t.loss.rho(ca.sumsqr(t.residual)) for i, t in enumerate(model.terms))
     fns["objective"] = ca.Function(f"{model.name}_objective", [*solve_in, w],
                                    [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], [*solve_names, "w"], ["f"])

@@ -16,6 +16,7 @@ from ..codegen.generate import c_prefixed
 from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir
 from .codegen import generate, sources
 from .estimator import run_updates
+from .staging import stage
 
 
 def source_dir(model):
@@ -60,7 +61,7 @@ class CModel(CApi):
         if real not in ("double", "float"):
             raise ValueError(f"real must be 'double' or 'float', got {real!r}")
         self.model, self.real, self.prefix = model, real, model.name
-        built = model.build()
+        built, nc = model.build(), stage(model).nc
         r = self.c_real = ctypes.c_double if real == "double" else ctypes.c_float
         self.dtype = np.float64 if real == "double" else np.float32
         self.nx = built.nx
@@ -69,8 +70,8 @@ class CModel(CApi):
             _fields_ = [(p.name, ctypes.c_int if p.c_type == "int" else r) for p in model.parameters]
 
         class State_(ctypes.Structure):
-            _fields_ = [("x", r * built.nx), ("s", r * max(built.ns, 1)), ("h", r * 3), ("iterations", ctypes.c_int),
-                        ("samples", ctypes.c_ulong)]
+            _fields_ = [("x", r * built.nx), ("s", r * max(built.ns, 1)), ("h", r * 3), ("c", r * max(nc, 1)),
+                        ("c_dt", r), ("iterations", ctypes.c_int), ("samples", ctypes.c_ulong)]
 
         self.lib = ctypes.CDLL(lib or build(model, real))
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)

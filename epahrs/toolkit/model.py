@@ -83,11 +83,11 @@ class Signal:
     a block's ``x`` runs after the solve (an observer); any other runs before it, and
     the terms, weights and gates may read its ``now``."""
 
-    def __init__(self, name, size, unit, doc, init):
+    def __init__(self, name, size, unit, doc, init, start):
         self.name, self.size, self.unit, self.doc = name, size, unit, doc
         self.prev = ca.SX.sym(name + "_prev", size)
         self.now = ca.SX.sym(name + "_now", size)
-        self.init = init
+        self.init, self.start = init, start
         self.rule = self.prev
 
     def __repr__(self):
@@ -125,6 +125,7 @@ class Model:
         self.field = ca.SX.sym("h", 3)
         self.blocks, self.terms, self.parameters, self.signals = [], [], [], []
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
+        self.closed_form = None  #: a hand-derived step (:meth:`register_step`); None: the generic one
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
         for pname in BASE_PARAMETERS:
@@ -189,6 +190,19 @@ class Model:
             self.min_steps = min_steps
         self.derived.clear()
 
+    def register_step(self, step):
+        """A hand-derived Gauss-Newton step for this model, used in place of the
+        generic one (``solvers.gauss_newton_step``) by the Python estimator and the
+        generator: ``step(w)`` returns ``(x_next, step2)``, the next iterate of every
+        block stacked and ``|δ_q|²``, as expressions of the blocks' ``x`` and ``hat``,
+        the signals, the sample, the parameters and ``w``, the terms' weights in the
+        order they were added. ``Built["generic_step"]`` keeps the generic step, to
+        hold the two equal (a test does, for the built-in model)."""
+        if not callable(step):
+            raise ModelError(f"register_step: give a function of the terms' weights w, got {step!r}")
+        self.closed_form = step
+        self.derived.clear()
+
     def symbol(self, name):
         """The symbol of a declared parameter."""
         if name not in self._symbols:
@@ -216,15 +230,19 @@ class Model:
         block.init = ca.SX.zeros(size) if init is None else init
         return block
 
-    def signal(self, name, size=1, init=None, unit="", doc=""):
+    def signal(self, name, size=1, init=None, unit="", doc="", start=None):
         """A signal (:class:`Signal`): a state with a rule, not solved for (a filter,
         a timer, an observer, a history). It starts at ``init``, an expression of the
         first ``acc`` and ``mag``, the field, the parameters and the blocks' first
-        ``x`` (default 0); it keeps its value until :meth:`update` gives its rule."""
+        ``x`` (default 0); started from a given state (``init_state``), at ``start``, an
+        expression of the same symbols (default: ``init`` with the sample the state
+        implies, gravity and the field in the body frame). It keeps its value until
+        :meth:`update` gives its rule."""
         self._check_name(name, "signal")
         if not isinstance(size, int) or isinstance(size, bool) or size < 1:
             raise ModelError(f"signal {name!r}: size must be a positive integer, got {size!r}")
-        sig = Signal(name, size, unit, doc, ca.SX.zeros(size) if init is None else ca.SX(init))
+        init = ca.SX.zeros(size) if init is None else ca.SX(init)
+        sig = Signal(name, size, unit, doc, init, None if start is None else ca.SX(start))
         self.signals.append(sig)
         self.derived.clear()
         return sig
