@@ -45,6 +45,10 @@ def _outputs(fn, symbols):
     return [ca.SX(out[name]) for name in fn.name_out()]
 
 
+def _depends(expr, sym):
+    return sym.numel() > 0 and ca.depends_on(expr, sym)
+
+
 def _stack(parts):
     return ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
@@ -102,9 +106,13 @@ def _stage(model):
     for sig, sl in zip(model.signals, model.slices("signals").values()):
         if sig in post:
             runs.append((sl.start, sig.size))
-    s_post = _stack([s_next[start:start + size] for start, size in runs])
+    # correct runs once: its parts that read this sample's signals stay in it (they read
+    # s), the rest (the propagated attitude, for one) come from measure.
+    s_mid_in = ca.SX.sym("s_mid", s_now.numel())
+    s_post = ca.substitute(_stack([s_next[start:start + size] for start, size in runs]), s_now, s_mid_in)
     (x_next, step2, s_post), k, k_values = _hoist([*_outputs(built["step"], symbols), s_post],
                                                   [hat, prev, s_prev, s_now, *sample, w], "k_")
+    s_post = ca.substitute(s_post, s_mid_in, s_now)
     xhat = _outputs(built["predict"], symbols)[0]
     w_expr, s_mid = _outputs(built["weights"], symbols)
     w_expr, s_mid = (ca.substitute(e, hat, xhat) for e in (w_expr, s_mid))
@@ -112,17 +120,28 @@ def _stage(model):
     # Per Δt: what depends only on Δt, the field and the parameters.
     (xhat, w_expr, s_mid, k_values, x_next, step2, s_post), c, c_values = _hoist(
         [xhat, w_expr, s_mid, k_values, x_next, step2, s_post], [model.dt, model.field, model.p], "c_")
-    names = list(SAMPLE)
-    name = model.name
+    # A value of k that is now one constant (or input) is read from there.
+    copies = [i for i in range(k.numel()) if k_values[i].is_symbolic()]
+    keep = [i for i in range(k.numel()) if i not in copies]
+    if copies:
+        at = ca.vertcat(*[k[i] for i in copies])
+        by = ca.vertcat(*[k_values[i] for i in copies])
+        x_next, step2, s_post = (ca.substitute(e, at, by) for e in (x_next, step2, s_post))
+        k, k_values = _stack([k[i] for i in keep]), _stack([k_values[i] for i in keep])
+    name, inputs = model.name, dict(x=x, k=k, xhat=hat, x_prev=prev, s_prev=s_prev, s=s_now, w=w, c=c,
+                                    **dict(zip(SAMPLE, sample)))
+
+    def kernel(what, outputs, names_out):
+        """The kernel with the inputs its outputs read, in the order of ``inputs``."""
+        used = [n for n, v in inputs.items() if any(_depends(o, v) for o in outputs)]
+        return ca.Function(f"{name}_kernel_{what}", [inputs[n] for n in used], outputs, used, names_out,
+                           {"cse": True})
+
     fns = {
         "constants": ca.Function(f"{name}_kernel_constants", [model.dt, model.field, model.p], [c_values],
                                  ["dt", "h", "p"], ["c"], {"cse": True}),
-        "measure": ca.Function(f"{name}_kernel_measure", [prev, s_prev, *sample, c], [xhat, w_expr, s_mid, k_values],
-                               ["x_prev", "s_prev", *names, "c"], ["xhat", "w", "s", "k"], {"cse": True}),
-        "step": ca.Function(f"{name}_kernel_step", [x, k, hat, prev, s_prev, s_now, *sample, w, c], [x_next, step2],
-                            ["x", "k", "xhat", "x_prev", "s_prev", "s", *names, "w", "c"], ["x_next", "step2"],
-                            {"cse": True}),
-        "correct": ca.Function(f"{name}_kernel_correct", [x, k, hat, prev, s_prev, s_now, *sample, c], [s_post],
-                               ["x", "k", "xhat", "x_prev", "s_prev", "s", *names, "c"], ["s_post"], {"cse": True}),
+        "measure": kernel("measure", [xhat, w_expr, s_mid, k_values], ["xhat", "w", "s", "k"]),
+        "step": kernel("step", [x_next, step2], ["x_next", "step2"]),
+        "correct": kernel("correct", [s_post], ["s_post"]),
     }
     return Staged(fns, c.numel(), k.numel(), runs)
