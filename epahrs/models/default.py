@@ -64,8 +64,8 @@ coef = spline_coefficients(SPLINE_N)[-(older + 1):]
 spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
                                           + [ca.vertcat(q.prev, a.prev)]))
 mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
-m.predict(q, q_prop + (mode == 1) * (spline[0:4] - q_prop))  # renormalised by the toolkit
-m.predict(a, a_held + (mode >= 1) * (spline[4:7] - a_held))
+m.predict(q, ca.if_else(mode == 1, spline[0:4], q_prop))  # renormalised by the toolkit
+m.predict(a, ca.if_else(mode >= 1, spline[4:7], a_held))
 m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
 
 # ------------------------------------------------------------------ measurement, gates, schedule

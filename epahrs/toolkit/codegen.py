@@ -31,11 +31,11 @@ KERNELS = ("init", "init_state", "constants", "measure", "step", "correct", "eul
 #: Where each kernel input and output lives in the C API's functions: the names the
 #: Functions of ``toolkit.derive`` use, and the C expression of each.
 _SAMPLE = {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h",
-           "p": "p", "xhat": "xhat", "s": "sig", "c": "cdt", "k": "k", "w": "w"}
+           "p": "p", "xhat": "xhat", "s": "sig", "c": "s->c", "k": "k", "w": "w"}
 C_NAMES = {
     "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h", "s": "sig"},
     "init_state": {"x": "xu", "h": "hu", "p": "p", "s": "sig"},
-    "constants": {"dt": "&dt", "h": "s->h", "p": "p", "c": "new_c"},
+    "constants": {"dt": "&dt", "h": "s->h", "p": "p", "c": "s->c"},
     "measure": _SAMPLE,
     "step": {**_SAMPLE, "x": "x", "x_next": "x_next", "step2": "&step2"},
     "correct": {**_SAMPLE, "x": "x", "s_post": "s_post"},
@@ -110,7 +110,7 @@ def _sources(model):
     enums, fields = config_declarations(params)
     real_ranges, int_ranges = config_checks(params)
     getter_decls, getter_defs = _getters(model)
-    indent = {"step": " " * 8, "constants": " " * 8}
+    indent = {"step": " " * 8}
     calls = {f"call_{k}": kernel_call(fn_of[k], C_NAMES[k], indent.get(k, "    "), k != "euler") for k in KERNELS}
     n_post = sum(size for _, size in staged.post)
     scatter, at = [], 0
