@@ -22,6 +22,8 @@ The presets ``default``, ``scenarios`` and ``paper`` of ``epahrs.config`` are it
 parameter sets (:func:`preset`).
 """
 
+from types import SimpleNamespace
+
 import casadi as ca
 
 from epahrs.config import PRESETS
@@ -35,95 +37,102 @@ PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time
               "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range")
 SPLINE_N = PRESETS["default"].spline_n
 
-model = Model("epahrs", doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
-m = model
-p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
-p.update({name: m.parameter(name) for name in PARAMETERS})
 
-q = m.quaternion("q")
-a = m.vector("a", 3, unit="m/s^2", doc="inertial acceleration in N")
+def make(name="epahrs"):
+    """The built-in model, a new :class:`~epahrs.toolkit.Model` named ``name`` (the
+    prefix of its C names), and its parts by name (``parts.q``, ``parts.y_mag``,
+    ``parts.field_ok``, …) for a model that extends it (``docs/toolkit.md``,
+    ``examples/default_with_mag_offset.py``). Its closed-form step is registered: a block
+    or a term added to the model leaves it, and the generic step takes its place."""
+    m = Model(name, doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
+    p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
+    p.update({name: m.parameter(name) for name in PARAMETERS})
 
-# ------------------------------------------------------------------ signals, before the solve
-older = history_length(SPLINE_N) - 1
-hist = m.signal("hist", 7 * older, init=ca.repmat(ca.vertcat(q.x, a.x), older, 1),
-                doc="the estimates [q, a] before the last, oldest first")
-time = m.signal("time", doc="time since the start (the start-up schedule)", unit="s")
-acc_n = m.signal("acc_n", 3, doc="accelerometer low-passed in N", unit="m/s^2")
-mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
-                    doc="reference field norm (the first sample's)")
-gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
-acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
-rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
-bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s")
+    q = m.quaternion("q")
+    a = m.vector("a", 3, unit="m/s^2", doc="inertial acceleration in N")
 
-# ------------------------------------------------------------------ prediction (paper §4, eq. 9)
-gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule
-q_prop = propagate(q.prev, m.gyr - bias.prev, gyro_ok * m.dt)
-a_held = decay(m.dt, p["accel_tau"]) * a.prev
-coef = spline_coefficients(SPLINE_N)[-(older + 1):]
-spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
-                                          + [ca.vertcat(q.prev, a.prev)]))
-mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
-m.predict(q, ca.if_else(mode == 1, spline[0:4], q_prop))  # renormalised by the toolkit
-m.predict(a, ca.if_else(mode >= 1, spline[4:7], a_held))
-m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
+    # ------------------------------------------------------------------ signals, before the solve
+    older = history_length(SPLINE_N) - 1
+    hist = m.signal("hist", 7 * older, init=ca.repmat(ca.vertcat(q.x, a.x), older, 1),
+                    doc="the estimates [q, a] before the last, oldest first")
+    time = m.signal("time", doc="time since the start (the start-up schedule)", unit="s")
+    acc_n = m.signal("acc_n", 3, doc="accelerometer low-passed in N", unit="m/s^2")
+    mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
+                        doc="reference field norm (the first sample's)")
+    gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
+    acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
+    rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
+    bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s")
 
-# ------------------------------------------------------------------ measurement, gates, schedule
-t = ca.if_else(gyro_ok, time.prev, 0)
-m.update(time, t + m.dt)
-ramp = ca.if_else(p["start_time"] > 0, smax(0, 1 - t * (1 / smax(p["start_time"], 1e-12))), 0)
-acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
-lowpass = p["acc_lowpass_tau"] < ca.inf
-alpha = ca.if_else(ca.logic_or(ramp > 0, t <= 0), 1, 1 - decay(m.dt, p["acc_lowpass_tau"]))
-moved = ca.if_else(acc_ok, acc_n.prev + alpha * (rotate_to_nav(q_prop, m.acc) - acc_n.prev), acc_n.prev)
-m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
-y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
-inv_norm = inverse_norm(m.mag)
-y_mag, norm = m.mag * inv_norm, ca.sumsqr(m.mag) * inv_norm
-m.update(mag_norm, ca.if_else(mag_norm.prev > 0, mag_norm.prev, norm))
-up_body = rotate_unit_to_body(q.hat, m.up)
-field_ok = ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,
-                        ca.fabs(-ca.dot(up_body, y_mag) + ca.dot(m.field, m.up) / ca.norm_2(m.field))
-                        < p["mag_dip_tol"])
-acc_weight = time_weight(m.dt, p["tau_acc"])
-acc_weight = acc_weight + (time_weight(m.dt, p["start_tau_acc"]) - acc_weight) * ramp
+    # ------------------------------------------------------------------ prediction (paper §4, eq. 9)
+    gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule
+    q_prop = propagate(q.prev, m.gyr - bias.prev, gyro_ok * m.dt)
+    a_held = decay(m.dt, p["accel_tau"]) * a.prev
+    coef = spline_coefficients(SPLINE_N)[-(older + 1):]
+    spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
+                                              + [ca.vertcat(q.prev, a.prev)]))
+    mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
+    m.predict(q, ca.if_else(mode == 1, spline[0:4], q_prop))  # renormalised by the toolkit
+    m.predict(a, ca.if_else(mode >= 1, spline[4:7], a_held))
+    m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
 
-# ------------------------------------------------------------------ the terms of eq. 19
-g0 = ca.norm_2(m.gravity)
-m.term("acc", (rotate_to_body(q.x, a.x - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
-m.term("mag", rotate_to_body(q.x, m.field) - y_mag, weight=p["w_mag"] ** 2 * acc_weight,
-       gate=ca.logic_or(ramp > 0, field_ok))
-north = y_mag - ca.dot(y_mag, up_body) * up_body  # the reading made horizontal with the predicted up
-m.term("head", ca.dot(rotate_to_body(q.x, m.east), north * inverse_norm(north)),
-       weight=time_weight(m.dt, p["tau_mag"]), gate=ca.logic_and(ramp <= 0, field_ok))
-m.term("prior", q.hat - q.x)
-m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2)
+    # ------------------------------------------------------------------ measurement, gates, schedule
+    t = ca.if_else(gyro_ok, time.prev, 0)
+    m.update(time, t + m.dt)
+    ramp = ca.if_else(p["start_time"] > 0, smax(0, 1 - t * (1 / smax(p["start_time"], 1e-12))), 0)
+    acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
+    lowpass = p["acc_lowpass_tau"] < ca.inf
+    alpha = ca.if_else(ca.logic_or(ramp > 0, t <= 0), 1, 1 - decay(m.dt, p["acc_lowpass_tau"]))
+    moved = ca.if_else(acc_ok, acc_n.prev + alpha * (rotate_to_nav(q_prop, m.acc) - acc_n.prev), acc_n.prev)
+    m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
+    y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
+    inv_norm = inverse_norm(m.mag)
+    y_mag, norm = m.mag * inv_norm, ca.sumsqr(m.mag) * inv_norm
+    m.update(mag_norm, ca.if_else(mag_norm.prev > 0, mag_norm.prev, norm))
+    up_body = rotate_unit_to_body(q.hat, m.up)
+    field_ok = ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,
+                            ca.fabs(-ca.dot(up_body, y_mag) + ca.dot(m.field, m.up) / ca.norm_2(m.field))
+                            < p["mag_dip_tol"])
+    acc_weight = time_weight(m.dt, p["tau_acc"])
+    acc_weight = acc_weight + (time_weight(m.dt, p["start_tau_acc"]) - acc_weight) * ramp
 
-# ------------------------------------------------------------------ rest detector, bias observer
-alpha_rest = 1 - decay(m.dt, p["rest_lp_tau"])
-m.update(gyr_lp, gyr_lp.prev + alpha_rest * (m.gyr - gyr_lp.prev))
-m.update(acc_lp, acc_lp.prev + alpha_rest * (m.acc - acc_lp.prev))
-still = ca.logic_and(ca.logic_and(ca.sumsqr(m.gyr - gyr_lp.now) < p["rest_gyr_th"] ** 2,
-                                  ca.sumsqr(m.acc - acc_lp.now) < p["rest_acc_th"] ** 2),
-                     ca.sumsqr(gyr_lp.now) < p["bias_max"] ** 2)
-m.update(rest_t, ca.if_else(still, rest_t.prev + m.dt, 0))
-at_rest = ca.logic_and(p["rest_bias"] > 0.5, rest_t.now >= p["rest_time"])
-q_e = product(conjugate(q_prop), q.x)  # the correction (eq. 8), after the solve
-gain = ca.if_else(ramp > 0, 0, p["bias_gain"])  # the observer waits for the start-up ramp to end
-observed = decay(m.dt, p["bias_tau"]) * bias.prev - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
-m.update(bias, clamp(ca.if_else(at_rest, gyr_lp.now, observed), -p["bias_max"], p["bias_max"]))
+    # ------------------------------------------------------------------ the terms of eq. 19
+    g0 = ca.norm_2(m.gravity)
+    m.term("acc", (rotate_to_body(q.x, a.x - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
+    m.term("mag", rotate_to_body(q.x, m.field) - y_mag, weight=p["w_mag"] ** 2 * acc_weight,
+           gate=ca.logic_or(ramp > 0, field_ok))
+    north = y_mag - ca.dot(y_mag, up_body) * up_body  # the reading made horizontal with the predicted up
+    m.term("head", ca.dot(rotate_to_body(q.x, m.east), north * inverse_norm(north)),
+           weight=time_weight(m.dt, p["tau_mag"]), gate=ca.logic_and(ramp <= 0, field_ok))
+    m.term("prior", q.hat - q.x)
+    m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2)
+
+    # ------------------------------------------------------------------ rest detector, bias observer
+    alpha_rest = 1 - decay(m.dt, p["rest_lp_tau"])
+    m.update(gyr_lp, gyr_lp.prev + alpha_rest * (m.gyr - gyr_lp.prev))
+    m.update(acc_lp, acc_lp.prev + alpha_rest * (m.acc - acc_lp.prev))
+    still = ca.logic_and(ca.logic_and(ca.sumsqr(m.gyr - gyr_lp.now) < p["rest_gyr_th"] ** 2,
+                                      ca.sumsqr(m.acc - acc_lp.now) < p["rest_acc_th"] ** 2),
+                         ca.sumsqr(gyr_lp.now) < p["bias_max"] ** 2)
+    m.update(rest_t, ca.if_else(still, rest_t.prev + m.dt, 0))
+    at_rest = ca.logic_and(p["rest_bias"] > 0.5, rest_t.now >= p["rest_time"])
+    q_e = product(conjugate(q_prop), q.x)  # the correction (eq. 8), after the solve
+    gain = ca.if_else(ramp > 0, 0, p["bias_gain"])  # the observer waits for the start-up ramp to end
+    observed = decay(m.dt, p["bias_tau"]) * bias.prev - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
+    m.update(bias, clamp(ca.if_else(at_rest, gyr_lp.now, observed), -p["bias_max"], p["bias_max"]))
+
+    def closed_form(w):
+        """The Gauss-Newton step of these terms derived by hand (``docs/estimator.md``,
+        "Solvers"): the acceleration eliminated by a Schur complement, a 3×3 solve.
+        ``w``: the terms' weights (acc, mag, head, prior, accel_prior)."""
+        return closed_form_step(ca.vertcat(q.x, a.x), ca.vertcat(q.hat, a.hat), y_acc, y_mag, w[0], w[1], w[2],
+                                w[4], m.gravity, m.east, m.up, m.field)
+
+    m.register_step(closed_form)
+    return m, SimpleNamespace(**{k: v for k, v in locals().items() if k not in ("m", "name", "closed_form")})
 
 
-def closed_form(w):
-    """The Gauss-Newton step of these terms derived by hand (``docs/estimator.md``,
-    "Solvers"; ``epahrs.toolkit.closed_form_step``): the acceleration eliminated by a
-    Schur complement, a 3×3 solve. ``w``: the terms' weights (acc, mag, head, prior,
-    accel_prior)."""
-    return closed_form_step(ca.vertcat(q.x, a.x), ca.vertcat(q.hat, a.hat), y_acc, y_mag, w[0], w[1], w[2], w[4],
-                            m.gravity, m.east, m.up, m.field)
-
-
-m.register_step(closed_form)
+model, _ = make()
 
 
 def preset(name="default"):

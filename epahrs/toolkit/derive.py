@@ -300,8 +300,9 @@ def build(model):
     fns["generic_step"] = ca.Function(f"{model.name}_kernel_step", [*solve_in, w], [ca.vertcat(*blocks_next), step2],
                                       [*solve_names, "w"], ["x_next", "step2"], {"cse": True})
     fns["step"] = fns["generic_step"]
-    if model.closed_form is not None:
-        x_next, step2 = (ca.SX(v) for v in model.closed_form(w))
+    closed_form, n_blocks, n_terms = model.closed_form or (None, 0, 0)
+    if closed_form is not None and (n_blocks, n_terms) == (len(model.blocks), len(model.terms)):
+        x_next, step2 = (ca.SX(v) for v in closed_form(w))
         if x_next.shape != (x.numel(), 1) or step2.shape != (1, 1):
             raise ModelError(f"model {model.name!r}: the registered step gives shapes {x_next.shape} and "
                              f"{step2.shape}, not ({x.numel()}, 1) and (1, 1)")

@@ -125,7 +125,7 @@ class Model:
         self.field = ca.SX.sym("h", 3)
         self.blocks, self.terms, self.parameters, self.signals = [], [], [], []
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
-        self.closed_form = None  #: a hand-derived step (:meth:`register_step`); None: the generic one
+        self.closed_form = None  #: ``(step, blocks, terms)`` of :meth:`register_step`; None: the generic one
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
         for pname in BASE_PARAMETERS:
@@ -197,10 +197,12 @@ class Model:
         block stacked and ``|δ_q|²``, as expressions of the blocks' ``x`` and ``hat``,
         the signals, the sample, the parameters and ``w``, the terms' weights in the
         order they were added. ``Built["generic_step"]`` keeps the generic step, to
-        hold the two equal (a test does, for the built-in model)."""
+        hold the two equal (a test does, for the built-in model). A block or a term
+        added after it leaves the registered step unused: it was derived for the terms
+        it was registered with."""
         if not callable(step):
             raise ModelError(f"register_step: give a function of the terms' weights w, got {step!r}")
-        self.closed_form = step
+        self.closed_form = (step, len(self.blocks), len(self.terms))
         self.derived.clear()
 
     def symbol(self, name):
