@@ -1,0 +1,204 @@
+"""The built-in estimator as a toolkit model (``epahrs/models/default.py``): signals,
+a registered step and the staged kernels, held against the built-in estimator itself
+(Python and C, the 8 BROAD trials), against the generic step, and within the built-in
+library's cost budgets through the toolkit's generator."""
+
+import math
+import os
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from epahrs import Estimator
+from epahrs.codegen.loader import c_compiler_available
+from epahrs.config import preset as config_preset
+from epahrs.evaluation.bench import run_ours
+from epahrs.evaluation.data import broad_trials, read_broad
+from epahrs.models.default import make, model, preset
+from epahrs.toolkit import Model, ModelError, ModelEstimator, rotate_to_body, time_weight
+from epahrs.toolkit.derive import _random_point
+
+BROAD = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "data", "broad")
+needs_cc = pytest.mark.skipif(not c_compiler_available(), reason="needs a C compiler")
+needs_broad = pytest.mark.skipif(not os.path.isdir(BROAD), reason="needs ../shared/data/broad")
+
+
+def _trials():
+    return [read_broad(path) for path in broad_trials(BROAD)]
+
+
+def _params(name, log):
+    return {**preset(name), "frame": log.frame}
+
+
+def _python_runs(est_a, est_b, log, n):
+    """The largest difference of two Python estimators' estimates over ``n`` samples."""
+    worst = 0.0
+    for est in (est_a, est_b):
+        est.init(acc=log.acc[0], mag=log.mag[0])
+    for k in range(1, n):
+        dt = log.t[k] - log.t[k - 1]
+        worst = max(worst, float(np.abs(est_a.update(log.gyr[k], log.acc[k], log.mag[k], dt)
+                                        - est_b.update(log.gyr[k], log.acc[k], log.mag[k], dt)).max()))
+    return worst
+
+
+@needs_broad
+@pytest.mark.parametrize("prediction", ["gyro", "spline", "gyro+spline"])
+def test_the_model_in_python_is_the_builtin_estimator(prediction):
+    """The model file's Python estimator against ``epahrs.Estimator`` (its own
+    kernels), the same prediction, sample and parameters: measured 2e-16 to 8e-16."""
+    log = _trials()[0]
+    cfg = config_preset("default", frame=log.frame, prediction=prediction)
+    ours = ModelEstimator(model, "embedded", {**_params("default", log), "prediction": prediction})
+    worst = _python_runs(Estimator(cfg, solver="embedded"), ours, log, 1500)
+    assert worst <= 1e-12
+    assert np.abs(ours.signal("bias") - 0).max() < 1.0  # the signal getter reads a value, in rad/s
+
+
+@needs_cc
+@needs_broad
+@pytest.mark.parametrize("name,real,bound", [("default", "double", 1e-12), ("scenarios", "double", 1e-12),
+                                             ("paper", "double", 1e-12), ("default", "float", 2e-5)])
+def test_the_model_c_is_the_builtin_c_on_broad(name, real, bound):
+    """The model's C from the toolkit's generator against the built-in library
+    (generated_c's kernels) on the 8 BROAD trials, whole: measured 2.3e-14 (double)
+    and 5.9e-6 (float) per quaternion component."""
+    from epahrs.toolkit.loader import CModel
+
+    worst = 0.0
+    for log in _trials():
+        ref = run_ours(log, config_preset(name, frame=log.frame), "c", real)[0]
+        est = CModel(model, real, _params(name, log)).init(acc=log.acc[0], mag=log.mag[0])
+        x, skipped = est.run_log(log.t, log.gyr, log.acc, log.mag)
+        assert not skipped.any()
+        worst = max(worst, float(np.abs(ref - x).max()))
+    assert worst <= bound
+
+
+def test_the_registered_step_is_the_generic_step():
+    """The closed form the model registers against the toolkit's AD Gauss-Newton step
+    of the same terms, at 50 random points: measured 6e-15."""
+    built = model.build()
+    assert built["step"] is not built["generic_step"]
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(50):
+        x, s, gyr, acc, mag, dt, h = _random_point(model, built, rng)
+        xhat = x + 0.01 * rng.normal(size=7)
+        xhat[:4] /= np.linalg.norm(xhat[:4])
+        w = np.abs(rng.normal(size=5))
+        w[3] = 1  # the attitude prior's weight
+        args = dict(x=x, xhat=xhat, x_prev=x, s_prev=s, s=s, gyr=gyr, acc=acc, mag=mag, dt=dt, h=h,
+                    p=model.defaults(), w=w)
+        one, two = built["step"](**args), built["generic_step"](**args)
+        worst = max(worst, float(np.abs(np.array(one["x_next"]) - np.array(two["x_next"])).max()),
+                    abs(float(one["step2"]) - float(two["step2"])))
+    assert worst <= 1e-12
+
+
+@needs_broad
+def test_extending_the_builtin_by_a_term_of_weight_zero_changes_nothing():
+    """``make()`` plus a term of weight zero: the registered step is left (a term was
+    added), the generic step takes its place, and the estimates are the built-in
+    model's: measured 4.7e-16 over 2,000 samples."""
+    extended, parts = make("plus_zero")
+    extended.term("zero", parts.a.x / parts.g0, weight=0.0)
+    built = extended.build()
+    assert built["step"] is built["generic_step"]
+    log = _trials()[0]
+    worst = _python_runs(ModelEstimator(model, "embedded", _params("default", log)),
+                         ModelEstimator(extended, "embedded", _params("default", log)), log, 2000)
+    assert worst <= 1e-12
+
+
+def test_signals_are_checked_by_name():
+    """A rule that reads a signal declared after it, a term that reads a signal the
+    solve writes, and a wrong shape are refused, naming the signal."""
+    def base():
+        m = Model("sig")
+        q = m.quaternion("q")
+        m.term("acc", rotate_to_body(q.x, -m.gravity) / m.g0 - m.acc / m.g0, weight=time_weight(m.dt, 1.0))
+        m.term("prior", q.hat - q.x)
+        return m, q
+
+    m, q = base()
+    first, second = m.signal("first"), m.signal("second")
+    m.update(first, second.now + 1)
+    with pytest.raises(ModelError, match="signal 'first'.*now of signals declared before it"):
+        m.build()
+    m, q = base()
+    after = m.signal("after", 4)
+    m.update(after, q.x)  # reads the solution: runs after the solve
+    m.term("reads_after", after.now - q.x)
+    with pytest.raises(ModelError, match="term 'reads_after'.*after_now"):
+        m.build()
+    m, q = base()
+    with pytest.raises(ModelError, match="signal 'wide'.*rule has shape"):
+        m.update(m.signal("wide", 2), ca.SX.zeros(3))
+        m.build()
+
+
+@needs_cc
+def test_a_signal_reaches_c_and_python():
+    """A low-pass of the accelerometer as a signal, read by the accelerometer term:
+    its C getter and its Python value agree, and it follows its rule."""
+    from epahrs.toolkit.loader import CModel
+
+    m = Model("lowpass_acc")
+    q = m.quaternion("q")
+    tau = m.parameter("tau_lp", 0.1, "s", lo=0, hi=math.inf, lo_open=True, doc="low-pass time constant")
+    lp = m.signal("acc_lp", 3, init=m.acc, unit="m/s^2")
+    alpha = 1 - ca.exp(-m.dt / tau)
+    m.update(lp, lp.prev + alpha * (m.acc - lp.prev))
+    m.term("acc", (rotate_to_body(q.x, -m.gravity) - lp.now) / m.g0, weight=time_weight(m.dt, 1.0))
+    m.term("prior", q.hat - q.x)
+    acc0, mag = np.array([0.0, 0.0, 9.81]), np.array([0.3, 0.0, -0.4])
+    c, py = CModel(m, "double"), ModelEstimator(m, "embedded")
+    for est in (c, py):
+        est.init(acc=acc0, mag=mag)
+        for _ in range(10):
+            est.update([0.0, 0.0, 0.0], [1.0, 0.0, 9.81], mag, 0.01)
+    expected = acc0 + (np.array([1.0, 0.0, 9.81]) - acc0) * (1 - math.exp(-10 * 0.01 / 0.1))  # e^(-t/tau) left
+    assert np.abs(py.signal("acc_lp") - expected).max() <= 1e-12
+    assert np.abs(c.signal("acc_lp") - py.signal("acc_lp")).max() <= 1e-14
+
+
+@pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
+                         and shutil.which("valgrind")), reason="needs arm-none-eabi-gcc, qemu-system-arm, valgrind")
+def test_the_model_c_is_within_the_builtin_budgets():
+    """The built-in model through the toolkit's generator (staged kernels, the
+    registered step) against the limits of the built-in library (DESIGN §12): x86
+    ≤ 2,200, M4F ≤ 2,100, M0 ≤ 66,000 instructions per tracking update, update flash
+    ≤ 7.9 KB, RAM ≤ 1,024 B. Measured 2,103, 2,059, 65,327, 7,970 B and 1,000 B
+    (``epahrs perf --model epahrs/models/default.py:model``)."""
+    from epahrs.codegen import perf
+
+    with perf.fresh_generated_c(model=model) as gen:
+        assert perf.x86_instructions(gen, "double") <= 2200
+        perf._bench_elf(gen, "m4f")
+        assert perf.arm_instructions(gen, "m4f") <= 2100
+        assert perf.arm_instructions(gen, "m0") <= 66000
+        ram = perf.ram(gen)
+        assert ram["state"] + ram["stack"] <= 1024
+        assert perf.linked_flash(gen, "m4f", "update") <= 7.9 * 1024
+
+
+@needs_cc
+@needs_broad
+def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
+    """``examples/default_with_mag_offset.py`` (the built-in plus a magnetometer offset
+    block and its term) on the 8 BROAD trials: the mean total error within 0.5 % of the
+    built-in's (measured 2.2417° against 2.2381°, +0.16 %; the issue asks for 2 %)."""
+    from epahrs.evaluation.bench import model_quaternions, score
+    from epahrs.toolkit.files import load_model
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    extended = load_model(os.path.join(root, "examples", "default_with_mag_offset.py") + ":model")
+    ours, theirs = [], []
+    for log in _trials():
+        ours.append(score(log, model_quaternions(extended, log, "c", params={"frame": log.frame}))["total_rmse_deg"])
+        theirs.append(score(log, run_ours(log, config_preset("default", frame=log.frame))[0][:, :4])["total_rmse_deg"])
+    assert np.mean(ours) <= 1.005 * np.mean(theirs)
