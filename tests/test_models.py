@@ -64,8 +64,8 @@ def test_the_model_in_python_is_the_builtin_estimator(prediction):
                                              ("paper", "double", 1e-12), ("default", "float", 2e-5)])
 def test_the_model_c_is_the_builtin_c_on_broad(name, real, bound):
     """The model's C from the toolkit's generator against the built-in library
-    (generated_c's kernels) on the 8 BROAD trials, whole: measured 2.3e-14 (double)
-    and 5.9e-6 (float) per quaternion component."""
+    (generated_c's kernels) on the 8 BROAD trials, whole: measured 7.8e-15, 4.3e-14 and
+    9.7e-15 (double) and 4.6e-6 (float) per state component."""
     from epahrs.toolkit.loader import CModel
 
     worst = 0.0
