@@ -328,9 +328,9 @@ def _run(args):
         from .toolkit.logs import report as refusals, run_model_log, write_model_csv
 
         params = _model_params(args, model)
-        x, skipped = run_model_log(model, log, args.engine, args.real, params, progress)
+        x, bridged, skipped = run_model_log(model, log, args.engine, args.real, params, progress)
         q, what = x[:, model.slices()[model.quaternion_block.name]], f"model {model.name}"
-        report = refusals(model, log, x, skipped, params)
+        report = refusals(model, log, x, bridged, skipped, params)
     bar.close()
     if kind == "csv":
         if model is None:

@@ -72,8 +72,8 @@ def test_the_model_c_is_the_builtin_c_on_broad(name, real, bound):
     for log in _trials():
         ref = run_ours(log, config_preset(name, frame=log.frame), "c", real)[0]
         est = CModel(model, real, _params(name, log)).init(acc=log.acc[0], mag=log.mag[0])
-        x, skipped = est.run_log(log.t, log.gyr, log.acc, log.mag)
-        assert not skipped.any()
+        x, outcome = est.run_log(log.t, log.gyr, log.acc, log.mag)
+        assert not outcome.any()
         worst = max(worst, float(np.abs(ref - x).max()))
     assert worst <= bound
 
@@ -202,3 +202,34 @@ def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
         ours.append(score(log, model_quaternions(extended, log, "c", params={"frame": log.frame}))["total_rmse_deg"])
         theirs.append(score(log, run_ours(log, config_preset("default", frame=log.frame))[0][:, :4])["total_rmse_deg"])
     assert np.mean(ours) <= 1.005 * np.mean(theirs)
+
+
+@needs_cc
+@needs_broad
+def test_the_model_bridges_as_the_builtin():
+    """BROAD trial 02 with the magnetometer at every 10th sample only (NaN between,
+    and a NaN gyro sample, which cannot be bridged): the model's C bridges and skips
+    the same samples as the built-in library, with the same estimates (measured
+    1e-14), and its Python ``propagate`` is its C's."""
+    from epahrs.toolkit.loader import CModel
+
+    log = _trials()[0]
+    mag = log.mag.copy()
+    mag[np.arange(len(mag)) % 10 != 0] = np.nan
+    gyr = log.gyr.copy()
+    gyr[1234] = np.nan
+    from epahrs.codegen.loader import CEstimator
+
+    ref = CEstimator(config_preset("default", frame=log.frame)).init(acc=log.acc[0], mag=mag[0])
+    ref_x, _, ref_outcome = ref.run_log(log.t, gyr, log.acc, mag)
+    est = CModel(model, "double", _params("default", log)).init(acc=log.acc[0], mag=mag[0])
+    x, outcome = est.run_log(log.t, gyr, log.acc, mag)
+    assert np.array_equal(outcome, ref_outcome)
+    assert np.flatnonzero(outcome == 2).tolist() == [1234]
+    assert (outcome == 1).sum() == np.sum(np.arange(1, len(mag)) % 10 != 0) - 1
+    assert np.abs(x - ref_x).max() <= 1e-12
+    py = ModelEstimator(model, "embedded", _params("default", log)).init(acc=log.acc[0], mag=mag[0])
+    for k in range(1, 30):
+        dt = log.t[k] - log.t[k - 1]
+        step = py.update(log.gyr[k], log.acc[k], mag[k], dt) if k % 10 == 0 else py.propagate(log.gyr[k], dt)
+        assert np.abs(step - x[k]).max() <= 1e-14

@@ -435,8 +435,9 @@ def test_python_init_refuses_a_zero_quaternion():
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_model_batch_log_is_the_per_sample_rule(real):
     """``CModel.run_log`` (the rule of ``run --model`` in C) against per-sample
-    ``update`` calls with the same rule: equal bit for bit, a refused sample skipped
-    and the next ``dt`` from the last accepted one."""
+    ``update`` calls with the same rule: equal bit for bit, a refused sample bridged by
+    the gyro (``propagate``), one without a gyro skipped, and the next ``dt`` from the
+    last accepted one."""
     from epahrs.toolkit.loader import CModel
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
@@ -446,15 +447,21 @@ def test_model_batch_log_is_the_per_sample_rule(real):
     gyr, acc, mag = rng.normal(size=(n, 3)) * 0.3, rng.normal(size=(n, 3)) + [0, 0, 9.81], rng.normal(size=(n, 3))
     acc[[50, 51, 200]] = np.nan
     batch, single = CModel(model, real).init(acc=acc[0], mag=mag[0]), CModel(model, real).init(acc=acc[0], mag=mag[0])
-    x, skipped = batch.run_log(t, gyr, acc, mag)
-    assert np.flatnonzero(skipped).tolist() == [50, 51, 200]
+    gyr[300] = np.nan
+    x, outcome = batch.run_log(t, gyr, acc, mag)
+    assert np.flatnonzero(outcome == 1).tolist() == [50, 51, 200]  # bridged by the gyro
+    assert np.flatnonzero(outcome == 2).tolist() == [300]  # no gyro either: skipped
     last, expect = 0, [single.estimate]
     for k in range(1, n):
         try:
             expect.append(single.update(gyr[k], acc[k], mag[k], t[k] - t[last]))
             last = k
         except ValueError:
-            expect.append(expect[-1])
+            try:
+                expect.append(single.propagate(gyr[k], t[k] - t[last]))
+                last = k
+            except ValueError:
+                expect.append(expect[-1])
     assert np.array_equal(x, np.array(expect))
 
 
@@ -592,7 +599,9 @@ def test_a_refused_sample_names_its_cause(tmp_path):
                               "log.csv", "--output", "m.csv", "--engine", engine], cwd=tmp_path, capture_output=True,
                              text=True)
         assert res.returncode == 0, res.stderr
-        assert ("1 samples refused and skipped; the first, sample 100: no Gauss-Newton step: the terms do not "
+        # the sample refused by the solve is bridged by the gyro (the model's predictions read neither acc
+        # nor mag), and the line says why the update refused it
+        assert ("1 bridged by the gyro; the first, sample 100: no Gauss-Newton step: the terms do not "
                 "determine c[0] (weighted 0 here: c_obs)") in res.stdout, res.stdout
     bad = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--model", "examples/bias_state.py:model",
                           "--input", str(tmp_path / "log.csv"), "--output", str(tmp_path / "b.csv"), "--param",

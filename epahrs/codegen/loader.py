@@ -147,7 +147,7 @@ def external_kernel(name, lib=None):
 class CApi:
     """What the ctypes drivers of a generated library share (``lib``, ``state``,
     ``c_config``, ``c_real`` and ``samples`` theirs): vectors in the build's precision,
-    a status code as a ``ValueError`` naming it, ``PREFIX_update``; ``prefix`` the
+    a status code as a ``ValueError`` naming it, ``PREFIX_update``, ``PREFIX_propagate``; ``prefix`` the
     library's C names' (``codegen.generate.c_prefixed``)."""
 
     prefix = "epahrs"
@@ -166,6 +166,13 @@ class CApi:
     def update(self, gyr, acc, mag, dt):
         status = self._fn("update")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
                                     self._vec(mag, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
+
+    def propagate(self, gyr, dt):
+        """``PREFIX_propagate``: the sample bridged by the gyro alone."""
+        status = self._fn("propagate")(self.state, self.c_config, self._vec(gyr, 3), self.c_real(dt))
         self._check(status, f"sample {self.samples}")
         self.samples += 1
         return self.estimate
@@ -237,12 +244,6 @@ class CEstimator(CApi):
         self._check(status, "epahrs_init")
         self.samples = 0
         return self
-
-    def propagate(self, gyr, dt):
-        status = self.lib.epahrs_propagate(self.state, self.c_config, self._vec(gyr, 3), self.c_real(dt))
-        self._check(status, f"sample {self.samples}")
-        self.samples += 1
-        return self.estimate
 
     def _get(self, fn, n):
         out = (self.c_real * n)()

@@ -115,6 +115,13 @@ def make(name="epahrs"):
                                       ca.sumsqr(m.acc - acc_lp.now) < p["rest_acc_th"] ** 2),
                          ca.sumsqr(gyr_lp.now) < p["bias_max"] ** 2)
     m.update(rest_t, ca.if_else(still, rest_t.prev + m.dt, 0))
+    # A sample without a usable accelerometer or magnetometer, bridged by the gyro
+    # (propagate): the history moves on, the clock runs, rest detection starts again;
+    # an over-range gyro cannot bridge.
+    m.bridge(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
+    m.bridge(time, time.prev + m.dt)
+    m.bridge(rest_t, 0)
+    m.bridge(gate=gyro_ok)
     at_rest = ca.logic_and(p["rest_bias"] > 0.5, rest_t.now >= p["rest_time"])
     q_e = product(conjugate(q_prop), q.x)  # the correction (eq. 8), after the solve
     gain = ca.if_else(ramp > 0, 0, p["bias_gain"])  # the observer waits for the start-up ramp to end

@@ -1,24 +1,28 @@
 /* Batch entry point of a model's host library (compiled beside its generated C by
- * epahrs.toolkit.loader, not part of it): the rule of `epahrs run --model` over n
- * samples with times t (s, double), each through the same epahrs_update as the
- * per-sample path, so the results are the same bit for bit. A refused sample is
- * skipped: the estimate carried forward, dt the time since the last accepted sample,
- * *t_last (in and out, so a log can be processed in pieces). Arrays are row-major: n
- * rows of 3 (gyr, acc, mag), out x n rows of EPAHRS_NX. skipped[k]: 1 if sample k was
- * refused. Returns the number refused. */
+ * epahrs.toolkit.loader, not part of it): the rule of `epahrs run` over n samples with
+ * times t (s, double), each through the same epahrs_update / epahrs_propagate as the
+ * per-sample path, so the results are the same bit for bit. A sample is updated; if
+ * that is refused, bridged by the gyro (epahrs_propagate); if that is refused too,
+ * skipped, the estimate carried forward. dt is the time since the last accepted
+ * sample, *t_last (in and out, so a log can be processed in pieces). Arrays are
+ * row-major: n rows of 3 (gyr, acc, mag), out x n rows of EPAHRS_NX. outcome[k]: 0
+ * updated, 1 bridged, 2 skipped. Returns the number of bad samples. */
 #include "epahrs.h"
 
 #include <string.h>
 
 long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const double *t, const epahrs_real *gyr,
                       const epahrs_real *acc, const epahrs_real *mag, double *t_last, epahrs_real *x,
-                      signed char *skipped) {
+                      signed char *outcome) {
     long k, bad = 0;
     for (k = 0; k < n; ++k) {
         epahrs_real dt = (epahrs_real)(t[k] - *t_last);
-        skipped[k] = epahrs_update(s, c, gyr + 3 * k, acc + 3 * k, mag + 3 * k, dt) != EPAHRS_OK;
-        if (skipped[k]) bad++;
-        else *t_last = t[k];
+        outcome[k] = 0;
+        if (epahrs_update(s, c, gyr + 3 * k, acc + 3 * k, mag + 3 * k, dt) != EPAHRS_OK) {
+            outcome[k] = epahrs_propagate(s, c, gyr + 3 * k, dt) == EPAHRS_OK ? 1 : 2;
+            bad++;
+        }
+        if (outcome[k] != 2) *t_last = t[k];
         memcpy(x + (size_t)EPAHRS_NX * (size_t)k, s->x, sizeof s->x);
     }
     return bad;

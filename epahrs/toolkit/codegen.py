@@ -40,6 +40,8 @@ C_NAMES = {
     "step": {**_SAMPLE, "x": "x", "x_next": "x_next", "step2": "&step2"},
     "correct": {**_SAMPLE, "x": "x", "s_post": "s_post"},
     "euler": {"q": "q", "rpy": "rpy"},
+    "propagate": {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "dt": "&dt", "h": "s->h", "p": "p", "x": "x",
+                  "s": "sig", "ok": "&ok"},
 }
 
 
@@ -56,6 +58,30 @@ def kernel_call(fn, names, indent="    ", checked=True):
     call = f"{fn.name()}(arg, res, 0, 0, 0)"
     lines.append(f"if ({call} != 0) return EPAHRS_ERR_NUMERIC;" if checked else f"(void){call};")
     return "\n".join(indent + line for line in lines)
+
+
+def _propagate_body(built):
+    """The C of ``NAME_propagate``: the ``propagate`` kernel, or a refusal for a model
+    that predicts from the accelerometer or magnetometer."""
+    if not built.bridges:
+        return ("    (void)s, (void)c, (void)gyr, (void)dt;\n"
+                "    return EPAHRS_ERR_GYR; /* the predictions read the accelerometer or magnetometer */")
+    return "\n".join([
+        "    epahrs_real p[NP], x[NX], sig[NS_ALLOC], ok;",
+        "    const epahrs_real *arg[KERNEL_ARG];",
+        "    epahrs_real *res[KERNEL_RES];",
+        "    if (!s || !c || !gyr) return EPAHRS_ERR_NULL;",
+        "    if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;",
+        "    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;",
+        "    pack_params(c, p);",
+        kernel_call(built["propagate"], C_NAMES["propagate"]),
+        "    if (!(ok != 0)) return EPAHRS_ERR_GYR;",
+        "    if (!valid_state(x) || !finite_vector(sig, NS)) return EPAHRS_ERR_NUMERIC;",
+        "    memcpy(s->x, x, sizeof s->x);",
+        "    memcpy(s->s, sig, NS * sizeof *sig);",
+        "    s->iterations = 0;",
+        "    s->samples++;",
+        "    return EPAHRS_OK;"])
 
 
 def _getters(model):
@@ -96,7 +122,7 @@ def sources(model, examples=True):
 def _sources(model):
     built, staged = model.build(), stage(model)
     fn_of = {k: staged[k] if k in staged.functions else built[k] for k in KERNELS}
-    fns = [fn_of[k] for k in KERNELS]
+    fns = [fn_of[k] for k in KERNELS] + ([built["propagate"]] if built.bridges else [])
     files = {}
     for real in REALS:
         kernels = c_sources(f"{model.name}_kernels_{real}", fns, real)
@@ -112,6 +138,7 @@ def _sources(model):
     getter_decls, getter_defs = _getters(model)
     indent = {"step": " " * 8}
     calls = {f"call_{k}": kernel_call(fn_of[k], C_NAMES[k], indent.get(k, "    "), k != "euler") for k in KERNELS}
+    calls["propagate_body"] = _propagate_body(built)
     n_post = sum(size for _, size in staged.post)
     scatter, at = [], 0
     for start, size in staged.post:

@@ -56,7 +56,8 @@ def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("
 def log_runs(model, log, samples=None, reals=("double", "float"), progress=None, params=None):
     """``{engine: (N, nx) estimates}`` as :func:`runs`, on ``log`` (a
     :class:`~epahrs.evaluation.data.Log`) by the rule of ``epahrs run --model``
-    (``toolkit.logs.run_model_log``: started on sample 0, a refused sample skipped); its
+    (``toolkit.logs.run_model_log``: started on sample 0, a refused sample bridged by
+    the gyro, else skipped); its
     first ``samples + 1`` samples (all when ``None``)."""
     n = len(log) if samples is None else min(len(log), samples + 1)
     head = dataclasses.replace(log, **{f: getattr(log, f)[:n] for f in ("t", "gyr", "acc", "mag")},

@@ -21,6 +21,10 @@ the solve, the weights), solve, correct (the signals that read the solution):
   what the IPOPT reference minimises under ``qᵀq = 1``;
 - ``correct(x, xhat, x_prev, s_prev, s, …) → s_next``: the signals after the rules
   that read the solution ``x``;
+- ``propagate(x_prev, s_prev, gyr, dt, h, p) → (x, s, ok)``: a sample bridged by the
+  gyro alone (``Model.bridge``): the predictions, the signals' bridge rules, and where
+  that is allowed; only for a model whose predictions do not read the accelerometer or
+  the magnetometer (``Built.bridges``);
 - ``euler(q) → rpy``.
 """
 
@@ -55,6 +59,8 @@ class Built:
         #: quadratic convergence, ``problem.FIRST_STEP_PRIOR2``), 2 with a robust loss
         #: (IRLS converges linearly: its rate must be measured).
         self.min_iterations = model.min_steps or (1 if all(t.loss.quadratic for t in model.terms) else 2)
+        #: ``propagate`` can bridge a sample: the predictions read neither acc nor mag.
+        self.bridges = "propagate" in functions
 
     def __getitem__(self, name):
         return self.functions[name]
@@ -262,6 +268,31 @@ def _signal_expressions(model):
     return _stack(mid), _stack(after), substitute
 
 
+def _bridge_function(model, xhat):
+    """The ``propagate`` Function, or None when a prediction reads the accelerometer or
+    the magnetometer (they are what is missing)."""
+    if _depends(xhat, [model.acc, model.mag]):
+        return None
+    x, prev, s_prev = model.stacked("x"), model.stacked("prev"), model.stacked("prev", "signals")
+    gate = ca.SX(1) if model.bridge_gate is None else model.bridge_gate
+    rules = _stack([model.bridges.get(sig.name, sig.prev) for sig in model.signals])
+    allowed = [x, prev, s_prev, model.gyr, model.dt, model.field, model.p]
+    for label, expr in [("the bridge gate", gate)] + [(f"the bridge of signal {k!r}", v)
+                                                      for k, v in model.bridges.items()]:
+        foreign = _free_names(expr, allowed)
+        if foreign:
+            raise ModelError(f"model {model.name!r}: {label} uses {foreign[0]!r}; it reads the blocks' prev and "
+                             "bridged x, the signals' prev, the gyro, dt, the field and the parameters")
+    for name, rule in model.bridges.items():
+        size = next(sig.size for sig in model.signals if sig.name == name)
+        if rule.shape != (size, 1):
+            raise ModelError(f"model {model.name!r}: the bridge of signal {name!r} has shape {rule.shape}, the "
+                             f"signal ({size}, 1)")
+    ins = [prev, s_prev, model.gyr, model.dt, model.field, model.p]
+    return ca.Function(f"{model.name}_kernel_propagate", ins, [xhat, ca.substitute(rules, x, xhat), gate],
+                       ["x_prev", "s_prev", "gyr", "dt", "h", "p"], ["x", "s", "ok"], {"cse": True})
+
+
 def build(model):
     """Check ``model`` and derive its Functions: a :class:`Built`."""
     check(model)
@@ -319,6 +350,9 @@ def build(model):
                                  {"cse": True})
     qs = ca.SX.sym("q", 4)
     fns["euler"] = ca.Function(f"{model.name}_kernel_euler", [qs], [to_euler(qs)], ["q"], ["rpy"])
+    bridged = _bridge_function(model, xhat)
+    if bridged is not None:
+        fns["propagate"] = bridged
     H, inputs = normal_matrix_function(model, [w[i] for i in range(len(model.terms))])
     fns["normal"] = ca.Function(f"{model.name}_normal", [*inputs, w], [H], [*solve_names, "w"], ["H"])
     built = Built(model, fns)

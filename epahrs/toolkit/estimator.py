@@ -17,7 +17,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..checks import check_sample, check_vector, finite_with_unit
+from ..checks import check_dt, check_sample, check_vector, finite_with_unit
 from ..symbolic.problem import IPOPT_OPTIONS, iterate
 from .derive import why_singular
 
@@ -130,6 +130,29 @@ class ModelEstimator:
             raise ValueError(f"sample {k}: " + (f"no Gauss-Newton step: {reason}" if reason else
                                                 "non-finite or invalid result") + "; the state is unchanged")
         self.x, self.s, self.prediction, self.weights = x, s_next, xhat, w
+        self.samples += 1
+        return self.x.copy()
+
+    def propagate(self, gyr, dt):
+        """Bridge a sample whose accelerometer or magnetometer is unusable with the gyro
+        alone (``Model.bridge``: the predictions, the signals' bridge rules); the same
+        checks as :meth:`update`. Returns the estimate."""
+        if self.x is None:
+            raise RuntimeError("call init() before propagate()")
+        k = self.samples
+        if not self.built.bridges:
+            raise ValueError(f"sample {k}: model {self.model.name!r} predicts from the accelerometer or "
+                             "magnetometer, so cannot bridge a sample without them")
+        gyr = check_vector(gyr, "gyr", k)
+        dt = check_dt(dt, k, gyr)
+        out = self.built["propagate"](x_prev=self.x, s_prev=self.s, gyr=gyr, dt=dt, h=self.h, p=self.params)
+        x, s = np.array(out["x"]).ravel(), np.array(out["s"]).ravel()
+        if not float(out["ok"]):
+            raise ValueError(f"sample {k}: the gyro cannot bridge this sample (model {self.model.name!r}'s bridge "
+                             "gate); the state is unchanged")
+        if not finite_with_unit(x, self._q) or not np.all(np.isfinite(s)):
+            raise ValueError(f"sample {k}: non-finite or invalid result; the state is unchanged")
+        self.x, self.s, self.prediction, self.iterations = x, s, x, 0
         self.samples += 1
         return self.x.copy()
 

@@ -76,7 +76,7 @@ class CModel(CApi):
         self.lib = ctypes.CDLL(lib or build(model, real))
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
         for fn, args in (("init", [st, cf, vec, vec]), ("init_state", [st, cf, vec, vec]),
-                         ("update", [st, cf, vec, vec, vec, r]), ("config_check", [cf]), ("config_default", [cf])):
+                         ("update", [st, cf, vec, vec, vec, r]), ("propagate", [st, cf, vec, r]), ("config_check", [cf]), ("config_default", [cf])):
             self._fn(fn).argtypes = args
             self._fn(fn).restype = None if fn == "config_default" else ctypes.c_int
         arr = np.ctypeslib.ndpointer(self.dtype, flags="C_CONTIGUOUS")
@@ -114,24 +114,25 @@ class CModel(CApi):
 
     def run_log(self, t, gyr, acc, mag, progress=None):
         """Samples 1… of a log by the rule of ``epahrs run --model`` in C
-        (``NAME_batch_log``: updated, else skipped with the estimate carried forward;
+        (``NAME_batch_log``: updated, else bridged by the gyro, else skipped with the
+        estimate carried forward;
         ``dt`` from the times ``t``), the same as per-sample calls. Returns ``(x (N, nx),
-        skipped (N,) bool)``, row 0 the start."""
+        outcome (N,))``, 0 updated, 1 bridged, 2 skipped; row 0 the start."""
         n = len(t)
         t = np.ascontiguousarray(t, dtype=np.float64)
         x = np.empty((n, self.nx), self.dtype)
-        skipped = np.zeros(n, np.int8)
+        outcome = np.zeros(n, np.int8)
         x[0] = self.estimate
         t_last = ctypes.c_double(t[0])
         for start in range(1, n, self.BATCH_CHUNK):
             end = min(n, start + self.BATCH_CHUNK)
             rows = [np.ascontiguousarray(np.asarray(v, dtype=float)[start:end], dtype=self.dtype) for v in (gyr, acc, mag)]
             self._fn("batch_log")(self.state, self.c_config, end - start, t[start:end], *rows, ctypes.byref(t_last),
-                                  x[start:end], skipped[start:end])
+                                  x[start:end], outcome[start:end])
             if progress is not None:
                 progress(end)
         self.samples += n - 1
-        return x.astype(float, copy=False), skipped.astype(bool)
+        return x.astype(float, copy=False), outcome
 
     def block(self, name):
         """``NAME_get_<name>`` of a block (or a signal, or ``euler``)."""

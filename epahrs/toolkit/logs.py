@@ -20,31 +20,38 @@ def make_model_estimator(model, engine="c", real="double", params=None):
 
 
 def run_model_log(model, log, engine="c", real="double", params=None, progress=None):
-    """The model on ``log``: started by ``init`` on sample 0, then one update per
-    sample; a refused sample is skipped (the estimate carried forward, the next ``dt``
-    from the last accepted one). The C engine runs the rule in C
+    """The model on ``log`` by the rule of ``epahrs run``: started by ``init`` on
+    sample 0, then each sample updated; if that is refused, bridged by the gyro
+    (``propagate``); if that is refused too, skipped (the estimate carried forward, the
+    next ``dt`` from the last accepted sample). The C engine runs the rule in C
     (``CModel.run_log``), the Python one sample by sample. Returns ``(x (N, nx),
-    skipped indices)``."""
+    bridged indices, skipped indices)``."""
     params = {"frame": log.frame, **(params or {})}
     est = make_model_estimator(model, engine, real, params)
     est.init(acc=log.acc[0], mag=log.mag[0])
     if hasattr(est, "run_log"):
-        x, skipped = est.run_log(log.t, log.gyr, log.acc, log.mag, progress)
-        return x, np.flatnonzero(skipped).tolist()
+        x, outcome = est.run_log(log.t, log.gyr, log.acc, log.mag, progress)
+        return x, np.flatnonzero(outcome == 1).tolist(), np.flatnonzero(outcome == 2).tolist()
     n = len(log.t)
     x = np.empty((n, model.nx))
     x[0] = est.estimate
-    skipped, last = [], 0
+    bridged, skipped, last = [], [], 0
     for k in range(1, n):
+        dt = log.t[k] - log.t[last]
         try:
-            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], log.t[k] - log.t[last])
+            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dt)
             last = k
         except ValueError:
-            x[k] = x[k - 1]
-            skipped.append(k)
+            try:
+                x[k] = est.propagate(log.gyr[k], dt)
+                bridged.append(k)
+                last = k
+            except ValueError:
+                x[k] = x[k - 1]
+                skipped.append(k)
         if progress is not None and k % 5000 == 0:
             progress(k)
-    return x, skipped
+    return x, bridged, skipped
 
 
 def refusal(model, log, x, k, params=None):
@@ -62,11 +69,15 @@ def refusal(model, log, x, k, params=None):
     return f"sample {k}: refused by the C, accepted by the Python run of the same solver"
 
 
-def report(model, log, x, skipped, params=None):
-    """One line on the refused samples of a run: how many, and why the first was."""
-    if not skipped:
+def report(model, log, x, bridged, skipped, params=None):
+    """One line on the bad samples of a run: how many were bridged by the gyro and
+    skipped, and why the first was refused."""
+    if not bridged and not skipped:
         return "no bad sample"
-    return f"{len(skipped)} samples refused and skipped; the first, {refusal(model, log, x, skipped[0], params)}"
+    parts = [f"{len(idx)} {what}" for idx, what in ((bridged, "bridged by the gyro"),
+                                                   (skipped, "refused and skipped")) if idx]
+    first = min((bridged or [len(log)])[0], (skipped or [len(log)])[0])
+    return f"{'; '.join(parts)}; the first, {refusal(model, log, x, first, params)}"
 
 
 def csv_header(model):

@@ -126,6 +126,8 @@ class Model:
         self.blocks, self.terms, self.parameters, self.signals = [], [], [], []
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self.closed_form = None  #: ``(step, blocks, terms)`` of :meth:`register_step`; None: the generic one
+        self.bridges = {}  #: ``{signal name: rule}`` of :meth:`bridge`
+        self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
         for pname in BASE_PARAMETERS:
@@ -188,6 +190,22 @@ class Model:
                 raise ModelError(f"model {self.name!r}: min_steps must be an integer in [1, solve_max_iter = "
                                  f"{max_default}], got {min_steps!r}")
             self.min_steps = min_steps
+        self.derived.clear()
+
+    def bridge(self, signal=None, rule=None, gate=None):
+        """What ``propagate`` does, which bridges a sample whose accelerometer or
+        magnetometer is unusable with the gyro alone: every block takes its prediction,
+        and ``signal`` its ``rule`` (an expression of the blocks' ``prev`` and bridged
+        ``x``, the signals' ``prev``, the gyro, ``dt``, the field and the parameters;
+        a signal without one keeps its value). ``gate``: an expression of the gyro and the
+        parameters, false where the gyro cannot bridge (``propagate`` then refuses the
+        sample)."""
+        if signal is not None:
+            if signal not in self.signals:
+                raise ModelError(f"bridge: {signal!r} is not a signal of model {self.name!r}")
+            self.bridges[signal.name] = ca.SX(rule)
+        if gate is not None:
+            self.bridge_gate = ca.SX(gate)
         self.derived.clear()
 
     def register_step(self, step):
