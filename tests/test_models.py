@@ -233,3 +233,23 @@ def test_the_model_bridges_as_the_builtin():
         dt = log.t[k] - log.t[k - 1]
         step = py.update(log.gyr[k], log.acc[k], mag[k], dt) if k % 10 == 0 else py.propagate(log.gyr[k], dt)
         assert np.abs(step - x[k]).max() <= 1e-14
+
+
+@needs_cc
+def test_the_presets_are_the_models_parameter_sets_in_c_and_python():
+    """``epahrs_config_scenarios`` and ``epahrs_config_paper`` of the model's C set
+    every field to ``epahrs.config``'s preset, as ``model.presets`` does in Python."""
+    import ctypes
+
+    from epahrs.toolkit.loader import CModel
+
+    c = CModel(model, "double")
+    for name in ("scenarios", "paper"):
+        fn = c._fn(f"config_{name}")
+        fn.argtypes, fn.restype = [ctypes.POINTER(type(c.c_config))], None
+        cfg = type(c.c_config)()
+        fn(ctypes.byref(cfg))
+        expected = model.param_vector(model.presets[name])
+        assert [getattr(cfg, par.name) for par in model.parameters] == pytest.approx(list(expected), rel=0, abs=0)
+        cfg_py = config_preset(name)
+        assert all(model.presets[name][par.name] == getattr(cfg_py, par.name) for par in model.parameters)

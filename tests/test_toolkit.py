@@ -7,6 +7,7 @@ against finite differences, and the model checks against models broken on purpos
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -664,3 +665,21 @@ def test_two_models_link_into_one_program(tmp_path):
         for _ in range(100):
             est.update([0.01, -0.02, 0.03], [0.3, -0.2, 9.8], [5, 20, -40], 0.01)
         assert np.abs(got[4 * i:4 * i + 4] - est.quaternion).max() <= 1e-12, name
+
+
+@pytest.mark.skipif(not shutil.which("cmake"), reason="cmake not installed")
+@pytest.mark.parametrize("single", ["OFF", "ON"])
+def test_cmake_builds_a_model_library(single, tmp_path):
+    """A model's library has the CMakeLists.txt a firmware project would
+    add_subdirectory(), with its own names (``BIAS_STATE_FLOAT``, ``libbias_state.a``)."""
+    from epahrs.toolkit.codegen import generate
+
+    model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
+    src = tmp_path / "src"
+    generate(model, str(src), examples=False)
+    res = subprocess.run(["cmake", "-S", str(src), "-B", str(tmp_path / "b"), f"-DBIAS_STATE_FLOAT={single}",
+                          "-DCMAKE_C_FLAGS=-Wall -Wextra -Werror -pedantic"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    res = subprocess.run(["cmake", "--build", str(tmp_path / "b")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert (tmp_path / "b" / "libbias_state.a").exists()

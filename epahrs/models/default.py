@@ -136,13 +136,15 @@ def make(name="epahrs"):
                                 w[4], m.gravity, m.east, m.up, m.field)
 
     m.register_step(closed_form)
-    return m, SimpleNamespace(**{k: v for k, v in locals().items() if k not in ("m", "name", "closed_form")})
+    for preset_name in ("scenarios", "paper"):  # the defaults are the default preset
+        m.preset(preset_name, {par.name: getattr(PRESETS[preset_name], par.name) for par in m.parameters})
+    return m, SimpleNamespace(**{k: v for k, v in locals().items() if k not in ("m", "name", "closed_form", "preset_name")})
 
 
 model, _ = make()
 
 
 def preset(name="default"):
-    """The parameters of preset ``name`` (``epahrs.config.PRESETS``) as ``{name: value}``."""
-    cfg = PRESETS[name]
-    return {par.name: getattr(cfg, par.name) for par in model.parameters}
+    """The parameters of preset ``name`` (``epahrs.config.PRESETS``: the model's
+    defaults and ``model.presets``) as ``{name: value}``."""
+    return dict(model.presets[name]) if name != "default" else {par.name: par.default for par in model.parameters}

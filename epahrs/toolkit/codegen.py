@@ -156,6 +156,11 @@ def _sources(model):
         terms=", ".join(t.name for t in model.terms), q_at=model.slices()[model.quaternion_block.name].start,
         kernel_arg=largest[0], kernel_res=largest[1], real_ranges=real_ranges, int_ranges=int_ranges,
         default_values="\n".join(f"    c->{p.name} = {c_value(p, p.default)};" for p in params),
+        preset_declarations="".join(f"void epahrs_config_{name}(epahrs_config *config);\n"
+                                    for name in model.presets),
+        preset_definitions="".join(f"\nvoid epahrs_config_{name}(epahrs_config *c) {{\n" + "\n".join(
+            f"    c->{p.name} = {c_value(p, values[p.name])};" for p in params) + "\n}\n"
+            for name, values in model.presets.items()),
         pack_values="\n".join(f"    p[{i}] = (epahrs_real)c->{p.name};" for i, p in enumerate(params)),
         inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
     )
@@ -163,6 +168,7 @@ def _sources(model):
     files[f"src/{model.name}.c"] = _render("epahrs.c.in", subst)
     files["README.md"] = _render("README.md.in", subst)
     files["Makefile"] = _render("Makefile.in", subst)
+    files["CMakeLists.txt"] = _render("CMakeLists.txt.in", subst)
     return files, subst
 
 

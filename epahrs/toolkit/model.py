@@ -127,6 +127,7 @@ class Model:
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self.closed_form = None  #: ``(step, blocks, terms)`` of :meth:`register_step`; None: the generic one
         self.bridges = {}  #: ``{signal name: rule}`` of :meth:`bridge`
+        self.presets = {}  #: ``{name: {parameter: value}}`` of :meth:`preset`, every parameter
         self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
@@ -190,6 +191,20 @@ class Model:
                 raise ModelError(f"model {self.name!r}: min_steps must be an integer in [1, solve_max_iter = "
                                  f"{max_default}], got {min_steps!r}")
             self.min_steps = min_steps
+        self.derived.clear()
+
+    def preset(self, name, values):
+        """A named parameter set: ``values`` (``{parameter: value}``) over the defaults.
+        ``model.presets[name]`` holds every parameter's value (``params=`` of the
+        estimators); the C has ``NAME_config_<name>``. The defaults are the preset
+        ``default`` (``NAME_config_default``). Checked when the model is built."""
+        if not isinstance(name, str) or not _IDENTIFIER.match(name) or name == "default":
+            raise ModelError(f"preset name {name!r}: use lower-case letters, digits and _ (not 'default': the "
+                             "defaults are that preset)")
+        unknown = sorted(set(values) - {par.name for par in self.parameters})
+        if unknown:
+            raise ModelError(f"preset {name!r}: model {self.name!r} has no parameter {unknown[0]!r}")
+        self.presets[name] = {par.name: values.get(par.name, par.default) for par in self.parameters}
         self.derived.clear()
 
     def bridge(self, signal=None, rule=None, gate=None):
