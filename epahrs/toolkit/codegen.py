@@ -26,7 +26,7 @@ from .staging import stage
 TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
 CORTEX_M = os.path.join(os.path.dirname(TEMPLATES), "..", "codegen", "templates", "cortex-m")
 #: The kernels of the C library, in the order they are written.
-KERNELS = ("init", "init_state", "constants", "measure", "step", "correct", "euler")
+KERNELS = ("init", "init_state", "init_attitude", "constants", "measure", "step", "correct", "euler")
 
 #: Where each kernel input and output lives in the C API's functions: the names the
 #: Functions of ``toolkit.derive`` use, and the C expression of each.
@@ -35,6 +35,7 @@ _SAMPLE = {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "acc": "acc", "mag"
 C_NAMES = {
     "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h", "s": "sig"},
     "init_state": {"x": "xu", "h": "hu", "p": "p", "s": "sig"},
+    "init_attitude": {"q": "qu", "h": "hu", "p": "p", "x": "x", "s": "sig"},
     "constants": {"dt": "&dt", "h": "s->h", "p": "p", "c": "s->c"},
     "measure": _SAMPLE,
     "step": {**_SAMPLE, "x": "x", "x_next": "x_next", "step2": "&step2"},

@@ -8,8 +8,10 @@ the solve, the weights), solve, correct (the signals that read the solution):
 
 - ``init(acc, mag, p) → (x, h, s)``: TRIAD attitude and the field's dip from one sample,
   the other blocks and the signals at their ``init``;
-- ``init_state(x, h, p) → s``: the signals' ``init`` for a given state (the sample the
-  attitude implies: gravity and the field in the body frame);
+- ``init_state(x, h, p) → s``: the signals' ``start`` for a given state (default: their
+  ``init`` with the sample the attitude implies: gravity and the field in the body frame);
+- ``init_attitude(q, h, p) → (x, s)``: a given unit attitude, the other blocks at
+  their ``init`` and the signals at their ``start``, from the sample it implies;
 - ``predict(x_prev, s_prev, gyr, acc, mag, dt, h, p) → xhat``: every block's prediction;
 - ``weights(xhat, x_prev, s_prev, …) → (w, s)``: each term's weight at this sample, 0
   where its gate is false, and the signals after the rules that run before the solve
@@ -318,6 +320,14 @@ def build(model):
                             ca.vertcat(rotate_to_body(q, -model.gravity), rotate_to_body(q, model.field)))
     fns["init_state"] = ca.Function(f"{model.name}_kernel_init_state", [x, model.field, model.p], [implied],
                                     ["x", "h", "p"], ["s"], {"cse": True})
+    # init_attitude: a given unit attitude, every other block at its init, all from the
+    # sample the attitude implies.
+    qa = ca.SX.sym("q", 4)
+    sample_of = ca.vertcat(rotate_to_body(qa, -model.gravity), rotate_to_body(qa, model.field))
+    xa = ca.vertcat(*[qa if b is q_block else ca.substitute(ca.SX(b.init), ca.vertcat(model.acc, model.mag), sample_of)
+                      for b in model.blocks])
+    fns["init_attitude"] = ca.Function(f"{model.name}_kernel_init_attitude", [qa, model.field, model.p],
+                                       [xa, ca.substitute(implied, x, xa)], ["q", "h", "p"], ["x", "s"], {"cse": True})
     xhat = ca.vertcat(*[normalize(b.prediction) if b is q_block else ca.SX(b.prediction) for b in model.blocks])
     fns["predict"] = ca.Function(f"{model.name}_kernel_predict", [prev, s_prev, *sample], [xhat],
                                  ["x_prev", "s_prev", *names], ["xhat"], {"cse": True})

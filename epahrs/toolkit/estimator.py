@@ -71,11 +71,18 @@ class ModelEstimator:
         self.x = self.h = self.s = None
         self.samples = self.iterations = self.ipopt_failures = 0
 
-    def init(self, acc=None, mag=None, x=None, h=None):
+    def init(self, acc=None, mag=None, x=None, h=None, q=None):
         """Start from one accelerometer and magnetometer sample (the ``init`` Function:
-        TRIAD, the field's dip), or from a given state ``x`` and unit field ``h`` (the
-        signals from the sample they imply, ``init_state``)."""
-        if x is not None and h is not None:
+        TRIAD, the field's dip), from a given state ``x`` and field ``h`` (the signals
+        from the sample they imply, ``init_state``), or from an attitude ``q`` and field
+        ``h`` (every other block at its init, ``init_attitude``)."""
+        if q is not None and h is not None:
+            q = check_vector(q, "q", size=4, nonzero=True)
+            h = check_vector(h, "h", nonzero=True)
+            h = h / np.linalg.norm(h)
+            out = self.built["init_attitude"](q=q / np.linalg.norm(q), h=h, p=self.params)
+            self.x, self.h, self.s = np.array(out["x"]).ravel(), h, np.array(out["s"]).ravel()
+        elif x is not None and h is not None:
             x = check_vector(x, "x", size=self.built.nx).copy()
             h = check_vector(h, "h", nonzero=True)
             if not np.any(x[self._q] != 0):
@@ -89,7 +96,7 @@ class ModelEstimator:
             out = self.built["init"](acc=acc, mag=mag, p=self.params)
             self.x, self.h, self.s = (np.array(out[k]).ravel() for k in ("x", "h", "s"))
         else:
-            raise ValueError("init needs an acc and mag sample, or x and h")
+            raise ValueError("init needs an acc and mag sample, x and h, or q and h")
         self.samples = self.iterations = self.ipopt_failures = 0
         return self
 

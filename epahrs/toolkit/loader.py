@@ -76,6 +76,7 @@ class CModel(CApi):
         self.lib = ctypes.CDLL(lib or build(model, real))
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
         for fn, args in (("init", [st, cf, vec, vec]), ("init_state", [st, cf, vec, vec]),
+                         ("init_attitude", [st, cf, vec, vec]),
                          ("update", [st, cf, vec, vec, vec, r]), ("propagate", [st, cf, vec, r]), ("config_check", [cf]), ("config_default", [cf])):
             self._fn(fn).argtypes = args
             self._fn(fn).restype = None if fn == "config_default" else ctypes.c_int
@@ -93,14 +94,17 @@ class CModel(CApi):
             setattr(self.c_config, p.name, int(v) if p.c_type == "int" else float(v))
         self.samples = 0
 
-    def init(self, acc=None, mag=None, x=None, h=None):
-        """``NAME_init`` from a sample, or ``NAME_init_state`` from ``x`` and ``h``."""
-        if x is not None and h is not None:
+    def init(self, acc=None, mag=None, x=None, h=None, q=None):
+        """``NAME_init`` from a sample, ``NAME_init_state`` from ``x`` and ``h``, or
+        ``NAME_init_attitude`` from ``q`` and ``h``."""
+        if q is not None and h is not None:
+            status = self._fn("init_attitude")(self.state, self.c_config, self._vec(q, 4), self._vec(h, 3))
+        elif x is not None and h is not None:
             status = self._fn("init_state")(self.state, self.c_config, self._vec(x, self.nx), self._vec(h, 3))
         elif acc is not None and mag is not None:
             status = self._fn("init")(self.state, self.c_config, self._vec(acc, 3), self._vec(mag, 3))
         else:
-            raise ValueError("init needs an acc and mag sample, or x and h")
+            raise ValueError("init needs an acc and mag sample, x and h, or q and h")
         self._check(status, f"{self.prefix}_init")
         self.samples = 0
         return self

@@ -296,7 +296,7 @@ class Model:
             raise ModelError(f"{what} name {name!r}: use lower-case letters, digits and _")
         if name in {b.name for b in self.blocks} | {s.name for s in self.signals}:
             raise ModelError(f"{what} {name!r}: the name is taken by a block or a signal")
-        if name in ("euler", "iterations", "resets", "state"):
+        if name in ("euler", "iterations", "resets", "state", "quaternion"):
             raise ModelError(f"{what} name {name!r} is taken by the C API's getters")
 
     def _block(self, name, kind, size, unit, doc):
