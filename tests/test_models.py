@@ -279,3 +279,23 @@ def test_init_attitude_is_the_builtins():
         if k < 200:
             assert np.abs(py.update(*args) - x_ref).max() <= 1e-12
     assert worst <= 1e-12
+
+
+@pytest.mark.skipif(not shutil.which("cc"), reason="needs a C compiler")
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_the_fuzz_harness_runs_on_a_models_library(tmp_path, real):
+    """The built-in library's fuzz harness, generated for a model (its presets, its
+    config fields, its state's blocks and signals), under ASan/UBSan: the built-in
+    model and ``bias_state`` (no signals). A rejected call leaves the state byte for
+    byte; an accepted one leaves it finite with a unit quaternion."""
+    from epahrs.codegen import robustness
+    from epahrs.toolkit.codegen import generate
+    from epahrs.toolkit.files import load_model
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for m in (model, load_model(os.path.join(root, "examples", "bias_state.py") + ":model")):
+        gen = tmp_path / m.name
+        generate(m, str(gen), examples=False)
+        r = robustness.fuzz(2000, seed=7, real=real, gen=str(gen))  # any violation raises with its report
+        assert r["executions"] == 2000 and r["accepted"] > 2000 and r["rejected"] > 2000
+        assert r["worst_norm_error"] <= (1e-5 if real == "float" else 1e-12)

@@ -114,6 +114,8 @@ def api_sources(n, kernel_header):
         bias_at=layout["bias"].start, acc_n_at=layout["acc_n"].start,
         kernel_arg=largest[0], kernel_res=largest[1],
         n_k=NK, n_const=len(CONSTANTS), fuzz_fields=fuzz_fields,
+        preset_switch=fuzz_preset_switch(["default", "paper", "scenarios"]),
+        state_finite=fuzz_state_finite([("x", "EPAHRS_STATE_SIZE")]),
         pack_values="\n".join(pack), real_ranges=real_ranges, int_ranges=int_ranges,
         inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), max_turn=repr(MAX_TURN), max_turn2=repr(MAX_TURN**2),
     )
@@ -194,6 +196,22 @@ def generate(out_dir, step="closed_form"):
 
 #: The prefix of the built-in library's C names; a toolkit model's are its name.
 PREFIX = "epahrs"
+
+
+def fuzz_preset_switch(names):
+    """The fuzz harness's choice of a config among the presets ``names``
+    (``epahrs_config_<name>``), by one input byte."""
+    lines = [f"    switch (take_byte(&b) % {len(names)}) {{"]
+    for i, name in enumerate(names):
+        label = "default" if i == len(names) - 1 else f"case {i}"
+        lines.append(f"    {label}: epahrs_config_{name}(&c); break;")
+    return "\n".join(lines + ["    }"])
+
+
+def fuzz_state_finite(arrays):
+    """The fuzz harness's check that the state's ``(field, size)`` arrays are finite."""
+    return "\n".join(f"    for (i = 0; i < {size}; ++i) {{\n        if (!isfinite(s->{field}[i])) "
+                      f"report(\"non-finite state\");\n    }}" for field, size in arrays)
 
 
 def c_prefixed(text, prefix):

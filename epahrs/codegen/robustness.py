@@ -16,6 +16,7 @@ import re
 import shutil
 import tempfile
 
+from .generate import api_prefix
 from .loader import compiler, default_source_dir, run_tool
 
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
@@ -23,11 +24,16 @@ WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
 
 def _compile(gen, harness, real, flags, out, cc=None):
+    """Build ``harness`` (``fuzz`` or ``longrun``) of the library in ``gen`` (the
+    built-in's or a model's: its C names' prefix read from its header); ``flags`` may
+    name ``-DEPAHRS_...`` macros, given the library's prefix."""
     gen = gen or default_source_dir()
     cc = cc or compiler()
-    srcs = [os.path.join(gen, "harness", harness), os.path.join(gen, "src", "epahrs.c"),
-            os.path.join(gen, "src", f"epahrs_kernels_{real}.c")]
-    real_flag = ["-DEPAHRS_FLOAT"] if real == "float" else []
+    name = api_prefix(gen)
+    srcs = [os.path.join(gen, "harness", f"{name}_{harness}.c"), os.path.join(gen, "src", f"{name}.c"),
+            os.path.join(gen, "src", f"{name}_kernels_{real}.c")]
+    flags = [f.replace("-DEPAHRS_", f"-D{name.upper()}_") for f in flags]
+    real_flag = [f"-D{name.upper()}_FLOAT"] if real == "float" else []
     run_tool([cc, *WARN, *flags, *real_flag, "-I" + os.path.join(gen, "include"), "-I" + os.path.join(gen, "src"),
               *srcs, "-lm", "-o", out])
 
@@ -45,7 +51,7 @@ def fuzz(executions=100_000, seed=1, real="double", gen=None, timeout=3600):
         raise ValueError(f"executions must be >= 1, got {executions}")
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_fuzz")
-        _compile(gen, "epahrs_fuzz.c", real, SANITIZE + ["-DEPAHRS_FUZZ_MAIN"], exe)
+        _compile(gen, "fuzz", real, SANITIZE + ["-DEPAHRS_FUZZ_MAIN"], exe)
         out = run_tool([exe, executions, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed, "driver": "seeded"}
 
@@ -57,7 +63,7 @@ def libfuzzer(seconds=600, real="double", gen=None, corpus=None):
         raise RuntimeError("libFuzzer needs clang")
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_fuzz")
-        _compile(gen, "epahrs_fuzz.c", real, SANITIZE + ["-fsanitize=fuzzer"], exe, cc="clang")
+        _compile(gen, "fuzz", real, SANITIZE + ["-fsanitize=fuzzer"], exe, cc="clang")
         corpus = corpus or os.path.join(tmp, "corpus")
         os.makedirs(corpus, exist_ok=True)
         res = run_tool([exe, f"-max_total_time={int(seconds)}", "-print_final_stats=1", corpus], timeout=seconds + 600)
@@ -75,6 +81,6 @@ def longrun(updates=10_000_000, real="float", seed=0, gen=None, timeout=7200):
         raise ValueError(f"updates must be >= 1, got {updates}")
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_longrun")
-        _compile(gen, "epahrs_longrun.c", real, ["-O2"], exe)
+        _compile(gen, "longrun", real, ["-O2"], exe)
         out = run_tool([exe, updates, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed}

@@ -17,7 +17,8 @@ import os
 import string
 
 from ..checks import MAX_TURN
-from ..codegen.generate import c_parts, c_prefixed, c_value, config_checks, config_declarations, write_tree
+from ..codegen.generate import (TEMPLATES as BUILTIN_TEMPLATES, c_parts, c_prefixed, c_value, config_checks,
+                                config_declarations, fuzz_preset_switch, fuzz_state_finite, write_tree)
 from ..codegen.cortex_m import samples_header
 from ..codegen.kernels import REALS, c_sources, libm_functions, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
@@ -170,6 +171,11 @@ def _sources(model):
     files["README.md"] = _render("README.md.in", subst)
     files["Makefile"] = _render("Makefile.in", subst)
     files["CMakeLists.txt"] = _render("CMakeLists.txt.in", subst)
+    files[f"harness/{model.name}_fuzz.c"] = _render(os.path.join(BUILTIN_TEMPLATES, "epahrs_fuzz.c.in"), {
+        **subst, "fuzz_fields": "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(p.c_type == 'int')}}},"
+                                          for p in params),
+        "preset_switch": fuzz_preset_switch(["default", *model.presets]),
+        "state_finite": fuzz_state_finite([("x", "EPAHRS_NX")] + ([("s", "EPAHRS_NS")] if built.ns else []))})
     return files, subst
 
 

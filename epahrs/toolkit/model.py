@@ -127,7 +127,7 @@ class Model:
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self.closed_form = None  #: ``(step, blocks, terms)`` of :meth:`register_step`; None: the generic one
         self.bridges = {}  #: ``{signal name: rule}`` of :meth:`bridge`
-        self.presets = {}  #: ``{name: {parameter: value}}`` of :meth:`preset`, every parameter
+        self._presets = {}  #: ``{name: {parameter: value}}`` as given to :meth:`preset`
         self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
         self.derived = {}  #: what is derived from the declaration (Functions, C), cleared when it changes
@@ -204,8 +204,16 @@ class Model:
         unknown = sorted(set(values) - {par.name for par in self.parameters})
         if unknown:
             raise ModelError(f"preset {name!r}: model {self.name!r} has no parameter {unknown[0]!r}")
-        self.presets[name] = {par.name: values.get(par.name, par.default) for par in self.parameters}
+        self._presets[name] = dict(values)
         self.derived.clear()
+
+    @property
+    def presets(self):
+        """``{name: {parameter: value}}`` of every preset (:meth:`preset`), each with
+        every parameter: the preset's values over the defaults, so a parameter declared
+        after the preset takes its default there."""
+        return {name: {par.name: values.get(par.name, par.default) for par in self.parameters}
+                for name, values in self._presets.items()}
 
     def bridge(self, signal=None, rule=None, gate=None):
         """What ``propagate`` does, which bridges a sample whose accelerometer or
