@@ -49,7 +49,8 @@ def _python_runs(est_a, est_b, log, n):
 @pytest.mark.parametrize("prediction", ["gyro", "spline", "gyro+spline"])
 def test_the_model_in_python_is_the_builtin_estimator(prediction):
     """The model file's Python estimator against ``epahrs.Estimator`` (its own
-    kernels), the same prediction, sample and parameters: measured 2e-16 to 8e-16."""
+    kernels), the same prediction, sample and parameters: measured 4.9e-16 (gyro),
+    1.5e-13 (spline: the spline's quaternion normalised once, not twice) and 4.7e-15."""
     log = _trials()[0]
     cfg = config_preset("default", frame=log.frame, prediction=prediction)
     ours = ModelEstimator(model, "embedded", {**_params("default", log), "prediction": prediction})
