@@ -221,15 +221,27 @@ def _perf_profile(args):
 
 
 def _fuzz(args):
+    import tempfile
+
     from .codegen import robustness
     from .outputs import write_json
 
+    model = _model(args)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = None
+        if model is not None:  # the model's library and its fuzz harness
+            from .toolkit.codegen import generate
+
+            gen = os.path.join(tmp, model.name)
+            generate(model, gen, examples=False)
+        if args.libfuzzer:
+            r = robustness.libfuzzer(args.libfuzzer, args.real, gen=gen)
+        else:
+            r = robustness.fuzz(args.execs, args.seed, args.real, gen=gen)
     if args.libfuzzer:
-        r = robustness.libfuzzer(args.libfuzzer, args.real)
         print(f"libFuzzer ({args.real}, ASan+UBSan): {r['executions']:,} executions in {r['seconds']} s, "
               f"coverage {r['coverage']}, no violation")
     else:
-        r = robustness.fuzz(args.execs, args.seed, args.real)
         print(f"seeded fuzz ({args.real}, ASan+UBSan, seed {args.seed}): {r['executions']:,.0f} executions, "
               f"{r['accepted']:,.0f} calls accepted, {r['rejected']:,.0f} rejected with the state unchanged; "
               f"worst | |q| - 1 | {r['worst_norm_error']:.1e}; no violation")
@@ -486,6 +498,7 @@ def build_parser():
     fz.add_argument("--seed", type=int, default=1)
     fz.add_argument("--real", choices=["double", "float"], default="double")
     fz.add_argument("--libfuzzer", type=int, metavar="SECONDS", help="run libFuzzer (clang) this long instead")
+    fz.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     fz.add_argument("--json", metavar="FILE")
     fz.set_defaults(func=_fuzz)
     lr = sub.add_parser("longrun", help="N updates of the generated C on a synthetic stream (stability)")

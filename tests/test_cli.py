@@ -241,3 +241,19 @@ def test_param_sets_the_built_in_model_on_run_and_bench(tmp_path):
                          ("rest_bias=2", "rest_bias is a flag: give true or false")):
         bad = run_cli("run", "--input", "trial.hdf5", "--output", "q.csv", "--param", param, cwd=tmp_path)
         assert bad.returncode == 2 and words in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+
+
+def test_fuzz_takes_a_model(tmp_path):
+    """``epahrs fuzz --model``: the model's library with the one fuzz harness, under
+    ASan/UBSan; the line it prints counts accepted and rejected calls."""
+    import os
+    import re
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    res = run_cli("fuzz", "--model", os.path.join(root, "examples", "bias_state.py") + ":model", "--execs", "300",
+                  cwd=tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    accepted, rejected = (int(re.search(rf"([\d,]+) {w}", res.stdout).group(1).replace(",", ""))
+                          for w in ("calls accepted", "rejected"))
+    assert accepted > 300 and rejected > 300, res.stdout
+    assert "no violation" in res.stdout
