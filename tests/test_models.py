@@ -173,7 +173,7 @@ def test_the_model_c_is_within_the_builtin_budgets():
     """The built-in model through the toolkit's generator (staged kernels, the
     registered step) against the limits of the built-in library (DESIGN §12): x86
     ≤ 2,200, M4F ≤ 2,100, M0 ≤ 66,000 instructions per tracking update, update flash
-    ≤ 7.9 KB, RAM ≤ 1,024 B. Measured 2,103, 2,059, 65,327, 7,970 B and 1,000 B
+    ≤ 7.9 KB, RAM ≤ 1,024 B. Measured 2,097, 2,075, 65,334, 8,026 B and 992 B
     (``epahrs perf --model epahrs/models/default.py:model``)."""
     from epahrs.codegen import perf
 
