@@ -300,3 +300,16 @@ def test_the_fuzz_harness_runs_on_a_models_library(tmp_path, real):
         r = robustness.fuzz(2000, seed=7, real=real, gen=str(gen))  # any violation raises with its report
         assert r["executions"] == 2000 and r["accepted"] > 2000 and r["rejected"] > 2000
         assert r["worst_norm_error"] <= (1e-5 if real == "float" else 1e-12)
+
+
+@needs_cc
+@needs_broad
+def test_bench_runs_the_model_file_beside_the_builtin():
+    """``epahrs bench --model epahrs/models/default.py:model``: the model, named like the
+    built-in estimator, is its own column, ``epahrs (model)``, with the built-in's figures
+    on the 8 BROAD trials (measured equal to 1e-12°)."""
+    from epahrs.evaluation.bench import bench
+
+    res = bench(_trials(), estimators=("epahrs",), models=(model,))
+    ours, theirs = res["groups"]["all"]["epahrs (model)"], res["groups"]["all"]["epahrs"]
+    assert all(abs(ours[k] - theirs[k]) <= 1e-9 for k in ours)

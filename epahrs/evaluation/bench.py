@@ -153,16 +153,16 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
           model_params=None, changes=None):
     """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
     each log first taken at ``1/resample`` of its rate (:func:`data.resample`);
-    ``models``: toolkit models run beside the estimators, each under its name, with
-    ``model_params[name]`` over its defaults; ``changes``: fields of the ``epahrs``
-    row's preset (:func:`config_for`)."""
+    ``models``: toolkit models run beside the estimators, each under its name (``NAME
+    (model)`` where an estimator has that name: the built-in model file is
+    ``epahrs``), with ``model_params[name]`` over its defaults; ``changes``: fields of
+    the ``epahrs`` row's preset (:func:`config_for`)."""
     for name in estimators:
         if name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
-    by_name = {m.name: m for m in models}
-    clash = set(by_name) & set(estimators)
-    if clash:
-        raise ValueError(f"a model is named like an estimator: {sorted(clash)[0]!r}")
+    model_params = model_params or {}
+    by_name = {(f"{m.name} (model)" if m.name in estimators else m.name): m for m in models}
+    model_params = {label: model_params.get(m.name) for label, m in by_name.items()}
     estimators = list(estimators) + list(by_name)
     logs = [data.resample(log, resample) for log in logs]
     out = {"trials": {}, "groups": {}, "seconds": {name: 0.0 for name in estimators},
