@@ -78,6 +78,11 @@ def _depends(expr, symbols):
     return any(ca.depends_on(expr, s) for s in symbols if s.numel())
 
 
+def _stack(parts):
+    """``parts`` stacked into one column (an empty one for none)."""
+    return ca.vertcat(*parts) if parts else ca.SX(0, 1)
+
+
 def _free_names(expr, allowed):
     """Names of the symbols of ``expr`` that are not the model's."""
     ids = {s.element_hash() for a in allowed for s in ca.symvar(a)}
@@ -244,10 +249,6 @@ def check_determined(model, built, p=None, error=ModelError, where=""):
             return
     raise error(f"model {model.name!r}{where}: {reason}: give the block a prior or a residual that depends on it"
                 if reason.startswith("the terms") else f"model {model.name!r}{where}: {reason}")
-
-
-def _stack(parts):
-    return ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
 
 def _signal_expressions(model):

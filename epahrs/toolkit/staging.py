@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .derive import SAMPLE, post_solve
+from .derive import SAMPLE, _depends, _stack, post_solve
 
 
 class Staged:
@@ -43,14 +43,6 @@ def _outputs(fn, symbols):
     """``fn``'s outputs as expressions of the model's own symbols."""
     out = fn(**{name: symbols[name] for name in fn.name_in()})
     return [ca.SX(out[name]) for name in fn.name_out()]
-
-
-def _depends(expr, sym):
-    return sym.numel() > 0 and ca.depends_on(expr, sym)
-
-
-def _stack(parts):
-    return ca.vertcat(*parts) if parts else ca.SX(0, 1)
 
 
 def divisions(expr):
@@ -133,7 +125,7 @@ def _stage(model):
 
     def kernel(what, outputs, names_out):
         """The kernel with the inputs its outputs read, in the order of ``inputs``."""
-        used = [n for n, v in inputs.items() if any(_depends(o, v) for o in outputs)]
+        used = [n for n, v in inputs.items() if any(_depends(o, [v]) for o in outputs)]
         return ca.Function(f"{name}_kernel_{what}", [inputs[n] for n in used], outputs, used, names_out,
                            {"cse": True})
 
