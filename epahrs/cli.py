@@ -35,20 +35,31 @@ def _model_params(args, model):
     return parse_params(model, getattr(args, "param", None))
 
 
-def _generate(args):
+def _model_or_builtin(args):
+    """The model of ``--model``, else the built-in one (``epahrs/models/default.py``;
+    ``--step generic``: without its registered closed form)."""
     model = _model(args)
+    step = getattr(args, "step", "closed_form")
     if model is not None:
-        if args.step != "closed_form":
-            raise ValueError("--step chooses the built-in model's step; a model from --model has the generic one")
-        from .toolkit.codegen import generate as generate_model
+        if step != "closed_form":
+            raise ValueError("--step chooses the built-in model's step; a model from --model has its own")
+        return model
+    from .models.default import make
 
-        files = generate_model(model, args.out)
-        print(f"wrote {len(files)} files of the model {model.name} into {args.out}/")
-        return 0
-    from .codegen.generate import generate
+    return make(closed_form=step == "closed_form")[0]
 
-    files = generate(args.out, args.step)
-    print(f"wrote {len(files)} files into {args.out}/")
+
+def _generate(args):
+    from .toolkit.codegen import generate
+
+    model = _model_or_builtin(args)
+    files = generate(model, args.out)
+    print(f"wrote {len(files)} files of the model {model.name} into {args.out}/")
+    if not args.model:
+        from .codegen.torque import generate_torque
+
+        files = generate_torque(args.torque_out)
+        print(f"wrote {len(files)} files of the torque estimator into {args.torque_out}/")
     return 0
 
 
@@ -187,8 +198,7 @@ def _perf_batch(args):
     print(f"a CSV log of {r['samples']:,} samples (1 kHz, ±5 % jitter, 1 % dropped), {r['file_mb']:.0f} MB:")
     print(f"  epahrs run (C engine, double): {r['run_seconds']:.2f} s wall, peak memory {r['run_peak_mb']:.0f} MB "
           f"({r['run_peak_mb'] / r['file_mb']:.1f}x the file)")
-    print(f"  CEstimator.run (batch updates): {r['run_samples_per_s']:,.0f} samples/s")
-    print(f"  CEstimator.run_log (the rule of epahrs run): {r['run_log_samples_per_s']:,.0f} samples/s")
+    print(f"  CModel.run_log (the rule of epahrs run, in C): {r['run_log_samples_per_s']:,.0f} samples/s")
     if args.json:
         write_json(r, args.json)
     return 0
@@ -460,12 +470,16 @@ def build_parser():
     demo.add_argument("--json", metavar="FILE", help="also write the table's figures as JSON")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
     demo.set_defaults(func=_demo)
-    gen = sub.add_parser("generate", help="write the generated C (kernels, API, build files, examples)")
+    gen = sub.add_parser("generate", help="write a model's C library (kernels, API, harnesses, build files, "
+                                          "examples): the built-in's into generated_c/")
     gen.add_argument("--out", default="generated_c", help="target folder (default: generated_c)")
     gen.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     gen.add_argument("--step", choices=("closed_form", "generic"), default="closed_form",
                      help="the built-in model's solver step: its closed form (default, what generated_c/ holds) or "
                           "the generic Gauss-Newton of the same terms")
+    gen.add_argument("--torque-out", default="generated_torque",
+                     help="target folder of the torque estimator's C, written with the built-in model "
+                          "(default: generated_torque)")
     gen.set_defaults(func=_generate)
     cmp_ = sub.add_parser("compare", help="build the generated C, run it and the IPOPT reference, diff")
     cmp_.add_argument("--scenario", choices=["paper-sim", "paper-exp"], default="paper-sim")

@@ -180,7 +180,7 @@ def test_perf_batch_prints_the_cost_of_a_long_log(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     data = json.loads((tmp_path / "b.json").read_text())
     assert 19_000 < data["samples"] < 20_000 and data["run_seconds"] > 0 and data["run_peak_mb"] > 0
-    assert f"{data['run_samples_per_s']:,.0f} samples/s" in res.stdout
+    assert f"{data['run_log_samples_per_s']:,.0f} samples/s" in res.stdout
 
 
 def test_run_and_bench_take_a_model(tmp_path):

@@ -13,15 +13,24 @@ import pytest
 
 from epahrs import Estimator, preset
 from epahrs.codegen import compare as cmp
-from epahrs.codegen.generate import generate
-from epahrs.codegen.loader import CEstimator, build, build_kernels_for_casadi, external_kernel
+from epahrs.codegen.torque import generate_torque
+from epahrs.codegen.loader import build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import scenarios
-from epahrs.symbolic.dynamics import (constants_function, correct_function, euler_function, inertial_function,
-                                     init_function, measure_function, predict_function, spline_function)
-from epahrs.symbolic.problem import embedded_solve, solve_step_function
+from epahrs.evaluation.methods import c_estimator, scenario_config
+from epahrs.models.default import model, params_of
+from epahrs.toolkit import ModelEstimator
+from epahrs.toolkit.codegen import KERNELS, generate
+from epahrs.toolkit.loader import build as build_model
+from epahrs.toolkit.staging import stage
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
+TORQUE = os.path.join(ROOT, "generated_torque")
+
+
+def build(real, src=GEN):
+    """The built-in model's library compiled from ``src`` (the committed ``generated_c/``)."""
+    return build_model(model, real, src)
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
 
@@ -35,22 +44,27 @@ def ipopt_reference(name):
     return cmp.reference_run(scenario(name), "scenarios", "ipopt")
 
 
-def test_generated_c_is_what_the_generator_writes(tmp_path):
-    out = tmp_path / "generated_c"
-    files = generate(str(out))
-    committed = sorted(
-        os.path.relpath(os.path.join(d, f), GEN)
-        for d, _, fs in os.walk(GEN) for f in fs if "build" not in os.path.relpath(d, GEN).split(os.sep)
-    )
-    assert committed == files
-    _, mismatch, errors = filecmp.cmpfiles(GEN, out, files, shallow=False)
+def _committed(folder):
+    return sorted(os.path.relpath(os.path.join(d, f), folder)
+                  for d, _, fs in os.walk(folder) for f in fs if "build" not in os.path.relpath(d, folder).split(os.sep))
+
+
+@pytest.mark.parametrize("folder,write", [(GEN, lambda out: generate(model, out)), (TORQUE, generate_torque)])
+def test_generated_c_is_what_the_generator_writes(folder, write, tmp_path):
+    """``generated_c/`` is the built-in model file's library (``epahrs generate``, the
+    same as ``epahrs generate --model epahrs/models/default.py:model``), and
+    ``generated_torque/`` the torque estimator's."""
+    out = tmp_path / "out"
+    files = write(str(out))
+    assert _committed(folder) == files
+    _, mismatch, errors = filecmp.cmpfiles(folder, out, files, shallow=False)
     assert mismatch == [] and errors == []
 
 
 def test_generate_refuses_to_wipe_a_foreign_folder(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match="refusing to replace"):
-        generate(str(tmp_path))
+        generate(model, str(tmp_path))
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
@@ -63,59 +77,62 @@ def test_compiles_strict(cc, real, tmp_path):
     flags = WARN + ["-O2", "-I" + os.path.join(GEN, "include"), "-I" + os.path.join(GEN, "src")]
     if real == "float":
         flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
-    for src in ("src/epahrs.c", f"src/epahrs_kernels_{real}.c", "harness/epahrs_harness.c",
-                "src/epahrs_torque.c", f"src/epahrs_torque_kernels_{real}.c"):
-        res = subprocess.run([cc, *flags, "-c", os.path.join(GEN, src), "-o", str(tmp_path / "x.o")],
+    torque = ["-I" + os.path.join(TORQUE, "include"), "-I" + os.path.join(TORQUE, "src")]
+    for folder, src in ((GEN, "src/epahrs.c"), (GEN, f"src/epahrs_kernels_{real}.c"), (GEN, "harness/epahrs_harness.c"),
+                        (TORQUE, "src/epahrs_torque.c"),
+                        (TORQUE, f"src/epahrs_torque_kernels_{real}.c")):
+        res = subprocess.run([cc, *flags, *torque, "-c", os.path.join(folder, src), "-o", str(tmp_path / "x.o")],
                              capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
 
 
 @pytest.mark.parametrize("name", ["paper-sim", "paper-exp"])
 def test_kernels_equal_their_casadi_functions(name):
-    """Each generated kernel (double), loaded back with casadi.external, against the
-    CasADi Function it was generated from, on every sample's inputs."""
+    """Each kernel of ``generated_c/`` (double), loaded back with casadi.external,
+    against the CasADi Function it was generated from (``toolkit.staging``, ``derive``),
+    on every sample's inputs of the model's Python run: the update's chain (constants,
+    measure, each Gauss-Newton step, correct), the gyro bridge, and at every 97th
+    sample init, init_state, init_attitude and the Euler angles."""
     lib = build_kernels_for_casadi(GEN)
+    staged, built = stage(model), model.build()
+    fns = {k: staged[k] if k in staged.functions else built[k] for k in (*KERNELS, "propagate")}
+    pairs = {k: (f, external_kernel(f.name(), lib)) for k, f in fns.items()}
     scn = scenario(name)
     rec = scn.recording
-    est = Estimator("scenarios", solver="embedded").init(q=scn.q0_est, h=rec.h)
-    pairs = {f.name(): (f, external_kernel(f.name(), lib))
-             for f in (predict_function(4), spline_function(4), measure_function(4), solve_step_function(),
-                       correct_function(4), constants_function(), inertial_function(4), init_function(4),
-                       euler_function())}
+    est = ModelEstimator(model, params=params_of(scenario_config("scenarios", rec))).init(q=scn.q0_est, h=rec.h)
     worst = 0.0
 
-    def check(name, *args):
+    def check(kernel, values):
         nonlocal worst
-        py, c = pairs[name]
-        outs = py.call(list(args))
-        for a, b in zip(outs, c.call(list(args))):
-            worst = max(worst, float(np.abs(np.array(a) - np.array(b)).max()))
-        return [np.array(o).ravel() for o in outs]
+        py, c = pairs[kernel]
+        args = {n: values[n] for n in py.name_in()}
+        outs, c_outs = py.call(args), c.call(args)
+        for n in py.name_out():
+            worst = max(worst, float(np.abs(np.array(outs[n]) - np.array(c_outs[n])).max()))
+        return {n: np.array(v).ravel() for n, v in outs.items()}
 
     for k in range(1, len(rec.t)):
-        sample = (rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
-        c = check("epahrs_kernel_constants", rec.dt, est.params)[0]
-        xhat, time = check("epahrs_kernel_predict", est.state, sample[0], rec.dt, c, est.params)
-        check("epahrs_kernel_spline", est.state, xhat, est.params)  # the default preset blends no spline in
-        q_prop = xhat[0:4]
-        y, w, k_step, mag_norm = check("epahrs_kernel_measure", est.state, xhat, time, *sample[1:3], c,
-                                       est.params)
-        y_acc, acc_n = check("epahrs_kernel_inertial", est.state, q_prop, sample[1], time, c, est.params)
-        x = embedded_solve(xhat, y, w, k_step)[0]
-        check("epahrs_kernel_solve_step", x, xhat, y, k_step, w)
-        check("epahrs_kernel_correct", est.state, x, q_prop, acc_n, time, sample[0], sample[1], mag_norm, rec.dt, c,
-              est.params)
-        est.update(*sample)
+        v = dict(x_prev=est.x, s_prev=est.s, gyr=rec.gyr[k], acc=rec.acc[k], mag=rec.mag[k], dt=rec.dt, h=est.h,
+                 p=est.params)
+        check("propagate", v)
+        v.update(check("constants", v))
+        v.update(check("measure", v))
+        v["x"] = v["xhat"]
+        for _ in range(int(est.params[[p.name for p in model.parameters].index("solve_max_iter")])):
+            v["x"] = check("step", v)["x_next"]
+        check("correct", v)
+        est.update(rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
     for k in range(0, len(rec.t), 97):
-        check("epahrs_kernel_init", rec.acc[k], rec.mag[k], est.params)
-        check("epahrs_kernel_euler", rec.q[k])
+        v = dict(acc=rec.acc[k], mag=rec.mag[k], x=est.x, q=rec.q[k], h=est.h, p=est.params)
+        for kernel in ("init", "init_state", "init_attitude", "euler"):
+            check(kernel, v)
     print(f"{name}: max |C − CasADi| per output {worst:.1e}")
     assert worst <= 1e-12
 
 
 @pytest.mark.parametrize("name", ["paper-sim", "paper-exp"])
 def test_c_whole_run_matches_ipopt_and_float_matches_double(name):
-    lib_d, lib_f = build("double", GEN), build("float", GEN)
+    lib_d, lib_f = build("double"), build("float")
     ref = ipopt_reference(name)
     double = cmp.c_run(scenario(name), "scenarios", "double", lib=lib_d)
     single = cmp.c_run(scenario(name), "scenarios", "float", lib=lib_f)
@@ -138,7 +155,7 @@ def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, 
     finite, as the Python estimator does). The spline's extrapolation
     ``2 x_k − x_{k−1}`` amplifies rounding."""
     scn = scenario("paper-sim")
-    c = cmp.c_run(scn, config, "double", lib=build("double", GEN))
+    c = cmp.c_run(scn, config, "double", lib=build("double"))
     py = cmp.reference_run(scn, config, "embedded")
     d = cmp.differences(py, c)
     print(f"{config}: C vs Python {d['max_quat_diff']:.1e} (q), {d['max_accel_diff']:.1e} (a)")
@@ -146,17 +163,30 @@ def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, 
 
 
 def test_c_init_and_getters_match_python():
-    lib = build("double", GEN)
+    """The C's init against the built-in model's Python run and the Python estimator:
+    the state, the signals, the Euler angles."""
     acc, mag = np.array([0.3, -0.2, -9.7]), np.array([20.0, 5.0, 38.0])
-    c = CEstimator("scenarios", "double", lib=lib).init(acc=acc, mag=mag)
-    py = Estimator("scenarios", solver="embedded").init(acc=acc, mag=mag)
-    assert np.abs(c.state_vector - py.state).max() <= 1e-12
-    assert np.abs(c.euler - py.euler).max() <= 1e-12
+    c = c_estimator(preset("scenarios"), "double", lib=build("double")).init(acc=acc, mag=mag)
+    py = ModelEstimator(model, params=params_of(preset("scenarios"))).init(acc=acc, mag=mag)
+    builtin = Estimator("scenarios", solver="embedded").init(acc=acc, mag=mag)
+    assert np.abs(c.estimate - py.x).max() <= 1e-12 and np.abs(np.array(c.state.s[:]) - py.s).max() <= 1e-12
+    assert np.abs(c.estimate - builtin.estimate).max() <= 1e-12
+    assert np.abs(c.euler - builtin.euler).max() <= 1e-12 and np.abs(c.signal("bias") - builtin.bias).max() == 0
+
+
+@pytest.mark.parametrize("scale", [1e-159, 1e-300, 1e300])
+def test_c_init_attitude_takes_the_direction_of_any_finite_nonzero_q_and_h(scale):
+    """``epahrs_init_attitude`` normalises ``q`` and ``h`` scaled by their largest
+    component: a quaternion or field of norm 1e-300 or 1e300 (whose squares under- or
+    overflow) starts at its direction, as the fuzzer asks."""
+    q, h = np.array([0.5, -0.5, 0.5, 0.5]), np.array([0.6, 0.0, 0.8])
+    c = c_estimator(preset("scenarios"), "double", lib=build("double")).init(q=scale * q, h=scale * h)
+    assert np.abs(c.quaternion - q).max() <= 1e-15 and np.abs(np.array(c.state.h[:]) - h).max() <= 1e-15
 
 
 @pytest.mark.parametrize("field,index", [("gyr", 0), ("acc", 1), ("mag", 2)])
 def test_c_rejects_bad_samples_and_keeps_its_state(field, index):
-    c = CEstimator("scenarios", "double", lib=build("double", GEN)).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
+    c = c_estimator(preset("scenarios"), "double", lib=build("double")).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
     good = [np.array([0.01, 0.0, 0.0]), np.array([0, 0, -9.8]), np.array([1.0, 0, 1])]
     c.update(*good, 0.01)
     before = bytes(c.state)
@@ -196,8 +226,8 @@ def test_sanitized_harness_runs_both_scenarios(tmp_path):
                                  capture_output=True, text=True)
         assert run.returncode == 0 and run.stderr == "", run.stderr
         out = np.loadtxt(run.stdout.splitlines(), delimiter=",")
-        assert out.shape == (len(rec.t), 11) and np.all(out[:, 10] == 0)
-        q, a, b = cmp.c_run(scn, "scenarios", "double", lib=build("double", GEN))
+        assert out.shape == (len(rec.t), model.nx + model.build().ns + 1) and np.all(out[:, -1] == 0)
+        q, a, b = cmp.c_run(scn, "scenarios", "double", lib=build("double"))
         assert np.abs(out[:, 0:4] - q).max() <= 1e-12
 
 

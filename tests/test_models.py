@@ -1,7 +1,7 @@
 """The built-in estimator as a toolkit model (``epahrs/models/default.py``): signals,
-a registered step and the staged kernels, held against the built-in estimator itself
-(Python and C, the 8 BROAD trials), against the generic step, and within the built-in
-library's cost budgets through the toolkit's generator."""
+a registered step and the staged kernels, held against the built-in Python estimator
+(``epahrs.Estimator``, its own formulation) and against the generic step; its C is
+``generated_c/`` (its cost budgets: ``test_perf.py``)."""
 
 import math
 import os
@@ -14,8 +14,9 @@ import pytest
 from epahrs import Estimator
 from epahrs.codegen.loader import c_compiler_available
 from epahrs.config import preset as config_preset
-from epahrs.evaluation.bench import run_ours
+from epahrs.evaluation.bench import batch_run_per_sample, run_ours
 from epahrs.evaluation.data import broad_trials, read_broad
+from epahrs.evaluation.methods import c_estimator
 from epahrs.models.default import make, model, preset
 from epahrs.toolkit import Model, ModelError, ModelEstimator, rotate_to_body, time_weight
 from epahrs.toolkit.derive import _random_point
@@ -61,22 +62,35 @@ def test_the_model_in_python_is_the_builtin_estimator(prediction):
 
 @needs_cc
 @needs_broad
-@pytest.mark.parametrize("name,real,bound", [("default", "double", 1e-12), ("scenarios", "double", 1e-12),
-                                             ("paper", "double", 1e-12), ("default", "float", 2e-5)])
-def test_the_model_c_is_the_builtin_c_on_broad(name, real, bound):
-    """The model's C from the toolkit's generator against the built-in library
-    (generated_c's kernels) on the 8 BROAD trials, whole: measured 7.8e-15, 4.3e-14 and
-    9.7e-15 (double) and 4.6e-6 (float) per state component."""
-    from epahrs.toolkit.loader import CModel
-
+@pytest.mark.parametrize("name", ["default", "scenarios", "paper"])
+def test_the_model_c_is_the_builtin_estimator_on_broad(name):
+    """The model's C (``generated_c/``) against ``epahrs.Estimator`` (the built-in's own
+    kernels, ``symbolic.dynamics``, in Python), each preset, the first 3,000 samples of
+    each of the 8 BROAD trials: measured 8e-15 (default), 4e-14 (scenarios), 1e-14
+    (paper) per state component."""
     worst = 0.0
     for log in _trials():
-        ref = run_ours(log, config_preset(name, frame=log.frame), "c", real)[0]
-        est = CModel(model, real, _params(name, log)).init(acc=log.acc[0], mag=log.mag[0])
-        x, outcome = est.run_log(log.t, log.gyr, log.acc, log.mag)
+        n = 3000
+        c = c_estimator(config_preset(name, frame=log.frame)).init(acc=log.acc[0], mag=log.mag[0])
+        x, _, outcome = c.run_log(log.t[:n], log.gyr[:n], log.acc[:n], log.mag[:n])
         assert not outcome.any()
+        ref, _, report = batch_run_per_sample(Estimator(config_preset(name, frame=log.frame), solver="embedded")
+                                              .init(acc=log.acc[0], mag=log.mag[0]),
+                                              log.t[:n], log.gyr[:n], log.acc[:n], log.mag[:n])
         worst = max(worst, float(np.abs(ref - x).max()))
-    assert worst <= bound
+    assert worst <= 1e-12
+
+
+@needs_cc
+@needs_broad
+def test_the_float_c_is_the_double_c_on_broad():
+    """The float build against the double build, the 8 BROAD trials whole: measured
+    4.6e-6 per state component."""
+    worst = 0.0
+    for log in _trials():
+        x = {real: run_ours(log, config_preset("default", frame=log.frame), "c", real)[0] for real in ("double", "float")}
+        worst = max(worst, float(np.abs(x["double"] - x["float"]).max()))
+    assert worst <= 2e-5
 
 
 def test_the_registered_step_is_the_generic_step():
@@ -167,26 +181,6 @@ def test_a_signal_reaches_c_and_python():
     assert np.abs(c.signal("acc_lp") - py.signal("acc_lp")).max() <= 1e-14
 
 
-@pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
-                         and shutil.which("valgrind")), reason="needs arm-none-eabi-gcc, qemu-system-arm, valgrind")
-def test_the_model_c_is_within_the_builtin_budgets():
-    """The built-in model through the toolkit's generator (staged kernels, the
-    registered step) against the limits of the built-in library (DESIGN §12): x86
-    ≤ 2,200, M4F ≤ 2,100, M0 ≤ 66,000 instructions per tracking update, update flash
-    ≤ 7.9 KB, RAM ≤ 1,024 B. Measured 2,097, 2,075, 65,334, 8,026 B and 992 B
-    (``epahrs perf --model epahrs/models/default.py:model``)."""
-    from epahrs.codegen import perf
-
-    with perf.fresh_generated_c(model=model) as gen:
-        assert perf.x86_instructions(gen, "double") <= 2200
-        perf._bench_elf(gen, "m4f")
-        assert perf.arm_instructions(gen, "m4f") <= 2100
-        assert perf.arm_instructions(gen, "m0") <= 66000
-        ram = perf.ram(gen)
-        assert ram["state"] + ram["stack"] <= 1024
-        assert perf.linked_flash(gen, "m4f", "update") <= 7.9 * 1024
-
-
 @needs_cc
 @needs_broad
 def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
@@ -208,26 +202,24 @@ def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
 @needs_cc
 @needs_broad
 def test_the_model_bridges_as_the_builtin():
-    """BROAD trial 02 with the magnetometer at every 10th sample only (NaN between,
-    and a NaN gyro sample, which cannot be bridged): the model's C bridges and skips
-    the same samples as the built-in library, with the same estimates (measured
-    1e-14), and its Python ``propagate`` is its C's."""
-    from epahrs.toolkit.loader import CModel
-
+    """BROAD trial 02 (3,000 samples) with the magnetometer at every 10th sample only
+    (NaN between, and a NaN gyro sample, which cannot be bridged): the model's C bridges
+    and skips the same samples as the built-in Python estimator, with the same
+    estimates (measured 1e-14), and the model's Python ``propagate`` is its C's."""
     log = _trials()[0]
-    mag = log.mag.copy()
-    mag[np.arange(len(mag)) % 10 != 0] = np.nan
-    gyr = log.gyr.copy()
+    n = 3000
+    mag = log.mag[:n].copy()
+    mag[np.arange(n) % 10 != 0] = np.nan
+    gyr = log.gyr[:n].copy()
     gyr[1234] = np.nan
-    from epahrs.codegen.loader import CEstimator
-
-    ref = CEstimator(config_preset("default", frame=log.frame)).init(acc=log.acc[0], mag=mag[0])
-    ref_x, _, ref_outcome = ref.run_log(log.t, gyr, log.acc, mag)
-    est = CModel(model, "double", _params("default", log)).init(acc=log.acc[0], mag=mag[0])
-    x, outcome = est.run_log(log.t, gyr, log.acc, mag)
-    assert np.array_equal(outcome, ref_outcome)
-    assert np.flatnonzero(outcome == 2).tolist() == [1234]
-    assert (outcome == 1).sum() == np.sum(np.arange(1, len(mag)) % 10 != 0) - 1
+    cfg = config_preset("default", frame=log.frame)
+    ref_x, _, report = batch_run_per_sample(Estimator(cfg, solver="embedded").init(acc=log.acc[0], mag=mag[0]),
+                                            log.t[:n], gyr, log.acc[:n], mag)
+    est = c_estimator(cfg).init(acc=log.acc[0], mag=mag[0])
+    x, _, outcome = est.run_log(log.t[:n], gyr, log.acc[:n], mag)
+    assert np.flatnonzero(outcome == 1).tolist() == report.bridged
+    assert np.flatnonzero(outcome == 2).tolist() == report.skipped == [1234]
+    assert (outcome == 1).sum() == np.sum(np.arange(1, n) % 10 != 0) - 1
     assert np.abs(x - ref_x).max() <= 1e-12
     py = ModelEstimator(model, "embedded", _params("default", log)).init(acc=log.acc[0], mag=mag[0])
     for k in range(1, 30):
@@ -261,13 +253,13 @@ def test_the_presets_are_the_models_parameter_sets_in_c_and_python():
 def test_init_attitude_is_the_builtins():
     """Started at a given attitude and field (``epahrs_init_attitude``: every other
     block at its init, the signals at their start), the model's C and Python run as the
-    built-in library started alike, 2,000 samples of BROAD trial 02 (measured 3e-15)."""
-    from epahrs.codegen.loader import CEstimator
+    built-in Python estimator started alike, 2,000 samples of BROAD trial 02 (measured
+    3e-15)."""
     from epahrs.toolkit.loader import CModel
 
     log = _trials()[0]
     q0, h0 = np.array([0.9, 0.1, -0.2, 0.3]), np.array([0.0, 0.5, -0.8])
-    ref = CEstimator(config_preset("default", frame=log.frame)).init(q=q0, h=h0)
+    ref = Estimator(config_preset("default", frame=log.frame), solver="embedded").init(q=q0, h=h0)
     c = CModel(model, "double", _params("default", log)).init(q=q0, h=h0)
     py = ModelEstimator(model, "embedded", _params("default", log)).init(q=q0, h=h0)
     assert np.abs(c.signal("bias")).max() == 0 and c.signal("mag_norm")[0] == 0

@@ -1,7 +1,9 @@
-"""Instruction, flash and RAM budgets of one ``epahrs_update``. Instruction counts are
-repeatable (callgrind; a QEMU trace), so a budget can be a test; wall time is not, so
-it is only printed by ``epahrs perf``. Each budget is the count measured when it was
-set plus 10 %: a change that makes the update dearer must say so here."""
+"""Instruction, flash and RAM budgets of one ``epahrs_update`` of ``generated_c/`` (the
+built-in model file's library). Instruction counts are repeatable (callgrind; a QEMU
+trace), so a budget can be a test; wall time is not, so it is only printed by ``epahrs
+perf``. Each budget is the limit the built-in library had before it was written from
+the model file (DESIGN §12: its cost must not move): a change that makes the update
+dearer must say so here."""
 
 import os
 import shutil
@@ -13,11 +15,12 @@ from epahrs.codegen import perf
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
-#: Measured by `epahrs perf` (docs/performance.md) when set. Dearer than the 1,964 /
-#: 1,871 / 59,456 before: the benchmark now runs the default preset, whose
-#: accelerometer low-pass in N is a kernel of its own (the scenarios preset, the former
-#: default, costs 1,847 on M4F and 58,436 on M0 with the rate-independent weights).
-MEASURED = {"x86_double": 2155, "m4f": 2031, "m0": 64498}
+#: Measured by `epahrs perf` (docs/performance.md) at the commit that wrote
+#: generated_c/ from epahrs/models/default.py; the built-in's own library measured
+#: 2,155 / 2,031 / 64,498, 7,676 B of update flash and 1,016 B of RAM before.
+MEASURED = {"x86_double": 2097, "m4f": 2075, "m0": 65334, "flash": 8026, "ram": 992}
+#: The limits the built-in library's cost keeps (issue "One path").
+LIMIT = {"x86_double": 2200, "m4f": 2100, "m0": 66000, "flash": 7.9 * 1024, "ram": 1024}
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +35,7 @@ def gen(tmp_path_factory):
 def test_x86_instructions_within_budget(gen):
     count = perf.x86_instructions(gen, "double")
     print(f"x86-64 double: {count:,.0f} instructions per update (measured {MEASURED['x86_double']:,})")
-    assert count <= 1.10 * MEASURED["x86_double"]
+    assert count <= LIMIT["x86_double"]
 
 
 @pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
@@ -41,7 +44,7 @@ def test_x86_instructions_within_budget(gen):
 def test_cortex_m_instructions_within_budget(gen, target):
     count = perf.arm_instructions(gen, target)
     print(f"{target}: {count:,.0f} instructions per update (measured {MEASURED[target]:,})")
-    assert count <= 1.10 * MEASURED[target]
+    assert count <= LIMIT[target]
 
 
 @pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
@@ -57,13 +60,13 @@ def test_m4f_update_with_a_new_dt_every_sample_within_budget(gen):
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
 def test_update_memory_within_budget(gen):
     """The limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
-    the update's code and constants ≤ 8 KB (measured 1,016 B and 7,676 B: `epahrs perf`)."""
+    the update's code and constants ≤ 7.9 KB (measured: :data:`MEASURED`)."""
     perf._bench_elf(gen, "m4f")
     ram = perf.ram(gen)
     flash = perf.linked_flash(gen, "m4f", "update")
     print(f"M4F float: state {ram['state']} B + stack {ram['stack']} B; update code {flash} B")
-    assert ram["state"] + ram["stack"] <= 1024
-    assert flash <= 8192
+    assert ram["state"] + ram["stack"] <= LIMIT["ram"]
+    assert flash <= LIMIT["flash"]
 
 
 @pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
@@ -84,4 +87,4 @@ def test_m0_profile_accounts_for_every_instruction(gen):
     for routine in ("__aeabi_fmul", "__aeabi_fadd", "__aeabi_fsub", "__aeabi_fdiv"):
         charged = sum(ops.get(routine, 0) for ops in prof["operations"].values())
         assert charged == pytest.approx(prof["calls"][routine])
-    assert next(iter(prof["operations"])) == "epahrs_kernel_solve_step"  # the step makes the most
+    assert next(iter(prof["operations"])) == "epahrs_kernel_measure"  # the measurement makes the most

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.codegen.loader import CEstimator
 from epahrs.evaluation import data, metrics
+from epahrs.evaluation.methods import c_estimator
 from epahrs.symbolic import quaternion as quat
 from epahrs.symbolic.dynamics import MAX_STEPS_PER_TAU, nominal_problem_function
 
@@ -23,7 +23,7 @@ def step_response(config, error, times, part):
     """The estimate's ``part`` error (deg: ``"inclination"`` or ``"heading"``, the BROAD
     split) at ``times`` (s, increasing, from 0) after a start off the resting truth by
     the rotation vector ``error`` (in N), sensors noise-free."""
-    est = CEstimator(config, "double").init(q=quat.product(quat.from_rotvec(error), Q_TRUE), h=H)
+    est = c_estimator(config, "double").init(q=quat.product(quat.from_rotvec(error), Q_TRUE), h=H)
     acc, mag = quat.rotate_to_body(Q_TRUE, -G), quat.rotate_to_body(Q_TRUE, H)
     qs = [est.quaternion] + [est.update(np.zeros(3), acc, mag, dt)[:4] for dt in np.diff(times)]
     _, incl, head = metrics.error_angles(np.array(qs), np.tile(Q_TRUE, (len(qs), 1)))

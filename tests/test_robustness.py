@@ -10,10 +10,11 @@ import pytest
 
 from epahrs import Estimator, preset
 from epahrs.codegen import robustness
-from epahrs.codegen.loader import CEstimator, build
+from epahrs.models.default import model
+from epahrs.toolkit.loader import build
 from epahrs.config import PRESETS
-from epahrs.parameters import RUNTIME
-from epahrs.evaluation import recovery
+from epahrs.evaluation import recovery, scenarios
+from epahrs.evaluation.methods import c_estimator
 from epahrs.symbolic import initial
 from epahrs.symbolic import quaternion as quat
 from epahrs.symbolic.problem import PROBLEM_INDEX
@@ -24,11 +25,11 @@ GYR = np.array([0.01, -0.02, 0.03])
 
 @pytest.fixture(scope="module")
 def lib():
-    return build("double")
+    return build(model, "double")
 
 
 def c_est(lib, config="scenarios"):
-    return CEstimator(config, "double", lib=lib)
+    return c_estimator(preset(config) if isinstance(config, str) else config, "double", lib=lib)
 
 
 def test_config_check_accepts_the_presets_and_refuses_each_field(lib):
@@ -36,7 +37,7 @@ def test_config_check_accepts_the_presets_and_refuses_each_field(lib):
     (and NaN), as Config does."""
     for name in PRESETS:
         assert c_est(lib, name).config_check() == 0
-    for p in RUNTIME:
+    for p in model.parameters:
         if p.c_type == "int":
             bads = (int(p.lo) - 1, int(p.hi) + 1)
         else:
@@ -85,10 +86,11 @@ def test_gyro_over_range_reinitialises_from_acc_and_mag(lib):
             assert np.abs(x_py - x_c).max() <= 1e-12
             if k == 0 and first == "over":
                 assert py.state[py.layout["time"]][0] == pytest.approx(0.01)  # schedule restarted
+                assert c.signal("time")[0] == pytest.approx(0.01)
                 assert np.abs(py.bias - bias).max() <= 1e-12  # bias kept
         triad = initial.triad(acc2, mag2, py.reference_field, cfg.up())
         errors[first] = math.degrees(2 * math.acos(min(1.0, abs(float(x_py[:4] @ np.asarray(triad))))))
-        assert py.resets == c.resets == (1 if first == "over" else 0)
+        assert py.resets == (1 if first == "over" else 0)
     print(errors)
     assert errors["over"] <= 1.5 and errors["in_range"] >= 10 * errors["over"]  # measured 1.2° and 72°
     c = c_est(lib).init(acc=ACC, mag=MAG)
@@ -149,7 +151,11 @@ def test_recovers_after_a_burst_of_bad_samples(kind):
     r = recovery.recovery(kind)
     print(kind, r)
     assert r["samples_to_recover"] is not None and r["samples_to_recover"] <= RECOVERY_BOUND[kind]
-    assert r["resets"] == (r["burst_samples"] if kind == "gyro_over_range" else 0)
+    dt = scenarios.paper_sim().recording.dt
+    # Each over-range sample restarts the schedule's clock (to dt): the last at 40.49 s.
+    after = r["run_s"] - (recovery.AT_S + recovery.BURST_S - dt) + dt
+    expect = after if kind == "gyro_over_range" else r["run_s"]
+    assert abs(r["schedule_time_s"] - expect) <= 1e-6
 
 
 @pytest.mark.skipif(not shutil.which("cc"), reason="needs a C compiler")

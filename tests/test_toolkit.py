@@ -19,7 +19,6 @@ import pytest
 from epahrs.codegen.loader import c_compiler_available
 from epahrs.symbolic import problem
 from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, rotate_to_body, time_weight
-from epahrs.toolkit.builtin import STEPS
 from epahrs.toolkit.codegen import sources
 from epahrs.toolkit.compare import compare_model, runs
 from epahrs.toolkit.files import load_model
@@ -43,34 +42,6 @@ TILT_MODEL = textwrap.dedent('''
         m.term("prior", q.hat - q.x)
         return m
 ''')
-
-
-def _random_problem(rng):
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    qh = q + 0.05 * rng.normal(size=4)
-    qh /= np.linalg.norm(qh)
-    m = rng.normal(size=3)
-    h = rng.normal(size=3)
-    y = np.r_[rng.normal(size=3) * 3 + [0, 0, 9.81], m / np.linalg.norm(m)]
-    w = np.r_[rng.uniform(0, 2, 4), 0, 0, -9.81, 1, 0, 0, h / np.linalg.norm(h), 1e-5, 10]
-    return np.r_[q, rng.normal(size=3)], np.r_[qh, rng.normal(size=3)], y, w
-
-
-def test_closed_form_step_is_the_generic_step():
-    """The built-in model's registered closed form against the generic AD Gauss-Newton
-    of the same terms, on random problems: equal to rounding."""
-    closed, generic = STEPS["closed_form"](), STEPS["generic"]()
-    assert closed.name_in() == generic.name_in() and closed.name_out() == generic.name_out()
-    k_fn = problem.step_constants_function()
-    rng = np.random.default_rng(3)
-    worst = 0.0
-    for _ in range(300):
-        x, xh, y, w = _random_problem(rng)
-        k = k_fn(xh, y, w)
-        a, b = closed(x, xh, y, k, w), generic(x, xh, y, k, w)
-        worst = max(worst, float(np.abs(np.array(a[0]) - np.array(b[0])).max()), abs(float(a[1]) - float(b[1])))
-    assert worst <= 1e-12
 
 
 @pytest.mark.parametrize("loss", [Huber(0.3), Cauchy(0.3), Loss(lambda s: 2 * (ca.sqrt(1 + s) - 1), "soft_l1")])
@@ -449,7 +420,7 @@ def test_model_batch_log_is_the_per_sample_rule(real):
     acc[[50, 51, 200]] = np.nan
     batch, single = CModel(model, real).init(acc=acc[0], mag=mag[0]), CModel(model, real).init(acc=acc[0], mag=mag[0])
     gyr[300] = np.nan
-    x, outcome = batch.run_log(t, gyr, acc, mag)
+    x, _, outcome = batch.run_log(t, gyr, acc, mag)
     assert np.flatnonzero(outcome == 1).tolist() == [50, 51, 200]  # bridged by the gyro
     assert np.flatnonzero(outcome == 2).tolist() == [300]  # no gyro either: skipped
     last, expect = 0, [single.estimate]

@@ -6,11 +6,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from epahrs.codegen.loader import CTorqueEstimator, build
+from epahrs.codegen.loader import CTorqueEstimator, build_torque
 from epahrs.evaluation.torque import evaluate, run_control, run_symbolic, simulate
 from epahrs.symbolic.torque import ColumnModel, balanced_realization, default_estimator, design
 
-GEN = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "generated_c")
+GEN = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "generated_torque")
 MODEL = ColumnModel()
 
 
@@ -93,14 +93,14 @@ def test_generated_c_matches_symbolic():
     est = default_estimator()
     _, _, gm, glz = simulate(MODEL)
     y_sym = run_symbolic(est, glz, gm)
-    y_d = CTorqueEstimator("double", lib=build("double", GEN)).run(glz, gm)
-    y_f = CTorqueEstimator("float", lib=build("float", GEN)).run(glz, gm)
+    y_d = CTorqueEstimator("double", lib=build_torque("double", GEN)).run(glz, gm)
+    y_f = CTorqueEstimator("float", lib=build_torque("float", GEN)).run(glz, gm)
     assert np.abs(y_d - y_sym).max() <= 1e-12
     assert np.abs(y_f - y_d).max() <= 1e-4 * np.abs(y_d).max()
 
 
 def test_generated_c_rejects_non_finite_input():
-    c = CTorqueEstimator("double", lib=build("double", GEN))
+    c = CTorqueEstimator("double", lib=build_torque("double", GEN))
     c.step(1.0, 0.1)
     before = bytes(c.state)
     assert np.isnan(c.step(float("nan"), 0.0)) and np.isnan(c.step(0.0, float("inf")))

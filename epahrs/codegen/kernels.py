@@ -24,25 +24,8 @@ import tempfile
 
 import casadi as ca
 
-from ..symbolic.dynamics import (constants_function, correct_function, euler_function, inertial_function,
-                                 init_attitude_function, init_function, measure_function, predict_function,
-                                 propagate_function, spline_function)
-from ..toolkit.builtin import STEPS
-
 REALS = ("double", "float")
 CODEGEN_OPTIONS = {"casadi_int": "int", "with_header": True}
-
-
-def kernel_functions(n, real="double", step="closed_form"):
-    """The Functions exported to C for ``real``, in order: the update's (predict,
-    measure, the solver's step, correct), its per-dt constants, spline blend and
-    inertial low-pass, then init, init_attitude, euler and propagate. The float
-    kernels differ only in the kinematic series (one halving less,
-    ``quaternion.EXP_HALVINGS``). ``step``: the solver's step, ``toolkit.builtin.STEPS``
-    (the closed form, or the generic Gauss-Newton of the same terms)."""
-    return [predict_function(n, real), measure_function(n), STEPS[step](), correct_function(n),
-            constants_function(), spline_function(n), inertial_function(n), init_function(n),
-            init_attitude_function(n), euler_function(), propagate_function(n, real)]
 
 
 _INPUT_READ = re.compile(r"\barg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
@@ -120,11 +103,6 @@ def c_sources(name, functions, real):
                     text = _single_precision(text)
             files[name + ext] = text
     return files
-
-
-def kernel_sources(n, real, step="closed_form"):
-    """The attitude estimator's kernels for ``real`` (``step``: :func:`kernel_functions`)."""
-    return c_sources(f"epahrs_kernels_{real}", kernel_functions(n, real, step), real)
 
 
 def work_sizes(header):

@@ -27,10 +27,10 @@ whose ``dt`` changes every time (a jittery clock).
 - Attitude: the generated C (double) against the IPOPT-reference run on both
   scenarios (and on BROAD trials with ``data``).
 
+Both ``bench.c`` and ``timing.c`` start at the true attitude, every other block at 0.
 The same measurements run on the built-in library generated with the generic step
-(``epahrs perf --step generic``) and on a toolkit model's library
-(:func:`measure_model`, ``epahrs perf --model``: its ``bench.c`` starts at the true
-attitude, every other block at 0).
+(``epahrs perf --step generic``); a model's library (:func:`measure_model`, ``epahrs
+perf --model``) gets the instruction counts, flash and RAM.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ import time
 
 import numpy as np
 
-from .generate import api_prefix, c_prefixed, generate
+from .generate import api_prefix, c_prefixed
 from .loader import run_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
@@ -361,16 +361,17 @@ def angle_to_ipopt(broad_dir=None, progress=None):
 @contextlib.contextmanager
 def fresh_generated_c(step="closed_form", model=None):
     """``generated_c/`` as ``epahrs generate`` writes it today (``step``: the built-in
-    model's solver step; ``model``: a toolkit model's library instead), in a temporary
+    model's solver step; ``model``: another model's library instead), in a temporary
     folder removed afterwards (the measurements build into it)."""
+    from ..toolkit.codegen import generate
+
+    if model is None:
+        from ..models.default import make
+
+        model = make(closed_form=step == "closed_form")[0]
     with tempfile.TemporaryDirectory(prefix="epahrs_perf_") as tmp:
         gen = os.path.join(tmp, "generated_c")
-        if model is None:
-            generate(gen, step)
-        else:
-            from ..toolkit.codegen import generate as generate_model
-
-            generate_model(model, gen)
+        generate(model, gen)
         yield gen
 
 
@@ -460,14 +461,13 @@ def synthetic_log_csv(path, samples=1_000_000, rate=1000.0, seed=0):
 def batch_figures(samples=1_000_000, progress=None):
     """What a long log costs: ``epahrs run`` on a CSV of ``samples`` (1 kHz, jitter,
     gaps) as a subprocess (wall time, peak memory against the file's size), and the C
-    engine's batch calls on its samples (``CEstimator.run`` and ``run_log``, samples/s,
-    best of three)."""
+    engine's batch call on its samples (``CModel.run_log``, samples/s, best of three)."""
     import subprocess
     import sys
 
     from ..config import preset
     from ..evaluation.data import read_csv
-    from .loader import CEstimator
+    from ..evaluation.methods import c_estimator
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="epahrs_batch_") as tmp:
@@ -495,17 +495,12 @@ def batch_figures(samples=1_000_000, progress=None):
         if progress:
             progress("epahrs run")
         log = read_csv(path)
-    est = CEstimator(preset("default"))
-    rates = {"run": [], "run_log": []}
+    est = c_estimator(preset("default"))
+    rates = []
     for _ in range(3):
         est.init(acc=log.acc[0], mag=log.mag[0])
         t0 = time.perf_counter()
-        est.run(log.gyr[1:], log.acc[1:], log.mag[1:], np.diff(log.t))
-        rates["run"].append((len(log) - 1) / (time.perf_counter() - t0))
-        est.init(acc=log.acc[0], mag=log.mag[0])
-        t0 = time.perf_counter()
         est.run_log(log.t, log.gyr, log.acc, log.mag)
-        rates["run_log"].append((len(log) - 1) / (time.perf_counter() - t0))
-    out["run_samples_per_s"] = max(rates["run"])
-    out["run_log_samples_per_s"] = max(rates["run_log"])
+        rates.append((len(log) - 1) / (time.perf_counter() - t0))
+    out["run_log_samples_per_s"] = max(rates)
     return out

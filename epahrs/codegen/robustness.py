@@ -17,7 +17,8 @@ import shutil
 import tempfile
 
 from .generate import api_prefix
-from .loader import compiler, default_source_dir, run_tool
+from ..toolkit.loader import default_source_dir
+from .loader import compiler, run_tool
 
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]

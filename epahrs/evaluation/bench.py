@@ -13,7 +13,7 @@ from ..estimator import Estimator
 from ..symbolic import initial
 from . import data, metrics
 from .data import group_of
-from .methods import ekf_run
+from .methods import c_estimator, ekf_run
 from .peers import PEERS, run_peer
 
 OURS = ("epahrs", "epahrs-paper")
@@ -51,13 +51,12 @@ class RunReport:
                                                       part(self.skipped, "skipped, estimate carried forward")) if p)
 
 
-def make_estimator(config, engine="c", real="double"):
-    """The project's estimator: ``c`` the generated C (``real``), ``python`` the
+def make_estimator(config, engine="c", real="double", lib=None):
+    """The project's estimator: ``c`` the generated C of the built-in model
+    (``generated_c/``, ``real``; ``lib`` a library built from it), ``python`` the
     embedded solver in Python, ``ipopt`` the reference."""
     if engine == "c":
-        from ..codegen.loader import CEstimator
-
-        return CEstimator(config, real)
+        return c_estimator(config, real, lib)
     if engine in ("python", "ipopt"):
         return Estimator(config, solver="embedded" if engine == "python" else "ipopt")
     raise ValueError(f"engine must be c, python or ipopt, got {engine!r}")
@@ -77,14 +76,21 @@ def batch_run(est, t, gyr, acc, mag, progress=None):
     (``propagate``), one with an unusable gyro or time step is skipped (estimate carried
     forward, and the next accepted sample gets the time since the last accepted one);
     both are counted in the report. Returns ``(x (N, 7), bias (N, 3), report)``, row 0
-    the start. The C engine runs the same rule in C (``CEstimator.run_log``), the
+    the start. The C engine runs the same rule in C (``CModel.run_log``), the
     Python one :func:`batch_run_per_sample`."""
     if not hasattr(est, "run_log"):
         return batch_run_per_sample(est, t, gyr, acc, mag, progress)
-    x, b, outcome = est.run_log(t, gyr, acc, mag, progress)
+    x, signals, outcome = est.run_log(t, gyr, acc, mag, progress, signals=("bias",))
+    b = signals["bias"]
     report = RunReport()
     report.bridged, report.skipped = np.flatnonzero(outcome == 1).tolist(), np.flatnonzero(outcome == 2).tolist()
     return x, b, report
+
+
+def _bias(est):
+    """The gyro bias of the built-in estimator: a model's signal, or the Python
+    estimator's property."""
+    return est.signal("bias") if hasattr(est, "signal") else est.bias
 
 
 def batch_run_per_sample(est, t, gyr, acc, mag, progress=None):
@@ -92,7 +98,7 @@ def batch_run_per_sample(est, t, gyr, acc, mag, progress=None):
     report = RunReport()
     n = len(t)
     x, b = np.empty((n, 7)), np.empty((n, 3))
-    x[0], b[0] = est.estimate, est.bias
+    x[0], b[0] = est.estimate, _bias(est)
     last = 0  # the last sample accepted: dt is the time since it
     for k in range(1, n):
         dt = t[k] - t[last]
@@ -107,7 +113,7 @@ def batch_run_per_sample(est, t, gyr, acc, mag, progress=None):
             except ValueError:
                 x[k] = x[k - 1]
                 report.skipped.append(k)
-        b[k] = est.bias
+        b[k] = _bias(est)
         if progress is not None and k % 5000 == 0:
             progress(k)
     return x, b, report

@@ -48,16 +48,27 @@ def run_epahrs(scn, config="scenarios", solver="ipopt", progress=None, **kwargs)
     )
 
 
+def c_estimator(config, real="double", lib=None):
+    """The generated C of the built-in model (``generated_c/``, compiled unless ``lib``
+    is a library built from it) with the parameters of ``config`` (a
+    :class:`~epahrs.config.Config`)."""
+    from ..models.default import model, params_of
+    from ..toolkit.loader import CModel, build, default_source_dir
+
+    return CModel(model, real, params_of(config), lib=lib or build(model, real, default_source_dir()))
+
+
 def run_c(scn, config="scenarios", real="double", lib=None):
     """The generated C (built with the system compiler) on a scenario, started like
     :func:`run_epahrs`."""
-    from ..codegen.loader import CEstimator
-
     rec = scn.recording
-    est = CEstimator(scenario_config(config, rec), real, lib=lib).init(q=scn.q0_est, h=rec.h)
-    x0, b0 = est.estimate, est.bias
-    q, a, b = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
-    return Estimates(q=np.vstack([x0[0:4], q]), bias=np.vstack([b0, b]), a=np.vstack([x0[4:7], a]))
+    est = c_estimator(scenario_config(config, rec), real, lib=lib).init(q=scn.q0_est, h=rec.h)
+    x, b = [est.estimate], [est.signal("bias")]
+    for k in range(1, len(rec.t)):  # at the scenario's dt (a time column's differences are not)
+        x.append(est.update(rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt))
+        b.append(est.signal("bias"))
+    x = np.array(x)
+    return Estimates(q=x[:, 0:4], bias=np.array(b), a=x[:, 4:7])
 
 
 def ekf_noise(rec):

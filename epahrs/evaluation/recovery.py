@@ -55,7 +55,9 @@ def _running_rms(err, n):
 
 def recovery(kind, engine="c", config="scenarios"):
     """``{samples_to_recover, seconds_to_recover, max_diff_deg, error_before_deg,
-    resets}`` of one burst (``samples_to_recover`` is None if it never recovers)."""
+    schedule_time_s, run_s}`` of one burst (``samples_to_recover`` is None if it never
+    recovers; ``schedule_time_s`` the start-up schedule's clock at the end, the model's
+    signal ``time``, which a gyro over-range restarts, and ``run_s`` the run's length)."""
     cfg = preset(config) if isinstance(config, str) else config
     scn = scenarios.paper_sim()
     rec = scn.recording
@@ -75,7 +77,7 @@ def recovery(kind, engine="c", config="scenarios"):
     return {"burst": kind, "burst_samples": k1 - k0, "samples_to_recover": samples,
             "seconds_to_recover": None if samples is None else samples * rec.dt,
             "max_diff_deg": float(diff.max()), "rms_before_deg": float(rms_clean[k0 - 1]),
-            "resets": int(getattr(est, "resets", 0))}
+            "schedule_time_s": float(est.signal("time")[0]), "run_s": float(rec.t[-1] - rec.t[0])}
 
 
 def main():

@@ -38,18 +38,19 @@ PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time
 SPLINE_N = PRESETS["default"].spline_n
 
 
-def make(name="epahrs"):
+def make(name="epahrs", closed_form=True):
     """The built-in model, a new :class:`~epahrs.toolkit.Model` named ``name`` (the
     prefix of its C names), and its parts by name (``parts.q``, ``parts.y_mag``,
     ``parts.field_ok``, …) for a model that extends it (``docs/toolkit.md``,
-    ``examples/default_with_mag_offset.py``). Its closed-form step is registered: a block
-    or a term added to the model leaves it, and the generic step takes its place."""
+    ``examples/default_with_mag_offset.py``). Its closed-form step is registered (unless
+    ``closed_form`` is false): a block or a term added to the model leaves it, and the
+    generic step takes its place."""
     m = Model(name, doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
     p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
     p.update({name: m.parameter(name) for name in PARAMETERS})
 
     q = m.quaternion("q")
-    a = m.vector("a", 3, unit="m/s^2", doc="inertial acceleration in N")
+    a = m.vector("acceleration", 3, unit="m/s^2", doc="inertial acceleration in N")
 
     # ------------------------------------------------------------------ signals, before the solve
     older = history_length(SPLINE_N) - 1
@@ -135,13 +136,21 @@ def make(name="epahrs"):
         return closed_form_step(ca.vertcat(q.x, a.x), ca.vertcat(q.hat, a.hat), y_acc, y_mag, w[0], w[1], w[2],
                                 w[4], m.gravity, m.east, m.up, m.field)
 
-    m.register_step(closed_form)
+    if closed_form:
+        m.register_step(closed_form)
     for preset_name in ("scenarios", "paper"):  # the defaults are the default preset
         m.preset(preset_name, {par.name: getattr(PRESETS[preset_name], par.name) for par in m.parameters})
     return m, SimpleNamespace(**{k: v for k, v in locals().items() if k not in ("m", "name", "closed_form", "preset_name")})
 
 
 model, _ = make()
+
+
+def params_of(config):
+    """The parameters of a :class:`~epahrs.config.Config` as ``{name: value}``, those
+    that differ from the model's defaults."""
+    return {par.name: getattr(config, par.name) for par in model.parameters
+            if getattr(config, par.name) != par.default}
 
 
 def preset(name="default"):

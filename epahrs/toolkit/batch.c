@@ -5,15 +5,25 @@
  * that is refused, bridged by the gyro (epahrs_propagate); if that is refused too,
  * skipped, the estimate carried forward. dt is the time since the last accepted
  * sample, *t_last (in and out, so a log can be processed in pieces). Arrays are
- * row-major: n rows of 3 (gyr, acc, mag), out x n rows of EPAHRS_NX. outcome[k]: 0
- * updated, 1 bridged, 2 skipped. Returns the number of bad samples. */
+ * row-major: n rows of 3 (gyr, acc, mag), out x n rows of EPAHRS_NX and sig (unless
+ * NULL) n rows of EPAHRS_NS, the signals. outcome[k]: 0 updated, 1 bridged, 2 skipped.
+ * Returns the number of bad samples. */
 #include "epahrs.h"
 
 #include <string.h>
 
+/* The size of the state's array of constants, for the ctypes driver's struct. */
+long epahrs_batch_nc(void);
+long epahrs_batch_nc(void) {
+    return (long)(sizeof(((epahrs_state *)0)->c) / sizeof(epahrs_real));
+}
+
 long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const double *t, const epahrs_real *gyr,
                       const epahrs_real *acc, const epahrs_real *mag, double *t_last, epahrs_real *x,
-                      signed char *outcome) {
+                      epahrs_real *sig, signed char *outcome);
+long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const double *t, const epahrs_real *gyr,
+                      const epahrs_real *acc, const epahrs_real *mag, double *t_last, epahrs_real *x,
+                      epahrs_real *sig, signed char *outcome) {
     long k, bad = 0;
     for (k = 0; k < n; ++k) {
         epahrs_real dt = (epahrs_real)(t[k] - *t_last);
@@ -24,6 +34,7 @@ long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const dou
         }
         if (outcome[k] != 2) *t_last = t[k];
         memcpy(x + (size_t)EPAHRS_NX * (size_t)k, s->x, sizeof s->x);
+        if (sig) memcpy(sig + (size_t)EPAHRS_NS * (size_t)k, s->s, EPAHRS_NS * sizeof *s->s);
     }
     return bad;
 }

@@ -1,14 +1,16 @@
-"""A model's C library: its kernels and the C API of the built-in one.
+"""``epahrs generate``: a model's C library, the built-in's ``generated_c/`` included.
 
-``include/NAME.h`` and ``src/NAME.c`` (``NAME_config``, ``NAME_config_default``,
-``NAME_config_check``, ``NAME_init``, ``NAME_init_state``, ``NAME_update``, one
-``NAME_get_<block>`` per state block and per signal, ``NAME_get_euler``, ``NAME_get_iterations``,
-``NAME_strerror``; ``NAME`` the model's name, so two models link into one program) from
-the templates beside this module (written with the built-in's ``epahrs_`` names,
-``codegen.generate.c_prefixed``), the kernels in double and float from the model's
-Functions (``codegen.kernels.c_sources``). Each kernel call is written from the
-Function's own input and output names (:func:`kernel_call`): the template holds no
-positional wiring.
+``include/NAME.h`` and ``src/NAME.c`` (``NAME_config``, ``NAME_config_default`` and one
+``NAME_config_<preset>`` per preset, ``NAME_config_check``, ``NAME_init``,
+``NAME_init_state``, ``NAME_init_attitude``, ``NAME_update``, ``NAME_propagate``, one
+``NAME_get_<block>`` per state block and per signal, ``NAME_get_quaternion``,
+``NAME_get_euler``, ``NAME_get_iterations``, ``NAME_strerror``; ``NAME`` the model's
+name, so two models link into one program), the harnesses (CSV, fuzz, long run), the
+build files and the bare-metal example, from the templates beside this module (written
+with ``epahrs_`` names, ``codegen.generate.c_prefixed``); the kernels in double and
+float from the model's Functions (``codegen.kernels.c_sources``). Each kernel call is
+written from the Function's own input and output names (:func:`kernel_call`): the
+template holds no positional wiring.
 """
 
 from __future__ import annotations
@@ -17,15 +19,17 @@ import os
 import string
 
 from ..checks import MAX_TURN
-from ..codegen.generate import (TEMPLATES as BUILTIN_TEMPLATES, c_parts, c_prefixed, c_value, config_checks,
-                                config_declarations, fuzz_preset_switch, fuzz_state_finite, write_tree)
+from ..codegen.generate import (c_prefixed, c_value, config_checks, config_declarations, fuzz_preset_switch,
+                                fuzz_state_finite, write_tree)
 from ..codegen.cortex_m import samples_header
 from ..codegen.kernels import REALS, c_sources, libm_functions, work_sizes
 from ..symbolic.problem import FIRST_STEP_PRIOR2
 from .staging import stage
 
 TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
-CORTEX_M = os.path.join(os.path.dirname(TEMPLATES), "..", "codegen", "templates", "cortex-m")
+#: The C the templates share, substituted as ``$NAME_code``: the config's range check,
+#: the bit-level checks.
+C_PARTS = ("config_check", "real_bits", "nonzero")
 #: The kernels of the C library, in the order they are written.
 KERNELS = ("init", "init_state", "init_attitude", "constants", "measure", "step", "correct", "euler")
 
@@ -98,6 +102,15 @@ def _getters(model):
     return "\n".join(decls), "\n\n".join(defs)
 
 
+def c_parts(subst):
+    """``{NAME_code: text}`` of :data:`C_PARTS`, filled with ``subst``."""
+    out = {}
+    for name in C_PARTS:
+        with open(os.path.join(TEMPLATES, f"{name}.c.part")) as fh:
+            out[f"{name}_code"] = string.Template(fh.read()).substitute(subst).rstrip("\n")
+    return out
+
+
 def _render(template, subst):
     with open(os.path.join(TEMPLATES, template)) as fh:
         text = string.Template(fh.read()).substitute({**subst, **c_parts(subst)})
@@ -165,13 +178,19 @@ def _sources(model):
             for name, values in model.presets.items()),
         pack_values="\n".join(f"    p[{i}] = (epahrs_real)c->{p.name};" for i, p in enumerate(params)),
         inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
+        preset_usage=" | ".join(f"--{name}" for name in model.presets) or "no preset",
+        preset_options="\n".join(f"        }} else if (!strcmp(argv[i], \"--{name}\")) {{\n"
+                                 f"            epahrs_config_{name}(&config);" for name in model.presets),
+        has_bias=int(any(item.name == "bias" and item.size == 3 for item in model.blocks + model.signals)),
     )
     files[f"include/{model.name}.h"] = _render("epahrs.h.in", subst)
     files[f"src/{model.name}.c"] = _render("epahrs.c.in", subst)
     files["README.md"] = _render("README.md.in", subst)
     files["Makefile"] = _render("Makefile.in", subst)
     files["CMakeLists.txt"] = _render("CMakeLists.txt.in", subst)
-    files[f"harness/{model.name}_fuzz.c"] = _render(os.path.join(BUILTIN_TEMPLATES, "epahrs_fuzz.c.in"), {
+    files[f"harness/{model.name}_harness.c"] = _render("epahrs_harness.c.in", subst)
+    files[f"harness/{model.name}_longrun.c"] = _render("epahrs_longrun.c.in", subst)
+    files[f"harness/{model.name}_fuzz.c"] = _render("epahrs_fuzz.c.in", {
         **subst, "fuzz_fields": "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(p.c_type == 'int')}}},"
                                           for p in params),
         "preset_switch": fuzz_preset_switch(["default", *model.presets]),
@@ -180,13 +199,14 @@ def _sources(model):
 
 
 def _example_sources(subst):
-    """``examples/cortex-m/``: the benchmark ``epahrs perf --model`` runs."""
+    """``examples/cortex-m/``: the bare-metal example and the benchmark ``epahrs perf``
+    runs."""
     files = {"examples/cortex-m/bench.c": _render("cortex-m/bench.c.in", subst),
              "examples/cortex-m/Makefile": _render("cortex-m/Makefile.in", subst),
              "examples/cortex-m/samples.h": c_prefixed(samples_header(), subst["model_name"])}
-    for name in ("startup.c", "link.ld"):  # the built-in library's bare-metal start-up
-        with open(os.path.join(CORTEX_M, name)) as fh:
-            files[f"examples/cortex-m/{name}"] = fh.read()
+    for name in ("main.c", "startup.c", "link.ld"):
+        with open(os.path.join(TEMPLATES, "cortex-m", name)) as fh:
+            files[f"examples/cortex-m/{name}"] = c_prefixed(fh.read(), subst["model_name"])
     return files
 
 

@@ -13,10 +13,24 @@ import os
 import numpy as np
 
 from ..codegen.generate import c_prefixed
-from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir
+from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir, checkout_folder, package_digest
 from .codegen import generate, sources
 from .estimator import run_updates
-from .staging import stage
+
+
+def default_source_dir():
+    """The built-in model's library: the committed ``generated_c/`` next to the package
+    in a checkout, else the one generated from the installed package into the cache
+    (once per version of the package's files)."""
+    here = checkout_folder("generated_c")
+    if here:
+        return here
+    out = os.path.join(cache_dir(), f"generated_c_{package_digest()}")
+    if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
+        from ..models.default import model  # the model and its generator, only when it runs
+
+        generate(model, out)
+    return out
 
 
 def source_dir(model):
@@ -35,16 +49,21 @@ BATCH_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch.c
 
 
 def build(model, real="double", src=None):
-    """Compile the model's C library (``real``: double or float) and the batch entry
-    point (``batch.c``, with the model's C names, beside the library's sources) into a
-    shared library with the project's warning flags; returns its path (cached)."""
+    """Compile the model's C library (``real``: double or float; ``src`` a folder it
+    was generated into, else the cache's) and the batch entry point (``batch.c`` with
+    the model's C names, written into the cache, never into ``src``) into a shared
+    library with the project's warning flags; returns its path (cached)."""
     src = src or source_dir(model)
     name = model.name
-    batch = os.path.join(src, "src", f"{name}_batch.c")
+    with open(BATCH_SOURCE) as fh:
+        text = c_prefixed(fh.read(), name)
+    folder = os.path.join(cache_dir(), "build")
+    os.makedirs(folder, exist_ok=True)
+    batch = os.path.join(folder, f"{name}_batch_{hashlib.sha256(text.encode()).hexdigest()[:16]}.c")
     if not os.path.isfile(batch):
-        with open(BATCH_SOURCE) as fh, open(batch + ".tmp", "w") as out:
-            out.write(c_prefixed(fh.read(), name))
-        os.replace(batch + ".tmp", batch)
+        with open(batch + f".{os.getpid()}.tmp", "w") as out:
+            out.write(text)
+        os.replace(batch + f".{os.getpid()}.tmp", batch)
     files = [os.path.join(src, "src", f"{name}.c"), os.path.join(src, "src", f"{name}_kernels_{real}.c"), batch]
     flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":
@@ -61,19 +80,20 @@ class CModel(CApi):
         if real not in ("double", "float"):
             raise ValueError(f"real must be 'double' or 'float', got {real!r}")
         self.model, self.real, self.prefix = model, real, model.name
-        built, nc = model.build(), stage(model).nc
         r = self.c_real = ctypes.c_double if real == "double" else ctypes.c_float
         self.dtype = np.float64 if real == "double" else np.float32
-        self.nx = built.nx
+        self.nx, self.ns = model.nx, model.ns
+        self.lib = ctypes.CDLL(lib or build(model, real))
+        self._fn("batch_nc").restype = ctypes.c_long
+        nc = self._fn("batch_nc")()  # from the library: no symbolic work on the C engine's path
 
         class Config_(ctypes.Structure):
             _fields_ = [(p.name, ctypes.c_int if p.c_type == "int" else r) for p in model.parameters]
 
         class State_(ctypes.Structure):
-            _fields_ = [("x", r * built.nx), ("s", r * max(built.ns, 1)), ("h", r * 3), ("c", r * max(nc, 1)),
+            _fields_ = [("x", r * self.nx), ("s", r * max(self.ns, 1)), ("h", r * 3), ("c", r * nc),
                         ("c_dt", r), ("iterations", ctypes.c_int), ("samples", ctypes.c_ulong)]
 
-        self.lib = ctypes.CDLL(lib or build(model, real))
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
         for fn, args in (("init", [st, cf, vec, vec]), ("init_state", [st, cf, vec, vec]),
                          ("init_attitude", [st, cf, vec, vec]),
@@ -82,7 +102,7 @@ class CModel(CApi):
             self._fn(fn).restype = None if fn == "config_default" else ctypes.c_int
         arr = np.ctypeslib.ndpointer(self.dtype, flags="C_CONTIGUOUS")
         self._fn("batch_log").argtypes = [st, cf, ctypes.c_long, np.ctypeslib.ndpointer(np.float64), arr, arr, arr,
-                                          ctypes.POINTER(ctypes.c_double), arr,
+                                          ctypes.POINTER(ctypes.c_double), arr, arr,
                                           np.ctypeslib.ndpointer(np.int8, flags="C_CONTIGUOUS")]
         self._fn("batch_log").restype = ctypes.c_long
         for name in [b.name for b in model.blocks] + [g.name for g in model.signals] + ["euler"]:
@@ -116,27 +136,38 @@ class CModel(CApi):
     #: Samples per call of the batch entry point: the progress callback's step.
     BATCH_CHUNK = 100_000
 
-    def run_log(self, t, gyr, acc, mag, progress=None):
-        """Samples 1… of a log by the rule of ``epahrs run --model`` in C
-        (``NAME_batch_log``: updated, else bridged by the gyro, else skipped with the
-        estimate carried forward;
+    def run_log(self, t, gyr, acc, mag, progress=None, signals=()):
+        """Samples 1… of a log by the rule of ``epahrs run`` in C (``NAME_batch_log``:
+        updated, else bridged by the gyro, else skipped with the estimate carried forward;
         ``dt`` from the times ``t``), the same as per-sample calls. Returns ``(x (N, nx),
-        outcome (N,))``, 0 updated, 1 bridged, 2 skipped; row 0 the start."""
+        {signal: (N, size)} of the names in ``signals``, outcome (N,))``, 0 updated, 1
+        bridged, 2 skipped; row 0 the start. The signals are kept a chunk at a time, so a
+        long log holds only those asked for."""
         n = len(t)
         t = np.ascontiguousarray(t, dtype=np.float64)
         x = np.empty((n, self.nx), self.dtype)
+        slices = self.model.slices("signals")
+        unknown = [name for name in signals if name not in slices]
+        if unknown:
+            raise ValueError(f"model {self.model.name!r} has no signal {unknown[0]!r}: {sorted(slices)}")
+        kept = {name: np.empty((n, slices[name].stop - slices[name].start), self.dtype) for name in signals}
+        chunk = np.empty((min(self.BATCH_CHUNK, max(n - 1, 1)), max(self.ns, 1)), self.dtype)
         outcome = np.zeros(n, np.int8)
         x[0] = self.estimate
+        for name in signals:
+            kept[name][0] = self.state.s[slices[name]]
         t_last = ctypes.c_double(t[0])
         for start in range(1, n, self.BATCH_CHUNK):
             end = min(n, start + self.BATCH_CHUNK)
             rows = [np.ascontiguousarray(np.asarray(v, dtype=float)[start:end], dtype=self.dtype) for v in (gyr, acc, mag)]
             self._fn("batch_log")(self.state, self.c_config, end - start, t[start:end], *rows, ctypes.byref(t_last),
-                                  x[start:end], outcome[start:end])
+                                  x[start:end], chunk, outcome[start:end])
+            for name in signals:
+                kept[name][start:end] = chunk[:end - start, slices[name]]
             if progress is not None:
                 progress(end)
         self.samples += n - 1
-        return x.astype(float, copy=False), outcome
+        return (x.astype(float, copy=False), {k: v.astype(float, copy=False) for k, v in kept.items()}, outcome)
 
     def block(self, name):
         """``NAME_get_<name>`` of a block (or a signal, or ``euler``)."""

@@ -30,7 +30,7 @@ def run_model_log(model, log, engine="c", real="double", params=None, progress=N
     est = make_model_estimator(model, engine, real, params)
     est.init(acc=log.acc[0], mag=log.mag[0])
     if hasattr(est, "run_log"):
-        x, outcome = est.run_log(log.t, log.gyr, log.acc, log.mag, progress)
+        x, _, outcome = est.run_log(log.t, log.gyr, log.acc, log.mag, progress)
         return x, np.flatnonzero(outcome == 1).tolist(), np.flatnonzero(outcome == 2).tolist()
     n = len(log.t)
     x = np.empty((n, model.nx))

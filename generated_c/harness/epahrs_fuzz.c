@@ -72,6 +72,8 @@ typedef struct {
 static const field FIELDS[] = {
     {offsetof(epahrs_config, frame), 1},
     {offsetof(epahrs_config, g0), 0},
+    {offsetof(epahrs_config, solve_tol), 0},
+    {offsetof(epahrs_config, solve_max_iter), 1},
     {offsetof(epahrs_config, tau_acc), 0},
     {offsetof(epahrs_config, tau_mag), 0},
     {offsetof(epahrs_config, w_mag), 0},
@@ -91,8 +93,6 @@ static const field FIELDS[] = {
     {offsetof(epahrs_config, mag_norm_tol), 0},
     {offsetof(epahrs_config, mag_dip_tol), 0},
     {offsetof(epahrs_config, acc_lowpass_tau), 0},
-    {offsetof(epahrs_config, solve_tol), 0},
-    {offsetof(epahrs_config, solve_max_iter), 1},
     {offsetof(epahrs_config, gyr_range), 0},
     {offsetof(epahrs_config, acc_range), 0},
 };
@@ -114,8 +114,11 @@ static void check_accepted(const epahrs_state *s) {
     epahrs_real q[4];
     double norm;
     size_t i;
-    for (i = 0; i < EPAHRS_STATE_SIZE; ++i) {
+    for (i = 0; i < EPAHRS_NX; ++i) {
         if (!isfinite(s->x[i])) report("non-finite state");
+    }
+    for (i = 0; i < EPAHRS_NS; ++i) {
+        if (!isfinite(s->s[i])) report("non-finite state");
     }
     epahrs_get_quaternion(s, q);
     norm = sqrt((double)q[0] * q[0] + (double)q[1] * q[1] + (double)q[2] * q[2] + (double)q[3] * q[3]);
@@ -144,8 +147,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     b.wild = (int)(take_byte(&b) % 2);
     switch (take_byte(&b) % 3) {
     case 0: epahrs_config_default(&c); break;
-    case 1: epahrs_config_paper(&c); break;
-    default: epahrs_config_scenarios(&c); break;
+    case 1: epahrs_config_scenarios(&c); break;
+    default: epahrs_config_paper(&c); break;
     }
     n_override = take_byte(&b) % 4;
     for (i = 0; i < n_override; ++i) {

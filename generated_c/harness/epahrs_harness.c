@@ -1,12 +1,14 @@
-/* Host harness: run the estimator on a CSV of samples, write a CSV of estimates.
+/* Host harness: run the estimator of the model epahrs on a CSV of samples, write
+ * a CSV of estimates.
  *
  *   epahrs_harness [--scenarios | --paper] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
  *
  * Input rows: gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z,dt (a header row
- * that does not start with a number is skipped). The config is the default preset, or
- * the scenarios' or the paper's (both NED). Row 0 starts the estimator (TRIAD
- * from its acc/mag, or the given --q0/--h); every later row is one update. Output:
- * one row per input row, qw,qx,qy,qz,ax,ay,az,bx,by,bz,status.
+ * that does not start with a number is skipped). The config is the model's defaults,
+ * or one of its presets. Row 0 starts the estimator (epahrs_init from its acc/mag, or
+ * epahrs_init_attitude from the given --q0/--h); every later row is one update.
+ * Output: one row per input row: the state (q (4), acceleration (3)), the signals (hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), bias (3)), the
+ * status.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -28,13 +30,10 @@ static int parse_row(const char *line, epahrs_real v[10]) {
 }
 
 static void print_row(const epahrs_state *s, int status) {
-    epahrs_real q[4], a[3], b[3];
-    epahrs_get_quaternion(s, q);
-    epahrs_get_acceleration(s, a);
-    epahrs_get_bias(s, b);
-    printf("%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d\n",
-           (double)q[0], (double)q[1], (double)q[2], (double)q[3], (double)a[0], (double)a[1],
-           (double)a[2], (double)b[0], (double)b[1], (double)b[2], status);
+    int i;
+    for (i = 0; i < EPAHRS_NX; ++i) printf("%.17g,", (double)s->x[i]);
+    for (i = 0; i < EPAHRS_NS; ++i) printf("%.17g,", (double)s->s[i]);
+    printf("%d\n", status);
 }
 
 int main(int argc, char **argv) {
@@ -45,10 +44,11 @@ int main(int argc, char **argv) {
     int i, have_q0 = 0, have_h = 0, started = 0, status;
     epahrs_config_default(&config);
     for (i = 1; i < argc; ++i) {
-        if (!strcmp(argv[i], "--paper")) {
-            epahrs_config_paper(&config);
+        if (0) {
         } else if (!strcmp(argv[i], "--scenarios")) {
             epahrs_config_scenarios(&config);
+        } else if (!strcmp(argv[i], "--paper")) {
+            epahrs_config_paper(&config);
         } else if (!strcmp(argv[i], "--q0") && i + 4 < argc) {
             int k;
             for (k = 0; k < 4; ++k) q0[k] = (epahrs_real)atof(argv[++i]);

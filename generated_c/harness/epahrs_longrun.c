@@ -6,10 +6,11 @@
  * a smooth random rate (sums of sines, up to ~1.5 rad/s) for 60 s, then rests for
  * 20 s, over and over; the gyro adds a constant bias and white noise, the
  * accelerometer a small translational acceleration and noise, the magnetometer noise.
- * The estimator (this build's precision) starts with epahrs_init on the first sample.
- * Printed: updates, rejected calls, non-finite estimates, the largest | |q| - 1 |, the
- * largest |bias| component, the bias error at the end, and the attitude error (the
- * largest after the first minute, and the RMS).
+ * The estimator of the model epahrs (this build's precision, its default config)
+ * starts with epahrs_init on the first sample. Printed: updates, rejected calls,
+ * non-finite estimates, the largest | |q| - 1 |, the attitude error (the largest after
+ * the first minute, and the RMS) and, for a model with a gyro-bias block or signal
+ * named bias, the largest |bias| component and the bias error at the end.
  */
 #include <math.h>
 #include <stdint.h>
@@ -17,6 +18,8 @@
 #include <stdlib.h>
 
 #include "epahrs.h"
+
+#define HAS_BIAS 1 /* the model has a block or signal bias (rad/s) */
 
 #define RATE_HZ 285.7
 #define PI 3.14159265358979323846
@@ -114,15 +117,17 @@ int main(int argc, char **argv) {
             continue;
         }
         epahrs_get_quaternion(&state, qe);
+#if HAS_BIAS
         epahrs_get_bias(&state, be);
+        for (i = 0; i < 3; ++i)
+            if (fabs(be[i]) > max_bias) max_bias = fabs(be[i]);
+#endif
         norm = sqrt((double)qe[0] * qe[0] + (double)qe[1] * qe[1] + (double)qe[2] * qe[2] + (double)qe[3] * qe[3]);
         if (!isfinite(norm)) {
             nonfinite++;
             continue;
         }
         if (fabs(norm - 1) > max_norm_dev) max_norm_dev = fabs(norm - 1);
-        for (i = 0; i < 3; ++i)
-            if (fabs(be[i]) > max_bias) max_bias = fabs(be[i]);
         if (t > 60) {
             err = angle_deg(q, qe);
             if (err > max_err) max_err = err;
@@ -130,11 +135,16 @@ int main(int argc, char **argv) {
             scored++;
         }
     }
-    printf("updates %lu hours %.2f rejected %lu nonfinite %lu max_norm_deviation %.3g max_abs_bias %.4g "
-           "final_bias_error %.4g max_error_deg %.3f rms_error_deg %.3f\n",
-           n, n * dt / 3600, rejected, nonfinite, max_norm_dev, max_bias,
+    printf("updates %lu hours %.2f rejected %lu nonfinite %lu max_norm_deviation %.3g max_error_deg %.3f "
+           "rms_error_deg %.3f", n, n * dt / 3600, rejected, nonfinite, max_norm_dev, max_err,
+           scored ? sqrt(sum_err2 / scored) : 0.0);
+#if HAS_BIAS
+    printf(" max_abs_bias %.4g final_bias_error %.4g", max_bias,
            sqrt((be[0] - bias[0]) * (be[0] - bias[0]) + (be[1] - bias[1]) * (be[1] - bias[1]) +
-                (be[2] - bias[2]) * (be[2] - bias[2])),
-           max_err, scored ? sqrt(sum_err2 / scored) : 0.0);
+                (be[2] - bias[2]) * (be[2] - bias[2])));
+#else
+    (void)max_bias, (void)be;
+#endif
+    printf("\n");
     return 0;
 }

@@ -31,7 +31,6 @@ extern "C" {
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
-#define casadi_f10 CASADI_PREFIX(f10)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -39,7 +38,6 @@ extern "C" {
 #define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_f8 CASADI_PREFIX(f8)
-#define casadi_f9 CASADI_PREFIX(f9)
 #define casadi_fabs CASADI_PREFIX(fabs)
 #define casadi_fmax CASADI_PREFIX(fmax)
 #define casadi_fmin CASADI_PREFIX(fmin)
@@ -51,8 +49,6 @@ extern "C" {
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_s7 CASADI_PREFIX(s7)
-#define casadi_s8 CASADI_PREFIX(s8)
-#define casadi_s9 CASADI_PREFIX(s9)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -70,6 +66,22 @@ extern "C" {
   #endif
 #endif
 
+casadi_real casadi_sq(casadi_real x) { return x*x;}
+
+casadi_real casadi_fmax(casadi_real x, casadi_real y) {
+  (void)x; (void)y;
+  return x>y ? x : y;
+}
+
+casadi_real casadi_fmin(casadi_real x, casadi_real y) {
+  (void)x; (void)y;
+  return x<y ? x : y;
+}
+
+#ifndef casadi_inf
+  #define casadi_inf INFINITY
+#endif
+
 casadi_real casadi_fabs(casadi_real x) {
   (void)x;
 /* Pre-c99 compatibility */
@@ -78,18 +90,6 @@ casadi_real casadi_fabs(casadi_real x) {
 #else
   return fabs(x);
 #endif
-}
-
-casadi_real casadi_fmax(casadi_real x, casadi_real y) {
-  (void)x; (void)y;
-  return x>y ? x : y;
-}
-
-casadi_real casadi_sq(casadi_real x) { return x*x;}
-
-casadi_real casadi_fmin(casadi_real x, casadi_real y) {
-  (void)x; (void)y;
-  return x<y ? x : y;
 }
 
 /* Configuration this file was compiled with */
@@ -102,2066 +102,21 @@ CASADI_SYMBOL_EXPORT void epahrs_kernels_double_casadi_version(int* major, int* 
 CASADI_SYMBOL_EXPORT int epahrs_kernels_double_casadi_int_size(void) { return (int) sizeof(casadi_int); }
 CASADI_SYMBOL_EXPORT int epahrs_kernels_double_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
-static const casadi_int casadi_s0[3] = {29, 1, 1};
-static const casadi_int casadi_s1[3] = {3, 1, 1};
-static const casadi_int casadi_s2[3] = {1, 1, 1};
-static const casadi_int casadi_s3[3] = {16, 1, 1};
-static const casadi_int casadi_s4[3] = {28, 1, 1};
-static const casadi_int casadi_s5[3] = {7, 1, 1};
-static const casadi_int casadi_s6[3] = {6, 1, 1};
-static const casadi_int casadi_s7[3] = {15, 1, 1};
-static const casadi_int casadi_s8[3] = {11, 1, 1};
-static const casadi_int casadi_s9[3] = {4, 1, 1};
+static const casadi_int casadi_s0[3] = {3, 1, 1};
+static const casadi_int casadi_s1[3] = {25, 1, 1};
+static const casadi_int casadi_s2[3] = {7, 1, 1};
+static const casadi_int casadi_s3[3] = {22, 1, 1};
+static const casadi_int casadi_s4[3] = {4, 1, 1};
+static const casadi_int casadi_s5[3] = {1, 1, 1};
+static const casadi_int casadi_s6[3] = {29, 1, 1};
+static const casadi_int casadi_s7[3] = {5, 1, 1};
 
-/* epahrs_kernel_predict:(state[29],gyr[3],dt,c[16],p[28])->(x_gyro[7],time) */
+/* epahrs_kernel_init:(acc[3],mag[3],p[25])->(x[7],h[3],s[22]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14;
-  a00=arg[0][7];
-  a01=1.;
-  a02=2.5000000000000000e-01;
-  a03=arg[1][0];
-  a04=casadi_fabs(a03);
-  a05=arg[1][1];
-  a06=casadi_fabs(a05);
-  a04=casadi_fmax(a04,a06);
-  a06=arg[1][2];
-  a07=casadi_fabs(a06);
-  a04=casadi_fmax(a04,a07);
-  a07=arg[4][23];
-  a04=(a04<a07);
-  a07=5.0000000000000000e-01;
-  a08=arg[2][0];
-  a07=(a07*a08);
-  a07=(a04*a07);
-  a02=(a02*a07);
-  a07=arg[0][14];
-  a03=(a03-a07);
-  a03=(a02*a03);
-  a07=casadi_sq(a03);
-  a08=arg[0][15];
-  a05=(a05-a08);
-  a05=(a02*a05);
-  a08=casadi_sq(a05);
-  a07=(a07+a08);
-  a08=arg[0][16];
-  a06=(a06-a08);
-  a02=(a02*a06);
-  a06=casadi_sq(a02);
-  a07=(a07+a06);
-  a06=-5.0000000000000000e-01;
-  a08=4.1666666666666664e-02;
-  a09=-1.3888888888888889e-03;
-  a10=2.4801587301587302e-05;
-  a11=-2.7557319223985888e-07;
-  a12=2.0876756987868100e-09;
-  a12=(a12*a07);
-  a11=(a11+a12);
-  a11=(a07*a11);
-  a10=(a10+a11);
-  a10=(a07*a10);
-  a09=(a09+a10);
-  a09=(a07*a09);
-  a08=(a08+a09);
-  a08=(a07*a08);
-  a06=(a06+a08);
-  a06=(a07*a06);
-  a06=(a01+a06);
-  a08=casadi_sq(a06);
-  a09=-1.6666666666666666e-01;
-  a10=8.3333333333333332e-03;
-  a11=-1.9841269841269841e-04;
-  a12=2.7557319223985893e-06;
-  a13=-2.5052108385441720e-08;
-  a14=1.6059043836821613e-10;
-  a14=(a14*a07);
-  a13=(a13+a14);
-  a13=(a07*a13);
-  a12=(a12+a13);
-  a12=(a07*a12);
-  a11=(a11+a12);
-  a11=(a07*a11);
-  a10=(a10+a11);
-  a10=(a07*a10);
-  a09=(a09+a10);
-  a09=(a07*a09);
-  a01=(a01+a09);
-  a09=casadi_sq(a01);
-  a09=(a09*a07);
-  a08=(a08-a09);
-  a09=casadi_sq(a08);
-  a06=(2.*a06);
-  a06=(a06*a01);
-  a01=casadi_sq(a06);
-  a01=(a01*a07);
-  a09=(a09-a01);
-  a01=(a00*a09);
-  a07=arg[0][8];
-  a08=(2.*a08);
-  a08=(a08*a06);
-  a03=(a08*a03);
-  a06=(a07*a03);
-  a10=arg[0][9];
-  a05=(a08*a05);
-  a11=(a10*a05);
-  a06=(a06+a11);
-  a11=arg[0][10];
-  a08=(a08*a02);
-  a02=(a11*a08);
-  a06=(a06+a02);
-  a01=(a01-a06);
-  res[0][0]=a01;
-  a01=(a00*a03);
-  a06=(a09*a07);
-  a01=(a01+a06);
-  a06=(a10*a08);
-  a02=(a11*a05);
-  a06=(a06-a02);
-  a01=(a01+a06);
-  res[0][1]=a01;
-  a01=(a00*a05);
-  a06=(a09*a10);
-  a01=(a01+a06);
-  a06=(a11*a03);
-  a02=(a07*a08);
-  a06=(a06-a02);
-  a01=(a01+a06);
-  res[0][2]=a01;
-  a00=(a00*a08);
-  a09=(a09*a11);
-  a00=(a00+a09);
-  a07=(a07*a05);
-  a10=(a10*a03);
-  a07=(a07-a10);
-  a00=(a00+a07);
-  res[0][3]=a00;
-  a00=arg[3][0];
-  a07=arg[0][11];
-  a07=(a00*a07);
-  res[0][4]=a07;
-  a07=arg[0][12];
-  a07=(a00*a07);
-  res[0][5]=a07;
-  a07=arg[0][13];
-  a00=(a00*a07);
-  res[0][6]=a00;
-  a00=arg[0][24];
-  a04=(a04?a00:0);
-  res[1][0]=a04;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f0(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_predict_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_predict_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_predict_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_in(void) { return 5;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_predict_n_out(void) { return 2;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_predict_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_predict_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "state";
-    case 1: return "gyr";
-    case 2: return "dt";
-    case 3: return "c";
-    case 4: return "p";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_predict_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "x_gyro";
-    case 1: return "time";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s1;
-    case 2: return casadi_s2;
-    case 3: return casadi_s3;
-    case 4: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 5;
-  if (sz_res) *sz_res = 2;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_measure:(state[29],xhat[7],time,acc[3],mag[3],c[16],p[28])->(y[6],w[15],k[11],mag_norm) */
-static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
-  a00=arg[3][0];
-  res[0][0]=a00;
-  a01=arg[3][1];
-  res[0][1]=a01;
-  a02=arg[3][2];
-  res[0][2]=a02;
-  a03=arg[4][0];
-  a04=casadi_sq(a03);
-  a05=arg[4][1];
-  a06=casadi_sq(a05);
-  a04=(a04+a06);
-  a06=arg[4][2];
-  a07=casadi_sq(a06);
-  a04=(a04+a07);
-  a07=(1./a04);
-  a07=sqrt(a07);
-  a03=(a03*a07);
-  res[0][3]=a03;
-  a05=(a05*a07);
-  res[0][4]=a05;
-  a06=(a06*a07);
-  res[0][5]=a06;
-  a00=casadi_fabs(a00);
-  a01=casadi_fabs(a01);
-  a00=casadi_fmax(a00,a01);
-  a02=casadi_fabs(a02);
-  a00=casadi_fmax(a00,a02);
-  a02=arg[6][24];
-  a00=(a00<a02);
-  a02=arg[5][4];
-  a01=0.;
-  a08=arg[6][7];
-  a08=(a01<a08);
-  a09=arg[5][5];
-  a09=(a09-a02);
-  a10=1.;
-  a11=arg[2][0];
-  a12=arg[5][14];
-  a11=(a11*a12);
-  a11=(a10-a11);
-  a11=casadi_fmax(a01,a11);
-  a09=(a09*a11);
-  a09=(a08?a09:0);
-  a02=(a02+a09);
-  a00=(a00?a02:0);
-  res[1][0]=a00;
-  a08=(a08?a11:0);
-  a11=(a01<a08);
-  a04=(a04*a07);
-  a07=arg[0][25];
-  a09=(a01<a07);
-  a07=(a09?a07:0);
-  a09=(!a09);
-  a09=(a09?a04:0);
-  a07=(a07+a09);
-  a09=(a04-a07);
-  a09=casadi_fabs(a09);
-  a12=arg[6][18];
-  a12=(a12*a07);
-  a09=(a09<a12);
-  a12=arg[5][7];
-  a07=arg[1][0];
-  a13=arg[1][2];
-  a14=arg[5][9];
-  a15=(a13*a14);
-  a16=arg[1][3];
-  a17=arg[5][8];
-  a18=(a16*a17);
-  a15=(a15-a18);
-  a15=(2.*a15);
-  a18=(a07*a15);
-  a18=(a12-a18);
-  a19=arg[1][1];
-  a20=(a19*a17);
-  a21=(a13*a12);
-  a20=(a20-a21);
-  a20=(2.*a20);
-  a21=(a13*a20);
-  a12=(a16*a12);
-  a22=(a19*a14);
-  a12=(a12-a22);
-  a12=(2.*a12);
-  a22=(a16*a12);
-  a21=(a21-a22);
-  a18=(a18+a21);
-  a21=(a18*a03);
-  a22=(a07*a12);
-  a17=(a17-a22);
-  a16=(a16*a15);
-  a22=(a19*a20);
-  a16=(a16-a22);
-  a17=(a17+a16);
-  a16=(a17*a05);
-  a21=(a21+a16);
-  a07=(a07*a20);
-  a14=(a14-a07);
-  a19=(a19*a12);
-  a13=(a13*a15);
-  a19=(a19-a13);
-  a14=(a14+a19);
-  a19=(a14*a06);
-  a21=(a21+a19);
-  a19=arg[5][13];
-  a21=(a21+a19);
-  a21=casadi_fabs(a21);
-  a19=arg[6][19];
-  a21=(a21<a19);
-  a09=(a09&&a21);
-  a11=(a11||a09);
-  a21=arg[6][4];
-  a21=casadi_sq(a21);
-  a21=(a21*a02);
-  a11=(a11?a21:0);
-  res[1][1]=a11;
-  a08=(a08<=a01);
-  a08=(a08&&a09);
-  a09=arg[5][6];
-  a08=(a08?a09:0);
-  res[1][2]=a08;
-  a09=arg[6][5];
-  a09=casadi_sq(a09);
-  res[1][3]=a09;
-  res[1][4]=a01;
-  res[1][5]=a01;
-  a01=arg[6][1];
-  a21=arg[6][0];
-  a21=(2.*a21);
-  a21=(a10-a21);
-  a01=(a01*a21);
-  res[1][6]=a01;
-  a01=arg[5][10];
-  res[1][7]=a01;
-  a21=arg[5][11];
-  res[1][8]=a21;
-  a02=arg[5][12];
-  res[1][9]=a02;
-  a19=arg[6][25];
-  res[1][10]=a19;
-  a19=arg[6][26];
-  res[1][11]=a19;
-  a19=arg[6][27];
-  res[1][12]=a19;
-  a19=arg[6][21];
-  res[1][13]=a19;
-  a19=arg[6][22];
-  res[1][14]=a19;
-  a19=arg[5][15];
-  a19=(a09*a19);
-  a09=(a00+a09);
-  a00=(a00/a09);
-  a19=(a19*a00);
-  res[2][0]=a19;
-  res[2][1]=a11;
-  res[2][2]=a08;
-  res[2][3]=a00;
-  a10=(a10-a00);
-  res[2][4]=a10;
-  res[2][5]=a01;
-  res[2][6]=a21;
-  res[2][7]=a02;
-  a02=(a03*a18);
-  a21=(a05*a17);
-  a02=(a02+a21);
-  a21=(a06*a14);
-  a02=(a02+a21);
-  a18=(a02*a18);
-  a03=(a03-a18);
-  a18=casadi_sq(a03);
-  a17=(a02*a17);
-  a05=(a05-a17);
-  a17=casadi_sq(a05);
-  a18=(a18+a17);
-  a02=(a02*a14);
-  a06=(a06-a02);
-  a02=casadi_sq(a06);
-  a18=(a18+a02);
-  a18=(1./a18);
-  a18=sqrt(a18);
-  a03=(a03*a18);
-  res[2][8]=a03;
-  a05=(a05*a18);
-  res[2][9]=a05;
-  a06=(a06*a18);
-  res[2][10]=a06;
-  res[3][0]=a04;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f1(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_in(void) { return 7;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_out(void) { return 4;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_measure_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "state";
-    case 1: return "xhat";
-    case 2: return "time";
-    case 3: return "acc";
-    case 4: return "mag";
-    case 5: return "c";
-    case 6: return "p";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "y";
-    case 1: return "w";
-    case 2: return "k";
-    case 3: return "mag_norm";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s5;
-    case 2: return casadi_s2;
-    case 3: return casadi_s1;
-    case 4: return casadi_s1;
-    case 5: return casadi_s3;
-    case 6: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s6;
-    case 1: return casadi_s7;
-    case 2: return casadi_s8;
-    case 3: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7;
-  if (sz_res) *sz_res = 4;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 7*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_solve_step:(x[7],xhat[7],y[6],k[11],w[15])->(x_next[7],step2) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
-  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
-  casadi_real a60;
-  a00=arg[0][0];
-  a01=5.0000000000000000e-01;
-  a02=arg[3][0];
-  a03=arg[0][5];
-  a04=arg[4][5];
-  a04=(a03-a04);
-  a05=(a02*a04);
-  a06=arg[0][1];
-  a07=arg[0][3];
-  a08=(2.*a07);
-  a09=(a06*a08);
-  a10=arg[0][2];
-  a11=(2.*a10);
-  a12=(a00*a11);
-  a13=(a09-a12);
-  a14=arg[2][0];
-  a15=(a13*a14);
-  a16=(a10*a08);
-  a17=(2.*a06);
-  a18=(a00*a17);
-  a19=(a16+a18);
-  a20=arg[2][1];
-  a21=(a19*a20);
-  a15=(a15+a21);
-  a21=1.;
-  a17=(a06*a17);
-  a17=(a21-a17);
-  a22=(a10*a11);
-  a23=(a17-a22);
-  a24=arg[2][2];
-  a25=(a23*a24);
-  a15=(a15+a25);
-  a25=arg[1][6];
-  a26=arg[0][6];
-  a25=(a25-a26);
-  a27=(a15-a25);
-  a28=(a05*a27);
-  a29=arg[4][6];
-  a29=(a26-a29);
-  a30=(a02*a29);
-  a11=(a06*a11);
-  a31=(a00*a08);
-  a32=(a11+a31);
-  a33=(a32*a14);
-  a08=(a07*a08);
-  a17=(a17-a08);
-  a34=(a17*a20);
-  a33=(a33+a34);
-  a16=(a16-a18);
-  a18=(a16*a24);
-  a33=(a33+a18);
-  a18=arg[1][5];
-  a18=(a18-a03);
-  a34=(a33-a18);
-  a35=(a30*a34);
-  a28=(a28-a35);
-  a35=arg[3][1];
-  a36=arg[4][11];
-  a37=(a35*a36);
-  a38=arg[2][3];
-  a39=(a13*a38);
-  a40=arg[2][4];
-  a41=(a19*a40);
-  a39=(a39+a41);
-  a41=arg[2][5];
-  a42=(a23*a41);
-  a39=(a39+a42);
-  a42=(a37*a39);
-  a43=arg[4][12];
-  a44=(a35*a43);
-  a45=(a32*a38);
-  a46=(a17*a40);
-  a45=(a45+a46);
-  a46=(a16*a41);
-  a45=(a45+a46);
-  a46=(a44*a45);
-  a42=(a42-a46);
-  a28=(a28+a42);
-  a42=arg[3][5];
-  a21=(a21-a22);
-  a21=(a21-a08);
-  a08=arg[3][8];
-  a22=(a21*a08);
-  a11=(a11-a31);
-  a31=arg[3][9];
-  a46=(a11*a31);
-  a22=(a22+a46);
-  a09=(a09+a12);
-  a12=arg[3][10];
-  a46=(a09*a12);
-  a22=(a22+a46);
-  a46=(a42*a22);
-  a47=arg[3][6];
-  a32=(a32*a08);
-  a17=(a17*a31);
-  a32=(a32+a17);
-  a16=(a16*a12);
-  a32=(a32+a16);
-  a16=(a47*a32);
-  a46=(a46+a16);
-  a16=arg[3][7];
-  a13=(a13*a08);
-  a19=(a19*a31);
-  a13=(a13+a19);
-  a23=(a23*a12);
-  a13=(a13+a23);
-  a23=(a16*a13);
-  a46=(a46+a23);
-  a23=arg[3][2];
-  a12=(a32*a16);
-  a19=(a13*a47);
-  a12=(a12-a19);
-  a19=(a23*a12);
-  a31=(a46*a19);
-  a28=(a28+a31);
-  a31=arg[1][1];
-  a31=(a31-a06);
-  a08=(a00*a31);
-  a17=arg[1][0];
-  a17=(a17-a00);
-  a48=(a06*a17);
-  a08=(a08-a48);
-  a48=arg[1][2];
-  a48=(a48-a10);
-  a49=(a07*a48);
-  a08=(a08-a49);
-  a49=arg[1][3];
-  a49=(a49-a07);
-  a50=(a10*a49);
-  a08=(a08+a50);
-  a08=(a01*a08);
-  a28=(a28-a08);
-  a08=-1.;
-  a50=(a05*a04);
-  a51=(a30*a29);
-  a52=(a50+a51);
-  a53=(a37*a36);
-  a52=(a52+a53);
-  a43=(a44*a43);
-  a52=(a52+a43);
-  a19=(a19*a12);
-  a52=(a52+a19);
-  a19=2.5000000000000000e-01;
-  a52=(a52+a19);
-  a54=(a08/a52);
-  a55=(a28*a54);
-  a13=(a13*a42);
-  a16=(a22*a16);
-  a13=(a13-a16);
-  a16=(a23*a13);
-  a56=(a16*a12);
-  a57=arg[0][4];
-  a58=arg[4][4];
-  a58=(a57-a58);
-  a59=(a05*a58);
-  a56=(a56-a59);
-  a59=arg[4][10];
-  a60=(a37*a59);
-  a56=(a56-a60);
-  a56=(a56*a54);
-  a14=(a21*a14);
-  a20=(a11*a20);
-  a14=(a14+a20);
-  a24=(a09*a24);
-  a14=(a14+a24);
-  a24=arg[1][4];
-  a24=(a24-a57);
-  a20=(a14-a24);
-  a60=(a30*a20);
-  a02=(a02*a58);
-  a27=(a02*a27);
-  a60=(a60-a27);
-  a21=(a21*a38);
-  a11=(a11*a40);
-  a21=(a21+a11);
-  a09=(a09*a41);
-  a21=(a21+a09);
-  a09=(a44*a21);
-  a35=(a35*a59);
-  a39=(a35*a39);
-  a09=(a09-a39);
-  a60=(a60+a09);
-  a09=(a46*a16);
-  a60=(a60+a09);
-  a09=(a07*a31);
-  a39=(a10*a17);
-  a09=(a09-a39);
-  a39=(a00*a48);
-  a09=(a09+a39);
-  a39=(a06*a49);
-  a09=(a09-a39);
-  a09=(a01*a09);
-  a60=(a60-a09);
-  a09=(a56*a28);
-  a60=(a60+a09);
-  a09=(a02*a58);
-  a51=(a51+a09);
-  a51=(a51+a43);
-  a43=(a35*a59);
-  a51=(a51+a43);
-  a16=(a16*a13);
-  a51=(a51+a16);
-  a51=(a51+a19);
-  a16=casadi_sq(a56);
-  a16=(a16*a52);
-  a51=(a51-a16);
-  a16=(a08/a51);
-  a39=(a60*a16);
-  a22=(a22*a47);
-  a32=(a32*a42);
-  a22=(a22-a32);
-  a23=(a23*a22);
-  a12=(a23*a12);
-  a32=(a30*a58);
-  a12=(a12-a32);
-  a59=(a44*a59);
-  a12=(a12-a59);
-  a12=(a12*a54);
-  a54=(a12*a56);
-  a54=(a54*a52);
-  a13=(a23*a13);
-  a30=(a30*a04);
-  a13=(a13-a30);
-  a44=(a44*a36);
-  a13=(a13-a44);
-  a54=(a54-a13);
-  a54=(a54*a16);
-  a02=(a02*a34);
-  a05=(a05*a20);
-  a02=(a02-a05);
-  a35=(a35*a45);
-  a37=(a37*a21);
-  a35=(a35-a37);
-  a02=(a02+a35);
-  a46=(a46*a23);
-  a02=(a02+a46);
-  a48=(a06*a48);
-  a17=(a07*a17);
-  a31=(a10*a31);
-  a17=(a17+a31);
-  a48=(a48-a17);
-  a49=(a00*a49);
-  a48=(a48+a49);
-  a48=(a01*a48);
-  a02=(a02-a48);
-  a28=(a12*a28);
-  a60=(a54*a60);
-  a28=(a28-a60);
-  a02=(a02+a28);
-  a09=(a09+a50);
-  a09=(a09+a43);
-  a09=(a09+a53);
-  a23=(a23*a22);
-  a09=(a09+a23);
-  a09=(a09+a19);
-  a19=casadi_sq(a12);
-  a19=(a19*a52);
-  a52=casadi_sq(a54);
-  a52=(a52*a51);
-  a19=(a19+a52);
-  a09=(a09-a19);
-  a08=(a08/a09);
-  a02=(a02*a08);
-  a54=(a54*a02);
-  a39=(a39-a54);
-  a56=(a56*a39);
-  a12=(a12*a02);
-  a56=(a56+a12);
-  a55=(a55+a56);
-  a56=(a01*a55);
-  a12=(a56*a06);
-  a54=(a01*a39);
-  a08=(a54*a10);
-  a12=(a12+a08);
-  a01=(a01*a02);
-  a08=(a01*a07);
-  a12=(a12+a08);
-  a12=(a00-a12);
-  a08=casadi_sq(a12);
-  a09=(a00*a56);
-  a09=(a06+a09);
-  a19=(a54*a07);
-  a52=(a01*a10);
-  a19=(a19-a52);
-  a09=(a09+a19);
-  a19=casadi_sq(a09);
-  a08=(a08+a19);
-  a19=(a00*a54);
-  a19=(a10+a19);
-  a52=(a01*a06);
-  a51=(a56*a07);
-  a52=(a52-a51);
-  a19=(a19+a52);
-  a52=casadi_sq(a19);
-  a08=(a08+a52);
-  a00=(a00*a01);
-  a07=(a07+a00);
-  a56=(a56*a10);
-  a54=(a54*a06);
-  a56=(a56-a54);
-  a07=(a07+a56);
-  a56=casadi_sq(a07);
-  a08=(a08+a56);
-  a08=(1./a08);
-  a08=sqrt(a08);
-  a12=(a12*a08);
-  res[0][0]=a12;
-  a09=(a09*a08);
-  res[0][1]=a09;
-  a19=(a19*a08);
-  res[0][2]=a19;
-  a07=(a07*a08);
-  res[0][3]=a07;
-  a07=arg[3][4];
-  a24=(a07*a24);
-  a08=arg[3][3];
-  a14=(a58-a14);
-  a19=(a04*a02);
-  a09=(a29*a39);
-  a19=(a19-a09);
-  a14=(a14+a19);
-  a14=(a08*a14);
-  a24=(a24-a14);
-  a57=(a57+a24);
-  res[0][4]=a57;
-  a18=(a07*a18);
-  a33=(a04-a33);
-  a57=(a29*a55);
-  a24=(a58*a02);
-  a57=(a57-a24);
-  a33=(a33+a57);
-  a33=(a08*a33);
-  a18=(a18-a33);
-  a03=(a03+a18);
-  res[0][5]=a03;
-  a07=(a07*a25);
-  a29=(a29-a15);
-  a58=(a58*a39);
-  a04=(a04*a55);
-  a58=(a58-a04);
-  a29=(a29+a58);
-  a08=(a08*a29);
-  a07=(a07-a08);
-  a26=(a26+a07);
-  res[0][6]=a26;
-  a55=casadi_sq(a55);
-  a39=casadi_sq(a39);
-  a55=(a55+a39);
-  a02=casadi_sq(a02);
-  a55=(a55+a02);
-  res[1][0]=a55;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f2(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_solve_step_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_solve_step_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_solve_step_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_solve_step_n_in(void) { return 5;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_solve_step_n_out(void) { return 2;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_solve_step_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_solve_step_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "x";
-    case 1: return "xhat";
-    case 2: return "y";
-    case 3: return "k";
-    case 4: return "w";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_solve_step_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "x_next";
-    case 1: return "step2";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_solve_step_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s5;
-    case 2: return casadi_s6;
-    case 3: return casadi_s8;
-    case 4: return casadi_s7;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_solve_step_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s2;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 5;
-  if (sz_res) *sz_res = 2;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_solve_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_correct:(state[29],x[7],q_prop[4],acc_n[3],time,gyr[3],acc[3],mag_norm,dt,c[16],p[28])->(state_next[29]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28;
-  a00=arg[0][7];
-  res[0][0]=a00;
-  a00=arg[0][8];
-  res[0][1]=a00;
-  a00=arg[0][9];
-  res[0][2]=a00;
-  a00=arg[0][10];
-  res[0][3]=a00;
-  a00=arg[0][11];
-  res[0][4]=a00;
-  a00=arg[0][12];
-  res[0][5]=a00;
-  a00=arg[0][13];
-  res[0][6]=a00;
-  a00=arg[1][0];
-  res[0][7]=a00;
-  a01=arg[1][1];
-  res[0][8]=a01;
-  a02=arg[1][2];
-  res[0][9]=a02;
-  a03=arg[1][3];
-  res[0][10]=a03;
-  a04=arg[1][4];
-  res[0][11]=a04;
-  a04=arg[1][5];
-  res[0][12]=a04;
-  a04=arg[1][6];
-  res[0][13]=a04;
-  a04=5.0000000000000000e-01;
-  a05=arg[10][12];
-  a04=(a04<a05);
-  a05=arg[10][16];
-  a06=arg[5][0];
-  a07=arg[0][17];
-  a08=1.;
-  a09=arg[9][3];
-  a09=(a08-a09);
-  a10=(a06-a07);
-  a10=(a09*a10);
-  a07=(a07+a10);
-  a06=(a06-a07);
-  a06=casadi_sq(a06);
-  a10=arg[5][1];
-  a11=arg[0][18];
-  a12=(a10-a11);
-  a12=(a09*a12);
-  a11=(a11+a12);
-  a10=(a10-a11);
-  a10=casadi_sq(a10);
-  a06=(a06+a10);
-  a10=arg[5][2];
-  a12=arg[0][19];
-  a13=(a10-a12);
-  a13=(a09*a13);
-  a12=(a12+a13);
-  a10=(a10-a12);
-  a10=casadi_sq(a10);
-  a06=(a06+a10);
-  a10=arg[10][13];
-  a10=casadi_sq(a10);
-  a06=(a06<a10);
-  a10=arg[6][0];
-  a13=arg[0][20];
-  a14=(a10-a13);
-  a14=(a09*a14);
-  a13=(a13+a14);
-  a10=(a10-a13);
-  a10=casadi_sq(a10);
-  a14=arg[6][1];
-  a15=arg[0][21];
-  a16=(a14-a15);
-  a16=(a09*a16);
-  a15=(a15+a16);
-  a14=(a14-a15);
-  a14=casadi_sq(a14);
-  a10=(a10+a14);
-  a14=arg[6][2];
-  a16=arg[0][22];
-  a17=(a14-a16);
-  a09=(a09*a17);
-  a16=(a16+a09);
-  a14=(a14-a16);
-  a14=casadi_sq(a14);
-  a10=(a10+a14);
-  a14=arg[10][14];
-  a14=casadi_sq(a14);
-  a10=(a10<a14);
-  a06=(a06&&a10);
-  a10=casadi_sq(a07);
-  a14=casadi_sq(a11);
-  a10=(a10+a14);
-  a14=casadi_sq(a12);
-  a10=(a10+a14);
-  a14=arg[10][15];
-  a09=casadi_sq(a14);
-  a10=(a10<a09);
-  a06=(a06&&a10);
-  a10=arg[0][23];
-  a09=arg[8][0];
-  a10=(a10+a09);
-  a06=(a06?a10:0);
-  a05=(a05<=a06);
-  a04=(a04&&a05);
-  a05=(a04?a07:0);
-  a10=(!a04);
-  a17=arg[9][2];
-  a18=arg[0][14];
-  a18=(a17*a18);
-  a19=0.;
-  a20=arg[10][7];
-  a20=(a19<a20);
-  a21=arg[4][0];
-  a22=arg[9][14];
-  a22=(a21*a22);
-  a08=(a08-a22);
-  a08=casadi_fmax(a19,a08);
-  a20=(a20?a08:0);
-  a20=(a19<a20);
-  a20=(!a20);
-  a08=arg[10][10];
-  a08=(2.*a08);
-  a20=(a20?a08:0);
-  a08=arg[2][0];
-  a22=(a08*a00);
-  a23=arg[2][1];
-  a24=(a23*a01);
-  a25=arg[2][2];
-  a26=(a25*a02);
-  a24=(a24+a26);
-  a26=arg[2][3];
-  a27=(a26*a03);
-  a24=(a24+a27);
-  a22=(a22+a24);
-  a20=copysign(a20,a22);
-  a22=(a08*a01);
-  a24=(a00*a23);
-  a22=(a22-a24);
-  a24=(a26*a02);
-  a27=(a25*a03);
-  a24=(a24-a27);
-  a22=(a22+a24);
-  a22=(a20*a22);
-  a18=(a18-a22);
-  a18=(a10?a18:0);
-  a05=(a05+a18);
-  a18=(-a14);
-  a05=casadi_fmax(a05,a18);
-  a05=casadi_fmin(a05,a14);
-  res[0][14]=a05;
-  a05=(a04?a11:0);
-  a22=arg[0][15];
-  a22=(a17*a22);
-  a24=(a08*a02);
-  a27=(a00*a25);
-  a24=(a24-a27);
-  a27=(a23*a03);
-  a28=(a26*a01);
-  a27=(a27-a28);
-  a24=(a24+a27);
-  a24=(a20*a24);
-  a22=(a22-a24);
-  a22=(a10?a22:0);
-  a05=(a05+a22);
-  a05=casadi_fmax(a05,a18);
-  a05=casadi_fmin(a05,a14);
-  res[0][15]=a05;
-  a04=(a04?a12:0);
-  a05=arg[0][16];
-  a17=(a17*a05);
-  a08=(a08*a03);
-  a00=(a00*a26);
-  a08=(a08-a00);
-  a25=(a25*a01);
-  a23=(a23*a02);
-  a25=(a25-a23);
-  a08=(a08+a25);
-  a20=(a20*a08);
-  a17=(a17-a20);
-  a10=(a10?a17:0);
-  a04=(a04+a10);
-  a04=casadi_fmax(a04,a18);
-  a04=casadi_fmin(a04,a14);
-  res[0][16]=a04;
-  res[0][17]=a07;
-  res[0][18]=a11;
-  res[0][19]=a12;
-  res[0][20]=a13;
-  res[0][21]=a15;
-  res[0][22]=a16;
-  res[0][23]=a06;
-  a21=(a21+a09);
-  res[0][24]=a21;
-  a21=arg[0][25];
-  a19=(a19<a21);
-  a21=(a19?a21:0);
-  a19=(!a19);
-  a09=arg[7][0];
-  a19=(a19?a09:0);
-  a21=(a21+a19);
-  res[0][25]=a21;
-  a21=arg[3][0];
-  res[0][26]=a21;
-  a21=arg[3][1];
-  res[0][27]=a21;
-  a21=arg[3][2];
-  res[0][28]=a21;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f3(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_correct_n_in(void) { return 11;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_correct_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_correct_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "state";
-    case 1: return "x";
-    case 2: return "q_prop";
-    case 3: return "acc_n";
-    case 4: return "time";
-    case 5: return "gyr";
-    case 6: return "acc";
-    case 7: return "mag_norm";
-    case 8: return "dt";
-    case 9: return "c";
-    case 10: return "p";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "state_next";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s5;
-    case 2: return casadi_s9;
-    case 3: return casadi_s1;
-    case 4: return casadi_s2;
-    case 5: return casadi_s1;
-    case 6: return casadi_s1;
-    case 7: return casadi_s2;
-    case 8: return casadi_s2;
-    case 9: return casadi_s3;
-    case 10: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 11;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 11*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_constants:(dt,p[28])->(c[16]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16;
-  a00=1.;
-  a01=6.2500000000000000e-02;
-  a02=arg[0][0];
-  a03=arg[1][9];
-  a03=(a02/a03);
-  a04=0.;
-  a03=casadi_fmax(a03,a04);
-  a05=50.;
-  a03=casadi_fmin(a03,a05);
-  a06=(a01*a03);
-  a07=5.0000000000000000e-01;
-  a08=1.6666666666666666e-01;
-  a09=4.1666666666666664e-02;
-  a10=8.3333333333333332e-03;
-  a11=1.3888888888888889e-03;
-  a12=1.9841269841269841e-04;
-  a13=1.5500992063492063e-06;
-  a03=(a13*a03);
-  a03=(a12+a03);
-  a03=(a06*a03);
-  a03=(a11+a03);
-  a03=(a06*a03);
-  a03=(a10+a03);
-  a03=(a06*a03);
-  a03=(a09+a03);
-  a03=(a06*a03);
-  a03=(a08+a03);
-  a03=(a06*a03);
-  a03=(a07+a03);
-  a03=(a06*a03);
-  a03=(a00+a03);
-  a06=(a06*a03);
-  a06=(a00+a06);
-  a06=casadi_sq(a06);
-  a06=casadi_sq(a06);
-  a06=casadi_sq(a06);
-  a06=casadi_sq(a06);
-  a06=(1./a06);
-  res[0][0]=a06;
-  a06=arg[1][20];
-  a06=(a02/a06);
-  a06=casadi_fmax(a06,a04);
-  a06=casadi_fmin(a06,a05);
-  a03=(a01*a06);
-  a06=(a13*a06);
-  a06=(a12+a06);
-  a06=(a03*a06);
-  a06=(a11+a06);
-  a06=(a03*a06);
-  a06=(a10+a06);
-  a06=(a03*a06);
-  a06=(a09+a06);
-  a06=(a03*a06);
-  a06=(a08+a06);
-  a06=(a03*a06);
-  a06=(a07+a06);
-  a06=(a03*a06);
-  a06=(a00+a06);
-  a03=(a03*a06);
-  a03=(a00+a03);
-  a03=casadi_sq(a03);
-  a03=casadi_sq(a03);
-  a03=casadi_sq(a03);
-  a03=casadi_sq(a03);
-  a03=(1./a03);
-  res[0][1]=a03;
-  a03=arg[1][11];
-  a03=(a02/a03);
-  a03=casadi_fmax(a03,a04);
-  a03=casadi_fmin(a03,a05);
-  a06=(a01*a03);
-  a03=(a13*a03);
-  a03=(a12+a03);
-  a03=(a06*a03);
-  a03=(a11+a03);
-  a03=(a06*a03);
-  a03=(a10+a03);
-  a03=(a06*a03);
-  a03=(a09+a03);
-  a03=(a06*a03);
-  a03=(a08+a03);
-  a03=(a06*a03);
-  a03=(a07+a03);
-  a03=(a06*a03);
-  a03=(a00+a03);
-  a06=(a06*a03);
-  a06=(a00+a06);
-  a06=casadi_sq(a06);
-  a06=casadi_sq(a06);
-  a06=casadi_sq(a06);
-  a06=casadi_sq(a06);
-  a06=(1./a06);
-  res[0][2]=a06;
-  a06=arg[1][17];
-  a06=(a02/a06);
-  a06=casadi_fmax(a06,a04);
-  a06=casadi_fmin(a06,a05);
-  a01=(a01*a06);
-  a13=(a13*a06);
-  a13=(a12+a13);
-  a13=(a01*a13);
-  a13=(a11+a13);
-  a13=(a01*a13);
-  a13=(a10+a13);
-  a13=(a01*a13);
-  a13=(a09+a13);
-  a13=(a01*a13);
-  a13=(a08+a13);
-  a13=(a01*a13);
-  a13=(a07+a13);
-  a13=(a01*a13);
-  a13=(a00+a13);
-  a01=(a01*a13);
-  a01=(a00+a01);
-  a01=casadi_sq(a01);
-  a01=casadi_sq(a01);
-  a01=casadi_sq(a01);
-  a01=casadi_sq(a01);
-  a01=(1./a01);
-  res[0][3]=a01;
-  a01=2.5000000000000000e-01;
-  a13=1.5625000000000000e-02;
-  a06=arg[1][2];
-  a06=(a02/a06);
-  a03=16.;
-  a06=casadi_fmin(a06,a03);
-  a06=casadi_fmax(a06,a04);
-  a06=casadi_fmin(a06,a05);
-  a14=(a13*a06);
-  a15=3.8752480158730159e-07;
-  a06=(a15*a06);
-  a06=(a12+a06);
-  a06=(a14*a06);
-  a06=(a11+a06);
-  a06=(a14*a06);
-  a06=(a10+a06);
-  a06=(a14*a06);
-  a06=(a09+a06);
-  a06=(a14*a06);
-  a06=(a08+a06);
-  a06=(a14*a06);
-  a06=(a07+a06);
-  a06=(a14*a06);
-  a06=(a00+a06);
-  a14=(a14*a06);
-  a06=2.;
-  a16=(a06+a14);
-  a14=(a14*a16);
-  a16=(a06+a14);
-  a14=(a14*a16);
-  a16=(a06+a14);
-  a14=(a14*a16);
-  a16=(a06+a14);
-  a14=(a14*a16);
-  a16=(a06+a14);
-  a14=(a14*a16);
-  a16=(a06+a14);
-  a14=(a14*a16);
-  a14=(a01*a14);
-  res[0][4]=a14;
-  a14=arg[1][6];
-  a14=(a02/a14);
-  a14=casadi_fmin(a14,a03);
-  a14=casadi_fmax(a14,a04);
-  a14=casadi_fmin(a14,a05);
-  a16=(a13*a14);
-  a14=(a15*a14);
-  a14=(a12+a14);
-  a14=(a16*a14);
-  a14=(a11+a14);
-  a14=(a16*a14);
-  a14=(a10+a14);
-  a14=(a16*a14);
-  a14=(a09+a14);
-  a14=(a16*a14);
-  a14=(a08+a14);
-  a14=(a16*a14);
-  a14=(a07+a14);
-  a14=(a16*a14);
-  a14=(a00+a14);
-  a16=(a16*a14);
-  a14=(a06+a16);
-  a16=(a16*a14);
-  a14=(a06+a16);
-  a16=(a16*a14);
-  a14=(a06+a16);
-  a16=(a16*a14);
-  a14=(a06+a16);
-  a16=(a16*a14);
-  a14=(a06+a16);
-  a16=(a16*a14);
-  a14=(a06+a16);
-  a16=(a16*a14);
-  a16=(a01*a16);
-  res[0][5]=a16;
-  a16=arg[1][3];
-  a02=(a02/a16);
-  a02=casadi_fmin(a02,a03);
-  a02=casadi_fmax(a02,a04);
-  a02=casadi_fmin(a02,a05);
-  a13=(a13*a02);
-  a15=(a15*a02);
-  a12=(a12+a15);
-  a12=(a13*a12);
-  a11=(a11+a12);
-  a11=(a13*a11);
-  a10=(a10+a11);
-  a10=(a13*a10);
-  a09=(a09+a10);
-  a09=(a13*a09);
-  a08=(a08+a09);
-  a08=(a13*a08);
-  a07=(a07+a08);
-  a07=(a13*a07);
-  a07=(a00+a07);
-  a13=(a13*a07);
-  a07=(a06+a13);
-  a13=(a13*a07);
-  a07=(a06+a13);
-  a13=(a13*a07);
-  a07=(a06+a13);
-  a13=(a13*a07);
-  a07=(a06+a13);
-  a13=(a13*a07);
-  a07=(a06+a13);
-  a13=(a13*a07);
-  a06=(a06+a13);
-  a13=(a13*a06);
-  a01=(a01*a13);
-  res[0][6]=a01;
-  res[0][7]=a04;
-  res[0][8]=a04;
-  a01=arg[1][1];
-  a13=arg[1][0];
-  a06=(2.*a13);
-  a06=(a00-a06);
-  a01=(a01*a06);
-  a06=casadi_sq(a01);
-  a06=(1./a06);
-  a07=sqrt(a06);
-  a01=(a01*a07);
-  a07=(-a01);
-  res[0][9]=a07;
-  a07=(a13*a01);
-  a07=(-a07);
-  res[0][10]=a07;
-  a00=(a00-a13);
-  a00=(a00*a01);
-  res[0][11]=a00;
-  res[0][12]=a04;
-  a04=arg[1][27];
-  a01=(a04*a01);
-  a00=arg[1][25];
-  a00=casadi_sq(a00);
-  a13=arg[1][26];
-  a13=casadi_sq(a13);
-  a00=(a00+a13);
-  a04=casadi_sq(a04);
-  a00=(a00+a04);
-  a00=sqrt(a00);
-  a01=(a01/a00);
-  res[0][13]=a01;
-  a01=arg[1][7];
-  a00=9.9999999999999998e-13;
-  a01=casadi_fmax(a01,a00);
-  a01=(1./a01);
-  res[0][14]=a01;
-  res[0][15]=a06;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_constants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f4(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_constants_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_constants_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_constants_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_constants_n_in(void) { return 2;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_constants_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_constants_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_constants_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "dt";
-    case 1: return "p";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_constants_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "c";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_constants_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_constants_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s3;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_spline:(state[29],x_gyro[7],p[28])->(xhat[7]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
-  a0=arg[1][0];
-  a1=arg[2][8];
-  a2=1.;
-  a3=(a1==a2);
-  a4=arg[0][7];
-  a4=(2.*a4);
-  a5=arg[0][0];
-  a4=(a4-a5);
-  a4=(a4-a0);
-  a4=(a3*a4);
-  a0=(a0+a4);
-  a4=casadi_sq(a0);
-  a5=arg[1][1];
-  a6=arg[0][8];
-  a6=(2.*a6);
-  a7=arg[0][1];
-  a6=(a6-a7);
-  a6=(a6-a5);
-  a6=(a3*a6);
-  a5=(a5+a6);
-  a6=casadi_sq(a5);
-  a4=(a4+a6);
-  a6=arg[1][2];
-  a7=arg[0][9];
-  a7=(2.*a7);
-  a8=arg[0][2];
-  a7=(a7-a8);
-  a7=(a7-a6);
-  a7=(a3*a7);
-  a6=(a6+a7);
-  a7=casadi_sq(a6);
-  a4=(a4+a7);
-  a7=arg[1][3];
-  a8=arg[0][10];
-  a8=(2.*a8);
-  a9=arg[0][3];
-  a8=(a8-a9);
-  a8=(a8-a7);
-  a3=(a3*a8);
-  a7=(a7+a3);
-  a3=casadi_sq(a7);
-  a4=(a4+a3);
-  a4=(1./a4);
-  a4=sqrt(a4);
-  a0=(a0*a4);
-  res[0][0]=a0;
-  a5=(a5*a4);
-  res[0][1]=a5;
-  a6=(a6*a4);
-  res[0][2]=a6;
-  a7=(a7*a4);
-  res[0][3]=a7;
-  a7=arg[1][4];
-  a2=(a2<=a1);
-  a1=arg[0][11];
-  a1=(2.*a1);
-  a4=arg[0][4];
-  a1=(a1-a4);
-  a1=(a1-a7);
-  a1=(a2*a1);
-  a7=(a7+a1);
-  res[0][4]=a7;
-  a7=arg[1][5];
-  a1=arg[0][12];
-  a1=(2.*a1);
-  a4=arg[0][5];
-  a1=(a1-a4);
-  a1=(a1-a7);
-  a1=(a2*a1);
-  a7=(a7+a1);
-  res[0][5]=a7;
-  a7=arg[1][6];
-  a1=arg[0][13];
-  a1=(2.*a1);
-  a4=arg[0][6];
-  a1=(a1-a4);
-  a1=(a1-a7);
-  a2=(a2*a1);
-  a7=(a7+a2);
-  res[0][6]=a7;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_spline(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f5(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_spline_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_spline_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_spline_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_spline_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_spline_n_in(void) { return 3;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_spline_n_out(void) { return 1;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_spline_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_spline_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "state";
-    case 1: return "x_gyro";
-    case 2: return "p";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_spline_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "xhat";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_spline_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s5;
-    case 2: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_spline_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s5;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_spline_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 3;
-  if (sz_res) *sz_res = 1;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_spline_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_inertial:(state[29],q_prop[4],acc[3],time,c[16],p[28])->(y_acc[3],acc_n[3]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22;
-  a00=arg[1][0];
-  a01=casadi_sq(a00);
-  a02=arg[1][1];
-  a03=casadi_sq(a02);
-  a04=arg[1][2];
-  a05=casadi_sq(a04);
-  a06=(a03+a05);
-  a07=arg[1][3];
-  a08=casadi_sq(a07);
-  a06=(a06+a08);
-  a01=(a01-a06);
-  a03=(2.*a03);
-  a03=(a01+a03);
-  a06=arg[2][0];
-  a09=casadi_fabs(a06);
-  a10=arg[2][1];
-  a11=casadi_fabs(a10);
-  a09=casadi_fmax(a09,a11);
-  a11=arg[2][2];
-  a12=casadi_fabs(a11);
-  a09=casadi_fmax(a09,a12);
-  a12=arg[5][24];
-  a09=(a09<a12);
-  a12=arg[0][26];
-  a13=0.;
-  a14=arg[5][7];
-  a14=(a13<a14);
-  a15=1.;
-  a16=arg[3][0];
-  a17=arg[4][14];
-  a17=(a16*a17);
-  a17=(a15-a17);
-  a17=casadi_fmax(a13,a17);
-  a14=(a14?a17:0);
-  a14=(a13<a14);
-  a16=(a16<=a13);
-  a14=(a14||a16);
-  a16=(a14?a15:0);
-  a14=(!a14);
-  a13=arg[4][1];
-  a15=(a15-a13);
-  a14=(a14?a15:0);
-  a16=(a16+a14);
-  a14=(a03*a06);
-  a15=(a04*a02);
-  a15=(2.*a15);
-  a00=(2.*a00);
-  a13=(a00*a07);
-  a15=(a15-a13);
-  a17=(a15*a10);
-  a14=(a14+a17);
-  a17=(a07*a02);
-  a17=(2.*a17);
-  a18=(a00*a04);
-  a17=(a17+a18);
-  a19=(a17*a11);
-  a14=(a14+a19);
-  a14=(a14-a12);
-  a14=(a16*a14);
-  a14=(a12+a14);
-  a14=(a09?a14:0);
-  a19=(!a09);
-  a12=(a19?a12:0);
-  a14=(a14+a12);
-  a03=(a03*a14);
-  a12=(a02*a04);
-  a12=(2.*a12);
-  a12=(a12+a13);
-  a13=arg[0][27];
-  a20=(a12*a06);
-  a05=(2.*a05);
-  a05=(a01+a05);
-  a21=(a05*a10);
-  a20=(a20+a21);
-  a21=(a07*a04);
-  a21=(2.*a21);
-  a00=(a00*a02);
-  a21=(a21-a00);
-  a22=(a21*a11);
-  a20=(a20+a22);
-  a20=(a20-a13);
-  a20=(a16*a20);
-  a20=(a13+a20);
-  a20=(a09?a20:0);
-  a13=(a19?a13:0);
-  a20=(a20+a13);
-  a12=(a12*a20);
-  a03=(a03+a12);
-  a02=(a02*a07);
-  a02=(2.*a02);
-  a02=(a02-a18);
-  a18=arg[0][28];
-  a06=(a02*a06);
-  a04=(a04*a07);
-  a04=(2.*a04);
-  a04=(a04+a00);
-  a10=(a04*a10);
-  a06=(a06+a10);
-  a08=(2.*a08);
-  a01=(a01+a08);
-  a11=(a01*a11);
-  a06=(a06+a11);
-  a06=(a06-a18);
-  a16=(a16*a06);
-  a16=(a18+a16);
-  a09=(a09?a16:0);
-  a19=(a19?a18:0);
-  a09=(a09+a19);
-  a02=(a02*a09);
-  a03=(a03+a02);
-  res[0][0]=a03;
-  a15=(a15*a14);
-  a05=(a05*a20);
-  a15=(a15+a05);
-  a04=(a04*a09);
-  a15=(a15+a04);
-  res[0][1]=a15;
-  a17=(a17*a14);
-  a21=(a21*a20);
-  a17=(a17+a21);
-  a01=(a01*a09);
-  a17=(a17+a01);
-  res[0][2]=a17;
-  res[1][0]=a14;
-  res[1][1]=a20;
-  res[1][2]=a09;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f6(arg, res, iw, w, mem);
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_checkout(void) {
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_inertial_release(int mem) {
-  (void)mem;
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_inertial_incref(void) {
-}
-
-CASADI_SYMBOL_EXPORT void epahrs_kernel_inertial_decref(void) {
-}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_inertial_n_in(void) { return 6;}
-
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_inertial_n_out(void) { return 2;}
-
-CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_inertial_default_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_inertial_name_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "state";
-    case 1: return "q_prop";
-    case 2: return "acc";
-    case 3: return "time";
-    case 4: return "c";
-    case 5: return "p";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const char* epahrs_kernel_inertial_name_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return "y_acc";
-    case 1: return "acc_n";
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_inertial_sparsity_in(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s9;
-    case 2: return casadi_s1;
-    case 3: return casadi_s2;
-    case 4: return casadi_s3;
-    case 5: return casadi_s4;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_inertial_sparsity_out(casadi_int i) {
-  (void)i;
-  switch (i) {
-    case 0: return casadi_s1;
-    case 1: return casadi_s1;
-    default: return 0;
-  }
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 6;
-  if (sz_res) *sz_res = 2;
-  if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 0;
-  return 0;
-}
-
-CASADI_SYMBOL_EXPORT int epahrs_kernel_inertial_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
-  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 0*sizeof(casadi_real);
-  return 0;
-}
-
-/* epahrs_kernel_init:(acc[3],mag[3],p[28])->(state[29],h[3]) */
-static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32;
   a00=arg[2][1];
   a01=1.;
   a02=arg[2][0];
@@ -2191,269 +146,235 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=arg[1][2];
   a12=casadi_sq(a11);
   a09=(a09+a12);
-  a09=(1./a09);
-  a09=sqrt(a09);
-  a12=(a08*a09);
-  a07=(a07*a12);
-  a12=(a05*a04);
-  a13=(a10*a09);
-  a12=(a12*a13);
-  a07=(a07+a12);
+  a12=(1./a09);
+  a12=sqrt(a12);
+  a08=(a08*a12);
+  a13=(a07*a08);
+  a14=(a05*a04);
+  a10=(a10*a12);
+  a15=(a14*a10);
+  a13=(a13+a15);
   a04=(a06*a04);
-  a09=(a11*a09);
-  a04=(a04*a09);
-  a07=(a07+a04);
-  a04=casadi_sq(a07);
-  a04=(a01-a04);
-  a09=0.;
-  a04=casadi_fmax(a04,a09);
-  a04=sqrt(a04);
-  a12=(a01-a02);
-  a12=(a04*a12);
-  a13=casadi_sq(a12);
-  a04=(a04*a02);
-  a02=casadi_sq(a04);
-  a13=(a13+a02);
-  a07=(a07*a00);
-  a02=casadi_sq(a07);
-  a13=(a13+a02);
-  a13=(1./a13);
-  a13=sqrt(a13);
-  a02=(a12*a13);
-  a02=(a02*a00);
-  a13=(a04*a13);
+  a11=(a11*a12);
+  a12=(a04*a11);
+  a13=(a13+a12);
+  a12=casadi_sq(a13);
+  a12=(a01-a12);
+  a15=0.;
+  a12=casadi_fmax(a12,a15);
+  a12=sqrt(a12);
+  a16=(a01-a02);
+  a16=(a12*a16);
+  a17=casadi_sq(a16);
+  a12=(a12*a02);
+  a02=casadi_sq(a12);
+  a17=(a17+a02);
   a13=(a13*a00);
-  a14=casadi_sq(a13);
-  a15=casadi_sq(a02);
-  a14=(a14+a15);
-  a14=(1./a14);
-  a14=sqrt(a14);
-  a02=(a02*a14);
-  a15=(a00*a02);
-  a16=casadi_sq(a03);
-  a17=casadi_sq(a05);
-  a16=(a16+a17);
-  a17=casadi_sq(a06);
-  a16=(a16+a17);
-  a16=(1./a16);
-  a16=sqrt(a16);
-  a17=(a05*a16);
-  a18=casadi_sq(a08);
-  a19=casadi_sq(a10);
-  a18=(a18+a19);
-  a19=casadi_sq(a11);
+  a02=casadi_sq(a13);
+  a17=(a17+a02);
+  a17=(1./a17);
+  a17=sqrt(a17);
+  a02=(a16*a17);
+  a02=(a02*a00);
+  a17=(a12*a17);
+  a17=(a17*a00);
+  a18=casadi_sq(a17);
+  a19=casadi_sq(a02);
   a18=(a18+a19);
   a18=(1./a18);
   a18=sqrt(a18);
-  a19=(a08*a18);
-  a20=(a19*a17);
-  a21=(a10*a18);
-  a22=(a03*a16);
-  a23=(a21*a22);
-  a20=(a20-a23);
-  a16=(a06*a16);
-  a21=(a21*a16);
-  a18=(a11*a18);
-  a23=(a18*a17);
-  a21=(a21-a23);
-  a23=casadi_sq(a21);
-  a18=(a18*a22);
-  a19=(a19*a16);
-  a18=(a18-a19);
-  a19=casadi_sq(a18);
-  a23=(a23+a19);
-  a19=casadi_sq(a20);
-  a23=(a23+a19);
-  a23=(1./a23);
-  a23=sqrt(a23);
-  a20=(a20*a23);
-  a19=(a17*a20);
-  a18=(a18*a23);
-  a24=(a16*a18);
-  a19=(a19-a24);
-  a24=(a15*a19);
-  a13=(a13*a14);
-  a21=(a21*a23);
-  a23=(a13*a21);
-  a24=(a24-a23);
-  a23=(a02*a18);
-  a14=(a00*a13);
-  a25=(a16*a21);
-  a26=(a22*a20);
-  a25=(a25-a26);
-  a26=(a14*a25);
-  a23=(a23+a26);
-  a26=(a24+a23);
-  a16=(a00*a16);
-  a26=(a26-a16);
-  a27=(a26<a24);
+  a02=(a02*a18);
+  a19=(a00*a02);
+  a20=(a08*a14);
+  a21=(a10*a07);
+  a20=(a20-a21);
+  a10=(a10*a04);
+  a21=(a11*a14);
+  a10=(a10-a21);
+  a21=casadi_sq(a10);
+  a11=(a11*a07);
+  a08=(a08*a04);
+  a11=(a11-a08);
+  a08=casadi_sq(a11);
+  a21=(a21+a08);
+  a08=casadi_sq(a20);
+  a21=(a21+a08);
+  a21=(1./a21);
+  a21=sqrt(a21);
+  a20=(a20*a21);
+  a08=(a14*a20);
+  a11=(a11*a21);
+  a22=(a04*a11);
+  a08=(a08-a22);
+  a22=(a19*a08);
+  a17=(a17*a18);
+  a10=(a10*a21);
+  a21=(a17*a10);
+  a22=(a22-a21);
+  a21=(a02*a11);
+  a18=(a00*a17);
+  a23=(a04*a10);
+  a24=(a07*a20);
+  a23=(a23-a24);
+  a24=(a18*a23);
+  a21=(a21+a24);
+  a24=(a22+a21);
+  a04=(a00*a04);
+  a24=(a24-a04);
+  a25=(a24<a22);
+  a26=(a25?a22:0);
+  a27=(!a25);
   a28=(a27?a24:0);
-  a29=(!a27);
-  a29=(a29?a26:0);
-  a28=(a28+a29);
-  a29=(a28<a23);
-  a30=(a29?a23:0);
-  a31=(!a29);
-  a31=(a31?a28:0);
-  a30=(a30+a31);
-  a16=(-a16);
-  a30=(a30<a16);
-  a31=(a02*a21);
-  a19=(a14*a19);
-  a31=(a31+a19);
-  a25=(a15*a25);
-  a19=(a13*a18);
-  a25=(a25-a19);
-  a19=(a31-a25);
-  a19=(a30?a19:0);
-  a28=(!a30);
-  a18=(a22*a18);
-  a21=(a17*a21);
-  a18=(a18-a21);
-  a15=(a15*a18);
-  a13=(a13*a20);
-  a15=(a15-a13);
-  a22=(a00*a22);
-  a13=(a15+a22);
-  a13=(a29?a13:0);
-  a21=(!a29);
-  a00=(a00*a17);
+  a26=(a26+a28);
+  a28=(a26<a21);
+  a29=(a28?a21:0);
+  a30=(!a28);
+  a26=(a30?a26:0);
+  a29=(a29+a26);
+  a04=(-a04);
+  a29=(a29<a04);
+  a26=(a02*a10);
+  a08=(a18*a08);
+  a26=(a26+a08);
+  a23=(a19*a23);
+  a08=(a17*a11);
+  a23=(a23-a08);
+  a08=(a26-a23);
+  a31=(a29?a08:0);
+  a32=(!a29);
+  a11=(a07*a11);
+  a10=(a14*a10);
+  a11=(a11-a10);
+  a19=(a19*a11);
+  a17=(a17*a20);
+  a19=(a19-a17);
+  a07=(a00*a07);
+  a17=(a19+a07);
+  a10=(a28?a17:0);
+  a00=(a00*a14);
   a02=(a02*a20);
-  a14=(a14*a18);
-  a02=(a02+a14);
-  a14=(a00+a02);
-  a14=(-a14);
-  a14=(a27?a14:0);
-  a18=(!a27);
-  a20=(a01+a26);
-  a20=(a18?a20:0);
-  a14=(a14+a20);
-  a14=(a21?a14:0);
-  a13=(a13+a14);
-  a13=(a28?a13:0);
-  a19=(a19+a13);
-  a13=casadi_sq(a19);
-  a14=(a15-a22);
-  a14=(a30?a14:0);
-  a20=(a25+a31);
-  a20=(a29?a20:0);
-  a24=(2.*a24);
-  a24=(a01+a24);
-  a24=(a24-a26);
-  a24=(a27?a24:0);
-  a17=(a00+a02);
-  a17=(-a17);
-  a17=(a18?a17:0);
-  a24=(a24+a17);
-  a24=(a21?a24:0);
-  a20=(a20+a24);
-  a20=(a28?a20:0);
-  a14=(a14+a20);
-  a20=casadi_sq(a14);
-  a13=(a13+a20);
-  a20=(a02-a00);
-  a20=(a30?a20:0);
-  a23=(2.*a23);
-  a23=(a01+a23);
-  a23=(a23-a26);
-  a23=(a29?a23:0);
-  a24=(a25+a31);
-  a24=(a27?a24:0);
-  a17=(a15+a22);
-  a17=(a18?a17:0);
-  a24=(a24+a17);
-  a24=(a21?a24:0);
-  a23=(a23+a24);
-  a23=(a28?a23:0);
-  a20=(a20+a23);
-  a23=casadi_sq(a20);
-  a13=(a13+a23);
-  a16=(2.*a16);
-  a01=(a01+a16);
-  a01=(a01-a26);
-  a30=(a30?a01:0);
+  a18=(a18*a11);
+  a02=(a02+a18);
+  a18=(a00+a02);
+  a18=(-a18);
+  a11=(a25?a18:0);
+  a20=(a01+a24);
+  a20=(a27?a20:0);
+  a11=(a11+a20);
+  a11=(a30?a11:0);
+  a10=(a10+a11);
+  a10=(a32?a10:0);
+  a31=(a31+a10);
+  a10=casadi_sq(a31);
+  a19=(a19-a07);
+  a07=(a29?a19:0);
+  a23=(a23+a26);
+  a26=(a28?a23:0);
+  a22=(2.*a22);
+  a22=(a01+a22);
+  a22=(a22-a24);
+  a22=(a25?a22:0);
+  a18=(a27?a18:0);
+  a22=(a22+a18);
+  a22=(a30?a22:0);
+  a26=(a26+a22);
+  a26=(a32?a26:0);
+  a07=(a07+a26);
+  a26=casadi_sq(a07);
+  a10=(a10+a26);
   a02=(a02-a00);
-  a29=(a29?a02:0);
-  a15=(a15-a22);
-  a27=(a27?a15:0);
-  a31=(a31-a25);
-  a18=(a18?a31:0);
-  a27=(a27+a18);
-  a21=(a21?a27:0);
-  a29=(a29+a21);
-  a28=(a28?a29:0);
-  a30=(a30+a28);
-  a28=casadi_sq(a30);
-  a13=(a13+a28);
-  a13=(1./a13);
-  a13=sqrt(a13);
-  a19=(a19*a13);
-  a28=(a19<a09);
-  a29=(-a19);
-  a29=(a28?a29:0);
-  a21=(!a28);
-  a19=(a21?a19:0);
-  a29=(a29+a19);
-  res[0][0]=a29;
-  a14=(a14*a13);
-  a19=(-a14);
-  a19=(a28?a19:0);
-  a14=(a21?a14:0);
-  a19=(a19+a14);
-  res[0][1]=a19;
-  a20=(a20*a13);
-  a14=(-a20);
-  a14=(a28?a14:0);
-  a20=(a21?a20:0);
-  a14=(a14+a20);
-  res[0][2]=a14;
-  a30=(a30*a13);
-  a13=(-a30);
-  a28=(a28?a13:0);
-  a21=(a21?a30:0);
-  a28=(a28+a21);
-  res[0][3]=a28;
-  res[0][4]=a09;
-  res[0][5]=a09;
-  res[0][6]=a09;
-  res[0][7]=a29;
-  res[0][8]=a19;
-  res[0][9]=a14;
-  res[0][10]=a28;
-  res[0][11]=a09;
-  res[0][12]=a09;
-  res[0][13]=a09;
-  res[0][14]=a09;
-  res[0][15]=a09;
-  res[0][16]=a09;
-  res[0][17]=a09;
-  res[0][18]=a09;
-  res[0][19]=a09;
-  res[0][20]=a03;
-  res[0][21]=a05;
-  res[0][22]=a06;
-  res[0][23]=a09;
-  res[0][24]=a09;
-  a08=casadi_sq(a08);
-  a10=casadi_sq(a10);
-  a08=(a08+a10);
-  a11=casadi_sq(a11);
-  a08=(a08+a11);
-  a08=sqrt(a08);
-  res[0][25]=a08;
-  res[0][26]=a09;
-  res[0][27]=a09;
-  res[0][28]=a09;
-  res[1][0]=a12;
-  res[1][1]=a04;
-  a07=(-a07);
-  res[1][2]=a07;
+  a00=(a29?a02:0);
+  a21=(2.*a21);
+  a21=(a01+a21);
+  a21=(a21-a24);
+  a21=(a28?a21:0);
+  a23=(a25?a23:0);
+  a17=(a27?a17:0);
+  a23=(a23+a17);
+  a23=(a30?a23:0);
+  a21=(a21+a23);
+  a21=(a32?a21:0);
+  a00=(a00+a21);
+  a21=casadi_sq(a00);
+  a10=(a10+a21);
+  a04=(2.*a04);
+  a01=(a01+a04);
+  a01=(a01-a24);
+  a29=(a29?a01:0);
+  a28=(a28?a02:0);
+  a25=(a25?a19:0);
+  a27=(a27?a08:0);
+  a25=(a25+a27);
+  a30=(a30?a25:0);
+  a28=(a28+a30);
+  a32=(a32?a28:0);
+  a29=(a29+a32);
+  a32=casadi_sq(a29);
+  a10=(a10+a32);
+  a10=(1./a10);
+  a10=sqrt(a10);
+  a31=(a31*a10);
+  a32=(a31<a15);
+  a28=(-a31);
+  a28=(a32?a28:0);
+  a30=(!a32);
+  a31=(a30?a31:0);
+  a28=(a28+a31);
+  res[0][0]=a28;
+  a07=(a07*a10);
+  a31=(-a07);
+  a31=(a32?a31:0);
+  a07=(a30?a07:0);
+  a31=(a31+a07);
+  res[0][1]=a31;
+  a00=(a00*a10);
+  a07=(-a00);
+  a07=(a32?a07:0);
+  a00=(a30?a00:0);
+  a07=(a07+a00);
+  res[0][2]=a07;
+  a29=(a29*a10);
+  a10=(-a29);
+  a32=(a32?a10:0);
+  a30=(a30?a29:0);
+  a32=(a32+a30);
+  res[0][3]=a32;
+  res[0][4]=a15;
+  res[0][5]=a15;
+  res[0][6]=a15;
+  res[1][0]=a16;
+  res[1][1]=a12;
+  a13=(-a13);
+  res[1][2]=a13;
+  res[2][0]=a28;
+  res[2][1]=a31;
+  res[2][2]=a07;
+  res[2][3]=a32;
+  res[2][4]=a15;
+  res[2][5]=a15;
+  res[2][6]=a15;
+  res[2][7]=a15;
+  res[2][8]=a15;
+  res[2][9]=a15;
+  res[2][10]=a15;
+  a09=sqrt(a09);
+  res[2][11]=a09;
+  res[2][12]=a15;
+  res[2][13]=a15;
+  res[2][14]=a15;
+  res[2][15]=a03;
+  res[2][16]=a05;
+  res[2][17]=a06;
+  res[2][18]=a15;
+  res[2][19]=a15;
+  res[2][20]=a15;
+  res[2][21]=a15;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f0(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_checkout(void) {
@@ -2472,7 +393,7 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_init_decref(void) {
 
 CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_n_out(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_n_out(void) { return 3;}
 
 CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_init_default_in(casadi_int i) {
   (void)i;
@@ -2494,8 +415,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_name_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "state";
+    case 0: return "x";
     case 1: return "h";
+    case 2: return "s";
     default: return 0;
   }
 }
@@ -2503,9 +425,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
-    case 1: return casadi_s1;
-    case 2: return casadi_s4;
+    case 0: return casadi_s0;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
     default: return 0;
   }
 }
@@ -2513,8 +435,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_in(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s1;
+    case 0: return casadi_s2;
+    case 1: return casadi_s0;
+    case 2: return casadi_s3;
     default: return 0;
   }
 }
@@ -2522,7 +445,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_out(casadi_in
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 3;
-  if (sz_res) *sz_res = 2;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -2531,100 +454,237 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work(casadi_int *sz_arg, casadi_int*
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* epahrs_kernel_init_attitude:(q[4],p[28])->(state[29]) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* epahrs_kernel_init_state:(x[7],h[3],p[25])->(s[22]) */
+static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
   a0=arg[0][0];
-  a1=casadi_sq(a0);
-  a2=arg[0][1];
-  a3=casadi_sq(a2);
-  a1=(a1+a3);
-  a3=arg[0][2];
-  a4=casadi_sq(a3);
-  a1=(a1+a4);
-  a4=arg[0][3];
-  a5=casadi_sq(a4);
-  a1=(a1+a5);
-  a1=(1./a1);
-  a1=sqrt(a1);
-  a0=(a0*a1);
   res[0][0]=a0;
-  a2=(a2*a1);
-  res[0][1]=a2;
-  a3=(a3*a1);
-  res[0][2]=a3;
-  a4=(a4*a1);
-  res[0][3]=a4;
-  a1=0.;
-  res[0][4]=a1;
-  res[0][5]=a1;
-  res[0][6]=a1;
-  res[0][7]=a0;
-  res[0][8]=a2;
-  res[0][9]=a3;
+  a1=arg[0][1];
+  res[0][1]=a1;
+  a2=arg[0][2];
+  res[0][2]=a2;
+  a3=arg[0][3];
+  res[0][3]=a3;
+  a4=arg[0][4];
+  res[0][4]=a4;
+  a4=arg[0][5];
+  res[0][5]=a4;
+  a4=arg[0][6];
+  res[0][6]=a4;
+  a4=0.;
+  res[0][7]=a4;
+  res[0][8]=a4;
+  res[0][9]=a4;
   res[0][10]=a4;
-  res[0][11]=a1;
-  res[0][12]=a1;
-  res[0][13]=a1;
-  res[0][14]=a1;
-  res[0][15]=a1;
-  res[0][16]=a1;
-  res[0][17]=a1;
-  res[0][18]=a1;
-  res[0][19]=a1;
-  a5=(a2*a4);
+  res[0][11]=a4;
+  res[0][12]=a4;
+  res[0][13]=a4;
+  res[0][14]=a4;
+  a5=(a1*a3);
   a5=(2.*a5);
   a6=(2.*a0);
-  a7=(a6*a3);
+  a7=(a6*a2);
   a5=(a5-a7);
-  a7=arg[1][1];
+  a7=arg[2][1];
   a8=1.;
-  a9=arg[1][0];
+  a9=arg[2][0];
   a9=(2.*a9);
   a8=(a8-a9);
   a7=(a7*a8);
   a5=(a5*a7);
   a5=(-a5);
-  res[0][20]=a5;
-  a5=(a3*a4);
+  res[0][15]=a5;
+  a5=(a2*a3);
   a5=(2.*a5);
-  a6=(a6*a2);
+  a6=(a6*a1);
   a5=(a5+a6);
   a5=(a5*a7);
   a5=(-a5);
-  res[0][21]=a5;
+  res[0][16]=a5;
   a0=casadi_sq(a0);
+  a1=casadi_sq(a1);
   a2=casadi_sq(a2);
+  a1=(a1+a2);
   a3=casadi_sq(a3);
-  a2=(a2+a3);
-  a3=casadi_sq(a4);
-  a2=(a2+a3);
-  a0=(a0-a2);
-  a4=casadi_sq(a4);
-  a4=(2.*a4);
-  a0=(a0+a4);
+  a1=(a1+a3);
+  a0=(a0-a1);
+  a3=(2.*a3);
+  a0=(a0+a3);
   a0=(a0*a7);
   a0=(-a0);
-  res[0][22]=a0;
-  res[0][23]=a1;
-  res[0][24]=a1;
-  res[0][25]=a1;
-  res[0][26]=a1;
-  res[0][27]=a1;
-  res[0][28]=a1;
+  res[0][17]=a0;
+  res[0][18]=a4;
+  res[0][19]=a4;
+  res[0][20]=a4;
+  res[0][21]=a4;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_init_state(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_init_state_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_init_state_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_init_state_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_init_state_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_state_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_state_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_init_state_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_state_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "h";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_state_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "s";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_state_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_state_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_init_state_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_init_state_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_init_attitude:(q[4],h[3],p[25])->(x[7],s[22]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
+  a0=arg[0][0];
+  res[0][0]=a0;
+  a1=arg[0][1];
+  res[0][1]=a1;
+  a2=arg[0][2];
+  res[0][2]=a2;
+  a3=arg[0][3];
+  res[0][3]=a3;
+  a4=0.;
+  res[0][4]=a4;
+  res[0][5]=a4;
+  res[0][6]=a4;
+  res[1][0]=a0;
+  res[1][1]=a1;
+  res[1][2]=a2;
+  res[1][3]=a3;
+  res[1][4]=a4;
+  res[1][5]=a4;
+  res[1][6]=a4;
+  res[1][7]=a4;
+  res[1][8]=a4;
+  res[1][9]=a4;
+  res[1][10]=a4;
+  res[1][11]=a4;
+  res[1][12]=a4;
+  res[1][13]=a4;
+  res[1][14]=a4;
+  a5=(a1*a3);
+  a5=(2.*a5);
+  a6=(2.*a0);
+  a7=(a6*a2);
+  a5=(a5-a7);
+  a7=arg[2][1];
+  a8=1.;
+  a9=arg[2][0];
+  a9=(2.*a9);
+  a8=(a8-a9);
+  a7=(a7*a8);
+  a5=(a5*a7);
+  a5=(-a5);
+  res[1][15]=a5;
+  a5=(a2*a3);
+  a5=(2.*a5);
+  a6=(a6*a1);
+  a5=(a5+a6);
+  a5=(a5*a7);
+  a5=(-a5);
+  res[1][16]=a5;
+  a0=casadi_sq(a0);
+  a1=casadi_sq(a1);
+  a2=casadi_sq(a2);
+  a1=(a1+a2);
+  a3=casadi_sq(a3);
+  a1=(a1+a3);
+  a0=(a0-a1);
+  a3=(2.*a3);
+  a0=(a0+a3);
+  a0=(a0*a7);
+  a0=(-a0);
+  res[1][17]=a0;
+  res[1][18]=a4;
+  res[1][19]=a4;
+  res[1][20]=a4;
+  res[1][21]=a4;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_checkout(void) {
@@ -2641,9 +701,9 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_init_attitude_incref(void) {
 CASADI_SYMBOL_EXPORT void epahrs_kernel_init_attitude_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_attitude_n_in(void) { return 2;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_attitude_n_in(void) { return 3;}
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_attitude_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_attitude_n_out(void) { return 2;}
 
 CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_init_attitude_default_in(casadi_int i) {
   (void)i;
@@ -2656,7 +716,8 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_attitude_name_in(casadi_int 
   (void)i;
   switch (i) {
     case 0: return "q";
-    case 1: return "p";
+    case 1: return "h";
+    case 2: return "p";
     default: return 0;
   }
 }
@@ -2664,7 +725,8 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_attitude_name_in(casadi_int 
 CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_attitude_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "state";
+    case 0: return "x";
+    case 1: return "s";
     default: return 0;
   }
 }
@@ -2672,8 +734,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_attitude_name_out(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s9;
-    case 1: return casadi_s4;
+    case 0: return casadi_s4;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
     default: return 0;
   }
 }
@@ -2681,15 +744,16 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_in(c
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s0;
+    case 0: return casadi_s2;
+    case 1: return casadi_s3;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2;
-  if (sz_res) *sz_res = 1;
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 2;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -2697,7 +761,1680 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work(casadi_int *sz_arg, ca
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_constants:(dt,h[3],p[25])->(c[29]) */
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  a00=arg[2][10];
+  a01=1.;
+  a02=(a00==a01);
+  res[0][0]=a02;
+  a02=(!a02);
+  res[0][1]=a02;
+  a00=(a01<=a00);
+  res[0][2]=a00;
+  a02=6.2500000000000000e-02;
+  a03=arg[0][0];
+  a04=arg[2][11];
+  a04=(a03/a04);
+  a05=0.;
+  a04=casadi_fmax(a04,a05);
+  a06=50.;
+  a04=casadi_fmin(a04,a06);
+  a07=(a02*a04);
+  a08=5.0000000000000000e-01;
+  a09=1.6666666666666666e-01;
+  a10=4.1666666666666664e-02;
+  a11=8.3333333333333332e-03;
+  a12=1.3888888888888889e-03;
+  a13=1.9841269841269841e-04;
+  a14=1.5500992063492063e-06;
+  a04=(a14*a04);
+  a04=(a13+a04);
+  a04=(a07*a04);
+  a04=(a12+a04);
+  a04=(a07*a04);
+  a04=(a11+a04);
+  a04=(a07*a04);
+  a04=(a10+a04);
+  a04=(a07*a04);
+  a04=(a09+a04);
+  a04=(a07*a04);
+  a04=(a08+a04);
+  a04=(a07*a04);
+  a04=(a01+a04);
+  a07=(a07*a04);
+  a07=(a01+a07);
+  a07=casadi_sq(a07);
+  a07=casadi_sq(a07);
+  a07=casadi_sq(a07);
+  a07=casadi_sq(a07);
+  a07=(1./a07);
+  res[0][3]=a07;
+  a00=(!a00);
+  res[0][4]=a00;
+  a00=arg[2][9];
+  a07=9.9999999999999998e-13;
+  a07=casadi_fmax(a00,a07);
+  a07=(1./a07);
+  res[0][5]=a07;
+  a07=2.5000000000000000e-01;
+  a04=1.5625000000000000e-02;
+  a15=arg[2][8];
+  a15=(a03/a15);
+  a16=16.;
+  a15=casadi_fmin(a15,a16);
+  a15=casadi_fmax(a15,a05);
+  a15=casadi_fmin(a15,a06);
+  a17=(a04*a15);
+  a18=3.8752480158730159e-07;
+  a15=(a18*a15);
+  a15=(a13+a15);
+  a15=(a17*a15);
+  a15=(a12+a15);
+  a15=(a17*a15);
+  a15=(a11+a15);
+  a15=(a17*a15);
+  a15=(a10+a15);
+  a15=(a17*a15);
+  a15=(a09+a15);
+  a15=(a17*a15);
+  a15=(a08+a15);
+  a15=(a17*a15);
+  a15=(a01+a15);
+  a17=(a17*a15);
+  a15=2.;
+  a19=(a15+a17);
+  a17=(a17*a19);
+  a19=(a15+a17);
+  a17=(a17*a19);
+  a19=(a15+a17);
+  a17=(a17*a19);
+  a19=(a15+a17);
+  a17=(a17*a19);
+  a19=(a15+a17);
+  a17=(a17*a19);
+  a19=(a15+a17);
+  a17=(a17*a19);
+  a17=(a07*a17);
+  a19=arg[2][4];
+  a19=(a03/a19);
+  a19=casadi_fmin(a19,a16);
+  a19=casadi_fmax(a19,a05);
+  a19=casadi_fmin(a19,a06);
+  a20=(a04*a19);
+  a19=(a18*a19);
+  a19=(a13+a19);
+  a19=(a20*a19);
+  a19=(a12+a19);
+  a19=(a20*a19);
+  a19=(a11+a19);
+  a19=(a20*a19);
+  a19=(a10+a19);
+  a19=(a20*a19);
+  a19=(a09+a19);
+  a19=(a20*a19);
+  a19=(a08+a19);
+  a19=(a20*a19);
+  a19=(a01+a19);
+  a20=(a20*a19);
+  a19=(a15+a20);
+  a20=(a20*a19);
+  a19=(a15+a20);
+  a20=(a20*a19);
+  a19=(a15+a20);
+  a20=(a20*a19);
+  a19=(a15+a20);
+  a20=(a20*a19);
+  a19=(a15+a20);
+  a20=(a20*a19);
+  a19=(a15+a20);
+  a20=(a20*a19);
+  a20=(a07*a20);
+  a17=(a17-a20);
+  res[0][6]=a17;
+  a00=(a05<a00);
+  res[0][7]=a00;
+  res[0][8]=a20;
+  a20=arg[2][0];
+  a00=(2.*a20);
+  a17=(a00-a01);
+  res[0][9]=a17;
+  a19=arg[1][2];
+  a21=(a19*a17);
+  a22=arg[1][0];
+  a22=casadi_sq(a22);
+  a23=arg[1][1];
+  a23=casadi_sq(a23);
+  a22=(a22+a23);
+  a19=casadi_sq(a19);
+  a22=(a22+a19);
+  a22=sqrt(a22);
+  a21=(a21/a22);
+  res[0][10]=a21;
+  a21=arg[2][6];
+  a21=casadi_sq(a21);
+  res[0][11]=a21;
+  a21=arg[2][5];
+  a21=(a03/a21);
+  a21=casadi_fmin(a21,a16);
+  a21=casadi_fmax(a21,a05);
+  a21=casadi_fmin(a21,a06);
+  a04=(a04*a21);
+  a18=(a18*a21);
+  a18=(a13+a18);
+  a18=(a04*a18);
+  a18=(a12+a18);
+  a18=(a04*a18);
+  a18=(a11+a18);
+  a18=(a04*a18);
+  a18=(a10+a18);
+  a18=(a04*a18);
+  a18=(a09+a18);
+  a18=(a04*a18);
+  a18=(a08+a18);
+  a18=(a04*a18);
+  a18=(a01+a18);
+  a04=(a04*a18);
+  a18=(a15+a04);
+  a04=(a04*a18);
+  a18=(a15+a04);
+  a04=(a04*a18);
+  a18=(a15+a04);
+  a04=(a04*a18);
+  a18=(a15+a04);
+  a04=(a04*a18);
+  a18=(a15+a04);
+  a04=(a04*a18);
+  a15=(a15+a04);
+  a04=(a04*a15);
+  a07=(a07*a04);
+  res[0][12]=a07;
+  a07=arg[2][7];
+  a07=casadi_sq(a07);
+  res[0][13]=a07;
+  a04=arg[2][22];
+  a15=(a03/a04);
+  a15=casadi_fmax(a15,a05);
+  a15=casadi_fmin(a15,a06);
+  a18=(a02*a15);
+  a15=(a14*a15);
+  a15=(a13+a15);
+  a15=(a18*a15);
+  a15=(a12+a15);
+  a15=(a18*a15);
+  a15=(a11+a15);
+  a15=(a18*a15);
+  a15=(a10+a15);
+  a15=(a18*a15);
+  a15=(a09+a15);
+  a15=(a18*a15);
+  a15=(a08+a15);
+  a15=(a18*a15);
+  a15=(a01+a15);
+  a18=(a18*a15);
+  a18=(a01+a18);
+  a18=casadi_sq(a18);
+  a18=casadi_sq(a18);
+  a18=casadi_sq(a18);
+  a18=casadi_sq(a18);
+  a18=(1./a18);
+  a18=(a01-a18);
+  res[0][14]=a18;
+  a18=casadi_inf;
+  a04=(a04<a18);
+  res[0][15]=a04;
+  a04=(!a04);
+  res[0][16]=a04;
+  a04=arg[2][19];
+  a04=(a03/a04);
+  a04=casadi_fmax(a04,a05);
+  a04=casadi_fmin(a04,a06);
+  a18=(a02*a04);
+  a04=(a14*a04);
+  a04=(a13+a04);
+  a04=(a18*a04);
+  a04=(a12+a04);
+  a04=(a18*a04);
+  a04=(a11+a04);
+  a04=(a18*a04);
+  a04=(a10+a04);
+  a04=(a18*a04);
+  a04=(a09+a04);
+  a04=(a18*a04);
+  a04=(a08+a04);
+  a04=(a18*a04);
+  a04=(a01+a04);
+  a18=(a18*a04);
+  a18=(a01+a18);
+  a18=casadi_sq(a18);
+  a18=casadi_sq(a18);
+  a18=casadi_sq(a18);
+  a18=casadi_sq(a18);
+  a18=(1./a18);
+  a18=(a01-a18);
+  res[0][17]=a18;
+  a18=arg[2][15];
+  a18=casadi_sq(a18);
+  res[0][18]=a18;
+  a18=arg[2][16];
+  a18=casadi_sq(a18);
+  res[0][19]=a18;
+  a18=arg[2][17];
+  a04=casadi_sq(a18);
+  res[0][20]=a04;
+  a04=arg[2][1];
+  a00=(a01-a00);
+  a04=(a04*a00);
+  a00=casadi_sq(a04);
+  a07=(a07/a00);
+  res[0][21]=a07;
+  res[0][22]=a04;
+  a04=(a20*a17);
+  res[0][23]=a04;
+  a20=(a01-a20);
+  a20=(a20*a17);
+  res[0][24]=a20;
+  a20=arg[2][14];
+  a20=(a08<a20);
+  res[0][25]=a20;
+  a20=arg[2][12];
+  a20=(2.*a20);
+  res[0][26]=a20;
+  a20=arg[2][13];
+  a03=(a03/a20);
+  a03=casadi_fmax(a03,a05);
+  a03=casadi_fmin(a03,a06);
+  a02=(a02*a03);
+  a14=(a14*a03);
+  a13=(a13+a14);
+  a13=(a02*a13);
+  a12=(a12+a13);
+  a12=(a02*a12);
+  a11=(a11+a12);
+  a11=(a02*a11);
+  a10=(a10+a11);
+  a10=(a02*a10);
+  a09=(a09+a10);
+  a09=(a02*a09);
+  a08=(a08+a09);
+  a08=(a02*a08);
+  a08=(a01+a08);
+  a02=(a02*a08);
+  a01=(a01+a02);
+  a01=casadi_sq(a01);
+  a01=casadi_sq(a01);
+  a01=casadi_sq(a01);
+  a01=casadi_sq(a01);
+  a01=(1./a01);
+  res[0][27]=a01;
+  a18=(-a18);
+  res[0][28]=a18;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_constants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f3(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_constants_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_constants_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_constants_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_constants_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_constants_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_constants_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_constants_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "dt";
+    case 1: return "h";
+    case 2: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_constants_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "c";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_constants_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s5;
+    case 1: return casadi_s0;
+    case 2: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_constants_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_measure:(x_prev[7],s_prev[22],c[29],gyr[3],acc[3],mag[3],dt,h[3],p[25])->(xhat[7],w[5],s[22],k[29]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  a00=arg[2][0];
+  a01=arg[0][0];
+  a02=(2.*a01);
+  a03=arg[1][0];
+  a02=(a02-a03);
+  a02=(a00?a02:0);
+  a03=arg[2][1];
+  a04=1.;
+  a05=1.2500000000000000e-01;
+  a06=arg[3][0];
+  a07=casadi_fabs(a06);
+  a08=arg[3][1];
+  a09=casadi_fabs(a08);
+  a07=casadi_fmax(a07,a09);
+  a09=arg[3][2];
+  a10=casadi_fabs(a09);
+  a07=casadi_fmax(a07,a10);
+  a10=arg[8][23];
+  a07=(a07<a10);
+  a10=arg[6][0];
+  a11=(a07*a10);
+  a05=(a05*a11);
+  a11=arg[1][19];
+  a12=(a06-a11);
+  a12=(a05*a12);
+  a13=casadi_sq(a12);
+  a14=arg[1][20];
+  a15=(a08-a14);
+  a15=(a05*a15);
+  a16=casadi_sq(a15);
+  a13=(a13+a16);
+  a16=arg[1][21];
+  a17=(a09-a16);
+  a05=(a05*a17);
+  a17=casadi_sq(a05);
+  a13=(a13+a17);
+  a17=-5.0000000000000000e-01;
+  a18=4.1666666666666664e-02;
+  a19=-1.3888888888888889e-03;
+  a20=2.4801587301587302e-05;
+  a21=-2.7557319223985888e-07;
+  a22=2.0876756987868100e-09;
+  a22=(a22*a13);
+  a21=(a21+a22);
+  a21=(a13*a21);
+  a20=(a20+a21);
+  a20=(a13*a20);
+  a19=(a19+a20);
+  a19=(a13*a19);
+  a18=(a18+a19);
+  a18=(a13*a18);
+  a17=(a17+a18);
+  a17=(a13*a17);
+  a17=(a04+a17);
+  a18=casadi_sq(a17);
+  a19=-1.6666666666666666e-01;
+  a20=8.3333333333333332e-03;
+  a21=-1.9841269841269841e-04;
+  a22=2.7557319223985893e-06;
+  a23=-2.5052108385441720e-08;
+  a24=1.6059043836821613e-10;
+  a24=(a24*a13);
+  a23=(a23+a24);
+  a23=(a13*a23);
+  a22=(a22+a23);
+  a22=(a13*a22);
+  a21=(a21+a22);
+  a21=(a13*a21);
+  a20=(a20+a21);
+  a20=(a13*a20);
+  a19=(a19+a20);
+  a19=(a13*a19);
+  a19=(a04+a19);
+  a20=casadi_sq(a19);
+  a20=(a20*a13);
+  a18=(a18-a20);
+  a20=casadi_sq(a18);
+  a17=(2.*a17);
+  a17=(a17*a19);
+  a19=casadi_sq(a17);
+  a19=(a19*a13);
+  a20=(a20-a19);
+  a19=(a01*a20);
+  a13=arg[0][1];
+  a18=(2.*a18);
+  a18=(a18*a17);
+  a12=(a18*a12);
+  a17=(a13*a12);
+  a21=arg[0][2];
+  a15=(a18*a15);
+  a22=(a21*a15);
+  a17=(a17+a22);
+  a22=arg[0][3];
+  a18=(a18*a05);
+  a05=(a22*a18);
+  a17=(a17+a05);
+  a19=(a19-a17);
+  a17=(a03?a19:0);
+  a02=(a02+a17);
+  a17=casadi_sq(a02);
+  a05=(2.*a13);
+  a23=arg[1][1];
+  a05=(a05-a23);
+  a05=(a00?a05:0);
+  a23=(a01*a12);
+  a24=(a20*a13);
+  a23=(a23+a24);
+  a24=(a21*a18);
+  a25=(a22*a15);
+  a24=(a24-a25);
+  a23=(a23+a24);
+  a24=(a03?a23:0);
+  a05=(a05+a24);
+  a24=casadi_sq(a05);
+  a17=(a17+a24);
+  a24=(2.*a21);
+  a25=arg[1][2];
+  a24=(a24-a25);
+  a24=(a00?a24:0);
+  a25=(a01*a15);
+  a26=(a20*a21);
+  a25=(a25+a26);
+  a26=(a22*a12);
+  a27=(a13*a18);
+  a26=(a26-a27);
+  a25=(a25+a26);
+  a26=(a03?a25:0);
+  a24=(a24+a26);
+  a26=casadi_sq(a24);
+  a17=(a17+a26);
+  a26=(2.*a22);
+  a27=arg[1][3];
+  a26=(a26-a27);
+  a00=(a00?a26:0);
+  a18=(a01*a18);
+  a20=(a20*a22);
+  a18=(a18+a20);
+  a15=(a13*a15);
+  a12=(a21*a12);
+  a15=(a15-a12);
+  a18=(a18+a15);
+  a03=(a03?a18:0);
+  a00=(a00+a03);
+  a03=casadi_sq(a00);
+  a17=(a17+a03);
+  a17=(1./a17);
+  a17=sqrt(a17);
+  a02=(a02*a17);
+  res[0][0]=a02;
+  a05=(a05*a17);
+  res[0][1]=a05;
+  a24=(a24*a17);
+  res[0][2]=a24;
+  a00=(a00*a17);
+  res[0][3]=a00;
+  a17=arg[2][2];
+  a03=arg[0][4];
+  a15=(2.*a03);
+  a12=arg[1][4];
+  a15=(a15-a12);
+  a15=(a17?a15:0);
+  a12=arg[2][4];
+  a20=arg[2][3];
+  a26=(a03*a20);
+  a26=(a12?a26:0);
+  a15=(a15+a26);
+  res[0][4]=a15;
+  a15=arg[0][5];
+  a26=(2.*a15);
+  a27=arg[1][5];
+  a26=(a26-a27);
+  a26=(a17?a26:0);
+  a27=(a15*a20);
+  a27=(a12?a27:0);
+  a26=(a26+a27);
+  res[0][5]=a26;
+  a26=arg[0][6];
+  a27=(2.*a26);
+  a28=arg[1][6];
+  a27=(a27-a28);
+  a17=(a17?a27:0);
+  a20=(a26*a20);
+  a12=(a12?a20:0);
+  a17=(a17+a12);
+  res[0][6]=a17;
+  a17=arg[4][0];
+  a12=casadi_fabs(a17);
+  a20=arg[4][1];
+  a27=casadi_fabs(a20);
+  a12=casadi_fmax(a12,a27);
+  a27=arg[4][2];
+  a28=casadi_fabs(a27);
+  a12=casadi_fmax(a12,a28);
+  a28=arg[8][24];
+  a12=(a12<a28);
+  a28=arg[2][8];
+  a29=arg[2][7];
+  a30=arg[2][6];
+  a31=0.;
+  a32=arg[1][7];
+  a33=arg[2][5];
+  a33=(a32*a33);
+  a33=(a07?a33:0);
+  a33=(a04-a33);
+  a33=casadi_fmax(a31,a33);
+  a30=(a30*a33);
+  a30=(a29?a30:0);
+  a28=(a28+a30);
+  a30=(a12?a28:0);
+  res[1][0]=a30;
+  a29=(a29?a33:0);
+  a33=(a31<a29);
+  a34=arg[5][0];
+  a35=casadi_sq(a34);
+  a36=arg[5][1];
+  a37=casadi_sq(a36);
+  a35=(a35+a37);
+  a37=arg[5][2];
+  a38=casadi_sq(a37);
+  a35=(a35+a38);
+  a38=(1./a35);
+  a38=sqrt(a38);
+  a35=(a35*a38);
+  a39=arg[1][11];
+  a40=(a31<a39);
+  a39=(a40?a39:0);
+  a40=(!a40);
+  a40=(a40?a35:0);
+  a39=(a39+a40);
+  a35=(a35-a39);
+  a35=casadi_fabs(a35);
+  a40=arg[8][20];
+  a40=(a40*a39);
+  a35=(a35<a40);
+  a40=arg[2][10];
+  a41=arg[2][9];
+  a42=(a24*a41);
+  a42=(2.*a42);
+  a43=(a00*a42);
+  a44=(a05*a41);
+  a44=(-a44);
+  a44=(2.*a44);
+  a45=(a02*a44);
+  a43=(a43-a45);
+  a36=(a36*a38);
+  a45=(a43*a36);
+  a02=(a02*a42);
+  a00=(a00*a44);
+  a02=(a02+a00);
+  a34=(a34*a38);
+  a00=(a02*a34);
+  a45=(a45-a00);
+  a05=(a05*a44);
+  a24=(a24*a42);
+  a05=(a05-a24);
+  a41=(a41+a05);
+  a37=(a37*a38);
+  a38=(a41*a37);
+  a45=(a45+a38);
+  a40=(a40-a45);
+  a40=casadi_fabs(a40);
+  a45=arg[8][21];
+  a40=(a40<a45);
+  a35=(a35&&a40);
+  a40=(a33||a35);
+  a45=arg[2][11];
+  a45=(a45*a28);
+  a28=(a40?a45:0);
+  res[1][1]=a28;
+  a29=(a29<=a31);
+  a29=(a29&&a35);
+  a35=arg[2][12];
+  a29=(a29?a35:0);
+  res[1][2]=a29;
+  res[1][3]=a04;
+  a29=arg[2][13];
+  res[1][4]=a29;
+  res[2][0]=a01;
+  res[2][1]=a13;
+  res[2][2]=a21;
+  res[2][3]=a22;
+  res[2][4]=a03;
+  res[2][5]=a15;
+  res[2][6]=a26;
+  a07=(a07?a32:0);
+  a32=(a07+a10);
+  res[2][7]=a32;
+  a32=arg[2][15];
+  a26=arg[1][8];
+  a07=(a07<=a31);
+  a07=(a33||a07);
+  a31=(a07?a04:0);
+  a07=(!a07);
+  a15=arg[2][14];
+  a07=(a07?a15:0);
+  a31=(a31+a07);
+  a07=casadi_sq(a19);
+  a15=casadi_sq(a23);
+  a03=casadi_sq(a25);
+  a22=(a15+a03);
+  a21=casadi_sq(a18);
+  a22=(a22+a21);
+  a07=(a07-a22);
+  a15=(2.*a15);
+  a15=(a07+a15);
+  a22=(a15*a17);
+  a13=(a25*a23);
+  a13=(2.*a13);
+  a01=(2.*a19);
+  a35=(a01*a18);
+  a13=(a13-a35);
+  a28=(a13*a20);
+  a22=(a22+a28);
+  a28=(a18*a23);
+  a28=(2.*a28);
+  a38=(a01*a25);
+  a28=(a28+a38);
+  a05=(a28*a27);
+  a22=(a22+a05);
+  a22=(a22-a26);
+  a22=(a31*a22);
+  a22=(a26+a22);
+  a22=(a12?a22:0);
+  a05=(!a12);
+  a24=(a05?a26:0);
+  a22=(a22+a24);
+  a22=(a32?a22:0);
+  a24=arg[2][16];
+  a26=(a24?a26:0);
+  a22=(a22+a26);
+  res[2][8]=a22;
+  a26=arg[1][9];
+  a42=(a23*a25);
+  a42=(2.*a42);
+  a42=(a42+a35);
+  a35=(a42*a17);
+  a03=(2.*a03);
+  a03=(a07+a03);
+  a44=(a03*a20);
+  a35=(a35+a44);
+  a44=(a18*a25);
+  a44=(2.*a44);
+  a01=(a01*a23);
+  a44=(a44-a01);
+  a00=(a44*a27);
+  a35=(a35+a00);
+  a35=(a35-a26);
+  a35=(a31*a35);
+  a35=(a26+a35);
+  a35=(a12?a35:0);
+  a00=(a05?a26:0);
+  a35=(a35+a00);
+  a35=(a32?a35:0);
+  a26=(a24?a26:0);
+  a35=(a35+a26);
+  res[2][9]=a35;
+  a26=arg[1][10];
+  a00=(a23*a18);
+  a00=(2.*a00);
+  a00=(a00-a38);
+  a38=(a00*a17);
+  a46=(a25*a18);
+  a46=(2.*a46);
+  a46=(a46+a01);
+  a01=(a46*a20);
+  a38=(a38+a01);
+  a21=(2.*a21);
+  a07=(a07+a21);
+  a21=(a07*a27);
+  a38=(a38+a21);
+  a38=(a38-a26);
+  a31=(a31*a38);
+  a31=(a26+a31);
+  a12=(a12?a31:0);
+  a05=(a05?a26:0);
+  a12=(a12+a05);
+  a12=(a32?a12:0);
+  a26=(a24?a26:0);
+  a12=(a12+a26);
+  res[2][10]=a12;
+  res[2][11]=a39;
+  a39=arg[1][12];
+  a26=arg[2][17];
+  a05=(a06-a39);
+  a05=(a26*a05);
+  a39=(a39+a05);
+  res[2][12]=a39;
+  a05=arg[1][13];
+  a31=(a08-a05);
+  a31=(a26*a31);
+  a05=(a05+a31);
+  res[2][13]=a05;
+  a31=arg[1][14];
+  a38=(a09-a31);
+  a38=(a26*a38);
+  a31=(a31+a38);
+  res[2][14]=a31;
+  a38=arg[1][15];
+  a21=(a17-a38);
+  a21=(a26*a21);
+  a38=(a38+a21);
+  res[2][15]=a38;
+  a21=arg[1][16];
+  a01=(a20-a21);
+  a01=(a26*a01);
+  a21=(a21+a01);
+  res[2][16]=a21;
+  a01=arg[1][17];
+  a47=(a27-a01);
+  a26=(a26*a47);
+  a01=(a01+a26);
+  res[2][17]=a01;
+  a06=(a06-a39);
+  a06=casadi_sq(a06);
+  a08=(a08-a05);
+  a08=casadi_sq(a08);
+  a06=(a06+a08);
+  a09=(a09-a31);
+  a09=casadi_sq(a09);
+  a06=(a06+a09);
+  a09=arg[2][18];
+  a06=(a06<a09);
+  a38=(a17-a38);
+  a38=casadi_sq(a38);
+  a21=(a20-a21);
+  a21=casadi_sq(a21);
+  a38=(a38+a21);
+  a01=(a27-a01);
+  a01=casadi_sq(a01);
+  a38=(a38+a01);
+  a01=arg[2][19];
+  a38=(a38<a01);
+  a06=(a06&&a38);
+  a39=casadi_sq(a39);
+  a05=casadi_sq(a05);
+  a39=(a39+a05);
+  a31=casadi_sq(a31);
+  a39=(a39+a31);
+  a31=arg[2][20];
+  a39=(a39<a31);
+  a06=(a06&&a39);
+  a39=arg[1][18];
+  a39=(a39+a10);
+  a06=(a06?a39:0);
+  res[2][18]=a06;
+  res[2][19]=a11;
+  res[2][20]=a14;
+  res[2][21]=a16;
+  a06=arg[2][21];
+  a29=(a30+a29);
+  a30=(a30/a29);
+  a06=(a06*a30);
+  res[3][0]=a06;
+  a15=(a15*a22);
+  a42=(a42*a35);
+  a15=(a15+a42);
+  a00=(a00*a12);
+  a15=(a15+a00);
+  a15=(a32?a15:0);
+  a17=(a24?a17:0);
+  a15=(a15+a17);
+  res[3][1]=a15;
+  a13=(a13*a22);
+  a03=(a03*a35);
+  a13=(a13+a03);
+  a46=(a46*a12);
+  a13=(a13+a46);
+  a13=(a32?a13:0);
+  a20=(a24?a20:0);
+  a13=(a13+a20);
+  res[3][2]=a13;
+  a28=(a28*a22);
+  a44=(a44*a35);
+  a28=(a28+a44);
+  a07=(a07*a12);
+  a28=(a28+a07);
+  a32=(a32?a28:0);
+  a24=(a24?a27:0);
+  a32=(a32+a24);
+  res[3][3]=a32;
+  res[3][4]=a34;
+  res[3][5]=a36;
+  res[3][6]=a37;
+  a32=arg[7][1];
+  a24=(a45*a32);
+  a27=(a40?a24:0);
+  res[3][7]=a27;
+  a27=arg[7][2];
+  a28=(a45*a27);
+  a07=(a40?a28:0);
+  res[3][8]=a07;
+  a07=(a36*a43);
+  a12=(a34*a02);
+  a07=(a07-a12);
+  a12=(a37*a41);
+  a07=(a07+a12);
+  a02=(a07*a02);
+  a34=(a34+a02);
+  a02=casadi_sq(a34);
+  a43=(a07*a43);
+  a36=(a36-a43);
+  a43=casadi_sq(a36);
+  a02=(a02+a43);
+  a07=(a07*a41);
+  a37=(a37-a07);
+  a07=casadi_sq(a37);
+  a02=(a02+a07);
+  a02=(1./a02);
+  a02=sqrt(a02);
+  a34=(a34*a02);
+  res[3][9]=a34;
+  a36=(a36*a02);
+  res[3][10]=a36;
+  a37=(a37*a02);
+  res[3][11]=a37;
+  a37=(a24*a32);
+  a37=(a40?a37:0);
+  res[3][12]=a37;
+  a27=(a28*a27);
+  a27=(a40?a27:0);
+  res[3][13]=a27;
+  a27=arg[7][0];
+  a24=(a24*a27);
+  a24=(a40?a24:0);
+  res[3][14]=a24;
+  a45=(a45*a27);
+  a24=(a40?a45:0);
+  res[3][15]=a24;
+  a45=(a45*a27);
+  a45=(a40?a45:0);
+  res[3][16]=a45;
+  a32=(a28*a32);
+  a32=(a40?a32:0);
+  res[3][17]=a32;
+  a28=(a28*a27);
+  a40=(a40?a28:0);
+  res[3][18]=a40;
+  a04=(a04-a30);
+  res[3][19]=a04;
+  res[3][20]=a30;
+  res[3][21]=a19;
+  res[3][22]=a23;
+  res[3][23]=a25;
+  res[3][24]=a18;
+  a33=(!a33);
+  a18=arg[2][26];
+  a33=(a33?a18:0);
+  res[3][25]=a33;
+  a33=arg[2][27];
+  a11=(a11*a33);
+  res[3][26]=a11;
+  a14=(a14*a33);
+  res[3][27]=a14;
+  a16=(a16*a33);
+  res[3][28]=a16;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_in(void) { return 9;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_measure_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x_prev";
+    case 1: return "s_prev";
+    case 2: return "c";
+    case 3: return "gyr";
+    case 4: return "acc";
+    case 5: return "mag";
+    case 6: return "dt";
+    case 7: return "h";
+    case 8: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "xhat";
+    case 1: return "w";
+    case 2: return "s";
+    case 3: return "k";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s3;
+    case 2: return casadi_s6;
+    case 3: return casadi_s0;
+    case 4: return casadi_s0;
+    case 5: return casadi_s0;
+    case 6: return casadi_s5;
+    case 7: return casadi_s0;
+    case 8: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s7;
+    case 2: return casadi_s3;
+    case 3: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 9;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_step:(x[7],k[29],xhat[7],w[5],c[29])->(x_next[7],step2) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55;
+  a00=arg[0][0];
+  a01=5.0000000000000000e-01;
+  a02=arg[1][0];
+  a03=arg[0][5];
+  a04=(a02*a03);
+  a05=arg[0][1];
+  a06=arg[0][3];
+  a07=(2.*a06);
+  a08=(a05*a07);
+  a09=arg[0][2];
+  a10=(2.*a09);
+  a11=(a00*a10);
+  a12=(a08-a11);
+  a13=arg[1][1];
+  a14=(a12*a13);
+  a15=(a09*a07);
+  a16=(2.*a05);
+  a17=(a00*a16);
+  a18=(a15+a17);
+  a19=arg[1][2];
+  a20=(a18*a19);
+  a14=(a14+a20);
+  a20=1.;
+  a16=(a05*a16);
+  a16=(a20-a16);
+  a21=(a09*a10);
+  a22=(a16-a21);
+  a23=arg[1][3];
+  a24=(a22*a23);
+  a14=(a14+a24);
+  a24=arg[2][6];
+  a25=arg[0][6];
+  a24=(a24-a25);
+  a26=(a14-a24);
+  a27=(a04*a26);
+  a28=arg[4][22];
+  a28=(a25-a28);
+  a29=(a02*a28);
+  a10=(a05*a10);
+  a30=(a00*a07);
+  a31=(a10+a30);
+  a32=(a31*a13);
+  a07=(a06*a07);
+  a16=(a16-a07);
+  a33=(a16*a19);
+  a32=(a32+a33);
+  a15=(a15-a17);
+  a17=(a15*a23);
+  a32=(a32+a17);
+  a17=arg[2][5];
+  a17=(a17-a03);
+  a33=(a32-a17);
+  a34=(a29*a33);
+  a27=(a27-a34);
+  a34=arg[1][7];
+  a35=arg[1][4];
+  a36=(a12*a35);
+  a37=arg[1][5];
+  a38=(a18*a37);
+  a36=(a36+a38);
+  a38=arg[1][6];
+  a39=(a22*a38);
+  a36=(a36+a39);
+  a39=(a34*a36);
+  a40=arg[1][8];
+  a41=(a31*a35);
+  a42=(a16*a37);
+  a41=(a41+a42);
+  a42=(a15*a38);
+  a41=(a41+a42);
+  a42=(a40*a41);
+  a39=(a39-a42);
+  a27=(a27+a39);
+  a39=arg[4][23];
+  a20=(a20-a21);
+  a20=(a20-a07);
+  a07=arg[1][9];
+  a21=(a20*a07);
+  a10=(a10-a30);
+  a30=arg[1][10];
+  a42=(a10*a30);
+  a21=(a21+a42);
+  a08=(a08+a11);
+  a11=arg[1][11];
+  a42=(a08*a11);
+  a21=(a21+a42);
+  a42=(a39*a21);
+  a43=arg[4][24];
+  a31=(a31*a07);
+  a16=(a16*a30);
+  a31=(a31+a16);
+  a15=(a15*a11);
+  a31=(a31+a15);
+  a15=(a43*a31);
+  a42=(a42-a15);
+  a15=arg[3][2];
+  a12=(a12*a07);
+  a18=(a18*a30);
+  a12=(a12+a18);
+  a22=(a22*a11);
+  a12=(a12+a22);
+  a22=(a12*a43);
+  a11=(a15*a22);
+  a18=(a42*a11);
+  a27=(a27+a18);
+  a18=arg[2][1];
+  a18=(a18-a05);
+  a30=(a00*a18);
+  a07=arg[2][0];
+  a07=(a07-a00);
+  a16=(a05*a07);
+  a30=(a30-a16);
+  a16=arg[2][2];
+  a16=(a16-a09);
+  a44=(a06*a16);
+  a30=(a30-a44);
+  a44=arg[2][3];
+  a44=(a44-a06);
+  a45=(a09*a44);
+  a30=(a30+a45);
+  a30=(a01*a30);
+  a27=(a27-a30);
+  a30=-1.;
+  a45=(a04*a03);
+  a46=(a29*a28);
+  a47=(a45+a46);
+  a48=arg[1][12];
+  a47=(a47+a48);
+  a49=arg[1][13];
+  a47=(a47+a49);
+  a11=(a11*a22);
+  a47=(a47+a11);
+  a11=2.5000000000000000e-01;
+  a47=(a47+a11);
+  a50=(a30/a47);
+  a51=(a27*a50);
+  a12=(a12*a39);
+  a52=(a15*a12);
+  a53=(a52*a22);
+  a54=arg[0][4];
+  a55=(a04*a54);
+  a53=(a53-a55);
+  a55=arg[1][14];
+  a53=(a53-a55);
+  a53=(a53*a50);
+  a13=(a20*a13);
+  a19=(a10*a19);
+  a13=(a13+a19);
+  a23=(a08*a23);
+  a13=(a13+a23);
+  a23=arg[2][4];
+  a23=(a23-a54);
+  a19=(a13-a23);
+  a55=(a29*a19);
+  a02=(a02*a54);
+  a26=(a02*a26);
+  a55=(a55-a26);
+  a20=(a20*a35);
+  a10=(a10*a37);
+  a20=(a20+a10);
+  a08=(a08*a38);
+  a20=(a20+a08);
+  a40=(a40*a20);
+  a08=arg[1][15];
+  a36=(a08*a36);
+  a40=(a40-a36);
+  a55=(a55+a40);
+  a40=(a42*a52);
+  a55=(a55+a40);
+  a40=(a06*a18);
+  a36=(a09*a07);
+  a40=(a40-a36);
+  a36=(a00*a16);
+  a40=(a40+a36);
+  a36=(a05*a44);
+  a40=(a40-a36);
+  a40=(a01*a40);
+  a55=(a55-a40);
+  a40=(a53*a27);
+  a55=(a55+a40);
+  a40=(a02*a54);
+  a46=(a46+a40);
+  a46=(a46+a49);
+  a49=arg[1][16];
+  a46=(a46+a49);
+  a52=(a52*a12);
+  a46=(a46+a52);
+  a46=(a46+a11);
+  a52=casadi_sq(a53);
+  a52=(a52*a47);
+  a46=(a46-a52);
+  a52=(a30/a46);
+  a36=(a55*a52);
+  a21=(a21*a43);
+  a31=(a31*a39);
+  a21=(a21+a31);
+  a15=(a15*a21);
+  a12=(a15*a12);
+  a31=(a29*a03);
+  a12=(a12+a31);
+  a31=arg[1][17];
+  a12=(a12+a31);
+  a22=(a15*a22);
+  a29=(a29*a54);
+  a22=(a22+a29);
+  a29=arg[1][18];
+  a22=(a22+a29);
+  a22=(a22*a50);
+  a50=(a22*a53);
+  a50=(a50*a47);
+  a12=(a12-a50);
+  a12=(a12*a52);
+  a27=(a22*a27);
+  a55=(a12*a55);
+  a27=(a27+a55);
+  a02=(a02*a33);
+  a04=(a04*a19);
+  a02=(a02-a04);
+  a08=(a08*a41);
+  a34=(a34*a20);
+  a08=(a08-a34);
+  a02=(a02+a08);
+  a42=(a42*a15);
+  a02=(a02-a42);
+  a16=(a05*a16);
+  a07=(a06*a07);
+  a18=(a09*a18);
+  a07=(a07+a18);
+  a16=(a16-a07);
+  a44=(a00*a44);
+  a16=(a16+a44);
+  a16=(a01*a16);
+  a02=(a02-a16);
+  a27=(a27-a02);
+  a40=(a40+a45);
+  a40=(a40+a49);
+  a40=(a40+a48);
+  a15=(a15*a21);
+  a40=(a40+a15);
+  a40=(a40+a11);
+  a11=casadi_sq(a22);
+  a11=(a11*a47);
+  a47=casadi_sq(a12);
+  a47=(a47*a46);
+  a11=(a11+a47);
+  a40=(a40-a11);
+  a30=(a30/a40);
+  a27=(a27*a30);
+  a12=(a12*a27);
+  a36=(a36+a12);
+  a53=(a53*a36);
+  a22=(a22*a27);
+  a53=(a53+a22);
+  a51=(a51+a53);
+  a53=(a01*a51);
+  a22=(a53*a05);
+  a12=(a01*a36);
+  a30=(a12*a09);
+  a22=(a22+a30);
+  a01=(a01*a27);
+  a30=(a01*a06);
+  a22=(a22-a30);
+  a22=(a00-a22);
+  a30=casadi_sq(a22);
+  a40=(a00*a53);
+  a40=(a05+a40);
+  a11=(a12*a06);
+  a47=(a01*a09);
+  a11=(a11+a47);
+  a40=(a40+a11);
+  a11=casadi_sq(a40);
+  a30=(a30+a11);
+  a11=(a00*a12);
+  a11=(a09+a11);
+  a47=(a01*a05);
+  a46=(a53*a06);
+  a47=(a47+a46);
+  a11=(a11-a47);
+  a47=casadi_sq(a11);
+  a30=(a30+a47);
+  a00=(a00*a01);
+  a06=(a06-a00);
+  a53=(a53*a09);
+  a12=(a12*a05);
+  a53=(a53-a12);
+  a06=(a06+a53);
+  a53=casadi_sq(a06);
+  a30=(a30+a53);
+  a30=(1./a30);
+  a30=sqrt(a30);
+  a22=(a22*a30);
+  res[0][0]=a22;
+  a40=(a40*a30);
+  res[0][1]=a40;
+  a11=(a11*a30);
+  res[0][2]=a11;
+  a06=(a06*a30);
+  res[0][3]=a06;
+  a06=arg[1][19];
+  a23=(a06*a23);
+  a30=arg[1][20];
+  a13=(a54-a13);
+  a11=(a03*a27);
+  a40=(a28*a36);
+  a11=(a11+a40);
+  a13=(a13-a11);
+  a13=(a30*a13);
+  a23=(a23-a13);
+  a23=(a54+a23);
+  res[0][4]=a23;
+  a17=(a06*a17);
+  a32=(a03-a32);
+  a23=(a28*a51);
+  a13=(a54*a27);
+  a23=(a23+a13);
+  a32=(a32+a23);
+  a32=(a30*a32);
+  a17=(a17-a32);
+  a17=(a03+a17);
+  res[0][5]=a17;
+  a06=(a06*a24);
+  a28=(a28-a14);
+  a54=(a54*a36);
+  a03=(a03*a51);
+  a54=(a54-a03);
+  a28=(a28+a54);
+  a30=(a30*a28);
+  a06=(a06-a30);
+  a25=(a25+a06);
+  res[0][6]=a25;
+  a51=casadi_sq(a51);
+  a36=casadi_sq(a36);
+  a51=(a51+a36);
+  a27=casadi_sq(a27);
+  a51=(a51+a27);
+  res[1][0]=a51;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_step_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_step_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_step_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_step_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_step_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_step_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_step_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "k";
+    case 2: return "xhat";
+    case 3: return "w";
+    case 4: return "c";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_step_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "step2";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s6;
+    case 2: return casadi_s2;
+    case 3: return casadi_s7;
+    case 4: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_correct:(x[7],k[29],s[22],c[29],p[25])->(s_post[3]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17;
+  a00=arg[3][25];
+  a01=arg[4][18];
+  a02=arg[2][18];
+  a01=(a01<=a02);
+  a00=(a00&&a01);
+  a01=arg[2][12];
+  a01=(a00?a01:0);
+  a02=(!a00);
+  a03=arg[1][26];
+  a04=arg[1][25];
+  a05=arg[1][21];
+  a06=arg[0][0];
+  a07=(a05*a06);
+  a08=arg[1][22];
+  a09=arg[0][1];
+  a10=(a08*a09);
+  a11=arg[1][23];
+  a12=arg[0][2];
+  a13=(a11*a12);
+  a10=(a10+a13);
+  a13=arg[1][24];
+  a14=arg[0][3];
+  a15=(a13*a14);
+  a10=(a10+a15);
+  a07=(a07+a10);
+  a04=copysign(a04,a07);
+  a07=(a05*a09);
+  a10=(a06*a08);
+  a07=(a07-a10);
+  a10=(a13*a12);
+  a15=(a11*a14);
+  a10=(a10-a15);
+  a07=(a07+a10);
+  a07=(a04*a07);
+  a03=(a03-a07);
+  a03=(a02?a03:0);
+  a01=(a01+a03);
+  a03=arg[3][28];
+  a01=casadi_fmax(a01,a03);
+  a07=arg[4][17];
+  a01=casadi_fmin(a01,a07);
+  res[0][0]=a01;
+  a01=arg[2][13];
+  a01=(a00?a01:0);
+  a10=arg[1][27];
+  a15=(a05*a12);
+  a16=(a06*a11);
+  a15=(a15-a16);
+  a16=(a08*a14);
+  a17=(a13*a09);
+  a16=(a16-a17);
+  a15=(a15+a16);
+  a15=(a04*a15);
+  a10=(a10-a15);
+  a10=(a02?a10:0);
+  a01=(a01+a10);
+  a01=casadi_fmax(a01,a03);
+  a01=casadi_fmin(a01,a07);
+  res[0][1]=a01;
+  a01=arg[2][14];
+  a00=(a00?a01:0);
+  a01=arg[1][28];
+  a05=(a05*a14);
+  a06=(a06*a13);
+  a05=(a05-a06);
+  a11=(a11*a09);
+  a08=(a08*a12);
+  a11=(a11-a08);
+  a05=(a05+a11);
+  a04=(a04*a05);
+  a01=(a01-a04);
+  a02=(a02?a01:0);
+  a00=(a00+a02);
+  a00=casadi_fmax(a00,a03);
+  a00=casadi_fmin(a00,a07);
+  res[0][2]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f6(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_correct_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_correct_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_correct_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "k";
+    case 2: return "s";
+    case 3: return "c";
+    case 4: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "s_post";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s6;
+    case 2: return casadi_s3;
+    case 3: return casadi_s6;
+    case 4: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
@@ -2705,7 +2442,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work_bytes(casadi_int *sz_a
 }
 
 /* epahrs_kernel_euler:(q[4])->(rpy[3]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3021,7 +2758,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_checkout(void) {
@@ -3068,7 +2805,7 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_euler_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_euler_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s9;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -3076,7 +2813,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_euler_sparsity_in(casadi_in
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_euler_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s1;
+    case 0: return casadi_s0;
     default: return 0;
   }
 }
@@ -3099,224 +2836,271 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* epahrs_kernel_propagate:(state[29],gyr[3],dt,p[28])->(state_next[29]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+/* epahrs_kernel_propagate:(x_prev[7],s_prev[22],gyr[3],dt,h[3],p[25])->(x[7],s[22],ok) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25;
-  a00=arg[0][7];
-  res[0][0]=a00;
-  a01=arg[0][8];
-  res[0][1]=a01;
-  a02=arg[0][9];
-  res[0][2]=a02;
-  a03=arg[0][10];
-  res[0][3]=a03;
-  a04=arg[0][11];
-  res[0][4]=a04;
-  a05=arg[0][12];
-  res[0][5]=a05;
-  a06=arg[0][13];
-  res[0][6]=a06;
-  a07=1.;
-  a08=2.5000000000000000e-01;
-  a09=arg[1][0];
+  a00=arg[5][10];
+  a01=1.;
+  a02=(a00==a01);
+  a03=arg[0][0];
+  a04=(2.*a03);
+  a05=arg[1][0];
+  a04=(a04-a05);
+  a04=(a02?a04:0);
+  a05=(!a02);
+  a06=1.2500000000000000e-01;
+  a07=arg[2][0];
+  a08=casadi_fabs(a07);
+  a09=arg[2][1];
   a10=casadi_fabs(a09);
-  a11=arg[1][1];
-  a12=casadi_fabs(a11);
-  a10=casadi_fmax(a10,a12);
-  a12=arg[1][2];
-  a13=casadi_fabs(a12);
-  a10=casadi_fmax(a10,a13);
-  a13=arg[3][23];
-  a10=(a10<a13);
-  a13=5.0000000000000000e-01;
-  a14=arg[2][0];
-  a15=(a13*a14);
-  a10=(a10*a15);
-  a08=(a08*a10);
-  a10=arg[0][14];
-  a09=(a09-a10);
-  a09=(a08*a09);
+  a08=casadi_fmax(a08,a10);
+  a10=arg[2][2];
+  a11=casadi_fabs(a10);
+  a08=casadi_fmax(a08,a11);
+  a11=arg[5][23];
+  a08=(a08<a11);
+  a11=arg[3][0];
+  a12=(a08*a11);
+  a06=(a06*a12);
+  a12=arg[1][19];
+  a07=(a07-a12);
+  a07=(a06*a07);
+  a13=casadi_sq(a07);
+  a14=arg[1][20];
+  a09=(a09-a14);
+  a09=(a06*a09);
   a15=casadi_sq(a09);
-  a16=arg[0][15];
-  a11=(a11-a16);
-  a11=(a08*a11);
-  a17=casadi_sq(a11);
-  a15=(a15+a17);
-  a17=arg[0][16];
-  a12=(a12-a17);
-  a08=(a08*a12);
-  a12=casadi_sq(a08);
-  a15=(a15+a12);
-  a12=-5.0000000000000000e-01;
-  a18=4.1666666666666664e-02;
-  a19=-1.3888888888888889e-03;
-  a20=2.4801587301587302e-05;
-  a21=-2.7557319223985888e-07;
-  a22=2.0876756987868100e-09;
-  a22=(a22*a15);
-  a21=(a21+a22);
-  a21=(a15*a21);
-  a20=(a20+a21);
-  a20=(a15*a20);
+  a13=(a13+a15);
+  a15=arg[1][21];
+  a10=(a10-a15);
+  a06=(a06*a10);
+  a10=casadi_sq(a06);
+  a13=(a13+a10);
+  a10=-5.0000000000000000e-01;
+  a16=4.1666666666666664e-02;
+  a17=-1.3888888888888889e-03;
+  a18=2.4801587301587302e-05;
+  a19=-2.7557319223985888e-07;
+  a20=2.0876756987868100e-09;
+  a20=(a20*a13);
   a19=(a19+a20);
-  a19=(a15*a19);
-  a19=(a18+a19);
-  a19=(a15*a19);
-  a12=(a12+a19);
-  a12=(a15*a12);
-  a12=(a07+a12);
-  a19=casadi_sq(a12);
-  a20=-1.6666666666666666e-01;
-  a21=8.3333333333333332e-03;
-  a22=-1.9841269841269841e-04;
-  a23=2.7557319223985893e-06;
-  a24=-2.5052108385441720e-08;
-  a25=1.6059043836821613e-10;
-  a25=(a25*a15);
-  a24=(a24+a25);
-  a24=(a15*a24);
-  a23=(a23+a24);
-  a23=(a15*a23);
+  a19=(a13*a19);
+  a18=(a18+a19);
+  a18=(a13*a18);
+  a17=(a17+a18);
+  a17=(a13*a17);
+  a17=(a16+a17);
+  a17=(a13*a17);
+  a10=(a10+a17);
+  a10=(a13*a10);
+  a10=(a01+a10);
+  a17=casadi_sq(a10);
+  a18=-1.6666666666666666e-01;
+  a19=8.3333333333333332e-03;
+  a20=-1.9841269841269841e-04;
+  a21=2.7557319223985893e-06;
+  a22=-2.5052108385441720e-08;
+  a23=1.6059043836821613e-10;
+  a23=(a23*a13);
   a22=(a22+a23);
-  a22=(a15*a22);
-  a22=(a21+a22);
-  a22=(a15*a22);
-  a20=(a20+a22);
-  a20=(a15*a20);
-  a20=(a07+a20);
-  a22=casadi_sq(a20);
-  a22=(a22*a15);
-  a19=(a19-a22);
-  a22=casadi_sq(a19);
-  a12=(2.*a12);
-  a12=(a12*a20);
-  a20=casadi_sq(a12);
-  a20=(a20*a15);
-  a22=(a22-a20);
-  a20=(a00*a22);
-  a19=(2.*a19);
-  a19=(a19*a12);
-  a09=(a19*a09);
-  a12=(a01*a09);
-  a11=(a19*a11);
-  a15=(a02*a11);
-  a12=(a12+a15);
-  a19=(a19*a08);
-  a08=(a03*a19);
-  a12=(a12+a08);
-  a20=(a20-a12);
-  a12=casadi_sq(a20);
-  a08=(a00*a09);
-  a15=(a22*a01);
-  a08=(a08+a15);
-  a15=(a02*a19);
-  a23=(a03*a11);
-  a15=(a15-a23);
-  a08=(a08+a15);
-  a15=casadi_sq(a08);
-  a12=(a12+a15);
-  a15=(a00*a11);
-  a23=(a22*a02);
-  a15=(a15+a23);
-  a23=(a03*a09);
-  a24=(a01*a19);
+  a22=(a13*a22);
+  a21=(a21+a22);
+  a21=(a13*a21);
+  a20=(a20+a21);
+  a20=(a13*a20);
+  a20=(a19+a20);
+  a20=(a13*a20);
+  a18=(a18+a20);
+  a18=(a13*a18);
+  a18=(a01+a18);
+  a20=casadi_sq(a18);
+  a20=(a20*a13);
+  a17=(a17-a20);
+  a20=casadi_sq(a17);
+  a10=(2.*a10);
+  a10=(a10*a18);
+  a18=casadi_sq(a10);
+  a18=(a18*a13);
+  a20=(a20-a18);
+  a18=(a03*a20);
+  a13=arg[0][1];
+  a17=(2.*a17);
+  a17=(a17*a10);
+  a07=(a17*a07);
+  a10=(a13*a07);
+  a21=arg[0][2];
+  a09=(a17*a09);
+  a22=(a21*a09);
+  a10=(a10+a22);
+  a22=arg[0][3];
+  a17=(a17*a06);
+  a06=(a22*a17);
+  a10=(a10+a06);
+  a18=(a18-a10);
+  a18=(a05?a18:0);
+  a04=(a04+a18);
+  a18=casadi_sq(a04);
+  a10=(2.*a13);
+  a06=arg[1][1];
+  a10=(a10-a06);
+  a10=(a02?a10:0);
+  a06=(a03*a07);
+  a23=(a20*a13);
+  a06=(a06+a23);
+  a23=(a21*a17);
+  a24=(a22*a09);
   a23=(a23-a24);
-  a15=(a15+a23);
-  a23=casadi_sq(a15);
-  a12=(a12+a23);
-  a00=(a00*a19);
-  a22=(a22*a03);
-  a00=(a00+a22);
-  a01=(a01*a11);
-  a02=(a02*a09);
-  a01=(a01-a02);
-  a00=(a00+a01);
-  a01=casadi_sq(a00);
-  a12=(a12+a01);
-  a12=(1./a12);
-  a12=sqrt(a12);
-  a20=(a20*a12);
-  res[0][7]=a20;
-  a08=(a08*a12);
-  res[0][8]=a08;
-  a15=(a15*a12);
-  res[0][9]=a15;
-  a00=(a00*a12);
-  res[0][10]=a00;
-  a00=6.2500000000000000e-02;
-  a12=arg[3][9];
-  a12=(a14/a12);
-  a15=0.;
-  a12=casadi_fmax(a12,a15);
-  a08=50.;
-  a12=casadi_fmin(a12,a08);
-  a00=(a00*a12);
-  a08=1.6666666666666666e-01;
-  a20=1.3888888888888889e-03;
-  a01=1.9841269841269841e-04;
-  a02=1.5500992063492063e-06;
-  a02=(a02*a12);
-  a01=(a01+a02);
-  a01=(a00*a01);
-  a20=(a20+a01);
-  a20=(a00*a20);
-  a21=(a21+a20);
-  a21=(a00*a21);
-  a18=(a18+a21);
-  a18=(a00*a18);
-  a08=(a08+a18);
-  a08=(a00*a08);
-  a13=(a13+a08);
-  a13=(a00*a13);
-  a13=(a07+a13);
-  a00=(a00*a13);
-  a07=(a07+a00);
-  a07=casadi_sq(a07);
-  a07=casadi_sq(a07);
-  a07=casadi_sq(a07);
-  a07=casadi_sq(a07);
-  a04=(a04/a07);
-  res[0][11]=a04;
-  a05=(a05/a07);
-  res[0][12]=a05;
-  a06=(a06/a07);
-  res[0][13]=a06;
-  res[0][14]=a10;
-  res[0][15]=a16;
-  res[0][16]=a17;
-  a17=arg[0][17];
-  res[0][17]=a17;
-  a17=arg[0][18];
-  res[0][18]=a17;
-  a17=arg[0][19];
-  res[0][19]=a17;
-  a17=arg[0][20];
-  res[0][20]=a17;
-  a17=arg[0][21];
-  res[0][21]=a17;
-  a17=arg[0][22];
-  res[0][22]=a17;
-  res[0][23]=a15;
-  a15=arg[0][24];
-  a15=(a15+a14);
-  res[0][24]=a15;
-  a15=arg[0][25];
-  res[0][25]=a15;
-  a15=arg[0][26];
-  res[0][26]=a15;
-  a15=arg[0][27];
-  res[0][27]=a15;
-  a15=arg[0][28];
-  res[0][28]=a15;
+  a06=(a06+a23);
+  a06=(a05?a06:0);
+  a10=(a10+a06);
+  a06=casadi_sq(a10);
+  a18=(a18+a06);
+  a06=(2.*a21);
+  a23=arg[1][2];
+  a06=(a06-a23);
+  a06=(a02?a06:0);
+  a23=(a03*a09);
+  a24=(a20*a21);
+  a23=(a23+a24);
+  a24=(a22*a07);
+  a25=(a13*a17);
+  a24=(a24-a25);
+  a23=(a23+a24);
+  a23=(a05?a23:0);
+  a06=(a06+a23);
+  a23=casadi_sq(a06);
+  a18=(a18+a23);
+  a23=(2.*a22);
+  a24=arg[1][3];
+  a23=(a23-a24);
+  a02=(a02?a23:0);
+  a17=(a03*a17);
+  a20=(a20*a22);
+  a17=(a17+a20);
+  a09=(a13*a09);
+  a07=(a21*a07);
+  a09=(a09-a07);
+  a17=(a17+a09);
+  a05=(a05?a17:0);
+  a02=(a02+a05);
+  a05=casadi_sq(a02);
+  a18=(a18+a05);
+  a18=(1./a18);
+  a18=sqrt(a18);
+  a04=(a04*a18);
+  res[0][0]=a04;
+  a10=(a10*a18);
+  res[0][1]=a10;
+  a06=(a06*a18);
+  res[0][2]=a06;
+  a02=(a02*a18);
+  res[0][3]=a02;
+  a00=(a01<=a00);
+  a02=arg[0][4];
+  a18=(2.*a02);
+  a06=arg[1][4];
+  a18=(a18-a06);
+  a18=(a00?a18:0);
+  a06=(!a00);
+  a10=6.2500000000000000e-02;
+  a04=arg[5][11];
+  a04=(a11/a04);
+  a05=0.;
+  a04=casadi_fmax(a04,a05);
+  a17=50.;
+  a04=casadi_fmin(a04,a17);
+  a10=(a10*a04);
+  a17=5.0000000000000000e-01;
+  a09=1.6666666666666666e-01;
+  a07=1.3888888888888889e-03;
+  a20=1.9841269841269841e-04;
+  a23=1.5500992063492063e-06;
+  a23=(a23*a04);
+  a20=(a20+a23);
+  a20=(a10*a20);
+  a07=(a07+a20);
+  a07=(a10*a07);
+  a19=(a19+a07);
+  a19=(a10*a19);
+  a16=(a16+a19);
+  a16=(a10*a16);
+  a09=(a09+a16);
+  a09=(a10*a09);
+  a17=(a17+a09);
+  a17=(a10*a17);
+  a17=(a01+a17);
+  a10=(a10*a17);
+  a01=(a01+a10);
+  a01=casadi_sq(a01);
+  a01=casadi_sq(a01);
+  a01=casadi_sq(a01);
+  a01=casadi_sq(a01);
+  a10=(a02/a01);
+  a10=(a06?a10:0);
+  a18=(a18+a10);
+  res[0][4]=a18;
+  a18=arg[0][5];
+  a10=(2.*a18);
+  a17=arg[1][5];
+  a10=(a10-a17);
+  a10=(a00?a10:0);
+  a17=(a18/a01);
+  a17=(a06?a17:0);
+  a10=(a10+a17);
+  res[0][5]=a10;
+  a10=arg[0][6];
+  a17=(2.*a10);
+  a09=arg[1][6];
+  a17=(a17-a09);
+  a00=(a00?a17:0);
+  a01=(a10/a01);
+  a06=(a06?a01:0);
+  a00=(a00+a06);
+  res[0][6]=a00;
+  res[1][0]=a03;
+  res[1][1]=a13;
+  res[1][2]=a21;
+  res[1][3]=a22;
+  res[1][4]=a02;
+  res[1][5]=a18;
+  res[1][6]=a10;
+  a10=arg[1][7];
+  a10=(a10+a11);
+  res[1][7]=a10;
+  a10=arg[1][8];
+  res[1][8]=a10;
+  a10=arg[1][9];
+  res[1][9]=a10;
+  a10=arg[1][10];
+  res[1][10]=a10;
+  a10=arg[1][11];
+  res[1][11]=a10;
+  a10=arg[1][12];
+  res[1][12]=a10;
+  a10=arg[1][13];
+  res[1][13]=a10;
+  a10=arg[1][14];
+  res[1][14]=a10;
+  a10=arg[1][15];
+  res[1][15]=a10;
+  a10=arg[1][16];
+  res[1][16]=a10;
+  a10=arg[1][17];
+  res[1][17]=a10;
+  res[1][18]=a05;
+  res[1][19]=a12;
+  res[1][20]=a14;
+  res[1][21]=a15;
+  res[2][0]=a08;
   return 0;
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f8(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_checkout(void) {
@@ -3333,9 +3117,9 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_propagate_incref(void) {
 CASADI_SYMBOL_EXPORT void epahrs_kernel_propagate_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_propagate_n_in(void) { return 4;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_propagate_n_in(void) { return 6;}
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_propagate_n_out(void) { return 1;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_propagate_n_out(void) { return 3;}
 
 CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_propagate_default_in(casadi_int i) {
   (void)i;
@@ -3347,10 +3131,12 @@ CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_propagate_default_in(casadi_int i
 CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "state";
-    case 1: return "gyr";
-    case 2: return "dt";
-    case 3: return "p";
+    case 0: return "x_prev";
+    case 1: return "s_prev";
+    case 2: return "gyr";
+    case 3: return "dt";
+    case 4: return "h";
+    case 5: return "p";
     default: return 0;
   }
 }
@@ -3358,7 +3144,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_in(casadi_int i) {
 CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return "state_next";
+    case 0: return "x";
+    case 1: return "s";
+    case 2: return "ok";
     default: return 0;
   }
 }
@@ -3366,10 +3154,12 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_out(casadi_int i) 
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s1;
-    case 2: return casadi_s2;
-    case 3: return casadi_s4;
+    case 0: return casadi_s2;
+    case 1: return casadi_s3;
+    case 2: return casadi_s0;
+    case 3: return casadi_s5;
+    case 4: return casadi_s0;
+    case 5: return casadi_s1;
     default: return 0;
   }
 }
@@ -3377,15 +3167,17 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_in(casad
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s0;
+    case 0: return casadi_s2;
+    case 1: return casadi_s3;
+    case 2: return casadi_s5;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 4;
-  if (sz_res) *sz_res = 1;
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -3393,8 +3185,8 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work(casadi_int *sz_arg, casadi
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -17,132 +17,6 @@ extern "C" {
 #define casadi_int int
 #endif
 
-int epahrs_kernel_predict(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_predict_checkout(void);
-void epahrs_kernel_predict_release(int mem);
-void epahrs_kernel_predict_incref(void);
-void epahrs_kernel_predict_decref(void);
-casadi_int epahrs_kernel_predict_n_in(void);
-casadi_int epahrs_kernel_predict_n_out(void);
-casadi_real epahrs_kernel_predict_default_in(casadi_int i);
-const char* epahrs_kernel_predict_name_in(casadi_int i);
-const char* epahrs_kernel_predict_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_predict_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_predict_sparsity_out(casadi_int i);
-int epahrs_kernel_predict_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_predict_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_predict_SZ_ARG 5
-#define epahrs_kernel_predict_SZ_RES 2
-#define epahrs_kernel_predict_SZ_IW 0
-#define epahrs_kernel_predict_SZ_W 0
-int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_measure_checkout(void);
-void epahrs_kernel_measure_release(int mem);
-void epahrs_kernel_measure_incref(void);
-void epahrs_kernel_measure_decref(void);
-casadi_int epahrs_kernel_measure_n_in(void);
-casadi_int epahrs_kernel_measure_n_out(void);
-casadi_real epahrs_kernel_measure_default_in(casadi_int i);
-const char* epahrs_kernel_measure_name_in(casadi_int i);
-const char* epahrs_kernel_measure_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i);
-int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_measure_SZ_ARG 7
-#define epahrs_kernel_measure_SZ_RES 4
-#define epahrs_kernel_measure_SZ_IW 0
-#define epahrs_kernel_measure_SZ_W 0
-int epahrs_kernel_solve_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_solve_step_checkout(void);
-void epahrs_kernel_solve_step_release(int mem);
-void epahrs_kernel_solve_step_incref(void);
-void epahrs_kernel_solve_step_decref(void);
-casadi_int epahrs_kernel_solve_step_n_in(void);
-casadi_int epahrs_kernel_solve_step_n_out(void);
-casadi_real epahrs_kernel_solve_step_default_in(casadi_int i);
-const char* epahrs_kernel_solve_step_name_in(casadi_int i);
-const char* epahrs_kernel_solve_step_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_solve_step_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_solve_step_sparsity_out(casadi_int i);
-int epahrs_kernel_solve_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_solve_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_solve_step_SZ_ARG 5
-#define epahrs_kernel_solve_step_SZ_RES 2
-#define epahrs_kernel_solve_step_SZ_IW 0
-#define epahrs_kernel_solve_step_SZ_W 0
-int epahrs_kernel_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_correct_checkout(void);
-void epahrs_kernel_correct_release(int mem);
-void epahrs_kernel_correct_incref(void);
-void epahrs_kernel_correct_decref(void);
-casadi_int epahrs_kernel_correct_n_in(void);
-casadi_int epahrs_kernel_correct_n_out(void);
-casadi_real epahrs_kernel_correct_default_in(casadi_int i);
-const char* epahrs_kernel_correct_name_in(casadi_int i);
-const char* epahrs_kernel_correct_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i);
-int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_correct_SZ_ARG 11
-#define epahrs_kernel_correct_SZ_RES 1
-#define epahrs_kernel_correct_SZ_IW 0
-#define epahrs_kernel_correct_SZ_W 0
-int epahrs_kernel_constants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_constants_checkout(void);
-void epahrs_kernel_constants_release(int mem);
-void epahrs_kernel_constants_incref(void);
-void epahrs_kernel_constants_decref(void);
-casadi_int epahrs_kernel_constants_n_in(void);
-casadi_int epahrs_kernel_constants_n_out(void);
-casadi_real epahrs_kernel_constants_default_in(casadi_int i);
-const char* epahrs_kernel_constants_name_in(casadi_int i);
-const char* epahrs_kernel_constants_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_constants_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_constants_sparsity_out(casadi_int i);
-int epahrs_kernel_constants_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_constants_SZ_ARG 2
-#define epahrs_kernel_constants_SZ_RES 1
-#define epahrs_kernel_constants_SZ_IW 0
-#define epahrs_kernel_constants_SZ_W 0
-int epahrs_kernel_spline(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_spline_checkout(void);
-void epahrs_kernel_spline_release(int mem);
-void epahrs_kernel_spline_incref(void);
-void epahrs_kernel_spline_decref(void);
-casadi_int epahrs_kernel_spline_n_in(void);
-casadi_int epahrs_kernel_spline_n_out(void);
-casadi_real epahrs_kernel_spline_default_in(casadi_int i);
-const char* epahrs_kernel_spline_name_in(casadi_int i);
-const char* epahrs_kernel_spline_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_spline_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_spline_sparsity_out(casadi_int i);
-int epahrs_kernel_spline_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_spline_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_spline_SZ_ARG 3
-#define epahrs_kernel_spline_SZ_RES 1
-#define epahrs_kernel_spline_SZ_IW 0
-#define epahrs_kernel_spline_SZ_W 0
-int epahrs_kernel_inertial(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
-int epahrs_kernel_inertial_checkout(void);
-void epahrs_kernel_inertial_release(int mem);
-void epahrs_kernel_inertial_incref(void);
-void epahrs_kernel_inertial_decref(void);
-casadi_int epahrs_kernel_inertial_n_in(void);
-casadi_int epahrs_kernel_inertial_n_out(void);
-casadi_real epahrs_kernel_inertial_default_in(casadi_int i);
-const char* epahrs_kernel_inertial_name_in(casadi_int i);
-const char* epahrs_kernel_inertial_name_out(casadi_int i);
-const casadi_int* epahrs_kernel_inertial_sparsity_in(casadi_int i);
-const casadi_int* epahrs_kernel_inertial_sparsity_out(casadi_int i);
-int epahrs_kernel_inertial_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-int epahrs_kernel_inertial_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_inertial_SZ_ARG 6
-#define epahrs_kernel_inertial_SZ_RES 2
-#define epahrs_kernel_inertial_SZ_IW 0
-#define epahrs_kernel_inertial_SZ_W 0
 int epahrs_kernel_init(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_checkout(void);
 void epahrs_kernel_init_release(int mem);
@@ -158,9 +32,27 @@ const casadi_int* epahrs_kernel_init_sparsity_out(casadi_int i);
 int epahrs_kernel_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 #define epahrs_kernel_init_SZ_ARG 3
-#define epahrs_kernel_init_SZ_RES 2
+#define epahrs_kernel_init_SZ_RES 3
 #define epahrs_kernel_init_SZ_IW 0
 #define epahrs_kernel_init_SZ_W 0
+int epahrs_kernel_init_state(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_init_state_checkout(void);
+void epahrs_kernel_init_state_release(int mem);
+void epahrs_kernel_init_state_incref(void);
+void epahrs_kernel_init_state_decref(void);
+casadi_int epahrs_kernel_init_state_n_in(void);
+casadi_int epahrs_kernel_init_state_n_out(void);
+casadi_real epahrs_kernel_init_state_default_in(casadi_int i);
+const char* epahrs_kernel_init_state_name_in(casadi_int i);
+const char* epahrs_kernel_init_state_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_init_state_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_init_state_sparsity_out(casadi_int i);
+int epahrs_kernel_init_state_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_init_state_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_init_state_SZ_ARG 3
+#define epahrs_kernel_init_state_SZ_RES 1
+#define epahrs_kernel_init_state_SZ_IW 0
+#define epahrs_kernel_init_state_SZ_W 0
 int epahrs_kernel_init_attitude(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_init_attitude_checkout(void);
 void epahrs_kernel_init_attitude_release(int mem);
@@ -175,10 +67,82 @@ const casadi_int* epahrs_kernel_init_attitude_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_init_attitude_sparsity_out(casadi_int i);
 int epahrs_kernel_init_attitude_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_init_attitude_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_init_attitude_SZ_ARG 2
-#define epahrs_kernel_init_attitude_SZ_RES 1
+#define epahrs_kernel_init_attitude_SZ_ARG 3
+#define epahrs_kernel_init_attitude_SZ_RES 2
 #define epahrs_kernel_init_attitude_SZ_IW 0
 #define epahrs_kernel_init_attitude_SZ_W 0
+int epahrs_kernel_constants(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_constants_checkout(void);
+void epahrs_kernel_constants_release(int mem);
+void epahrs_kernel_constants_incref(void);
+void epahrs_kernel_constants_decref(void);
+casadi_int epahrs_kernel_constants_n_in(void);
+casadi_int epahrs_kernel_constants_n_out(void);
+casadi_real epahrs_kernel_constants_default_in(casadi_int i);
+const char* epahrs_kernel_constants_name_in(casadi_int i);
+const char* epahrs_kernel_constants_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_constants_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_constants_sparsity_out(casadi_int i);
+int epahrs_kernel_constants_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_constants_SZ_ARG 3
+#define epahrs_kernel_constants_SZ_RES 1
+#define epahrs_kernel_constants_SZ_IW 0
+#define epahrs_kernel_constants_SZ_W 0
+int epahrs_kernel_measure(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_measure_checkout(void);
+void epahrs_kernel_measure_release(int mem);
+void epahrs_kernel_measure_incref(void);
+void epahrs_kernel_measure_decref(void);
+casadi_int epahrs_kernel_measure_n_in(void);
+casadi_int epahrs_kernel_measure_n_out(void);
+casadi_real epahrs_kernel_measure_default_in(casadi_int i);
+const char* epahrs_kernel_measure_name_in(casadi_int i);
+const char* epahrs_kernel_measure_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i);
+int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_measure_SZ_ARG 9
+#define epahrs_kernel_measure_SZ_RES 4
+#define epahrs_kernel_measure_SZ_IW 0
+#define epahrs_kernel_measure_SZ_W 0
+int epahrs_kernel_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_step_checkout(void);
+void epahrs_kernel_step_release(int mem);
+void epahrs_kernel_step_incref(void);
+void epahrs_kernel_step_decref(void);
+casadi_int epahrs_kernel_step_n_in(void);
+casadi_int epahrs_kernel_step_n_out(void);
+casadi_real epahrs_kernel_step_default_in(casadi_int i);
+const char* epahrs_kernel_step_name_in(casadi_int i);
+const char* epahrs_kernel_step_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_step_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_step_sparsity_out(casadi_int i);
+int epahrs_kernel_step_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_step_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_step_SZ_ARG 5
+#define epahrs_kernel_step_SZ_RES 2
+#define epahrs_kernel_step_SZ_IW 0
+#define epahrs_kernel_step_SZ_W 0
+int epahrs_kernel_correct(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_correct_checkout(void);
+void epahrs_kernel_correct_release(int mem);
+void epahrs_kernel_correct_incref(void);
+void epahrs_kernel_correct_decref(void);
+casadi_int epahrs_kernel_correct_n_in(void);
+casadi_int epahrs_kernel_correct_n_out(void);
+casadi_real epahrs_kernel_correct_default_in(casadi_int i);
+const char* epahrs_kernel_correct_name_in(casadi_int i);
+const char* epahrs_kernel_correct_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_correct_sparsity_out(casadi_int i);
+int epahrs_kernel_correct_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_correct_SZ_ARG 5
+#define epahrs_kernel_correct_SZ_RES 1
+#define epahrs_kernel_correct_SZ_IW 0
+#define epahrs_kernel_correct_SZ_W 0
 int epahrs_kernel_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_euler_checkout(void);
 void epahrs_kernel_euler_release(int mem);
@@ -211,8 +175,8 @@ const casadi_int* epahrs_kernel_propagate_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_propagate_sparsity_out(casadi_int i);
 int epahrs_kernel_propagate_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_propagate_SZ_ARG 4
-#define epahrs_kernel_propagate_SZ_RES 1
+#define epahrs_kernel_propagate_SZ_ARG 6
+#define epahrs_kernel_propagate_SZ_RES 3
 #define epahrs_kernel_propagate_SZ_IW 0
 #define epahrs_kernel_propagate_SZ_W 0
 void epahrs_kernels_float_casadi_version(int* major, int* minor, int* patch);

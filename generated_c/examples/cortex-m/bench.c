@@ -1,13 +1,16 @@
-/* Instruction-count benchmark: BENCH_UPDATES calls of epahrs_update on the embedded
- * samples, bracketed by calls of epahrs_bench_mark() (found by address in a QEMU
- * execution trace) and countable by callgrind (--toggle-collect=epahrs_update).
- * The estimator starts at the true attitude without the start-up ramp: the updates
- * counted are those of tracking (the ramp's larger corrections take more solver
- * steps; epahrs_get_iterations reports them). The first update, between the first
- * two marks, also computes what depends only on dt (again only when dt changes):
- * the BENCH_UPDATES after it, between the last two marks, are the steady cost. */
+/* Instruction-count benchmark of the model's library: BENCH_UPDATES calls of
+ * epahrs_update on the embedded samples (the first samples of paper-sim), bracketed by
+ * calls of epahrs_bench_mark() (found by address in a QEMU execution trace) and
+ * countable by callgrind (--toggle-collect=epahrs_update). The estimator starts at the
+ * true attitude, every other block at 0, without a start-up ramp (a start_time
+ * parameter set to 0): the updates counted are those of tracking. The first update,
+ * between the first two marks, also computes what depends only on dt (again only when
+ * dt changes): the BENCH_UPDATES after it, between the last two marks, are the steady
+ * cost. */
 #include "epahrs.h"
 #include "samples.h"
+
+#include <string.h>
 
 #ifndef BENCH_UPDATES
 #define BENCH_UPDATES 10
@@ -21,11 +24,14 @@ __attribute__((noinline)) void epahrs_bench_mark(void) {
 int main(void) {
     epahrs_config config;
     epahrs_state state;
+    epahrs_real x[EPAHRS_NX];
     int i, failures = 0;
     epahrs_config_default(&config);
     config.frame = EPAHRS_FRAME_NED; /* the samples' frame (paper-sim) */
-    config.start_time = 0;
-    if (epahrs_init_attitude(&state, &config, SAMPLES_Q_TRUE, SAMPLES_H) != EPAHRS_OK) return 1;
+    config.start_time = 0; /* tracking: no start-up ramp */
+    memset(x, 0, sizeof x);
+    memcpy(x + 0, SAMPLES_Q_TRUE, sizeof SAMPLES_Q_TRUE);
+    if (epahrs_init_state(&state, &config, x, SAMPLES_H) != EPAHRS_OK) return 1;
     epahrs_bench_mark();
     for (i = 1; i <= BENCH_UPDATES + 1; ++i) {
         const epahrs_real *s = SAMPLES[i];

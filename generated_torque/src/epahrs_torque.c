@@ -16,17 +16,17 @@ void epahrs_torque_init(epahrs_torque_state *state) {
     memset(state->s, 0, sizeof state->s);
 }
 
-epahrs_real epahrs_torque_step(epahrs_torque_state *state, epahrs_real gamma_lz, epahrs_real gamma_mot) {
-    epahrs_real next[EPAHRS_TORQUE_ORDER], estimate, w[9 + 1];
-    const epahrs_real *arg[3 + 1];
-    epahrs_real *res[2 + 1];
+epahrs_torque_real epahrs_torque_step(epahrs_torque_state *state, epahrs_torque_real gamma_lz, epahrs_torque_real gamma_mot) {
+    epahrs_torque_real next[EPAHRS_TORQUE_ORDER], estimate, w[9 + 1];
+    const epahrs_torque_real *arg[3 + 1];
+    epahrs_torque_real *res[2 + 1];
     int iw[0 + 1], i;
-    if (!isfinite(gamma_lz) || !isfinite(gamma_mot)) return (epahrs_real)NAN;
+    if (!isfinite(gamma_lz) || !isfinite(gamma_mot)) return (epahrs_torque_real)NAN;
     arg[0] = state->s; arg[1] = &gamma_lz; arg[2] = &gamma_mot;
     res[0] = next; res[1] = &estimate;
     epahrs_torque_kernel_step(arg, res, iw, w, 0);
     for (i = 0; i < EPAHRS_TORQUE_ORDER; ++i) {
-        if (!isfinite(next[i])) return (epahrs_real)NAN;
+        if (!isfinite(next[i])) return (epahrs_torque_real)NAN;
     }
     memcpy(state->s, next, sizeof state->s);
     return estimate;
