@@ -64,6 +64,8 @@ def _generate(args):
 
 
 def _compare_model(args, model):
+    """``epahrs compare``: the model's C (the built-in's, ``generated_c/``, without
+    ``--model``) against its IPOPT reference and its Python run."""
     from .outputs import write_json
     from .toolkit.compare import TOLERANCE_VS_PYTHON, compare_model
 
@@ -90,31 +92,7 @@ def _compare_model(args, model):
 
 
 def _compare(args):
-    from .codegen.compare import compare
-    from .outputs import write_json
-
-    model = _model(args)
-    if model is not None:
-        return _compare_model(args, model)
-    if args.samples is not None or args.input:
-        raise ValueError(f"{'--samples' if args.input is None else '--input'} is for a model's comparison: "
-                         "give --model too")
-    if args.param:
-        raise ValueError("--param on compare sets a model's parameters: give --model too (the built-in's "
-                         "comparison runs its presets, --config)")
-
-    result = compare(args.scenario, args.real, args.config)
-    print(f"generated C ({args.real}) vs IPOPT reference, {args.scenario}, preset {args.config}, "
-          f"{result['samples']} samples")
-    for name in ("quat", "accel", "bias"):
-        print(f"  {name:<6} max {result[f'max_{name}_diff']:.3e}   rms {result[f'rms_{name}_diff']:.3e}")
-    print(f"  worst attitude difference {result['max_angle_diff_deg']:.3e} deg")
-    print(f"  largest quaternion difference to the Python run of the same solver {result['max_quat_diff_vs_python']:.3e}")
-    print(f"  {'OK' if result['ok'] else 'FAIL'}: worst attitude difference "
-          f"{'<=' if result['ok'] else '>'} {result['tolerance_deg']:g} deg")
-    if args.json:
-        write_json(result, args.json)
-    return 0 if result["ok"] else 1
+    return _compare_model(args, _model_or_builtin(args))
 
 
 def _perf(args):
@@ -125,19 +103,17 @@ def _perf(args):
         return _perf_profile(args)
     if args.batch:
         return _perf_batch(args)
-    model = _model(args)
+    if args.model and args.data:
+        raise ValueError("--data compares the built-in model with IPOPT on BROAD; leave out --model")
+    model = _model_or_builtin(args)
     progress = None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr))
-    if model is not None:
-        if args.step != "closed_form":
-            raise ValueError("--step chooses the built-in model's step; a model from --model has the generic one")
-        return _perf_model(args, model, progress)
-
-    r = measure(broad_dir=args.data, progress=progress, step=args.step)
+    r = measure(model, broad_dir=args.data, progress=progress)
 
     def fmt(v, unit=""):
         return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
 
-    print(f"one epahrs_update (tracking, paper-sim samples, {args.step.replace('_', ' ')} step; "
+    step = "" if args.model else f", {args.step.replace('_', ' ')} step"
+    print(f"one {model.name}_update of the model {model.name} (tracking, paper-sim samples{step}; "
           "see epahrs/codegen/perf.py):")
     print(f"  x86-64 gcc -O2, double, instructions (callgrind)   {fmt(r['x86_instructions_per_update'])}")
     print(f"  x86-64 gcc -O2, float, instructions (callgrind)    {fmt(r['x86_instructions_per_update_float'])}")
@@ -165,31 +141,6 @@ def _perf(args):
     return 0
 
 
-def _perf_model(args, model, progress):
-    from .codegen.perf import measure_model
-    from .outputs import write_json
-
-    r = measure_model(model, progress)
-
-    def fmt(key, unit=""):
-        v = r.get(key)
-        return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
-
-    print(f"model {model.name}: one {model.name}_update (tracking, paper-sim samples; see epahrs/codegen/perf.py):")
-    print(f"  x86-64 gcc -O2, double / float, instructions (callgrind)  {fmt('x86_instructions_per_update')} / "
-          f"{fmt('x86_instructions_per_update_float')}")
-    print(f"  Cortex-M4F -Os, float, instructions (QEMU trace)          {fmt('m4f_instructions_per_update')}")
-    print(f"  Cortex-M0 -Os, float, instructions (QEMU trace)           {fmt('m0_instructions_per_update')}")
-    print(f"flash, float -Os, M4F: update alone {fmt('m4f_update_flash_bytes', ' B')}, whole library "
-          f"{fmt('m4f_library_flash_bytes', ' B')}")
-    if r.get("ram_detail"):
-        d = r["ram_detail"]
-        print(f"RAM (float, M4F): state {d['state']} B + peak stack of the update {d['stack']} B = {r['ram_bytes']} B")
-    if args.json:
-        write_json(r, args.json)
-    return 0
-
-
 def _perf_batch(args):
     from .codegen.perf import batch_figures
     from .outputs import write_json
@@ -208,7 +159,7 @@ def _perf_profile(args):
     from .codegen.perf import SOFT_FLOAT_ARITHMETIC, arm_profile, fresh_generated_c, library_routine
     from .outputs import write_json
 
-    with fresh_generated_c() as gen:
+    with fresh_generated_c(_model_or_builtin(args)) as gen:
         r = arm_profile(gen, args.profile)
     total = sum(r["functions"].values())
     print(f"one epahrs_update on {args.profile} (float, -Os, QEMU trace, tracking): {total:,.0f} instructions")
@@ -481,7 +432,8 @@ def build_parser():
                      help="target folder of the torque estimator's C, written with the built-in model "
                           "(default: generated_torque)")
     gen.set_defaults(func=_generate)
-    cmp_ = sub.add_parser("compare", help="build the generated C, run it and the IPOPT reference, diff")
+    cmp_ = sub.add_parser("compare", help="build a model's generated C (the built-in's by default), run it, its "
+                                          "IPOPT reference and its Python run, diff")
     cmp_.add_argument("--scenario", choices=["paper-sim", "paper-exp"], default="paper-sim")
     cmp_.add_argument("--real", choices=["double", "float"], default="double")
     cmp_.add_argument("--config", choices=list(PRESETS), default="scenarios",
@@ -489,9 +441,8 @@ def build_parser():
     cmp_.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     cmp_.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     cmp_.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
-    cmp_.add_argument("--samples", type=int, metavar="N", help="with --model: the first N updates only (default: all)")
-    cmp_.add_argument("--input", metavar="LOG", help="with --model: your own log (CSV, bag, BROAD HDF5) in place of "
-                                                      "--scenario")
+    cmp_.add_argument("--samples", type=int, metavar="N", help="the first N updates only (default: all)")
+    cmp_.add_argument("--input", metavar="LOG", help="your own log (CSV, bag, BROAD HDF5) in place of --scenario")
     cmp_.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="with --input: its navigation frame")
     cmp_.set_defaults(func=_compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")

@@ -42,10 +42,10 @@ def test_compare_json_and_exit_code(tmp_path):
     res = run_cli("compare", "--scenario", "paper-exp", "--real", "float", "--json", "c.json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     data = json.loads((tmp_path / "c.json").read_text())
-    assert data["real"] == "float" and data["scenario"] == "paper-exp" and data["samples"] == 4001
-    assert data["max_quat_diff"] <= 2e-4 and data["max_angle_diff_deg"] <= 0.05
+    assert data["real"] == "float" and data["scenario"] == "paper-exp" and data["samples"] == 4000
+    assert data["model"] == "epahrs" and data["ok"] and data["max_angle_diff_deg"] <= 0.05
     assert data["max_quat_diff_vs_python"] <= 2e-4  # float C against the double Python run
-    assert f"{data['max_quat_diff']:.3e}" in res.stdout
+    assert f"{data['max_angle_diff_deg']:.3e}" in res.stdout
 
 
 def test_torque_json_plot_and_refusal(tmp_path):
@@ -130,7 +130,7 @@ def _check_perf(out):
 
 
 def _check_compare(out):
-    assert _after(out, "worst attitude difference ") <= 5e-3  # measured 1.3e-3°, as perf's
+    assert _after(out, "C vs IPOPT ") <= 5e-3  # measured 1.3e-3°, as perf's
 
 
 #: Each command with only its required arguments, what its output must show, and what
@@ -140,7 +140,7 @@ CHECKS = {"run": _check_run, "bench": _check_bench, "tune": _check_tune, "torque
           "perf": _check_perf, "compare": _check_compare}
 REQUIRED_ONLY = {
     "generate": ([], "wrote"),
-    "compare": ([], "OK: worst attitude difference"),
+    "compare": ([], "worst attitude difference, C vs IPOPT"),
     "torque": ([], "max |symbolic - python-control|"),
     "run": (["--input", "trial.hdf5"], "against the reference"),
     "bench": (["--data", "trials"], "mean all"),

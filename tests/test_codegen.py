@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 
 from epahrs import Estimator, preset
-from epahrs.codegen import compare as cmp
 from epahrs.codegen.torque import generate_torque
 from epahrs.codegen.loader import build_kernels_for_casadi, external_kernel
-from epahrs.evaluation import scenarios
-from epahrs.evaluation.methods import c_estimator, scenario_config
+from epahrs.evaluation import metrics, scenarios
+from epahrs.evaluation.methods import c_estimator, run_c, run_epahrs, scenario_config
 from epahrs.models.default import model, params_of
 from epahrs.toolkit import ModelEstimator
 from epahrs.toolkit.codegen import KERNELS, generate
@@ -41,7 +40,17 @@ def scenario(name):
 
 @functools.lru_cache(maxsize=None)
 def ipopt_reference(name):
-    return cmp.reference_run(scenario(name), "scenarios", "ipopt")
+    """The built-in Python estimator (its own formulation, ``symbolic/``) with IPOPT."""
+    return run_epahrs(scenario(name), "scenarios", "ipopt")
+
+
+def differences(ref, other):
+    """Max differences of q, a and bias of two runs (``methods.Estimates``), and the
+    worst attitude angle."""
+    out = {f"max_{name}_diff": float(np.abs(getattr(other, field) - getattr(ref, field)).max())
+           for name, field in (("quat", "q"), ("accel", "a"), ("bias", "bias"))}
+    out["max_angle_diff_deg"] = float(metrics.error_angles(other.q, ref.q)[0].max())
+    return out
 
 
 def _committed(folder):
@@ -134,11 +143,11 @@ def test_kernels_equal_their_casadi_functions(name):
 def test_c_whole_run_matches_ipopt_and_float_matches_double(name):
     lib_d, lib_f = build("double"), build("float")
     ref = ipopt_reference(name)
-    double = cmp.c_run(scenario(name), "scenarios", "double", lib=lib_d)
-    single = cmp.c_run(scenario(name), "scenarios", "float", lib=lib_f)
-    py = cmp.reference_run(scenario(name), "scenarios", "embedded")
-    d_ref, d_float = cmp.differences(ref, double), cmp.differences(double, single)
-    d_py = cmp.differences(py, double)
+    double = run_c(scenario(name), "scenarios", "double", lib=lib_d)
+    single = run_c(scenario(name), "scenarios", "float", lib=lib_f)
+    py = run_epahrs(scenario(name), "scenarios", "embedded")
+    d_ref, d_float = differences(ref, double), differences(double, single)
+    d_py = differences(py, double)
     print(f"{name}: C double vs IPOPT {d_ref['max_angle_diff_deg']:.1e}°; vs Python {d_py['max_quat_diff']:.1e}; "
           f"float vs double {d_float['max_quat_diff']:.1e} ({d_float['max_angle_diff_deg']:.1e}°)")
     assert d_py["max_quat_diff"] <= 1e-12  # the same kernels and the same solver loop
@@ -155,9 +164,9 @@ def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, 
     finite, as the Python estimator does). The spline's extrapolation
     ``2 x_k − x_{k−1}`` amplifies rounding."""
     scn = scenario("paper-sim")
-    c = cmp.c_run(scn, config, "double", lib=build("double"))
-    py = cmp.reference_run(scn, config, "embedded")
-    d = cmp.differences(py, c)
+    c = run_c(scn, config, "double", lib=build("double"))
+    py = run_epahrs(scn, config, "embedded")
+    d = differences(py, c)
     print(f"{config}: C vs Python {d['max_quat_diff']:.1e} (q), {d['max_accel_diff']:.1e} (a)")
     assert d["max_quat_diff"] <= bound and d["max_accel_diff"] <= 100 * bound
 
@@ -227,7 +236,7 @@ def test_sanitized_harness_runs_both_scenarios(tmp_path):
         assert run.returncode == 0 and run.stderr == "", run.stderr
         out = np.loadtxt(run.stdout.splitlines(), delimiter=",")
         assert out.shape == (len(rec.t), model.nx + model.build().ns + 1) and np.all(out[:, -1] == 0)
-        q, a, b = cmp.c_run(scn, "scenarios", "double", lib=build("double"))
+        q = run_c(scn, "scenarios", "double", lib=build("double")).q
         assert np.abs(out[:, 0:4] - q).max() <= 1e-12
 
 

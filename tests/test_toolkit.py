@@ -532,9 +532,9 @@ def test_compare_a_model_on_the_users_own_log(tmp_path):
     # measured 1.2e-6° and 0: a skipped sample handled differently by one engine is degrees off
     assert data["max_angle_diff_deg"] <= 1e-5 and data["max_state_diff_vs_python"] <= 1e-10
     assert "log, frame ENU" in res.stdout
-    bad = subprocess.run([sys.executable, "-m", "epahrs.cli", "compare", "--input", "log.csv"], cwd=tmp_path,
-                         capture_output=True, text=True)
-    assert bad.returncode == 2 and "--input is for a model's comparison" in bad.stderr
+    builtin = subprocess.run([sys.executable, "-m", "epahrs.cli", "compare", "--input", "log.csv", "--samples", "100",
+                              "--param", "tau_acc=2"], cwd=tmp_path, capture_output=True, text=True)
+    assert builtin.returncode == 0 and "model epahrs: " in builtin.stdout, builtin.stderr  # the built-in model
 
 
 GATED_MODEL = textwrap.dedent('''

@@ -27,10 +27,10 @@ whose ``dt`` changes every time (a jittery clock).
 - Attitude: the generated C (double) against the IPOPT-reference run on both
   scenarios (and on BROAD trials with ``data``).
 
-Both ``bench.c`` and ``timing.c`` start at the true attitude, every other block at 0.
-The same measurements run on the built-in library generated with the generic step
-(``epahrs perf --step generic``); a model's library (:func:`measure_model`, ``epahrs
-perf --model``) gets the instruction counts, flash and RAM.
+``bench.c`` starts at the true attitude, every other block at 0, ``timing.c`` at the
+true attitude (``init_attitude``). The same measurements run on the built-in library
+generated with the generic step (``epahrs perf --step generic``) and on any model's
+(``epahrs perf --model``).
 """
 
 from __future__ import annotations
@@ -299,21 +299,31 @@ def timing_rows(samples=None):
 
 
 def ns_per_update(gen, rows, q0, h, repeats=TIMING_REPEATS):
-    """Median ns per ``epahrs_update`` (double, gcc -O2) and the mean solver steps."""
+    """Median ns per ``PREFIX_update`` of the library in ``gen`` (double, gcc -O2) and the
+    mean solver steps (``timing.c`` with the library's C names; the start-up ramp off
+    where the model has a ``start_time``)."""
+    api = api_prefix(gen)
+    with open(os.path.join(HERE, "timing.c")) as fh:
+        source = c_prefixed(fh.read(), api)
+    with open(os.path.join(gen, "include", f"{api}.h")) as fh:
+        if " start_time;" not in fh.read():
+            source = source.replace("    config.start_time = 0;\n", "")
     with tempfile.TemporaryDirectory() as tmp:
-        lib = os.path.join(tmp, "libtiming.so")
-        run_tool(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-I" + os.path.join(gen, "include"),
-              os.path.join(HERE, "timing.c"), os.path.join(gen, "src", "epahrs.c"),
-              os.path.join(gen, "src", "epahrs_kernels_double.c"), "-lm", "-o", lib])
+        lib, src = os.path.join(tmp, "libtiming.so"), os.path.join(tmp, "timing.c")
+        with open(src, "w") as fh:
+            fh.write(source)
+        run_tool(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-I" + os.path.join(gen, "include"), src,
+                  os.path.join(gen, "src", f"{api}.c"), kernels_source(gen, "double"), "-lm", "-o", lib])
         dll = ctypes.CDLL(lib)
         dp = ctypes.POINTER(ctypes.c_double)
-        dll.epahrs_time_batch.argtypes = [dp, ctypes.c_long, dp, dp, ctypes.c_int, dp, ctypes.POINTER(ctypes.c_long)]
-        dll.epahrs_time_batch.restype = ctypes.c_int
+        fn = getattr(dll, f"{api}_time_batch")
+        fn.argtypes = [dp, ctypes.c_long, dp, dp, ctypes.c_int, dp, ctypes.POINTER(ctypes.c_long)]
+        fn.restype = ctypes.c_int
         ns = np.zeros(repeats)
         its = ctypes.c_long(0)
         rows_c, q0_c, h_c = (np.ascontiguousarray(a, dtype=float) for a in (rows, q0, h))
-        failures = dll.epahrs_time_batch(rows_c.ctypes.data_as(dp), len(rows), q0_c.ctypes.data_as(dp),
-                                         h_c.ctypes.data_as(dp), repeats, ns.ctypes.data_as(dp), ctypes.byref(its))
+        failures = fn(rows_c.ctypes.data_as(dp), len(rows), q0_c.ctypes.data_as(dp), h_c.ctypes.data_as(dp), repeats,
+                      ns.ctypes.data_as(dp), ctypes.byref(its))
     if failures:
         raise RuntimeError(f"{failures} updates failed in the timing run")
     return float(np.median(ns)), its.value / len(rows)
@@ -333,17 +343,17 @@ def vqf_ns_per_sample(rows, repeats=TIMING_REPEATS):
     return statistics.median(times)
 
 
-def angle_to_ipopt(broad_dir=None, progress=None):
-    """``{run: worst attitude difference (deg)}`` of the generated C (double) against
-    the IPOPT-reference run: both scenarios (scenarios preset) and, with ``broad_dir``,
-    the BROAD trials (default preset)."""
-    from ..evaluation import bench, data, metrics, scenarios
-    from .compare import c_run, reference_run
+def angle_to_ipopt(model, broad_dir=None, progress=None):
+    """``{run: worst attitude difference (deg)}`` of the model's C (double) against its
+    IPOPT run on both scenarios (scenarios preset, ``epahrs compare``) and, with
+    ``broad_dir``, of the built-in model's on the BROAD trials (default preset; against
+    the built-in Python estimator with IPOPT)."""
+    from ..evaluation import bench, data, metrics
+    from ..toolkit.compare import compare_model
 
     out = {}
     for name in ("paper-sim", "paper-exp"):
-        scn = scenarios.scenario(name)
-        out[name] = float(metrics.error_angles(c_run(scn)[0], reference_run(scn)[0])[0].max())
+        out[name] = compare_model(model, name)["max_angle_diff_deg"]
         if progress:
             progress(name)
     if broad_dir:
@@ -358,85 +368,61 @@ def angle_to_ipopt(broad_dir=None, progress=None):
     return out
 
 
+def builtin_model(step="closed_form"):
+    """The built-in model (``epahrs/models/default.py``) with the solver ``step``: its
+    closed form (what ``generated_c/`` holds) or the generic Gauss-Newton."""
+    from ..models.default import make
+
+    return make(closed_form=step == "closed_form")[0]
+
+
 @contextlib.contextmanager
-def fresh_generated_c(step="closed_form", model=None):
-    """``generated_c/`` as ``epahrs generate`` writes it today (``step``: the built-in
-    model's solver step; ``model``: another model's library instead), in a temporary
-    folder removed afterwards (the measurements build into it)."""
+def fresh_generated_c(model):
+    """The library ``epahrs generate`` writes today for ``model`` (for the built-in one,
+    ``generated_c/``), in a temporary folder removed afterwards (the measurements build
+    into it)."""
     from ..toolkit.codegen import generate
 
-    if model is None:
-        from ..models.default import make
-
-        model = make(closed_form=step == "closed_form")[0]
     with tempfile.TemporaryDirectory(prefix="epahrs_perf_") as tmp:
         gen = os.path.join(tmp, "generated_c")
         generate(model, gen)
         yield gen
 
 
-def _x86_figures(gen):
-    """Steady x86 instructions per update, double and float (none without valgrind)."""
-    if not shutil.which("valgrind"):
-        return {}
-    return {"x86_instructions_per_update": x86_instructions(gen, "double"),
-            "x86_instructions_per_update_float": x86_instructions(gen, "float")}
-
-
-def _size_figures(gen):
-    """The update's flash on the M4F (alone and the whole library) and the RAM; the
-    startup object built (:func:`_bench_elf`)."""
-    detail = ram(gen)
-    return {"m4f_update_flash_bytes": linked_flash(gen, "m4f", "update"),
-            "m4f_library_flash_bytes": library_flash(gen, "m4f"), "ram_detail": detail,
-            "ram_bytes": sum(detail.values())}
-
-
-def measure_model(model, progress=None):
-    """A toolkit model's figures: instructions per tracking update (x86 double and
-    float, M4F, M0), the flash of a program calling ``update`` alone, RAM."""
-    out = {"model": model.name}
-    with fresh_generated_c(model=model) as gen:
-        out.update(_x86_figures(gen))
-        if shutil.which("arm-none-eabi-gcc"):
-            _bench_elf(gen, "m4f")  # also builds the startup object the flash builds link
-            out.update(_size_figures(gen))
-            if shutil.which("qemu-system-arm"):
-                for target in ("m4f", "m0"):
-                    out[f"{target}_instructions_per_update"] = arm_instructions(gen, target)
-        if progress:
-            progress("instructions, sizes")
-    return out
-
-
-def measure(gen=None, broad_dir=None, progress=None, step="closed_form"):
-    """All figures (tools that are not installed give ``None``), on ``gen`` or on a
-    fresh ``generated_c/`` with the solver ``step``."""
-    if gen is None:
-        with fresh_generated_c(step) as fresh:
-            return measure(fresh, broad_dir, progress)
+def measure(model, broad_dir=None, progress=None):
+    """All figures of ``model``'s library (tools that are not installed give ``None``):
+    instructions per tracking update (x86 double and float, M4F, M0; the first update
+    and a new ``dt`` at every update), wall time beside VQF's, flash, RAM, and the
+    distance to IPOPT (:func:`angle_to_ipopt`)."""
     out = {key: None for key in ("x86_instructions_per_update", "x86_instructions_per_update_float",
                                  "m4f_instructions_per_update", "m0_instructions_per_update",
                                  "m4f_flash_bytes", "m4f_update_flash_bytes", "m4f_library_flash_bytes", "m0_flash_bytes",
                                  "ram_bytes")}
-    out.update(_x86_figures(gen))
-    rows, q0, h, _ = timing_rows()
-    out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
-    out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
-    out["timing_samples"] = len(rows)
-    if shutil.which("arm-none-eabi-gcc"):
-        for target in ("m4f", "m0"):
-            _bench_elf(gen, target)  # also builds the startup object the flash builds link
-            out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
-        out.update(_size_figures(gen))
-        if shutil.which("qemu-system-arm"):
+    out["model"] = model.name
+    with fresh_generated_c(model) as gen:
+        if shutil.which("valgrind"):
+            out["x86_instructions_per_update"] = x86_instructions(gen, "double")
+            out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+        rows, q0, h, _ = timing_rows()
+        out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
+        out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
+        out["timing_samples"] = len(rows)
+        if shutil.which("arm-none-eabi-gcc"):
             for target in ("m4f", "m0"):
-                out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
-                    arm_instructions(gen, target, first=True)
-                out[f"{target}_instructions_new_dt"] = arm_instructions(gen, target, new_dt=True)
+                _bench_elf(gen, target)  # also builds the startup object the flash builds link
+                out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
+            detail = ram(gen)
+            out.update({"m4f_update_flash_bytes": linked_flash(gen, "m4f", "update"),
+                        "m4f_library_flash_bytes": library_flash(gen, "m4f"), "ram_detail": detail,
+                        "ram_bytes": sum(detail.values())})
+            if shutil.which("qemu-system-arm"):
+                for target in ("m4f", "m0"):
+                    out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
+                        arm_instructions(gen, target, first=True)
+                    out[f"{target}_instructions_new_dt"] = arm_instructions(gen, target, new_dt=True)
     if progress:
         progress("instructions, time, sizes")
-    out["angle_to_ipopt_deg"] = angle_to_ipopt(broad_dir, progress)
+    out["angle_to_ipopt_deg"] = angle_to_ipopt(model, broad_dir, progress)
     out["max_angle_diff_to_ipopt_deg"] = max(out["angle_to_ipopt_deg"].values())
     return out
 
