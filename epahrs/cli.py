@@ -67,7 +67,7 @@ def _compare_model(args, model):
     """``epahrs compare``: the model's C (the built-in's, ``generated_c/``, without
     ``--model``) against its IPOPT reference and its Python run."""
     from .outputs import write_json
-    from .toolkit.compare import TOLERANCE_VS_PYTHON, compare_model
+    from .toolkit.compare import compare_model, format_comparison
 
     log = None
     if args.input:
@@ -77,15 +77,7 @@ def _compare_model(args, model):
     r = compare_model(model, args.scenario, args.real, args.config, args.samples, params=_model_params(args, model),
                       log=log)
     where = f"{log.name}, frame {log.frame}" if log else f"{args.scenario}, preset {args.config}"
-    print(f"model {model.name}: generated C ({args.real}) vs its IPOPT reference and its Python Gauss-Newton run, "
-          f"{where}, {r['samples']} samples")
-    print(f"  worst attitude difference, C vs IPOPT       {r['max_angle_diff_deg']:.3e} deg "
-          f"(tolerance {r['tolerance_deg']:g})")
-    print(f"  worst attitude difference, Python vs IPOPT  {r['max_angle_diff_python_vs_ipopt_deg']:.3e} deg")
-    print(f"  largest quaternion difference, C vs Python  {r['max_quat_diff_vs_python']:.3e}"
-          + (f" (whole state {r['max_state_diff_vs_python']:.3e}, tolerance {TOLERANCE_VS_PYTHON:g})"
-             if args.real == "double" else ""))
-    print(f"  {'OK' if r['ok'] else 'FAIL'}")
+    print(format_comparison(r, where))
     if args.json:
         write_json(r, args.json)
     return 0 if r["ok"] else 1
@@ -96,7 +88,7 @@ def _compare(args):
 
 
 def _perf(args):
-    from .codegen.perf import measure
+    from .codegen.perf import format_figures, measure
     from .outputs import write_json
 
     if args.profile:
@@ -109,76 +101,49 @@ def _perf(args):
     progress = None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr))
     r = measure(model, broad_dir=args.data, progress=progress)
 
-    def fmt(v, unit=""):
-        return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
-
     step = "" if args.model else f", {args.step.replace('_', ' ')} step"
-    print(f"one {model.name}_update of the model {model.name} (tracking, paper-sim samples{step}; "
-          "see epahrs/codegen/perf.py):")
-    print(f"  x86-64 gcc -O2, double, instructions (callgrind)   {fmt(r['x86_instructions_per_update'])}")
-    print(f"  x86-64 gcc -O2, float, instructions (callgrind)    {fmt(r['x86_instructions_per_update_float'])}")
-    print(f"  x86-64 gcc -O2, double, wall time (median of runs) {r['ns_per_update']:.0f} ns"
-          f"   (VQF updateBatch on the same samples: {r['vqf_ns_per_sample']:.0f} ns/sample)")
-    print(f"  Gauss-Newton steps per update (mean)               {r['iterations_per_update']:.3f}")
-    print(f"  Cortex-M4F -Os, float, instructions (QEMU trace)   {fmt(r['m4f_instructions_per_update'])}")
-    print(f"  Cortex-M0 -Os, float, instructions (QEMU trace)    {fmt(r['m0_instructions_per_update'])}")
-    if r.get("m0_instructions_first_update") is not None:
-        print(f"  the first update, or one with a new dt (its constants): M4F "
-              f"{fmt(r['m4f_instructions_first_update'])}, M0 {fmt(r['m0_instructions_first_update'])}")
-        print(f"  a new dt at every update (a jittery clock): M4F {fmt(r['m4f_instructions_new_dt'])}, "
-              f"M0 {fmt(r['m0_instructions_new_dt'])}")
-    print(f"flash, float -Os, config_default + init_attitude + update linked: M4F {fmt(r['m4f_flash_bytes'], ' B')}, "
-          f"M0 {fmt(r['m0_flash_bytes'], ' B')}; update alone M4F {fmt(r['m4f_update_flash_bytes'], ' B')}; "
-          f"whole library M4F {fmt(r['m4f_library_flash_bytes'], ' B')}")
-    if r.get("ram_detail"):
-        d = r["ram_detail"]
-        print(f"RAM (float, M4F): state {d['state']} B + peak stack of the update {d['stack']} B = {r['ram_bytes']} B")
-    print("worst attitude difference, generated C (double) vs IPOPT run:")
-    for name, deg in r["angle_to_ipopt_deg"].items():
-        print(f"  {name:<40} {deg:.1e} deg")
+    print(format_figures(r, f"one {model.name}_update of the model {model.name} (tracking, paper-sim samples{step}; "
+                            "see epahrs/codegen/perf.py):"))
     if args.json:
         write_json(r, args.json)
     return 0
 
 
 def _perf_batch(args):
-    from .codegen.perf import batch_figures
+    from .codegen.perf import batch_figures, format_batch
     from .outputs import write_json
 
     r = batch_figures(args.batch, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
-    print(f"a CSV log of {r['samples']:,} samples (1 kHz, ±5 % jitter, 1 % dropped), {r['file_mb']:.0f} MB:")
-    print(f"  epahrs run (C engine, double): {r['run_seconds']:.2f} s wall, peak memory {r['run_peak_mb']:.0f} MB "
-          f"({r['run_peak_mb'] / r['file_mb']:.1f}x the file)")
-    print(f"  CModel.run_log (the rule of epahrs run, in C): {r['run_log_samples_per_s']:,.0f} samples/s")
+    print(format_batch(r))
     if args.json:
         write_json(r, args.json)
     return 0
 
 
 def _perf_profile(args):
-    from .codegen.perf import SOFT_FLOAT_ARITHMETIC, arm_profile, fresh_generated_c, library_routine
+    from .codegen.perf import arm_profile, format_profile, fresh_generated_c
     from .outputs import write_json
 
-    with fresh_generated_c(_model_or_builtin(args)) as gen:
+    model = _model_or_builtin(args)
+    with fresh_generated_c(model) as gen:
         r = arm_profile(gen, args.profile)
-    total = sum(r["functions"].values())
-    print(f"one epahrs_update on {args.profile} (float, -Os, QEMU trace, tracking): {total:,.0f} instructions")
-    print("by function of the library, with the routines it calls:")
-    for name, n in r["owners"].items():
-        print(f"  {name:<32} {n:9,.0f}  {100 * n / total:5.1f} %")
-    print("library routines: calls per update, instructions per call:")
-    for name, n in r["functions"].items():
-        if name in r["calls"] and library_routine(name):
-            print(f"  {name:<32} {r['calls'][name]:7,.1f}  {n / r['calls'][name]:7.1f}")
-    if r["operations"]:
-        symbols = dict(zip(SOFT_FLOAT_ARITHMETIC, "×+−÷√"))
-        print("floating-point library calls per update (soft float, sqrtf), by function of the library:")
-        for name, ops in r["operations"].items():
-            detail = ", ".join(f"{ops[k]:,.0f} {sym}" for k, sym in symbols.items() if k in ops)
-            print(f"  {name:<32} {sum(ops.values()):7,.0f}  ({detail})")
+    print(format_profile(r, args.profile, model.name))
     if args.json:
         write_json(r, args.json)
     return 0
+
+
+def _library(args, tmp):
+    """The folder of the C library to fuzz or run long: ``--model``'s, generated into
+    ``tmp``, or None for the built-in model's ``generated_c/``."""
+    model = _model(args)
+    if model is None:
+        return None
+    from .toolkit.codegen import generate
+
+    gen = os.path.join(tmp, model.name)
+    generate(model, gen, examples=False)
+    return gen
 
 
 def _fuzz(args):
@@ -187,39 +152,27 @@ def _fuzz(args):
     from .codegen import robustness
     from .outputs import write_json
 
-    model = _model(args)
     with tempfile.TemporaryDirectory() as tmp:
-        gen = None
-        if model is not None:  # the model's library and its fuzz harness
-            from .toolkit.codegen import generate
-
-            gen = os.path.join(tmp, model.name)
-            generate(model, gen, examples=False)
+        gen = _library(args, tmp)
         if args.libfuzzer:
             r = robustness.libfuzzer(args.libfuzzer, args.real, gen=gen)
         else:
             r = robustness.fuzz(args.execs, args.seed, args.real, gen=gen)
-    if args.libfuzzer:
-        print(f"libFuzzer ({args.real}, ASan+UBSan): {r['executions']:,} executions in {r['seconds']} s, "
-              f"coverage {r['coverage']}, no violation")
-    else:
-        print(f"seeded fuzz ({args.real}, ASan+UBSan, seed {args.seed}): {r['executions']:,.0f} executions, "
-              f"{r['accepted']:,.0f} calls accepted, {r['rejected']:,.0f} rejected with the state unchanged; "
-              f"worst | |q| - 1 | {r['worst_norm_error']:.1e}; no violation")
+    print(robustness.format_fuzz(r))
     if args.json:
         write_json(r, args.json)
     return 0
 
 
 def _longrun(args):
+    import tempfile
+
     from .codegen import robustness
     from .outputs import write_json
 
-    r = robustness.longrun(args.updates, args.real, args.seed)
-    print(f"{r['updates']:,.0f} updates ({r['hours']:.2f} h at 285.7 Hz, {args.real}): rejected {r['rejected']:.0f}, "
-          f"non-finite {r['nonfinite']:.0f}, max | |q| - 1 | {r['max_norm_deviation']:.2e}, max |bias| "
-          f"{r['max_abs_bias']:.4f} rad/s (true 0.02), final bias error {r['final_bias_error']:.4f} rad/s, "
-          f"attitude error max {r['max_error_deg']:.2f} deg, RMS {r['rms_error_deg']:.2f} deg")
+    with tempfile.TemporaryDirectory() as tmp:
+        r = robustness.longrun(args.updates, args.real, args.seed, gen=_library(args, tmp))
+    print(robustness.format_longrun(r))
     if args.json:
         write_json(r, args.json)
     return 0
@@ -470,6 +423,7 @@ def build_parser():
     lr.add_argument("--updates", type=int, default=10_000_000, help="default 10000000 (~9.7 h at 285.7 Hz)")
     lr.add_argument("--real", choices=["double", "float"], default="float")
     lr.add_argument("--seed", type=int, default=0)
+    lr.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     lr.add_argument("--json", metavar="FILE")
     lr.set_defaults(func=_longrun)
     torque = sub.add_parser("torque", help="driver-torque estimator (eq. 23): symbolic, python-control, C")

@@ -490,3 +490,63 @@ def batch_figures(samples=1_000_000, progress=None):
         rates.append((len(log) - 1) / (time.perf_counter() - t0))
     out["run_log_samples_per_s"] = max(rates)
     return out
+
+
+def _count(v, unit=""):
+    return "n/a (tool missing)" if v is None else f"{v:,.0f}{unit}"
+
+
+def format_figures(r, title):
+    """What ``epahrs perf`` prints of :func:`measure`'s figures ``r``, under ``title``."""
+    lines = [title,
+             f"  x86-64 gcc -O2, double, instructions (callgrind)   {_count(r['x86_instructions_per_update'])}",
+             f"  x86-64 gcc -O2, float, instructions (callgrind)    {_count(r['x86_instructions_per_update_float'])}",
+             f"  x86-64 gcc -O2, double, wall time (median of runs) {r['ns_per_update']:.0f} ns"
+             f"   (VQF updateBatch on the same samples: {r['vqf_ns_per_sample']:.0f} ns/sample)",
+             f"  Gauss-Newton steps per update (mean)               {r['iterations_per_update']:.3f}",
+             f"  Cortex-M4F -Os, float, instructions (QEMU trace)   {_count(r['m4f_instructions_per_update'])}",
+             f"  Cortex-M0 -Os, float, instructions (QEMU trace)    {_count(r['m0_instructions_per_update'])}"]
+    if r.get("m0_instructions_first_update") is not None:
+        lines += [f"  the first update, or one with a new dt (its constants): M4F "
+                  f"{_count(r['m4f_instructions_first_update'])}, M0 {_count(r['m0_instructions_first_update'])}",
+                  f"  a new dt at every update (a jittery clock): M4F {_count(r['m4f_instructions_new_dt'])}, "
+                  f"M0 {_count(r['m0_instructions_new_dt'])}"]
+    lines.append(f"flash, float -Os, config_default + init_attitude + update linked: M4F "
+                 f"{_count(r['m4f_flash_bytes'], ' B')}, M0 {_count(r['m0_flash_bytes'], ' B')}; update alone M4F "
+                 f"{_count(r['m4f_update_flash_bytes'], ' B')}; whole library M4F "
+                 f"{_count(r['m4f_library_flash_bytes'], ' B')}")
+    if r.get("ram_detail"):
+        d = r["ram_detail"]
+        lines.append(f"RAM (float, M4F): state {d['state']} B + peak stack of the update {d['stack']} B = "
+                     f"{r['ram_bytes']} B")
+    lines.append("worst attitude difference, generated C (double) vs IPOPT run:")
+    lines += [f"  {name:<40} {deg:.1e} deg" for name, deg in r["angle_to_ipopt_deg"].items()]
+    return "\n".join(lines)
+
+
+def format_batch(r):
+    """What ``epahrs perf --batch`` prints of :func:`batch_figures`' ``r``."""
+    return "\n".join([
+        f"a CSV log of {r['samples']:,} samples (1 kHz, ±5 % jitter, 1 % dropped), {r['file_mb']:.0f} MB:",
+        f"  epahrs run (C engine, double): {r['run_seconds']:.2f} s wall, peak memory {r['run_peak_mb']:.0f} MB "
+        f"({r['run_peak_mb'] / r['file_mb']:.1f}x the file)",
+        f"  CModel.run_log (the rule of epahrs run, in C): {r['run_log_samples_per_s']:,.0f} samples/s"])
+
+
+def format_profile(r, target, name="epahrs"):
+    """What ``epahrs perf --profile`` prints of :func:`arm_profile`'s ``r`` for the
+    library whose C names start with ``name``."""
+    total = sum(r["functions"].values())
+    lines = [f"one {name}_update on {target} (float, -Os, QEMU trace, tracking): {total:,.0f} instructions",
+             "by function of the library, with the routines it calls:"]
+    lines += [f"  {fn:<32} {n:9,.0f}  {100 * n / total:5.1f} %" for fn, n in r["owners"].items()]
+    lines.append("library routines: calls per update, instructions per call:")
+    lines += [f"  {fn:<32} {r['calls'][fn]:7,.1f}  {n / r['calls'][fn]:7.1f}" for fn, n in r["functions"].items()
+              if fn in r["calls"] and library_routine(fn)]
+    if r["operations"]:
+        symbols = dict(zip(SOFT_FLOAT_ARITHMETIC, "×+−÷√"))
+        lines.append("floating-point library calls per update (soft float, sqrtf), by function of the library:")
+        for fn, ops in r["operations"].items():
+            detail = ", ".join(f"{ops[k]:,.0f} {sym}" for k, sym in symbols.items() if k in ops)
+            lines.append(f"  {fn:<32} {sum(ops.values()):7,.0f}  ({detail})")
+    return "\n".join(lines)

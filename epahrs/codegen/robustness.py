@@ -85,3 +85,23 @@ def longrun(updates=10_000_000, real="float", seed=0, gen=None, timeout=7200):
         _compile(gen, "longrun", real, ["-O2"], exe)
         out = run_tool([exe, updates, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed}
+
+
+def format_fuzz(r):
+    """What ``epahrs fuzz`` prints of :func:`fuzz`'s or :func:`libfuzzer`'s ``r``."""
+    if r["driver"] == "libfuzzer":
+        return (f"libFuzzer ({r['real']}, ASan+UBSan): {r['executions']:,} executions in {r['seconds']} s, "
+                f"coverage {r['coverage']}, no violation")
+    return (f"seeded fuzz ({r['real']}, ASan+UBSan, seed {r['seed']}): {r['executions']:,.0f} executions, "
+            f"{r['accepted']:,.0f} calls accepted, {r['rejected']:,.0f} rejected with the state unchanged; "
+            f"worst | |q| - 1 | {r['worst_norm_error']:.1e}; no violation")
+
+
+def format_longrun(r):
+    """What ``epahrs longrun`` prints of :func:`longrun`'s ``r`` (the bias figures for a
+    model with a bias block or signal)."""
+    bias = (f"max |bias| {r['max_abs_bias']:.4f} rad/s (true 0.02), final bias error {r['final_bias_error']:.4f} "
+            "rad/s, " if "max_abs_bias" in r else "")
+    return (f"{r['updates']:,.0f} updates ({r['hours']:.2f} h at 285.7 Hz, {r['real']}): rejected {r['rejected']:.0f}, "
+            f"non-finite {r['nonfinite']:.0f}, max | |q| - 1 | {r['max_norm_deviation']:.2e}, {bias}"
+            f"attitude error max {r['max_error_deg']:.2f} deg, RMS {r['rms_error_deg']:.2f} deg")

@@ -94,3 +94,18 @@ def compare_model(model, scenario="paper-sim", real="double", config="scenarios"
     out["ok"] = out["max_angle_diff_deg"] <= TOLERANCE_DEG[real] and (
         real == "float" or out["max_state_diff_vs_python"] <= TOLERANCE_VS_PYTHON)
     return out
+
+
+def format_comparison(r, where):
+    """What ``epahrs compare`` prints of :func:`compare_model`'s ``r`` (``where``: the
+    scenario and preset, or the log)."""
+    state = (f" (whole state {r['max_state_diff_vs_python']:.3e}, tolerance {TOLERANCE_VS_PYTHON:g})"
+             if r["real"] == "double" else "")
+    return "\n".join([
+        f"model {r['model']}: generated C ({r['real']}) vs its IPOPT reference and its Python Gauss-Newton run, "
+        f"{where}, {r['samples']} samples",
+        f"  worst attitude difference, C vs IPOPT       {r['max_angle_diff_deg']:.3e} deg "
+        f"(tolerance {r['tolerance_deg']:g})",
+        f"  worst attitude difference, Python vs IPOPT  {r['max_angle_diff_python_vs_ipopt_deg']:.3e} deg",
+        f"  largest quaternion difference, C vs Python  {r['max_quat_diff_vs_python']:.3e}{state}",
+        f"  {'OK' if r['ok'] else 'FAIL'}"])
