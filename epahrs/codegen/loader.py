@@ -1,8 +1,8 @@
 """Build generated C with the system compiler and load it back into Python.
 
-What every ctypes driver shares (:class:`CApi`, the compiler, the cache), the folders
-``generated_c/`` and ``generated_torque/`` of a checkout (else generated into the cache),
-the torque estimator's driver (:class:`CTorqueEstimator`), and :func:`external_kernel`,
+What every ctypes driver shares (:class:`CApi`, the compiler, the cache, a checkout's
+folders), the torque estimator's library (``generated_torque/``) and driver
+(:class:`CTorqueEstimator`), and :func:`external_kernel`,
 a generated kernel loaded as a CasADi Function (``casadi.external``) to compare it
 output by output with its source. A model's library (the built-in's ``generated_c/``
 included) is driven by ``toolkit.loader.CModel``.
@@ -124,11 +124,10 @@ def build_torque(real="double", source_dir=None, build_dir=None):
 
 
 def build_kernels_for_casadi(source_dir, build_dir=None):
-    """The double kernels of a library in ``source_dir`` (``generated_c/``) alone, with ``casadi_int`` as CasADi's own
-    ``long long``, so that ``casadi.external`` can load them (same arithmetic as the
-    product build)."""
-    src = source_dir
-    return _compile([os.path.join(src, "src", "epahrs_kernels_double.c")],
+    """The double kernels of the library in ``source_dir`` (``generated_c/``) alone, with
+    ``casadi_int`` as CasADi's own ``long long``, so that ``casadi.external`` can load
+    them (same arithmetic as the product build)."""
+    return _compile([os.path.join(source_dir, "src", "epahrs_kernels_double.c")],
                     ["-O2", "-Dcasadi_int=long long"], "epahrs_kernels_casadi", build_dir)
 
 
