@@ -179,11 +179,10 @@ def _longrun(args):
 
 
 def _torque(args):
-
-    from .evaluation import plots
     from .codegen.loader import c_compiler_available
+    from .evaluation import plots
+    from .evaluation.torque import evaluate, format_figures
     from .outputs import write_json
-    from .evaluation.torque import evaluate
     from .symbolic.torque import default_estimator
 
     baked = default_estimator()
@@ -193,20 +192,7 @@ def _torque(args):
 
         c_runs = {r: (lambda glz, gm, r=r: CTorqueEstimator(r).run(glz, gm)) for r in ("double", "float")}
     figures, series = evaluate(m=args.m, p=args.p, c_runs=c_runs)
-    print(f"driver-torque estimator (eq. 23): G of relative degree {figures['relative_degree']}, "
-          f"G_c = ((1-p)/(z-p))^m with m = {figures['m']}, p = {figures['p']:g}; Ts = {figures['ts'] * 1e3:g} ms, "
-          f"{figures['samples']} samples")
-    print(f"  reconstruction error: rms {figures['rms_reconstruction_error']:.4f} N m, "
-          f"max {figures['max_reconstruction_error']:.4f} N m (at the steps, the lag of G_c)")
-    print(f"  steady-state error after a step: {figures['steady_state_error']:.2e} N m")
-    print(f"  lag of G_c: {figures['lag_s'] * 1e3:.2f} ms (DC group delay m Ts/(1-p)); "
-          f"step reaches 50 % after {figures['step_delay_50pct_s'] * 1e3:.1f} ms")
-    print(f"  max |symbolic - python-control|: {figures['max_diff_symbolic_vs_control']:.2e} N m")
-    if c_runs:
-        print(f"  max |generated C (double) - symbolic|: {figures['max_diff_generated_vs_symbolic']:.2e} N m")
-        print(f"  max relative |C float - C double|: {figures['max_rel_diff_generated_float']:.2e}")
-    else:
-        print("  generated C: not run (it is built for the default m and p, or no C compiler)")
+    print(format_figures(figures, c_ran=bool(c_runs)))
     if args.plot:
         os.makedirs(args.plot, exist_ok=True)
         print(f"  plot: {plots.torque_figure(series, figures, os.path.join(args.plot, 'torque.png'))}")

@@ -89,3 +89,23 @@ def evaluate(m=None, p=0.7, model=ColumnModel(), c_runs=None):
         out["max_rel_diff_generated_float"] = float(np.abs(y_f - y_d).max() / np.abs(y_d).max())
         series["c_double"], series["c_float"] = y_d, y_f
     return out, series
+
+
+def format_figures(figures, c_ran):
+    """What ``epahrs torque`` prints of :func:`evaluate`'s ``figures`` (``c_ran``: the
+    generated C was run beside them)."""
+    lines = [f"driver-torque estimator (eq. 23): G of relative degree {figures['relative_degree']}, "
+             f"G_c = ((1-p)/(z-p))^m with m = {figures['m']}, p = {figures['p']:g}; Ts = {figures['ts'] * 1e3:g} ms, "
+             f"{figures['samples']} samples",
+             f"  reconstruction error: rms {figures['rms_reconstruction_error']:.4f} N m, "
+             f"max {figures['max_reconstruction_error']:.4f} N m (at the steps, the lag of G_c)",
+             f"  steady-state error after a step: {figures['steady_state_error']:.2e} N m",
+             f"  lag of G_c: {figures['lag_s'] * 1e3:.2f} ms (DC group delay m Ts/(1-p)); "
+             f"step reaches 50 % after {figures['step_delay_50pct_s'] * 1e3:.1f} ms",
+             f"  max |symbolic - python-control|: {figures['max_diff_symbolic_vs_control']:.2e} N m"]
+    if c_ran:
+        lines += [f"  max |generated C (double) - symbolic|: {figures['max_diff_generated_vs_symbolic']:.2e} N m",
+                  f"  max relative |C float - C double|: {figures['max_rel_diff_generated_float']:.2e}"]
+    else:
+        lines.append("  generated C: not run (it is built for the default m and p, or no C compiler)")
+    return "\n".join(lines)
