@@ -66,8 +66,8 @@ def test_the_model_in_python_is_the_builtin_estimator(prediction):
 def test_the_model_c_is_the_builtin_estimator_on_broad(name):
     """The model's C (``generated_c/``) against ``epahrs.Estimator`` (the built-in's own
     kernels, ``symbolic.dynamics``, in Python), each preset, the first 3,000 samples of
-    each of the 8 BROAD trials: measured 8e-15 (default), 4e-14 (scenarios), 1e-14
-    (paper) per state component."""
+    each of the 8 BROAD trials: measured 1.5e-15 (default), 9.0e-16 (scenarios) and
+    2.9e-16 (paper) per state component."""
     worst = 0.0
     for log in _trials():
         n = 3000
@@ -85,7 +85,7 @@ def test_the_model_c_is_the_builtin_estimator_on_broad(name):
 @needs_broad
 def test_the_float_c_is_the_double_c_on_broad():
     """The float build against the double build, the 8 BROAD trials whole: measured
-    4.6e-6 per state component."""
+    7.5e-6 per state component."""
     worst = 0.0
     for log in _trials():
         x = {real: run_ours(log, config_preset("default", frame=log.frame), "c", real)[0] for real in ("double", "float")}
@@ -205,7 +205,7 @@ def test_the_model_bridges_as_the_builtin():
     """BROAD trial 02 (3,000 samples) with the magnetometer at every 10th sample only
     (NaN between, and a NaN gyro sample, which cannot be bridged): the model's C bridges
     and skips the same samples as the built-in Python estimator, with the same
-    estimates (measured 1e-14), and the model's Python ``propagate`` is its C's."""
+    estimates (measured 2.2e-16), and the model's Python ``propagate`` is its C's."""
     log = _trials()[0]
     n = 3000
     mag = log.mag[:n].copy()
@@ -254,7 +254,7 @@ def test_init_attitude_is_the_builtins():
     """Started at a given attitude and field (``epahrs_init_attitude``: every other
     block at its init, the signals at their start), the model's C and Python run as the
     built-in Python estimator started alike, 2,000 samples of BROAD trial 02 (measured
-    3e-15)."""
+    8.6e-15)."""
     from epahrs.toolkit.loader import CModel
 
     log = _trials()[0]
