@@ -368,14 +368,6 @@ def angle_to_ipopt(model, broad_dir=None, progress=None):
     return out
 
 
-def builtin_model(step="closed_form"):
-    """The built-in model (``epahrs/models/default.py``) with the solver ``step``: its
-    closed form (what ``generated_c/`` holds) or the generic Gauss-Newton."""
-    from ..models.default import make
-
-    return make(closed_form=step == "closed_form")[0]
-
-
 @contextlib.contextmanager
 def fresh_generated_c(model):
     """The library ``epahrs generate`` writes today for ``model`` (for the built-in one,
