@@ -14,7 +14,9 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
 
 One update is ``predict`` (the gyro; then ``spline`` unless the prediction is the gyro's)
 → ``measure`` → solve eq. 19 (IPOPT, or the embedded solver's loop over
-``problem.solve_step_function``) → ``correct``: the same kernels in C.
+``problem.solve_step_function``) → ``correct``. These are the built-in Python estimator's
+(``epahrs.Estimator``), the reference the tests hold the model file
+``epahrs/models/default.py`` (whose library is ``generated_c/``) against.
 """
 
 from __future__ import annotations
@@ -26,10 +28,9 @@ import casadi as ca
 import numpy as np
 
 from ..parameters import VECTOR_INDEX, VECTOR_NAMES
-from .initial import field_from_sample, triad
 from .problem import NX, frame_axes, step_constants
 from .quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
-                         rotate_unit_to_body, to_euler)
+                         rotate_unit_to_body)
 from .scalar import clamp, exp_neg, expm1, inverse_norm, smax, smin
 from .spline import extrapolation_coefficients
 
@@ -384,19 +385,6 @@ def initial_state(n, q, acc_lp, mag_norm=0):
 
 
 @functools.lru_cache(maxsize=None)
-def init_function(n):
-    """``(state, h) = init(acc, mag, p)``: TRIAD attitude and the reference field with
-    the dip of one sample (``p``'s ``h`` entries are not used)."""
-    acc, mag, p = ca.SX.sym("acc", 3), ca.SX.sym("mag", 3), ca.SX.sym("p", NP)
-    g, north = frame_vectors(p)
-    up = g * -inverse_norm(g)
-    h = field_from_sample(acc, mag, up, north)
-    q = triad(acc, mag, h, up)
-    return ca.Function("epahrs_kernel_init", [acc, mag, p], [initial_state(n, q, acc, ca.norm_2(mag)), h],
-                       ["acc", "mag", "p"], ["state", "h"])
-
-
-@functools.lru_cache(maxsize=None)
 def propagate_function(n, real="double"):
     """``state⁺ = propagate(state, gyr, dt, p)``: a sample whose accelerometer or
     magnetometer is unusable, bridged by the gyro alone: the attitude by the
@@ -409,21 +397,3 @@ def propagate_function(n, real="double"):
                      s[layout["time"]] + dt, s[layout["time"].stop:])
     return ca.Function("epahrs_kernel_propagate", [s, gyr, dt, p], [out], ["state", "gyr", "dt", "p"],
                        ["state_next"])
-
-
-@functools.lru_cache(maxsize=None)
-def init_attitude_function(n):
-    """``state = init_attitude(q, p)``: start at a given attitude (the accelerometer
-    low-pass at the gravity it implies)."""
-    q, p = ca.SX.sym("q", 4), ca.SX.sym("p", NP)
-    q_unit = normalize(q)
-    return ca.Function("epahrs_kernel_init_attitude", [q, p],
-                       [initial_state(n, q_unit, rotate_to_body(q_unit, -frame_vectors(p)[0]))],
-                       ["q", "p"], ["state"])
-
-
-@functools.lru_cache(maxsize=None)
-def euler_function():
-    """``(roll, pitch, yaw) = euler(q)``, ZYX, rad."""
-    q = ca.SX.sym("q", 4)
-    return ca.Function("epahrs_kernel_euler", [q], [to_euler(q)], ["q"], ["rpy"])
