@@ -1,15 +1,12 @@
-"""The bare-metal example of ``generated_c/examples/cortex-m``: its static files and
-an embedded sample sequence (the first samples of ``paper-sim``)."""
+"""The embedded sample sequence of a library's bare-metal example
+(``examples/cortex-m/samples.h``: the first samples of ``paper-sim``); the example's
+other files are templates of ``toolkit.codegen``."""
 
 from __future__ import annotations
-
-import os
 
 from ..evaluation import scenarios
 
 EXAMPLE_SAMPLES = 101
-_DIR = os.path.join(os.path.dirname(__file__), "templates", "cortex-m")
-_FILES = ("main.c", "bench.c", "startup.c", "link.ld", "Makefile")
 
 
 def sample_rows(samples=EXAMPLE_SAMPLES):
@@ -39,12 +36,3 @@ def samples_header(samples=EXAMPLE_SAMPLES):
         f"static const epahrs_real SAMPLES_H[3] = {_c_array(h)};\n"
         f"static const epahrs_real SAMPLES[SAMPLES_N][10] = {{\n{body}\n}};\n#endif\n"
     )
-
-
-def example_sources():
-    files = {}
-    for name in _FILES:
-        with open(os.path.join(_DIR, name)) as fh:
-            files[f"examples/cortex-m/{name}"] = fh.read()
-    files["examples/cortex-m/samples.h"] = samples_header()
-    return files
