@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 
-from .symbolic.problem import NX
 #: rad, the most the gyro may turn over one sample (the kinematic step's series is
 #: exact to ~1e-13 up to this): a longer ``dt`` is refused.
 MAX_TURN = 2 * math.pi
@@ -53,10 +52,3 @@ def finite_with_unit(state, q):
     generated C checks before it accepts a state."""
     q = state[q]
     return bool(np.all(np.isfinite(state))) and 0.999 < float(q @ q) < 1.001
-
-
-def valid_state(state, layout):
-    """:func:`finite_with_unit` of the built-in estimator's state (its last estimate's
-    quaternion), as ``epahrs.c`` checks before it accepts."""
-    end = layout["hist"].stop
-    return finite_with_unit(state, slice(end - NX, end - NX + 4))

@@ -3,7 +3,7 @@ and its presets.
 
 Every setting is independent of the sample rate: the corrections of eq. 19 are time
 constants (``tau_acc`` for the tilt, ``tau_mag`` for the heading), from which the
-per-sample weights follow at each ``Δt`` (``dynamics.constants``, ``docs/estimator.md``)::
+per-sample weights follow at each ``Δt`` (``time_weight``, ``docs/estimator.md``)::
 
     A = (e^(Δt/τ_acc) − 1)/4,   H = (e^(Δt/τ_mag) − 1)/4,   M = w_mag² A,   P = p_a²
 
@@ -16,9 +16,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import numpy as np
 
-from .parameters import BY_NAME, FIELD_NAMES, G0, PARAMETERS, RUNTIME, markdown_table
+from .parameters import BY_NAME, G0, PARAMETERS, markdown_table
 from .symbolic.sensors import gravity, magnetic_field
 
 
@@ -56,16 +55,6 @@ class _ConfigMethods:
         """Unit reference magnetic field in N for a dip in degrees."""
         return magnetic_field(self.frame, dip_deg)
 
-    def params(self, h):
-        """The runtime parameter vector (``parameters.VECTOR_NAMES``: the runtime
-        parameters as numbers, then the unit reference field ``h`` in N)."""
-        h = np.asarray(h, dtype=float).ravel()
-        if h.shape != (3,):
-            raise ValueError(f"h must have 3 components, got shape {h.shape}")
-        if not np.all(np.isfinite(h)):
-            raise ValueError(f"h is not finite: {h.tolist()}")
-        return np.array([p.number(getattr(self, p.name)) for p in RUNTIME] + list(h), dtype=float)
-
 
 def _doc():
     lines = ["Settings of the estimation-prediction AHRS, each rate-independent.", "", "Attributes:"]
@@ -79,7 +68,6 @@ Config = dataclasses.make_dataclass(
     "Config", [(p.name, object, dataclasses.field(default=p.default)) for p in PARAMETERS],
     bases=(_ConfigMethods,), frozen=True, namespace={"__doc__": _doc(), "__module__": __name__},
 )
-assert not set(FIELD_NAMES) & set(BY_NAME)
 
 #: The rate at which the paper states μ = ½ (its simulations run at 100 Hz).
 PAPER_RATE_HZ = 100.0

@@ -1,20 +1,20 @@
 """The estimator's parameters, each declared once: name, default, unit, range, one line.
 
 Everything else is made from :data:`PARAMETERS`: the :class:`~epahrs.Config` dataclass
-and its validation, the runtime parameter vector the kernels take, the C config struct
-(same names, same units), ``epahrs_config_check``, the ctypes structs of the loader
-and the presets table of the documentation (:func:`markdown_table`).
+and its validation, the built-in model's parameters (``epahrs/models/default.py``) and
+so its C config struct (same names, same units) and ``epahrs_config_check``, and the
+presets table of the documentation (:func:`markdown_table`).
 
 Every parameter is rate-independent: corrections are time constants in seconds,
 decays and low-passes too. The per-sample weights of eq. 19 are derived from them and
-``Δt`` where the update recomputes what depends on ``Δt`` (``dynamics.constants``;
-``docs/estimator.md``, "Rates").
+``Δt`` where the update recomputes what depends on ``Δt`` (``docs/estimator.md``,
+"Rates").
 
 Kinds: ``real`` (a float; in C ``epahrs_real``), ``enum`` (one of ``choices``; in C an
 ``int`` holding the index, with named constants), ``flag`` (a bool; in C an ``int`` 0 or
-1), ``count`` (an int; in C an ``int``). ``runtime=False`` marks a setting the kernels
-do not take: the spline length fixes the shape of the state (in C
-``EPAHRS_SPLINE_N``), the field's dip is read by ``Estimator.init`` only.
+1), ``count`` (an int; in C an ``int``). ``runtime=False`` marks a setting the update
+does not take, so no model declares it: the spline length fixes the shape of the
+state, the field's dip is read by ``Estimator.init`` only.
 """
 
 from __future__ import annotations
@@ -138,13 +138,6 @@ PARAMETERS = (
 )
 
 BY_NAME = {p.name: p for p in PARAMETERS}
-#: The runtime parameters, in the order of the runtime vector.
-RUNTIME = tuple(p for p in PARAMETERS if p.runtime)
-#: The runtime vector: the runtime parameters, then the unit reference field ``h`` (read
-#: at init, kept in the C state).
-FIELD_NAMES = ("h_x", "h_y", "h_z")
-VECTOR_NAMES = tuple(p.name for p in RUNTIME) + FIELD_NAMES
-VECTOR_INDEX = {name: i for i, name in enumerate(VECTOR_NAMES)}
 
 
 def markdown_table(presets):

@@ -5,9 +5,23 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import bench
+from epahrs.evaluation.methods import make_ours
 from epahrs.models.default import model
 from epahrs.toolkit.loader import build
+from epahrs.toolkit.logs import run_started
+
+
+class PerSample:
+    """An estimator without its batch entry point: ``run_started`` then runs the rule
+    one ``update`` or ``propagate`` call at a time."""
+
+    def __init__(self, est):
+        self.est = est
+
+    def __getattr__(self, name):
+        if name == "run_log":
+            raise AttributeError(name)
+        return getattr(self.est, name)
 
 
 @pytest.fixture(scope="module", params=["double", "float"])
@@ -30,12 +44,13 @@ def test_log_rule_in_c_equals_the_per_sample_rule(lib):
     mag[700] = 0.0
     gyr[[300, 2500]] = np.inf
     cfg = preset("default", bias_gain=0.2)  # the bias observer on
-    ests = [bench.make_estimator(cfg, "c", real, lib=path).init(acc=acc[0], mag=mag[0]) for _ in range(2)]
+    ests = [make_ours(cfg, "c", real, lib=path).init(acc=acc[0], mag=mag[0]) for _ in range(2)]
     ests[0].BATCH_CHUNK = 1001
-    x_c, b_c, report_c = bench.batch_run(ests[0], t, gyr, acc, mag)
-    x_p, b_p, report_p = bench.batch_run_per_sample(ests[1], t, gyr, acc, mag)
-    assert report_c.bridged == report_p.bridged == [100, 101, 700, 2000]
-    assert report_c.skipped == report_p.skipped == [300, 2500]
+    x_c, s_c, out_c = run_started(ests[0], t, gyr, acc, mag, signals=("bias",))
+    x_p, s_p, out_p = run_started(PerSample(ests[1]), t, gyr, acc, mag, signals=("bias",))
+    b_c, b_p = s_c["bias"], s_p["bias"]
+    assert np.flatnonzero(out_c == 1).tolist() == np.flatnonzero(out_p == 1).tolist() == [100, 101, 700, 2000]
+    assert np.flatnonzero(out_c == 2).tolist() == np.flatnonzero(out_p == 2).tolist() == [300, 2500]
     assert np.array_equal(x_c, x_p) and np.array_equal(b_c, b_p)
     assert np.abs(b_c).max() > 0  # the bias moved: the column is read
     assert bytes(ests[0].state) == bytes(ests[1].state)

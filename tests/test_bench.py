@@ -10,6 +10,8 @@ import pytest
 from epahrs import preset
 from epahrs.evaluation import bench, peers
 from epahrs.evaluation.data import Log, broad_trials, read_broad, read_csv
+from epahrs.models.default import model
+from epahrs.toolkit.logs import report
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BROAD = os.environ.get("EPAHRS_BROAD", os.path.join(ROOT, "..", "shared", "data", "broad"))
@@ -73,9 +75,11 @@ def test_batch_run_bridges_and_skips_isolated_bad_samples(engine):
     log.acc[100] = np.nan
     log.mag[200] = 0.0
     log.gyr[300] = np.inf
-    x, b, report = bench.run_ours(log, preset("default", frame="ENU"), engine=engine)
-    assert report.bridged == [100, 200] and report.skipped == [300]
-    assert "2 bridged by the gyro (first: 100, 200)" in str(report) and "1 skipped" in str(report)
+    x, signals, outcome = bench.run_ours(log, preset("default", frame="ENU"), engine=engine)
+    b = signals["bias"]
+    assert np.flatnonzero(outcome == 1).tolist() == [100, 200] and np.flatnonzero(outcome == 2).tolist() == [300]
+    text = report(model, log, x, outcome)
+    assert text.startswith("2 bridged by the gyro; 1 refused and skipped; the first, sample 100: acc is not finite"), text
     # bridged: the previous estimate turned by the bias-corrected gyro (eq. 9)
     expected = kinematics.step(x[99, :4], log.gyr[100] - b[99], log.t[100] - log.t[99])
     assert np.abs(x[100, :4] - expected).max() < 1e-12

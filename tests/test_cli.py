@@ -167,7 +167,8 @@ def test_command_runs_with_only_its_required_arguments(command, tmp_path):
     assert expected in res.stdout, res.stdout[-2000:]
     if command in CHECKS:
         CHECKS[command](res.stdout)
-    if command == "run":
+    if command == "run":  # the built-in model's blocks and its bias signal, by their declared columns
+        assert (tmp_path / "trial.est.csv").read_text().split("\n", 1)[0] == "t,qw,qx,qy,qz,ax,ay,az,bx,by,bz"
         est = np.loadtxt(tmp_path / "trial.est.csv", delimiter=",", skiprows=1)
         assert est.shape == (2000, 11)
     if command == "generate":

@@ -15,7 +15,7 @@ from epahrs import Estimator, preset
 from epahrs.codegen.torque import generate_torque
 from epahrs.codegen.loader import build_kernels_for_casadi, external_kernel
 from epahrs.evaluation import metrics, scenarios
-from epahrs.evaluation.methods import c_estimator, run_c, run_epahrs, scenario_config
+from epahrs.evaluation.methods import make_ours, run_c, run_epahrs, scenario_config
 from epahrs.models.default import model, params_of
 from epahrs.toolkit import ModelEstimator
 from epahrs.toolkit.codegen import KERNELS, generate
@@ -175,7 +175,7 @@ def test_c_init_and_getters_match_python():
     """The C's init against the built-in model's Python run and the Python estimator:
     the state, the signals, the Euler angles."""
     acc, mag = np.array([0.3, -0.2, -9.7]), np.array([20.0, 5.0, 38.0])
-    c = c_estimator(preset("scenarios"), "double", lib=build("double")).init(acc=acc, mag=mag)
+    c = make_ours(preset("scenarios"), "c", "double", lib=build("double")).init(acc=acc, mag=mag)
     py = ModelEstimator(model, params=params_of(preset("scenarios"))).init(acc=acc, mag=mag)
     builtin = Estimator("scenarios", solver="embedded").init(acc=acc, mag=mag)
     assert np.abs(c.estimate - py.x).max() <= 1e-12 and np.abs(np.array(c.state.s[:]) - py.s).max() <= 1e-12
@@ -189,13 +189,13 @@ def test_c_init_attitude_takes_the_direction_of_any_finite_nonzero_q_and_h(scale
     component: a quaternion or field of norm 1e-300 or 1e300 (whose squares under- or
     overflow) starts at its direction, as the fuzzer asks."""
     q, h = np.array([0.5, -0.5, 0.5, 0.5]), np.array([0.6, 0.0, 0.8])
-    c = c_estimator(preset("scenarios"), "double", lib=build("double")).init(q=scale * q, h=scale * h)
+    c = make_ours(preset("scenarios"), "c", "double", lib=build("double")).init(q=scale * q, h=scale * h)
     assert np.abs(c.quaternion - q).max() <= 1e-15 and np.abs(np.array(c.state.h[:]) - h).max() <= 1e-15
 
 
 @pytest.mark.parametrize("field,index", [("gyr", 0), ("acc", 1), ("mag", 2)])
 def test_c_rejects_bad_samples_and_keeps_its_state(field, index):
-    c = c_estimator(preset("scenarios"), "double", lib=build("double")).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
+    c = make_ours(preset("scenarios"), "c", "double", lib=build("double")).init(acc=[0, 0, -9.8], mag=[1, 0, 1])
     good = [np.array([0.01, 0.0, 0.0]), np.array([0, 0, -9.8]), np.array([1.0, 0, 1])]
     c.update(*good, 0.01)
     before = bytes(c.state)

@@ -39,10 +39,10 @@ def started(request):
     ],
 )
 def test_bad_sample_raises_and_leaves_state_unchanged(started, field, value, message):
-    before = (started.state.copy(), started.samples, started.prediction.copy())
+    before = (np.concatenate([started.x, started.s]), started.samples, started.prediction.copy())
     with pytest.raises(ValueError, match=f"sample 3: {message}"):
         started.update(**{**GOOD, field: value})
-    assert np.array_equal(started.state, before[0])
+    assert np.array_equal(np.concatenate([started.x, started.s]), before[0])
     assert started.samples == before[1]
     assert np.array_equal(started.prediction, before[2])
     started.update(**GOOD)  # and it goes on normally
@@ -97,8 +97,8 @@ def test_ned_and_enu_runs_are_the_same_motion():
     for frame, q0 in (("NED", q_ned0), ("ENU", quat.product(m, q_ned0))):
         rec = simulate(rate, lambda t: np.zeros(3), 5.0, 100.0, q0=q0, frame=frame, seed=3)
         est = Estimator(preset("default", frame=frame), solver="embedded")
-        est.init(acc=rec.acc[0], mag=rec.mag[0], gyr=rec.gyr[0])
-        out[frame] = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt).q
+        est.init(acc=rec.acc[0], mag=rec.mag[0])
+        out[frame] = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)["q"]
     mapped = np.array([quat.product(m, q) for q in out["NED"]])
     assert np.abs(metrics.error_angles(mapped, out["ENU"])[0]).max() < 1e-6
 
@@ -144,10 +144,6 @@ def test_config_rejects_more_out_of_range_fields(changes, field):
 
 def test_config_methods_check_their_arguments():
     cfg = preset("default")
-    with pytest.raises(ValueError, match="h must have 3 components"):
-        cfg.params([1.0, 0.0])
-    with pytest.raises(ValueError, match="h is not finite"):
-        cfg.params([np.nan, 0.0, 1.0])
     with pytest.raises(ValueError, match="unknown Config field"):
         cfg.replace(mu=0.5)
 

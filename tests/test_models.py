@@ -1,6 +1,6 @@
 """The built-in estimator as a toolkit model (``epahrs/models/default.py``): signals,
 a registered step and the staged kernels, held against the built-in Python estimator
-(``epahrs.Estimator``, its own formulation) and against the generic step; its C is
+(``tests/reference``, its formulation written out by hand) and against the generic step; its C is
 ``generated_c/`` (its cost budgets: ``test_perf.py``)."""
 
 import math
@@ -11,15 +11,16 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from epahrs import Estimator
 from epahrs.codegen.loader import c_compiler_available
 from epahrs.config import preset as config_preset
-from epahrs.evaluation.bench import batch_run_per_sample, run_ours
+from epahrs.evaluation.bench import run_ours
 from epahrs.evaluation.data import broad_trials, read_broad
-from epahrs.evaluation.methods import c_estimator
+from epahrs.evaluation.methods import make_ours
 from epahrs.models.default import make, model, preset
 from epahrs.toolkit import Model, ModelError, ModelEstimator, rotate_to_body, time_weight
 from epahrs.toolkit.derive import _random_point
+from epahrs.toolkit.logs import run_started
+from reference.estimator import Estimator as Reference
 
 BROAD = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "data", "broad")
 needs_cc = pytest.mark.skipif(not c_compiler_available(), reason="needs a C compiler")
@@ -49,13 +50,13 @@ def _python_runs(est_a, est_b, log, n):
 @needs_broad
 @pytest.mark.parametrize("prediction", ["gyro", "spline", "gyro+spline"])
 def test_the_model_in_python_is_the_builtin_estimator(prediction):
-    """The model file's Python estimator against ``epahrs.Estimator`` (its own
+    """The model file's Python estimator against the reference (``tests/reference``, its own
     kernels), the same prediction, sample and parameters: measured 4.9e-16 (gyro),
     1.5e-13 (spline: the spline's quaternion normalised once, not twice) and 4.7e-15."""
     log = _trials()[0]
     cfg = config_preset("default", frame=log.frame, prediction=prediction)
     ours = ModelEstimator(model, "embedded", {**_params("default", log), "prediction": prediction})
-    worst = _python_runs(Estimator(cfg, solver="embedded"), ours, log, 1500)
+    worst = _python_runs(Reference(cfg, solver="embedded"), ours, log, 1500)
     assert worst <= 1e-12
     assert np.abs(ours.signal("bias") - 0).max() < 1.0  # the signal getter reads a value, in rad/s
 
@@ -64,19 +65,18 @@ def test_the_model_in_python_is_the_builtin_estimator(prediction):
 @needs_broad
 @pytest.mark.parametrize("name", ["default", "scenarios", "paper"])
 def test_the_model_c_is_the_builtin_estimator_on_broad(name):
-    """The model's C (``generated_c/``) against ``epahrs.Estimator`` (the built-in's own
+    """The model's C (``generated_c/``) against the reference (``tests/reference``, the built-in's own
     kernels, ``symbolic.dynamics``, in Python), each preset, the first 3,000 samples of
     each of the 8 BROAD trials: measured 1.5e-15 (default), 9.0e-16 (scenarios) and
     2.9e-16 (paper) per state component."""
     worst = 0.0
     for log in _trials():
         n = 3000
-        c = c_estimator(config_preset(name, frame=log.frame)).init(acc=log.acc[0], mag=log.mag[0])
+        c = make_ours(config_preset(name, frame=log.frame)).init(acc=log.acc[0], mag=log.mag[0])
         x, _, outcome = c.run_log(log.t[:n], log.gyr[:n], log.acc[:n], log.mag[:n])
         assert not outcome.any()
-        ref, _, report = batch_run_per_sample(Estimator(config_preset(name, frame=log.frame), solver="embedded")
-                                              .init(acc=log.acc[0], mag=log.mag[0]),
-                                              log.t[:n], log.gyr[:n], log.acc[:n], log.mag[:n])
+        ref, _, _ = run_started(Reference(config_preset(name, frame=log.frame), solver="embedded")
+                                .init(acc=log.acc[0], mag=log.mag[0]), log.t[:n], log.gyr[:n], log.acc[:n], log.mag[:n])
         worst = max(worst, float(np.abs(ref - x).max()))
     assert worst <= 1e-12
 
@@ -213,12 +213,12 @@ def test_the_model_bridges_as_the_builtin():
     gyr = log.gyr[:n].copy()
     gyr[1234] = np.nan
     cfg = config_preset("default", frame=log.frame)
-    ref_x, _, report = batch_run_per_sample(Estimator(cfg, solver="embedded").init(acc=log.acc[0], mag=mag[0]),
-                                            log.t[:n], gyr, log.acc[:n], mag)
-    est = c_estimator(cfg).init(acc=log.acc[0], mag=mag[0])
+    ref_x, _, ref_outcome = run_started(Reference(cfg, solver="embedded").init(acc=log.acc[0], mag=mag[0]),
+                                        log.t[:n], gyr, log.acc[:n], mag)
+    est = make_ours(cfg).init(acc=log.acc[0], mag=mag[0])
     x, _, outcome = est.run_log(log.t[:n], gyr, log.acc[:n], mag)
-    assert np.flatnonzero(outcome == 1).tolist() == report.bridged
-    assert np.flatnonzero(outcome == 2).tolist() == report.skipped == [1234]
+    assert np.array_equal(outcome, ref_outcome)
+    assert np.flatnonzero(outcome == 2).tolist() == [1234]
     assert (outcome == 1).sum() == np.sum(np.arange(1, n) % 10 != 0) - 1
     assert np.abs(x - ref_x).max() <= 1e-12
     py = ModelEstimator(model, "embedded", _params("default", log)).init(acc=log.acc[0], mag=mag[0])
@@ -259,7 +259,7 @@ def test_init_attitude_is_the_builtins():
 
     log = _trials()[0]
     q0, h0 = np.array([0.9, 0.1, -0.2, 0.3]), np.array([0.0, 0.5, -0.8])
-    ref = Estimator(config_preset("default", frame=log.frame), solver="embedded").init(q=q0, h=h0)
+    ref = Reference(config_preset("default", frame=log.frame), solver="embedded").init(q=q0, h=h0)
     c = CModel(model, "double", _params("default", log)).init(q=q0, h=h0)
     py = ModelEstimator(model, "embedded", _params("default", log)).init(q=q0, h=h0)
     assert np.abs(c.signal("bias")).max() == 0 and c.signal("mag_norm")[0] == 0

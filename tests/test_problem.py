@@ -8,10 +8,10 @@ import pytest
 
 from epahrs import preset
 from epahrs.symbolic import quaternion as quat
-from epahrs.symbolic.dynamics import nominal_problem_function
-from epahrs.symbolic.problem import (_symbols, embedded_solve, gauss_newton_step, ipopt_solver, ldl_solve,
-                                     problem_functions, residuals)
+from epahrs.symbolic.problem import gauss_newton_step, ldl_solve
 from epahrs.symbolic.sensors import gravity, magnetic_field
+from reference.dynamics import nominal_problem_function, runtime_vector
+from reference.problem import _symbols, embedded_solve, ipopt_solver, problem_functions, residuals
 
 
 DT = 0.01  #: s, the sample period of the random problems
@@ -23,7 +23,7 @@ TAUS = (2.5, DT / np.log(2.0), DT / np.log(5.0))
 
 def problem(config, h, dt=DT):
     """The problem vector ``w`` of ``config`` at ``dt`` after the start-up."""
-    return np.array(nominal_problem_function()(dt, config.params(h))).ravel()
+    return np.array(nominal_problem_function()(dt, runtime_vector(config, h))).ravel()
 
 
 def random_problem(rng, config, prior_error_deg=3.0):

@@ -9,9 +9,10 @@ import pytest
 
 from epahrs import preset
 from epahrs.evaluation import data, metrics
-from epahrs.evaluation.methods import c_estimator
+from epahrs.evaluation.methods import make_ours
 from epahrs.symbolic import quaternion as quat
-from epahrs.symbolic.dynamics import MAX_STEPS_PER_TAU, nominal_problem_function
+from epahrs.symbolic.scalar import MAX_STEPS_PER_TAU
+from reference.dynamics import nominal_problem_function, runtime_vector
 
 RATES = (50.0, 100.0, 200.0, 400.0)
 Q_TRUE = quat.from_euler(0.2, -0.1, 0.7)
@@ -23,7 +24,7 @@ def step_response(config, error, times, part):
     """The estimate's ``part`` error (deg: ``"inclination"`` or ``"heading"``, the BROAD
     split) at ``times`` (s, increasing, from 0) after a start off the resting truth by
     the rotation vector ``error`` (in N), sensors noise-free."""
-    est = c_estimator(config, "double").init(q=quat.product(quat.from_rotvec(error), Q_TRUE), h=H)
+    est = make_ours(config, "c", "double").init(q=quat.product(quat.from_rotvec(error), Q_TRUE), h=H)
     acc, mag = quat.rotate_to_body(Q_TRUE, -G), quat.rotate_to_body(Q_TRUE, H)
     qs = [est.quaternion] + [est.update(np.zeros(3), acc, mag, dt)[:4] for dt in np.diff(times)]
     _, incl, head = metrics.error_angles(np.array(qs), np.tile(Q_TRUE, (len(qs), 1)))
@@ -112,7 +113,7 @@ def test_per_sample_weight_gives_the_decay():
     for tau in (1e-4, 1e-3, 0.05, 2.0, 100.0):
         for dt in (1 / 400, 1 / 50):
             cfg = preset("default", tau_acc=tau)
-            w = np.array(nominal_problem_function()(dt, cfg.params(H))).ravel()
+            w = np.array(nominal_problem_function()(dt, runtime_vector(cfg, H))).ravel()
             kept = 0.25 / (w[0] + 0.25)
             expected = math.exp(-min(dt / tau, MAX_STEPS_PER_TAU))
             assert kept == pytest.approx(expected, rel=1e-14 if dt <= tau else 1e-8, abs=0), (tau, dt)

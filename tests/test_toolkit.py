@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 from epahrs.codegen.loader import c_compiler_available
-from epahrs.symbolic import problem
 from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, rotate_to_body, time_weight
 from epahrs.toolkit.codegen import sources
 from epahrs.toolkit.compare import compare_model, runs
 from epahrs.toolkit.files import load_model
+from reference import problem
+from reference.dynamics import nominal_problem_function, runtime_vector
 
 needs_cc = pytest.mark.skipif(not c_compiler_available(), reason="needs a C compiler")
 
@@ -197,6 +198,21 @@ def test_bad_models_are_refused_naming_the_culprit():
 
     _refused(undetermined, "do not determine b")
 
+    def short_columns():
+        m, _ = _base()
+        m.vector("b", 3, columns=("bx", "by"))
+        return m
+
+    _refused(short_columns, "block 'b': columns must be 3 names")
+
+    def taken_columns():
+        m, _ = _base()
+        m.vector("b", 3, columns=("bx", "by", "bz"))
+        m.signal("lp", 3, columns=("bx", "u", "v"))
+        return m
+
+    _refused(taken_columns, "signal 'lp': columns .* take one of another block or signal")
+
     def no_quaternion():
         m = Model("broken")
         a = m.vector("a", 3)
@@ -304,7 +320,7 @@ def test_param_option_parses_by_kind():
 
 
 def test_estimator_takes_a_model():
-    from epahrs import Estimator
+    from epahrs import Estimator, preset
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
     est = Estimator(model=model, solver="embedded", params={"tau_bias": 50.0})
@@ -321,8 +337,13 @@ def test_estimator_takes_a_model():
     turned = quat.product(q0, quat.exp(0.5 * np.array([1e-4, 0, 0])))
     gain = 1 - np.exp(-0.01 / est.params[[p.name for p in model.parameters].index("tau_acc")])
     assert 0.9 * gain * 1e-4 <= quat.angle(quat.error(x[:4], turned)) <= 1.1 * gain * 1e-4
-    with pytest.raises(ValueError, match="give model= too"):
-        Estimator(params={"tau_acc": 1.0})
+    builtin = Estimator("scenarios", params={"tau_acc": 1.0})  # the built-in model: over the preset's
+    values = dict(zip([p.name for p in builtin.model.parameters], builtin.params))
+    assert values["tau_acc"] == 1.0 and values["bias_gain"] == preset("scenarios").bias_gain != 0
+    with pytest.raises(ValueError, match="model 'epahrs' has no parameter 'nope'"):
+        Estimator(params={"nope": 1.0})
+    with pytest.raises(ValueError, match="model 'bias_state' has no preset 'paper'"):
+        Estimator("paper", model=model)
 
 
 _BAD = [float("nan"), float("inf"), -float("inf"), 0.0, 1e300, -1e-300, 3.0]
@@ -373,13 +394,12 @@ def test_the_builtin_problem_declared_with_the_public_api():
     optimum is the built-in IPOPT's (``problem.ipopt_solver`` on the built-in's weights
     after the start-up ramp)."""
     from epahrs.config import preset
-    from epahrs.symbolic.dynamics import nominal_problem_function
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
     dt, h = 0.01, np.array([0.0, 0.5, -0.866])
     est = ModelEstimator(model, "ipopt", {"huber_acc": 1e9, "tau_acc": 0.05, "tau_mag": 0.2})
     cfg = preset("default", tau_acc=0.05, tau_mag=0.2)
-    w = np.array(nominal_problem_function()(dt, cfg.params(h))).ravel()
+    w = np.array(nominal_problem_function()(dt, runtime_vector(cfg, h))).ravel()
     builtin = problem.ipopt_solver()
     rng = np.random.default_rng(5)
     for _ in range(10):

@@ -2,7 +2,7 @@
 
 Counts are of tracking updates at a steady ``dt``: the first update (and any with a
 new ``dt``) also computes what depends only on ``dt`` and the config (the per-sample
-weights and decays, ``dynamics.constants``), reported apart, and so is an update
+weights and decays, ``NAME_kernel_constants``), reported apart, and so is an update
 whose ``dt`` changes every time (a jittery clock).
 
 - x86-64 instructions: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on
@@ -265,8 +265,6 @@ def ram(gen, target="m4f"):
                     where, size, _ = line.split("\t")
                     frames[where.rsplit(":", 1)[-1]] = int(size)
     api = api_prefix(gen)
-    with open(os.path.join(gen, "include", f"{api}.h")) as fh:
-        header = fh.read()
     # gcc inlines CasADi's casadi_fN into the kernel wrappers; count both if not.
     wrappers = max(v for k, v in frames.items() if "_kernel_" in k)
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
@@ -445,7 +443,7 @@ def batch_figures(samples=1_000_000, progress=None):
 
     from ..config import preset
     from ..evaluation.data import read_csv
-    from ..evaluation.methods import c_estimator
+    from ..evaluation.methods import make_ours
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="epahrs_batch_") as tmp:
@@ -473,7 +471,7 @@ def batch_figures(samples=1_000_000, progress=None):
         if progress:
             progress("epahrs run")
         log = read_csv(path)
-    est = c_estimator(preset("default"))
+    est = make_ours(preset("default"))
     rates = []
     for _ in range(3):
         est.init(acc=log.acc[0], mag=log.mag[0])

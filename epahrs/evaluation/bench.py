@@ -8,12 +8,11 @@ import time
 import numpy as np
 
 from ..config import preset
-from ..outputs import atomic_open
-from ..estimator import Estimator
 from ..symbolic import initial
+from ..toolkit.logs import run_log, run_started
 from . import data, metrics
 from .data import group_of
-from .methods import c_estimator, ekf_run
+from .methods import ekf_run, make_ours
 from .peers import PEERS, run_peer
 
 OURS = ("epahrs", "epahrs-paper")
@@ -32,91 +31,12 @@ def config_for(name, log, changes=None):
     return preset("paper", frame=log.frame)
 
 
-class RunReport:
-    """Bad samples of a batch run, with their first indices: ``bridged`` by the gyro
-    (accelerometer or magnetometer unusable), ``skipped`` (the gyro or dt unusable too:
-    estimate carried forward)."""
-
-    def __init__(self):
-        self.bridged, self.skipped = [], []
-
-    def __str__(self):
-        if not self.bridged and not self.skipped:
-            return "no bad sample"
-
-        def part(idx, what):
-            return f"{len(idx)} {what} (first: {', '.join(str(i) for i in idx[:5])})" if idx else ""
-
-        return "bad samples: " + "; ".join(p for p in (part(self.bridged, "bridged by the gyro"),
-                                                      part(self.skipped, "skipped, estimate carried forward")) if p)
-
-
-def make_estimator(config, engine="c", real="double", lib=None):
-    """The project's estimator: ``c`` the generated C of the built-in model
-    (``generated_c/``, ``real``; ``lib`` a library built from it), ``python`` the
-    embedded solver in Python, ``ipopt`` the reference."""
-    if engine == "c":
-        return c_estimator(config, real, lib)
-    if engine in ("python", "ipopt"):
-        return Estimator(config, solver="embedded" if engine == "python" else "ipopt")
-    raise ValueError(f"engine must be c, python or ipopt, got {engine!r}")
-
-
-def run_ours(log, config, engine="c", real="double", progress=None):
-    """The project's estimator (:func:`make_estimator`) on a log: TRIAD start on
-    sample 0, then :func:`batch_run`. Returns ``(x (N, 7), bias (N, 3), report)``."""
-    est = make_estimator(config, engine, real)
-    est.init(acc=log.acc[0], mag=log.mag[0])
-    return batch_run(est, log.t, log.gyr, log.acc, log.mag, progress)
-
-
-def batch_run(est, t, gyr, acc, mag, progress=None):
-    """A started estimator over samples 1… of a stream, by the rule of ``epahrs run``:
-    a sample with an unusable accelerometer or magnetometer is bridged by the gyro
-    (``propagate``), one with an unusable gyro or time step is skipped (estimate carried
-    forward, and the next accepted sample gets the time since the last accepted one);
-    both are counted in the report. Returns ``(x (N, 7), bias (N, 3), report)``, row 0
-    the start. The C engine runs the same rule in C (``CModel.run_log``), the
-    Python one :func:`batch_run_per_sample`."""
-    if not hasattr(est, "run_log"):
-        return batch_run_per_sample(est, t, gyr, acc, mag, progress)
-    x, signals, outcome = est.run_log(t, gyr, acc, mag, progress, signals=("bias",))
-    b = signals["bias"]
-    report = RunReport()
-    report.bridged, report.skipped = np.flatnonzero(outcome == 1).tolist(), np.flatnonzero(outcome == 2).tolist()
-    return x, b, report
-
-
-def _bias(est):
-    """The gyro bias of the built-in estimator: a model's signal, or the Python
-    estimator's property."""
-    return est.signal("bias") if hasattr(est, "signal") else est.bias
-
-
-def batch_run_per_sample(est, t, gyr, acc, mag, progress=None):
-    """:func:`batch_run`'s rule, one ``update`` (or ``propagate``) call per sample."""
-    report = RunReport()
-    n = len(t)
-    x, b = np.empty((n, 7)), np.empty((n, 3))
-    x[0], b[0] = est.estimate, _bias(est)
-    last = 0  # the last sample accepted: dt is the time since it
-    for k in range(1, n):
-        dt = t[k] - t[last]
-        try:
-            x[k] = est.update(gyr[k], acc[k], mag[k], dt)
-            last = k
-        except ValueError:
-            try:
-                x[k] = est.propagate(gyr[k], dt)
-                report.bridged.append(k)
-                last = k
-            except ValueError:
-                x[k] = x[k - 1]
-                report.skipped.append(k)
-        b[k] = _bias(est)
-        if progress is not None and k % 5000 == 0:
-            progress(k)
-    return x, b, report
+def run_ours(log, config, engine="c", real="double", progress=None, signals=("bias",)):
+    """The built-in model with the parameters of ``config`` (``methods.make_ours``) on
+    ``log``: started on sample 0, then the rule of ``epahrs run``
+    (``toolkit.logs.run_started``). Returns ``(x (N, 7), {signal: rows}, outcome)``."""
+    est = make_ours(config, engine, real).init(acc=log.acc[0], mag=log.mag[0])
+    return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
 
 
 def run_ekf_log(log, kind):
@@ -139,10 +59,8 @@ def estimate(name, log, engine="c", real="double", changes=None):
 
 
 def model_quaternions(model, log, engine="c", real="double", params=None):
-    """Quaternions (N, 4) of a toolkit model on ``log`` (``toolkit.logs.run_model_log``)."""
-    from ..toolkit.logs import run_model_log
-
-    return run_model_log(model, log, engine, real, params)[0][:, model.slices()[model.quaternion_block.name]]
+    """Quaternions (N, 4) of a toolkit model on ``log`` (``toolkit.logs.run_log``)."""
+    return run_log(model, log, engine, real, params)[0][:, model.slices()[model.quaternion_block.name]]
 
 
 def score(log, q):
@@ -218,19 +136,3 @@ def format_bench(res):
     lines.append(f"seconds ({res['engine']} engine, {res['real']}): "
                  + ", ".join(f"{n} {s:.1f}" for n, s in res["seconds"].items()))
     return "\n".join(lines)
-
-
-#: Rows formatted at once by :func:`write_estimates_csv` (a bound on its extra memory).
-CSV_CHUNK = 20_000
-
-
-def write_estimates_csv(path, t, x, bias):
-    """``t,qw,qx,qy,qz,ax,ay,az,bx,by,bz``, one row per sample (``%.10g``), written
-    atomically, :data:`CSV_CHUNK` rows per formatting call."""
-    row = ",".join(["%.10g"] * 11) + "\n"
-    with atomic_open(path) as fh:
-        fh.write("t,qw,qx,qy,qz,ax,ay,az,bx,by,bz\n")
-        for start in range(0, len(t), CSV_CHUNK):
-            block = np.column_stack([t[start:start + CSV_CHUNK], x[start:start + CSV_CHUNK],
-                                     bias[start:start + CSV_CHUNK]])
-            fh.write((row * len(block)) % tuple(block.ravel().tolist()))

@@ -9,7 +9,11 @@ import numpy as np
 
 from ..config import preset
 from ..estimator import Estimator
+from ..models.default import model as builtin
+from ..models.default import params_of
 from ..symbolic.baselines import aekf_function, mekf_function
+from ..toolkit.loader import build, default_source_dir
+from ..toolkit.logs import make_estimator
 
 
 @dataclasses.dataclass
@@ -36,33 +40,33 @@ def run_epahrs(scn, config="scenarios", solver="ipopt", progress=None, **kwargs)
     rec = scn.recording
     est = Estimator(scenario_config(config, rec), solver=solver, **kwargs)
     est.init(q=scn.q0_est, h=rec.h)
-    x0 = est.estimate
+    x0, b0 = est.estimate, est.bias
     res = est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt, progress=progress)
     return Estimates(
-        q=np.vstack([x0[0:4], res.q]),
-        bias=np.vstack([np.zeros(3), res.bias]),
-        a=np.vstack([x0[4:7], res.a]),
-        xhat=np.vstack([x0, res.xhat]),
+        q=np.vstack([x0[0:4], res["q"]]),
+        bias=np.vstack([b0, res["bias"]]),
+        a=np.vstack([x0[4:7], res["acceleration"]]),
+        xhat=np.vstack([x0, res.prediction]),
         ipopt_failures=est.ipopt_failures,
-        max_embedded_diff=est.max_embedded_diff if solver == "ipopt" and kwargs.get("check_embedded") else None,
+        max_embedded_diff=est.max_embedded_diff if est.check_embedded else None,
     )
 
 
-def c_estimator(config, real="double", lib=None):
-    """The generated C of the built-in model (``generated_c/``, compiled unless ``lib``
-    is a library built from it) with the parameters of ``config`` (a
-    :class:`~epahrs.config.Config`)."""
-    from ..models.default import model, params_of
-    from ..toolkit.loader import CModel, build, default_source_dir
-
-    return CModel(model, real, params_of(config), lib=lib or build(model, real, default_source_dir()))
+def make_ours(config, engine="c", real="double", lib=None):
+    """The built-in model (``epahrs/models/default.py``) with the parameters of
+    ``config`` (a :class:`~epahrs.config.Config`) as ``toolkit.logs.make_estimator``
+    makes it; the C engine is the library of ``generated_c/`` (compiled unless ``lib``
+    is a library built from it)."""
+    if engine == "c" and lib is None:
+        lib = build(builtin, real, default_source_dir())
+    return make_estimator(builtin, engine, real, params_of(config), lib)
 
 
 def run_c(scn, config="scenarios", real="double", lib=None):
     """The generated C (built with the system compiler) on a scenario, started like
     :func:`run_epahrs`."""
     rec = scn.recording
-    est = c_estimator(scenario_config(config, rec), real, lib=lib).init(q=scn.q0_est, h=rec.h)
+    est = make_ours(scenario_config(config, rec), "c", real, lib).init(q=scn.q0_est, h=rec.h)
     x, b = [est.estimate], [est.signal("bias")]
     for k in range(1, len(rec.t)):  # at the scenario's dt (a time column's differences are not)
         x.append(est.update(rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt))

@@ -2,7 +2,7 @@
 
 The scenario runs twice from the true attitude: clean, and with a burst of bad samples
 (0.5 s from t = 40 s, the rotation going on underneath). Each sample goes through the
-batch rule of ``epahrs run`` (``bench.batch_run``): ``update``; if refused, ``propagate``
+batch rule of ``epahrs run`` (``toolkit.logs.run_started``): ``update``; if refused, ``propagate``
 (the gyro alone); if that is refused too, the sample is skipped (and the next accepted
 one gets the time since the last accepted one). Recovered: from then on the error against the truth, as
 a 1-s running RMS, is within :data:`WITHIN_DEG` of the clean run's; the figure is the
@@ -22,7 +22,8 @@ import numpy as np
 
 from ..config import preset
 from . import metrics, scenarios
-from .bench import batch_run, make_estimator
+from ..toolkit.logs import run_started
+from .methods import make_ours
 
 AT_S, BURST_S = 40.0, 0.5
 WITHIN_DEG = 0.25
@@ -66,8 +67,8 @@ def recovery(kind, engine="c", config="scenarios"):
     gyr[k0:k1], acc[k0:k1], mag[k0:k1] = _corrupt(kind, gyr[k0:k1], acc[k0:k1], mag[k0:k1], cfg)
     runs = []
     for streams in ((rec.gyr, rec.acc, rec.mag), (gyr, acc, mag)):
-        est = make_estimator(cfg, engine).init(q=rec.q[0], h=rec.h)
-        runs.append(batch_run(est, rec.t, *streams)[0][:, :4])
+        est = make_ours(cfg, engine).init(q=rec.q[0], h=rec.h)
+        runs.append(run_started(est, rec.t, *streams)[0][:, :4])
     diff = metrics.error_angles(runs[1], runs[0])[0]
     n = int(round(WINDOW_S / rec.dt))
     rms_clean, rms_dist = (_running_rms(metrics.error_angles(q, rec.q)[0], n) for q in runs)

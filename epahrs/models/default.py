@@ -50,7 +50,7 @@ def make(name="epahrs", closed_form=True):
     p.update({name: m.parameter(name) for name in PARAMETERS})
 
     q = m.quaternion("q")
-    a = m.vector("acceleration", 3, unit="m/s^2", doc="inertial acceleration in N")
+    a = m.vector("acceleration", 3, unit="m/s^2", doc="inertial acceleration in N", columns=("ax", "ay", "az"))
 
     # ------------------------------------------------------------------ signals, before the solve
     older = history_length(SPLINE_N) - 1
@@ -63,7 +63,7 @@ def make(name="epahrs", closed_form=True):
     gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
     acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
     rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
-    bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s")
+    bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s", columns=("bx", "by", "bz"))
 
     # ------------------------------------------------------------------ prediction (paper §4, eq. 9)
     gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule

@@ -1,4 +1,5 @@
-"""The per-sample estimation problem (paper eqs. 19-21) and its solvers.
+"""The per-sample problem of eq. 19 (paper eqs. 19-21) as the built-in model poses it,
+and its hand-derived Gauss-Newton step.
 
 Decision variable ``x = [q0, q1, q2, q3, a_x, a_y, a_z]``; given the prediction
 ``x̂``, the measurement ``y = [b_A; b_M/|b_M|]`` and the problem vector ``w``
@@ -10,171 +11,66 @@ Decision variable ``x = [q0, q1, q2, q3, a_x, a_y, a_z]``; given the prediction
             + ‖q̂ − q‖² + P ‖(â − a)/|g|‖² ] / (1 + A)
 
 the paper's ``½ [μ ‖W (MS(x) − y)‖² + (1 − μ) ‖P (x̂ − x)‖²]`` divided by ``1 − μ``, the
-weights made dimensionless (``docs/estimator.md``). Two solvers of the same problem:
-
-- :func:`ipopt_solver`: IPOPT through ``casadi.nlpsol``, tight tolerance, started at
-  ``x̂``: the reference.
-- :func:`embedded_solve`: Gauss-Newton on the quaternion manifold from ``x̂``, each
-  step in closed form (:func:`gauss_newton_step`, a 3×3 positive-definite solve),
-  until the step is below a tolerance: the step is a CasADi Function exported to C,
-  the loop is a few lines of C.
-
-Other objectives, states and losses are the toolkit's (``epahrs.toolkit``): a model
-declared once, solved by IPOPT and by the generic Gauss-Newton of which
-:func:`gauss_newton_step` is the closed form.
+weights made dimensionless (``docs/estimator.md``). The model file
+``epahrs/models/default.py`` declares these terms with the toolkit, which derives their
+IPOPT reference and generic Gauss-Newton step; here is what it registers in place of
+the generic step (:func:`closed_form_step`: :func:`gauss_newton_step`, a 3×3
+positive-definite solve), and the embedded solver's loop and stopping rule
+(:func:`iterate`) every model's solver runs. The tests keep the objective written out
+by hand (``tests/reference/problem.py``) to hold both to it.
 """
 
 from __future__ import annotations
-
-import functools
 
 import casadi as ca
 
 import numpy as np
 
-from .quaternion import normalize, product, psi, rotate_to_body, rotate_unit_to_body, to_matrix_unit
+from .quaternion import normalize, product, psi, rotate_unit_to_body, to_matrix_unit
 from .scalar import inverse_norm
-
-NX = 7  #: size of the decision variable [q, a]
-NY = 6  #: size of the measurement [b_A, b_M/|b_M|]
 
 #: The problem vector ``w`` of one sample, in order: the weights of eq. 19 at this
 #: sample (``A``, ``M``, ``H``, ``P``; the attitude prior's weight is 1), the frame's
 #: gravity and east axis, the unit reference field, and how precisely to solve. The update
-#: makes it (``dynamics.measure_function``, from the time constants, ``Δt``, the start-up
-#: ramp and the sensor checks); every solver of eq. 19 takes it as it is.
+#: makes it (from the time constants, ``Δt``, the start-up ramp and the sensor checks);
+#: every solver of eq. 19 takes it as it is.
 PROBLEM_NAMES = ("acc_weight", "mag_weight", "head_weight", "accel_prior", "g_x", "g_y", "g_z",
                  "east_x", "east_y", "east_z", "h_x", "h_y", "h_z", "solve_tol", "solve_max_iter")
 PROBLEM_INDEX = {name: i for i, name in enumerate(PROBLEM_NAMES)}
-NW = len(PROBLEM_NAMES)  #: size of the problem vector
-
 
 def param(p, name):
     """Entry ``name`` of the problem vector ``p`` (:data:`PROBLEM_NAMES`)."""
     return p[PROBLEM_INDEX[name]]
 
-
 def gravity_vector(p):
     return ca.vertcat(param(p, "g_x"), param(p, "g_y"), param(p, "g_z"))
-
 
 def up_vector(p):
     """Unit up vector of N, ``−g/|g|``."""
     g = gravity_vector(p)
     return g * -inverse_norm(g)
 
-
 def field_vector(p):
     return ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
-
 
 def horizontal(v, up):
     """Component of ``v`` orthogonal to the unit vector ``up``."""
     return v - ca.dot(v, up) * up
 
-
 def east_vector(p):
     return ca.vertcat(param(p, "east_x"), param(p, "east_y"), param(p, "east_z"))
 
-
 def frame_constants(p):
     """``(u, e, 1/|g|²)`` of the problem vector: the up axis :func:`up_vector`, its east
-    axis and ``1/|g|²`` (in C the update has them from ``dynamics.constants``)."""
+    axis and ``1/|g|²`` (in C the update has them from its per-Δt kernel)."""
     g = gravity_vector(p)
     return up_vector(p), east_vector(p), 1 / ca.sumsqr(g)
-
-
-def frame_axes(g, north):
-    """``(u, e, 1/|g|²)``: the up axis ``u = −g/|g|``, the east axis ``e = n × u`` of N
-    and ``1/|g|²``, from the frame alone (the C update keeps them, see
-    ``dynamics.constants``)."""
-    up = g * -inverse_norm(g)
-    return up, ca.cross(north, up), 1 / ca.sumsqr(g)
-
-
-def heading_residual(q, q_hat, y_mag, p):
-    """Heading-only magnetometer residual (docs/estimator.md), ``sin`` of the heading error.
-
-    ``⟨C(q) e_N, n_B⟩``: the estimated east axis in the body frame against the measured
-    north ``n_B``, the magnetometer reading made horizontal with the *predicted* up
-    ``C(q̂) u`` (a constant of the per-sample problem) and normalised. Zero when the
-    estimate's east is orthogonal to the measured north. Its gradient in ``q`` points
-    along the body's up axis, so it corrects heading and not tilt (a residual built
-    from the estimate's own projection would pull the tilt too), and it ignores the
-    field's dip and norm.
-    """
-    _, east, _ = frame_constants(p)
-    return ca.dot(rotate_to_body(q, east), measured_north(q_hat, y_mag, p))
-
 
 def measured_north(q_hat, y_mag, p, up=None):
     """``n_B``: the unit magnetometer reading made horizontal with the predicted up
     (``up``: :func:`up_vector` of ``p`` when not given; ``q̂`` a unit quaternion)."""
     n_b = horizontal(y_mag, rotate_unit_to_body(q_hat, up_vector(p) if up is None else up))
     return n_b * inverse_norm(n_b)
-
-
-def measurement_model(x, p):
-    """``MS(x) = [C(q)(a − g); C(q) h_M]`` (eq. 19's predicted measurements)."""
-    q, a = x[0:4], x[4:7]
-    return ca.vertcat(rotate_to_body(q, a - gravity_vector(p)), rotate_to_body(q, field_vector(p)))
-
-
-def terms(x, xhat, y, p):
-    """The terms of eq. 19 as ``(weight, residual)`` pairs: accelerometer, full
-    magnetometer, heading-only magnetometer, attitude prior, acceleration prior."""
-    g0 = ca.norm_2(gravity_vector(p))
-    ms = measurement_model(x, p)
-    return [
-        (param(p, "acc_weight"), (ms[0:3] - y[0:3]) / g0),
-        (param(p, "mag_weight"), ms[3:6] - y[3:6]),
-        (param(p, "head_weight"), heading_residual(x[0:4], xhat[0:4], y[3:6], p)),
-        (1, xhat[0:4] - x[0:4]),
-        (param(p, "accel_prior"), (xhat[4:7] - x[4:7]) / g0),
-    ]
-
-
-def residuals(x, xhat, y, p):
-    """The stacked residual ``r`` of Gauss-Newton, ``f = ½ ‖r‖² / scale`` (see
-    :func:`objective`): each term times the square root of its weight."""
-    return ca.vertcat(*[ca.sqrt(w) * r for w, r in terms(x, xhat, y, p)])
-
-
-def objective_scale(p):
-    """``1 + A``: makes the objective's Hessian of order one."""
-    return 1 + param(p, "acc_weight")
-
-
-def objective(x, xhat, y, p):
-    """Objective ``f`` of eq. 19 with dimensionless residuals (see ``config``):
-    ``½ ‖residuals‖²``, divided by :func:`objective_scale` so its Hessian is of order
-    one whatever the ratios (the minimiser is unchanged, IPOPT's tolerances stay
-    meaningful)."""
-    return 0.5 * sum(w * ca.sumsqr(r) for w, r in terms(x, xhat, y, p)) / objective_scale(p)
-
-
-def constraint(x):
-    """Unit-norm constraint ``qᵀq − 1 = 0``."""
-    return ca.sumsqr(x[0:4]) - 1
-
-
-def _symbols():
-    return ca.SX.sym("x", NX), ca.SX.sym("xhat", NX), ca.SX.sym("y", NY), ca.SX.sym("w", NW)
-
-
-@functools.lru_cache(maxsize=None)
-def problem_functions():
-    """CasADi Functions of the problem: ``f``, ``∇ₓL``, ``c``; for checks and tests."""
-    x, xhat, y, p = _symbols()
-    lam = ca.SX.sym("lam")
-    f = objective(x, xhat, y, p)
-    grad_l = ca.gradient(f + lam * constraint(x), x)
-    return {
-        "f": ca.Function("f", [x, xhat, y, p], [f]),
-        "grad_lagrangian": ca.Function("grad_l", [x, lam, xhat, y, p], [grad_l]),
-        "c": ca.Function("c", [x], [constraint(x)]),
-    }
-
 
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
@@ -185,18 +81,6 @@ IPOPT_OPTIONS = {
     "ipopt.acceptable_iter": 0,
     "ipopt.mu_strategy": "adaptive",
 }
-
-
-def ipopt_solver(objective_fn=objective):
-    """The reference solver: ``nlpsol`` with parameters ``[x̂; y; p]``, for the
-    project's objective or any other ``objective_fn(x, x̂, y, p)``.
-
-    Call it with ``x0=x̂, p=ca.vertcat(x̂, y, p), lbg=0, ubg=0``.
-    """
-    x, xhat, y, p = _symbols()
-    nlp = {"x": x, "p": ca.vertcat(xhat, y, p), "f": objective_fn(x, xhat, y, p), "g": constraint(x)}
-    return ca.nlpsol("epahrs_ipopt", "ipopt", nlp, IPOPT_OPTIONS)
-
 
 def ldl_solve(A, b):
     """``A⁻¹ b`` for a symmetric positive-definite ``A`` by an unrolled ``LDLᵀ``
@@ -224,8 +108,6 @@ def ldl_solve(A, b):
 #: :func:`step_constants`).
 STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_acc/alpha", "c_pa/alpha", "east_x", "east_y", "east_z",
                   "north_bx", "north_by", "north_bz")
-NK = len(STEP_CONSTANTS)
-
 
 def step_constants(xhat, y, p, frame=None):
     """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
@@ -234,7 +116,7 @@ def step_constants(xhat, y, p, frame=None):
     ``β = c_A c_a / α``, ``c_M = M``, ``c_H = H``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
     N; the measured north ``n_B`` (:func:`measured_north`). ``frame``:
     :func:`frame_constants`, computed from ``p`` when not given (the C update has them
-    from ``dynamics.constants``)."""
+    from its per-Δt kernel)."""
     up, east, inv_g2 = frame_constants(p) if frame is None else frame
     # c_A/α = A / (A + P) (|g|² cancels), c_a/α = 1 − c_A/α and β = c_a · c_A/α: one
     # division for the three.
@@ -242,7 +124,6 @@ def step_constants(xhat, y, p, frame=None):
     acc_alpha = acc / (acc + prior)
     return ca.vertcat(prior * inv_g2 * acc_alpha, param(p, "mag_weight"), param(p, "head_weight"),
                       acc_alpha, 1 - acc_alpha, east, measured_north(xhat[0:4], y[3:6], p, up))
-
 
 def gauss_newton_step(x, xhat, y, p, k=None):
     """One Gauss-Newton step of eq. 19 on the quaternion manifold, in closed form.
@@ -294,7 +175,6 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     da = c_pa_alpha * da_prior - c_acc_alpha * (r - v_acc + ca.cross(r, d))
     return ca.vertcat(normalize(product(ca.vertcat(1, 0.5 * d), q)), a + da), ca.sumsqr(d)
 
-
 def closed_form_step(x, xhat, y_acc, y_mag, acc_weight, mag_weight, head_weight, accel_prior, g, east, up, h):
     """:func:`gauss_newton_step` from its terms' parts, as a model registers it
     (``epahrs/models/default.py``): the state ``x = [q, a]`` and its prediction, the
@@ -304,42 +184,9 @@ def closed_form_step(x, xhat, y_acc, y_mag, acc_weight, mag_weight, head_weight,
     y = ca.vertcat(y_acc, y_mag)
     return gauss_newton_step(x, xhat, y, w, step_constants(xhat, y, w, (up, east, 1 / ca.sumsqr(g))))
 
-
-@functools.lru_cache(maxsize=None)
-def step_constants_function():
-    """``k = step_constants(x̂, y, w)`` as a Function (the Python solver's; in C the
-    measurement kernel writes ``k``)."""
-    _, xhat, y, p = _symbols()
-    return ca.Function("epahrs_step_constants", [xhat, y, p], [step_constants(xhat, y, p)],
-                       ["xhat", "y", "w"], ["k"], {"cse": True})
-
-
-@functools.lru_cache(maxsize=None)
-def solve_step_function():
-    """``(x⁺, |δ|²) = step(x, x̂, y, k, w)``: :func:`gauss_newton_step` as the kernel the
-    embedded solver loops over (in C: ``epahrs_kernel_solve_step``)."""
-    x, xhat, y, p = _symbols()
-    k = ca.SX.sym("k", NK)
-    return ca.Function("epahrs_kernel_solve_step", [x, xhat, y, k, p], list(gauss_newton_step(x, xhat, y, p, k)),
-                       ["x", "xhat", "y", "k", "w"], ["x_next", "step2"], {"cse": True})
-
-
 #: ``|δ₀|²`` of the stopping rule: the first step is rated as if it followed one of
 #: ¼ rad, so alone it leaves an estimated ``4 |δ₁|²`` (measured: README).
 FIRST_STEP_PRIOR2 = 1.0 / 16
-
-
-def embedded_solve(xhat, y, p, k=None):
-    """The embedded solver of eq. 19, as the generated C runs it: Gauss-Newton steps
-    (:func:`solve_step_function`) from ``x̂`` by the stopping rule of :func:`iterate`,
-    ``solve_tol`` and ``solve_max_iter`` from ``p``. ``k``: the step's constants
-    (:func:`step_constants`; computed here when not given). Returns ``(x̃, iterations)``."""
-    step = solve_step_function()
-    p = np.asarray(p, dtype=float).ravel()
-    if k is None:
-        k = step_constants_function()(xhat, y, p)
-    return iterate(lambda x: step(x, xhat, y, k, p), xhat, param(p, "solve_tol"), param(p, "solve_max_iter"))
-
 
 def iterate(step, x0, tol, max_iter, min_iter=1):
     """The embedded solver's loop, as the generated C runs it: ``x, |δ|² = step(x)``

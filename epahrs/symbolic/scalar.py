@@ -105,3 +105,27 @@ def asin(s):
     """``asin(s)`` for ``s`` in [−1, 1] (clamped), as ``atan2(s, √(1 − s²))``."""
     s = clamp(s, -1, 1)
     return atan2(s, ca.sqrt(1 - s * s))
+
+
+#: ``Δt/τ`` beyond which a correction is whole: its weight stops at ``(e^16 − 1)/4``
+#: (2.2e6, a per-sample gain of 1 − 1e-7), so the per-sample problem stays well
+#: conditioned when ``Δt`` is far longer than ``τ``.
+MAX_STEPS_PER_TAU = 16.0
+
+
+def time_weight(dt, tau):
+    """The per-sample weight of a correction with time constant ``τ`` (the attitude
+    prior's weight 1): ``(e^(Δt/τ) − 1)/4``. For a small error the solve of eq. 19 then
+    keeps ``¼/(W + ¼) = e^(−Δt/τ)`` of it per sample, ``e^(−t/τ)`` after ``t`` seconds at
+    any rate; ``τ = inf`` gives 0 (no correction); ``Δt/τ`` is capped at
+    :data:`MAX_STEPS_PER_TAU`."""
+    return 0.25 * expm1(smin(dt / tau, MAX_STEPS_PER_TAU))
+
+
+def within_range(v, full_scale):
+    """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
+    scale is saturated): the largest ``|v_i|`` below it. ``|x|`` is a sign-bit operation
+    in C (no library call in soft float, unlike a product) and the largest of three two
+    comparisons (``scalar.smax``), where a logical *and* of three tests would carry
+    each result through the library as a number."""
+    return smax(smax(ca.fabs(v[0]), ca.fabs(v[1])), ca.fabs(v[2])) < full_scale

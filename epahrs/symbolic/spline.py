@@ -54,3 +54,11 @@ def extrapolation_coefficients(n):
     coeffs = ca.Function("c", [y], [ca.jacobian(value, y)])(np.zeros(n))
     # Round off the solve's floating-point dust (|c| < 1e-12) so the FIR is exact.
     return np.round(np.array(coeffs, dtype=float).ravel(), 12) + 0.0
+
+
+def history_length(n):
+    """How many past estimates the spline of length ``n`` weighs: its extrapolation is
+    a FIR whose older weights are zero (docs/estimator.md: ``2 x_k − x_{k−1}`` for every
+    ``n``), so the state keeps only the last ones."""
+    c = extrapolation_coefficients(n)
+    return n - int(np.flatnonzero(c)[0])

@@ -7,15 +7,14 @@ Gauss-Newton solver (:class:`ModelEstimator`), the C library with the API of the
 built-in one (``epahrs generate --model FILE.py:NAME``) and the comparison of the
 three (``epahrs compare --model ...``). ``docs/toolkit.md`` walks through an example.
 The expression helpers below are those the built-in model is written with
-(``time_weight(Δt, τ)``: its per-sample weight of a time constant, ``dynamics.weight``).
+(``time_weight(Δt, τ)``: its per-sample weight of a time constant).
 """
 
-from ..symbolic.dynamics import history_length, within_range
-from ..symbolic.dynamics import weight as time_weight
 from ..symbolic.problem import closed_form_step
 from ..symbolic.quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav, rotate_unit_to_body
-from ..symbolic.scalar import clamp, inverse_norm, smax, smin
+from ..symbolic.scalar import clamp, inverse_norm, smax, smin, time_weight, within_range
 from ..symbolic.spline import extrapolation_coefficients as spline_coefficients
+from ..symbolic.spline import history_length
 from .derive import ModelError
 from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic

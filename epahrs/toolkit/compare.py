@@ -11,7 +11,7 @@ from ..config import preset
 from ..evaluation import metrics, scenarios
 from .estimator import ModelEstimator
 from .loader import CModel
-from .logs import run_model_log
+from .logs import run_log
 
 #: Worst attitude difference of the C to the IPOPT run, degrees.
 TOLERANCE_DEG = {"double": 0.01, "float": 0.05}
@@ -49,14 +49,14 @@ def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("
     for name, est in engines.items():
         est.init(x=start(model, scn), h=rec.h)
         out[name] = est.run(rec.gyr[1:n], rec.acc[1:n], rec.mag[1:n], rec.dt,
-                            progress=None if progress is None else (lambda k, name=name: progress(name, k)))
+                            progress=None if progress is None else (lambda k, name=name: progress(name, k))).x
     return out
 
 
 def log_runs(model, log, samples=None, reals=("double", "float"), progress=None, params=None):
     """``{engine: (N, nx) estimates}`` as :func:`runs`, on ``log`` (a
     :class:`~epahrs.evaluation.data.Log`) by the rule of ``epahrs run --model``
-    (``toolkit.logs.run_model_log``: started on sample 0, a refused sample bridged by
+    (``toolkit.logs.run_log``: started on sample 0, a refused sample bridged by
     the gyro, else skipped); its
     first ``samples + 1`` samples (all when ``None``)."""
     n = len(log) if samples is None else min(len(log), samples + 1)
@@ -65,8 +65,8 @@ def log_runs(model, log, samples=None, reals=("double", "float"), progress=None,
     engines = [("ipopt", "ipopt", None), ("python", "python", None)] + [(f"c_{r}", "c", r) for r in reals]
     out = {}
     for name, engine, real in engines:
-        out[name] = run_model_log(model, head, engine, real or "double", params,
-                                  None if progress is None else (lambda k, name=name: progress(name, k)))[0][1:]
+        out[name] = run_log(model, head, engine, real or "double", params,
+                           None if progress is None else (lambda k, name=name: progress(name, k)))[0][1:]
     return out
 
 

@@ -14,6 +14,8 @@ quaternion.
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 
@@ -39,29 +41,65 @@ def ipopt_solver(built):
     return ca.nlpsol(f"{model.name}_ipopt", "ipopt", nlp, IPOPT_OPTIONS), names
 
 
-def run_updates(est, nx, gyr, acc, mag, dt, progress=None):
-    """N calls of ``est.update`` (``dt`` a scalar or N values): an (N, nx) array;
+@dataclasses.dataclass
+class Run:
+    """The estimates of N samples, one row per sample, by name: ``run["q"]``, a block
+    or a signal (``blocks``, ``signals``); ``x`` every block stacked; ``prediction`` the
+    prediction each sample started from (the Python engines; ``None`` from the C);
+    ``iterations`` the Gauss-Newton steps (0: IPOPT or a bridged sample)."""
+
+    x: np.ndarray
+    blocks: dict
+    signals: dict
+    prediction: np.ndarray | None
+    iterations: np.ndarray
+
+    def __getitem__(self, name):
+        if name in self.blocks:
+            return self.blocks[name]
+        if name in self.signals:
+            return self.signals[name]
+        raise KeyError(f"no block or signal {name!r}: {sorted(self.blocks) + sorted(self.signals)}")
+
+
+def run_updates(est, gyr, acc, mag, dt, progress=None):
+    """N calls of ``est.update`` (``dt`` a scalar or N values): a :class:`Run`;
     ``progress(k)`` every 100 samples. Python's and the C's ``run``."""
     gyr, acc, mag = (np.asarray(v, dtype=float) for v in (gyr, acc, mag))
     n = len(gyr)
+    for name, arr in (("gyr", gyr), ("acc", acc), ("mag", mag)):
+        if arr.shape != (n, 3):
+            raise ValueError(f"{name} must be an (N, 3) array with N = {n}, got {arr.shape}")
     dts = np.broadcast_to(np.asarray(dt, dtype=float), (n,))
-    out = np.empty((n, nx))
+    model = est.model
+    x, iterations = np.empty((n, model.nx)), np.zeros(n, dtype=int)
+    signals = {g.name: np.empty((n, g.size)) for g in model.signals}
+    prediction = np.empty((n, model.nx)) if hasattr(est, "prediction") else None
     for i in range(n):
-        out[i] = est.update(gyr[i], acc[i], mag[i], dts[i])
+        x[i] = est.update(gyr[i], acc[i], mag[i], dts[i])
+        iterations[i] = est.iterations
+        for name, rows in signals.items():
+            rows[i] = est.signal(name)
+        if prediction is not None:
+            prediction[i] = est.prediction
         if progress is not None and (i + 1) % 100 == 0:
             progress(i + 1)
-    return out
+    blocks = {name: x[:, sl] for name, sl in model.slices().items()}
+    return Run(x, blocks, signals, prediction, iterations)
 
 
 class ModelEstimator:
     """A model's estimator. ``solver``: ``"ipopt"`` (reference) or ``"embedded"`` (the
-    solver of its C); ``params``: ``{name: value}`` over the model's defaults."""
+    solver of its C); ``params``: ``{name: value}`` over the model's defaults.
+    ``check_embedded``: with ``solver="ipopt"``, also run the embedded solver on every
+    sample's problem (the same prediction, weights and signals) and keep the largest
+    difference of the two solutions in ``max_embedded_diff``."""
 
-    def __init__(self, model, solver="embedded", params=None):
+    def __init__(self, model, solver="embedded", params=None, check_embedded=False):
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         self.model, self.built = model, model.build()
-        self.solver = solver
+        self.solver, self.check_embedded = solver, check_embedded and solver == "ipopt"
         self.params = model.param_vector(params)
         self._ipopt, self._ipopt_names = ipopt_solver(self.built) if solver == "ipopt" else (None, ())
         self.slices = model.slices()
@@ -70,6 +108,7 @@ class ModelEstimator:
         self.signal_slices = model.slices("signals")
         self.x = self.h = self.s = None
         self.samples = self.iterations = self.ipopt_failures = 0
+        self.max_embedded_diff = 0.0
 
     def init(self, acc=None, mag=None, x=None, h=None, q=None):
         """Start from one accelerometer and magnetometer sample (the ``init`` Function:
@@ -98,6 +137,8 @@ class ModelEstimator:
         else:
             raise ValueError("init needs an acc and mag sample, x and h, or q and h")
         self.samples = self.iterations = self.ipopt_failures = 0
+        self.max_embedded_diff = 0.0
+        self.prediction = self.x.copy()
         return self
 
     def update(self, gyr, acc, mag, dt):
@@ -114,14 +155,7 @@ class ModelEstimator:
         w, s = (np.array(measured[k]).ravel() for k in ("w", "s"))
         sample.update(xhat=xhat, s=s)
         if self.solver == "embedded":
-            step = self.built["step"]
-
-            def one_step(x):
-                out = step(x=x, w=w, **sample)
-                return out["x_next"], out["step2"]
-
-            x, self.iterations = iterate(one_step, xhat, self.params[self._index["solve_tol"]],
-                                         self.params[self._index["solve_max_iter"]], self.built.min_iterations)
+            x, self.iterations = self._embedded(w, xhat, sample)
         else:
             values = dict(w=w, **sample)
             data = np.concatenate([np.atleast_1d(values[name]) for name in self._ipopt_names])
@@ -130,6 +164,9 @@ class ModelEstimator:
             x = np.array(sol["x"]).ravel()
             x[self._q] /= np.linalg.norm(x[self._q])
             self.iterations = 0
+            if self.check_embedded:
+                diff = float(np.abs(self._embedded(w, xhat, sample)[0] - x).max())
+                self.max_embedded_diff = max(self.max_embedded_diff, diff)
         s_next = np.array(self.built["correct"](x=x, **sample)["s_next"]).ravel()
         if not finite_with_unit(x, self._q) or not np.all(np.isfinite(s_next)):
             H = np.array(self.built["normal"](**{**sample, "x": xhat}, w=w)["H"])
@@ -139,6 +176,18 @@ class ModelEstimator:
         self.x, self.s, self.prediction, self.weights = x, s_next, xhat, w
         self.samples += 1
         return self.x.copy()
+
+    def _embedded(self, w, xhat, sample):
+        """The embedded solve of one sample's problem: ``(x, steps)`` (the loop and
+        stopping rule of ``problem.iterate``)."""
+        step = self.built["step"]
+
+        def one_step(x):
+            out = step(x=x, w=w, **sample)
+            return out["x_next"], out["step2"]
+
+        return iterate(one_step, xhat, self.params[self._index["solve_tol"]],
+                       self.params[self._index["solve_max_iter"]], self.built.min_iterations)
 
     def propagate(self, gyr, dt):
         """Bridge a sample whose accelerometer or magnetometer is unusable with the gyro
@@ -164,8 +213,8 @@ class ModelEstimator:
         return self.x.copy()
 
     def run(self, gyr, acc, mag, dt, progress=None):
-        """N updates (``dt`` a scalar or N values): the estimates, an (N, nx) array."""
-        return run_updates(self, self.built.nx, gyr, acc, mag, dt, progress)
+        """N updates (``dt`` a scalar or N values): a :class:`Run`."""
+        return run_updates(self, gyr, acc, mag, dt, progress)
 
     def block(self, name):
         """The current estimate of block ``name``."""

@@ -130,8 +130,8 @@ class CModel(CApi):
         return self
 
     def run(self, gyr, acc, mag, dt, progress=None):
-        """N updates (``dt`` a scalar or N values): the estimates, an (N, nx) array."""
-        return run_updates(self, self.nx, gyr, acc, mag, dt, progress)
+        """N updates (``dt`` a scalar or N values): a :class:`~epahrs.toolkit.estimator.Run`."""
+        return run_updates(self, gyr, acc, mag, dt, progress)
 
     #: Samples per call of the batch entry point: the progress callback's step.
     BATCH_CHUNK = 100_000

@@ -9,54 +9,65 @@ from .estimator import ModelEstimator
 from .loader import CModel
 
 
-def make_model_estimator(model, engine="c", real="double", params=None):
-    """``c``: the model's generated C (``real``); ``python``: its Gauss-Newton solver in
-    Python; ``ipopt``: its reference."""
+def make_estimator(model, engine="c", real="double", params=None, lib=None):
+    """``c``: the model's generated C (``real``; ``lib`` a library built from it, else
+    built from the cache's); ``python``: its Gauss-Newton solver in Python; ``ipopt``:
+    its reference."""
     if engine == "c":
-        return CModel(model, real, params)
+        return CModel(model, real, params, lib)
     if engine in ("python", "ipopt"):
         return ModelEstimator(model, "embedded" if engine == "python" else "ipopt", params)
     raise ValueError(f"engine must be c, python or ipopt, got {engine!r}")
 
 
-def run_model_log(model, log, engine="c", real="double", params=None, progress=None):
-    """The model on ``log`` by the rule of ``epahrs run``: started by ``init`` on
-    sample 0, then each sample updated; if that is refused, bridged by the gyro
+def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
+    """Samples 1… of a stream through a started estimator, by the rule of ``epahrs
+    run``: each sample updated; if that is refused, bridged by the gyro
     (``propagate``); if that is refused too, skipped (the estimate carried forward, the
     next ``dt`` from the last accepted sample). The C engine runs the rule in C
-    (``CModel.run_log``), the Python one sample by sample. Returns ``(x (N, nx),
-    bridged indices, skipped indices)``."""
-    params = {"frame": log.frame, **(params or {})}
-    est = make_model_estimator(model, engine, real, params)
-    est.init(acc=log.acc[0], mag=log.mag[0])
+    (``CModel.run_log``), the Python ones sample by sample. Returns ``(x (N, nx),
+    {signal: (N, size)} of the names in ``signals``, outcome (N,))``: 0 updated, 1
+    bridged, 2 skipped; row 0 the start."""
     if hasattr(est, "run_log"):
-        x, _, outcome = est.run_log(log.t, log.gyr, log.acc, log.mag, progress)
-        return x, np.flatnonzero(outcome == 1).tolist(), np.flatnonzero(outcome == 2).tolist()
-    n = len(log.t)
-    x = np.empty((n, model.nx))
+        return est.run_log(t, gyr, acc, mag, progress, signals)
+    n = len(t)
+    x = np.empty((n, len(est.estimate)))
+    kept = {name: np.empty((n, len(est.signal(name)))) for name in signals}
+    outcome = np.zeros(n, np.int8)
     x[0] = est.estimate
-    bridged, skipped, last = [], [], 0
+    for name in signals:
+        kept[name][0] = est.signal(name)
+    last = 0  # the last sample accepted: dt is the time since it
     for k in range(1, n):
-        dt = log.t[k] - log.t[last]
+        dt = t[k] - t[last]
         try:
-            x[k] = est.update(log.gyr[k], log.acc[k], log.mag[k], dt)
+            x[k] = est.update(gyr[k], acc[k], mag[k], dt)
             last = k
         except ValueError:
             try:
-                x[k] = est.propagate(log.gyr[k], dt)
-                bridged.append(k)
-                last = k
+                x[k] = est.propagate(gyr[k], dt)
+                outcome[k], last = 1, k
             except ValueError:
-                x[k] = x[k - 1]
-                skipped.append(k)
+                x[k], outcome[k] = x[k - 1], 2
+        for name in signals:
+            kept[name][k] = est.signal(name)
         if progress is not None and k % 5000 == 0:
             progress(k)
-    return x, bridged, skipped
+    return x, kept, outcome
+
+
+def run_log(model, log, engine="c", real="double", params=None, progress=None, signals=(), lib=None):
+    """The model on ``log`` (:func:`make_estimator`): started by ``init`` on sample 0
+    (``params`` over the log's frame), then :func:`run_started`. Returns its ``(x,
+    signals, outcome)``."""
+    est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
+    est.init(acc=log.acc[0], mag=log.mag[0])
+    return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
 
 
 def refusal(model, log, x, k, params=None):
     """Why sample ``k`` of ``log`` was refused after the estimates ``x`` (of
-    :func:`run_model_log`): the sample replayed in Python from ``x[k − 1]``, whose
+    :func:`run_log`): the sample replayed in Python from ``x[k − 1]``, whose
     message names the field, or the term or block that gave no step."""
     est = ModelEstimator(model, "embedded", {"frame": log.frame, **(params or {})})
     est.init(acc=log.acc[0], mag=log.mag[0])
@@ -69,28 +80,43 @@ def refusal(model, log, x, k, params=None):
     return f"sample {k}: refused by the C, accepted by the Python run of the same solver"
 
 
-def report(model, log, x, bridged, skipped, params=None):
-    """One line on the bad samples of a run: how many were bridged by the gyro and
-    skipped, and why the first was refused."""
-    if not bridged and not skipped:
+def report(model, log, x, outcome, params=None):
+    """One line on the bad samples of a run (``outcome`` of :func:`run_log`): how many
+    were bridged by the gyro and skipped, and why the first was refused."""
+    bridged, skipped = np.flatnonzero(outcome == 1), np.flatnonzero(outcome == 2)
+    if not len(bridged) and not len(skipped):
         return "no bad sample"
     parts = [f"{len(idx)} {what}" for idx, what in ((bridged, "bridged by the gyro"),
-                                                   (skipped, "refused and skipped")) if idx]
-    first = min((bridged or [len(log)])[0], (skipped or [len(log)])[0])
+                                                   (skipped, "refused and skipped")) if len(idx)]
+    first = int(np.flatnonzero(outcome)[0])
     return f"{'; '.join(parts)}; the first, {refusal(model, log, x, first, params)}"
 
 
+def csv_signals(model):
+    """The signals ``epahrs run`` writes: those declared with columns."""
+    return tuple(g.name for g in model.signals if g.columns)
+
+
 def csv_header(model):
-    """``t``, then each block's entries: ``qw,qx,qy,qz`` for the quaternion, ``NAME_i``
-    for the others."""
-    names = ["t"]
-    for b in model.blocks:
-        names += ["qw", "qx", "qy", "qz"] if b.kind == "quaternion" else [f"{b.name}_{i}" for i in range(b.size)]
-    return names
+    """``t``, each block's columns (``qw,qx,qy,qz`` for the quaternion, ``NAME_i`` or
+    the declared names for the others), then the columns of :func:`csv_signals`."""
+    return ["t"] + [c for b in model.blocks for c in b.columns] + \
+        [c for g in model.signals if g.columns for c in g.columns]
 
 
-def write_model_csv(path, model, t, x):
-    """One row per sample (``%.10g``), written atomically."""
+#: Rows formatted at once by :func:`write_csv` (a bound on its extra memory).
+CSV_CHUNK = 20_000
+
+
+def write_csv(path, model, t, x, signals):
+    """:func:`csv_header`, then one row per sample (``%.10g``): ``t``, ``x`` and the
+    ``signals`` of :func:`csv_signals` (``{name: (N, size)}``); written atomically,
+    :data:`CSV_CHUNK` rows per formatting call."""
+    header = csv_header(model)
+    row = ",".join(["%.10g"] * len(header)) + "\n"
+    parts = [x] + [signals[name] for name in csv_signals(model)]
     with atomic_open(path) as fh:
-        fh.write(",".join(csv_header(model)) + "\n")
-        np.savetxt(fh, np.column_stack([t, x]), fmt="%.10g", delimiter=",")
+        fh.write(",".join(header) + "\n")
+        for start in range(0, len(t), CSV_CHUNK):
+            block = np.column_stack([t[start:start + CSV_CHUNK]] + [v[start:start + CSV_CHUNK] for v in parts])
+            fh.write((row * len(block)) % tuple(block.ravel().tolist()))

@@ -13,7 +13,7 @@ of N (read at init), ``p`` the declared parameters. A prior is a term like any o
 manifold (AD Jacobians, IRLS for robust losses), the Python estimator, the C library.
 
 ``time_weight(Δt, τ)`` is the built-in estimator's per-sample weight of a time constant
-(``dynamics.weight``, ``docs/estimator.md``, "Rates")::
+(``time_weight``, ``docs/estimator.md``, "Rates")::
 
     m = Model("tilt")
     q = m.quaternion("q")
@@ -66,6 +66,7 @@ class Block:
         self.prev = ca.SX.sym(name + "_prev", size)
         self.prediction = None
         self.init = None
+        self.columns = ("qw", "qx", "qy", "qz") if kind == "quaternion" else tuple(f"{name}_{i}" for i in range(size))
 
     @property
     def dof(self):
@@ -89,6 +90,7 @@ class Signal:
         self.now = ca.SX.sym(name + "_now", size)
         self.init, self.start = init, start
         self.rule = self.prev
+        self.columns = None
 
     def __repr__(self):
         return f"Signal({self.name!r}, {self.size})"
@@ -262,30 +264,48 @@ class Model:
         block.prediction = propagate(block.prev, self.gyr, self.dt)
         return block
 
-    def vector(self, name, size=3, unit="", doc="", init=None):
+    def vector(self, name, size=3, unit="", doc="", init=None, columns=None):
         """A Euclidean block of ``size`` entries; predicted as the previous estimate
         (a random walk) unless :meth:`predict` says otherwise; started at ``init``
-        (an expression of the first ``acc``, ``mag`` and the parameters; default 0)."""
+        (an expression of the first ``acc``, ``mag`` and the parameters; default 0).
+        ``columns``: its ``size`` column names in ``epahrs run``'s CSV (default
+        ``NAME_0``, ``NAME_1``, …)."""
         if not isinstance(size, int) or isinstance(size, bool) or size < 1:
             raise ModelError(f"block {name!r}: size must be a positive integer, got {size!r}")
         block = self._block(name, "vector", size, unit, doc)
         block.prediction = block.prev
         block.init = ca.SX.zeros(size) if init is None else init
+        if columns is not None:
+            block.columns = self._columns(f"block {name!r}", columns, size)
         return block
 
-    def signal(self, name, size=1, init=None, unit="", doc="", start=None):
+    def _columns(self, what, columns, size):
+        """``columns`` checked: ``size`` new identifiers."""
+        columns = tuple(columns)
+        taken = {c for b in self.blocks + self.signals for c in (b.columns or ())}
+        if len(columns) != size or not all(isinstance(c, str) and _IDENTIFIER.match(c) for c in columns):
+            raise ModelError(f"{what}: columns must be {size} names of lower-case letters, digits and _, "
+                             f"got {columns!r}")
+        if len(set(columns)) != size or set(columns) & (taken | {"t"}):
+            raise ModelError(f"{what}: columns {columns!r} repeat a name or take one of another block or signal")
+        return columns
+
+    def signal(self, name, size=1, init=None, unit="", doc="", start=None, columns=None):
         """A signal (:class:`Signal`): a state with a rule, not solved for (a filter,
         a timer, an observer, a history). It starts at ``init``, an expression of the
         first ``acc`` and ``mag``, the field, the parameters and the blocks' first
         ``x`` (default 0); started from a given state (``init_state``), at ``start``, an
         expression of the same symbols (default: ``init`` with the sample the state
         implies, gravity and the field in the body frame). It keeps its value until
-        :meth:`update` gives its rule."""
+        :meth:`update` gives its rule. ``columns``: its ``size`` column names in
+        ``epahrs run``'s CSV, where only signals with columns are written."""
         self._check_name(name, "signal")
         if not isinstance(size, int) or isinstance(size, bool) or size < 1:
             raise ModelError(f"signal {name!r}: size must be a positive integer, got {size!r}")
         init = ca.SX.zeros(size) if init is None else ca.SX(init)
         sig = Signal(name, size, unit, doc, init, None if start is None else ca.SX(start))
+        if columns is not None:
+            sig.columns = self._columns(f"signal {name!r}", columns, size)
         self.signals.append(sig)
         self.derived.clear()
         return sig

@@ -14,9 +14,9 @@ Estimator state, one flat vector (``state_layout`` gives the slices)::
 
 One update is ``predict`` (the gyro; then ``spline`` unless the prediction is the gyro's)
 → ``measure`` → solve eq. 19 (IPOPT, or the embedded solver's loop over
-``problem.solve_step_function``) → ``correct``. These are the built-in Python estimator's
-(``epahrs.Estimator``), the reference the tests hold the model file
-``epahrs/models/default.py`` (whose library is ``generated_c/``) against.
+``problem.solve_step_function``) → ``correct``. These are the tests' reference estimator's
+(``reference/estimator.py``), which the tests hold the model file
+``epahrs/models/default.py`` (whose library is ``generated_c/``) to.
 """
 
 from __future__ import annotations
@@ -24,17 +24,35 @@ from __future__ import annotations
 import functools
 
 import casadi as ca
-
 import numpy as np
 
-from ..parameters import VECTOR_INDEX, VECTOR_NAMES
-from .problem import NX, frame_axes, step_constants
-from .quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
-                         rotate_unit_to_body)
-from .scalar import clamp, exp_neg, expm1, inverse_norm, smax, smin
-from .spline import extrapolation_coefficients
+from epahrs.parameters import PARAMETERS
+from epahrs.symbolic.problem import step_constants
+from epahrs.symbolic.quaternion import (EXP_HALVINGS, conjugate, exp, normalize, product, rotate_to_body, rotate_to_nav,
+                                        rotate_unit_to_body)
+from epahrs.symbolic.scalar import clamp, exp_neg, inverse_norm, smax
+from epahrs.symbolic.scalar import time_weight as weight
+from epahrs.symbolic.scalar import within_range
+from epahrs.symbolic.spline import extrapolation_coefficients, history_length
 
+from .problem import NX, frame_axes
+
+#: The runtime parameters (those the update takes), in the order of the runtime vector.
+RUNTIME = tuple(p for p in PARAMETERS if p.runtime)
+#: The runtime vector: the runtime parameters, then the unit reference field ``h``.
+FIELD_NAMES = ("h_x", "h_y", "h_z")
+VECTOR_NAMES = tuple(p.name for p in RUNTIME) + FIELD_NAMES
+VECTOR_INDEX = {name: i for i, name in enumerate(VECTOR_NAMES)}
 NP = len(VECTOR_NAMES)  #: size of the runtime parameter vector
+
+
+def runtime_vector(config, h):
+    """The runtime vector of a :class:`~epahrs.config.Config` and a unit field ``h``
+    (:data:`VECTOR_NAMES`: the runtime parameters as numbers, then ``h``)."""
+    h = np.asarray(h, dtype=float).ravel()
+    if h.shape != (3,) or not np.all(np.isfinite(h)):
+        raise ValueError(f"h must be 3 finite components, got {h.tolist()}")
+    return np.array([p.number(getattr(config, p.name)) for p in RUNTIME] + list(h), dtype=float)
 
 
 def param(p, name):
@@ -53,14 +71,6 @@ def frame_vectors(p):
 def field_vector(p):
     """The unit reference field ``h`` the runtime vector carries."""
     return ca.vertcat(param(p, "h_x"), param(p, "h_y"), param(p, "h_z"))
-
-
-def history_length(n):
-    """How many past estimates the spline of length ``n`` weighs: its extrapolation is
-    a FIR whose older weights are zero (docs/estimator.md: ``2 x_k − x_{k−1}`` for every
-    ``n``), so the state keeps only the last ones."""
-    c = extrapolation_coefficients(n)
-    return n - int(np.flatnonzero(c)[0])
 
 
 def state_layout(n):
@@ -92,21 +102,6 @@ WEIGHTS = (("acc_weight", "tau_acc"), ("start_acc_weight", "start_tau_acc"), ("h
 #: changes, so a ``Δt`` that changes at every sample costs this kernel at every sample.
 CONSTANTS = tuple(f"decay_{name}" for name in DECAYS) + tuple(name for name, _ in WEIGHTS) + (
     "up_x", "up_y", "up_z", "east_x", "east_y", "east_z", "sin_dip_ref", "inv_start_time", "inv_g2")
-
-
-#: ``Δt/τ`` beyond which a correction is whole: its weight stops at ``(e^16 − 1)/4``
-#: (2.2e6, a per-sample gain of 1 − 1e-7), so the per-sample problem stays well
-#: conditioned when ``Δt`` is far longer than ``τ``.
-MAX_STEPS_PER_TAU = 16.0
-
-
-def weight(dt, tau):
-    """The per-sample weight of a correction with time constant ``τ`` (the attitude
-    prior's weight 1): ``(e^(Δt/τ) − 1)/4``. For a small error the solve of eq. 19 then
-    keeps ``¼/(W + ¼) = e^(−Δt/τ)`` of it per sample, ``e^(−t/τ)`` after ``t`` seconds at
-    any rate; ``τ = inf`` gives 0 (no correction); ``Δt/τ`` is capped at
-    :data:`MAX_STEPS_PER_TAU`."""
-    return 0.25 * expm1(smin(dt / tau, MAX_STEPS_PER_TAU))
 
 
 def constants(dt, p):
@@ -182,15 +177,6 @@ def elapsed(layout, s, gyr, p):
     (with the gyro left out, see :func:`_gyro_step`) re-initialises the estimate from
     the vector measurements within a few samples, from any attitude."""
     return ca.if_else(gyro_ok(gyr, p), s[layout["time"]], 0)
-
-
-def within_range(v, full_scale):
-    """Every component of ``v`` strictly inside ``±full_scale`` (a sensor at its full
-    scale is saturated): the largest ``|v_i|`` below it. ``|x|`` is a sign-bit operation
-    in C (no library call in soft float, unlike a product) and the largest of three two
-    comparisons (``scalar.smax``), where a logical *and* of three tests would carry
-    each result through the library as a number."""
-    return smax(smax(ca.fabs(v[0]), ca.fabs(v[1])), ca.fabs(v[2])) < full_scale
 
 
 def inertial_lowpass(layout, s, q_prop, acc, p, time, c):

@@ -1,0 +1,325 @@
+"""What each ``epahrs`` command does, given its parsed arguments (``cli.py`` parses
+them and dispatches here). Each returns the exit status."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def demo(args):
+    from .evaluation.demo import format_tables, run_demo
+    from .outputs import write_json
+
+    results = run_demo(args.out, show_progress=not args.quiet)
+    print(format_tables(results))
+    print(f"\nplots: {', '.join(e['plot'] for e in results['scenarios'].values())}")
+    if args.json:
+        write_json(results, args.json)
+        print(f"json: {args.json}")
+    return 0
+
+
+def _model(args):
+    """The model of ``--model FILE.py:NAME``, or ``None`` for the built-in one."""
+    if not getattr(args, "model", None):
+        return None
+    from .toolkit.files import load_model
+
+    return load_model(args.model)
+
+
+def _model_params(args, model):
+    from .toolkit.files import parse_params
+
+    return parse_params(model, getattr(args, "param", None))
+
+
+def _model_or_builtin(args):
+    """The model of ``--model``, else the built-in one (``epahrs/models/default.py``;
+    ``--step generic``: without its registered closed form)."""
+    model = _model(args)
+    step = getattr(args, "step", "closed_form")
+    if model is not None:
+        if step != "closed_form":
+            raise ValueError("--step chooses the built-in model's step; a model from --model has its own")
+        return model
+    from .models.default import make
+
+    return make(closed_form=step == "closed_form")[0]
+
+
+def generate(args):
+    from .toolkit.codegen import generate
+
+    model = _model_or_builtin(args)
+    files = generate(model, args.out)
+    print(f"wrote {len(files)} files of the model {model.name} into {args.out}/")
+    if not args.model:
+        from .codegen.torque import generate_torque
+
+        files = generate_torque(args.torque_out)
+        print(f"wrote {len(files)} files of the torque estimator into {args.torque_out}/")
+    return 0
+
+
+def _compare_model(args, model):
+    """``epahrs compare``: the model's C (the built-in's, ``generated_c/``, without
+    ``--model``) against its IPOPT reference and its Python run."""
+    from .outputs import write_json
+    from .toolkit.compare import compare_model, format_comparison
+
+    log = None
+    if args.input:
+        from .evaluation.data import read_log
+
+        log = read_log(args.input, frame=args.frame)
+    r = compare_model(model, args.scenario, args.real, args.config, args.samples, params=_model_params(args, model),
+                      log=log)
+    where = f"{log.name}, frame {log.frame}" if log else f"{args.scenario}, preset {args.config}"
+    print(format_comparison(r, where))
+    if args.json:
+        write_json(r, args.json)
+    return 0 if r["ok"] else 1
+
+
+def compare(args):
+    return _compare_model(args, _model_or_builtin(args))
+
+
+def perf(args):
+    from .codegen.perf import format_figures, measure
+    from .outputs import write_json
+
+    if args.profile:
+        return perf_profile(args)
+    if args.batch:
+        return perf_batch(args)
+    if args.model and args.data:
+        raise ValueError("--data compares the built-in model with IPOPT on BROAD; leave out --model")
+    model = _model_or_builtin(args)
+    progress = None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr))
+    r = measure(model, broad_dir=args.data, progress=progress)
+
+    step = "" if args.model else f", {args.step.replace('_', ' ')} step"
+    print(format_figures(r, f"one {model.name}_update of the model {model.name} (tracking, paper-sim samples{step}; "
+                            "see epahrs/codegen/perf.py):"))
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def perf_batch(args):
+    from .codegen.perf import batch_figures, format_batch
+    from .outputs import write_json
+
+    r = batch_figures(args.batch, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
+    print(format_batch(r))
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def perf_profile(args):
+    from .codegen.perf import arm_profile, format_profile, fresh_generated_c
+    from .outputs import write_json
+
+    model = _model_or_builtin(args)
+    with fresh_generated_c(model) as gen:
+        r = arm_profile(gen, args.profile)
+    print(format_profile(r, args.profile, model.name))
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def _library(args, tmp):
+    """The folder of the C library to fuzz or run long: ``--model``'s, generated into
+    ``tmp``, or None for the built-in model's ``generated_c/``."""
+    model = _model(args)
+    if model is None:
+        return None
+    from .toolkit.codegen import generate
+
+    gen = os.path.join(tmp, model.name)
+    generate(model, gen, examples=False)
+    return gen
+
+
+def fuzz(args):
+    import tempfile
+
+    from .codegen import robustness
+    from .outputs import write_json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = _library(args, tmp)
+        if args.libfuzzer:
+            r = robustness.libfuzzer(args.libfuzzer, args.real, gen=gen)
+        else:
+            r = robustness.fuzz(args.execs, args.seed, args.real, gen=gen)
+    print(robustness.format_fuzz(r))
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def longrun(args):
+    import tempfile
+
+    from .codegen import robustness
+    from .outputs import write_json
+
+    with tempfile.TemporaryDirectory() as tmp:
+        r = robustness.longrun(args.updates, args.real, args.seed, gen=_library(args, tmp))
+    print(robustness.format_longrun(r))
+    if args.json:
+        write_json(r, args.json)
+    return 0
+
+
+def torque(args):
+    from .codegen.loader import c_compiler_available
+    from .evaluation import plots
+    from .evaluation.torque import evaluate, format_figures
+    from .outputs import write_json
+    from .symbolic.torque import default_estimator
+
+    baked = default_estimator()
+    c_runs = None
+    if (args.m in (None, baked.m)) and args.p == baked.p and c_compiler_available():
+        from .codegen.loader import CTorqueEstimator
+
+        c_runs = {r: (lambda glz, gm, r=r: CTorqueEstimator(r).run(glz, gm)) for r in ("double", "float")}
+    figures, series = evaluate(m=args.m, p=args.p, c_runs=c_runs)
+    print(format_figures(figures, c_ran=bool(c_runs)))
+    if args.plot:
+        os.makedirs(args.plot, exist_ok=True)
+        print(f"  plot: {plots.torque_figure(series, figures, os.path.join(args.plot, 'torque.png'))}")
+    if args.json:
+        write_json(figures, args.json)
+    return 0
+
+
+def run(args):
+    from tqdm import tqdm
+
+    from .evaluation.bench import score
+    from .evaluation.columns import parse_mapping
+    from .evaluation.data import read_log
+    from .outputs import check_writable
+    from .toolkit.loader import build, default_source_dir
+    from .toolkit.logs import csv_signals, report, run_log, write_csv
+
+    topics = None
+    if args.topics:
+        topics = tuple(p.strip() or None for p in args.topics.split(","))
+        if len(topics) != 2:
+            raise ValueError(f"--topics: expected IMU,MAG, got {args.topics!r}")
+    log = read_log(args.input, args.format, args.frame, parse_mapping(args.columns, "--columns"),
+                   parse_mapping(args.units, "--units"), topics)
+    model = _model_or_builtin(args)
+    if args.preset != "default" and args.preset not in model.presets:
+        raise ValueError(f"--preset {args.preset}: model {model.name!r} has the presets "
+                         f"{sorted(['default', *model.presets])}")
+    params = {**model.presets.get(args.preset, {}), "frame": args.frame, **_model_params(args, model)}
+    output = args.output or f"{log.name}.est.csv"
+    kind = output_kind(output)
+    if kind == "csv":
+        check_writable(output)
+    elif os.path.exists(output):
+        raise ValueError(f"{output}: exists; a bag is written only to a new path")
+    bar = tqdm(total=len(log), unit="sample", desc=log.name, leave=False, delay=1.0)
+    last = [0]
+
+    def progress(k):
+        bar.update(k - last[0])
+        last[0] = k
+
+    lib = build(model, args.real, default_source_dir()) if args.model is None and args.engine == "c" else None
+    x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_signals(model), lib)
+    bar.close()
+    q = x[:, model.slices()[model.quaternion_block.name]]
+    if kind == "csv":
+        write_csv(output, model, log.t, x, signals)
+    else:
+        from .evaluation.rosbag import write_bag
+
+        write_bag(output, log.t, q)
+    what = f"{args.preset} preset" if args.model is None else f"model {model.name}"
+    print(f"{log.name}: {len(log)} samples, {what}, {args.engine} engine"
+          f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report(model, log, x, outcome, params)}")
+    if log.q_ref is not None:
+        fig = score(log, q)
+        print(f"  against the reference: total {fig['total_rmse_deg']:.3f}°, heading "
+              f"{fig['heading_rmse_deg']:.3f}°, inclination {fig['inclination_rmse_deg']:.3f}° RMSE")
+    print(f"  estimates: {os.path.abspath(output)}")
+    if args.plot:
+        from .evaluation import plots
+
+        png = plots.run_figure(log.name, log.t, q, signals.get("bias"),
+                               os.path.join(args.plot, f"{log.name}.png"), log.q_ref)
+        print(f"  plot: {os.path.abspath(png)}")
+    return 0
+
+
+def output_kind(path):
+    """``epahrs run``'s output by its name: ``NAME.csv`` a CSV, ``NAME.bag`` a ROS 1 bag, a
+    name without extension a ROS 2 bag (a folder)."""
+    ext = os.path.splitext(os.path.normpath(path))[1].lower()
+    if ext in (".csv", ".bag", ""):
+        return {".csv": "csv", ".bag": "bag1", "": "bag2"}[ext]
+    raise ValueError(f"{path}: write estimates to NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder)")
+
+
+def bench(args):
+    from .evaluation import plots
+    from .evaluation.bench import ESTIMATORS, bench, format_bench
+    from .evaluation.data import broad_trials, read_broad
+    from .outputs import write_json
+
+    names = [n.strip() for n in args.estimators.split(",") if n.strip()]
+    unknown = [n for n in names if n not in ESTIMATORS]
+    if unknown or not names:
+        raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
+    logs = [read_broad(p) for p in broad_trials(args.data)]
+    model = _model(args)
+    res = bench(logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
+                model_params={model.name: _model_params(args, model)} if model else None,
+                changes=None if model else _model_params(args, None),
+                progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
+    print(format_bench(res))
+    if args.json:
+        write_json(res, args.json)
+        print(f"json: {args.json}")
+    if args.plot:
+        os.makedirs(args.plot, exist_ok=True)
+        print(f"plot: {plots.bench_figure(res, os.path.join(args.plot, 'bench.png'))}")
+    return 0
+
+
+def tune(args):
+    from .evaluation.data import broad_trials, read_broad
+    from .outputs import write_json
+    from .evaluation.tuning import FACTORS, GRID, sensitivity, tune
+
+    logs = [read_broad(p) for p in broad_trials(args.data)]
+
+    def show(row):
+        changes = "  ".join(f"{n}={row[n]:g}" for n in row if n not in ("by_factor", "mean_total_deg",
+                                                                           "worst_total_deg")) or "default"
+        totals = "  ".join(f"K={k} {v['total_rmse_deg']:.3f}°" for k, v in row["by_factor"].items())
+        print(f"  {changes:<48} {totals}   mean {row['mean_total_deg']:.3f}°", flush=True)
+
+    print(f"mean total RMSE on {len(logs)} trials, resampled by K = {', '.join(map(str, FACTORS))}:")
+    if args.sensitivity:
+        print("the default preset, then each tuned parameter x1/2 and x2:")
+        rows = sensitivity(logs, progress=show)
+    else:
+        print("grid (" + ", ".join(f"{n} {'/'.join(f'{v:g}' for v in vals)}" for n, vals in GRID.items()) + "):")
+        rows = tune(logs, progress=show)
+        print("best (lowest mean over the rates):")
+        show(rows[0])
+    if args.json:
+        write_json(rows, args.json)
+    return 0
