@@ -38,12 +38,20 @@ def check_dt(dt, index=None, gyr=None):
     return dt
 
 
+def reading(mag):
+    """A log's magnetometer row as ``update`` takes it: ``None`` (no reading) for three
+    NaN, else the row (a partly NaN row is then refused by name)."""
+    mag = np.asarray(mag, dtype=float)
+    return None if mag.shape == (3,) and np.all(np.isnan(mag)) else mag
+
+
 def check_sample(gyr, acc, mag, dt, index):
     """``(gyr, acc, mag, dt)`` of sample ``index`` checked as every ``update`` checks
-    them (:func:`check_vector`, the accelerometer and magnetometer nonzero, :func:`check_dt`)."""
+    them (:func:`check_vector`, the accelerometer and magnetometer nonzero, :func:`check_dt`;
+    ``mag`` may be ``None``: no magnetometer reading)."""
     gyr = check_vector(gyr, "gyr", index)
     acc = check_vector(acc, "acc", index, nonzero=True)
-    mag = check_vector(mag, "mag", index, nonzero=True)
+    mag = None if mag is None else check_vector(mag, "mag", index, nonzero=True)
     return gyr, acc, mag, check_dt(dt, index, gyr)
 
 

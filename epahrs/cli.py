@@ -29,6 +29,7 @@ PARAM_HELP = ("parameters over their defaults (e.g. tau_acc=2,rest_bias=false): 
 
 def build_parser():
     from .config import PRESETS
+    from .evaluation.data import PERTURBATIONS
 
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -116,6 +117,7 @@ def build_parser():
                           "paper: the paper's method")
     run.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     run.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
+    run.add_argument("--no-mag", action="store_true", help="ignore the log's magnetometer (6D: heading from the gyro)")
     run.set_defaults(func=commands.run)
     from .evaluation.bench import ESTIMATORS
 
@@ -131,6 +133,9 @@ def build_parser():
     bench.add_argument("--quiet", action="store_true")
     bench.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     bench.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
+    bench.add_argument("--no-mag", action="store_true", help="ignore the trials' magnetometer (= --perturb nomag)")
+    bench.add_argument("--perturb", metavar="CASE", help="make a case from each trial (after --resample): "
+                       + "; ".join(f"{k}: {v}" for k, v in PERTURBATIONS.items()))
     bench.set_defaults(func=commands.bench)
     tune_ = sub.add_parser("tune", help="the search behind the default preset, on a folder of BROAD trials at "
                                         "several rates")

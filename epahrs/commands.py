@@ -206,7 +206,7 @@ def run(args):
 
     from .evaluation.bench import score
     from .evaluation.columns import parse_mapping
-    from .evaluation.data import read_log
+    from .evaluation.data import magnetometer_mode, perturb, read_log
     from .outputs import check_writable
     from .toolkit.loader import build, default_source_dir
     from .toolkit.logs import csv_signals, report, run_log, write_csv
@@ -218,6 +218,8 @@ def run(args):
             raise ValueError(f"--topics: expected IMU,MAG, got {args.topics!r}")
     log = read_log(args.input, args.format, args.frame, parse_mapping(args.columns, "--columns"),
                    parse_mapping(args.units, "--units"), topics)
+    if args.no_mag:
+        log = perturb(log, "nomag")
     model = _model_or_builtin(args)
     if args.preset != "default" and args.preset not in model.presets:
         raise ValueError(f"--preset {args.preset}: model {model.name!r} has the presets "
@@ -247,7 +249,7 @@ def run(args):
 
         write_bag(output, log.t, q)
     what = f"{args.preset} preset" if args.model is None else f"model {model.name}"
-    print(f"{log.name}: {len(log)} samples, {what}, {args.engine} engine"
+    print(f"{log.name}: {len(log)} samples, {magnetometer_mode(log)}, {what}, {args.engine} engine"
           f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report(model, log, x, outcome, params)}")
     if log.q_ref is not None:
         fig = score(log, q)
@@ -284,7 +286,10 @@ def bench(args):
         raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
     logs = [read_broad(p) for p in broad_trials(args.data)]
     model = _model(args)
+    if args.no_mag and args.perturb not in (None, "nomag"):
+        raise ValueError(f"--no-mag and --perturb {args.perturb}: choose one")
     res = bench(logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
+                perturbation="nomag" if args.no_mag else args.perturb,
                 model_params={model.name: _model_params(args, model)} if model else None,
                 changes=None if model else _model_params(args, None),
                 progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))

@@ -107,7 +107,7 @@ PARAMETERS = (
     _p("frame", "ENU", "", 0, 1, False, False, "navigation frame N: NED (x north, z down) or ENU (x east, y north, z up)",
        kind="enum", choices=("NED", "ENU")),
     _p("g0", G0, "m/s^2", 0, INF, True, True, "gravity magnitude"),
-    _p("tau_acc", 1.5, "s", 0, INF, True, False, "tilt time constant: how fast the accelerometer corrects the attitude (inf: never)"),
+    _p("tau_acc", 1.6, "s", 0, INF, True, False, "tilt time constant: how fast the accelerometer corrects the attitude (inf: never)"),
     _p("tau_mag", 15.0, "s", 0, INF, True, False, "heading time constant of the heading-only magnetometer term (inf: off)"),
     _p("w_mag", 0.0, "", 0, INF, False, True, "weight of the full magnetometer vector term, relative to the accelerometer's (0: off)"),
     _p("p_a", 1.0, "", 0, INF, True, True, "weight of the acceleration prior, relative to the attitude prior"),

@@ -49,7 +49,8 @@ def test_csv_reader_any_column_order(tmp_path):
     (lambda log: setattr(log, "acc", log.acc / 9.81), "looks like g"),
     (lambda log: setattr(log, "t", log.t[::-1].copy()), "not increasing"),
     (lambda log: log.t.__setitem__(5, log.t[4]), "duplicated time at row 5"),
-    (lambda log: setattr(log, "mag", np.full_like(log.mag, np.nan)), "mag channel is all NaN"),
+    (lambda log: setattr(log, "acc", np.full_like(log.acc, np.nan)), "acc channel is all NaN"),
+    (lambda log: log.mag.__setitem__((slice(None), 2), np.nan), "mag axis z is all NaN"),
 ])
 def test_csv_reader_refuses_bad_logs(tmp_path, corrupt, message):
     log = synthetic_log()

@@ -238,7 +238,7 @@ def test_param_sets_the_built_in_model_on_run_and_bench(tmp_path):
     from epahrs.evaluation.bench import score
 
     assert fig["total_rmse_deg"] == pytest.approx(score(log, changed[:, :4])["total_rmse_deg"], abs=1e-12)
-    for param, words in (("nope=1", "the built-in model has no parameter 'nope'"),
+    for param, words in (("nope=1", "model 'epahrs' has no parameter 'nope'"),
                          ("rest_bias=2", "rest_bias is a flag: give true or false")):
         bad = run_cli("run", "--input", "trial.hdf5", "--output", "q.csv", "--param", param, cwd=tmp_path)
         assert bad.returncode == 2 and words in bad.stderr and "Traceback" not in bad.stderr, bad.stderr

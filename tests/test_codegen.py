@@ -99,9 +99,10 @@ def test_compiles_strict(cc, real, tmp_path):
 def test_kernels_equal_their_casadi_functions(name):
     """Each kernel of ``generated_c/`` (double), loaded back with casadi.external,
     against the CasADi Function it was generated from (``toolkit.staging``, ``derive``),
-    on every sample's inputs of the model's Python run: the update's chain (constants,
-    measure, each Gauss-Newton step, correct), the gyro bridge, and at every 97th
-    sample init, init_state, init_attitude and the Euler angles."""
+    on every sample's inputs of the model's Python run (every third sample without a
+    magnetometer reading): the update's chain (constants, measure, each Gauss-Newton
+    step, correct), the gyro bridge, and at every 97th sample init (with and without a
+    magnetometer), init_state, init_attitude and the Euler angles."""
     lib = build_kernels_for_casadi(GEN)
     staged, built = stage(model), model.build()
     fns = {k: staged[k] if k in staged.functions else built[k] for k in (*KERNELS, "propagate")}
@@ -121,8 +122,9 @@ def test_kernels_equal_their_casadi_functions(name):
         return {n: np.array(v).ravel() for n, v in outs.items()}
 
     for k in range(1, len(rec.t)):
-        v = dict(x_prev=est.x, s_prev=est.s, gyr=rec.gyr[k], acc=rec.acc[k], mag=rec.mag[k], dt=rec.dt, h=est.h,
-                 p=est.params)
+        mag = rec.mag[k] if k % 3 else None  # every third sample without a magnetometer reading
+        v = dict(x_prev=est.x, s_prev=est.s, gyr=rec.gyr[k], acc=rec.acc[k], mag=np.zeros(3) if mag is None else mag,
+                 mag_ok=float(mag is not None), dt=rec.dt, h=est.h, p=est.params)
         check("propagate", v)
         v.update(check("constants", v))
         v.update(check("measure", v))
@@ -130,9 +132,10 @@ def test_kernels_equal_their_casadi_functions(name):
         for _ in range(int(est.params[[p.name for p in model.parameters].index("solve_max_iter")])):
             v["x"] = check("step", v)["x_next"]
         check("correct", v)
-        est.update(rec.gyr[k], rec.acc[k], rec.mag[k], rec.dt)
+        est.update(rec.gyr[k], rec.acc[k], mag, rec.dt)
     for k in range(0, len(rec.t), 97):
-        v = dict(acc=rec.acc[k], mag=rec.mag[k], x=est.x, q=rec.q[k], h=est.h, p=est.params)
+        v = dict(acc=rec.acc[k], mag=rec.mag[k] if k % 2 else np.zeros(3), mag_ok=float(k % 2), x=est.x, q=rec.q[k],
+                 h=est.h, p=est.params)
         for kernel in ("init", "init_state", "init_attitude", "euler"):
             check(kernel, v)
     print(f"{name}: max |C − CasADi| per output {worst:.1e}")

@@ -69,7 +69,7 @@ def test_estimator_rejects_bad_arguments():
     with pytest.raises(RuntimeError, match="init"):
         Estimator("default").update(**GOOD)
     with pytest.raises(ValueError, match="init needs"):
-        Estimator("default").init(acc=GOOD["acc"])
+        Estimator("default").init(mag=GOOD["mag"])
 
 
 @pytest.mark.parametrize("frame", ["NED", "ENU"])

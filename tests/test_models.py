@@ -101,12 +101,12 @@ def test_the_registered_step_is_the_generic_step():
     rng = np.random.default_rng(1)
     worst = 0.0
     for _ in range(50):
-        x, s, gyr, acc, mag, dt, h = _random_point(model, built, rng)
+        x, s, gyr, acc, mag, mag_ok, dt, h = _random_point(model, built, rng)
         xhat = x + 0.01 * rng.normal(size=7)
         xhat[:4] /= np.linalg.norm(xhat[:4])
         w = np.abs(rng.normal(size=5))
         w[3] = 1  # the attitude prior's weight
-        args = dict(x=x, xhat=xhat, x_prev=x, s_prev=s, s=s, gyr=gyr, acc=acc, mag=mag, dt=dt, h=h,
+        args = dict(x=x, xhat=xhat, x_prev=x, s_prev=s, s=s, gyr=gyr, acc=acc, mag=mag, mag_ok=mag_ok, dt=dt, h=h,
                     p=model.defaults(), w=w)
         one, two = built["step"](**args), built["generic_step"](**args)
         worst = max(worst, float(np.abs(np.array(one["x_next"]) - np.array(two["x_next"])).max()),
@@ -202,29 +202,32 @@ def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
 @needs_cc
 @needs_broad
 def test_the_model_bridges_as_the_builtin():
-    """BROAD trial 02 (3,000 samples) with the magnetometer at every 10th sample only
-    (NaN between, and a NaN gyro sample, which cannot be bridged): the model's C bridges
-    and skips the same samples as the built-in Python estimator, with the same
-    estimates (measured 2.2e-16), and the model's Python ``propagate`` is its C's."""
+    """BROAD trial 02 (3,000 samples) with the accelerometer NaN at every 10th sample
+    and a NaN gyro sample (which cannot be bridged): the model's C bridges and skips
+    the same samples as the reference Python estimator, with the same estimates
+    (measured 2.2e-16), and the model's Python ``propagate`` is its C's. The heading
+    term is off (``tau_mag`` inf): over a bridged sample the model's heading weight
+    accumulates the time passed (``head_w``, DESIGN §13), the reference's does not."""
     log = _trials()[0]
     n = 3000
-    mag = log.mag[:n].copy()
-    mag[np.arange(n) % 10 != 0] = np.nan
+    acc = log.acc[:n].copy()
+    acc[np.arange(n) % 10 == 5] = np.nan
     gyr = log.gyr[:n].copy()
     gyr[1234] = np.nan
-    cfg = config_preset("default", frame=log.frame)
-    ref_x, _, ref_outcome = run_started(Reference(cfg, solver="embedded").init(acc=log.acc[0], mag=mag[0]),
-                                        log.t[:n], gyr, log.acc[:n], mag)
-    est = make_ours(cfg).init(acc=log.acc[0], mag=mag[0])
-    x, _, outcome = est.run_log(log.t[:n], gyr, log.acc[:n], mag)
+    cfg = config_preset("default", frame=log.frame, tau_mag=math.inf)
+    ref_x, _, ref_outcome = run_started(Reference(cfg, solver="embedded").init(acc=acc[0], mag=log.mag[0]),
+                                        log.t[:n], gyr, acc, log.mag[:n])
+    est = make_ours(cfg).init(acc=acc[0], mag=log.mag[0])
+    x, _, outcome = est.run_log(log.t[:n], gyr, acc, log.mag[:n])
     assert np.array_equal(outcome, ref_outcome)
     assert np.flatnonzero(outcome == 2).tolist() == [1234]
-    assert (outcome == 1).sum() == np.sum(np.arange(1, n) % 10 != 0) - 1
+    assert (outcome == 1).sum() == np.sum(np.arange(1, n) % 10 == 5)
     assert np.abs(x - ref_x).max() <= 1e-12
-    py = ModelEstimator(model, "embedded", _params("default", log)).init(acc=log.acc[0], mag=mag[0])
+    py = ModelEstimator(model, "embedded", {**_params("default", log), "tau_mag": math.inf}).init(acc=acc[0],
+                                                                                                 mag=log.mag[0])
     for k in range(1, 30):
         dt = log.t[k] - log.t[k - 1]
-        step = py.update(log.gyr[k], log.acc[k], mag[k], dt) if k % 10 == 0 else py.propagate(log.gyr[k], dt)
+        step = py.update(log.gyr[k], acc[k], log.mag[k], dt) if k % 10 != 5 else py.propagate(log.gyr[k], dt)
         assert np.abs(step - x[k]).max() <= 1e-14
 
 

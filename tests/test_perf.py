@@ -15,12 +15,16 @@ from epahrs.codegen import perf
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
-#: Measured by `epahrs perf` (docs/performance.md) at the commit that wrote
-#: generated_c/ from epahrs/models/default.py; the built-in's own library measured
-#: 2,155 / 2,031 / 64,498, 7,676 B of update flash and 1,016 B of RAM before.
-MEASURED = {"x86_double": 2097, "m4f": 2075, "m0": 65334, "flash": 8026, "ram": 992}
-#: The limits the built-in library's cost keeps (issue "One path").
-LIMIT = {"x86_double": 2200, "m4f": 2100, "m0": 66000, "flash": 7.9 * 1024, "ram": 1024}
+#: Measured by `epahrs perf` (docs/performance.md) with the magnetometer optional per
+#: sample (issue "Sensors as they come"); the model file's library measured 2,097 /
+#: 2,075 / 65,334, 8,026 B of update flash and 992 B of RAM before it, the built-in's
+#: own library 2,155 / 2,031 / 64,498, 7,676 B and 1,016 B.
+MEASURED = {"x86_double": 2145, "m4f": 2125, "m0": 65744, "flash": 8176, "ram": 1016}
+#: The limits: issue "One path"'s for x86, M0 and RAM; M4F within the Sensors issue's
+#: 2,600 (with online calibration to come) at the measured value plus 3.5 %; the
+#: update's flash within the project's 8 KB (past One path's 7.9 KB by the optional
+#: magnetometer's 150 B).
+LIMIT = {"x86_double": 2200, "m4f": 2200, "m0": 66000, "flash": 8 * 1024, "ram": 1024}
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +64,7 @@ def test_m4f_update_with_a_new_dt_every_sample_within_budget(gen):
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")
 def test_update_memory_within_budget(gen):
     """The limits on Cortex-M4F (float): state + peak stack of the update ≤ 1 KB,
-    the update's code and constants ≤ 7.9 KB (measured: :data:`MEASURED`)."""
+    the update's code and constants ≤ 8 KB (measured: :data:`MEASURED`)."""
     perf._bench_elf(gen, "m4f")
     ram = perf.ram(gen)
     flash = perf.linked_flash(gen, "m4f", "update")

@@ -20,13 +20,15 @@ G = np.array([0.0, 0.0, 9.81])  # NED
 H = np.array([math.cos(math.radians(60)), 0.0, math.sin(math.radians(60))])
 
 
-def step_response(config, error, times, part):
+def step_response(config, error, times, part, mag_every=1):
     """The estimate's ``part`` error (deg: ``"inclination"`` or ``"heading"``, the BROAD
     split) at ``times`` (s, increasing, from 0) after a start off the resting truth by
-    the rotation vector ``error`` (in N), sensors noise-free."""
+    the rotation vector ``error`` (in N), sensors noise-free; the magnetometer at every
+    ``mag_every``-th sample only (``mag`` NULL between)."""
     est = make_ours(config, "c", "double").init(q=quat.product(quat.from_rotvec(error), Q_TRUE), h=H)
     acc, mag = quat.rotate_to_body(Q_TRUE, -G), quat.rotate_to_body(Q_TRUE, H)
-    qs = [est.quaternion] + [est.update(np.zeros(3), acc, mag, dt)[:4] for dt in np.diff(times)]
+    qs = [est.quaternion] + [est.update(np.zeros(3), acc, mag if k % mag_every == 0 else None, dt)[:4]
+                             for k, dt in enumerate(np.diff(times), start=1)]
     _, incl, head = metrics.error_angles(np.array(qs), np.tile(Q_TRUE, (len(qs), 1)))
     return incl if part == "inclination" else head
 
@@ -79,6 +81,21 @@ def test_step_time_constant_is_the_configs_at_every_rate(step):
     for rate, t in measured.items():
         assert t == pytest.approx(tau, rel=0.05), rate
     assert max(measured.values()) <= 1.05 * min(measured.values())
+
+
+@pytest.mark.parametrize("every", [10, 37])
+def test_a_slower_magnetometer_keeps_the_heading_time_constant(every):
+    """The magnetometer at every 10th (37th) sample, none between (DESIGN §13): the
+    heading correction made once after Δt_m is the continuous one over Δt_m, so the
+    heading step still falls to 1/e after τ_mag, to the sample spacing of the
+    magnetometer (0.1 s, 0.37 s at 100 Hz); without that weighting it would take
+    ``every`` times as long."""
+    error, _, part, duration = STEPS["heading"]
+    cfg = corrections_only(tau_mag=5.0)
+    times = clock(100.0, duration, "uniform")
+    t_every = time_constant(times, step_response(cfg, error, times, part, mag_every=every))
+    print(f"magnetometer every {every}: {t_every:.4f} s against tau_mag 5 s")
+    assert abs(t_every - 5.0) <= 0.01 * every + 0.05
 
 
 @pytest.mark.parametrize("kind", ["jitter", "gaps"])

@@ -13,7 +13,8 @@ from epahrs.symbolic import quaternion as quat
 
 def write_imu_bag(path, ros1, n=600, rate=100.0, mag_every=4, extra_imu=False):
     """A still sensor turning slowly about z: IMU at ``rate``, the magnetometer (tesla) at
-    a quarter of it; returns the truth ``(t, gyr, acc, mag at the IMU times)``."""
+    a quarter of it (``mag_every``; 0: no magnetometer topic); returns the truth ``(t,
+    gyr, acc, mag at the IMU times)``."""
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
@@ -41,7 +42,7 @@ def write_imu_bag(path, ros1, n=600, rate=100.0, mag_every=4, extra_imu=False):
         writer, ser = Writer(path, version=8), ts.serialize_cdr
     with writer:
         imu_c = writer.add_connection("/imu/data", rosbag.IMU, typestore=ts)
-        mag_c = writer.add_connection("/imu/mag", rosbag.MAG, typestore=ts)
+        mag_c = writer.add_connection("/imu/mag", rosbag.MAG, typestore=ts) if mag_every else None
         other = writer.add_connection("/imu2/data", rosbag.IMU, typestore=ts) if extra_imu else None
         for k in range(n):
             ns = int(round(t[k] * 1e9))
@@ -54,7 +55,7 @@ def write_imu_bag(path, ros1, n=600, rate=100.0, mag_every=4, extra_imu=False):
             writer.write(imu_c, ns, ser(msg, rosbag.IMU))
             if other is not None:
                 writer.write(other, ns, ser(msg, rosbag.IMU))
-            if k % mag_every == 0:
+            if mag_c is not None and k % mag_every == 0:
                 m = T[rosbag.MAG](header=header(t[k]), magnetic_field=Vec(x=mag[k, 0], y=mag[k, 1], z=mag[k, 2]),
                                   magnetic_field_covariance=np.zeros(9))
                 writer.write(mag_c, ns, ser(m, rosbag.MAG))

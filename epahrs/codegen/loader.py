@@ -150,7 +150,8 @@ class CApi:
         return getattr(self.lib, f"{self.prefix}_{name}")
 
     def _vec(self, v, n):
-        return (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
+        """``v`` as a C array of ``n`` reals; ``None`` as ``NULL``."""
+        return None if v is None else (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
 
     def _check(self, status, what):
         if status != 0:

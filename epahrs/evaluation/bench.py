@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from ..checks import reading
 from ..config import preset
 from ..symbolic import initial
 from ..toolkit.logs import run_log, run_started
@@ -16,7 +17,8 @@ from .methods import ekf_run, make_ours
 from .peers import PEERS, run_peer
 
 OURS = ("epahrs", "epahrs-paper")
-ESTIMATORS = OURS + ("mekf", "aekf") + PEERS
+EKFS = ("mekf", "aekf")
+ESTIMATORS = OURS + EKFS + PEERS
 GROUPS = ("all", "undisturbed", "disturbed")
 #: Noise settings of the EKFs on real data (per sample): gyro, accelerometer (with
 #: room for motion), unit magnetometer, bias drive, bias decay rate.
@@ -35,7 +37,7 @@ def run_ours(log, config, engine="c", real="double", progress=None, signals=("bi
     """The built-in model with the parameters of ``config`` (``methods.make_ours``) on
     ``log``: started on sample 0, then the rule of ``epahrs run``
     (``toolkit.logs.run_started``). Returns ``(x (N, 7), {signal: rows}, outcome)``."""
-    est = make_ours(config, engine, real).init(acc=log.acc[0], mag=log.mag[0])
+    est = make_ours(config, engine, real).init(acc=log.acc[0], mag=reading(log.mag[0]))
     return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
 
 
@@ -53,7 +55,7 @@ def estimate(name, log, engine="c", real="double", changes=None):
     :func:`config_for`)."""
     if name in OURS:
         return run_ours(log, config_for(name, log, changes), engine, real)[0][:, :4]
-    if name in ("mekf", "aekf"):
+    if name in EKFS:
         return run_ekf_log(log, name)
     return run_peer(name, log)
 
@@ -74,9 +76,10 @@ def score(log, q):
 
 
 def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1, models=(),
-          model_params=None, changes=None):
+          model_params=None, changes=None, perturbation=None):
     """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
-    each log first taken at ``1/resample`` of its rate (:func:`data.resample`);
+    each log first taken at ``1/resample`` of its rate (:func:`data.resample`), then
+    perturbed (``perturbation``: :func:`data.perturb`);
     ``models``: toolkit models run beside the estimators, each under its name (``NAME
     (model)`` where an estimator has that name: the built-in model file is
     ``epahrs``), with ``model_params[name]`` over its defaults; ``changes``: fields of
@@ -88,9 +91,12 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
     by_name = {(f"{m.name} (model)" if m.name in estimators else m.name): m for m in models}
     model_params = {label: model_params.get(m.name) for label, m in by_name.items()}
     estimators = list(estimators) + list(by_name)
-    logs = [data.resample(log, resample) for log in logs]
-    out = {"trials": {}, "groups": {}, "seconds": {name: 0.0 for name in estimators},
-           "engine": engine, "real": real, "resample": resample,
+    logs = [data.perturb(data.resample(log, resample), perturbation) for log in logs]
+    gaps = any(np.isnan(log.mag).any() for log in logs)
+    skipped = {name: "needs a magnetometer at every sample" for name in estimators if gaps and name in EKFS}
+    estimators = [name for name in estimators if name not in skipped]
+    out = {"trials": {}, "groups": {}, "skipped": skipped, "seconds": {name: 0.0 for name in estimators},
+           "engine": engine, "real": real, "resample": resample, "perturbation": perturbation,
            "rate_hz": float(np.mean([log.rate for log in logs])) if logs else None}
     for log in logs:
         row = {}
@@ -120,6 +126,7 @@ def format_bench(res):
     names = list(next(iter(res["trials"].values())).keys())
     w = max(21, max(len(n) for n in names) + 2)
     rate = f", resampled by {res['resample']} to {res['rate_hz']:.1f} Hz" if res.get("resample", 1) > 1 else ""
+    rate += f", perturbed: {res['perturbation']}" if res.get("perturbation") else ""
     lines = [f"total/heading/inclination RMSE in degrees (BROAD metric, movement samples{rate})", "",
              f"{'trial':<34}" + "".join(f"{n:>{w}}" for n in names)]
 
@@ -135,4 +142,5 @@ def format_bench(res):
     lines.append("")
     lines.append(f"seconds ({res['engine']} engine, {res['real']}): "
                  + ", ".join(f"{n} {s:.1f}" for n, s in res["seconds"].items()))
+    lines += [f"not run: {name} ({why})" for name, why in res.get("skipped", {}).items()]
     return "\n".join(lines)

@@ -116,7 +116,8 @@ def resolve(header, columns=None, units=None, fname="log"):
             raise ValueError(f"{fname}: {found_units[sensor][1]!r} and {header[i]!r} give {sensor} in different "
                              "units; give one with --units")
         found_units.setdefault(sensor, (unit, header[i]))
-    missing = [c for c in REQUIRED if c not in index]
+    mag = [f"mag_{a}" for a in "xyz"]
+    missing = [c for c in REQUIRED if c not in index and not (c in mag and not any(m in index for m in mag))]
     if missing:
         raise ValueError(f"{fname}: missing column(s) {', '.join(missing)} (header: {','.join(header)}); "
                          "name them with --columns, e.g. --columns gyr_x=GX")

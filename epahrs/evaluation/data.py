@@ -2,9 +2,10 @@
 
 CSV format: a header row naming the columns ``t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,
 mag_x,mag_y,mag_z`` in any order (time in s, gyro in rad/s, accelerometer in m/s²,
-magnetometer in any unit, all in the sensor frame), optionally ``qw,qx,qy,qz`` (a
-reference quaternion, body → N) and ``movement`` (0/1: samples to score); one row per
-sample. Vendor headers with units (``Gyroscope X (deg/s)``) are read too
+magnetometer in any unit, all in the sensor frame; without the three magnetometer
+columns the log has none, and a row whose three are empty has none at that sample),
+optionally ``qw,qx,qy,qz`` (a reference quaternion, body → N) and ``movement`` (0/1:
+samples to score); one row per sample. Vendor headers with units (``Gyroscope X (deg/s)``) are read too
 (:mod:`.columns`). Every reader checks what it reads and raises ``ValueError`` with the
 reason.
 """
@@ -12,8 +13,10 @@ reason.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
+import zlib
 
 import numpy as np
 
@@ -52,9 +55,27 @@ def read_csv(path, frame="ENU", columns=None, units=None):
     header (``columns.resolve``: the project's names or a vendor's such as ``Gyroscope X
     (deg/s)``, units from their suffixes), ``columns`` and ``units`` override it; the
     values are converted to s, rad/s and m/s²."""
+    try:
+        return _read_csv(path, frame, columns, units)
+    except UnicodeDecodeError:
+        raise ValueError(f"{os.path.basename(path)}: line {_first_line_not_utf8(path)} is not UTF-8 text") from None
+
+
+def _first_line_not_utf8(path):
+    """The number of the first line of ``path`` that is not UTF-8."""
+    with open(path, "rb") as fh:
+        for i, line in enumerate(fh, start=1):
+            try:
+                line.decode("utf-8")
+            except UnicodeDecodeError:
+                return i
+    return None
+
+
+def _read_csv(path, frame, columns, units):
     name = os.path.splitext(os.path.basename(path))[0]
     fname = os.path.basename(path)
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8") as fh:
         try:
             header = [h.strip() for h in next(csv.reader(fh))]
         except StopIteration:
@@ -85,16 +106,16 @@ def read_csv(path, frame="ENU", columns=None, units=None):
     axes = ("_x", "_y", "_z")
     q_ref = cols(REF_COLUMNS) if all(c in index for c in REF_COLUMNS) else None
     movement = data[:, index["movement"]].astype(bool) if "movement" in index else None
+    mag = cols([f"mag{a}" for a in axes]) if "mag_x" in index else np.full((len(data), 3), np.nan)  # none: 6D
     return check_log(Log(name, data[:, index["t"]] * factors["t"], cols([f"gyr{a}" for a in axes], factors["gyr"]),
-                         cols([f"acc{a}" for a in axes], factors["acc"]), cols([f"mag{a}" for a in axes]),
-                         q_ref, movement, frame=frame))
+                         cols([f"acc{a}" for a in axes], factors["acc"]), mag, q_ref, movement, frame=frame))
 
 
 def _read_rows(path, width, fname):
     """The rows after the header, field by field: an empty field is NaN; a line of the
     wrong width or with a field that is not a number is refused by its number."""
     rows = []
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
         next(reader)
         for i, row in enumerate(reader, start=2):
@@ -153,6 +174,51 @@ def resample(log, k):
     return Log(f"{log.name}", log.t[last], mean(log.gyr), mean(log.acc), mean(log.mag),
                None if log.q_ref is None else log.q_ref[last],
                None if log.movement is None else log.movement[last], frame=log.frame)
+
+
+#: ``--perturb`` cases (``perturb``): what each does to a log's magnetometer.
+PERTURBATIONS = {"nomag": "no magnetometer (NaN everywhere)",
+                 "magrate:M": "the magnetometer at every M-th sample only, NaN between",
+                 "hardiron:FRAC": "a hard-iron offset of FRAC x the median field norm, its direction fixed per trial"}
+
+
+def perturb(log, spec):
+    """``log`` with its magnetometer perturbed as ``spec`` says (:data:`PERTURBATIONS`;
+    ``None``: as it is). The hard-iron direction is drawn from the trial's name, so each
+    trial keeps its own across runs and rates."""
+    if spec is None:
+        return log
+    kind, _, arg = str(spec).partition(":")
+    mag = log.mag.copy()
+    if kind == "nomag" and not arg:
+        mag[:] = np.nan
+    elif kind == "magrate" and arg.isdigit() and int(arg) >= 1:
+        mag[np.arange(len(log)) % int(arg) != 0] = np.nan
+    elif kind == "hardiron" and _is_number(arg) and float(arg) >= 0:
+        rng = np.random.default_rng(zlib.crc32(log.name.encode()))
+        direction = rng.normal(size=3)
+        mag += float(arg) * float(np.nanmedian(np.linalg.norm(mag, axis=1))) * direction / np.linalg.norm(direction)
+    else:
+        raise ValueError(f"--perturb {spec!r}: use one of {', '.join(PERTURBATIONS)} (M an integer >= 1, FRAC >= 0)")
+    return dataclasses.replace(log, mag=mag)
+
+
+def magnetometer_mode(log):
+    """``9D`` (a magnetometer at every sample), ``9D, magnetometer at P % of the
+    samples`` or ``6D (no magnetometer)``."""
+    present = ~np.all(np.isnan(log.mag), axis=1)
+    if present.all():
+        return "9D"
+    if not present.any():
+        return "6D (no magnetometer)"
+    return f"9D, magnetometer at {100 * present.mean():.3g} % of the samples"
+
+
+def _is_number(text):
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def broad_trials(directory):

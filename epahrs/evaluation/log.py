@@ -42,6 +42,8 @@ def check_log(log):
         if arr.shape != (n, 3):
             raise ValueError(f"{where}{name} has shape {arr.shape}, expected ({n}, 3)")
         if np.all(np.isnan(arr)):
+            if name == "mag":  # no magnetometer: the estimators run without one
+                continue
             raise ValueError(f"{where}the {name} channel is all NaN")
         bad = np.all(np.isnan(arr), axis=0)
         if np.any(bad):

@@ -2,14 +2,16 @@
 units converted so that it returns quaternions body → N (ENU here), like ours.
 
 - VQF (``vqf``): the real-time filter, ``VQF(Ts).updateBatch``, its 9D quaternion
-  (body → ENU), default parameters.
+  (body → ENU), default parameters; its 6D one for a log without a magnetometer.
 - Fusion (``imufusion``): gyro in °/s, accelerometer in g; ENU convention; the
   settings of its README example (gain 0.5, rejection 10°, 5 s timeout).
-- Madgwick and Mahony (``ahrs`` 0.4): default gains, MARG update, rad/s and m/s².
+- Madgwick and Mahony (``ahrs`` 0.4): default gains, MARG update (IMU update without
+  a magnetometer), rad/s and m/s².
   Its Mahony returns body → ENU; its Madgwick body → NWU (x north, y west), turned
   to ENU by +90° about z.
 
-The conversions were found by trying the candidate frame maps (identity, NED → ENU,
+A sample without a magnetometer (a row of NaN) goes to each filter's own way of
+running without one. The conversions were found by trying the candidate frame maps (identity, NED → ENU,
 ±90° about z, and their conjugates) on trial 02 (the right one gives 1.4-1.7°, every
 other one 58-180°), and are pinned by a test.
 """
@@ -37,19 +39,33 @@ def _left(qs, p):
     return np.hstack([w, v])
 
 
+def _mag_rows(log):
+    """``(present, none)``: the samples with a magnetometer reading, and whether no
+    sample has one (``NaN`` rows are samples without: ``data.perturb``, a log without
+    magnetometer columns)."""
+    present = ~np.all(np.isnan(log.mag), axis=1)
+    return present, not present.any()
+
+
 def run_vqf(log):
+    """Its 9D quaternion; without any magnetometer its 6D one; a sample without one is
+    given a zero vector, VQF's documented way to skip a magnetometer sample."""
     from vqf import VQF
 
-    dt = 1.0 / log.rate
-    filt = VQF(dt)
-    out = filt.updateBatch(np.ascontiguousarray(log.gyr), np.ascontiguousarray(log.acc),
-                           np.ascontiguousarray(log.mag))
-    return np.asarray(out["quat9D"])
+    present, none = _mag_rows(log)
+    filt = VQF(1.0 / log.rate)
+    gyr, acc = np.ascontiguousarray(log.gyr), np.ascontiguousarray(log.acc)
+    if none:
+        return np.asarray(filt.updateBatch(gyr, acc)["quat6D"])
+    mag = np.where(present[:, None], log.mag, 0.0)
+    return np.asarray(filt.updateBatch(gyr, acc, np.ascontiguousarray(mag))["quat9D"])
 
 
 def run_fusion(log):
+    """Its update, or ``update_no_magnetometer`` at a sample without a magnetometer."""
     import imufusion
 
+    present, _ = _mag_rows(log)
     rate = log.rate
     ahrs = imufusion.Ahrs()
     s = imufusion.AhrsSettings()
@@ -60,22 +76,39 @@ def run_fusion(log):
     gyr_dps, acc_g = np.degrees(log.gyr), log.acc / G_STD
     out = np.empty((len(log), 4))
     for k in range(len(log)):
-        ahrs.update(gyr_dps[k], acc_g[k], log.mag[k])
+        if present[k]:
+            ahrs.update(gyr_dps[k], acc_g[k], log.mag[k])
+        else:
+            ahrs.update_no_magnetometer(gyr_dps[k], acc_g[k])
         out[k] = ahrs.get_quaternion()
     return out
+
+
+def _ahrs_filter(cls, log):
+    """An ``ahrs`` filter over the log: its batch MARG update, its IMU update without a
+    magnetometer, and sample by sample (MARG or IMU) when only some samples have one."""
+    present, none = _mag_rows(log)
+    if present.all() or none:
+        return np.asarray(cls(gyr=log.gyr, acc=log.acc, mag=None if none else log.mag, frequency=log.rate).Q)
+    filt = cls(frequency=log.rate)
+    q = np.empty((len(log), 4))
+    q[0] = cls(gyr=log.gyr[:1], acc=log.acc[:1], mag=log.mag[:1] if present[0] else None, frequency=log.rate).Q[0]
+    for k in range(1, len(log)):
+        q[k] = (filt.updateMARG(q[k - 1], log.gyr[k], log.acc[k], log.mag[k]) if present[k]
+                else filt.updateIMU(q[k - 1], log.gyr[k], log.acc[k]))
+    return q
 
 
 def run_madgwick(log):
     from ahrs.filters import Madgwick
 
-    filt = Madgwick(gyr=log.gyr, acc=log.acc, mag=log.mag, frequency=log.rate)
-    return _left(np.asarray(filt.Q), ENU_FROM_NWU)
+    return _left(_ahrs_filter(Madgwick, log), ENU_FROM_NWU)
 
 
 def run_mahony(log):
     from ahrs.filters import Mahony
 
-    return np.asarray(Mahony(gyr=log.gyr, acc=log.acc, mag=log.mag, frequency=log.rate).Q)
+    return _ahrs_filter(Mahony, log)
 
 
 RUNNERS = {"vqf": run_vqf, "fusion": run_fusion, "madgwick": run_madgwick, "mahony": run_mahony}

@@ -5,6 +5,7 @@ A ROS 1 bag is a ``.bag`` file; a ROS 2 bag a folder with ``metadata.yaml`` (or 
 ``.db3``/``.mcap`` file). The IMU's header stamps are the sample times; the
 magnetometer, usually slower, is interpolated at them (held before its first and after
 its last message). ``sensor_msgs/MagneticField`` is in tesla: only its direction is used.
+A bag without a ``MagneticField`` topic is a log without a magnetometer.
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ def read_bag(path, topics=None, frame="ENU"):
         raise ValueError(f"{fname}: cannot read as a ROS bag ({exc})") from None
     try:
         imu_topic = _choose(reader.connections, IMU, imu_topic, "IMU", fname)
-        mag_topic = _choose(reader.connections, MAG, mag_topic, "magnetometer", fname)
+        if mag_topic is not None or any(c.msgtype == MAG for c in reader.connections):
+            mag_topic = _choose(reader.connections, MAG, mag_topic, "magnetometer", fname)
         imu, mag = [], []
         conns = [c for c in reader.connections if c.topic in (imu_topic, mag_topic)]
         for conn, _, raw in reader.messages(connections=conns):
@@ -81,11 +83,15 @@ def read_bag(path, topics=None, frame="ENU"):
                 mag.append((_stamp(msg), m.x, m.y, m.z))
     finally:
         reader.close()
-    if len(imu) < 2 or not mag:
+    if len(imu) < 2 or (mag_topic is not None and not mag):
         raise ValueError(f"{fname}: {len(imu)} IMU and {len(mag)} magnetometer messages; need 2 and 1 at least")
-    imu, mag = np.array(sorted(imu)), np.array(sorted(mag))
+    imu = np.array(sorted(imu))
     t = imu[:, 0]
-    mag_at = np.column_stack([np.interp(t, mag[:, 0], mag[:, 1 + i]) for i in range(3)])
+    if mag_topic is None:  # no MagneticField topic: a log without a magnetometer (6D)
+        mag_at = np.full((len(t), 3), np.nan)
+    else:
+        mag = np.array(sorted(mag))
+        mag_at = np.column_stack([np.interp(t, mag[:, 0], mag[:, 1 + i]) for i in range(3)])
     name = Path(fname).stem
     return check_log(Log(name, t, imu[:, 1:4], imu[:, 4:7], mag_at, frame=frame))
 

@@ -18,7 +18,7 @@ from .data import resample
 FACTORS = (1, 2, 3, 6)
 #: The grid: the tilt and heading time constants and the accelerometer's low-pass in N,
 #: each at ½, 1 and 2 times the default preset's value.
-GRID = {"tau_acc": (0.75, 1.5, 3.0), "tau_mag": (7.5, 15.0, 30.0), "acc_lowpass_tau": (1.5, 3.0, 6.0)}
+GRID = {"tau_acc": (0.8, 1.6, 3.2), "tau_mag": (7.5, 15.0, 30.0), "acc_lowpass_tau": (1.5, 3.0, 6.0)}
 #: The parameters the sensitivity table varies (×½ and ×2).
 TUNED = ("tau_acc", "tau_mag", "acc_lowpass_tau", "start_tau_acc", "accel_tau")
 FIGURES = ("total_rmse_deg", "heading_rmse_deg", "inclination_rmse_deg")

@@ -15,27 +15,35 @@ solve, the signals (states with a rule, not solved for) the built-in estimator k
   (``acc_lowpass_tau``; translational acceleration averages out in N, gravity does not);
 - ``mag_norm``: the reference field's norm (the first sample's), for the disturbance gate;
 - ``gyr_lp``, ``acc_lp``, ``rest_t``: the rest detector;
+- ``head_w``: the heading weight accumulated since the last magnetometer sample (a
+  magnetometer slower than the IMU, or none: DESIGN §13);
 - ``bias``: the gyro bias, from the correction-driven observer (eq. 8, eq. 16) or, at
   rest, the low-passed gyro.
+
+A sample without a magnetometer (``mag_ok`` 0) corrects the tilt with the accelerometer
+and leaves the heading to the bias-corrected gyro.
 
 The presets ``default``, ``scenarios`` and ``paper`` of ``epahrs.config`` are its
 parameter sets (:func:`preset`).
 """
 
+import math
 from types import SimpleNamespace
 
 import casadi as ca
 
 from epahrs.config import PRESETS
-from epahrs.toolkit import (Model, clamp, closed_form_step, conjugate, decay, history_length, inverse_norm, product,
-                            propagate, rotate_to_body, rotate_to_nav, rotate_unit_to_body, smax, spline_coefficients,
-                            time_weight, within_range)
+from epahrs.toolkit import (MAX_STEPS_PER_TAU, Model, clamp, closed_form_step, conjugate, decay, history_length,
+                            inverse_norm, product, propagate, rotate_to_body, rotate_to_nav, rotate_unit_to_body, smax,
+                            smin, spline_coefficients, time_weight, unit_or_zero, within_range)
 
 #: The built-in's runtime parameters after the base ones (``epahrs.parameters``).
 PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time", "prediction", "accel_tau",
               "bias_gain", "bias_tau", "rest_bias", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time",
               "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range")
 SPLINE_N = PRESETS["default"].spline_n
+#: The largest heading weight, time_weight's at Δt/τ = MAX_STEPS_PER_TAU.
+HEAD_WEIGHT_CAP = 0.25 * math.expm1(MAX_STEPS_PER_TAU)
 
 
 def make(name="epahrs", closed_form=True):
@@ -63,6 +71,7 @@ def make(name="epahrs", closed_form=True):
     gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
     acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
     rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
+    head_w = m.signal("head_w", doc="heading weight since the last magnetometer sample, before this one")
     bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s", columns=("bx", "by", "bz"))
 
     # ------------------------------------------------------------------ prediction (paper §4, eq. 9)
@@ -87,24 +96,33 @@ def make(name="epahrs", closed_form=True):
     moved = ca.if_else(acc_ok, acc_n.prev + alpha * (rotate_to_nav(q_prop, m.acc) - acc_n.prev), acc_n.prev)
     m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
     y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
-    inv_norm = inverse_norm(m.mag)
-    y_mag, norm = m.mag * inv_norm, ca.sumsqr(m.mag) * inv_norm
-    m.update(mag_norm, ca.if_else(mag_norm.prev > 0, mag_norm.prev, norm))
+    # A sample without a magnetometer (mag_ok 0, mag zero): its terms are gated off, and
+    # the body's x axis stands in for the reading, so that nothing divides by zero.
+    mag = m.mag + ca.vertcat(1 - m.mag_ok, 0, 0)
+    inv_norm = inverse_norm(mag)
+    y_mag, norm = mag * inv_norm, ca.sumsqr(mag) * inv_norm
+    m.update(mag_norm, ca.if_else(mag_norm.prev > 0, mag_norm.prev, m.mag_ok * norm))
     up_body = rotate_unit_to_body(q.hat, m.up)
-    field_ok = ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,
-                            ca.fabs(-ca.dot(up_body, y_mag) + ca.dot(m.field, m.up) / ca.norm_2(m.field))
-                            < p["mag_dip_tol"])
+    field_ok = ca.logic_and(ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,
+                                         ca.fabs(-ca.dot(up_body, y_mag) + ca.dot(m.field, m.up) / ca.norm_2(m.field))
+                                         < p["mag_dip_tol"]), m.mag_ok)
     acc_weight = time_weight(m.dt, p["tau_acc"])
     acc_weight = acc_weight + (time_weight(m.dt, p["start_tau_acc"]) - acc_weight) * ramp
+    # The heading correction is that of the time since the last magnetometer sample,
+    # Δt_m (DESIGN §13): (e^(Δt_m/τ) − 1)/4, accumulated sample by sample from the
+    # weight of each Δt, W_m ← W_m (1 + 4 W) + W, capped as time_weight caps it.
+    w_dt = time_weight(m.dt, p["tau_mag"])
+    head_weight = smin(head_w.prev * (1 + 4 * w_dt) + w_dt, HEAD_WEIGHT_CAP)
+    m.update(head_w, ca.if_else(m.mag_ok, 0, head_weight))
 
     # ------------------------------------------------------------------ the terms of eq. 19
     g0 = ca.norm_2(m.gravity)
     m.term("acc", (rotate_to_body(q.x, a.x - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
     m.term("mag", rotate_to_body(q.x, m.field) - y_mag, weight=p["w_mag"] ** 2 * acc_weight,
-           gate=ca.logic_or(ramp > 0, field_ok))
+           gate=ca.logic_and(ca.logic_or(ramp > 0, field_ok), m.mag_ok))
     north = y_mag - ca.dot(y_mag, up_body) * up_body  # the reading made horizontal with the predicted up
-    m.term("head", ca.dot(rotate_to_body(q.x, m.east), north * inverse_norm(north)),
-           weight=time_weight(m.dt, p["tau_mag"]), gate=ca.logic_and(ramp <= 0, field_ok))
+    m.term("head", ca.dot(rotate_to_body(q.x, m.east), unit_or_zero(north)),
+           weight=head_weight, gate=ca.logic_and(ramp <= 0, field_ok))
     m.term("prior", q.hat - q.x)
     m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2)
 
@@ -122,6 +140,7 @@ def make(name="epahrs", closed_form=True):
     m.bridge(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
     m.bridge(time, time.prev + m.dt)
     m.bridge(rest_t, 0)
+    m.bridge(head_w, head_weight)  # the time passes without a heading correction
     m.bridge(gate=gyro_ok)
     at_rest = ca.logic_and(p["rest_bias"] > 0.5, rest_t.now >= p["rest_time"])
     q_e = product(conjugate(q_prop), q.x)  # the correction (eq. 8), after the solve

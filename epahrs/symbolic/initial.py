@@ -24,6 +24,15 @@ def field_from_sample(acc, mag, up_n, north_n):
     return cos_dip * north_n - sin_dip * up_n
 
 
+def level_axis(acc):
+    """A stand-in for the magnetometer at a start without one: the body's x axis (its
+    y axis where x is within 26° of ``acc``) made orthogonal to ``acc``, so that
+    :func:`triad` with N's x axis as the field starts at heading zero."""
+    u = normalize(acc)
+    axis = ca.if_else(ca.fabs(u[0]) < 0.9, ca.vertcat(1, 0, 0), ca.vertcat(0, 1, 0))
+    return axis - ca.dot(axis, u) * u
+
+
 def _frame(up, m):
     east = normalize(ca.cross(m, up))
     return ca.horzcat(up, east, ca.cross(up, east))

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .quaternion import normalize, product, psi, rotate_unit_to_body, to_matrix_unit
-from .scalar import inverse_norm
+from .scalar import inverse_norm, unit_or_zero
 
 #: The problem vector ``w`` of one sample, in order: the weights of eq. 19 at this
 #: sample (``A``, ``M``, ``H``, ``P``; the attitude prior's weight is 1), the frame's
@@ -68,9 +68,11 @@ def frame_constants(p):
 
 def measured_north(q_hat, y_mag, p, up=None):
     """``n_B``: the unit magnetometer reading made horizontal with the predicted up
-    (``up``: :func:`up_vector` of ``p`` when not given; ``q̂`` a unit quaternion)."""
-    n_b = horizontal(y_mag, rotate_unit_to_body(q_hat, up_vector(p) if up is None else up))
-    return n_b * inverse_norm(n_b)
+    (``up``: :func:`up_vector` of ``p`` when not given; ``q̂`` a unit quaternion); zero
+    for a reading along the up axis (``scalar.unit_or_zero``: the heading term then pulls
+    nowhere)."""
+    return unit_or_zero(horizontal(y_mag, rotate_unit_to_body(q_hat, up_vector(p) if up is None else up)))
+
 
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,

@@ -25,6 +25,12 @@ def inverse_norm(v):
     return ca.sqrt(1 / ca.sumsqr(v))
 
 
+def unit_or_zero(v):
+    """``v/|v|``, and zero (not NaN) for a zero ``v``: ``|v|²`` is floored at 1e-30 (a
+    float's smallest normal is 1.2e-38), which leaves every other vector as it was."""
+    return v * ca.sqrt(1 / ca.fmax(ca.sumsqr(v), 1e-30))
+
+
 def smin(a, b):
     """``min(a, b)``: CasADi's ``fmin``, which the generated C writes as a ternary
     (``kernels``: one comparison; an ``if_else`` is a comparison, its result as a

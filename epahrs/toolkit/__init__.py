@@ -12,7 +12,8 @@ The expression helpers below are those the built-in model is written with
 
 from ..symbolic.problem import closed_form_step
 from ..symbolic.quaternion import conjugate, normalize, product, rotate_to_body, rotate_to_nav, rotate_unit_to_body
-from ..symbolic.scalar import clamp, inverse_norm, smax, smin, time_weight, within_range
+from ..symbolic.scalar import (MAX_STEPS_PER_TAU, clamp, inverse_norm, smax, smin, time_weight, unit_or_zero,
+                              within_range)
 from ..symbolic.spline import extrapolation_coefficients as spline_coefficients
 from ..symbolic.spline import history_length
 from .derive import ModelError
@@ -20,7 +21,7 @@ from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic
 from .model import Model, decay, propagate
 
-__all__ = ["Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "clamp", "closed_form_step", "conjugate",
+__all__ = ["MAX_STEPS_PER_TAU", "Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "clamp", "closed_form_step", "conjugate",
            "decay", "history_length", "inverse_norm", "normalize", "product", "propagate", "rotate_to_body",
-           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "spline_coefficients", "time_weight",
+           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "spline_coefficients", "time_weight", "unit_or_zero",
            "within_range"]

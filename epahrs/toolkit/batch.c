@@ -5,7 +5,8 @@
  * that is refused, bridged by the gyro (epahrs_propagate); if that is refused too,
  * skipped, the estimate carried forward. dt is the time since the last accepted
  * sample, *t_last (in and out, so a log can be processed in pieces). Arrays are
- * row-major: n rows of 3 (gyr, acc, mag), out x n rows of EPAHRS_NX and sig (unless
+ * row-major: n rows of 3 (gyr, acc, mag; a magnetometer row of three NaN is a sample
+ * without one, mag NULL), out x n rows of EPAHRS_NX and sig (unless
  * NULL) n rows of EPAHRS_NS, the signals. outcome[k]: 0 updated, 1 bridged, 2 skipped.
  * Returns the number of bad samples. */
 #include "epahrs.h"
@@ -27,8 +28,10 @@ long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const dou
     long k, bad = 0;
     for (k = 0; k < n; ++k) {
         epahrs_real dt = (epahrs_real)(t[k] - *t_last);
+        const epahrs_real *m = mag + 3 * k;
+        if (m[0] != m[0] && m[1] != m[1] && m[2] != m[2]) m = NULL; /* three NaN: no magnetometer reading */
         outcome[k] = 0;
-        if (epahrs_update(s, c, gyr + 3 * k, acc + 3 * k, mag + 3 * k, dt) != EPAHRS_OK) {
+        if (epahrs_update(s, c, gyr + 3 * k, acc + 3 * k, m, dt) != EPAHRS_OK) {
             outcome[k] = epahrs_propagate(s, c, gyr + 3 * k, dt) == EPAHRS_OK ? 1 : 2;
             bad++;
         }

@@ -35,10 +35,11 @@ KERNELS = ("init", "init_state", "init_attitude", "constants", "measure", "step"
 
 #: Where each kernel input and output lives in the C API's functions: the names the
 #: Functions of ``toolkit.derive`` use, and the C expression of each.
-_SAMPLE = {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "acc": "acc", "mag": "mag", "dt": "&dt", "h": "s->h",
+_SAMPLE = {"x_prev": "s->x", "s_prev": "s->s", "gyr": "gyr", "acc": "acc", "mag": "mag", "mag_ok": "&mag_ok",
+           "dt": "&dt", "h": "s->h",
            "p": "p", "xhat": "xhat", "s": "sig", "c": "s->c", "k": "k", "w": "w"}
 C_NAMES = {
-    "init": {"acc": "acc", "mag": "mag", "p": "p", "x": "x", "h": "h", "s": "sig"},
+    "init": {"acc": "acc", "mag": "mag", "mag_ok": "&mag_ok", "p": "p", "x": "x", "h": "h", "s": "sig"},
     "init_state": {"x": "xu", "h": "hu", "p": "p", "s": "sig"},
     "init_attitude": {"q": "qu", "h": "hu", "p": "p", "x": "x", "s": "sig"},
     "constants": {"dt": "&dt", "h": "s->h", "p": "p", "c": "s->c"},

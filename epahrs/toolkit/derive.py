@@ -35,14 +35,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..symbolic.initial import field_from_sample, triad
+from ..symbolic.initial import field_from_sample, level_axis, triad
 from ..symbolic.quaternion import normalize, rotate_to_body, to_euler
 from ..symbolic.scalar import inverse_norm
 from .solvers import gauss_newton_step, normal_equations
 
 #: The inputs of the per-sample Functions, in order, after the state (``x``, ``xhat``,
 #: ``x_prev``, ``s_prev``, ``s``, as each needs them).
-SAMPLE = ("gyr", "acc", "mag", "dt", "h", "p")
+SAMPLE = ("gyr", "acc", "mag", "mag_ok", "dt", "h", "p")
 
 
 class ModelError(ValueError):
@@ -70,7 +70,7 @@ class Built:
 
 def _sample_symbols(model):
     """The symbols of :data:`SAMPLE`."""
-    return [model.gyr, model.acc, model.mag, model.dt, model.field, model.p]
+    return [model.gyr, model.acc, model.mag, model.mag_ok, model.dt, model.field, model.p]
 
 
 def _depends(expr, symbols):
@@ -194,7 +194,7 @@ def _random_point(model, built, rng):
             x[sl] /= np.linalg.norm(x[sl])
     h = rng.normal(size=3)
     return (x, np.abs(rng.normal(size=built.ns)), rng.normal(size=3) * 0.1, rng.normal(size=3) * 3,
-            rng.normal(size=3), 0.01, h / np.linalg.norm(h))
+            rng.normal(size=3), 1.0, 0.01, h / np.linalg.norm(h))
 
 
 def _tangent_names(model):
@@ -242,8 +242,8 @@ def check_determined(model, built, p=None, error=ModelError, where=""):
     rng = np.random.default_rng(0)
     p = model.defaults() if p is None else p
     for _ in range(3):
-        x, sig, gyr, acc, mag, dt, h = _random_point(model, built, rng)
-        Hn, w = (np.array(v) for v in fn(x, x, x, sig, sig, gyr, acc, mag, dt, h, p))
+        x, sig, gyr, acc, mag, mag_ok, dt, h = _random_point(model, built, rng)
+        Hn, w = (np.array(v) for v in fn(x, x, x, sig, sig, gyr, acc, mag, mag_ok, dt, h, p))
         reason = why_singular(model, Hn, w.ravel())
         if reason is None:
             return
@@ -307,25 +307,29 @@ def build(model):
     fns = {}
     q_block = model.quaternion_block
     # init: TRIAD attitude; the field with the sample's dip (initial.field_from_sample).
+    # Without a magnetometer (mag_ok 0): the body's x axis (else y) made horizontal in
+    # its place and N's x axis as the field, so the heading starts at zero (VQF's 6D).
     up = -model.gravity * inverse_norm(model.gravity)
-    h0 = field_from_sample(model.acc, model.mag, up, model.north)
-    q0 = triad(model.acc, model.mag, h0, up)
+    mag0 = ca.if_else(model.mag_ok, model.mag, level_axis(model.acc))
+    h0 = ca.if_else(model.mag_ok, field_from_sample(model.acc, mag0, up, model.north), ca.vertcat(1, 0, 0))
+    q0 = triad(model.acc, mag0, h0, up)
     x0 = ca.vertcat(*[q0 if b is q_block else ca.SX(b.init) for b in model.blocks])
     s0 = _stack([sig.init for sig in model.signals])
-    fns["init"] = ca.Function(f"{model.name}_kernel_init", [model.acc, model.mag, model.p],
+    fns["init"] = ca.Function(f"{model.name}_kernel_init", [model.acc, model.mag, model.mag_ok, model.p],
                               [x0, h0, ca.substitute(s0, ca.vertcat(x, model.field), ca.vertcat(x0, h0))],
-                              ["acc", "mag", "p"], ["x", "h", "s"], {"cse": True})
+                              ["acc", "mag", "mag_ok", "p"], ["x", "h", "s"], {"cse": True})
     q = x[model.slices()[q_block.name]]
     started = _stack([sig.init if sig.start is None else sig.start for sig in model.signals])
-    implied = ca.substitute(started, ca.vertcat(model.acc, model.mag),
-                            ca.vertcat(rotate_to_body(q, -model.gravity), rotate_to_body(q, model.field)))
+    implied = ca.substitute(started, ca.vertcat(model.acc, model.mag, model.mag_ok),
+                            ca.vertcat(rotate_to_body(q, -model.gravity), rotate_to_body(q, model.field), 1))
     fns["init_state"] = ca.Function(f"{model.name}_kernel_init_state", [x, model.field, model.p], [implied],
                                     ["x", "h", "p"], ["s"], {"cse": True})
     # init_attitude: a given unit attitude, every other block at its init, all from the
     # sample the attitude implies.
     qa = ca.SX.sym("q", 4)
     sample_of = ca.vertcat(rotate_to_body(qa, -model.gravity), rotate_to_body(qa, model.field))
-    xa = ca.vertcat(*[qa if b is q_block else ca.substitute(ca.SX(b.init), ca.vertcat(model.acc, model.mag), sample_of)
+    xa = ca.vertcat(*[qa if b is q_block else
+                      ca.substitute(ca.SX(b.init), ca.vertcat(model.acc, model.mag, model.mag_ok), ca.vertcat(sample_of, 1))
                       for b in model.blocks])
     fns["init_attitude"] = ca.Function(f"{model.name}_kernel_init_attitude", [qa, model.field, model.p],
                                        [xa, ca.substitute(implied, x, xa)], ["q", "h", "p"], ["x", "s"], {"cse": True})

@@ -112,7 +112,8 @@ class ModelEstimator:
 
     def init(self, acc=None, mag=None, x=None, h=None, q=None):
         """Start from one accelerometer and magnetometer sample (the ``init`` Function:
-        TRIAD, the field's dip), from a given state ``x`` and field ``h`` (the signals
+        TRIAD, the field's dip; ``mag=None``: no magnetometer, the tilt from ``acc`` at
+        heading zero, the field along N's x axis), from a given state ``x`` and field ``h`` (the signals
         from the sample they imply, ``init_state``), or from an attitude ``q`` and field
         ``h`` (every other block at its init, ``init_attitude``)."""
         if q is not None and h is not None:
@@ -129,27 +130,31 @@ class ModelEstimator:
             x[self._q] /= np.linalg.norm(x[self._q])
             self.x, self.h = x, h / np.linalg.norm(h)
             self.s = np.array(self.built["init_state"](x=self.x, h=self.h, p=self.params)["s"]).ravel()
-        elif acc is not None and mag is not None:
+        elif acc is not None:
             acc = check_vector(acc, "acc", nonzero=True)
-            mag = check_vector(mag, "mag", nonzero=True)
-            out = self.built["init"](acc=acc, mag=mag, p=self.params)
+            mag_ok = mag is not None
+            mag = check_vector(mag, "mag", nonzero=True) if mag_ok else np.zeros(3)
+            out = self.built["init"](acc=acc, mag=mag, mag_ok=float(mag_ok), p=self.params)
             self.x, self.h, self.s = (np.array(out[k]).ravel() for k in ("x", "h", "s"))
         else:
-            raise ValueError("init needs an acc and mag sample, x and h, or q and h")
+            raise ValueError("init needs an acc sample (and mag, unless there is none), x and h, or q and h")
         self.samples = self.iterations = self.ipopt_failures = 0
         self.max_embedded_diff = 0.0
         self.prediction = self.x.copy()
         return self
 
     def update(self, gyr, acc, mag, dt):
-        """One sample; returns the estimate ``x`` (every block, stacked). A bad input or
-        result raises ``ValueError`` naming the sample; the state is then unchanged."""
+        """One sample; returns the estimate ``x`` (every block, stacked). ``mag=None``: a
+        sample without a magnetometer reading (``mag_ok`` 0). A bad input or result
+        raises ``ValueError`` naming the sample; the state is then unchanged."""
         if self.x is None:
             raise RuntimeError("call init() before update()")
         k = self.samples
         gyr, acc, mag, dt = check_sample(gyr, acc, mag, dt, k)
+        mag_ok = float(mag is not None)
         # Every Function is called by its inputs' names (derive.SAMPLE and the state).
-        sample = dict(gyr=gyr, acc=acc, mag=mag, dt=dt, h=self.h, p=self.params, x_prev=self.x, s_prev=self.s)
+        sample = dict(gyr=gyr, acc=acc, mag=np.zeros(3) if mag is None else mag, mag_ok=mag_ok, dt=dt, h=self.h,
+                      p=self.params, x_prev=self.x, s_prev=self.s)
         xhat = np.array(self.built["predict"](**sample)["xhat"]).ravel()
         measured = self.built["weights"](xhat=xhat, **sample)
         w, s = (np.array(measured[k]).ravel() for k in ("w", "s"))

@@ -115,16 +115,17 @@ class CModel(CApi):
         self.samples = 0
 
     def init(self, acc=None, mag=None, x=None, h=None, q=None):
-        """``NAME_init`` from a sample, ``NAME_init_state`` from ``x`` and ``h``, or
-        ``NAME_init_attitude`` from ``q`` and ``h``."""
+        """``NAME_init`` from a sample (``mag=None``: ``NULL``, no magnetometer),
+        ``NAME_init_state`` from ``x`` and ``h``, or ``NAME_init_attitude`` from ``q`` and
+        ``h``."""
         if q is not None and h is not None:
             status = self._fn("init_attitude")(self.state, self.c_config, self._vec(q, 4), self._vec(h, 3))
         elif x is not None and h is not None:
             status = self._fn("init_state")(self.state, self.c_config, self._vec(x, self.nx), self._vec(h, 3))
-        elif acc is not None and mag is not None:
+        elif acc is not None:
             status = self._fn("init")(self.state, self.c_config, self._vec(acc, 3), self._vec(mag, 3))
         else:
-            raise ValueError("init needs an acc and mag sample, x and h, or q and h")
+            raise ValueError("init needs an acc sample (and mag, unless there is none), x and h, or q and h")
         self._check(status, f"{self.prefix}_init")
         self.samples = 0
         return self

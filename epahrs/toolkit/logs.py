@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..checks import reading
 from ..outputs import atomic_open
 from .estimator import ModelEstimator
 from .loader import CModel
@@ -22,7 +23,8 @@ def make_estimator(model, engine="c", real="double", params=None, lib=None):
 
 def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
     """Samples 1… of a stream through a started estimator, by the rule of ``epahrs
-    run``: each sample updated; if that is refused, bridged by the gyro
+    run``: each sample updated (a magnetometer row of three NaN: without one); if that
+    is refused, bridged by the gyro
     (``propagate``); if that is refused too, skipped (the estimate carried forward, the
     next ``dt`` from the last accepted sample). The C engine runs the rule in C
     (``CModel.run_log``), the Python ones sample by sample. Returns ``(x (N, nx),
@@ -41,7 +43,7 @@ def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
     for k in range(1, n):
         dt = t[k] - t[last]
         try:
-            x[k] = est.update(gyr[k], acc[k], mag[k], dt)
+            x[k] = est.update(gyr[k], acc[k], reading(mag[k]), dt)
             last = k
         except ValueError:
             try:
@@ -61,7 +63,7 @@ def run_log(model, log, engine="c", real="double", params=None, progress=None, s
     (``params`` over the log's frame), then :func:`run_started`. Returns its ``(x,
     signals, outcome)``."""
     est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
-    est.init(acc=log.acc[0], mag=log.mag[0])
+    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
     return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
 
 
@@ -70,11 +72,11 @@ def refusal(model, log, x, k, params=None):
     :func:`run_log`): the sample replayed in Python from ``x[k − 1]``, whose
     message names the field, or the term or block that gave no step."""
     est = ModelEstimator(model, "embedded", {"frame": log.frame, **(params or {})})
-    est.init(acc=log.acc[0], mag=log.mag[0])
+    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
     est.init(x=x[k - 1], h=est.h)
     est.samples = k
     try:
-        est.update(log.gyr[k], log.acc[k], log.mag[k], log.t[k] - log.t[k - 1])
+        est.update(log.gyr[k], log.acc[k], reading(log.mag[k]), log.t[k] - log.t[k - 1])
     except ValueError as err:
         return str(err)
     return f"sample {k}: refused by the C, accepted by the Python run of the same solver"

@@ -113,7 +113,9 @@ class Term:
 
 class Model:
     """The declaration of an estimator. Symbols to write expressions with: the sample
-    ``gyr``, ``acc``, ``mag`` (3 each, the sensor's units) and ``dt`` (s); the unit
+    ``gyr``, ``acc``, ``mag`` (3 each, the sensor's units), ``mag_ok`` (1 where the
+    sample has a magnetometer reading, 0 where not, ``mag`` then zero: a term that reads
+    ``mag`` should be gated by it) and ``dt`` (s); the unit
     reference field ``field`` in N; the frame's ``gravity`` (m/s²), ``up``, ``north``
     and ``east``; ``g0``; each block's ``x``, ``hat`` and ``prev``; each parameter's
     symbol (:meth:`parameter`)."""
@@ -123,6 +125,7 @@ class Model:
             raise ModelError(f"model name {name!r}: use lower-case letters, digits and _ (a C identifier)")
         self.name, self.doc = name, doc
         self.gyr, self.acc, self.mag = (ca.SX.sym(n, 3) for n in ("gyr", "acc", "mag"))
+        self.mag_ok = ca.SX.sym("mag_ok")  # 1: the sample has a magnetometer reading; 0: none (mag is 0)
         self.dt = ca.SX.sym("dt")
         self.field = ca.SX.sym("h", 3)
         self.blocks, self.terms, self.parameters, self.signals = [], [], [], []

@@ -16,8 +16,8 @@ to the earliest kernel that has its inputs (``casadi.extract_parametric``):
 - ``correct(x, k, …) → s_post``: the signals whose rules read the solution
   (``derive.post_solve``), stacked.
 
-``sample`` is ``gyr, acc, mag, dt, h, p``: a kernel keeps the inputs its expressions
-still read.
+``sample`` is ``gyr, acc, mag, mag_ok, dt, h, p``: a kernel keeps the inputs its
+expressions still read.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def _stage(model):
     built = model.build()
     x, hat, prev = model.stacked("x"), model.stacked("hat"), model.stacked("prev")
     s_prev, s_now = model.stacked("prev", "signals"), model.stacked("now", "signals")
-    sample = [model.gyr, model.acc, model.mag, model.dt, model.field, model.p]
+    sample = [model.gyr, model.acc, model.mag, model.mag_ok, model.dt, model.field, model.p]
     w = ca.SX.sym("w", built.nw)
     symbols = dict(x=x, xhat=hat, x_prev=prev, s_prev=s_prev, s=s_now, w=w, **dict(zip(SAMPLE, sample)))
     # Per sample: what the step and correct read that does not depend on the solution x.

@@ -161,7 +161,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         take_vector(&b, v, 6, 20.0);
         last_call = "epahrs_init";
         memcpy(last_args, v, sizeof v);
-        status = epahrs_init(&s, &c, v, v + 3);
+        status = epahrs_init(&s, &c, v, take_byte(&b) % 4 ? v + 3 : NULL); /* NULL: no magnetometer */
     } else {
         take_vector(&b, v, 7, 1.0);
         last_call = "epahrs_init_attitude";
@@ -178,9 +178,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         v[9] = take_real(&b, 0.05);         /* dt, s */
         if (!b.wild && v[9] < 0) v[9] = -v[9];
         before = s;
-        last_call = mode == 0 ? "epahrs_propagate" : "epahrs_update";
+        last_call = mode == 0 ? "epahrs_propagate" : mode == 1 ? "epahrs_update (mag NULL)" : "epahrs_update";
         memcpy(last_args, v, sizeof v);
-        status = mode == 0 ? epahrs_propagate(&s, &c, v, v[9]) : epahrs_update(&s, &c, v, v + 3, v + 6, v[9]);
+        status = mode == 0 ? epahrs_propagate(&s, &c, v, v[9])
+                           : epahrs_update(&s, &c, v, v + 3, mode == 1 ? NULL : v + 6, v[9]);
         if (status == EPAHRS_OK) check_accepted(&s);
         else check_rejected(&before, &s, status);
     }

@@ -22,7 +22,7 @@ typedef double epahrs_real;
 #endif
 
 #define EPAHRS_NX 7 /* size of the state: q (4), acceleration (3) */
-#define EPAHRS_NS 22 /* size of the signals (states with a rule, not solved for): hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), bias (3) */
+#define EPAHRS_NS 23 /* size of the signals (states with a rule, not solved for): hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3) */
 
 /* Status codes of the functions below. On any error the state is unchanged. */
 enum {
@@ -71,9 +71,9 @@ typedef struct {
 /* The estimator's state: treat as opaque, read it with the getters. */
 typedef struct {
     epahrs_real x[EPAHRS_NX]; /* the estimate: q (4), acceleration (3) */
-    epahrs_real s[22];         /* the signals: hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), bias (3) */
+    epahrs_real s[23];         /* the signals: hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3) */
     epahrs_real h[3];         /* unit reference magnetic field in N */
-    epahrs_real c[29];         /* what depends only on dt, h and the config: 29 values (epahrs.toolkit.staging) */
+    epahrs_real c[30];         /* what depends only on dt, h and the config: 30 values (epahrs.toolkit.staging) */
     epahrs_real c_dt;         /* the dt they were computed for (0: none yet) */
     int iterations;           /* Gauss-Newton steps of the last update */
     unsigned long samples;    /* updates done since init */
@@ -88,7 +88,8 @@ void epahrs_config_paper(epahrs_config *config);
 int epahrs_config_check(const epahrs_config *config);
 
 /* Start from one accelerometer/magnetometer sample: TRIAD attitude, the reference
- * field with the dip seen in the sample, every other block at its init. */
+ * field with the dip seen in the sample, every other block at its init. mag NULL (no
+ * magnetometer): the tilt from acc at heading zero, the field along N's x axis. */
 int epahrs_init(epahrs_state *state, const epahrs_config *config,
                 const epahrs_real acc[3], const epahrs_real mag[3]);
 
@@ -104,7 +105,8 @@ int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
 
 /* One sample: the prediction, the signals' rules that run before the solve and the
  * terms' weights, Gauss-Newton steps on the model's terms until the estimated error is
- * below solve_tol (at most solve_max_iter), the rules that read the solution. */
+ * below solve_tol (at most solve_max_iter), the rules that read the solution. mag NULL:
+ * a sample without a magnetometer reading (the model's mag_ok is 0). */
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
 
@@ -127,6 +129,7 @@ void epahrs_get_mag_norm(const epahrs_state *state, epahrs_real mag_norm[1]); /*
 void epahrs_get_gyr_lp(const epahrs_state *state, epahrs_real gyr_lp[3]); /* low-passed gyro (rest detection), rad/s */
 void epahrs_get_acc_lp(const epahrs_state *state, epahrs_real acc_lp[3]); /* low-passed accelerometer (rest detection), m/s^2 */
 void epahrs_get_rest_t(const epahrs_state *state, epahrs_real rest_t[1]); /* time the sensor has been still, s */
+void epahrs_get_head_w(const epahrs_state *state, epahrs_real head_w[1]); /* heading weight since the last magnetometer sample, before this one */
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]); /* gyro bias estimate, rad/s */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]); /* ZYX, rad */
 int epahrs_get_iterations(const epahrs_state *state); /* solver steps of the last update */

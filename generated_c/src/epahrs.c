@@ -21,14 +21,14 @@
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
 #define NX EPAHRS_NX
 #define NS EPAHRS_NS
-#define NS_ALLOC 22 /* NS, at least 1 (an array has at least one element in C) */
+#define NS_ALLOC 23 /* NS, at least 1 (an array has at least one element in C) */
 #define NK_ALLOC 29 /* what the step and correct read that no step changes (29 at least 1) */
 #define NPOST_ALLOC 3 /* the signals correct writes (at least 1) */
 #define NP 25 /* the runtime parameter vector: the config's fields in order */
 #define NW 5 /* the terms' weights at one sample: acc, mag, head, prior, accel_prior */
 #define Q_AT 0 /* where the quaternion block starts in x */
 #define MIN_ITER 1 /* steps before the rule may stop: 2 with a robust loss (IRLS converges linearly) */
-#define KERNEL_ARG 9
+#define KERNEL_ARG 10
 #define KERNEL_RES 4
 
 void epahrs_config_default(epahrs_config *c) {
@@ -36,7 +36,7 @@ void epahrs_config_default(epahrs_config *c) {
     c->g0 = 9.81;
     c->solve_tol = 1e-05;
     c->solve_max_iter = 10;
-    c->tau_acc = 1.5;
+    c->tau_acc = 1.6;
     c->tau_mag = 15.0;
     c->w_mag = 0.0;
     c->p_a = 1.0;
@@ -263,19 +263,24 @@ static void start(epahrs_state *s, const epahrs_real x[NX], const epahrs_real h[
     s->samples = 0;
 }
 
+/* No magnetometer reading (mag NULL): zeros in its place, and mag_ok 0. */
+static const epahrs_real NO_MAG[3] = {0, 0, 0};
+
 int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3], const epahrs_real mag[3]) {
-    epahrs_real p[NP], x[NX], h[3], sig[NS_ALLOC] = {0};
+    epahrs_real p[NP], x[NX], h[3], sig[NS_ALLOC] = {0}, mag_ok = mag ? R(1) : R(0);
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int status;
     if (!s || !c) return EPAHRS_ERR_NULL;
     if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
-    if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
+    if (mag && (status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
+    if (!mag) mag = NO_MAG;
     pack_params(c, p);
     arg[0] = acc;
     arg[1] = mag;
-    arg[2] = p;
+    arg[2] = &mag_ok;
+    arg[3] = p;
     res[0] = x;
     res[1] = h;
     res[2] = sig;
@@ -373,13 +378,13 @@ static int constants(epahrs_state *s, const epahrs_real p[NP], epahrs_real dt) {
 /* One sample with the state's constants: the estimate and the signals written only if
  * valid. */
 static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP], const epahrs_real gyr[3],
-                 const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
+                 const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real mag_ok, epahrs_real dt) {
     epahrs_real xhat[NX], w[NW], x[NX], x_next[NX], sig[NS_ALLOC], s_post[NPOST_ALLOC], k[NK_ALLOC], step2,
         inv_prev2, ratio2, rate2, tol2;
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int it, max_iter;
-    (void)gyr, (void)acc, (void)mag, (void)dt, (void)p; /* a model's kernels need not read them all */
+    (void)gyr, (void)acc, (void)mag, (void)mag_ok, (void)dt, (void)p; /* a model's kernels need not read them all */
     /* The prediction of every block, each term's weight at this sample, the signals
      * whose rules run before the solve, and what the step reads that no step changes. */
     arg[0] = s->x;
@@ -388,9 +393,10 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     arg[3] = gyr;
     arg[4] = acc;
     arg[5] = mag;
-    arg[6] = &dt;
-    arg[7] = s->h;
-    arg[8] = p;
+    arg[6] = &mag_ok;
+    arg[7] = &dt;
+    arg[8] = s->h;
+    arg[9] = p;
     res[0] = xhat;
     res[1] = w;
     res[2] = sig;
@@ -426,7 +432,7 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     arg[4] = p;
     res[0] = s_post;
     if (epahrs_kernel_correct(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
-    memcpy(sig + 19, s_post + 0, 3 * sizeof *sig);
+    memcpy(sig + 20, s_post + 0, 3 * sizeof *sig);
     if (!valid_state(x) || !finite_vector(sig, NS)) return EPAHRS_ERR_NUMERIC;
     memcpy(s->x, x, sizeof s->x);
     memcpy(s->s, sig, NS * sizeof *sig);
@@ -437,19 +443,20 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], kept_dt;
+    epahrs_real p[NP], kept_dt, mag_ok = mag ? R(1) : R(0);
     int status;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
-    if ((status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
+    if (mag && (status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
+    if (!mag) mag = NO_MAG;
     if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
     pack_params(c, p);
     kept_dt = s->c_dt;
     /* The constants again only when dt changes, computed in place; a refused sample
      * computes those of the last dt back, so the state is as it was. */
     status = dt != kept_dt ? constants(s, p, dt) : EPAHRS_OK;
-    if (status == EPAHRS_OK) status = solve(s, c, p, gyr, acc, mag, dt);
+    if (status == EPAHRS_OK) status = solve(s, c, p, gyr, acc, mag, mag_ok, dt);
     if (status != EPAHRS_OK && dt != kept_dt) (void)constants(s, p, kept_dt);
     return status;
 }
@@ -517,8 +524,12 @@ void epahrs_get_rest_t(const epahrs_state *s, epahrs_real rest_t[1]) {
     memcpy(rest_t, s->s + 18, 1 * sizeof *rest_t);
 }
 
+void epahrs_get_head_w(const epahrs_state *s, epahrs_real head_w[1]) {
+    memcpy(head_w, s->s + 19, 1 * sizeof *head_w);
+}
+
 void epahrs_get_bias(const epahrs_state *s, epahrs_real bias[3]) {
-    memcpy(bias, s->s + 19, 3 * sizeof *bias);
+    memcpy(bias, s->s + 20, 3 * sizeof *bias);
 }
 
 void epahrs_get_euler(const epahrs_state *s, epahrs_real rpy[3]) {

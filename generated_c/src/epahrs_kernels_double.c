@@ -49,6 +49,7 @@ extern "C" {
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_s7 CASADI_PREFIX(s7)
+#define casadi_s8 CASADI_PREFIX(s8)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -68,6 +69,16 @@ extern "C" {
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
 
+casadi_real casadi_fabs(casadi_real x) {
+  (void)x;
+/* Pre-c99 compatibility */
+#if __STDC_VERSION__ < 199901L
+  return x>0 ? x : -x;
+#else
+  return fabs(x);
+#endif
+}
+
 casadi_real casadi_fmax(casadi_real x, casadi_real y) {
   (void)x; (void)y;
   return x>y ? x : y;
@@ -82,16 +93,6 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
   #define casadi_inf INFINITY
 #endif
 
-casadi_real casadi_fabs(casadi_real x) {
-  (void)x;
-/* Pre-c99 compatibility */
-#if __STDC_VERSION__ < 199901L
-  return x>0 ? x : -x;
-#else
-  return fabs(x);
-#endif
-}
-
 /* Configuration this file was compiled with */
 CASADI_SYMBOL_EXPORT void epahrs_kernels_double_casadi_version(int* major, int* minor, int* patch) {
   (void)major; (void)minor; (void)patch;
@@ -103,272 +104,325 @@ CASADI_SYMBOL_EXPORT int epahrs_kernels_double_casadi_int_size(void) { return (i
 CASADI_SYMBOL_EXPORT int epahrs_kernels_double_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {3, 1, 1};
-static const casadi_int casadi_s1[3] = {25, 1, 1};
-static const casadi_int casadi_s2[3] = {7, 1, 1};
-static const casadi_int casadi_s3[3] = {22, 1, 1};
-static const casadi_int casadi_s4[3] = {4, 1, 1};
-static const casadi_int casadi_s5[3] = {1, 1, 1};
-static const casadi_int casadi_s6[3] = {29, 1, 1};
+static const casadi_int casadi_s1[3] = {1, 1, 1};
+static const casadi_int casadi_s2[3] = {25, 1, 1};
+static const casadi_int casadi_s3[3] = {7, 1, 1};
+static const casadi_int casadi_s4[3] = {23, 1, 1};
+static const casadi_int casadi_s5[3] = {4, 1, 1};
+static const casadi_int casadi_s6[3] = {30, 1, 1};
 static const casadi_int casadi_s7[3] = {5, 1, 1};
+static const casadi_int casadi_s8[3] = {29, 1, 1};
 
-/* epahrs_kernel_init:(acc[3],mag[3],p[25])->(x[7],h[3],s[22]) */
+/* epahrs_kernel_init:(acc[3],mag[3],mag_ok,p[25])->(x[7],h[3],s[23]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
-  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32;
-  a00=arg[2][1];
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  a00=arg[2][0];
   a01=1.;
-  a02=arg[2][0];
-  a03=(2.*a02);
-  a03=(a01-a03);
-  a00=(a00*a03);
-  a03=casadi_sq(a00);
+  a02=arg[0][0];
+  a03=casadi_sq(a02);
+  a04=arg[0][1];
+  a05=casadi_sq(a04);
+  a03=(a03+a05);
+  a05=arg[0][2];
+  a06=casadi_sq(a05);
+  a03=(a03+a06);
   a03=(1./a03);
   a03=sqrt(a03);
-  a00=(a00*a03);
-  a03=arg[0][0];
-  a04=casadi_sq(a03);
-  a05=arg[0][1];
-  a06=casadi_sq(a05);
-  a04=(a04+a06);
-  a06=arg[0][2];
-  a07=casadi_sq(a06);
-  a04=(a04+a07);
-  a04=(1./a04);
-  a04=sqrt(a04);
-  a07=(a03*a04);
-  a08=arg[1][0];
-  a09=casadi_sq(a08);
-  a10=arg[1][1];
-  a11=casadi_sq(a10);
-  a09=(a09+a11);
-  a11=arg[1][2];
-  a12=casadi_sq(a11);
-  a09=(a09+a12);
-  a12=(1./a09);
-  a12=sqrt(a12);
-  a08=(a08*a12);
-  a13=(a07*a08);
-  a14=(a05*a04);
-  a10=(a10*a12);
-  a15=(a14*a10);
-  a13=(a13+a15);
-  a04=(a06*a04);
-  a11=(a11*a12);
-  a12=(a04*a11);
-  a13=(a13+a12);
-  a12=casadi_sq(a13);
-  a12=(a01-a12);
-  a15=0.;
-  a12=casadi_fmax(a12,a15);
-  a12=sqrt(a12);
-  a16=(a01-a02);
-  a16=(a12*a16);
-  a17=casadi_sq(a16);
-  a12=(a12*a02);
-  a02=casadi_sq(a12);
-  a17=(a17+a02);
-  a13=(a13*a00);
-  a02=casadi_sq(a13);
-  a17=(a17+a02);
-  a17=(1./a17);
-  a17=sqrt(a17);
-  a02=(a16*a17);
-  a02=(a02*a00);
-  a17=(a12*a17);
-  a17=(a17*a00);
-  a18=casadi_sq(a17);
-  a19=casadi_sq(a02);
-  a18=(a18+a19);
+  a06=(a02*a03);
+  a07=arg[1][0];
+  a08=(a00?a07:0);
+  a09=(!a00);
+  a10=casadi_fabs(a06);
+  a11=9.0000000000000002e-01;
+  a10=(a10<a11);
+  a11=(a10?a01:0);
+  a12=(a10?a06:0);
+  a10=(!a10);
+  a13=(a04*a03);
+  a14=(a10?a13:0);
+  a12=(a12+a14);
+  a14=(a12*a06);
+  a11=(a11-a14);
+  a11=(a09?a11:0);
+  a08=(a08+a11);
+  a11=casadi_sq(a08);
+  a14=arg[1][1];
+  a15=(a00?a14:0);
+  a10=(a10?a01:0);
+  a16=(a12*a13);
+  a10=(a10-a16);
+  a10=(a09?a10:0);
+  a15=(a15+a10);
+  a10=casadi_sq(a15);
+  a11=(a11+a10);
+  a10=arg[1][2];
+  a16=(a00?a10:0);
+  a03=(a05*a03);
+  a12=(a12*a03);
+  a12=(-a12);
+  a12=(a09?a12:0);
+  a16=(a16+a12);
+  a12=casadi_sq(a16);
+  a11=(a11+a12);
+  a11=(1./a11);
+  a11=sqrt(a11);
+  a08=(a08*a11);
+  a12=(a06*a08);
+  a15=(a15*a11);
+  a17=(a13*a15);
+  a12=(a12+a17);
+  a16=(a16*a11);
+  a11=(a03*a16);
+  a12=(a12+a11);
+  a11=casadi_sq(a12);
+  a11=(a01-a11);
+  a17=0.;
+  a11=casadi_fmax(a11,a17);
+  a11=sqrt(a11);
+  a18=arg[3][0];
+  a19=(a11*a18);
+  a20=(a01-a18);
+  a11=(a11*a20);
+  a11=(a00?a11:0);
+  a09=(a09?a01:0);
+  a11=(a11+a09);
+  a09=casadi_sq(a11);
+  a20=casadi_sq(a19);
+  a20=(a00?a20:0);
+  a20=(a00?a20:0);
+  a09=(a09+a20);
+  a20=arg[3][1];
+  a18=(2.*a18);
+  a18=(a01-a18);
+  a20=(a20*a18);
+  a18=casadi_sq(a20);
   a18=(1./a18);
   a18=sqrt(a18);
-  a02=(a02*a18);
-  a19=(a00*a02);
-  a20=(a08*a14);
-  a21=(a10*a07);
-  a20=(a20-a21);
-  a10=(a10*a04);
-  a21=(a11*a14);
-  a10=(a10-a21);
-  a21=casadi_sq(a10);
-  a11=(a11*a07);
-  a08=(a08*a04);
-  a11=(a11-a08);
-  a08=casadi_sq(a11);
-  a21=(a21+a08);
-  a08=casadi_sq(a20);
-  a21=(a21+a08);
+  a20=(a20*a18);
+  a12=(a12*a20);
+  a18=casadi_sq(a12);
+  a18=(a00?a18:0);
+  a18=(a00?a18:0);
+  a09=(a09+a18);
+  a09=(1./a09);
+  a09=sqrt(a09);
+  a18=(a19*a09);
+  a18=(a18*a20);
+  a21=casadi_sq(a18);
+  a21=(a00?a21:0);
+  a21=(a00?a21:0);
+  a09=(a11*a09);
+  a09=(a09*a20);
+  a22=casadi_sq(a09);
+  a21=(a21+a22);
   a21=(1./a21);
   a21=sqrt(a21);
-  a20=(a20*a21);
-  a08=(a14*a20);
-  a11=(a11*a21);
-  a22=(a04*a11);
-  a08=(a08-a22);
-  a22=(a19*a08);
-  a17=(a17*a18);
-  a10=(a10*a21);
-  a21=(a17*a10);
-  a22=(a22-a21);
-  a21=(a02*a11);
-  a18=(a00*a17);
-  a23=(a04*a10);
-  a24=(a07*a20);
-  a23=(a23-a24);
-  a24=(a18*a23);
-  a21=(a21+a24);
-  a24=(a22+a21);
-  a04=(a00*a04);
-  a24=(a24-a04);
-  a25=(a24<a22);
-  a26=(a25?a22:0);
-  a27=(!a25);
-  a28=(a27?a24:0);
-  a26=(a26+a28);
-  a28=(a26<a21);
-  a29=(a28?a21:0);
+  a18=(a18*a21);
+  a22=(a15*a03);
+  a23=(a16*a13);
+  a22=(a22-a23);
+  a23=casadi_sq(a22);
+  a16=(a16*a06);
+  a24=(a08*a03);
+  a16=(a16-a24);
+  a24=casadi_sq(a16);
+  a23=(a23+a24);
+  a08=(a08*a13);
+  a15=(a15*a06);
+  a08=(a08-a15);
+  a15=casadi_sq(a08);
+  a23=(a23+a15);
+  a23=(1./a23);
+  a23=sqrt(a23);
+  a22=(a22*a23);
+  a15=(a18*a22);
+  a15=(-a15);
+  a15=(a00?a15:0);
+  a09=(a09*a21);
+  a21=(a20*a09);
+  a08=(a08*a23);
+  a24=(a13*a08);
+  a16=(a16*a23);
+  a23=(a03*a16);
+  a24=(a24-a23);
+  a23=(a21*a24);
+  a15=(a15+a23);
+  a23=(a09*a16);
+  a25=(a20*a18);
+  a26=(a03*a22);
+  a27=(a06*a08);
+  a26=(a26-a27);
+  a27=(a25*a26);
+  a27=(a00?a27:0);
+  a23=(a23+a27);
+  a27=(a15+a23);
+  a03=(a20*a03);
+  a27=(a27-a03);
+  a28=(a27<a15);
+  a29=(a28?a15:0);
   a30=(!a28);
-  a26=(a30?a26:0);
-  a29=(a29+a26);
-  a04=(-a04);
-  a29=(a29<a04);
-  a26=(a02*a10);
-  a08=(a18*a08);
-  a26=(a26+a08);
-  a23=(a19*a23);
-  a08=(a17*a11);
-  a23=(a23-a08);
-  a08=(a26-a23);
-  a31=(a29?a08:0);
-  a32=(!a29);
-  a11=(a07*a11);
-  a10=(a14*a10);
-  a11=(a11-a10);
-  a19=(a19*a11);
-  a17=(a17*a20);
-  a19=(a19-a17);
-  a07=(a00*a07);
-  a17=(a19+a07);
-  a10=(a28?a17:0);
-  a00=(a00*a14);
-  a02=(a02*a20);
-  a18=(a18*a11);
-  a02=(a02+a18);
-  a18=(a00+a02);
+  a31=(a30?a27:0);
+  a29=(a29+a31);
+  a31=(a29<a23);
+  a32=(a31?a23:0);
+  a33=(!a31);
+  a29=(a33?a29:0);
+  a32=(a32+a29);
+  a03=(-a03);
+  a32=(a32<a03);
+  a29=(a09*a22);
+  a24=(a25*a24);
+  a24=(a00?a24:0);
+  a29=(a29+a24);
+  a24=(a18*a16);
+  a24=(-a24);
+  a24=(a00?a24:0);
+  a26=(a21*a26);
+  a24=(a24+a26);
+  a26=(a29-a24);
+  a34=(a32?a26:0);
+  a35=(!a32);
+  a18=(a18*a08);
   a18=(-a18);
-  a11=(a25?a18:0);
-  a20=(a01+a24);
-  a20=(a27?a20:0);
-  a11=(a11+a20);
-  a11=(a30?a11:0);
-  a10=(a10+a11);
-  a10=(a32?a10:0);
-  a31=(a31+a10);
-  a10=casadi_sq(a31);
-  a19=(a19-a07);
-  a07=(a29?a19:0);
-  a23=(a23+a26);
-  a26=(a28?a23:0);
-  a22=(2.*a22);
-  a22=(a01+a22);
-  a22=(a22-a24);
-  a22=(a25?a22:0);
-  a18=(a27?a18:0);
-  a22=(a22+a18);
-  a22=(a30?a22:0);
-  a26=(a26+a22);
-  a26=(a32?a26:0);
-  a07=(a07+a26);
-  a26=casadi_sq(a07);
-  a10=(a10+a26);
-  a02=(a02-a00);
-  a00=(a29?a02:0);
-  a21=(2.*a21);
-  a21=(a01+a21);
-  a21=(a21-a24);
-  a21=(a28?a21:0);
-  a23=(a25?a23:0);
-  a17=(a27?a17:0);
-  a23=(a23+a17);
-  a23=(a30?a23:0);
-  a21=(a21+a23);
-  a21=(a32?a21:0);
-  a00=(a00+a21);
-  a21=casadi_sq(a00);
-  a10=(a10+a21);
-  a04=(2.*a04);
-  a01=(a01+a04);
-  a01=(a01-a24);
-  a29=(a29?a01:0);
-  a28=(a28?a02:0);
-  a25=(a25?a19:0);
-  a27=(a27?a08:0);
-  a25=(a25+a27);
-  a30=(a30?a25:0);
+  a18=(a00?a18:0);
+  a16=(a06*a16);
+  a22=(a13*a22);
+  a16=(a16-a22);
+  a21=(a21*a16);
+  a18=(a18+a21);
+  a06=(a20*a06);
+  a21=(a18+a06);
+  a22=(a31?a21:0);
+  a20=(a20*a13);
+  a09=(a09*a08);
+  a25=(a25*a16);
+  a25=(a00?a25:0);
+  a09=(a09+a25);
+  a25=(a20+a09);
+  a25=(-a25);
+  a16=(a28?a25:0);
+  a08=(a01+a27);
+  a08=(a30?a08:0);
+  a16=(a16+a08);
+  a16=(a33?a16:0);
+  a22=(a22+a16);
+  a22=(a35?a22:0);
+  a34=(a34+a22);
+  a22=casadi_sq(a34);
+  a18=(a18-a06);
+  a06=(a32?a18:0);
+  a24=(a24+a29);
+  a29=(a31?a24:0);
+  a15=(2.*a15);
+  a15=(a01+a15);
+  a15=(a15-a27);
+  a15=(a28?a15:0);
+  a25=(a30?a25:0);
+  a15=(a15+a25);
+  a15=(a33?a15:0);
+  a29=(a29+a15);
+  a29=(a35?a29:0);
+  a06=(a06+a29);
+  a29=casadi_sq(a06);
+  a22=(a22+a29);
+  a09=(a09-a20);
+  a20=(a32?a09:0);
+  a23=(2.*a23);
+  a23=(a01+a23);
+  a23=(a23-a27);
+  a23=(a31?a23:0);
+  a24=(a28?a24:0);
+  a21=(a30?a21:0);
+  a24=(a24+a21);
+  a24=(a33?a24:0);
+  a23=(a23+a24);
+  a23=(a35?a23:0);
+  a20=(a20+a23);
+  a23=casadi_sq(a20);
+  a22=(a22+a23);
+  a03=(2.*a03);
+  a01=(a01+a03);
+  a01=(a01-a27);
+  a32=(a32?a01:0);
+  a31=(a31?a09:0);
+  a28=(a28?a18:0);
+  a30=(a30?a26:0);
   a28=(a28+a30);
-  a32=(a32?a28:0);
-  a29=(a29+a32);
-  a32=casadi_sq(a29);
-  a10=(a10+a32);
-  a10=(1./a10);
-  a10=sqrt(a10);
-  a31=(a31*a10);
-  a32=(a31<a15);
-  a28=(-a31);
-  a28=(a32?a28:0);
-  a30=(!a32);
-  a31=(a30?a31:0);
-  a28=(a28+a31);
-  res[0][0]=a28;
-  a07=(a07*a10);
-  a31=(-a07);
-  a31=(a32?a31:0);
-  a07=(a30?a07:0);
-  a31=(a31+a07);
-  res[0][1]=a31;
-  a00=(a00*a10);
-  a07=(-a00);
-  a07=(a32?a07:0);
-  a00=(a30?a00:0);
-  a07=(a07+a00);
-  res[0][2]=a07;
-  a29=(a29*a10);
-  a10=(-a29);
-  a32=(a32?a10:0);
-  a30=(a30?a29:0);
-  a32=(a32+a30);
-  res[0][3]=a32;
-  res[0][4]=a15;
-  res[0][5]=a15;
-  res[0][6]=a15;
-  res[1][0]=a16;
-  res[1][1]=a12;
-  a13=(-a13);
-  res[1][2]=a13;
-  res[2][0]=a28;
-  res[2][1]=a31;
-  res[2][2]=a07;
-  res[2][3]=a32;
-  res[2][4]=a15;
-  res[2][5]=a15;
-  res[2][6]=a15;
-  res[2][7]=a15;
-  res[2][8]=a15;
-  res[2][9]=a15;
-  res[2][10]=a15;
-  a09=sqrt(a09);
-  res[2][11]=a09;
-  res[2][12]=a15;
-  res[2][13]=a15;
-  res[2][14]=a15;
-  res[2][15]=a03;
-  res[2][16]=a05;
-  res[2][17]=a06;
-  res[2][18]=a15;
-  res[2][19]=a15;
-  res[2][20]=a15;
-  res[2][21]=a15;
+  a33=(a33?a28:0);
+  a31=(a31+a33);
+  a35=(a35?a31:0);
+  a32=(a32+a35);
+  a35=casadi_sq(a32);
+  a22=(a22+a35);
+  a22=(1./a22);
+  a22=sqrt(a22);
+  a34=(a34*a22);
+  a35=(a34<a17);
+  a31=(-a34);
+  a31=(a35?a31:0);
+  a33=(!a35);
+  a34=(a33?a34:0);
+  a31=(a31+a34);
+  res[0][0]=a31;
+  a06=(a06*a22);
+  a34=(-a06);
+  a34=(a35?a34:0);
+  a06=(a33?a06:0);
+  a34=(a34+a06);
+  res[0][1]=a34;
+  a20=(a20*a22);
+  a06=(-a20);
+  a06=(a35?a06:0);
+  a20=(a33?a20:0);
+  a06=(a06+a20);
+  res[0][2]=a06;
+  a32=(a32*a22);
+  a22=(-a32);
+  a35=(a35?a22:0);
+  a33=(a33?a32:0);
+  a35=(a35+a33);
+  res[0][3]=a35;
+  res[0][4]=a17;
+  res[0][5]=a17;
+  res[0][6]=a17;
+  res[1][0]=a11;
+  a19=(a00?a19:0);
+  res[1][1]=a19;
+  a12=(-a12);
+  a00=(a00?a12:0);
+  res[1][2]=a00;
+  res[2][0]=a31;
+  res[2][1]=a34;
+  res[2][2]=a06;
+  res[2][3]=a35;
+  res[2][4]=a17;
+  res[2][5]=a17;
+  res[2][6]=a17;
+  res[2][7]=a17;
+  res[2][8]=a17;
+  res[2][9]=a17;
+  res[2][10]=a17;
+  a07=casadi_sq(a07);
+  a14=casadi_sq(a14);
+  a07=(a07+a14);
+  a10=casadi_sq(a10);
+  a07=(a07+a10);
+  a07=sqrt(a07);
+  res[2][11]=a07;
+  res[2][12]=a17;
+  res[2][13]=a17;
+  res[2][14]=a17;
+  res[2][15]=a02;
+  res[2][16]=a04;
+  res[2][17]=a05;
+  res[2][18]=a17;
+  res[2][19]=a17;
+  res[2][20]=a17;
+  res[2][21]=a17;
+  res[2][22]=a17;
   return 0;
 }
 
@@ -391,7 +445,7 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_init_incref(void) {
 CASADI_SYMBOL_EXPORT void epahrs_kernel_init_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_n_in(void) { return 3;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_n_in(void) { return 4;}
 
 CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_init_n_out(void) { return 3;}
 
@@ -407,7 +461,8 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_name_in(casadi_int i) {
   switch (i) {
     case 0: return "acc";
     case 1: return "mag";
-    case 2: return "p";
+    case 2: return "mag_ok";
+    case 3: return "p";
     default: return 0;
   }
 }
@@ -428,6 +483,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_in(casadi_int
     case 0: return casadi_s0;
     case 1: return casadi_s0;
     case 2: return casadi_s1;
+    case 3: return casadi_s2;
     default: return 0;
   }
 }
@@ -435,16 +491,16 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_in(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s3;
     case 1: return casadi_s0;
-    case 2: return casadi_s3;
+    case 2: return casadi_s4;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 3;
+  if (sz_arg) *sz_arg = 4;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -453,14 +509,14 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work(casadi_int *sz_arg, casadi_int*
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* epahrs_kernel_init_state:(x[7],h[3],p[25])->(s[22]) */
+/* epahrs_kernel_init_state:(x[7],h[3],p[25])->(s[23]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
@@ -524,6 +580,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[0][19]=a4;
   res[0][20]=a4;
   res[0][21]=a4;
+  res[0][22]=a4;
   return 0;
 }
 
@@ -578,9 +635,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_state_name_out(casadi_int i)
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_state_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s3;
     case 1: return casadi_s0;
-    case 2: return casadi_s1;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }
@@ -588,7 +645,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_state_sparsity_in(casa
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_state_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -611,7 +668,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_state_work_bytes(casadi_int *sz_arg,
   return 0;
 }
 
-/* epahrs_kernel_init_attitude:(q[4],h[3],p[25])->(x[7],s[22]) */
+/* epahrs_kernel_init_attitude:(q[4],h[3],p[25])->(x[7],s[23]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8, a9;
@@ -679,6 +736,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][19]=a4;
   res[1][20]=a4;
   res[1][21]=a4;
+  res[1][22]=a4;
   return 0;
 }
 
@@ -734,9 +792,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_init_attitude_name_out(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     case 1: return casadi_s0;
-    case 2: return casadi_s1;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }
@@ -744,8 +802,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_in(c
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_init_attitude_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s3;
+    case 0: return casadi_s3;
+    case 1: return casadi_s4;
     default: return 0;
   }
 }
@@ -768,7 +826,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_init_attitude_work_bytes(casadi_int *sz_a
   return 0;
 }
 
-/* epahrs_kernel_constants:(dt,h[3],p[25])->(c[29]) */
+/* epahrs_kernel_constants:(dt,h[3],p[25])->(c[30]) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -956,11 +1014,13 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a04=(a04*a18);
   a15=(a15+a04);
   a04=(a04*a15);
+  a15=(a01+a04);
+  res[0][12]=a15;
   a07=(a07*a04);
-  res[0][12]=a07;
+  res[0][13]=a07;
   a07=arg[2][7];
   a07=casadi_sq(a07);
-  res[0][13]=a07;
+  res[0][14]=a07;
   a04=arg[2][22];
   a15=(a03/a04);
   a15=casadi_fmax(a15,a05);
@@ -988,12 +1048,12 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=casadi_sq(a18);
   a18=(1./a18);
   a18=(a01-a18);
-  res[0][14]=a18;
+  res[0][15]=a18;
   a18=casadi_inf;
   a04=(a04<a18);
-  res[0][15]=a04;
-  a04=(!a04);
   res[0][16]=a04;
+  a04=(!a04);
+  res[0][17]=a04;
   a04=arg[2][19];
   a04=(a03/a04);
   a04=casadi_fmax(a04,a05);
@@ -1021,34 +1081,34 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=casadi_sq(a18);
   a18=(1./a18);
   a18=(a01-a18);
-  res[0][17]=a18;
+  res[0][18]=a18;
   a18=arg[2][15];
   a18=casadi_sq(a18);
-  res[0][18]=a18;
+  res[0][19]=a18;
   a18=arg[2][16];
   a18=casadi_sq(a18);
-  res[0][19]=a18;
+  res[0][20]=a18;
   a18=arg[2][17];
   a04=casadi_sq(a18);
-  res[0][20]=a04;
+  res[0][21]=a04;
   a04=arg[2][1];
   a00=(a01-a00);
   a04=(a04*a00);
   a00=casadi_sq(a04);
   a07=(a07/a00);
-  res[0][21]=a07;
-  res[0][22]=a04;
-  a04=(a20*a17);
+  res[0][22]=a07;
   res[0][23]=a04;
+  a04=(a20*a17);
+  res[0][24]=a04;
   a20=(a01-a20);
   a20=(a20*a17);
-  res[0][24]=a20;
+  res[0][25]=a20;
   a20=arg[2][14];
   a20=(a08<a20);
-  res[0][25]=a20;
+  res[0][26]=a20;
   a20=arg[2][12];
   a20=(2.*a20);
-  res[0][26]=a20;
+  res[0][27]=a20;
   a20=arg[2][13];
   a03=(a03/a20);
   a03=casadi_fmax(a03,a05);
@@ -1075,9 +1135,9 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a01=casadi_sq(a01);
   a01=casadi_sq(a01);
   a01=(1./a01);
-  res[0][27]=a01;
+  res[0][28]=a01;
   a18=(-a18);
-  res[0][28]=a18;
+  res[0][29]=a18;
   return 0;
 }
 
@@ -1132,9 +1192,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_constants_name_out(casadi_int i) 
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_constants_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s5;
+    case 0: return casadi_s1;
     case 1: return casadi_s0;
-    case 2: return casadi_s1;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }
@@ -1165,13 +1225,14 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_constants_work_bytes(casadi_int *sz_arg, 
   return 0;
 }
 
-/* epahrs_kernel_measure:(x_prev[7],s_prev[22],c[29],gyr[3],acc[3],mag[3],dt,h[3],p[25])->(xhat[7],w[5],s[22],k[29]) */
+/* epahrs_kernel_measure:(x_prev[7],s_prev[23],c[30],gyr[3],acc[3],mag[3],mag_ok,dt,h[3],p[25])->(xhat[7],w[5],s[23],k[29]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49;
   a00=arg[2][0];
   a01=arg[0][0];
   a02=(2.*a01);
@@ -1189,21 +1250,21 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=arg[3][2];
   a10=casadi_fabs(a09);
   a07=casadi_fmax(a07,a10);
-  a10=arg[8][23];
+  a10=arg[9][23];
   a07=(a07<a10);
-  a10=arg[6][0];
+  a10=arg[7][0];
   a11=(a07*a10);
   a05=(a05*a11);
-  a11=arg[1][19];
+  a11=arg[1][20];
   a12=(a06-a11);
   a12=(a05*a12);
   a13=casadi_sq(a12);
-  a14=arg[1][20];
+  a14=arg[1][21];
   a15=(a08-a14);
   a15=(a05*a15);
   a16=casadi_sq(a15);
   a13=(a13+a16);
-  a16=arg[1][21];
+  a16=arg[1][22];
   a17=(a09-a16);
   a05=(a05*a17);
   a17=casadi_sq(a05);
@@ -1365,7 +1426,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a27=arg[4][2];
   a28=casadi_fabs(a27);
   a12=casadi_fmax(a12,a28);
-  a28=arg[8][24];
+  a28=arg[9][24];
   a12=(a12<a28);
   a28=arg[2][8];
   a29=arg[2][7];
@@ -1385,69 +1446,81 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a29=(a29?a33:0);
   a33=(a31<a29);
   a34=arg[5][0];
-  a35=casadi_sq(a34);
-  a36=arg[5][1];
-  a37=casadi_sq(a36);
-  a35=(a35+a37);
-  a37=arg[5][2];
+  a35=arg[6][0];
+  a36=(a04-a35);
+  a34=(a34+a36);
+  a36=casadi_sq(a34);
+  a37=arg[5][1];
   a38=casadi_sq(a37);
-  a35=(a35+a38);
-  a38=(1./a35);
-  a38=sqrt(a38);
-  a35=(a35*a38);
-  a39=arg[1][11];
-  a40=(a31<a39);
-  a39=(a40?a39:0);
-  a40=(!a40);
-  a40=(a40?a35:0);
-  a39=(a39+a40);
-  a35=(a35-a39);
-  a35=casadi_fabs(a35);
-  a40=arg[8][20];
-  a40=(a40*a39);
-  a35=(a35<a40);
-  a40=arg[2][10];
-  a41=arg[2][9];
-  a42=(a24*a41);
-  a42=(2.*a42);
-  a43=(a00*a42);
-  a44=(a05*a41);
-  a44=(-a44);
-  a44=(2.*a44);
-  a45=(a02*a44);
-  a43=(a43-a45);
-  a36=(a36*a38);
-  a45=(a43*a36);
-  a02=(a02*a42);
-  a00=(a00*a44);
+  a36=(a36+a38);
+  a38=arg[5][2];
+  a39=casadi_sq(a38);
+  a36=(a36+a39);
+  a39=(1./a36);
+  a39=sqrt(a39);
+  a36=(a36*a39);
+  a40=arg[1][11];
+  a41=(a31<a40);
+  a40=(a41?a40:0);
+  a41=(!a41);
+  a42=(a35*a36);
+  a41=(a41?a42:0);
+  a40=(a40+a41);
+  a36=(a36-a40);
+  a36=casadi_fabs(a36);
+  a41=arg[9][20];
+  a41=(a41*a40);
+  a36=(a36<a41);
+  a41=arg[2][10];
+  a42=arg[2][9];
+  a43=(a24*a42);
+  a43=(2.*a43);
+  a44=(a00*a43);
+  a45=(a05*a42);
+  a45=(-a45);
+  a45=(2.*a45);
+  a46=(a02*a45);
+  a44=(a44-a46);
+  a37=(a37*a39);
+  a46=(a44*a37);
+  a02=(a02*a43);
+  a00=(a00*a45);
   a02=(a02+a00);
-  a34=(a34*a38);
+  a34=(a34*a39);
   a00=(a02*a34);
-  a45=(a45-a00);
-  a05=(a05*a44);
-  a24=(a24*a42);
+  a46=(a46-a00);
+  a05=(a05*a45);
+  a24=(a24*a43);
   a05=(a05-a24);
-  a41=(a41+a05);
-  a37=(a37*a38);
-  a38=(a41*a37);
-  a45=(a45+a38);
-  a40=(a40-a45);
-  a40=casadi_fabs(a40);
-  a45=arg[8][21];
-  a40=(a40<a45);
-  a35=(a35&&a40);
-  a40=(a33||a35);
-  a45=arg[2][11];
-  a45=(a45*a28);
-  a28=(a40?a45:0);
+  a42=(a42+a05);
+  a38=(a38*a39);
+  a39=(a42*a38);
+  a46=(a46+a39);
+  a41=(a41-a46);
+  a41=casadi_fabs(a41);
+  a46=arg[9][21];
+  a41=(a41<a46);
+  a36=(a36&&a41);
+  a36=(a36&&a35);
+  a41=(a33||a36);
+  a41=(a41&&a35);
+  a46=arg[2][11];
+  a46=(a46*a28);
+  a28=(a41?a46:0);
   res[1][1]=a28;
   a29=(a29<=a31);
-  a29=(a29&&a35);
-  a35=arg[2][12];
-  a29=(a29?a35:0);
+  a29=(a29&&a36);
+  a36=arg[1][19];
+  a28=arg[2][12];
+  a36=(a36*a28);
+  a28=arg[2][13];
+  a36=(a36+a28);
+  a28=2.2215273801269680e+06;
+  a36=casadi_fmin(a36,a28);
+  a29=(a29?a36:0);
   res[1][2]=a29;
   res[1][3]=a04;
-  a29=arg[2][13];
+  a29=arg[2][14];
   res[1][4]=a29;
   res[2][0]=a01;
   res[2][1]=a13;
@@ -1459,13 +1532,13 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a07=(a07?a32:0);
   a32=(a07+a10);
   res[2][7]=a32;
-  a32=arg[2][15];
+  a32=arg[2][16];
   a26=arg[1][8];
   a07=(a07<=a31);
   a07=(a33||a07);
   a31=(a07?a04:0);
   a07=(!a07);
-  a15=arg[2][14];
+  a15=arg[2][15];
   a07=(a07?a15:0);
   a31=(a31+a07);
   a07=casadi_sq(a19);
@@ -1481,234 +1554,239 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=(a25*a23);
   a13=(2.*a13);
   a01=(2.*a19);
-  a35=(a01*a18);
-  a13=(a13-a35);
-  a28=(a13*a20);
-  a22=(a22+a28);
-  a28=(a18*a23);
-  a28=(2.*a28);
-  a38=(a01*a25);
-  a28=(a28+a38);
-  a05=(a28*a27);
-  a22=(a22+a05);
+  a28=(a01*a18);
+  a13=(a13-a28);
+  a39=(a13*a20);
+  a22=(a22+a39);
+  a39=(a18*a23);
+  a39=(2.*a39);
+  a05=(a01*a25);
+  a39=(a39+a05);
+  a24=(a39*a27);
+  a22=(a22+a24);
   a22=(a22-a26);
   a22=(a31*a22);
   a22=(a26+a22);
   a22=(a12?a22:0);
-  a05=(!a12);
-  a24=(a05?a26:0);
-  a22=(a22+a24);
+  a24=(!a12);
+  a43=(a24?a26:0);
+  a22=(a22+a43);
   a22=(a32?a22:0);
-  a24=arg[2][16];
-  a26=(a24?a26:0);
+  a43=arg[2][17];
+  a26=(a43?a26:0);
   a22=(a22+a26);
   res[2][8]=a22;
   a26=arg[1][9];
-  a42=(a23*a25);
-  a42=(2.*a42);
-  a42=(a42+a35);
-  a35=(a42*a17);
+  a45=(a23*a25);
+  a45=(2.*a45);
+  a45=(a45+a28);
+  a28=(a45*a17);
   a03=(2.*a03);
   a03=(a07+a03);
-  a44=(a03*a20);
-  a35=(a35+a44);
-  a44=(a18*a25);
-  a44=(2.*a44);
-  a01=(a01*a23);
-  a44=(a44-a01);
-  a00=(a44*a27);
-  a35=(a35+a00);
-  a35=(a35-a26);
-  a35=(a31*a35);
-  a35=(a26+a35);
-  a35=(a12?a35:0);
-  a00=(a05?a26:0);
-  a35=(a35+a00);
-  a35=(a32?a35:0);
-  a26=(a24?a26:0);
-  a35=(a35+a26);
-  res[2][9]=a35;
-  a26=arg[1][10];
-  a00=(a23*a18);
+  a00=(a03*a20);
+  a28=(a28+a00);
+  a00=(a18*a25);
   a00=(2.*a00);
-  a00=(a00-a38);
-  a38=(a00*a17);
-  a46=(a25*a18);
-  a46=(2.*a46);
-  a46=(a46+a01);
-  a01=(a46*a20);
-  a38=(a38+a01);
+  a01=(a01*a23);
+  a00=(a00-a01);
+  a47=(a00*a27);
+  a28=(a28+a47);
+  a28=(a28-a26);
+  a28=(a31*a28);
+  a28=(a26+a28);
+  a28=(a12?a28:0);
+  a47=(a24?a26:0);
+  a28=(a28+a47);
+  a28=(a32?a28:0);
+  a26=(a43?a26:0);
+  a28=(a28+a26);
+  res[2][9]=a28;
+  a26=arg[1][10];
+  a47=(a23*a18);
+  a47=(2.*a47);
+  a47=(a47-a05);
+  a05=(a47*a17);
+  a48=(a25*a18);
+  a48=(2.*a48);
+  a48=(a48+a01);
+  a01=(a48*a20);
+  a05=(a05+a01);
   a21=(2.*a21);
   a07=(a07+a21);
   a21=(a07*a27);
-  a38=(a38+a21);
-  a38=(a38-a26);
-  a31=(a31*a38);
+  a05=(a05+a21);
+  a05=(a05-a26);
+  a31=(a31*a05);
   a31=(a26+a31);
   a12=(a12?a31:0);
-  a05=(a05?a26:0);
-  a12=(a12+a05);
+  a24=(a24?a26:0);
+  a12=(a12+a24);
   a12=(a32?a12:0);
-  a26=(a24?a26:0);
+  a26=(a43?a26:0);
   a12=(a12+a26);
   res[2][10]=a12;
-  res[2][11]=a39;
-  a39=arg[1][12];
-  a26=arg[2][17];
-  a05=(a06-a39);
-  a05=(a26*a05);
-  a39=(a39+a05);
-  res[2][12]=a39;
-  a05=arg[1][13];
-  a31=(a08-a05);
+  res[2][11]=a40;
+  a40=arg[1][12];
+  a26=arg[2][18];
+  a24=(a06-a40);
+  a24=(a26*a24);
+  a40=(a40+a24);
+  res[2][12]=a40;
+  a24=arg[1][13];
+  a31=(a08-a24);
   a31=(a26*a31);
-  a05=(a05+a31);
-  res[2][13]=a05;
+  a24=(a24+a31);
+  res[2][13]=a24;
   a31=arg[1][14];
-  a38=(a09-a31);
-  a38=(a26*a38);
-  a31=(a31+a38);
+  a05=(a09-a31);
+  a05=(a26*a05);
+  a31=(a31+a05);
   res[2][14]=a31;
-  a38=arg[1][15];
-  a21=(a17-a38);
+  a05=arg[1][15];
+  a21=(a17-a05);
   a21=(a26*a21);
-  a38=(a38+a21);
-  res[2][15]=a38;
+  a05=(a05+a21);
+  res[2][15]=a05;
   a21=arg[1][16];
   a01=(a20-a21);
   a01=(a26*a01);
   a21=(a21+a01);
   res[2][16]=a21;
   a01=arg[1][17];
-  a47=(a27-a01);
-  a26=(a26*a47);
+  a49=(a27-a01);
+  a26=(a26*a49);
   a01=(a01+a26);
   res[2][17]=a01;
-  a06=(a06-a39);
+  a06=(a06-a40);
   a06=casadi_sq(a06);
-  a08=(a08-a05);
+  a08=(a08-a24);
   a08=casadi_sq(a08);
   a06=(a06+a08);
   a09=(a09-a31);
   a09=casadi_sq(a09);
   a06=(a06+a09);
-  a09=arg[2][18];
+  a09=arg[2][19];
   a06=(a06<a09);
-  a38=(a17-a38);
-  a38=casadi_sq(a38);
+  a05=(a17-a05);
+  a05=casadi_sq(a05);
   a21=(a20-a21);
   a21=casadi_sq(a21);
-  a38=(a38+a21);
+  a05=(a05+a21);
   a01=(a27-a01);
   a01=casadi_sq(a01);
-  a38=(a38+a01);
-  a01=arg[2][19];
-  a38=(a38<a01);
-  a06=(a06&&a38);
-  a39=casadi_sq(a39);
-  a05=casadi_sq(a05);
-  a39=(a39+a05);
+  a05=(a05+a01);
+  a01=arg[2][20];
+  a05=(a05<a01);
+  a06=(a06&&a05);
+  a40=casadi_sq(a40);
+  a24=casadi_sq(a24);
+  a40=(a40+a24);
   a31=casadi_sq(a31);
-  a39=(a39+a31);
-  a31=arg[2][20];
-  a39=(a39<a31);
-  a06=(a06&&a39);
-  a39=arg[1][18];
-  a39=(a39+a10);
-  a06=(a06?a39:0);
+  a40=(a40+a31);
+  a31=arg[2][21];
+  a40=(a40<a31);
+  a06=(a06&&a40);
+  a40=arg[1][18];
+  a40=(a40+a10);
+  a06=(a06?a40:0);
   res[2][18]=a06;
-  res[2][19]=a11;
-  res[2][20]=a14;
-  res[2][21]=a16;
-  a06=arg[2][21];
+  a35=(!a35);
+  a35=(a35?a36:0);
+  res[2][19]=a35;
+  res[2][20]=a11;
+  res[2][21]=a14;
+  res[2][22]=a16;
+  a35=arg[2][22];
   a29=(a30+a29);
   a30=(a30/a29);
-  a06=(a06*a30);
-  res[3][0]=a06;
+  a35=(a35*a30);
+  res[3][0]=a35;
   a15=(a15*a22);
-  a42=(a42*a35);
-  a15=(a15+a42);
-  a00=(a00*a12);
-  a15=(a15+a00);
+  a45=(a45*a28);
+  a15=(a15+a45);
+  a47=(a47*a12);
+  a15=(a15+a47);
   a15=(a32?a15:0);
-  a17=(a24?a17:0);
+  a17=(a43?a17:0);
   a15=(a15+a17);
   res[3][1]=a15;
   a13=(a13*a22);
-  a03=(a03*a35);
+  a03=(a03*a28);
   a13=(a13+a03);
-  a46=(a46*a12);
-  a13=(a13+a46);
+  a48=(a48*a12);
+  a13=(a13+a48);
   a13=(a32?a13:0);
-  a20=(a24?a20:0);
+  a20=(a43?a20:0);
   a13=(a13+a20);
   res[3][2]=a13;
-  a28=(a28*a22);
-  a44=(a44*a35);
-  a28=(a28+a44);
+  a39=(a39*a22);
+  a00=(a00*a28);
+  a39=(a39+a00);
   a07=(a07*a12);
-  a28=(a28+a07);
-  a32=(a32?a28:0);
-  a24=(a24?a27:0);
-  a32=(a32+a24);
+  a39=(a39+a07);
+  a32=(a32?a39:0);
+  a43=(a43?a27:0);
+  a32=(a32+a43);
   res[3][3]=a32;
   res[3][4]=a34;
-  res[3][5]=a36;
-  res[3][6]=a37;
-  a32=arg[7][1];
-  a24=(a45*a32);
-  a27=(a40?a24:0);
+  res[3][5]=a37;
+  res[3][6]=a38;
+  a32=arg[8][1];
+  a43=(a46*a32);
+  a27=(a41?a43:0);
   res[3][7]=a27;
-  a27=arg[7][2];
-  a28=(a45*a27);
-  a07=(a40?a28:0);
+  a27=arg[8][2];
+  a39=(a46*a27);
+  a07=(a41?a39:0);
   res[3][8]=a07;
-  a07=(a36*a43);
+  a07=(a37*a44);
   a12=(a34*a02);
   a07=(a07-a12);
-  a12=(a37*a41);
+  a12=(a38*a42);
   a07=(a07+a12);
   a02=(a07*a02);
   a34=(a34+a02);
   a02=casadi_sq(a34);
-  a43=(a07*a43);
-  a36=(a36-a43);
-  a43=casadi_sq(a36);
-  a02=(a02+a43);
-  a07=(a07*a41);
-  a37=(a37-a07);
-  a07=casadi_sq(a37);
+  a44=(a07*a44);
+  a37=(a37-a44);
+  a44=casadi_sq(a37);
+  a02=(a02+a44);
+  a07=(a07*a42);
+  a38=(a38-a07);
+  a07=casadi_sq(a38);
   a02=(a02+a07);
+  a07=1.0000000000000001e-30;
+  a02=casadi_fmax(a02,a07);
   a02=(1./a02);
   a02=sqrt(a02);
   a34=(a34*a02);
   res[3][9]=a34;
-  a36=(a36*a02);
-  res[3][10]=a36;
   a37=(a37*a02);
-  res[3][11]=a37;
-  a37=(a24*a32);
-  a37=(a40?a37:0);
-  res[3][12]=a37;
-  a27=(a28*a27);
-  a27=(a40?a27:0);
+  res[3][10]=a37;
+  a38=(a38*a02);
+  res[3][11]=a38;
+  a38=(a43*a32);
+  a38=(a41?a38:0);
+  res[3][12]=a38;
+  a27=(a39*a27);
+  a27=(a41?a27:0);
   res[3][13]=a27;
-  a27=arg[7][0];
-  a24=(a24*a27);
-  a24=(a40?a24:0);
-  res[3][14]=a24;
-  a45=(a45*a27);
-  a24=(a40?a45:0);
-  res[3][15]=a24;
-  a45=(a45*a27);
-  a45=(a40?a45:0);
-  res[3][16]=a45;
-  a32=(a28*a32);
-  a32=(a40?a32:0);
+  a27=arg[8][0];
+  a43=(a43*a27);
+  a43=(a41?a43:0);
+  res[3][14]=a43;
+  a46=(a46*a27);
+  a43=(a41?a46:0);
+  res[3][15]=a43;
+  a46=(a46*a27);
+  a46=(a41?a46:0);
+  res[3][16]=a46;
+  a32=(a39*a32);
+  a32=(a41?a32:0);
   res[3][17]=a32;
-  a28=(a28*a27);
-  a40=(a40?a28:0);
-  res[3][18]=a40;
+  a39=(a39*a27);
+  a41=(a41?a39:0);
+  res[3][18]=a41;
   a04=(a04-a30);
   res[3][19]=a04;
   res[3][20]=a30;
@@ -1717,10 +1795,10 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[3][23]=a25;
   res[3][24]=a18;
   a33=(!a33);
-  a18=arg[2][26];
+  a18=arg[2][27];
   a33=(a33?a18:0);
   res[3][25]=a33;
-  a33=arg[2][27];
+  a33=arg[2][28];
   a11=(a11*a33);
   res[3][26]=a11;
   a14=(a14*a33);
@@ -1749,7 +1827,7 @@ CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_incref(void) {
 CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_decref(void) {
 }
 
-CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_in(void) { return 9;}
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_in(void) { return 10;}
 
 CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_n_out(void) { return 4;}
 
@@ -1769,9 +1847,10 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_in(casadi_int i) {
     case 3: return "gyr";
     case 4: return "acc";
     case 5: return "mag";
-    case 6: return "dt";
-    case 7: return "h";
-    case 8: return "p";
+    case 6: return "mag_ok";
+    case 7: return "dt";
+    case 8: return "h";
+    case 9: return "p";
     default: return 0;
   }
 }
@@ -1790,15 +1869,16 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s3;
+    case 0: return casadi_s3;
+    case 1: return casadi_s4;
     case 2: return casadi_s6;
     case 3: return casadi_s0;
     case 4: return casadi_s0;
     case 5: return casadi_s0;
-    case 6: return casadi_s5;
-    case 7: return casadi_s0;
-    case 8: return casadi_s1;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s0;
+    case 9: return casadi_s2;
     default: return 0;
   }
 }
@@ -1806,17 +1886,17 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
+    case 0: return casadi_s3;
     case 1: return casadi_s7;
-    case 2: return casadi_s3;
-    case 3: return casadi_s6;
+    case 2: return casadi_s4;
+    case 3: return casadi_s8;
     default: return 0;
   }
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 9;
+  if (sz_arg) *sz_arg = 10;
   if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
@@ -1825,14 +1905,14 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_i
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
-  if (sz_arg) *sz_arg = 9*sizeof(const casadi_real*);
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 4*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* epahrs_kernel_step:(x[7],k[29],xhat[7],w[5],c[29])->(x_next[7],step2) */
+/* epahrs_kernel_step:(x[7],k[29],xhat[7],w[5],c[30])->(x_next[7],step2) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1875,7 +1955,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=(a24-a25);
   a26=(a14-a24);
   a27=(a04*a26);
-  a28=arg[4][22];
+  a28=arg[4][23];
   a28=(a25-a28);
   a29=(a02*a28);
   a10=(a05*a10);
@@ -1913,7 +1993,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a42=(a40*a41);
   a39=(a39-a42);
   a27=(a27+a39);
-  a39=arg[4][23];
+  a39=arg[4][24];
   a20=(a20-a21);
   a20=(a20-a07);
   a07=arg[1][9];
@@ -1927,7 +2007,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a42=(a08*a11);
   a21=(a21+a42);
   a42=(a39*a21);
-  a43=arg[4][24];
+  a43=arg[4][25];
   a31=(a31*a07);
   a16=(a16*a30);
   a31=(a31+a16);
@@ -2233,9 +2313,9 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_step_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s6;
-    case 2: return casadi_s2;
+    case 0: return casadi_s3;
+    case 1: return casadi_s8;
+    case 2: return casadi_s3;
     case 3: return casadi_s7;
     case 4: return casadi_s6;
     default: return 0;
@@ -2245,8 +2325,8 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_sparsity_in(casadi_int
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s5;
+    case 0: return casadi_s3;
+    case 1: return casadi_s1;
     default: return 0;
   }
 }
@@ -2269,12 +2349,12 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_step_work_bytes(casadi_int *sz_arg, casad
   return 0;
 }
 
-/* epahrs_kernel_correct:(x[7],k[29],s[22],c[29],p[25])->(s_post[3]) */
+/* epahrs_kernel_correct:(x[7],k[29],s[23],c[30],p[25])->(s_post[3]) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17;
-  a00=arg[3][25];
+  a00=arg[3][26];
   a01=arg[4][18];
   a02=arg[2][18];
   a01=(a01<=a02);
@@ -2311,7 +2391,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a03-a07);
   a03=(a02?a03:0);
   a01=(a01+a03);
-  a03=arg[3][28];
+  a03=arg[3][29];
   a01=casadi_fmax(a01,a03);
   a07=arg[4][17];
   a01=casadi_fmin(a01,a07);
@@ -2406,11 +2486,11 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s6;
-    case 2: return casadi_s3;
+    case 0: return casadi_s3;
+    case 1: return casadi_s8;
+    case 2: return casadi_s4;
     case 3: return casadi_s6;
-    case 4: return casadi_s1;
+    case 4: return casadi_s2;
     default: return 0;
   }
 }
@@ -2805,7 +2885,7 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_euler_name_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_euler_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s4;
+    case 0: return casadi_s5;
     default: return 0;
   }
 }
@@ -2836,7 +2916,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casa
   return 0;
 }
 
-/* epahrs_kernel_propagate:(x_prev[7],s_prev[22],gyr[3],dt,h[3],p[25])->(x[7],s[22],ok) */
+/* epahrs_kernel_propagate:(x_prev[7],s_prev[23],gyr[3],dt,h[3],p[25])->(x[7],s[23],ok) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -2865,16 +2945,16 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a11=arg[3][0];
   a12=(a08*a11);
   a06=(a06*a12);
-  a12=arg[1][19];
+  a12=arg[1][20];
   a07=(a07-a12);
   a07=(a06*a07);
   a13=casadi_sq(a07);
-  a14=arg[1][20];
+  a14=arg[1][21];
   a09=(a09-a14);
   a09=(a06*a09);
   a15=casadi_sq(a09);
   a13=(a13+a15);
-  a15=arg[1][21];
+  a15=arg[1][22];
   a10=(a10-a15);
   a06=(a06*a10);
   a10=casadi_sq(a06);
@@ -3013,51 +3093,51 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a17=50.;
   a04=casadi_fmin(a04,a17);
   a10=(a10*a04);
-  a17=5.0000000000000000e-01;
-  a09=1.6666666666666666e-01;
-  a07=1.3888888888888889e-03;
-  a20=1.9841269841269841e-04;
-  a23=1.5500992063492063e-06;
-  a23=(a23*a04);
-  a20=(a20+a23);
-  a20=(a10*a20);
-  a07=(a07+a20);
-  a07=(a10*a07);
-  a19=(a19+a07);
-  a19=(a10*a19);
-  a16=(a16+a19);
-  a16=(a10*a16);
-  a09=(a09+a16);
-  a09=(a10*a09);
-  a17=(a17+a09);
-  a17=(a10*a17);
-  a17=(a01+a17);
-  a10=(a10*a17);
-  a01=(a01+a10);
-  a01=casadi_sq(a01);
-  a01=casadi_sq(a01);
-  a01=casadi_sq(a01);
-  a01=casadi_sq(a01);
-  a10=(a02/a01);
-  a10=(a06?a10:0);
-  a18=(a18+a10);
+  a09=5.0000000000000000e-01;
+  a07=1.6666666666666666e-01;
+  a20=1.3888888888888889e-03;
+  a23=1.9841269841269841e-04;
+  a24=1.5500992063492063e-06;
+  a24=(a24*a04);
+  a24=(a23+a24);
+  a24=(a10*a24);
+  a24=(a20+a24);
+  a24=(a10*a24);
+  a24=(a19+a24);
+  a24=(a10*a24);
+  a24=(a16+a24);
+  a24=(a10*a24);
+  a24=(a07+a24);
+  a24=(a10*a24);
+  a24=(a09+a24);
+  a24=(a10*a24);
+  a24=(a01+a24);
+  a10=(a10*a24);
+  a10=(a01+a10);
+  a10=casadi_sq(a10);
+  a10=casadi_sq(a10);
+  a10=casadi_sq(a10);
+  a10=casadi_sq(a10);
+  a24=(a02/a10);
+  a24=(a06?a24:0);
+  a18=(a18+a24);
   res[0][4]=a18;
   a18=arg[0][5];
-  a10=(2.*a18);
-  a17=arg[1][5];
-  a10=(a10-a17);
-  a10=(a00?a10:0);
-  a17=(a18/a01);
-  a17=(a06?a17:0);
-  a10=(a10+a17);
-  res[0][5]=a10;
-  a10=arg[0][6];
-  a17=(2.*a10);
-  a09=arg[1][6];
-  a17=(a17-a09);
-  a00=(a00?a17:0);
-  a01=(a10/a01);
-  a06=(a06?a01:0);
+  a24=(2.*a18);
+  a04=arg[1][5];
+  a24=(a24-a04);
+  a24=(a00?a24:0);
+  a04=(a18/a10);
+  a04=(a06?a04:0);
+  a24=(a24+a04);
+  res[0][5]=a24;
+  a24=arg[0][6];
+  a04=(2.*a24);
+  a25=arg[1][6];
+  a04=(a04-a25);
+  a00=(a00?a04:0);
+  a10=(a24/a10);
+  a06=(a06?a10:0);
   a00=(a00+a06);
   res[0][6]=a00;
   res[1][0]=a03;
@@ -3066,34 +3146,80 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][3]=a22;
   res[1][4]=a02;
   res[1][5]=a18;
-  res[1][6]=a10;
-  a10=arg[1][7];
-  a10=(a10+a11);
-  res[1][7]=a10;
-  a10=arg[1][8];
-  res[1][8]=a10;
-  a10=arg[1][9];
-  res[1][9]=a10;
-  a10=arg[1][10];
-  res[1][10]=a10;
-  a10=arg[1][11];
-  res[1][11]=a10;
-  a10=arg[1][12];
-  res[1][12]=a10;
-  a10=arg[1][13];
-  res[1][13]=a10;
-  a10=arg[1][14];
-  res[1][14]=a10;
-  a10=arg[1][15];
-  res[1][15]=a10;
-  a10=arg[1][16];
-  res[1][16]=a10;
-  a10=arg[1][17];
-  res[1][17]=a10;
+  res[1][6]=a24;
+  a24=arg[1][7];
+  a24=(a24+a11);
+  res[1][7]=a24;
+  a24=arg[1][8];
+  res[1][8]=a24;
+  a24=arg[1][9];
+  res[1][9]=a24;
+  a24=arg[1][10];
+  res[1][10]=a24;
+  a24=arg[1][11];
+  res[1][11]=a24;
+  a24=arg[1][12];
+  res[1][12]=a24;
+  a24=arg[1][13];
+  res[1][13]=a24;
+  a24=arg[1][14];
+  res[1][14]=a24;
+  a24=arg[1][15];
+  res[1][15]=a24;
+  a24=arg[1][16];
+  res[1][16]=a24;
+  a24=arg[1][17];
+  res[1][17]=a24;
   res[1][18]=a05;
-  res[1][19]=a12;
-  res[1][20]=a14;
-  res[1][21]=a15;
+  a24=arg[1][19];
+  a18=1.5625000000000000e-02;
+  a02=arg[5][5];
+  a11=(a11/a02);
+  a02=16.;
+  a11=casadi_fmin(a11,a02);
+  a11=casadi_fmax(a11,a05);
+  a11=casadi_fmin(a11,a17);
+  a18=(a18*a11);
+  a17=3.8752480158730159e-07;
+  a17=(a17*a11);
+  a23=(a23+a17);
+  a23=(a18*a23);
+  a20=(a20+a23);
+  a20=(a18*a20);
+  a19=(a19+a20);
+  a19=(a18*a19);
+  a16=(a16+a19);
+  a16=(a18*a16);
+  a07=(a07+a16);
+  a07=(a18*a07);
+  a09=(a09+a07);
+  a09=(a18*a09);
+  a09=(a01+a09);
+  a18=(a18*a09);
+  a09=2.;
+  a07=(a09+a18);
+  a18=(a18*a07);
+  a07=(a09+a18);
+  a18=(a18*a07);
+  a07=(a09+a18);
+  a18=(a18*a07);
+  a07=(a09+a18);
+  a18=(a18*a07);
+  a07=(a09+a18);
+  a18=(a18*a07);
+  a09=(a09+a18);
+  a18=(a18*a09);
+  a01=(a01+a18);
+  a24=(a24*a01);
+  a01=2.5000000000000000e-01;
+  a01=(a01*a18);
+  a24=(a24+a01);
+  a01=2.2215273801269680e+06;
+  a24=casadi_fmin(a24,a01);
+  res[1][19]=a24;
+  res[1][20]=a12;
+  res[1][21]=a14;
+  res[1][22]=a15;
   res[2][0]=a08;
   return 0;
 }
@@ -3154,12 +3280,12 @@ CASADI_SYMBOL_EXPORT const char* epahrs_kernel_propagate_name_out(casadi_int i) 
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_in(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s3;
+    case 0: return casadi_s3;
+    case 1: return casadi_s4;
     case 2: return casadi_s0;
-    case 3: return casadi_s5;
+    case 3: return casadi_s1;
     case 4: return casadi_s0;
-    case 5: return casadi_s1;
+    case 5: return casadi_s2;
     default: return 0;
   }
 }
@@ -3167,9 +3293,9 @@ CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_in(casad
 CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_propagate_sparsity_out(casadi_int i) {
   (void)i;
   switch (i) {
-    case 0: return casadi_s2;
-    case 1: return casadi_s3;
-    case 2: return casadi_s5;
+    case 0: return casadi_s3;
+    case 1: return casadi_s4;
+    case 2: return casadi_s1;
     default: return 0;
   }
 }

@@ -31,7 +31,7 @@ const casadi_int* epahrs_kernel_init_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_init_sparsity_out(casadi_int i);
 int epahrs_kernel_init_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_init_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_init_SZ_ARG 3
+#define epahrs_kernel_init_SZ_ARG 4
 #define epahrs_kernel_init_SZ_RES 3
 #define epahrs_kernel_init_SZ_IW 0
 #define epahrs_kernel_init_SZ_W 0
@@ -103,7 +103,7 @@ const casadi_int* epahrs_kernel_measure_sparsity_in(casadi_int i);
 const casadi_int* epahrs_kernel_measure_sparsity_out(casadi_int i);
 int epahrs_kernel_measure_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
 int epahrs_kernel_measure_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
-#define epahrs_kernel_measure_SZ_ARG 9
+#define epahrs_kernel_measure_SZ_ARG 10
 #define epahrs_kernel_measure_SZ_RES 4
 #define epahrs_kernel_measure_SZ_IW 0
 #define epahrs_kernel_measure_SZ_W 0
