@@ -285,6 +285,8 @@ def bench(args):
     if unknown or not names:
         raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
     logs = [read_broad(p) for p in broad_trials(args.data)]
+    if args.acceleration:
+        return _bench_acceleration(args, logs, names)
     model = _model(args)
     if args.no_mag and args.perturb not in (None, "nomag"):
         raise ValueError(f"--no-mag and --perturb {args.perturb}: choose one")
@@ -300,6 +302,23 @@ def bench(args):
     if args.plot:
         os.makedirs(args.plot, exist_ok=True)
         print(f"plot: {plots.bench_figure(res, os.path.join(args.plot, 'bench.png'))}")
+    return 0
+
+
+def _bench_acceleration(args, logs, names):
+    from .evaluation.bench import acceleration_bench, format_acceleration
+    from .outputs import write_json
+
+    given = [flag for flag, on in (("--model", args.model), ("--perturb", args.perturb), ("--no-mag", args.no_mag),
+                                   ("--plot", args.plot), ("--param", args.param)) if on]
+    if given:
+        raise ValueError(f"--acceleration scores the estimators as they are: leave out {', '.join(given)}")
+    res = acceleration_bench(logs, names, args.engine, args.real, resample=args.resample,
+                             progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
+    print(format_acceleration(res))
+    if args.json:
+        write_json(res, args.json)
+        print(f"json: {args.json}")
     return 0
 
 

@@ -11,7 +11,7 @@ from ..checks import reading
 from ..config import preset
 from ..symbolic import initial
 from ..toolkit.logs import run_log, run_started
-from . import data, metrics
+from . import acceleration, data, metrics
 from .data import group_of
 from .methods import ekf_run, make_ours
 from .peers import PEERS, run_peer
@@ -119,6 +119,51 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
             for name in estimators
         }
     return out
+
+
+def acceleration_bench(logs, estimators=("epahrs",) + PEERS, engine="c", real="double", progress=None, resample=1):
+    """``epahrs bench --acceleration``: the inertial acceleration on the logs with
+    reference positions (``evaluation.acceleration``), each log first at ``1/resample``
+    of its rate. Rows: ``epahrs`` and ``epahrs-paper`` their reported acceleration (the
+    block ``acceleration``, in N) and ``NAME C(q)f+g`` the one each estimator's attitude
+    implies, ``reference C(q)f+g`` the optical attitude's; ``truth`` the truth's own
+    RMS. ``{"trials": {TRIAL: {ROW: m/s²}}, "mean": {ROW: m/s²}}``."""
+    logs = [data.resample(log, resample) for log in logs if log.pos is not None]
+    if not logs:
+        raise ValueError("no trial has reference positions (opt_pos) to score the acceleration against")
+    out = {"trials": {}, "resample": resample, "engine": engine, "real": real,
+           "rate_hz": float(np.mean([log.rate for log in logs]))}
+    for log in logs:
+        rows = {}
+        for name in estimators:
+            if name in OURS:
+                x = run_ours(log, config_for(name, log), engine, real)[0]
+                rows[name] = x[:, 4:7]
+                q = x[:, :4]
+            else:
+                q = estimate(name, log, engine, real)
+            rows[f"{name} C(q)f+g"] = acceleration.from_attitude(q, log.acc)
+            if progress is not None:
+                progress(log.name, name)
+        rows["reference C(q)f+g"] = acceleration.from_attitude(log.q_ref, log.acc)
+        scored = acceleration.score_log(log, rows)
+        scored["truth"] = scored.pop("truth_rms")
+        out["trials"][log.name] = scored
+    names = list(next(iter(out["trials"].values())))
+    out["mean"] = {n: float(np.mean([row[n] for row in out["trials"].values()])) for n in names}
+    return out
+
+
+def format_acceleration(res):
+    """Per-trial and mean RMS errors of the acceleration (m/s²), one row per estimate."""
+    trials = list(res["trials"])
+    rate = f", resampled by {res['resample']} to {res['rate_hz']:.1f} Hz" if res.get("resample", 1) > 1 else ""
+    lines = [f"inertial acceleration in N, RMS vector error in m/s² over the movement samples (truth: optical "
+             f"positions, {acceleration.LOWPASS_HZ:g} Hz zero-phase low-pass, twice differentiated{rate})", "",
+             f"{'':<24}" + "".join(f"{t[:10]:>11}" for t in trials) + f"{'mean':>11}"]
+    for name, mean in res["mean"].items():
+        lines.append(f"{name:<24}" + "".join(f"{res['trials'][t][name]:>11.3f}" for t in trials) + f"{mean:>11.3f}")
+    return "\n".join(lines)
 
 
 def format_bench(res):

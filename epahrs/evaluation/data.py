@@ -42,12 +42,13 @@ def read_broad(path):
             gyr, acc, mag = (np.asarray(f[k], dtype=float) for k in ("imu_gyr", "imu_acc", "imu_mag"))
             q_ref = np.asarray(f["opt_quat"], dtype=float)
             movement = np.asarray(f["movement"]).astype(bool).ravel()
+            pos = np.asarray(f["opt_pos"], dtype=float) if "opt_pos" in f else None
     except OSError as exc:
         raise ValueError(f"{fname}: cannot read as HDF5 ({exc})") from None
     if not math.isfinite(rate) or rate <= 0:
         raise ValueError(f"{fname}: missing or bad sampling_rate attribute")
     t = np.arange(len(gyr)) / rate
-    return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU"))
+    return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU", pos=pos))
 
 
 def read_csv(path, frame="ENU", columns=None, units=None):
@@ -157,7 +158,7 @@ def resample(log, k):
     """``log`` at ``1/k`` of its rate: each block of ``k`` consecutive samples becomes
     one, the gyro, accelerometer and magnetometer their block means (the gyro's mean
     rate over the block: its integral divided by the block's length, for uniform
-    sampling), the time, the reference and the movement flag those of the block's last
+    sampling), the time, the references and the movement flag those of the block's last
     sample. A trailing partial block is dropped; ``k = 1`` returns ``log``."""
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"resample factor must be an integer >= 1, got {k!r}")
@@ -173,7 +174,8 @@ def resample(log, k):
 
     return Log(f"{log.name}", log.t[last], mean(log.gyr), mean(log.acc), mean(log.mag),
                None if log.q_ref is None else log.q_ref[last],
-               None if log.movement is None else log.movement[last], frame=log.frame)
+               None if log.movement is None else log.movement[last], frame=log.frame,
+               pos=None if log.pos is None else log.pos[last])
 
 
 #: ``--perturb`` cases (``perturb``): what each does to a log's magnetometer.

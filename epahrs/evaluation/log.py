@@ -22,6 +22,7 @@ class Log:
     q_ref: np.ndarray | None = None  #: (N, 4) reference, body → N (NaN where missing)
     movement: np.ndarray | None = None  #: (N,) bool, samples to score
     frame: str = "ENU"
+    pos: np.ndarray | None = None  #: (N, 3) reference position in N, m (NaN where missing)
 
     @property
     def rate(self):
