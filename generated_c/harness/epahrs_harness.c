@@ -4,7 +4,7 @@
  *   epahrs_harness [--scenarios | --paper] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
  *
  * Input rows: gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z,dt (a header row
- * that does not start with a number is skipped). The config is the model's defaults,
+ * that does not start with a number is skipped; mag_x..z all nan: no magnetometer). The config is the model's defaults,
  * or one of its presets. Row 0 starts the estimator (epahrs_init from its acc/mag, or
  * epahrs_init_attitude from the given --q0/--h); every later row is one update.
  * Output: one row per input row: the state (q (4), acceleration (3)), the signals (hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3)), the
@@ -68,17 +68,19 @@ int main(int argc, char **argv) {
         return 2;
     }
     while (fgets(line, sizeof line, stdin)) {
+        const epahrs_real *mag;
         if (!parse_row(line, v)) continue;
+        mag = v[6] != v[6] && v[7] != v[7] && v[8] != v[8] ? NULL : v + 6; /* three nan: no reading */
         if (!started) {
             status = have_q0 ? epahrs_init_attitude(&state, &config, q0, h)
-                             : epahrs_init(&state, &config, v + 3, v + 6);
+                             : epahrs_init(&state, &config, v + 3, mag);
             if (status != EPAHRS_OK) {
                 fprintf(stderr, "epahrs_harness: init: %s\n", epahrs_strerror(status));
                 return 1;
             }
             started = 1;
         } else {
-            status = epahrs_update(&state, &config, v, v + 3, v + 6, v[9]);
+            status = epahrs_update(&state, &config, v, v + 3, mag, v[9]);
         }
         print_row(&state, status);
     }
