@@ -81,6 +81,10 @@ def read_bag(path, topics=None, frame="ENU"):
             else:
                 m = msg.magnetic_field
                 mag.append((_stamp(msg), m.x, m.y, m.z))
+    except ValueError:
+        raise
+    except Exception as exc:  # a bag damaged past its index: rosbags' and its storage's own error types
+        raise ValueError(f"{fname}: cannot read as a ROS bag ({type(exc).__name__}: {exc})") from None
     finally:
         reader.close()
     if len(imu) < 2 or (mag_topic is not None and not mag):
