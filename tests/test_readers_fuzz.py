@@ -23,7 +23,9 @@ from test_cli import synthetic_trial
 from test_cli_errors import good_csv
 from test_rosbag import write_imu_bag
 
-FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+#: A fixed set of examples (derandomize): the same ones in every run and in CI.
+FUZZ = settings(max_examples=40, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 def _read(path, **kw):
