@@ -208,7 +208,7 @@ def perturb(log, spec):
 def magnetometer_mode(log):
     """``9D`` (a magnetometer at every sample), ``9D, magnetometer at P % of the
     samples`` or ``6D (no magnetometer)``."""
-    present = ~np.all(np.isnan(log.mag), axis=1)
+    present = log.mag_present
     if present.all():
         return "9D"
     if not present.any():

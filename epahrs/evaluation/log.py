@@ -31,6 +31,11 @@ class Log:
     def __len__(self):
         return len(self.t)
 
+    @property
+    def mag_present(self):
+        """(N,) bool: the samples with a magnetometer reading (a row of three NaN has none)."""
+        return ~np.all(np.isnan(self.mag), axis=1)
+
 
 def check_log(log):
     """Raise ``ValueError`` for a log no estimator should be given."""

@@ -40,10 +40,9 @@ def _left(qs, p):
 
 
 def _mag_rows(log):
-    """``(present, none)``: the samples with a magnetometer reading, and whether no
-    sample has one (``NaN`` rows are samples without: ``data.perturb``, a log without
-    magnetometer columns)."""
-    present = ~np.all(np.isnan(log.mag), axis=1)
+    """``(present, none)``: the samples with a magnetometer reading (``Log.mag_present``),
+    and whether no sample has one."""
+    present = log.mag_present
     return present, not present.any()
 
 
