@@ -209,7 +209,7 @@ def run(args):
     from .evaluation.data import magnetometer_mode, perturb, read_log
     from .outputs import check_writable
     from .toolkit.loader import build, default_source_dir
-    from .toolkit.logs import csv_signals, report, run_log, write_csv
+    from .toolkit.logs import csv_series, report, run_log, write_csv
 
     topics = None
     if args.topics:
@@ -221,6 +221,9 @@ def run(args):
     if args.no_mag:
         log = perturb(log, "nomag")
     model = _model_or_builtin(args)
+    paper = args.model is None and args.preset == "paper"
+    if paper:  # the paper's joint estimate of tilt and acceleration: a model of its own
+        from .models.default import paper_model as model
     if args.preset != "default" and args.preset not in model.presets:
         raise ValueError(f"--preset {args.preset}: model {model.name!r} has the presets "
                          f"{sorted(['default', *model.presets])}")
@@ -238,8 +241,9 @@ def run(args):
         bar.update(k - last[0])
         last[0] = k
 
-    lib = build(model, args.real, default_source_dir()) if args.model is None and args.engine == "c" else None
-    x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_signals(model), lib)
+    lib = build(model, args.real, default_source_dir()) if args.model is None and not paper and args.engine == "c" \
+        else None
+    x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_series(model), lib)
     bar.close()
     q = x[:, model.slices()[model.quaternion_block.name]]
     if kind == "csv":
@@ -247,7 +251,7 @@ def run(args):
     else:
         from .evaluation.rosbag import write_bag
 
-        write_bag(output, log.t, q)
+        write_bag(output, log.t, q, log.gyr, log.acc)
     what = f"{args.preset} preset" if args.model is None else f"model {model.name}"
     print(f"{log.name}: {len(log)} samples, {magnetometer_mode(log)}, {what}, {args.engine} engine"
           f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report(model, log, x, outcome, params)}")

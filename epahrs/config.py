@@ -96,7 +96,7 @@ SCENARIOS = Config(frame="NED", tau_acc=2.5, tau_mag=2.5, w_mag=1.0, start_tau_a
 PAPER = Config(
     frame="NED", tau_acc=1 / (PAPER_RATE_HZ * math.log1p(4 * G0**2)), tau_mag=math.inf, w_mag=1 / G0, p_a=G0,
     start_tau_acc=1 / (PAPER_RATE_HZ * math.log1p(4 * G0**2)), start_time=0.0, prediction="gyro", accel_tau=math.inf,
-    bias_gain=0.1, bias_tau=100.0, rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf,
+    joint_accel=True, bias_gain=0.1, bias_tau=100.0, rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf,
     acc_lowpass_tau=math.inf, solve_tol=1e-7,
 )
 

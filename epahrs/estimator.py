@@ -7,7 +7,8 @@
 
 The built-in estimator is the model file ``epahrs/models/default.py``; this is its
 :class:`~epahrs.toolkit.ModelEstimator` (one update for every model, DESIGN §12), made
-from a :class:`~epahrs.config.Config` or a preset name. ``solver="embedded"`` runs the
+from a :class:`~epahrs.config.Config` or a preset name (the ``paper`` preset: its
+``paper_model``, the acceleration jointly with the tilt). ``solver="embedded"`` runs the
 solver of the generated C (Gauss-Newton on the manifold until its estimated error is
 below ``solve_tol``); ``solver="ipopt"`` solves eq. 19 with IPOPT at every sample (the
 reference).
@@ -17,8 +18,7 @@ from __future__ import annotations
 
 from .checks import check_vector
 from .config import PRESETS, Config, preset
-from .models.default import model as builtin_model
-from .models.default import params_of
+from .models.default import model_of, params_of
 from .symbolic import initial
 from .toolkit import ModelEstimator
 
@@ -42,7 +42,7 @@ class Estimator(ModelEstimator):
             if not isinstance(config, Config):
                 raise ValueError(f"config must be a Config or one of {sorted(PRESETS)}, got {config!r}")
             self.config = config
-            model, base = builtin_model, params_of(config)
+            model, base = model_of(config), params_of(config)
         else:
             if config != "default" and config not in model.presets:
                 raise ValueError(f"model {model.name!r} has no preset {config!r}: "
@@ -62,8 +62,21 @@ class Estimator(ModelEstimator):
 
     @property
     def acceleration(self):
-        """The inertial acceleration in N, m/s² (block ``acceleration``)."""
+        """The inertial acceleration in N, m/s² (block ``acceleration``): the
+        accelerometer less gravity at the predicted attitude, or with ``lin_tau`` inf
+        (the paper) eq. 19's joint estimate."""
         return self.block("acceleration")
+
+    @property
+    def linear_acceleration(self):
+        """The inertial acceleration in the body frame, ``C(q) a``, m/s² (output ``linear``)."""
+        return self.output("linear")
+
+    @property
+    def gravity(self):
+        """Gravity as the accelerometer senses it, in the body frame, ``−C(q) g``, m/s²
+        (output ``gravity``)."""
+        return self.output("gravity")
 
     @property
     def bias(self):

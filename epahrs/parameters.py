@@ -110,7 +110,8 @@ PARAMETERS = (
     _p("tau_acc", 1.6, "s", 0, INF, True, False, "tilt time constant: how fast the accelerometer corrects the attitude (inf: never)"),
     _p("tau_mag", 15.0, "s", 0, INF, True, False, "heading time constant of the heading-only magnetometer term (inf: off)"),
     _p("w_mag", 0.0, "", 0, INF, False, True, "weight of the full magnetometer vector term, relative to the accelerometer's (0: off)"),
-    _p("p_a", 1.0, "", 0, INF, True, True, "weight of the acceleration prior, relative to the attitude prior"),
+    _p("p_a", 1.0, "", 0, INF, True, True, "weight of the acceleration prior, relative to the attitude prior, when a is "
+       "estimated jointly with the tilt (joint_accel)"),
     _p("start_tau_acc", 0.02, "s", 0, INF, True, False, "tilt time constant right after init, ramped to tau_acc over start_time"),
     _p("start_time", 2.0, "s", 0, INF, False, True, "length of the start-up ramp (0: none)"),
     _p("prediction", "gyro", "", 0, 2, False, False, "gyro: q by the kinematic step, a held and decayed; spline: the whole "
@@ -132,6 +133,9 @@ PARAMETERS = (
     _p("solve_max_iter", 10, "", 1, 100, False, False, "most Gauss-Newton steps per sample", kind="count"),
     _p("gyr_range", math.radians(2000.0), "rad/s", 0, INF, True, False, "gyro full scale: a reading at or beyond it restarts the start-up ramp"),
     _p("acc_range", 16 * G0, "m/s^2", 0, INF, True, False, "accelerometer full scale: a reading at or beyond it is left out"),
+    _p("joint_accel", False, "", 0, 1, False, False, "estimate a jointly with the tilt in eq. 19's accelerometer term "
+       "(the paper: a model of its own, epahrs/models/default.py's paper_model); else a is each sample's accelerometer "
+       "less gravity in N at the propagated attitude", kind="flag", runtime=False),
     _p("spline_n", 4, "", 3, 100, False, False, "past estimates the spline runs through", kind="count", runtime=False),
     _p("mag_dip_deg", None, "deg", -90, 90, True, True, "dip of the reference field (None: read from the first sample at init)",
        runtime=False),

@@ -1,17 +1,22 @@
-"""Scoring the inertial acceleration against optical positions (``epahrs bench
---acceleration``): the truth from positions of known acceleration, the attitude-derived
-acceleration as an identity, and a rotation-only motion."""
+"""The inertial acceleration: its estimate on the simulator's known acceleration and on
+a rotation-only motion, the body-frame outputs in C and Python, and its scoring against
+optical positions (``epahrs bench --acceleration``): the truth from positions of known
+acceleration, the attitude-derived acceleration as an identity."""
 
 import math
 
 import numpy as np
 import pytest
 
+from epahrs import Estimator
+from epahrs.config import preset
 from epahrs.evaluation import acceleration
 from epahrs.evaluation.bench import acceleration_bench
 from epahrs.evaluation.log import Log
 from epahrs.evaluation.simulator import Noise, simulate
+from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
+from epahrs.toolkit.logs import make_estimator
 
 RATE = 200.0
 
@@ -62,3 +67,62 @@ def test_logs_without_positions_are_refused():
         acceleration.score_log(log, {})
     with pytest.raises(ValueError, match="no trial has reference positions"):
         acceleration_bench([log])
+
+
+def _accelerating(t):
+    return np.array([1.5 * math.sin(math.pi * t), 0.8 * math.cos(0.6 * math.pi * t), 0.5 * math.sin(1.4 * math.pi * t)])
+
+
+def _turning(t):
+    return np.array([0.4 * math.sin(0.7 * t), 0.3 * math.cos(0.5 * t), 0.5])
+
+
+def _run_c(rec, name="default"):
+    est = make_estimator(model, "c", "double", params_of(preset(name, frame=rec.frame)))
+    est.init(acc=rec.acc[0], mag=rec.mag[0])
+    return est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
+
+
+def test_the_estimated_acceleration_is_what_its_attitude_allows():
+    """The simulator's known acceleration (1.25 m/s² RMS, turning, sensor noise without
+    bias), after 5 s: the default preset's ``a`` errs by 0.2734 m/s² RMS (measured), as
+    ``C(q̃)ᵀ f + g`` with its own attitude does (0.2733: the two differ by the last
+    correction, ``a`` being taken at the predicted attitude). The bounds: 0.1 % of that
+    ratio, and the measured error + 10 %; ``a`` held at zero (the former default) errs by
+    the signal itself, 1.25."""
+    rec = simulate(_turning, _accelerating, 30.0, RATE, noise=Noise(bias0=(0, 0, 0), bias_drive=0), frame="ENU")
+    run = _run_c(rec)
+    late = slice(int(5 * RATE), None)
+
+    def rms(est):
+        return float(np.sqrt(np.sum((est - rec.a[1:])[late] ** 2, axis=1).mean()))
+
+    ours, own = rms(run["acceleration"]), rms(acceleration.from_attitude(run["q"], rec.acc[1:]))
+    assert ours <= 1.001 * own and ours <= 0.30, (ours, own)
+
+
+def test_a_rotation_only_motion_gives_a_zero_estimate():
+    """Turning without translation, noise-free: the estimated acceleration is zero to
+    rounding (measured 1.4e-14 m/s²)."""
+    rec = simulate(_turning, lambda t: np.zeros(3), 20.0, RATE,
+                   noise=Noise(gyr=0, acc=0, mag=0, bias0=(0, 0, 0), bias_drive=0), frame="ENU")
+    assert np.abs(_run_c(rec)["acceleration"]).max() <= 1e-12
+
+
+def test_linear_acceleration_and_gravity_in_c_and_python():
+    """The outputs ``linear`` (``C(q) a``) and ``gravity`` (``−C(q) g``): the C getters
+    equal the Python outputs, each the rotation of the estimate it is defined from (to
+    rounding: measured 2e-16), and after the start-up their sum is the accelerometer to
+    within the last tilt correction (measured 1.8e-3 m/s²)."""
+    rec = simulate(_turning, _accelerating, 4.0, RATE, noise=Noise(bias0=(0, 0, 0), bias_drive=0), frame="ENU")
+    c = _run_c(rec)
+    py = Estimator(preset("default", frame="ENU")).init(acc=rec.acc[0], mag=rec.mag[0])
+    run = py.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
+    for name in ("linear", "gravity"):
+        assert np.abs(c[name] - run[name]).max() <= 1e-12
+    g = np.array([0.0, 0.0, -acceleration.G0])
+    assert np.abs(run["linear"] - [quat.rotate_to_body(q, a) for q, a in zip(run["q"], run["acceleration"])]).max() <= 1e-12
+    assert np.abs(run["gravity"] + [quat.rotate_to_body(q, g) for q in run["q"]]).max() <= 1e-12
+    after = slice(int(2.5 * RATE), None)
+    assert np.abs(run["linear"] + run["gravity"] - rec.acc[1:])[after].max() <= 5e-3
+    assert np.allclose(py.linear_acceleration, run["linear"][-1]) and np.allclose(py.gravity, run["gravity"][-1])

@@ -16,7 +16,7 @@ from epahrs.config import preset as config_preset
 from epahrs.evaluation.bench import run_ours
 from epahrs.evaluation.data import broad_trials, read_broad
 from epahrs.evaluation.methods import make_ours
-from epahrs.models.default import make, model, preset
+from epahrs.models.default import make, model, paper_model, preset
 from epahrs.toolkit import Model, ModelError, ModelEstimator, rotate_to_body, time_weight
 from epahrs.toolkit.derive import _random_point
 from epahrs.toolkit.logs import run_started
@@ -52,12 +52,13 @@ def _python_runs(est_a, est_b, log, n):
 def test_the_model_in_python_is_the_builtin_estimator(prediction):
     """The model file's Python estimator against the reference (``tests/reference``, its own
     kernels), the same prediction, sample and parameters: measured 4.9e-16 (gyro),
-    1.5e-13 (spline: the spline's quaternion normalised once, not twice) and 4.7e-15."""
+    2.4e-12 (spline: the spline's quaternion normalised once, not twice, and its
+    acceleration, of order 1 m/s², extrapolated) and 4.7e-15."""
     log = _trials()[0]
     cfg = config_preset("default", frame=log.frame, prediction=prediction)
     ours = ModelEstimator(model, "embedded", {**_params("default", log), "prediction": prediction})
     worst = _python_runs(Reference(cfg, solver="embedded"), ours, log, 1500)
-    assert worst <= 1e-12
+    assert worst <= 1e-11
     assert np.abs(ours.signal("bias") - 0).max() < 1.0  # the signal getter reads a value, in rad/s
 
 
@@ -85,32 +86,36 @@ def test_the_model_c_is_the_builtin_estimator_on_broad(name):
 @needs_broad
 def test_the_float_c_is_the_double_c_on_broad():
     """The float build against the double build, the 8 BROAD trials whole: measured
-    7.5e-6 per state component."""
-    worst = 0.0
+    7.6e-6 per quaternion component and 7.3e-4 m/s² per acceleration component (trial
+    25, whose taps reach 165 m/s²: 4e-6 of it, float's precision)."""
+    worst_q = worst_a = 0.0
     for log in _trials():
         x = {real: run_ours(log, config_preset("default", frame=log.frame), "c", real)[0] for real in ("double", "float")}
-        worst = max(worst, float(np.abs(x["double"] - x["float"]).max()))
-    assert worst <= 2e-5
+        diff = np.abs(x["double"] - x["float"])
+        worst_q, worst_a = max(worst_q, float(diff[:, :4].max())), max(worst_a, float(diff[:, 4:].max()))
+    assert worst_q <= 2e-5 and worst_a <= 1.5e-3
 
 
 def test_the_registered_step_is_the_generic_step():
-    """The closed form the model registers against the toolkit's AD Gauss-Newton step
-    of the same terms, at 50 random points: measured 6e-15."""
-    built = model.build()
-    assert built["step"] is not built["generic_step"]
+    """The closed form each built-in model registers against the toolkit's AD
+    Gauss-Newton step of the same terms, at 50 random points each: the acceleration
+    apart (``model``) and jointly with the tilt (``paper_model``): measured 6e-15."""
     rng = np.random.default_rng(1)
     worst = 0.0
-    for _ in range(50):
-        x, s, gyr, acc, mag, mag_ok, dt, h = _random_point(model, built, rng)
-        xhat = x + 0.01 * rng.normal(size=7)
-        xhat[:4] /= np.linalg.norm(xhat[:4])
-        w = np.abs(rng.normal(size=5))
-        w[3] = 1  # the attitude prior's weight
-        args = dict(x=x, xhat=xhat, x_prev=x, s_prev=s, s=s, gyr=gyr, acc=acc, mag=mag, mag_ok=mag_ok, dt=dt, h=h,
-                    p=model.defaults(), w=w)
-        one, two = built["step"](**args), built["generic_step"](**args)
-        worst = max(worst, float(np.abs(np.array(one["x_next"]) - np.array(two["x_next"])).max()),
-                    abs(float(one["step2"]) - float(two["step2"])))
+    for m in (model, paper_model):
+        built = m.build()
+        assert built["step"] is not built["generic_step"]
+        for _ in range(50):
+            x, s, gyr, acc, mag, mag_ok, dt, h = _random_point(m, built, rng)
+            xhat = x + 0.01 * rng.normal(size=7)
+            xhat[:4] /= np.linalg.norm(xhat[:4])
+            w = np.abs(rng.normal(size=5))
+            w[3] = 1  # the attitude prior's weight
+            args = dict(x=x, xhat=xhat, x_prev=x, s_prev=s, s=s, gyr=gyr, acc=acc, mag=mag, mag_ok=mag_ok, dt=dt,
+                        h=h, p=m.defaults(), w=w)
+            one, two = built["step"](**args), built["generic_step"](**args)
+            worst = max(worst, float(np.abs(np.array(one["x_next"]) - np.array(two["x_next"])).max()),
+                        abs(float(one["step2"]) - float(two["step2"])))
     assert worst <= 1e-12
 
 
@@ -233,22 +238,23 @@ def test_the_model_bridges_as_the_builtin():
 
 @needs_cc
 def test_the_presets_are_the_models_parameter_sets_in_c_and_python():
-    """``epahrs_config_scenarios`` and ``epahrs_config_paper`` of the model's C set
-    every field to ``epahrs.config``'s preset, as ``model.presets`` does in Python."""
+    """``epahrs_config_scenarios`` of the model's C and ``epahrs_paper_config_paper`` of
+    the paper's model set every field to ``epahrs.config``'s preset, as
+    ``model.presets`` does in Python."""
     import ctypes
 
     from epahrs.toolkit.loader import CModel
 
-    c = CModel(model, "double")
-    for name in ("scenarios", "paper"):
+    for m, name in ((model, "scenarios"), (paper_model, "paper")):
+        c = CModel(m, "double")
         fn = c._fn(f"config_{name}")
         fn.argtypes, fn.restype = [ctypes.POINTER(type(c.c_config))], None
         cfg = type(c.c_config)()
         fn(ctypes.byref(cfg))
-        expected = model.param_vector(model.presets[name])
-        assert [getattr(cfg, par.name) for par in model.parameters] == pytest.approx(list(expected), rel=0, abs=0)
+        expected = m.param_vector(m.presets[name])
+        assert [getattr(cfg, par.name) for par in m.parameters] == pytest.approx(list(expected), rel=0, abs=0)
         cfg_py = config_preset(name)
-        assert all(model.presets[name][par.name] == getattr(cfg_py, par.name) for par in model.parameters)
+        assert all(m.presets[name][par.name] == getattr(cfg_py, par.name) for par in m.parameters)
 
 
 @needs_cc

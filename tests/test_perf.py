@@ -15,15 +15,17 @@ from epahrs.codegen import perf
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
 
-#: Measured by `epahrs perf` (docs/performance.md) with the magnetometer optional per
-#: sample (issue "Sensors as they come"); the model file's library measured 2,097 /
-#: 2,075 / 65,334, 8,026 B of update flash and 992 B of RAM before it, the built-in's
-#: own library 2,155 / 2,031 / 64,498, 7,676 B and 1,016 B.
-MEASURED = {"x86_double": 2145, "m4f": 2125, "m0": 65744, "flash": 8176, "ram": 1016}
+#: Measured by `epahrs perf` (docs/performance.md) with the acceleration estimated apart
+#: from the tilt (issue "Acceleration": the paper's joint estimate is a model of its
+#: own, so the default update no longer carries the acceleration in its tilt step);
+#: with the magnetometer optional per sample (issue "Sensors as they come") it measured
+#: 2,145 / 2,125 / 65,744, 8,176 B of update flash and 1,016 B of RAM, the model file's
+#: library before that 2,097 / 2,075 / 65,334, 8,026 B and 992 B, the built-in's own
+#: library 2,155 / 2,031 / 64,498, 7,676 B and 1,016 B.
+MEASURED = {"x86_double": 1990, "m4f": 1989, "m0": 58706, "flash": 7490, "ram": 1008}
 #: The limits: issue "One path"'s for x86, M0 and RAM; M4F within the Sensors issue's
-#: 2,600 (with online calibration to come) at the measured value plus 3.5 %; the
-#: update's flash within the project's 8 KB (past One path's 7.9 KB by the optional
-#: magnetometer's 150 B).
+#: 2,600 (with online calibration to come) at One path's 2,200; the update's flash
+#: within the project's 8 KB.
 LIMIT = {"x86_double": 2200, "m4f": 2200, "m0": 66000, "flash": 8 * 1024, "ram": 1024}
 
 

@@ -82,7 +82,7 @@ def test_run_on_a_ros2_bag_writes_csv_and_a_bag(tmp_path):
                              cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
     est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
-    assert est.shape == (len(t), 11)
+    assert est.shape == (len(t), 17)
     err = [quat.angle(quat.error(est[k, 1:5], q_true[k])) for k in range(300, len(t))]
     # TRIAD start, then tracking of noise-free samples (the heading's frame is the bag's
     # field): measured 3.6e-4°. The bound is 3× that; a frame or interpolation error in
@@ -91,12 +91,24 @@ def test_run_on_a_ros2_bag_writes_csv_and_a_bag(tmp_path):
     from rosbags.highlevel import AnyReader
 
     with AnyReader([tmp_path / "est_bag"]) as reader:
-        (conn,) = reader.connections
-        assert conn.msgtype == rosbag.OUT
-        msgs = [reader.deserialize(raw, conn.msgtype) for _, _, raw in reader.messages()]
-    assert len(msgs) == len(t)
-    q_bag = np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in msgs])
+        by_type = {conn.msgtype: conn for conn in reader.connections}
+        assert sorted(by_type) == sorted([rosbag.OUT, rosbag.IMU])
+        msgs = {kind: [reader.deserialize(raw, kind) for _, _, raw in reader.messages([conn])]
+                for kind, conn in by_type.items()}
+    assert len(msgs[rosbag.OUT]) == len(msgs[rosbag.IMU]) == len(t)
+    q_bag = np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in msgs[rosbag.OUT]])
     assert np.allclose(q_bag, est[:, 1:5], atol=1e-9)
+    # The Imu topic: the input sample as it came, its orientation filled in (as
+    # imu_filter_madgwick publishes it).
+    imu = msgs[rosbag.IMU]
+    q_imu = np.array([[m.orientation.w, m.orientation.x, m.orientation.y, m.orientation.z] for m in imu])
+    acc_imu = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in imu])
+    gyr_imu = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in imu])
+    assert np.array_equal(q_imu, q_bag)
+    log = rosbag.read_bag(str(tmp_path / "imu"))
+    assert np.array_equal(acc_imu, log.acc) and np.array_equal(gyr_imu, log.gyr)
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in imu] == \
+        [int(round(tk * 1e9)) for tk in log.t]
 
 
 def test_ambiguous_topics_are_refused_and_chosen_with_topics(tmp_path):

@@ -96,8 +96,12 @@ def c_prefixed(text, prefix):
     so that two generated libraries link into one program."""
     if prefix == PREFIX:
         return text
-    text = re.sub(rf"\b{PREFIX}_", f"{prefix}_", text)
-    text = re.sub(rf"(?:\b|(?<=-D)){PREFIX.upper()}_", f"{prefix.upper()}_", text)  # -DEPAHRS_FLOAT too
+    # A name that already carries the prefix (the model's own name, written into the
+    # text before, such as its kernels' file) is left as it is: for a prefix that
+    # starts with epahrs_ too.
+    own = rf"(?!{re.escape(prefix[len(PREFIX) + 1:])}_)" if prefix.startswith(PREFIX + "_") else ""
+    text = re.sub(rf"\b{PREFIX}_{own}", f"{prefix}_", text)
+    text = re.sub(rf"(?:\b|(?<=-D)){PREFIX.upper()}_{own.upper()}", f"{prefix.upper()}_", text)  # -DEPAHRS_FLOAT too
     text = re.sub(rf"\blib{PREFIX}_", f"lib{prefix}_", text)
     return re.sub(rf"\b{PREFIX}\.([ch])\b", rf"{prefix}.\1", text)
 

@@ -10,7 +10,7 @@ import numpy as np
 from ..config import preset
 from ..estimator import Estimator
 from ..models.default import model as builtin
-from ..models.default import params_of
+from ..models.default import model_of, params_of
 from ..symbolic.baselines import aekf_function, mekf_function
 from ..toolkit.loader import build, default_source_dir
 from ..toolkit.logs import make_estimator
@@ -55,11 +55,13 @@ def run_epahrs(scn, config="scenarios", solver="ipopt", progress=None, **kwargs)
 def make_ours(config, engine="c", real="double", lib=None):
     """The built-in model (``epahrs/models/default.py``) with the parameters of
     ``config`` (a :class:`~epahrs.config.Config`) as ``toolkit.logs.make_estimator``
-    makes it; the C engine is the library of ``generated_c/`` (compiled unless ``lib``
-    is a library built from it)."""
-    if engine == "c" and lib is None:
+    makes it (the ``paper`` preset: its ``paper_model``); the C engine is the library of
+    ``generated_c/`` (compiled unless ``lib`` is a library built from it), the paper
+    model's generated into the cache."""
+    model = model_of(config)
+    if engine == "c" and lib is None and model is builtin:
         lib = build(builtin, real, default_source_dir())
-    return make_estimator(builtin, engine, real, params_of(config), lib)
+    return make_estimator(model, engine, real, params_of(config), lib)
 
 
 def run_c(scn, config="scenarios", real="double", lib=None):

@@ -1,5 +1,6 @@
-"""ROS 1 and ROS 2 bags: ``sensor_msgs/Imu`` plus ``sensor_msgs/MagneticField`` in, a
-``geometry_msgs/QuaternionStamped`` topic out (the ``rosbags`` library, no ROS install).
+"""ROS 1 and ROS 2 bags: ``sensor_msgs/Imu`` plus ``sensor_msgs/MagneticField`` in,
+``geometry_msgs/QuaternionStamped`` and ``sensor_msgs/Imu`` (with the orientation) topics
+out (the ``rosbags`` library, no ROS install).
 
 A ROS 1 bag is a ``.bag`` file; a ROS 2 bag a folder with ``metadata.yaml`` (or its
 ``.db3``/``.mcap`` file). The IMU's header stamps are the sample times; the
@@ -100,39 +101,50 @@ def read_bag(path, topics=None, frame="ENU"):
     return check_log(Log(name, t, imu[:, 1:4], imu[:, 4:7], mag_at, frame=frame))
 
 
-def write_bag(path, t, q, frame_id="epahrs", topic="/epahrs/attitude"):
-    """The estimates ``q`` (N, 4; body → N, scalar first) at times ``t`` as a bag with one
-    ``geometry_msgs/QuaternionStamped`` topic: ROS 1 for a ``.bag`` path, else ROS 2 (a
-    folder). Written into a temporary sibling and renamed: nothing is left half-written."""
+def write_bag(path, t, q, gyr=None, acc=None, frame_id="epahrs", topic="/epahrs/attitude", imu_topic="/epahrs/imu"):
+    """The estimates ``q`` (N, 4; body → N, scalar first) at times ``t`` as a bag with a
+    ``geometry_msgs/QuaternionStamped`` topic and, given the samples ``gyr`` and ``acc``
+    (N, 3; rad/s, m/s²), a ``sensor_msgs/Imu`` topic: the sample with its orientation
+    filled in, as ``imu_filter_madgwick`` publishes it (covariances zero: unknown). ROS 1
+    for a ``.bag`` path, else ROS 2 (a folder). Written into a temporary sibling and
+    renamed: nothing is left half-written."""
     import shutil
     import tempfile
 
     ts = _typestore()
-    Stamped, Header, Time, Quaternion = (ts.types[k] for k in (
-        OUT, "std_msgs/msg/Header", "builtin_interfaces/msg/Time", "geometry_msgs/msg/Quaternion"))
+    Stamped, Header, Time, Quaternion, Imu, Vector3 = (ts.types[k] for k in (
+        OUT, "std_msgs/msg/Header", "builtin_interfaces/msg/Time", "geometry_msgs/msg/Quaternion", IMU,
+        "geometry_msgs/msg/Vector3"))
     ros1 = str(path).endswith(".bag")
     if os.path.exists(path):
         raise ValueError(f"{path}: exists; a bag is written only to a new path")
     parent = os.path.dirname(os.path.abspath(path))
     tmp_dir = tempfile.mkdtemp(prefix=".epahrs_bag_", dir=parent)
     tmp = os.path.join(tmp_dir, "out.bag" if ros1 else "out")
+    unknown = np.zeros(9)
     try:
         if ros1:
             from rosbags.rosbag1 import Writer
 
-            writer, serialize = Writer(tmp), lambda msg: ts.serialize_ros1(msg, OUT)
+            writer, serialize = Writer(tmp), ts.serialize_ros1
         else:
             from rosbags.rosbag2 import Writer
 
-            writer, serialize = Writer(tmp, version=8), lambda msg: ts.serialize_cdr(msg, OUT)
+            writer, serialize = Writer(tmp, version=8), ts.serialize_cdr
         with writer:
             conn = writer.add_connection(topic, OUT, typestore=ts)
-            for tk, qk in zip(t, q):
+            imu_conn = writer.add_connection(imu_topic, IMU, typestore=ts) if gyr is not None else None
+            for k, (tk, qk) in enumerate(zip(t, q)):
                 ns = int(round(float(tk) * 1e9))
-                msg = Stamped(header=Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
-                                            frame_id=frame_id),
-                              quaternion=Quaternion(x=float(qk[1]), y=float(qk[2]), z=float(qk[3]), w=float(qk[0])))
-                writer.write(conn, ns, serialize(msg))
+                header = Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame_id)
+                quat = Quaternion(x=float(qk[1]), y=float(qk[2]), z=float(qk[3]), w=float(qk[0]))
+                writer.write(conn, ns, serialize(Stamped(header=header, quaternion=quat), OUT))
+                if imu_conn is not None:
+                    msg = Imu(header=header, orientation=quat, orientation_covariance=unknown,
+                              angular_velocity=Vector3(*(float(v) for v in gyr[k])), angular_velocity_covariance=unknown,
+                              linear_acceleration=Vector3(*(float(v) for v in acc[k])),
+                              linear_acceleration_covariance=unknown)
+                    writer.write(imu_conn, ns, serialize(msg, IMU))
         os.replace(tmp, path)
     finally:
         shutil.rmtree(tmp_dir, ignore_errors=True)

@@ -46,13 +46,16 @@ SPLINE_N = PRESETS["default"].spline_n
 HEAD_WEIGHT_CAP = 0.25 * math.expm1(MAX_STEPS_PER_TAU)
 
 
-def make(name="epahrs", closed_form=True):
+def make(name="epahrs", closed_form=True, joint=False):
     """The built-in model, a new :class:`~epahrs.toolkit.Model` named ``name`` (the
     prefix of its C names), and its parts by name (``parts.q``, ``parts.y_mag``,
     ``parts.field_ok``, …) for a model that extends it (``docs/toolkit.md``,
     ``examples/default_with_mag_offset.py``). Its closed-form step is registered (unless
     ``closed_form`` is false): a block or a term added to the model leaves it, and the
-    generic step takes its place."""
+    generic step takes its place. ``joint``: the acceleration estimated jointly with
+    the tilt, in the accelerometer term (eq. 19 as the paper writes it: the ``paper``
+    preset's model, :data:`paper_model`); else apart (the ``default`` and ``scenarios``
+    presets)."""
     m = Model(name, doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
     p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
     p.update({name: m.parameter(name) for name in PARAMETERS})
@@ -83,7 +86,18 @@ def make(name="epahrs", closed_form=True):
                                               + [ca.vertcat(q.prev, a.prev)]))
     mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
     m.predict(q, ca.if_else(mode == 1, spline[0:4], q_prop))  # renormalised by the toolkit
-    m.predict(a, ca.if_else(mode >= 1, spline[4:7], a_held))
+    a_pred = ca.if_else(mode >= 1, spline[4:7], a_held)
+    # The acceleration (docs/estimator.md, "The acceleration"): jointly with the tilt in
+    # the accelerometer term (joint, the paper: predicted as above, the prior P = p_a²
+    # against the tilt), or apart: predicted as the accelerometer less gravity in N at the
+    # propagated attitude and held there by its prior, the tilt term not seeing it (a
+    # sample bridged by the gyro predicts it as above).
+    acc_nav = rotate_to_nav(q_prop, m.acc)  # the accelerometer in N at the propagated attitude
+    if joint:
+        m.predict(a, a_pred)
+    else:
+        m.predict(a, acc_nav + m.gravity)
+        m.bridge(a, a_pred)
     m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
 
     # ------------------------------------------------------------------ measurement, gates, schedule
@@ -93,7 +107,7 @@ def make(name="epahrs", closed_form=True):
     acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
     lowpass = p["acc_lowpass_tau"] < ca.inf
     alpha = ca.if_else(ca.logic_or(ramp > 0, t <= 0), 1, 1 - decay(m.dt, p["acc_lowpass_tau"]))
-    moved = ca.if_else(acc_ok, acc_n.prev + alpha * (rotate_to_nav(q_prop, m.acc) - acc_n.prev), acc_n.prev)
+    moved = ca.if_else(acc_ok, acc_n.prev + alpha * (acc_nav - acc_n.prev), acc_n.prev)
     m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
     y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
     # A sample without a magnetometer (mag_ok 0, mag zero): its terms are gated off, and
@@ -117,14 +131,15 @@ def make(name="epahrs", closed_form=True):
 
     # ------------------------------------------------------------------ the terms of eq. 19
     g0 = ca.norm_2(m.gravity)
-    m.term("acc", (rotate_to_body(q.x, a.x - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
+    tilt_a = a.x if joint else ca.SX.zeros(3)
+    m.term("acc", (rotate_to_body(q.x, tilt_a - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
     m.term("mag", rotate_to_body(q.x, m.field) - y_mag, weight=p["w_mag"] ** 2 * acc_weight,
            gate=ca.logic_and(ca.logic_or(ramp > 0, field_ok), m.mag_ok))
     north = y_mag - ca.dot(y_mag, up_body) * up_body  # the reading made horizontal with the predicted up
     m.term("head", ca.dot(rotate_to_body(q.x, m.east), unit_or_zero(north)),
            weight=head_weight, gate=ca.logic_and(ramp <= 0, field_ok))
     m.term("prior", q.hat - q.x)
-    m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2)
+    m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2 if joint else 1)
 
     # ------------------------------------------------------------------ rest detector, bias observer
     alpha_rest = 1 - decay(m.dt, p["rest_lp_tau"])
@@ -148,21 +163,38 @@ def make(name="epahrs", closed_form=True):
     observed = decay(m.dt, p["bias_tau"]) * bias.prev - ca.copysign(2 * gain, q_e[0]) * q_e[1:4]
     m.update(bias, clamp(ca.if_else(at_rest, gyr_lp.now, observed), -p["bias_max"], p["bias_max"]))
 
+    # ------------------------------------------------------------------ outputs
+    m.output("linear", rotate_to_body(q.x, a.x), unit="m/s^2", columns=("lin_x", "lin_y", "lin_z"),
+             doc="linear acceleration in the body frame, C(q) a")
+    m.output("gravity", rotate_to_body(q.x, -m.gravity), unit="m/s^2", columns=("grav_x", "grav_y", "grav_z"),
+             doc="gravity as the accelerometer senses it, in the body frame, -C(q) g")
+
     def closed_form(w):
         """The Gauss-Newton step of these terms derived by hand (``docs/estimator.md``,
         "Solvers"): the acceleration eliminated by a Schur complement, a 3×3 solve.
         ``w``: the terms' weights (acc, mag, head, prior, accel_prior)."""
         return closed_form_step(ca.vertcat(q.x, a.x), ca.vertcat(q.hat, a.hat), y_acc, y_mag, w[0], w[1], w[2],
-                                w[4], m.gravity, m.east, m.up, m.field)
+                                w[4], int(joint), m.gravity, m.east, m.up, m.field)
 
     if closed_form:
         m.register_step(closed_form)
-    for preset_name in ("scenarios", "paper"):  # the defaults are the default preset
-        m.preset(preset_name, {par.name: getattr(PRESETS[preset_name], par.name) for par in m.parameters})
-    return m, SimpleNamespace(**{k: v for k, v in locals().items() if k not in ("m", "name", "closed_form", "preset_name")})
+    for preset_name, config in PRESETS.items():  # the defaults are the default preset
+        if preset_name != "default" and config.joint_accel == joint:
+            m.preset(preset_name, {par.name: getattr(config, par.name) for par in m.parameters})
+    return m, SimpleNamespace(**{k: v for k, v in locals().items()
+                                 if k not in ("m", "name", "closed_form", "preset_name", "config")})
 
 
 model, _ = make()
+#: The ``paper`` preset's model: the acceleration jointly with the tilt (eq. 19 as the
+#: paper writes it). Its C is built apart from ``generated_c/`` (``toolkit.loader``).
+paper_model, _ = make("epahrs_paper", joint=True)
+
+
+def model_of(config):
+    """The built-in model a :class:`~epahrs.config.Config` runs: :data:`paper_model` for
+    ``joint_accel``, else :data:`model`."""
+    return paper_model if config.joint_accel else model
 
 
 def params_of(config):
@@ -174,5 +206,7 @@ def params_of(config):
 
 def preset(name="default"):
     """The parameters of preset ``name`` (``epahrs.config.PRESETS``: the model's
-    defaults and ``model.presets``) as ``{name: value}``."""
-    return dict(model.presets[name]) if name != "default" else {par.name: par.default for par in model.parameters}
+    defaults and the presets of :func:`model_of` it) as ``{name: value}``."""
+    if name == "default":
+        return {par.name: par.default for par in model.parameters}
+    return dict(model_of(PRESETS[name]).presets[name])

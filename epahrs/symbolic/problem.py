@@ -7,11 +7,14 @@ Decision variable ``x = [q0, q1, q2, q3, a_x, a_y, a_z]``; given the prediction
 
     x̃ = argmin_x f(x; x̂, y, w)   s.t.   qᵀq = 1                  (eq. 19)
 
-    f = ½ [ A ‖(C(q)(a − g) − y_A)/|g|‖² + M ‖C(q) h − y_M‖² + H e_head(q)²
-            + ‖q̂ − q‖² + P ‖(â − a)/|g|‖² ] / (1 + A)
+    f = ½ [ A ‖(C(q)(c a − g) − y_A)/|g|‖² + M ‖C(q) h − y_M‖² + H e_head(q)²
+            + ‖q̂ − q‖² + P ‖(â − a)/|g|‖² ] / Σw
 
 the paper's ``½ [μ ‖W (MS(x) − y)‖² + (1 − μ) ‖P (x̂ − x)‖²]`` divided by ``1 − μ``, the
-weights made dimensionless (``docs/estimator.md``). The model file
+weights made dimensionless (``docs/estimator.md``). ``c = 1`` is the paper's joint
+estimate of tilt and acceleration; ``c = 0`` the acceleration apart: the tilt term does
+not see it, and its prior holds it at its prediction, the accelerometer less gravity in
+N at the propagated attitude. The model file
 ``epahrs/models/default.py`` declares these terms with the toolkit, which derives their
 IPOPT reference and generic Gauss-Newton step; here is what it registers in place of
 the generic step (:func:`closed_form_step`: :func:`gauss_newton_step`, a 3×3
@@ -31,11 +34,12 @@ from .scalar import inverse_norm, unit_or_zero
 
 #: The problem vector ``w`` of one sample, in order: the weights of eq. 19 at this
 #: sample (``A``, ``M``, ``H``, ``P``; the attitude prior's weight is 1), the frame's
-#: gravity and east axis, the unit reference field, and how precisely to solve. The update
+#: gravity and east axis, the unit reference field, how precisely to solve, and ``c``:
+#: 1 where ``a`` is in the tilt term (the joint estimate), else 0. The update
 #: makes it (from the time constants, ``Δt``, the start-up ramp and the sensor checks);
 #: every solver of eq. 19 takes it as it is.
 PROBLEM_NAMES = ("acc_weight", "mag_weight", "head_weight", "accel_prior", "g_x", "g_y", "g_z",
-                 "east_x", "east_y", "east_z", "h_x", "h_y", "h_z", "solve_tol", "solve_max_iter")
+                 "east_x", "east_y", "east_z", "h_x", "h_y", "h_z", "solve_tol", "solve_max_iter", "joint")
 PROBLEM_INDEX = {name: i for i, name in enumerate(PROBLEM_NAMES)}
 
 def param(p, name):
@@ -108,23 +112,23 @@ def ldl_solve(A, b):
 
 #: The per-sample constants of :func:`gauss_newton_step`, in order (see
 #: :func:`step_constants`).
-STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c_acc/alpha", "c_pa/alpha", "east_x", "east_y", "east_z",
+STEP_CONSTANTS = ("beta", "c_mag", "c_head", "c*c_acc/alpha", "c_pa/alpha", "east_x", "east_y", "east_z",
                   "north_bx", "north_by", "north_bz")
 
 def step_constants(xhat, y, p, frame=None):
     """``k``: what :func:`gauss_newton_step` needs that no step changes, computed once
     per sample (in C by the measurement kernel, ``epahrs_kernel_measure``): with
-    ``c_A = A/|g|²``, ``c_a = P/|g|²`` and ``α = c_A + c_a``, the coefficients
-    ``β = c_A c_a / α``, ``c_M = M``, ``c_H = H``, ``c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
+    ``c_A = A/|g|²``, ``c_a = P/|g|²`` and ``α = c c_A + c_a``, the coefficients
+    ``β = c_A c_a / α``, ``c_M = M``, ``c_H = H``, ``c c_A / α``, ``c_a / α``; the east axis ``e = n × u`` of
     N; the measured north ``n_B`` (:func:`measured_north`). ``frame``:
     :func:`frame_constants`, computed from ``p`` when not given (the C update has them
     from its per-Δt kernel)."""
     up, east, inv_g2 = frame_constants(p) if frame is None else frame
-    # c_A/α = A / (A + P) (|g|² cancels), c_a/α = 1 − c_A/α and β = c_a · c_A/α: one
-    # division for the three.
-    acc, prior = param(p, "acc_weight"), param(p, "accel_prior")
-    acc_alpha = acc / (acc + prior)
-    return ca.vertcat(prior * inv_g2 * acc_alpha, param(p, "mag_weight"), param(p, "head_weight"),
+    # c c_A/α = c A / (c A + P) (|g|² cancels), c_a/α = 1 − c c_A/α and
+    # β = c_A c_a/α: one division for the three.
+    acc, prior, c = param(p, "acc_weight"), param(p, "accel_prior"), param(p, "joint")
+    acc_alpha = c * acc / (c * acc + prior)
+    return ca.vertcat(acc * inv_g2 * (1 - acc_alpha), param(p, "mag_weight"), param(p, "head_weight"),
                       acc_alpha, 1 - acc_alpha, east, measured_north(xhat[0:4], y[3:6], p, up))
 
 def gauss_newton_step(x, xhat, y, p, k=None):
@@ -136,21 +140,22 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     linearisation rotated by ``R = C(q)ᵀ``, which changes neither the norm nor the step,
     and ``q ⊗ [1, ½ C δ] = [1, ½δ] ⊗ q``, the same update as the body-frame step. In N
     the references stay as they are and only the three body-frame vectors are rotated,
-    ``v_A = R y_A``, ``v_M = R y_M``, ``v_N = R n_B``. With ``r = a − g``, the linearised
-    residuals are ``r − v_A + r × δ + δa`` (accelerometer), ``h − v_M + h × δ``
+    ``v_A = R y_A``, ``v_M = R y_M``, ``v_N = R n_B``. With ``r = c a − g``, the linearised
+    residuals are ``r − v_A + r × δ + c δa`` (accelerometer), ``h − v_M + h × δ``
     (magnetometer), ``⟨e, v_N⟩ + u·δ`` (heading) and ``q̂ − q − ½ Ψ(q) δ`` (prior, with
     ``[0, δ] ⊗ q = Ψ(q) δ``, ``Ψ(q)ᵀΨ(q) = I``); the acceleration block of ``JᵀJ`` is
     ``α I``, so ``δa`` is eliminated (a Schur complement) and ``δ`` solves a 3×3
     positive-definite system (:func:`ldl_solve`)::
 
-        S δ = −(β r × (v_A − (â − a)) + c_M h × v_M + c_H r_H u − ½ Ψ(q)ᵀ (q̂ − q))
+        S δ = −(β r × (v_A − c (â − a)) + c_M h × v_M + c_H r_H u − ½ Ψ(q)ᵀ (q̂ − q))
         S = β (|r|² I − r rᵀ) + c_M (|h|² I − h hᵀ) + c_H u uᵀ + ¼ I
-        δa = c_a (â − a) / α − c_A (r − v_A + r × δ) / α
+        δa = c_a (â − a) / α − c c_A (r − v_A + r × δ) / α
 
     with the coefficients of :func:`step_constants` (``k``, computed from ``x̂``, ``y``
     and ``p`` when not given), ``r_H = ⟨e, v_N⟩`` the heading residual and
-    ``u = v_N × e`` its gradient. Returns ``(x⁺, |δ|²)``; a test checks the step
-    against automatic differentiation.
+    ``u = v_N × e`` its gradient (``c`` 0 or 1: ``c² = c``). For ``c = 0`` the tilt step
+    does not see ``a`` (``β = c_A``) and ``a⁺ = â``. Returns ``(x⁺, |δ|²)``; a test
+    checks the step against automatic differentiation.
     """
     if k is None:
         k = step_constants(xhat, y, p)
@@ -158,7 +163,8 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     beta, c_mag, c_head, c_acc_alpha, c_pa_alpha = (k[i] for i in range(5))
     R = to_matrix_unit(q)
     v_acc, v_mag, v_north = R @ y[0:3], R @ y[3:6], R @ k[8:11]
-    r, h, east = a - gravity_vector(p), field_vector(p), k[5:8]
+    c = param(p, "joint")
+    r, h, east = c * a - gravity_vector(p), field_vector(p), k[5:8]
     u = ca.cross(v_north, east)
     # The weighted vectors once, then every product of S and of the gradient from them.
     br, ch, cu = beta * r, c_mag * h, c_head * u
@@ -171,18 +177,19 @@ def gauss_newton_step(x, xhat, y, p, k=None):
     # The prior's differences are exactly zero at the first step (a soft-float
     # product by zero is short).
     da_prior, dq_prior = xhat[4:7] - a, xhat[0:4] - q
-    grad = (ca.cross(br, v_acc - da_prior) + ca.cross(ch, v_mag) + ca.dot(east, v_north) * cu
+    grad = (ca.cross(br, v_acc - c * da_prior) + ca.cross(ch, v_mag) + ca.dot(east, v_north) * cu
             - 0.5 * (psi(q).T @ dq_prior))
     d = ldl_solve(S, -grad)
     da = c_pa_alpha * da_prior - c_acc_alpha * (r - v_acc + ca.cross(r, d))
     return ca.vertcat(normalize(product(ca.vertcat(1, 0.5 * d), q)), a + da), ca.sumsqr(d)
 
-def closed_form_step(x, xhat, y_acc, y_mag, acc_weight, mag_weight, head_weight, accel_prior, g, east, up, h):
+def closed_form_step(x, xhat, y_acc, y_mag, acc_weight, mag_weight, head_weight, accel_prior, joint, g, east, up, h):
     """:func:`gauss_newton_step` from its terms' parts, as a model registers it
     (``epahrs/models/default.py``): the state ``x = [q, a]`` and its prediction, the
     accelerometer and the unit magnetometer reading, the weights ``A``, ``M``, ``H``,
-    ``P``, gravity, the east and up axes of N and the unit field ``h``."""
-    w = ca.vertcat(acc_weight, mag_weight, head_weight, accel_prior, g, east, h, 0, 0)
+    ``P``, ``c`` (1: ``a`` in the tilt term), gravity, the east and up axes of N and the
+    unit field ``h``."""
+    w = ca.vertcat(acc_weight, mag_weight, head_weight, accel_prior, g, east, h, 0, 0, joint)
     y = ca.vertcat(y_acc, y_mag)
     return gauss_newton_step(x, xhat, y, w, step_constants(xhat, y, w, (up, east, 1 / ca.sumsqr(g))))
 

@@ -3,7 +3,8 @@
 ``include/NAME.h`` and ``src/NAME.c`` (``NAME_config``, ``NAME_config_default`` and one
 ``NAME_config_<preset>`` per preset, ``NAME_config_check``, ``NAME_init``,
 ``NAME_init_state``, ``NAME_init_attitude``, ``NAME_update``, ``NAME_propagate``, one
-``NAME_get_<block>`` per state block and per signal, ``NAME_get_quaternion``,
+``NAME_get_<block>`` per state block and per signal, one ``NAME_get_<output>(state,
+config, out)`` per output, ``NAME_get_quaternion``,
 ``NAME_get_euler``, ``NAME_get_iterations``, ``NAME_strerror``; ``NAME`` the model's
 name, so two models link into one program), the harnesses (CSV, fuzz, long run), the
 build files and the bare-metal example, from the templates beside this module (written
@@ -100,6 +101,16 @@ def _getters(model):
             decls.append(f"{sig}; /* {item.doc or getattr(item, 'kind', 'signal')}{unit} */")
             defs.append(f"{sig.replace('state,', 's,')} {{\n    memcpy({item.name}, s->{where} + {sl.start}, "
                         f"{item.size} * sizeof *{item.name});\n}}")
+    for out in model.outputs:
+        unit = f", {out.unit}" if out.unit else ""
+        sig = (f"void epahrs_get_{out.name}(const epahrs_state *state, const epahrs_config *config, "
+               f"epahrs_real {out.name}[{out.size}])")
+        decls.append(f"{sig}; /* {out.doc or 'output'}{unit} */")
+        call = kernel_call(model.build()[f"output_{out.name}"], {"x": "s->x", "h": "s->h", "p": "p", "out": out.name},
+                           checked=False)
+        defs.append(f"{sig.replace('state,', 's,').replace('config,', 'c,')} {{\n    epahrs_real p[NP];\n"
+                    f"    const epahrs_real *arg[KERNEL_ARG];\n    epahrs_real *res[KERNEL_RES];\n"
+                    f"    pack_params(c, p);\n{call}\n}}")
     return "\n".join(decls), "\n\n".join(defs)
 
 
@@ -138,7 +149,8 @@ def sources(model, examples=True):
 def _sources(model):
     built, staged = model.build(), stage(model)
     fn_of = {k: staged[k] if k in staged.functions else built[k] for k in KERNELS}
-    fns = [fn_of[k] for k in KERNELS] + ([built["propagate"]] if built.bridges else [])
+    fns = [fn_of[k] for k in KERNELS] + ([built["propagate"]] if built.bridges else []) + \
+        [built[f"output_{out.name}"] for out in model.outputs]
     files = {}
     for real in REALS:
         kernels = c_sources(f"{model.name}_kernels_{real}", fns, real)

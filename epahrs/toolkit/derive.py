@@ -27,6 +27,7 @@ the solve, the weights), solve, correct (the signals that read the solution):
   gyro alone (``Model.bridge``): the predictions, the signals' bridge rules, and where
   that is allowed; only for a model whose predictions do not read the accelerometer or
   the magnetometer (``Built.bridges``);
+- ``output_NAME(x, h, p) → out``: each output (``Model.output``);
 - ``euler(q) → rpy``.
 """
 
@@ -150,6 +151,11 @@ def check(model):
         foreign = _free_names(t.loss.weight(s), [s, model.p])
         if foreign:
             raise ModelError(f"{what}: the loss uses {foreign[0]!r}, not a symbol of this model")
+    for out in model.outputs:
+        foreign = _free_names(out.expression, [x, model.field, model.p])
+        if foreign:
+            raise ModelError(f"{name}: output {out.name!r} uses {foreign[0]!r}; an output reads the blocks' x, "
+                             "the field and the parameters")
 
 
 def _check_signals(model, name, x, hat, prev, inputs):
@@ -273,26 +279,34 @@ def _signal_expressions(model):
 
 def _bridge_function(model, xhat):
     """The ``propagate`` Function, or None when a prediction reads the accelerometer or
-    the magnetometer (they are what is missing)."""
-    if _depends(xhat, [model.acc, model.mag]):
-        return None
+    the magnetometer (they are what is missing) and the block has no bridge rule."""
     x, prev, s_prev = model.stacked("x"), model.stacked("prev"), model.stacked("prev", "signals")
+    bridged = []
+    for b, sl in zip(model.blocks, model.slices().values()):
+        rule = model.bridges.get(b.name)
+        bridged.append(xhat[sl] if rule is None else (normalize(rule) if b.kind == "quaternion" else rule))
+    x_bridged = ca.vertcat(*bridged)
+    if _depends(x_bridged, [model.acc, model.mag]):
+        return None
     gate = ca.SX(1) if model.bridge_gate is None else model.bridge_gate
     rules = _stack([model.bridges.get(sig.name, sig.prev) for sig in model.signals])
-    allowed = [x, prev, s_prev, model.gyr, model.dt, model.field, model.p]
-    for label, expr in [("the bridge gate", gate)] + [(f"the bridge of signal {k!r}", v)
-                                                      for k, v in model.bridges.items()]:
-        foreign = _free_names(expr, allowed)
+    allowed = [prev, s_prev, model.gyr, model.dt, model.field, model.p]
+    blocks = {b.name: b for b in model.blocks}
+    for label, expr, symbols in ([("the bridge gate", gate, allowed)] +
+                                 [(f"the bridge of {'block' if k in blocks else 'signal'} {k!r}", v,
+                                   allowed if k in blocks else [x, *allowed]) for k, v in model.bridges.items()]):
+        foreign = _free_names(expr, symbols)
         if foreign:
-            raise ModelError(f"model {model.name!r}: {label} uses {foreign[0]!r}; it reads the blocks' prev and "
-                             "bridged x, the signals' prev, the gyro, dt, the field and the parameters")
+            raise ModelError(f"model {model.name!r}: {label} uses {foreign[0]!r}; it reads the blocks' prev"
+                             f"{'' if symbols is allowed else ' and bridged x'}, the signals' prev, the gyro, dt, "
+                             "the field and the parameters")
+    sizes = {item.name: item.size for item in model.blocks + model.signals}
     for name, rule in model.bridges.items():
-        size = next(sig.size for sig in model.signals if sig.name == name)
-        if rule.shape != (size, 1):
-            raise ModelError(f"model {model.name!r}: the bridge of signal {name!r} has shape {rule.shape}, the "
-                             f"signal ({size}, 1)")
+        if rule.shape != (sizes[name], 1):
+            raise ModelError(f"model {model.name!r}: the bridge of {name!r} has shape {rule.shape}, its "
+                             f"size ({sizes[name]}, 1)")
     ins = [prev, s_prev, model.gyr, model.dt, model.field, model.p]
-    return ca.Function(f"{model.name}_kernel_propagate", ins, [xhat, ca.substitute(rules, x, xhat), gate],
+    return ca.Function(f"{model.name}_kernel_propagate", ins, [x_bridged, ca.substitute(rules, x, x_bridged), gate],
                        ["x_prev", "s_prev", "gyr", "dt", "h", "p"], ["x", "s", "ok"], {"cse": True})
 
 
@@ -363,6 +377,9 @@ def build(model):
                                    [0.5 * cost / ca.fmax(ca.sum1(w), 1e-12)], [*solve_names, "w"], ["f"])
     fns["correct"] = ca.Function(f"{model.name}_kernel_correct", solve_in, [s_next], solve_names, ["s_next"],
                                  {"cse": True})
+    for out in model.outputs:
+        fns[f"output_{out.name}"] = ca.Function(f"{model.name}_kernel_output_{out.name}", [x, model.field, model.p],
+                                                [out.expression], ["x", "h", "p"], ["out"], {"cse": True})
     qs = ca.SX.sym("q", 4)
     fns["euler"] = ca.Function(f"{model.name}_kernel_euler", [qs], [to_euler(qs)], ["q"], ["rpy"])
     bridged = _bridge_function(model, xhat)

@@ -43,8 +43,8 @@ def ipopt_solver(built):
 
 @dataclasses.dataclass
 class Run:
-    """The estimates of N samples, one row per sample, by name: ``run["q"]``, a block
-    or a signal (``blocks``, ``signals``); ``x`` every block stacked; ``prediction`` the
+    """The estimates of N samples, one row per sample, by name: ``run["q"]``, a block,
+    a signal or an output (``blocks``, ``signals``, ``outputs``); ``x`` every block stacked; ``prediction`` the
     prediction each sample started from (the Python engines; ``None`` from the C);
     ``iterations`` the Gauss-Newton steps (0: IPOPT or a bridged sample)."""
 
@@ -53,13 +53,14 @@ class Run:
     signals: dict
     prediction: np.ndarray | None
     iterations: np.ndarray
+    outputs: dict = dataclasses.field(default_factory=dict)
 
     def __getitem__(self, name):
-        if name in self.blocks:
-            return self.blocks[name]
-        if name in self.signals:
-            return self.signals[name]
-        raise KeyError(f"no block or signal {name!r}: {sorted(self.blocks) + sorted(self.signals)}")
+        for found in (self.blocks, self.signals, self.outputs):
+            if name in found:
+                return found[name]
+        raise KeyError(f"no block, signal or output {name!r}: "
+                       f"{sorted(self.blocks) + sorted(self.signals) + sorted(self.outputs)}")
 
 
 def run_updates(est, gyr, acc, mag, dt, progress=None):
@@ -85,7 +86,7 @@ def run_updates(est, gyr, acc, mag, dt, progress=None):
         if progress is not None and (i + 1) % 100 == 0:
             progress(i + 1)
     blocks = {name: x[:, sl] for name, sl in model.slices().items()}
-    return Run(x, blocks, signals, prediction, iterations)
+    return Run(x, blocks, signals, prediction, iterations, est.output_rows(x))
 
 
 class ModelEstimator:
@@ -232,6 +233,22 @@ class ModelEstimator:
         if name not in self.signal_slices:
             raise ValueError(f"model {self.model.name!r} has no signal {name!r}: {sorted(self.signal_slices)}")
         return self.s[self.signal_slices[name]].copy()
+
+    def output(self, name):
+        """The current value of output ``name`` (``Model.output``)."""
+        return self.output_rows(self.x[None, :], (name,))[name][0]
+
+    def output_rows(self, x, names=None):
+        """``{name: (N, size)}``: the outputs ``names`` (default: all) at the estimates
+        ``x`` (N rows), with this estimator's field and parameters."""
+        known = {out.name for out in self.model.outputs}
+        names = sorted(known) if names is None else names
+        for name in names:
+            if name not in known:
+                raise ValueError(f"model {self.model.name!r} has no output {name!r}: {sorted(known)}")
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        return {name: np.array(self.built[f"output_{name}"].map(len(x))(x.T, self.h, self.params)).T.reshape(len(x), -1)
+                for name in names}
 
     @property
     def quaternion(self):

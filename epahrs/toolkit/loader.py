@@ -108,6 +108,10 @@ class CModel(CApi):
         for name in [b.name for b in model.blocks] + [g.name for g in model.signals] + ["euler"]:
             self._fn(f"get_{name}").argtypes = [st, vec]
             self._fn(f"get_{name}").restype = None
+        for out in model.outputs:
+            self._fn(f"get_{out.name}").argtypes = [st, cf, vec]
+            self._fn(f"get_{out.name}").restype = None
+        self._state_type = State_
         self.state, self.c_config = State_(), Config_()
         values = model.param_vector(params)
         for p, v in zip(model.parameters, values):
@@ -182,6 +186,30 @@ class CModel(CApi):
     @property
     def estimate(self):
         return np.array(self.state.x[:], dtype=float)
+
+    def output(self, name):
+        """``NAME_get_<name>(state, config, out)`` of an output."""
+        return self.output_rows(self.estimate[None, :], (name,))[name][0]
+
+    def output_rows(self, x, names=None):
+        """``{name: (N, size)}``: the outputs ``names`` (default: all) at the estimates
+        ``x`` (N rows), each row through its C getter with this state's field."""
+        sizes = {out.name: out.size for out in self.model.outputs}
+        names = sorted(sizes) if names is None else names
+        for name in names:
+            if name not in sizes:
+                raise ValueError(f"model {self.model.name!r} has no output {name!r}: {sorted(sizes)}")
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        state = self._state_type()
+        state.h[:] = self.state.h[:]
+        rows = {name: np.empty((len(x), sizes[name])) for name in names}
+        bufs = {name: (self.c_real * sizes[name])() for name in names}
+        for i, row in enumerate(x):
+            state.x[:] = row.tolist()
+            for name in names:
+                self._fn(f"get_{name}")(state, self.c_config, bufs[name])
+                rows[name][i] = bufs[name][:]
+        return rows
 
     def signal(self, name):
         """``NAME_get_<name>`` of a signal."""

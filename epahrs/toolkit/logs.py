@@ -28,8 +28,18 @@ def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
     (``propagate``); if that is refused too, skipped (the estimate carried forward, the
     next ``dt`` from the last accepted sample). The C engine runs the rule in C
     (``CModel.run_log``), the Python ones sample by sample. Returns ``(x (N, nx),
-    {signal: (N, size)} of the names in ``signals``, outcome (N,))``: 0 updated, 1
-    bridged, 2 skipped; row 0 the start."""
+    {name: (N, size)} of the signals and outputs named in ``signals``, outcome (N,))``:
+    0 updated, 1 bridged, 2 skipped; row 0 the start. The outputs are computed from
+    ``x`` after the run."""
+    outputs = [name for name in signals if name in {out.name for out in est.model.outputs}] if signals else []
+    x, kept, outcome = _run_rule(est, t, gyr, acc, mag, progress, [n for n in signals if n not in outputs])
+    if outputs:
+        kept.update(est.output_rows(x, outputs))
+    return x, kept, outcome
+
+
+def _run_rule(est, t, gyr, acc, mag, progress, signals):
+    """:func:`run_started` without the outputs."""
     if hasattr(est, "run_log"):
         return est.run_log(t, gyr, acc, mag, progress, signals)
     n = len(t)
@@ -94,29 +104,29 @@ def report(model, log, x, outcome, params=None):
     return f"{'; '.join(parts)}; the first, {refusal(model, log, x, first, params)}"
 
 
-def csv_signals(model):
-    """The signals ``epahrs run`` writes: those declared with columns."""
-    return tuple(g.name for g in model.signals if g.columns)
+def csv_series(model):
+    """The signals and outputs ``epahrs run`` writes: those declared with columns."""
+    return tuple(item.name for item in model.signals + model.outputs if item.columns)
 
 
 def csv_header(model):
     """``t``, each block's columns (``qw,qx,qy,qz`` for the quaternion, ``NAME_i`` or
-    the declared names for the others), then the columns of :func:`csv_signals`."""
+    the declared names for the others), then the columns of :func:`csv_series`."""
     return ["t"] + [c for b in model.blocks for c in b.columns] + \
-        [c for g in model.signals if g.columns for c in g.columns]
+        [c for item in model.signals + model.outputs if item.columns for c in item.columns]
 
 
 #: Rows formatted at once by :func:`write_csv` (a bound on its extra memory).
 CSV_CHUNK = 20_000
 
 
-def write_csv(path, model, t, x, signals):
+def write_csv(path, model, t, x, series):
     """:func:`csv_header`, then one row per sample (``%.10g``): ``t``, ``x`` and the
-    ``signals`` of :func:`csv_signals` (``{name: (N, size)}``); written atomically,
+    ``series`` of :func:`csv_series` (``{name: (N, size)}``); written atomically,
     :data:`CSV_CHUNK` rows per formatting call."""
     header = csv_header(model)
     row = ",".join(["%.10g"] * len(header)) + "\n"
-    parts = [x] + [signals[name] for name in csv_signals(model)]
+    parts = [x] + [series[name] for name in csv_series(model)]
     with atomic_open(path) as fh:
         fh.write(",".join(header) + "\n")
         for start in range(0, len(t), CSV_CHUNK):

@@ -96,6 +96,18 @@ class Signal:
         return f"Signal({self.name!r}, {self.size})"
 
 
+class Output:
+    """A quantity derived from the estimate and not kept in the state (:meth:`Model.output`):
+    ``expression`` reads the blocks' ``x``, the field and the parameters."""
+
+    def __init__(self, name, size, unit, doc, expression, columns):
+        self.name, self.size, self.unit, self.doc = name, size, unit, doc
+        self.expression, self.columns = expression, columns
+
+    def __repr__(self):
+        return f"Output({self.name!r}, {self.size})"
+
+
 class Term:
     """A residual term ``w · ρ(‖r‖²)``, switched off (weight 0) where ``gate`` is false."""
 
@@ -128,10 +140,10 @@ class Model:
         self.mag_ok = ca.SX.sym("mag_ok")  # 1: the sample has a magnetometer reading; 0: none (mag is 0)
         self.dt = ca.SX.sym("dt")
         self.field = ca.SX.sym("h", 3)
-        self.blocks, self.terms, self.parameters, self.signals = [], [], [], []
+        self.blocks, self.terms, self.parameters, self.signals, self.outputs = [], [], [], [], []
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self.closed_form = None  #: ``(step, blocks, terms)`` of :meth:`register_step`; None: the generic one
-        self.bridges = {}  #: ``{signal name: rule}`` of :meth:`bridge`
+        self.bridges = {}  #: ``{block or signal name: rule}`` of :meth:`bridge`
         self._presets = {}  #: ``{name: {parameter: value}}`` as given to :meth:`preset`
         self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
@@ -220,18 +232,19 @@ class Model:
         return {name: {par.name: values.get(par.name, par.default) for par in self.parameters}
                 for name, values in self._presets.items()}
 
-    def bridge(self, signal=None, rule=None, gate=None):
+    def bridge(self, item=None, rule=None, gate=None):
         """What ``propagate`` does, which bridges a sample whose accelerometer or
         magnetometer is unusable with the gyro alone: every block takes its prediction,
-        and ``signal`` its ``rule`` (an expression of the blocks' ``prev`` and bridged
-        ``x``, the signals' ``prev``, the gyro, ``dt``, the field and the parameters;
-        a signal without one keeps its value). ``gate``: an expression of the gyro and the
-        parameters, false where the gyro cannot bridge (``propagate`` then refuses the
-        sample)."""
-        if signal is not None:
-            if signal not in self.signals:
-                raise ModelError(f"bridge: {signal!r} is not a signal of model {self.name!r}")
-            self.bridges[signal.name] = ca.SX(rule)
+        or for a block ``item`` its ``rule`` (an expression of the blocks' ``prev``, the
+        signals' ``prev``, the gyro, ``dt``, the field and the parameters: a block
+        predicted from the accelerometer or magnetometer needs one); a signal ``item`` its
+        ``rule`` (the same symbols and the blocks' bridged ``x``; a signal without one
+        keeps its value). ``gate``: an expression of the gyro and the parameters, false
+        where the gyro cannot bridge (``propagate`` then refuses the sample)."""
+        if item is not None:
+            if item not in self.signals and item not in self.blocks:
+                raise ModelError(f"bridge: {item!r} is not a block or signal of model {self.name!r}")
+            self.bridges[item.name] = ca.SX(rule)
         if gate is not None:
             self.bridge_gate = ca.SX(gate)
         self.derived.clear()
@@ -285,7 +298,7 @@ class Model:
     def _columns(self, what, columns, size):
         """``columns`` checked: ``size`` new identifiers."""
         columns = tuple(columns)
-        taken = {c for b in self.blocks + self.signals for c in (b.columns or ())}
+        taken = {c for b in self.blocks + self.signals + self.outputs for c in (b.columns or ())}
         if len(columns) != size or not all(isinstance(c, str) and _IDENTIFIER.match(c) for c in columns):
             raise ModelError(f"{what}: columns must be {size} names of lower-case letters, digits and _, "
                              f"got {columns!r}")
@@ -313,6 +326,23 @@ class Model:
         self.derived.clear()
         return sig
 
+    def output(self, name, expression, unit="", doc="", columns=None):
+        """An output (:class:`Output`): a quantity derived from the estimate, an
+        expression of the blocks' ``x``, the field and the parameters, computed when it
+        is asked for and not kept in the state: ``NAME_get_<name>(state, config, out)``
+        in C, ``ModelEstimator.output(name)`` and ``Run[name]`` in Python, and with
+        ``columns`` (its column names) in ``epahrs run``'s CSV."""
+        self._check_name(name, "output")
+        expression = ca.SX(expression)
+        if expression.size2() != 1 or expression.numel() < 1:
+            raise ModelError(f"output {name!r}: the expression must be a column, got shape {expression.shape}")
+        size = expression.numel()
+        out = Output(name, size, unit, doc, expression,
+                     None if columns is None else self._columns(f"output {name!r}", columns, size))
+        self.outputs.append(out)
+        self.derived.clear()
+        return out
+
     def update(self, signal, rule):
         """The rule of ``signal``: its value after this sample, an expression of the
         signals' ``prev`` (and the ``now`` of those declared before it), the blocks'
@@ -325,8 +355,8 @@ class Model:
     def _check_name(self, name, what):
         if not isinstance(name, str) or not _IDENTIFIER.match(name) or keyword.iskeyword(name):
             raise ModelError(f"{what} name {name!r}: use lower-case letters, digits and _")
-        if name in {b.name for b in self.blocks} | {s.name for s in self.signals}:
-            raise ModelError(f"{what} {name!r}: the name is taken by a block or a signal")
+        if name in {b.name for b in self.blocks + self.signals + self.outputs}:
+            raise ModelError(f"{what} {name!r}: the name is taken by a block, a signal or an output")
         if name in ("euler", "iterations", "resets", "state", "quaternion"):
             raise ModelError(f"{what} name {name!r} is taken by the C API's getters")
 

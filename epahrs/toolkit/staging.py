@@ -7,7 +7,7 @@ to the earliest kernel that has its inputs (``casadi.extract_parametric``):
 - ``constants(dt, h, p) → c``: what depends only on ``Δt``, the field and the
   parameters (the decays ``e^(−Δt/τ)``, the weights of time constants, the frame's
   axes). The C update computes it only when ``Δt`` changes and keeps it in the state;
-- ``measure(x_prev, s_prev, sample, c) → (xhat, w, s, k)``: the prediction, the
+- ``measure(x_prev, s_prev, sample, c) → (xhat, k, w, s)``: the prediction, the
   terms' weights, the signals after the rules that run before the solve, and ``k``,
   what the step and ``correct`` read that does not depend on the solution (for the
   built-in model: its measurement, the measured north, the propagated attitude);
@@ -132,7 +132,9 @@ def _stage(model):
     fns = {
         "constants": ca.Function(f"{name}_kernel_constants", [model.dt, model.field, model.p], [c_values],
                                  ["dt", "h", "p"], ["c"], {"cse": True}),
-        "measure": kernel("measure", [xhat, w_expr, s_mid, k_values], ["xhat", "w", "s", "k"]),
+        # xhat and k first: fewer values live at once (the built-in's measure kernel
+        # takes 200 B of M4F stack so, 224 B with w and s before k).
+        "measure": kernel("measure", [xhat, k_values, w_expr, s_mid], ["xhat", "k", "w", "s"]),
         "step": kernel("step", [x_next, step2], ["x_next", "step2"]),
         "correct": kernel("correct", [s_post], ["s_post"]),
     }

@@ -145,10 +145,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     b.data = data;
     b.left = size;
     b.wild = (int)(take_byte(&b) % 2);
-    switch (take_byte(&b) % 3) {
+    switch (take_byte(&b) % 2) {
     case 0: epahrs_config_default(&c); break;
-    case 1: epahrs_config_scenarios(&c); break;
-    default: epahrs_config_paper(&c); break;
+    default: epahrs_config_scenarios(&c); break;
     }
     n_override = take_byte(&b) % 4;
     for (i = 0; i < n_override; ++i) {

@@ -1,7 +1,7 @@
 /* Host harness: run the estimator of the model epahrs on a CSV of samples, write
  * a CSV of estimates.
  *
- *   epahrs_harness [--scenarios | --paper] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
+ *   epahrs_harness [--scenarios] [--q0 W X Y Z --h HX HY HZ] < samples.csv > estimates.csv
  *
  * Input rows: gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z,dt (a header row
  * that does not start with a number is skipped; mag_x..z all nan: no magnetometer). The config is the model's defaults,
@@ -47,8 +47,6 @@ int main(int argc, char **argv) {
         if (0) {
         } else if (!strcmp(argv[i], "--scenarios")) {
             epahrs_config_scenarios(&config);
-        } else if (!strcmp(argv[i], "--paper")) {
-            epahrs_config_paper(&config);
         } else if (!strcmp(argv[i], "--q0") && i + 4 < argc) {
             int k;
             for (k = 0; k < 4; ++k) q0[k] = (epahrs_real)atof(argv[++i]);
@@ -58,7 +56,7 @@ int main(int argc, char **argv) {
             for (k = 0; k < 3; ++k) h[k] = (epahrs_real)atof(argv[++i]);
             have_h = 1;
         } else {
-            fprintf(stderr, "usage: %s [--scenarios | --paper] [--q0 W X Y Z --h HX HY HZ] < in.csv > out.csv\n",
+            fprintf(stderr, "usage: %s [--scenarios] [--q0 W X Y Z --h HX HY HZ] < in.csv > out.csv\n",
                     argv[0]);
             return 2;
         }

@@ -48,7 +48,7 @@ typedef struct {
     epahrs_real tau_acc; /* s, tilt time constant: how fast the accelerometer corrects the attitude (inf: never) */
     epahrs_real tau_mag; /* s, heading time constant of the heading-only magnetometer term (inf: off) */
     epahrs_real w_mag; /* weight of the full magnetometer vector term, relative to the accelerometer's (0: off) */
-    epahrs_real p_a; /* weight of the acceleration prior, relative to the attitude prior */
+    epahrs_real p_a; /* weight of the acceleration prior, relative to the attitude prior, when a is estimated jointly with the tilt (joint_accel) */
     epahrs_real start_tau_acc; /* s, tilt time constant right after init, ramped to tau_acc over start_time */
     epahrs_real start_time; /* s, length of the start-up ramp (0: none) */
     int prediction; /* gyro: q by the kinematic step, a held and decayed; spline: the whole state by the natural spline; gyro+spline: q by the kinematic step, a by the spline: EPAHRS_PREDICTION_GYRO | EPAHRS_PREDICTION_SPLINE | EPAHRS_PREDICTION_GYRO_SPLINE */
@@ -73,7 +73,7 @@ typedef struct {
     epahrs_real x[EPAHRS_NX]; /* the estimate: q (4), acceleration (3) */
     epahrs_real s[23];         /* the signals: hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3) */
     epahrs_real h[3];         /* unit reference magnetic field in N */
-    epahrs_real c[30];         /* what depends only on dt, h and the config: 30 values (epahrs.toolkit.staging) */
+    epahrs_real c[26];         /* what depends only on dt, h and the config: 26 values (epahrs.toolkit.staging) */
     epahrs_real c_dt;         /* the dt they were computed for (0: none yet) */
     int iterations;           /* Gauss-Newton steps of the last update */
     unsigned long samples;    /* updates done since init */
@@ -82,7 +82,6 @@ typedef struct {
 /* The model's defaults, and its presets (each sets every field). */
 void epahrs_config_default(epahrs_config *config);
 void epahrs_config_scenarios(epahrs_config *config);
-void epahrs_config_paper(epahrs_config *config);
 
 /* EPAHRS_OK, or EPAHRS_ERR_CONFIG if a field is out of range or NaN. */
 int epahrs_config_check(const epahrs_config *config);
@@ -118,7 +117,8 @@ int epahrs_propagate(epahrs_state *state, const epahrs_config *config, const epa
                      epahrs_real dt);
 
 /* One getter per state block and per signal; the attitude by its block's name and as
- * epahrs_get_quaternion. */
+ * epahrs_get_quaternion. An output (a quantity derived from the estimate, not kept in
+ * the state) is computed by its getter, from the state and the config. */
 void epahrs_get_quaternion(const epahrs_state *state, epahrs_real q[4]);
 void epahrs_get_q(const epahrs_state *state, epahrs_real q[4]); /* attitude, body to N */
 void epahrs_get_acceleration(const epahrs_state *state, epahrs_real acceleration[3]); /* inertial acceleration in N, m/s^2 */
@@ -131,6 +131,8 @@ void epahrs_get_acc_lp(const epahrs_state *state, epahrs_real acc_lp[3]); /* low
 void epahrs_get_rest_t(const epahrs_state *state, epahrs_real rest_t[1]); /* time the sensor has been still, s */
 void epahrs_get_head_w(const epahrs_state *state, epahrs_real head_w[1]); /* heading weight since the last magnetometer sample, before this one */
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]); /* gyro bias estimate, rad/s */
+void epahrs_get_linear(const epahrs_state *state, const epahrs_config *config, epahrs_real linear[3]); /* linear acceleration in the body frame, C(q) a, m/s^2 */
+void epahrs_get_gravity(const epahrs_state *state, const epahrs_config *config, epahrs_real gravity[3]); /* gravity as the accelerometer senses it, in the body frame, -C(q) g, m/s^2 */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]); /* ZYX, rad */
 int epahrs_get_iterations(const epahrs_state *state); /* solver steps of the last update */
 

@@ -22,7 +22,7 @@
 #define NX EPAHRS_NX
 #define NS EPAHRS_NS
 #define NS_ALLOC 23 /* NS, at least 1 (an array has at least one element in C) */
-#define NK_ALLOC 29 /* what the step and correct read that no step changes (29 at least 1) */
+#define NK_ALLOC 27 /* what the step and correct read that no step changes (27 at least 1) */
 #define NPOST_ALLOC 3 /* the signals correct writes (at least 1) */
 #define NP 25 /* the runtime parameter vector: the config's fields in order */
 #define NW 5 /* the terms' weights at one sample: acc, mag, head, prior, accel_prior */
@@ -82,34 +82,6 @@ void epahrs_config_scenarios(epahrs_config *c) {
     c->rest_lp_tau = 0.5;
     c->mag_norm_tol = 0.1;
     c->mag_dip_tol = 0.1;
-    c->acc_lowpass_tau = INFINITY;
-    c->gyr_range = 34.90658503988659;
-    c->acc_range = 156.96;
-}
-
-void epahrs_config_paper(epahrs_config *c) {
-    c->frame = EPAHRS_FRAME_NED;
-    c->g0 = 9.81;
-    c->solve_tol = 1e-07;
-    c->solve_max_iter = 10;
-    c->tau_acc = 0.001679065637980857;
-    c->tau_mag = INFINITY;
-    c->w_mag = 0.1019367991845056;
-    c->p_a = 9.81;
-    c->start_tau_acc = 0.001679065637980857;
-    c->start_time = 0.0;
-    c->prediction = EPAHRS_PREDICTION_GYRO;
-    c->accel_tau = INFINITY;
-    c->bias_gain = 0.1;
-    c->bias_tau = 100.0;
-    c->rest_bias = 0;
-    c->rest_gyr_th = 0.03490658503988659;
-    c->rest_acc_th = 0.5;
-    c->bias_max = 0.08726646259971647;
-    c->rest_time = 1.5;
-    c->rest_lp_tau = 0.5;
-    c->mag_norm_tol = INFINITY;
-    c->mag_dip_tol = INFINITY;
     c->acc_lowpass_tau = INFINITY;
     c->gyr_range = 34.90658503988659;
     c->acc_range = 156.96;
@@ -398,9 +370,9 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     arg[8] = s->h;
     arg[9] = p;
     res[0] = xhat;
-    res[1] = w;
-    res[2] = sig;
-    res[3] = k;
+    res[1] = k;
+    res[2] = w;
+    res[3] = sig;
     if (epahrs_kernel_measure(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
     /* Gauss-Newton steps on the manifold from the prediction until the estimated error
      * left, rate * |d_k|, is below solve_tol (epahrs.symbolic.problem.iterate). */
@@ -530,6 +502,30 @@ void epahrs_get_head_w(const epahrs_state *s, epahrs_real head_w[1]) {
 
 void epahrs_get_bias(const epahrs_state *s, epahrs_real bias[3]) {
     memcpy(bias, s->s + 20, 3 * sizeof *bias);
+}
+
+void epahrs_get_linear(const epahrs_state *s, const epahrs_config *c, epahrs_real linear[3]) {
+    epahrs_real p[NP];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    pack_params(c, p);
+    arg[0] = s->x;
+    arg[1] = s->h;
+    arg[2] = p;
+    res[0] = linear;
+    (void)epahrs_kernel_output_linear(arg, res, 0, 0, 0);
+}
+
+void epahrs_get_gravity(const epahrs_state *s, const epahrs_config *c, epahrs_real gravity[3]) {
+    epahrs_real p[NP];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    pack_params(c, p);
+    arg[0] = s->x;
+    arg[1] = s->h;
+    arg[2] = p;
+    res[0] = gravity;
+    (void)epahrs_kernel_output_gravity(arg, res, 0, 0, 0);
 }
 
 void epahrs_get_euler(const epahrs_state *s, epahrs_real rpy[3]) {

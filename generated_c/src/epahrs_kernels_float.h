@@ -179,6 +179,42 @@ int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, c
 #define epahrs_kernel_propagate_SZ_RES 3
 #define epahrs_kernel_propagate_SZ_IW 0
 #define epahrs_kernel_propagate_SZ_W 0
+int epahrs_kernel_output_linear(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_output_linear_checkout(void);
+void epahrs_kernel_output_linear_release(int mem);
+void epahrs_kernel_output_linear_incref(void);
+void epahrs_kernel_output_linear_decref(void);
+casadi_int epahrs_kernel_output_linear_n_in(void);
+casadi_int epahrs_kernel_output_linear_n_out(void);
+casadi_real epahrs_kernel_output_linear_default_in(casadi_int i);
+const char* epahrs_kernel_output_linear_name_in(casadi_int i);
+const char* epahrs_kernel_output_linear_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_output_linear_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_output_linear_sparsity_out(casadi_int i);
+int epahrs_kernel_output_linear_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_output_linear_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_output_linear_SZ_ARG 3
+#define epahrs_kernel_output_linear_SZ_RES 1
+#define epahrs_kernel_output_linear_SZ_IW 0
+#define epahrs_kernel_output_linear_SZ_W 0
+int epahrs_kernel_output_gravity(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_output_gravity_checkout(void);
+void epahrs_kernel_output_gravity_release(int mem);
+void epahrs_kernel_output_gravity_incref(void);
+void epahrs_kernel_output_gravity_decref(void);
+casadi_int epahrs_kernel_output_gravity_n_in(void);
+casadi_int epahrs_kernel_output_gravity_n_out(void);
+casadi_real epahrs_kernel_output_gravity_default_in(casadi_int i);
+const char* epahrs_kernel_output_gravity_name_in(casadi_int i);
+const char* epahrs_kernel_output_gravity_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_output_gravity_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_output_gravity_sparsity_out(casadi_int i);
+int epahrs_kernel_output_gravity_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_output_gravity_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_output_gravity_SZ_ARG 3
+#define epahrs_kernel_output_gravity_SZ_RES 1
+#define epahrs_kernel_output_gravity_SZ_IW 0
+#define epahrs_kernel_output_gravity_SZ_W 0
 void epahrs_kernels_float_casadi_version(int* major, int* minor, int* patch);
 int epahrs_kernels_float_casadi_int_size(void);
 int epahrs_kernels_float_casadi_real_size(void);

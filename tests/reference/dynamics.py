@@ -37,8 +37,9 @@ from epahrs.symbolic.spline import extrapolation_coefficients, history_length
 
 from .problem import NX, frame_axes
 
-#: The runtime parameters (those the update takes), in the order of the runtime vector.
-RUNTIME = tuple(p for p in PARAMETERS if p.runtime)
+#: The runtime parameters (those the update takes), in the order of the runtime vector,
+#: and ``joint_accel`` (the built-in's choice of model: here a number like the others).
+RUNTIME = tuple(p for p in PARAMETERS if p.runtime or p.name == "joint_accel")
 #: The runtime vector: the runtime parameters, then the unit reference field ``h``.
 FIELD_NAMES = ("h_x", "h_y", "h_z")
 VECTOR_NAMES = tuple(p.name for p in RUNTIME) + FIELD_NAMES
@@ -222,8 +223,11 @@ def problem_vector(p, time, c, field_ok=1, acc_ok=1):
     estimate converges from an arbitrary start, then the nominal one; ``M = w_mag² A``;
     no heading-only term ``H`` until the ramp ends. After it, the magnetometer terms
     are off while the field is implausible (``field_ok`` false); the accelerometer term
-    is off for a saturated sample (``acc_ok`` false). Then ``P = p_a²``, the frame and
-    field, and the solver's tolerance and step limit."""
+    is off for a saturated sample (``acc_ok`` false). Then ``P``, the frame and field,
+    the solver's tolerance and step limit, and ``c``: with ``joint_accel`` the
+    acceleration is estimated jointly with the tilt (``c = 1``, ``P = p_a²``), else apart
+    (``c = 0``, ``P = 1``: held at its prediction, the accelerometer less gravity in N)."""
+    joint = param(p, "joint_accel")
     ramp = startup_ramp(p, time, constant(c, "inv_start_time"))
     use_mag = ca.logic_or(ramp > 0, field_ok)
     nominal = constant(c, "acc_weight")
@@ -234,8 +238,8 @@ def problem_vector(p, time, c, field_ok=1, acc_ok=1):
         # Heading-only term off during start-up: alone, the vector terms form a
         # Wahba problem, whose only local minimum is the global one.
         ca.if_else(ca.logic_and(ramp <= 0, field_ok), constant(c, "head_weight"), 0),
-        param(p, "p_a") ** 2, frame_vectors(p)[0], constant(c, "east_x", 3), field_vector(p),
-        param(p, "solve_tol"), param(p, "solve_max_iter"))
+        ca.if_else(joint, param(p, "p_a") ** 2, 1), frame_vectors(p)[0], constant(c, "east_x", 3), field_vector(p),
+        param(p, "solve_tol"), param(p, "solve_max_iter"), joint)
 
 
 @functools.lru_cache(maxsize=None)

@@ -188,7 +188,9 @@ class Estimator:
         x_gyro, time = self._predict(self.state, gyr, dt, c, self.params)
         x_gyro = np.array(x_gyro).ravel()
         xhat = (np.array(self._spline(self.state, x_gyro, self.params)).ravel() if uses_spline(self.params)
-                else x_gyro)
+                else x_gyro.copy())
+        if not self.config.joint_accel:  # the acceleration apart: the accelerometer less gravity in N
+            xhat[4:7] = quat.rotate_to_nav(x_gyro[0:4], acc) + self.config.gravity()
         y, w, k, mag_norm = self._measure(self.state, xhat, time, acc, mag, c, self.params)
         return xhat, x_gyro[0:4], y, w, k, time, mag_norm
 

@@ -44,9 +44,10 @@ def heading_residual(q, q_hat, y_mag, p):
     return ca.dot(rotate_to_body(q, east), measured_north(q_hat, y_mag, p))
 
 def measurement_model(x, p):
-    """``MS(x) = [C(q)(a − g); C(q) h_M]`` (eq. 19's predicted measurements)."""
+    """``MS(x) = [C(q)(c a − g); C(q) h_M]`` (eq. 19's predicted measurements; ``c`` 1
+    for the joint estimate of tilt and acceleration, the paper's, else 0)."""
     q, a = x[0:4], x[4:7]
-    return ca.vertcat(rotate_to_body(q, a - gravity_vector(p)), rotate_to_body(q, field_vector(p)))
+    return ca.vertcat(rotate_to_body(q, param(p, "joint") * a - gravity_vector(p)), rotate_to_body(q, field_vector(p)))
 
 def terms(x, xhat, y, p):
     """The terms of eq. 19 as ``(weight, residual)`` pairs: accelerometer, full
