@@ -96,29 +96,32 @@ def build_parser():
     torque.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     torque.add_argument("--plot", metavar="DIR", help="write torque.png into DIR")
     torque.set_defaults(func=commands.torque)
-    run = sub.add_parser("run", help="run the estimator on a recorded log, write its estimates as CSV")
-    run.add_argument("--input", required=True, help="a CSV log, a BROAD .hdf5 trial, or a ROS 1 (.bag) or ROS 2 "
-                                                  "(folder) bag with sensor_msgs/Imu and MagneticField")
-    run.add_argument("--format", choices=["broad", "csv", "bag"], help="default: from the name")
-    run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
-                                      "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv)")
-    run.add_argument("--topics", metavar="IMU,MAG", help="the bag's topics (default: the only one of each type)")
-    run.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="navigation frame (default: ENU)")
-    run.add_argument("--columns", metavar="NAME=HEADER,...",
-                     help="CSV columns the header does not name, e.g. t=Time,gyr_x=GX (names: t, gyr_x..z, "
-                          "acc_x..z, mag_x..z, qw..qz, movement)")
-    run.add_argument("--units", metavar="SENSOR=UNIT,...",
-                     help="units the header does not give, e.g. gyr=deg/s,acc=g,t=ms (default: s, rad/s, m/s^2)")
-    run.add_argument("--plot", metavar="DIR", help="also write DIR/NAME.png: roll, pitch, yaw and the bias over time")
-    run.add_argument("--engine", choices=["c", "python"], default="c")
-    run.add_argument("--real", choices=["double", "float"], default="double")
-    run.add_argument("--preset", choices=list(PRESETS), default="default",
-                     help="default: tuned on real data at 48-286 Hz; scenarios: the simulated scenarios; "
-                          "paper: the paper's method")
-    run.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
-    run.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
-    run.add_argument("--no-mag", action="store_true", help="ignore the log's magnetometer (6D: heading from the gyro)")
-    run.set_defaults(func=commands.run)
+    for name, help_, func in (("run", "run the estimator on a recorded log, write its estimates as CSV", commands.run),
+                              ("smooth", "smooth a recorded log (the whole log as one optimisation, any model), "
+                                         "write its estimates as run does", commands.smooth)):
+        run = sub.add_parser(name, help=help_)
+        run.add_argument("--input", required=True, help="a CSV log, a BROAD .hdf5 trial, or a ROS 1 (.bag) or ROS 2 "
+                                                      "(folder) bag with sensor_msgs/Imu and MagneticField")
+        run.add_argument("--format", choices=["broad", "csv", "bag"], help="default: from the name")
+        run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
+                                          "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv)")
+        run.add_argument("--topics", metavar="IMU,MAG", help="the bag's topics (default: the only one of each type)")
+        run.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="navigation frame (default: ENU)")
+        run.add_argument("--columns", metavar="NAME=HEADER,...",
+                         help="CSV columns the header does not name, e.g. t=Time,gyr_x=GX (names: t, gyr_x..z, "
+                              "acc_x..z, mag_x..z, qw..qz, movement)")
+        run.add_argument("--units", metavar="SENSOR=UNIT,...",
+                         help="units the header does not give, e.g. gyr=deg/s,acc=g,t=ms (default: s, rad/s, m/s^2)")
+        run.add_argument("--plot", metavar="DIR", help="also write DIR/NAME.png: roll, pitch, yaw and the bias over time")
+        run.add_argument("--engine", choices=["c", "python"], default="c")
+        run.add_argument("--real", choices=["double", "float"], default="double")
+        run.add_argument("--preset", choices=list(PRESETS), default="default",
+                         help="default: tuned on real data at 48-286 Hz; scenarios: the simulated scenarios; "
+                              "paper: the paper's method")
+        run.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
+        run.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
+        run.add_argument("--no-mag", action="store_true", help="ignore the log's magnetometer (6D: heading from the gyro)")
+        run.set_defaults(func=func)
     from .evaluation.bench import ESTIMATORS
 
     bench = sub.add_parser("bench", help="BROAD benchmark: every estimator on every trial of a folder")

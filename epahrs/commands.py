@@ -201,7 +201,11 @@ def torque(args):
     return 0
 
 
-def run(args):
+def smooth(args):
+    return run(args, smooth=True)
+
+
+def run(args, smooth=False):
     from tqdm import tqdm
 
     from .evaluation.bench import score
@@ -243,7 +247,13 @@ def run(args):
 
     lib = build(model, args.real, default_source_dir()) if args.model is None and not paper and args.engine == "c" \
         else None
-    x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_series(model), lib)
+    if smooth:
+        from .toolkit.smoother import smooth_log
+
+        x, signals, outcome, _ = smooth_log(model, log, args.engine, args.real, params, series=csv_series(model),
+                                            lib=lib)
+    else:
+        x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_series(model), lib)
     bar.close()
     q = x[:, model.slices()[model.quaternion_block.name]]
     if kind == "csv":
@@ -253,6 +263,7 @@ def run(args):
 
         write_bag(output, log.t, q, log.gyr, log.acc)
     what = f"{args.preset} preset" if args.model is None else f"model {model.name}"
+    what += ", smoothed (the whole log)" if smooth else ""
     print(f"{log.name}: {len(log)} samples, {magnetometer_mode(log)}, {what}, {args.engine} engine"
           f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report(model, log, x, outcome, params)}")
     if log.q_ref is not None:

@@ -60,6 +60,18 @@ def run_vqf(log):
     return np.asarray(filt.updateBatch(gyr, acc, np.ascontiguousarray(mag))["quat9D"])
 
 
+def run_vqf_offline(log):
+    """``offlineVQF``, VQF's acausal variant (the whole log at once): its 9D quaternion,
+    without any magnetometer its 6D one."""
+    from vqf import offlineVQF
+
+    present, none = _mag_rows(log)
+    gyr, acc = np.ascontiguousarray(log.gyr), np.ascontiguousarray(log.acc)
+    mag = np.ascontiguousarray(np.where(present[:, None], log.mag, 0.0))
+    out = offlineVQF(gyr, acc, None if none else mag, 1.0 / log.rate)
+    return np.asarray(out["quat6D"] if none else out["quat9D"])
+
+
 def run_fusion(log):
     """Its update, or ``update_no_magnetometer`` at a sample without a magnetometer."""
     import imufusion
@@ -110,7 +122,8 @@ def run_mahony(log):
     return _ahrs_filter(Mahony, log)
 
 
-RUNNERS = {"vqf": run_vqf, "fusion": run_fusion, "madgwick": run_madgwick, "mahony": run_mahony}
+RUNNERS = {"vqf": run_vqf, "fusion": run_fusion, "madgwick": run_madgwick, "mahony": run_mahony,
+           "vqf-offline": run_vqf_offline}
 
 
 def run_peer(name, log):

@@ -222,6 +222,20 @@ class ModelEstimator:
         """N updates (``dt`` a scalar or N values): a :class:`Run`."""
         return run_updates(self, gyr, acc, mag, dt, progress)
 
+    def smooth(self, t, gyr, acc, mag, progress=None):
+        """The samples ``0 … N−1`` at times ``t`` smoothed (``toolkit.smoother``: the
+        whole log as one problem) from this started estimator, whose state is sample 0's
+        (``init`` on it): a :class:`Run` of the smoothed estimates, the signals of the
+        forward pass and the outputs of the smoothed estimates. ``mag`` rows of three NaN:
+        no magnetometer."""
+        from .smoother import smooth_started
+
+        series = [g.name for g in self.model.signals] + [out.name for out in self.model.outputs]
+        x, kept, outcome, _ = smooth_started(self, t, gyr, acc, mag, series, progress)
+        blocks = {name: x[:, sl] for name, sl in self.slices.items()}
+        return Run(x, blocks, {g.name: kept[g.name] for g in self.model.signals}, None, np.zeros(len(x), dtype=int),
+                   {out.name: kept[out.name] for out in self.model.outputs})
+
     def block(self, name):
         """The current estimate of block ``name``."""
         if name not in self.slices:

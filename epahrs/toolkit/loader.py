@@ -113,7 +113,7 @@ class CModel(CApi):
             self._fn(f"get_{out.name}").restype = None
         self._state_type = State_
         self.state, self.c_config = State_(), Config_()
-        values = model.param_vector(params)
+        values = self.params = model.param_vector(params)
         for p, v in zip(model.parameters, values):
             setattr(self.c_config, p.name, int(v) if p.c_type == "int" else float(v))
         self.samples = 0
@@ -186,6 +186,11 @@ class CModel(CApi):
     @property
     def estimate(self):
         return np.array(self.state.x[:], dtype=float)
+
+    @property
+    def h(self):
+        """The unit reference field in N in use."""
+        return np.array(self.state.h[:], dtype=float)
 
     def output(self, name):
         """``NAME_get_<name>(state, config, out)`` of an output."""

@@ -144,6 +144,7 @@ class Model:
         self.min_steps = None  #: least Gauss-Newton steps per sample (:meth:`solver`); None: by the losses
         self.closed_form = None  #: ``(step, blocks, terms)`` of :meth:`register_step`; None: the generic one
         self.bridges = {}  #: ``{block or signal name: rule}`` of :meth:`bridge`
+        self.smoothing_params = {}  #: of :meth:`smoothing`
         self._presets = {}  #: ``{name: {parameter: value}}`` as given to :meth:`preset`
         self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
@@ -248,6 +249,16 @@ class Model:
         if gate is not None:
             self.bridge_gate = ca.SX(gate)
         self.derived.clear()
+
+    def smoothing(self, values):
+        """Parameters the smoother (``toolkit.smoother``) takes over the filter's, as
+        ``{name: value}``: for a signal that carries the filter's own estimate (the
+        built-in's accelerometer low-passed in N with the filter's attitude), held by the
+        smoother it would hold the filter's error."""
+        unknown = sorted(set(values) - {par.name for par in self.parameters})
+        if unknown:
+            raise ModelError(f"smoothing: model {self.name!r} has no parameter {unknown[0]!r}")
+        self.smoothing_params = dict(values)
 
     def register_step(self, step):
         """A hand-derived Gauss-Newton step for this model, used in place of the

@@ -1,0 +1,295 @@
+"""The whole log as one problem (DESIGN §14, ``docs/smoothing.md``): any model smoothed.
+
+Over the samples ``k = 0 … N−1`` the unknowns are the solved blocks ``x_k``. The cost is
+every sample's terms, each with the prediction ``x̂_k = f(x_{k−1}, u_k)`` made from the
+*smoothed* ``x_{k−1}``: the model's priors (``x̂ − x``, the quaternion's ``q̂ − q``)
+become the process terms that link consecutive states, so a model smooths with no
+declaration of its own::
+
+    min  ½ Σ_b ‖x_0,b ⊟ x̄_0,b‖² + ½ Σ_{k≥1} Σ_i ω_i,k ρ_i(‖r_i(x_k, f(x_{k−1}, u_k), u_k)‖²)
+
+``x̄_0`` the filter's start (the arrival cost). What the filter decides per sample is
+taken from a forward pass and held: each term's weight at each sample (gates, the
+start-up ramp, a missing magnetometer), the signals (rest detection, the bias, the
+low-passes). The weights are the filter's, made to mean the same time constants: a
+measurement of weight ``w`` against the prior of weight 1 is the steady state of a
+random walk with gain ``k = c w/(1 + c w)`` (``c = 4`` for a term that reads the
+attitude, whose prior weighs the rotation vector by ¼; 1 otherwise), and a smoother
+with measurement weight ``w k`` against the same prior has that gain's time constant
+(``k²/(1 − k) = Q/R``). Priors, the terms whose residual is ``c (x̂_b − x_b)`` of one
+block, keep their weight.
+
+Gauss-Newton on the manifold (IRLS for robust losses, ``ρ'`` at the current iterate),
+started from the forward pass: each sample's terms read ``x_k`` and ``x_{k−1}`` only, so
+the normal equations are block tridiagonal (block size the model's tangent size ``n``,
+6 for the built-in) and solved banded (``scipy.linalg.solveh_banded``, ``2n − 1``
+superdiagonals) in O(N n³). :func:`ipopt_reference` poses the same problem to IPOPT.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ..symbolic.problem import IPOPT_OPTIONS
+from .derive import SAMPLE, _depends
+from .solvers import retract, tangent_size
+
+#: Samples per evaluation of the per-sample Functions (a bound on the memory of one pass).
+CHUNK = 200_000
+
+
+def is_prior(model, term):
+    """A term whose residual is ``C (x̂_b − x_b)`` of one block ``b``, ``C`` constant in
+    the state: a prior, which the smoother keeps as the process term."""
+    x, hat = model.stacked("x"), model.stacked("hat")
+    r = term.residual
+    if not _depends(r, [hat]):
+        return False
+    jx, jh = ca.jacobian(r, x), ca.jacobian(r, hat)
+    return bool(ca.is_equal(ca.simplify(jx + jh), ca.SX.zeros(jx.shape))) and not _depends(jx, [x, hat]) and \
+        not _depends(r, [model.stacked("prev"), model.stacked("prev", "signals"), model.stacked("now", "signals"),
+                         model.gyr, model.acc, model.mag])
+
+
+def time_constant_factor(model, term):
+    """``w ↦ w k(w)``, the smoother's weight of a measurement term of filter weight ``w``
+    (the module's docstring); the identity for a prior."""
+    if is_prior(model, term):
+        return lambda w: w
+    c = 4.0 if _depends(term.residual, [model.quaternion_block.x]) else 1.0
+    return lambda w: w * c * w / (1 + c * w)
+
+
+def smooth_log(model, log, engine="c", real="double", params=None, progress=None, series=(), lib=None, tol=1e-9,
+               max_iter=20):
+    """The whole ``log`` smoothed by :func:`smooth_started` from the model's estimator
+    (``toolkit.logs.make_estimator``: ``engine``, ``real``, ``params`` over the log's
+    frame, ``lib``) started on sample 0."""
+    from ..checks import reading
+    from .logs import make_estimator
+
+    params = {"frame": log.frame, **(params or {})}
+    est = make_estimator(model, engine, real, params, lib)
+    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
+    return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter)
+
+
+def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20):
+    """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
+    engine): the forward pass by the rule of ``epahrs run`` (``toolkit.logs.run_started``;
+    row 0 the start), then :meth:`Smoother.solve` from it (``progress(iteration, cost,
+    largest step)``) with ``est``'s parameters. Returns ``(x, {name: (N, size)},
+    outcome, x_filter)``: the smoothed estimates (N, nx), the signals of the forward pass
+    and the outputs of the smoothed estimates named in ``series``, the forward pass's
+    outcome and estimates."""
+    from .logs import run_started
+
+    model = est.model
+    names = [g.name for g in model.signals]
+    x, signals, outcome = run_started(est, t, gyr, acc, mag, signals=names)
+    stacked = np.column_stack([signals[n] for n in names]) if names else np.zeros((len(x), 0))
+    smoother = Smoother(model, vector=est.params)
+    prob = smoother.problem(t, gyr, acc, mag, x, stacked, est.h, outcome)
+    xs = smoother.solve(prob, x, tol, max_iter, progress)[0]
+    outputs = [n for n in series if n in {out.name for out in model.outputs}]
+    kept = {n: signals[n] for n in series if n not in outputs}
+    kept.update(est.output_rows(xs, outputs) if outputs else {})
+    return xs, kept, outcome, x
+
+
+class Smoother:
+    """The smoother of ``model`` with the parameters ``params`` (``{name: value}`` over
+    the defaults) or the runtime vector ``vector``, then the model's ``smoothing`` over
+    them: :meth:`problem` from a forward pass, then :meth:`solve` (:func:`smooth_started`
+    runs both)."""
+
+    def __init__(self, model, params=None, vector=None):
+        self.model, self.built = model, model.build()
+        if vector is not None:  # a runtime vector (an estimator's), as given
+            vector = np.array(vector, dtype=float)
+            for i, par in enumerate(model.parameters):
+                if par.name in model.smoothing_params:
+                    vector[i] = par.number(model.smoothing_params[par.name])
+            self.params = vector
+        else:
+            self.params = model.param_vector({**(params or {}), **model.smoothing_params})
+        self.blocks = [(b.kind, b.size) for b in model.blocks]
+        self.n = sum(tangent_size(kind, ca.SX.sym("x", size)) for kind, size in self.blocks)
+        self._local, self._arrival = self._functions()
+
+    def _functions(self):
+        model = self.model
+        x, hat, prev = model.stacked("x"), model.stacked("hat"), model.stacked("prev")
+        s_prev, s_now = model.stacked("prev", "signals"), model.stacked("now", "signals")
+        sample = [model.gyr, model.acc, model.mag, model.mag_ok, model.dt, model.field, model.p]
+        w = ca.SX.sym("w", len(model.terms))
+        pred = self.built["predict"](x_prev=prev, s_prev=s_prev, **dict(zip(SAMPLE, sample)))["xhat"]
+        d_cur, d_prev = ca.SX.sym("dc", self.n), ca.SX.sym("dp", self.n)
+        x_c, x_p = self._retracted(x, d_cur), self._retracted(prev, d_prev)
+        scaled = [time_constant_factor(model, t)(w[i]) for i, t in enumerate(model.terms)]
+        res, cost = [], 0
+        for i, t in enumerate(model.terms):
+            r = ca.substitute(t.residual, hat, pred)
+            r = ca.substitute(ca.substitute(r, x, x_c), prev, x_p)
+            r0 = ca.substitute(r, ca.vertcat(d_cur, d_prev), ca.DM.zeros(2 * self.n))
+            omega = scaled[i] if t.loss.quadratic else scaled[i] * t.loss.weight(ca.sumsqr(r0))
+            res.append(ca.sqrt(omega) * r)
+            cost += scaled[i] * t.loss.rho(ca.sumsqr(r0))
+        R = ca.vertcat(*res)
+        both = ca.vertcat(d_cur, d_prev)
+        J = ca.substitute(ca.jacobian(R, both), both, ca.DM.zeros(2 * self.n))
+        R0 = ca.substitute(R, both, ca.DM.zeros(2 * self.n))
+        Jc, Jp = J[:, :self.n], J[:, self.n:]
+        self._cost = ca.Function("smooth_cost", [x, prev, s_prev, s_now, *sample, w],
+                                 [ca.substitute(0.5 * cost, ca.vertcat(d_cur, d_prev), ca.DM.zeros(2 * self.n))],
+                                 ["x", "x_prev", "s_prev", "s", *SAMPLE, "w"], ["f"])
+        local = ca.Function("smooth_local", [x, prev, s_prev, s_now, *sample, w],
+                            [0.5 * cost, Jc.T @ Jc, Jp.T @ Jp, Jp.T @ Jc, Jc.T @ R0, Jp.T @ R0],
+                            ["x", "x_prev", "s_prev", "s", *SAMPLE, "w"], ["f", "Dc", "Dp", "O", "gc", "gp"],
+                            {"cse": True})
+        start = ca.SX.sym("x0", x.numel())
+        r = ca.vertcat(*[start[sl] - x_c[sl] for sl in model.slices().values()])
+        J0 = ca.substitute(ca.jacobian(r, d_cur), d_cur, ca.DM.zeros(self.n))
+        r0 = ca.substitute(r, d_cur, ca.DM.zeros(self.n))
+        arrival = ca.Function("smooth_arrival", [x, start], [0.5 * ca.sumsqr(r0), J0.T @ J0, J0.T @ r0],
+                              ["x", "x0"], ["f", "D", "g"])
+        return local, arrival
+
+    def _retracted(self, x, d):
+        out, at, td = [], 0, 0
+        for kind, size in self.blocks:
+            xb = x[at:at + size]
+            ts = tangent_size(kind, xb)
+            out.append(retract(kind, xb, d[td:td + ts]))
+            at, td = at + size, td + ts
+        return ca.vertcat(*out)
+
+    def _retract_rows(self, x, d):
+        """``x ⊞ δ`` for every row (numpy)."""
+        out, at, td = np.empty_like(x), 0, 0
+        for kind, size in self.blocks:
+            if kind == "quaternion":
+                q, v = x[:, at:at + 4], 0.5 * d[:, td:td + 3]
+                w0, vq = q[:, :1], q[:, 1:]
+                prod = np.column_stack([w0[:, 0] - np.sum(vq * v, axis=1),
+                                        w0 * v + vq + np.cross(vq, v)])
+                out[:, at:at + 4] = prod / np.linalg.norm(prod, axis=1, keepdims=True)
+                td += 3
+            else:
+                out[:, at:at + size] = x[:, at:at + size] + d[:, td:td + size]
+                td += size
+            at += size
+        return out
+
+    def problem(self, t, gyr, acc, mag, x, signals, h, outcome=None):
+        """The held data of a forward pass: the filter's estimates ``x`` (N, nx), its
+        signals (N, ns) and reference field ``h`` on the samples (a magnetometer row of
+        three NaN: none), and ``outcome`` (``toolkit.logs.run_started``'s); returns the
+        problem :meth:`solve` takes."""
+        n = len(t)
+        mag = np.asarray(mag, dtype=float)
+        mag_ok = (~np.all(np.isnan(mag), axis=1)).astype(float)
+        mag = np.where(mag_ok[:, None] > 0, mag, 0.0)
+        dt = np.diff(t)
+        data = dict(gyr=np.asarray(gyr, dtype=float)[1:], acc=np.asarray(acc, dtype=float)[1:], mag=mag[1:],
+                    mag_ok=mag_ok[1:], dt=dt)
+        h = np.asarray(h, dtype=float)
+        pred, weights = self.built["predict"], self.built["weights"]
+        w_rows, s_rows = np.empty((n - 1, len(self.model.terms))), np.empty((n - 1, max(signals.shape[1], 0)))
+        for start in range(0, n - 1, CHUNK):
+            sl = slice(start, min(n - 1, start + CHUNK))
+            m = sl.stop - sl.start
+            args = dict(x_prev=x[sl].T, s_prev=signals[sl].T, h=np.tile(h[:, None], (1, m)),
+                        p=np.tile(self.params[:, None], (1, m)), **{k: np.atleast_2d(v[sl].T) for k, v in data.items()})
+            xhat = np.array(pred.map(m)(**{k: args[k] for k in pred.name_in()})["xhat"])
+            out = weights.map(m)(xhat=xhat, **{k: args[k] for k in weights.name_in() if k != "xhat"})
+            w_rows[sl], s_rows[sl] = np.array(out["w"]).T, np.array(out["s"]).T
+        if outcome is not None:  # a bridged or skipped sample: its priors alone
+            bad = np.asarray(outcome)[1:] != 0
+            keep = np.array([is_prior(self.model, term) for term in self.model.terms])
+            w_rows[bad] = np.where(keep, w_rows[bad], 0.0)
+        return dict(data=data, w=w_rows, s_prev=signals[:-1], s=s_rows, x0=x[0].copy(), h=h)
+
+    def solve(self, prob, x_init, tol=1e-10, max_iter=20, progress=None):
+        """Gauss-Newton from ``x_init`` (N, nx) until the largest step component is below
+        ``tol``; returns ``(x (N, nx), iterations, cost)``."""
+        x = np.array(x_init, dtype=float)
+        cost = np.inf
+        for it in range(1, max_iter + 1):
+            ab, g, cost = self._normal_equations(prob, x)
+            d = scipy.linalg.solveh_banded(ab, -g, lower=False, check_finite=False).reshape(len(x), self.n)
+            x = self._retract_rows(x, d)
+            if progress is not None:
+                progress(it, cost, float(np.abs(d).max()))
+            if np.abs(d).max() < tol:
+                break
+        return x, it, cost
+
+    def _normal_equations(self, prob, x):
+        """The banded upper form of ``H`` (``2n − 1`` superdiagonals), ``g`` and the cost."""
+        N, n = len(x), self.n
+        u = 2 * n - 1
+        ab = np.zeros((u + 1, N * n))
+        g = np.zeros(N * n)
+        f0, D0, g0 = self._arrival(x[0], prob["x0"])
+        D = np.zeros((N, n, n))
+        G = np.zeros((N, n))
+        D[0] += np.array(D0)
+        G[0] += np.array(g0).ravel()
+        cost = float(f0)
+        O = np.zeros((N - 1, n, n))
+        data, h, p = prob["data"], prob["h"], self.params
+        for start in range(0, N - 1, CHUNK):
+            sl = slice(start, min(N - 1, start + CHUNK))
+            m = sl.stop - sl.start
+            out = self._local.map(m)(x=x[sl.start + 1:sl.stop + 1].T, x_prev=x[sl].T, s_prev=prob["s_prev"][sl].T,
+                                     s=prob["s"][sl].T, h=np.tile(h[:, None], (1, m)), p=np.tile(p[:, None], (1, m)),
+                                     w=prob["w"][sl].T, **{k: np.atleast_2d(v[sl].T) for k, v in data.items()})
+            cost += float(np.sum(np.array(out["f"])))
+            k = np.arange(sl.start, sl.stop)
+            D[k + 1] += _blocks(out["Dc"], m, n)
+            D[k] += _blocks(out["Dp"], m, n)
+            O[k] = _blocks(out["O"], m, n)
+            G[k + 1] += np.array(out["gc"]).T
+            G[k] += np.array(out["gp"]).T
+        # ab[u + i − j, j] = H[i, j] for i ≤ j: the diagonal blocks, then the blocks
+        # (k, k + 1) = O_k.
+        a, b = np.triu_indices(n)
+        cols = (np.arange(N)[:, None] * n + b[None, :])
+        ab[(u + a - b)[None, :].repeat(N, 0), cols] = D[:, a, b]
+        a2, b2 = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        a2, b2 = a2.ravel(), b2.ravel()
+        cols2 = (np.arange(N - 1)[:, None] + 1) * n + b2[None, :]
+        ab[(u + a2 - b2 - n)[None, :].repeat(N - 1, 0), cols2] = O[:, a2, b2]
+        g[:] = G.ravel()
+        return ab, g, cost
+
+
+def _blocks(dm, m, n):
+    """The ``m`` blocks ``n × n`` of a mapped Function's output (side by side) as (m, n, n)."""
+    return np.array(dm).reshape(n, m, n).transpose(1, 0, 2)
+
+
+def ipopt_reference(smoother, prob, x_init):
+    """The same problem as :meth:`Smoother.solve` for IPOPT (``casadi.nlpsol``, every
+    ``x_k`` a variable, ``|q_k|² = 1`` constraints), started at ``x_init``: the
+    reference for short logs. Returns ``x`` (N, nx)."""
+    model = smoother.model
+    N, nx = len(x_init), model.nx
+    X = ca.MX.sym("X", nx, N)
+    data, m = prob["data"], N - 1
+    cost = smoother._cost.map(m)(x=X[:, 1:], x_prev=X[:, :-1], s_prev=prob["s_prev"].T, s=prob["s"].T,
+                                 h=np.tile(prob["h"][:, None], (1, m)), p=np.tile(smoother.params[:, None], (1, m)),
+                                 w=prob["w"].T, **{k: np.atleast_2d(v.T) for k, v in data.items()})["f"]
+    q = model.slices()[model.quaternion_block.name]
+    start = prob["x0"]
+    f = ca.sum2(cost) + 0.5 * ca.sumsqr(X[:, 0] - start)
+    g = ca.sum1(X[q, :] ** 2).T - 1
+    solver = ca.nlpsol("smooth_ipopt", "ipopt", {"x": ca.vec(X), "f": f, "g": g},
+                       {**IPOPT_OPTIONS, "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-12})
+    sol = solver(x0=np.asarray(x_init).ravel(), lbg=0, ubg=0)
+    if not solver.stats()["success"]:
+        raise RuntimeError(f"IPOPT: {solver.stats()['return_status']}")
+    return np.array(sol["x"]).reshape(N, nx)
