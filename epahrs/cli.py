@@ -137,6 +137,9 @@ def build_parser():
     bench.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     bench.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
     bench.add_argument("--no-mag", action="store_true", help="ignore the trials' magnetometer (= --perturb nomag)")
+    bench.add_argument("--smooth", action="store_true",
+                       help="the smoothers: epahrs-smooth (the whole log as one problem) and VQF's offlineVQF, "
+                            "beside the filters epahrs and vqf")
     bench.add_argument("--acceleration", action="store_true",
                        help="score the inertial acceleration against the trials' optical positions instead")
     bench.add_argument("--perturb", metavar="CASE", help="make a case from each trial (after --resample): "

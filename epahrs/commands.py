@@ -291,14 +291,18 @@ def output_kind(path):
 
 def bench(args):
     from .evaluation import plots
-    from .evaluation.bench import ESTIMATORS, bench, format_bench
+    from .evaluation.bench import KNOWN, SMOOTHERS, bench, format_bench
     from .evaluation.data import broad_trials, read_broad
     from .outputs import write_json
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
-    unknown = [n for n in names if n not in ESTIMATORS]
+    if args.smooth:  # the smoothers beside the filters they smooth
+        if args.acceleration:
+            raise ValueError("--smooth and --acceleration: choose one")
+        names = ["epahrs", SMOOTHERS[0], "vqf", SMOOTHERS[1]]
+    unknown = [n for n in names if n not in KNOWN]
     if unknown or not names:
-        raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ESTIMATORS)}")
+        raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(KNOWN)}")
     logs = [read_broad(p) for p in broad_trials(args.data)]
     if args.acceleration:
         return _bench_acceleration(args, logs, names)

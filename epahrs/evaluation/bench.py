@@ -10,7 +10,9 @@ import numpy as np
 from ..checks import reading
 from ..config import preset
 from ..symbolic import initial
+from ..models.default import model_of, params_of
 from ..toolkit.logs import run_log, run_started
+from ..toolkit.smoother import smooth_log
 from . import acceleration, data, metrics
 from .data import group_of
 from .methods import ekf_run, make_ours
@@ -19,6 +21,10 @@ from .peers import PEERS, run_peer
 OURS = ("epahrs", "epahrs-paper")
 EKFS = ("mekf", "aekf")
 ESTIMATORS = OURS + EKFS + PEERS
+#: The acausal estimates (``epahrs bench --smooth``): epahrs's smoother
+#: (``toolkit.smoother``) and VQF's ``offlineVQF``.
+SMOOTHERS = ("epahrs-smooth", "vqf-offline")
+KNOWN = ESTIMATORS + SMOOTHERS
 GROUPS = ("all", "undisturbed", "disturbed")
 #: Noise settings of the EKFs on real data (per sample): gyro, accelerometer (with
 #: room for motion), unit magnetometer, bias drive, bias decay rate.
@@ -55,6 +61,9 @@ def estimate(name, log, engine="c", real="double", changes=None):
     :func:`config_for`)."""
     if name in OURS:
         return run_ours(log, config_for(name, log, changes), engine, real)[0][:, :4]
+    if name == "epahrs-smooth":
+        config = config_for("epahrs", log, changes)
+        return smooth_log(model_of(config), log, engine, real, params_of(config))[0][:, :4]
     if name in EKFS:
         return run_ekf_log(log, name)
     return run_peer(name, log)
@@ -85,8 +94,8 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
     ``epahrs``), with ``model_params[name]`` over its defaults; ``changes``: fields of
     the ``epahrs`` row's preset (:func:`config_for`)."""
     for name in estimators:
-        if name not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(ESTIMATORS)}")
+        if name not in KNOWN:
+            raise ValueError(f"unknown estimator {name!r}; choose from {', '.join(KNOWN)}")
     model_params = model_params or {}
     by_name = {(f"{m.name} (model)" if m.name in estimators else m.name): m for m in models}
     model_params = {label: model_params.get(m.name) for label, m in by_name.items()}
