@@ -34,6 +34,7 @@ import scipy.linalg
 
 from ..symbolic.problem import IPOPT_OPTIONS
 from .derive import SAMPLE, _depends
+from .rows import Rows
 from .solvers import retract, tangent_size
 
 #: Samples per evaluation of the per-sample Functions (a bound on the memory of one pass).
@@ -118,6 +119,8 @@ class Smoother:
         self.blocks = [(b.kind, b.size) for b in model.blocks]
         self.n = sum(tangent_size(kind, ca.SX.sym("x", size)) for kind, size in self.blocks)
         self._local, self._arrival = self._functions()
+        self._rows = {name: Rows(fn) for name, fn in (("local", self._local), ("predict", self.built["predict"]),
+                                                      ("weights", self.built["weights"]))}
 
     def _functions(self):
         model = self.model
@@ -196,16 +199,10 @@ class Smoother:
         data = dict(gyr=np.asarray(gyr, dtype=float)[1:], acc=np.asarray(acc, dtype=float)[1:], mag=mag[1:],
                     mag_ok=mag_ok[1:], dt=dt)
         h = np.asarray(h, dtype=float)
-        pred, weights = self.built["predict"], self.built["weights"]
-        w_rows, s_rows = np.empty((n - 1, len(self.model.terms))), np.empty((n - 1, max(signals.shape[1], 0)))
-        for start in range(0, n - 1, CHUNK):
-            sl = slice(start, min(n - 1, start + CHUNK))
-            m = sl.stop - sl.start
-            args = dict(x_prev=x[sl].T, s_prev=signals[sl].T, h=np.tile(h[:, None], (1, m)),
-                        p=np.tile(self.params[:, None], (1, m)), **{k: np.atleast_2d(v[sl].T) for k, v in data.items()})
-            xhat = np.array(pred.map(m)(**{k: args[k] for k in pred.name_in()})["xhat"])
-            out = weights.map(m)(xhat=xhat, **{k: args[k] for k in weights.name_in() if k != "xhat"})
-            w_rows[sl], s_rows[sl] = np.array(out["w"]).T, np.array(out["s"]).T
+        common = dict(h=h, p=self.params, x_prev=x[:-1], s_prev=signals[:-1], **data)
+        xhat = self._rows["predict"](**{k: common[k] for k in self.built["predict"].name_in()})["xhat"]
+        out = self._rows["weights"](xhat=xhat, **{k: common[k] for k in self.built["weights"].name_in() if k != "xhat"})
+        w_rows, s_rows = out["w"], out["s"]
         if outcome is not None:  # a bridged or skipped sample: its priors alone
             bad = np.asarray(outcome)[1:] != 0
             keep = np.array([is_prior(self.model, term) for term in self.model.terms])
@@ -240,20 +237,20 @@ class Smoother:
         G[0] += np.array(g0).ravel()
         cost = float(f0)
         O = np.zeros((N - 1, n, n))
-        data, h, p = prob["data"], prob["h"], self.params
+        data = prob["data"]
         for start in range(0, N - 1, CHUNK):
             sl = slice(start, min(N - 1, start + CHUNK))
             m = sl.stop - sl.start
-            out = self._local.map(m)(x=x[sl.start + 1:sl.stop + 1].T, x_prev=x[sl].T, s_prev=prob["s_prev"][sl].T,
-                                     s=prob["s"][sl].T, h=np.tile(h[:, None], (1, m)), p=np.tile(p[:, None], (1, m)),
-                                     w=prob["w"][sl].T, **{k: np.atleast_2d(v[sl].T) for k, v in data.items()})
-            cost += float(np.sum(np.array(out["f"])))
+            out = self._rows["local"](x=x[sl.start + 1:sl.stop + 1], x_prev=x[sl], s_prev=prob["s_prev"][sl],
+                                      s=prob["s"][sl], h=prob["h"], p=self.params, w=prob["w"][sl],
+                                      **{k: v[sl] for k, v in data.items()})
+            cost += float(np.sum(out["f"]))
             k = np.arange(sl.start, sl.stop)
             D[k + 1] += _blocks(out["Dc"], m, n)
             D[k] += _blocks(out["Dp"], m, n)
             O[k] = _blocks(out["O"], m, n)
-            G[k + 1] += np.array(out["gc"]).T
-            G[k] += np.array(out["gp"]).T
+            G[k + 1] += out["gc"]
+            G[k] += out["gp"]
         # ab[u + i − j, j] = H[i, j] for i ≤ j: the diagonal blocks, then the blocks
         # (k, k + 1) = O_k.
         a, b = np.triu_indices(n)
@@ -267,9 +264,10 @@ class Smoother:
         return ab, g, cost
 
 
-def _blocks(dm, m, n):
-    """The ``m`` blocks ``n × n`` of a mapped Function's output (side by side) as (m, n, n)."""
-    return np.array(dm).reshape(n, m, n).transpose(1, 0, 2)
+def _blocks(rows, m, n):
+    """The ``m`` matrices ``n × n`` of :class:`~.rows.Rows` output (each flattened column by
+    column) as (m, n, n)."""
+    return rows.reshape(m, n, n).transpose(0, 2, 1)
 
 
 def ipopt_reference(smoother, prob, x_init):
