@@ -435,8 +435,8 @@ def synthetic_log_csv(path, samples=1_000_000, rate=1000.0, seed=0):
 
 
 def batch_figures(samples=1_000_000, progress=None):
-    """What a long log costs: ``epahrs run`` on a CSV of ``samples`` (1 kHz, jitter,
-    gaps) as a subprocess (wall time, peak memory against the file's size), and the C
+    """What a long log costs: ``epahrs run`` and ``epahrs smooth`` on a CSV of ``samples``
+    (1 kHz, jitter, gaps) as subprocesses (wall time, peak memory against the file's size), and the C
     engine's batch call on its samples (``CModel.run_log``, samples/s, best of three)."""
     import subprocess
     import sys
@@ -452,24 +452,26 @@ def batch_figures(samples=1_000_000, progress=None):
         out["file_mb"] = os.path.getsize(path) / 1e6
         if progress:
             progress("log written")
-        args = ["run", "--input", path, "--output", os.path.join(tmp, "est.csv")]
-        # The command as a user runs it, reporting its own peak resident set at exit: VmHWM
-        # (kB) of its address space, not getrusage's, which keeps the parent's from before exec.
-        wrapper = ("import runpy, sys\n"
-                   f"sys.argv = ['epahrs'] + {args!r}\n"
-                   "try:\n    runpy.run_module('epahrs.cli', run_name='__main__')\n"
-                   "finally:\n    hwm = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]\n"
-                   "    print('peak_kib', hwm[0], file=sys.stderr)\n")
-        subprocess.run([sys.executable, "-m", "epahrs.cli", *args], capture_output=True, text=True,
-                       check=True)  # builds and caches the library first
-        t0 = time.perf_counter()
-        res = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True)
-        out["run_seconds"] = time.perf_counter() - t0
-        if res.returncode != 0:
-            raise RuntimeError(f"epahrs run failed:\n{res.stderr[-2000:]}")
-        out["run_peak_mb"] = int(res.stderr.rsplit("peak_kib", 1)[1].split()[0]) * 1024 / 1e6
-        if progress:
-            progress("epahrs run")
+        for command in ("run", "smooth"):
+            args = [command, "--input", path, "--output", os.path.join(tmp, f"{command}.csv")]
+            # The command as a user runs it, reporting its own peak resident set at exit: VmHWM
+            # (kB) of its address space, not getrusage's, which keeps the parent's from before exec.
+            wrapper = ("import runpy, sys\n"
+                       f"sys.argv = ['epahrs'] + {args!r}\n"
+                       "try:\n    runpy.run_module('epahrs.cli', run_name='__main__')\n"
+                       "finally:\n    hwm = [l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')]\n"
+                       "    print('peak_kib', hwm[0], file=sys.stderr)\n")
+            if command == "run":  # builds and caches the libraries first
+                subprocess.run([sys.executable, "-m", "epahrs.cli", *args[:3], "--output",
+                                os.path.join(tmp, "warm.csv")], capture_output=True, text=True, check=True)
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True)
+            out[f"{command}_seconds"] = time.perf_counter() - t0
+            if res.returncode != 0:
+                raise RuntimeError(f"epahrs {command} failed:\n{res.stderr[-2000:]}")
+            out[f"{command}_peak_mb"] = int(res.stderr.rsplit("peak_kib", 1)[1].split()[0]) * 1024 / 1e6
+            if progress:
+                progress(f"epahrs {command}")
         log = read_csv(path)
     est = make_ours(preset("default"))
     rates = []
@@ -520,6 +522,8 @@ def format_batch(r):
         f"a CSV log of {r['samples']:,} samples (1 kHz, ±5 % jitter, 1 % dropped), {r['file_mb']:.0f} MB:",
         f"  epahrs run (C engine, double): {r['run_seconds']:.2f} s wall, peak memory {r['run_peak_mb']:.0f} MB "
         f"({r['run_peak_mb'] / r['file_mb']:.1f}x the file)",
+        f"  epahrs smooth (the whole log as one problem, C engine): {r['smooth_seconds']:.2f} s wall, peak memory "
+        f"{r['smooth_peak_mb']:.0f} MB",
         f"  CModel.run_log (the rule of epahrs run, in C): {r['run_log_samples_per_s']:,.0f} samples/s"])
 
 

@@ -59,7 +59,9 @@ def make_ours(config, engine="c", real="double", lib=None):
     ``generated_c/`` (compiled unless ``lib`` is a library built from it), the paper
     model's generated into the cache."""
     model = model_of(config)
-    if engine == "c" and lib is None and model is builtin:
+    if model is not builtin:  # the paper's model: its own library, from the cache
+        lib = None
+    elif engine == "c" and lib is None:
         lib = build(builtin, real, default_source_dir())
     return make_estimator(model, engine, real, params_of(config), lib)
 

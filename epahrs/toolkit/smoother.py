@@ -37,7 +37,7 @@ from .derive import SAMPLE, _depends
 from .rows import Rows
 from .solvers import retract, tangent_size
 
-#: Samples per evaluation of the per-sample Functions (a bound on the memory of one pass).
+#: Samples per evaluation of the per-sample terms (a bound on the memory of one pass).
 CHUNK = 200_000
 
 
@@ -191,7 +191,6 @@ class Smoother:
         signals (N, ns) and reference field ``h`` on the samples (a magnetometer row of
         three NaN: none), and ``outcome`` (``toolkit.logs.run_started``'s); returns the
         problem :meth:`solve` takes."""
-        n = len(t)
         mag = np.asarray(mag, dtype=float)
         mag_ok = (~np.all(np.isnan(mag), axis=1)).astype(float)
         mag = np.where(mag_ok[:, None] > 0, mag, 0.0)
@@ -216,7 +215,8 @@ class Smoother:
         cost = np.inf
         for it in range(1, max_iter + 1):
             ab, g, cost = self._normal_equations(prob, x)
-            d = scipy.linalg.solveh_banded(ab, -g, lower=False, check_finite=False).reshape(len(x), self.n)
+            d = scipy.linalg.solveh_banded(ab, -g, overwrite_ab=True, overwrite_b=True, lower=False,
+                                           check_finite=False).reshape(len(x), self.n)
             x = self._retract_rows(x, d)
             if progress is not None:
                 progress(it, cost, float(np.abs(d).max()))
@@ -225,49 +225,40 @@ class Smoother:
         return x, it, cost
 
     def _normal_equations(self, prob, x):
-        """The banded upper form of ``H`` (``2n − 1`` superdiagonals), ``g`` and the cost."""
+        """The banded upper form of ``H`` (``2n − 1`` superdiagonals, ``ab[u + i − j, j] =
+        H[i, j]`` for ``i ≤ j``), ``g`` and the cost, written a chunk of samples at a
+        time: the diagonal blocks, then the blocks ``(k, k + 1)``."""
         N, n = len(x), self.n
         u = 2 * n - 1
         ab = np.zeros((u + 1, N * n))
-        g = np.zeros(N * n)
+        g = np.zeros((N, n))
         f0, D0, g0 = self._arrival(x[0], prob["x0"])
-        D = np.zeros((N, n, n))
-        G = np.zeros((N, n))
-        D[0] += np.array(D0)
-        G[0] += np.array(g0).ravel()
+        D0 = np.array(D0)
+        for a in range(n):
+            for b in range(a, n):
+                ab[u + a - b, b] += D0[a, b]
+        g[0] += np.array(g0).ravel()
         cost = float(f0)
-        O = np.zeros((N - 1, n, n))
         data = prob["data"]
         for start in range(0, N - 1, CHUNK):
             sl = slice(start, min(N - 1, start + CHUNK))
-            m = sl.stop - sl.start
             out = self._rows["local"](x=x[sl.start + 1:sl.stop + 1], x_prev=x[sl], s_prev=prob["s_prev"][sl],
                                       s=prob["s"][sl], h=prob["h"], p=self.params, w=prob["w"][sl],
                                       **{k: v[sl] for k, v in data.items()})
             cost += float(np.sum(out["f"]))
-            k = np.arange(sl.start, sl.stop)
-            D[k + 1] += _blocks(out["Dc"], m, n)
-            D[k] += _blocks(out["Dp"], m, n)
-            O[k] = _blocks(out["O"], m, n)
-            G[k + 1] += out["gc"]
-            G[k] += out["gp"]
-        # ab[u + i − j, j] = H[i, j] for i ≤ j: the diagonal blocks, then the blocks
-        # (k, k + 1) = O_k.
-        a, b = np.triu_indices(n)
-        cols = (np.arange(N)[:, None] * n + b[None, :])
-        ab[(u + a - b)[None, :].repeat(N, 0), cols] = D[:, a, b]
-        a2, b2 = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-        a2, b2 = a2.ravel(), b2.ravel()
-        cols2 = (np.arange(N - 1)[:, None] + 1) * n + b2[None, :]
-        ab[(u + a2 - b2 - n)[None, :].repeat(N - 1, 0), cols2] = O[:, a2, b2]
-        g[:] = G.ravel()
-        return ab, g, cost
-
-
-def _blocks(rows, m, n):
-    """The ``m`` matrices ``n × n`` of :class:`~.rows.Rows` output (each flattened column by
-    column) as (m, n, n)."""
-    return rows.reshape(m, n, n).transpose(0, 2, 1)
+            # Flattened column by column: entry (a, b) of sample j's block is column b·n + a.
+            dc, dp, o = out["Dc"], out["Dp"], out["O"]
+            for a in range(n):
+                for b in range(n):
+                    if b >= a:
+                        row = ab[u + a - b]  # block (k, k) of sample k: Dc of k, Dp of k + 1
+                        row[(sl.start + 1) * n + b:(sl.stop + 1) * n:n] += dc[:, b * n + a]
+                        row[sl.start * n + b:sl.stop * n:n] += dp[:, b * n + a]
+                    # block (k, k + 1) = O of sample k + 1, at row u + a − b − n
+                    ab[u + a - b - n, (sl.start + 1) * n + b:(sl.stop + 1) * n:n] = o[:, b * n + a]
+            g[sl.start + 1:sl.stop + 1] += out["gc"]
+            g[sl] += out["gp"]
+        return ab, g.ravel(), cost
 
 
 def ipopt_reference(smoother, prob, x_init):
