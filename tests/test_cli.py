@@ -93,8 +93,9 @@ def _after(text, marker):
 
 
 def _check_run(out):
-    # Noise-free synthetic trial: measured 0.088° (default preset, C double). A frame or
-    # sign error costs degrees; 0.11° is the measured value plus 25 %.
+    # Noise-free synthetic trial: measured 0.088° (default preset, C double), 0.096°
+    # smoothed. A frame or sign error costs degrees; 0.11° is the measured values plus
+    # 25 % and 15 %.
     assert "total " in out and _after(out, "total ") <= 0.11
 
 
@@ -136,13 +137,14 @@ def _check_compare(out):
 #: Each command with only its required arguments, what its output must show, and what
 #: must hold of the figures it prints. (``demo`` runs in
 #: test_demo_writes_table_json_and_plots with --json alone.)
-CHECKS = {"run": _check_run, "bench": _check_bench, "tune": _check_tune, "torque": _check_torque,
+CHECKS = {"run": _check_run, "smooth": _check_run, "bench": _check_bench, "tune": _check_tune, "torque": _check_torque,
           "perf": _check_perf, "compare": _check_compare}
 REQUIRED_ONLY = {
     "generate": ([], "wrote"),
     "compare": ([], "worst attitude difference, C vs IPOPT"),
     "torque": ([], "max |symbolic - python-control|"),
     "run": (["--input", "trial.hdf5"], "against the reference"),
+    "smooth": (["--input", "trial.hdf5"], "smoothed (the whole log)"),
     "bench": (["--data", "trials"], "mean all"),
     "tune": (["--data", "trials"], "best (lowest mean over the rates)"),
     "fuzz": ([], "no violation"),
@@ -182,7 +184,9 @@ def test_perf_batch_prints_the_cost_of_a_long_log(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     data = json.loads((tmp_path / "b.json").read_text())
     assert 19_000 < data["samples"] < 20_000 and data["run_seconds"] > 0 and data["run_peak_mb"] > 0
+    assert data["smooth_seconds"] > 0 and data["smooth_peak_mb"] > 0
     assert f"{data['run_log_samples_per_s']:,.0f} samples/s" in res.stdout
+    assert f"{data['smooth_seconds']:.2f} s wall, peak memory {data['smooth_peak_mb']:.0f} MB" in res.stdout
 
 
 def test_run_and_bench_take_a_model(tmp_path):

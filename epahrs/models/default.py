@@ -179,8 +179,9 @@ def make(name="epahrs", closed_form=True, joint=False):
     if closed_form:
         m.register_step(closed_form)
     # The smoother holds the signals of a forward pass: the low-pass in N carries that
-    # pass's attitude, so it takes the accelerometer as sampled (docs/smoothing.md).
-    m.smoothing({"acc_lowpass_tau": math.inf})
+    # pass's attitude, so it takes the accelerometer as sampled; its time constants, the
+    # best of a grid on BROAD (docs/smoothing.md).
+    m.smoothing({"acc_lowpass_tau": math.inf, "tau_acc": 3.2, "tau_mag": 30.0})
     for preset_name, config in PRESETS.items():  # the defaults are the default preset
         if preset_name != "default" and config.joint_accel == joint:
             m.preset(preset_name, {par.name: getattr(config, par.name) for par in m.parameters})
