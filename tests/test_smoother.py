@@ -85,8 +85,8 @@ def test_gauss_newton_is_ipopt_on_a_short_log(which):
 
 def test_the_smoother_beats_the_filter_on_the_simulator():
     """60 s of turning and accelerating with sensor noise (no bias), the default preset:
-    the filter's attitude errs by 0.827° RMS after 5 s, the smoother's by 0.635°
-    (measured, 0.77×); the bound is 0.85 × the filter's."""
+    the filter's attitude errs by 0.827° RMS after 5 s, the smoother's by 0.310°
+    (measured, 0.37×); the bound is 0.45 × the filter's."""
     rec = _recording(60.0, seed=3)
     est = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
     est.init(acc=rec.acc[0], mag=rec.mag[0])
@@ -97,7 +97,8 @@ def test_the_smoother_beats_the_filter_on_the_simulator():
         return math.degrees(float(np.sqrt(np.mean(np.square(err)))))
 
     filt, smooth = rms(x[:, :4]), rms(xs[:, :4])
-    assert smooth <= 0.85 * filt, (filt, smooth)
+    print(f"filter {filt:.3f}°, smoother {smooth:.3f}°")
+    assert smooth <= 0.45 * filt, (filt, smooth)
 
 
 def test_estimator_smooth_is_the_c_engine_smoothed():
