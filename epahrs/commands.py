@@ -248,7 +248,7 @@ def run(args, smooth=False):
     lib = build(model, args.real, default_source_dir()) if args.model is None and not paper and args.engine == "c" \
         else None
     if smooth:
-        from .toolkit.smoother import smooth_log
+        from .toolkit.logs import smooth_log
 
         x, signals, outcome, _ = smooth_log(model, log, args.engine, args.real, params, series=csv_series(model),
                                             lib=lib)

@@ -15,8 +15,8 @@ from epahrs.config import preset
 from epahrs.evaluation.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
-from epahrs.toolkit.logs import make_estimator
-from epahrs.toolkit.smoother import Smoother, ipopt_reference, smooth_started
+from epahrs.toolkit.logs import make_estimator, smooth_started
+from epahrs.toolkit.smoother import Smoother, ipopt_reference
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RATE = 100.0
@@ -103,12 +103,13 @@ def test_the_smoother_beats_the_filter_on_the_simulator():
 
 def test_estimator_smooth_is_the_c_engine_smoothed():
     """``Estimator.smooth`` (its Python forward pass) and the smoother from the C
-    engine's forward pass: the same smoothed estimates (measured 1e-13)."""
+    engine's forward pass: the same smoothed estimates, each converged to 1e-9
+    (measured 6.8e-10)."""
     rec = _recording(3.0)
     py = Estimator(preset("default", frame="ENU")).init(acc=rec.acc[0], mag=rec.mag[0])
     run = py.smooth(rec.t[:200], rec.gyr[:200], rec.acc[:200], rec.mag[:200])
     c = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
     c.init(acc=rec.acc[0], mag=rec.mag[0])
     xs = smooth_started(c, rec.t[:200], rec.gyr[:200], rec.acc[:200], rec.mag[:200])[0]
-    assert np.abs(run.x - xs).max() <= 1e-10
+    assert np.abs(run.x - xs).max() <= 5e-9
     assert run["linear"].shape == (200, 3) and run["bias"].shape == (200, 3)

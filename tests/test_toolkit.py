@@ -390,15 +390,15 @@ def test_model_c_refuses_bad_input_and_keeps_its_state(real):
 
 def test_the_builtin_problem_declared_with_the_public_api():
     """The Huber example with its threshold out of reach is the built-in per-sample
-    problem written with the public API: on the same prediction and sample its IPOPT
-    optimum is the built-in IPOPT's (``problem.ipopt_solver`` on the built-in's weights
-    after the start-up ramp)."""
+    problem with the acceleration jointly with the tilt (the paper's model) written with
+    the public API: on the same prediction and sample its IPOPT optimum is the reference
+    IPOPT's (``reference.problem.ipopt_solver`` on the weights after the start-up ramp)."""
     from epahrs.config import preset
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
     dt, h = 0.01, np.array([0.0, 0.5, -0.866])
     est = ModelEstimator(model, "ipopt", {"huber_acc": 1e9, "tau_acc": 0.05, "tau_mag": 0.2})
-    cfg = preset("default", tau_acc=0.05, tau_mag=0.2)
+    cfg = preset("default", tau_acc=0.05, tau_mag=0.2, joint_accel=True)
     w = np.array(nominal_problem_function()(dt, runtime_vector(cfg, h))).ravel()
     builtin = problem.ipopt_solver()
     rng = np.random.default_rng(5)

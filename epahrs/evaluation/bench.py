@@ -11,8 +11,7 @@ from ..checks import reading
 from ..config import preset
 from ..symbolic import initial
 from ..models.default import model_of, params_of
-from ..toolkit.logs import run_log, run_started
-from ..toolkit.smoother import smooth_log
+from ..toolkit.logs import run_log, run_started, smooth_log
 from . import acceleration, data, metrics
 from .data import group_of
 from .methods import ekf_run, make_ours

@@ -41,3 +41,25 @@ long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const dou
     }
     return bad;
 }
+
+/* The outputs (EPAHRS_OUTPUTS, each by its getter) at n estimates x (rows of EPAHRS_NX)
+ * with the field h: rows of EPAHRS_NOUT into out, the outputs in their order. */
+long epahrs_batch_outputs(const epahrs_config *c, const epahrs_real *h, long n, const epahrs_real *x,
+                          epahrs_real *out);
+long epahrs_batch_outputs(const epahrs_config *c, const epahrs_real *h, long n, const epahrs_real *x,
+                          epahrs_real *out) {
+    epahrs_state s;
+    long k;
+    size_t at;
+    memset(&s, 0, sizeof s);
+    memcpy(s.h, h, sizeof s.h);
+    for (k = 0; k < n; ++k) {
+        memcpy(s.x, x + (size_t)EPAHRS_NX * (size_t)k, sizeof s.x);
+        at = (size_t)EPAHRS_NOUT * (size_t)k;
+#define EPAHRS_GET(name, size) epahrs_get_##name(&s, c, out + at); at += size;
+        EPAHRS_OUTPUTS(EPAHRS_GET)
+#undef EPAHRS_GET
+    }
+    (void)c, (void)out, (void)at;
+    return n;
+}

@@ -173,10 +173,13 @@ def _sources(model):
         scatter.append(f"    memcpy(sig + {start}, s_post + {at}, {size} * sizeof *sig);")
         at += size
     signals = ", ".join(f"{g.name} ({g.size})" for g in model.signals) or "none"
+    outputs = ", ".join(f"{o.name} ({o.size})" for o in model.outputs) or "none"
+    output_list = " ".join(f"X({o.name}, {o.size})" for o in model.outputs)
     subst = dict(
         libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
         blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
-        ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals, nc_alloc=max(staged.nc, 1), nc=staged.nc,
+        ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals, outputs=outputs, output_list=output_list,
+        nout=sum(o.size for o in model.outputs), nc_alloc=max(staged.nc, 1), nc=staged.nc,
         bench_settings="    config.start_time = 0; /* tracking: no start-up ramp */" if any(
             par.name == "start_time" for par in params) else "",
         nk_alloc=max(staged.nk, 1), npost_alloc=max(n_post, 1), scatter_post="\n".join(scatter),

@@ -19,9 +19,10 @@ import dataclasses
 import casadi as ca
 import numpy as np
 
-from ..checks import check_dt, check_sample, check_vector, finite_with_unit
+from ..checks import check_dt, check_sample, check_vector, finite_with_unit, reading
 from ..symbolic.problem import IPOPT_OPTIONS, iterate
 from .derive import why_singular
+from .smoother import smooth_pass
 
 SOLVERS = ("ipopt", "embedded")
 
@@ -87,6 +88,40 @@ def run_updates(est, gyr, acc, mag, dt, progress=None):
             progress(i + 1)
     blocks = {name: x[:, sl] for name, sl in model.slices().items()}
     return Run(x, blocks, signals, prediction, iterations, est.output_rows(x))
+
+
+def run_rule(est, t, gyr, acc, mag, progress=None, signals=()):
+    """Samples 1… of a stream through a started estimator by the rule of ``epahrs run``
+    (``toolkit.logs.run_started``, which adds the outputs): updated, else bridged by
+    the gyro, else skipped; in C where the estimator has it (``CModel.run_log``).
+    Returns ``(x, {signal: (N, size)}, outcome)``."""
+    if hasattr(est, "run_log"):
+        return est.run_log(t, gyr, acc, mag, progress, signals)
+    n = len(t)
+    x = np.empty((n, len(est.estimate)))
+    kept = {name: np.empty((n, len(est.signal(name)))) for name in signals}
+    outcome = np.zeros(n, np.int8)
+    x[0] = est.estimate
+    for name in signals:
+        kept[name][0] = est.signal(name)
+    last = 0  # the last sample accepted: dt is the time since it
+    for k in range(1, n):
+        dt = t[k] - t[last]
+        try:
+            x[k] = est.update(gyr[k], acc[k], reading(mag[k]), dt)
+            last = k
+        except ValueError:
+            try:
+                x[k] = est.propagate(gyr[k], dt)
+                outcome[k], last = 1, k
+            except ValueError:
+                x[k], outcome[k] = x[k - 1], 2
+        for name in signals:
+            kept[name][k] = est.signal(name)
+        if progress is not None and k % 5000 == 0:
+            progress(k)
+    return x, kept, outcome
+
 
 
 class ModelEstimator:
@@ -228,13 +263,10 @@ class ModelEstimator:
         (``init`` on it): a :class:`Run` of the smoothed estimates, the signals of the
         forward pass and the outputs of the smoothed estimates. ``mag`` rows of three NaN:
         no magnetometer."""
-        from .smoother import smooth_started
-
-        series = [g.name for g in self.model.signals] + [out.name for out in self.model.outputs]
-        x, kept, outcome, _ = smooth_started(self, t, gyr, acc, mag, series, progress)
-        blocks = {name: x[:, sl] for name, sl in self.slices.items()}
-        return Run(x, blocks, {g.name: kept[g.name] for g in self.model.signals}, None, np.zeros(len(x), dtype=int),
-                   {out.name: kept[out.name] for out in self.model.outputs})
+        x, signals, outcome = run_rule(self, t, gyr, acc, mag, signals=[g.name for g in self.model.signals])
+        xs = smooth_pass(self.model, self.params, t, gyr, acc, mag, x, signals, self.h, outcome, progress=progress)
+        blocks = {name: xs[:, sl] for name, sl in self.slices.items()}
+        return Run(xs, blocks, signals, None, np.zeros(len(xs), dtype=int), self.output_rows(xs))
 
     def block(self, name):
         """The current estimate of block ``name``."""

@@ -111,7 +111,8 @@ class CModel(CApi):
         for out in model.outputs:
             self._fn(f"get_{out.name}").argtypes = [st, cf, vec]
             self._fn(f"get_{out.name}").restype = None
-        self._state_type = State_
+        self._fn("batch_outputs").argtypes = [cf, arr, ctypes.c_long, arr, arr]
+        self._fn("batch_outputs").restype = ctypes.c_long
         self.state, self.c_config = State_(), Config_()
         values = self.params = model.param_vector(params)
         for p, v in zip(model.parameters, values):
@@ -198,23 +199,23 @@ class CModel(CApi):
 
     def output_rows(self, x, names=None):
         """``{name: (N, size)}``: the outputs ``names`` (default: all) at the estimates
-        ``x`` (N rows), each row through its C getter with this state's field."""
+        ``x`` (N rows) with this state's field, through the getters in one C call
+        (``NAME_batch_outputs``)."""
         sizes = {out.name: out.size for out in self.model.outputs}
         names = sorted(sizes) if names is None else names
         for name in names:
             if name not in sizes:
                 raise ValueError(f"model {self.model.name!r} has no output {name!r}: {sorted(sizes)}")
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        state = self._state_type()
-        state.h[:] = self.state.h[:]
-        rows = {name: np.empty((len(x), sizes[name])) for name in names}
-        bufs = {name: (self.c_real * sizes[name])() for name in names}
-        for i, row in enumerate(x):
-            state.x[:] = row.tolist()
-            for name in names:
-                self._fn(f"get_{name}")(state, self.c_config, bufs[name])
-                rows[name][i] = bufs[name][:]
-        return rows
+        x = np.ascontiguousarray(np.atleast_2d(np.asarray(x, dtype=float)), dtype=self.dtype)
+        out = np.empty((len(x), max(sum(sizes.values()), 1)), self.dtype)
+        if sizes:
+            self._fn("batch_outputs")(self.c_config, np.ascontiguousarray(self.state.h[:], dtype=self.dtype),
+                                      len(x), x, out)
+        rows, at = {}, 0
+        for o in self.model.outputs:
+            rows[o.name] = out[:, at:at + o.size].astype(float)
+            at += o.size
+        return {name: rows[name] for name in names}
 
     def signal(self, name):
         """``NAME_get_<name>`` of a signal."""

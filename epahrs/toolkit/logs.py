@@ -6,8 +6,9 @@ import numpy as np
 
 from ..checks import reading
 from ..outputs import atomic_open
-from .estimator import ModelEstimator
+from .estimator import ModelEstimator, run_rule
 from .loader import CModel
+from .smoother import smooth_pass
 
 
 def make_estimator(model, engine="c", real="double", params=None, lib=None):
@@ -32,39 +33,9 @@ def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
     0 updated, 1 bridged, 2 skipped; row 0 the start. The outputs are computed from
     ``x`` after the run."""
     outputs = [name for name in signals if name in {out.name for out in est.model.outputs}] if signals else []
-    x, kept, outcome = _run_rule(est, t, gyr, acc, mag, progress, [n for n in signals if n not in outputs])
+    x, kept, outcome = run_rule(est, t, gyr, acc, mag, progress, [n for n in signals if n not in outputs])
     if outputs:
         kept.update(est.output_rows(x, outputs))
-    return x, kept, outcome
-
-
-def _run_rule(est, t, gyr, acc, mag, progress, signals):
-    """:func:`run_started` without the outputs."""
-    if hasattr(est, "run_log"):
-        return est.run_log(t, gyr, acc, mag, progress, signals)
-    n = len(t)
-    x = np.empty((n, len(est.estimate)))
-    kept = {name: np.empty((n, len(est.signal(name)))) for name in signals}
-    outcome = np.zeros(n, np.int8)
-    x[0] = est.estimate
-    for name in signals:
-        kept[name][0] = est.signal(name)
-    last = 0  # the last sample accepted: dt is the time since it
-    for k in range(1, n):
-        dt = t[k] - t[last]
-        try:
-            x[k] = est.update(gyr[k], acc[k], reading(mag[k]), dt)
-            last = k
-        except ValueError:
-            try:
-                x[k] = est.propagate(gyr[k], dt)
-                outcome[k], last = 1, k
-            except ValueError:
-                x[k], outcome[k] = x[k - 1], 2
-        for name in signals:
-            kept[name][k] = est.signal(name)
-        if progress is not None and k % 5000 == 0:
-            progress(k)
     return x, kept, outcome
 
 
@@ -75,6 +46,32 @@ def run_log(model, log, engine="c", real="double", params=None, progress=None, s
     est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
     est.init(acc=log.acc[0], mag=reading(log.mag[0]))
     return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
+
+
+def smooth_log(model, log, engine="c", real="double", params=None, progress=None, series=(), lib=None, tol=1e-9,
+               max_iter=20):
+    """The whole ``log`` smoothed by :func:`smooth_started` from the model's estimator
+    (:func:`make_estimator`: ``engine``, ``real``, ``params`` over the log's frame,
+    ``lib``) started on sample 0."""
+    est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
+    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
+    return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter)
+
+
+def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20):
+    """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
+    engine): the forward pass by the rule of ``epahrs run`` (:func:`run_started`; row 0
+    the start), then ``toolkit.smoother.smooth_pass`` with ``est``'s parameters.
+    Returns ``(x, {name: (N, size)}, outcome, x_filter)``: the smoothed estimates
+    (N, nx), the signals of the forward pass and the outputs of the smoothed estimates
+    named in ``series``, the forward pass's outcome and estimates."""
+    model = est.model
+    x, signals, outcome = run_started(est, t, gyr, acc, mag, signals=[g.name for g in model.signals])
+    xs = smooth_pass(model, est.params, t, gyr, acc, mag, x, signals, est.h, outcome, tol, max_iter, progress)
+    outputs = [n for n in series if n in {out.name for out in model.outputs}]
+    kept = {n: signals[n] for n in series if n not in outputs}
+    kept.update(est.output_rows(xs, outputs) if outputs else {})
+    return xs, kept, outcome, x
 
 
 def refusal(model, log, x, k, params=None):

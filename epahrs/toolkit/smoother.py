@@ -39,6 +39,8 @@ from .solvers import retract, tangent_size
 
 #: Samples per evaluation of the per-sample terms (a bound on the memory of one pass).
 CHUNK = 200_000
+#: Most halvings of a Gauss-Newton step that does not lower the cost.
+HALVINGS = 12
 
 
 def is_prior(model, term):
@@ -63,47 +65,24 @@ def time_constant_factor(model, term):
     return lambda w: w * c * w / (1 + c * w)
 
 
-def smooth_log(model, log, engine="c", real="double", params=None, progress=None, series=(), lib=None, tol=1e-9,
-               max_iter=20):
-    """The whole ``log`` smoothed by :func:`smooth_started` from the model's estimator
-    (``toolkit.logs.make_estimator``: ``engine``, ``real``, ``params`` over the log's
-    frame, ``lib``) started on sample 0."""
-    from ..checks import reading
-    from .logs import make_estimator
-
-    params = {"frame": log.frame, **(params or {})}
-    est = make_estimator(model, engine, real, params, lib)
-    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
-    return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter)
-
-
-def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20):
-    """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
-    engine): the forward pass by the rule of ``epahrs run`` (``toolkit.logs.run_started``;
-    row 0 the start), then :meth:`Smoother.solve` from it (``progress(iteration, cost,
-    largest step)``) with ``est``'s parameters. Returns ``(x, {name: (N, size)},
-    outcome, x_filter)``: the smoothed estimates (N, nx), the signals of the forward pass
-    and the outputs of the smoothed estimates named in ``series``, the forward pass's
-    outcome and estimates."""
-    from .logs import run_started
-
-    model = est.model
+def smooth_pass(model, params, t, gyr, acc, mag, x, signals, h, outcome=None, tol=1e-9, max_iter=20,
+                progress=None):
+    """The samples ``0 … N−1`` smoothed from a forward pass of the model's estimator
+    with the runtime vector ``params``: its estimates ``x`` (N, nx), signals ``{name:
+    (N, size)}`` (every signal), reference field ``h`` and ``outcome`` (the rule of
+    ``epahrs run``, ``toolkit.logs.run_started``); :meth:`Smoother.solve` from ``x``
+    (``progress(iteration, cost, largest step)``). Returns the smoothed ``x``."""
     names = [g.name for g in model.signals]
-    x, signals, outcome = run_started(est, t, gyr, acc, mag, signals=names)
     stacked = np.column_stack([signals[n] for n in names]) if names else np.zeros((len(x), 0))
-    smoother = Smoother(model, vector=est.params)
-    prob = smoother.problem(t, gyr, acc, mag, x, stacked, est.h, outcome)
-    xs = smoother.solve(prob, x, tol, max_iter, progress)[0]
-    outputs = [n for n in series if n in {out.name for out in model.outputs}]
-    kept = {n: signals[n] for n in series if n not in outputs}
-    kept.update(est.output_rows(xs, outputs) if outputs else {})
-    return xs, kept, outcome, x
+    smoother = Smoother(model, vector=params)
+    prob = smoother.problem(t, gyr, acc, mag, x, stacked, h, outcome)
+    return smoother.solve(prob, x, tol, max_iter, progress)[0]
 
 
 class Smoother:
     """The smoother of ``model`` with the parameters ``params`` (``{name: value}`` over
     the defaults) or the runtime vector ``vector``, then the model's ``smoothing`` over
-    them: :meth:`problem` from a forward pass, then :meth:`solve` (:func:`smooth_started`
+    them: :meth:`problem` from a forward pass, then :meth:`solve` (:func:`smooth_pass`
     runs both)."""
 
     def __init__(self, model, params=None, vector=None):
@@ -119,7 +98,8 @@ class Smoother:
         self.blocks = [(b.kind, b.size) for b in model.blocks]
         self.n = sum(tangent_size(kind, ca.SX.sym("x", size)) for kind, size in self.blocks)
         self._local, self._arrival = self._functions()
-        self._rows = {name: Rows(fn) for name, fn in (("local", self._local), ("predict", self.built["predict"]),
+        self._rows = {name: Rows(fn) for name, fn in (("local", self._local), ("cost", self._cost),
+                                                      ("predict", self.built["predict"]),
                                                       ("weights", self.built["weights"]))}
 
     def _functions(self):
@@ -210,19 +190,39 @@ class Smoother:
 
     def solve(self, prob, x_init, tol=1e-10, max_iter=20, progress=None):
         """Gauss-Newton from ``x_init`` (N, nx) until the largest step component is below
-        ``tol``; returns ``(x (N, nx), iterations, cost)``."""
+        ``tol``, each step halved until the cost decreases (at most :data:`HALVINGS`
+        times); returns ``(x (N, nx), iterations, cost)``."""
         x = np.array(x_init, dtype=float)
         cost = np.inf
         for it in range(1, max_iter + 1):
             ab, g, cost = self._normal_equations(prob, x)
             d = scipy.linalg.solveh_banded(ab, -g, overwrite_ab=True, overwrite_b=True, lower=False,
                                            check_finite=False).reshape(len(x), self.n)
-            x = self._retract_rows(x, d)
+            full = float(np.abs(d).max())
+            for _ in range(HALVINGS):
+                x_new = self._retract_rows(x, d)
+                new = self.cost(prob, x_new)
+                if new <= cost * (1 + 1e-9) or full < tol:  # a rise beyond rounding: halve
+                    break
+                d *= 0.5
+            x = x_new
             if progress is not None:
-                progress(it, cost, float(np.abs(d).max()))
-            if np.abs(d).max() < tol:
+                progress(it, new, full)
+            if full < tol:
                 break
         return x, it, cost
+
+    def cost(self, prob, x):
+        """The smoother's cost at ``x`` (N, nx)."""
+        N = len(x)
+        f0 = float(self._arrival(x[0], prob["x0"])[0])
+        data = prob["data"]
+        for start in range(0, N - 1, CHUNK):
+            sl = slice(start, min(N - 1, start + CHUNK))
+            f0 += float(np.sum(self._rows["cost"](x=x[sl.start + 1:sl.stop + 1], x_prev=x[sl], s_prev=prob["s_prev"][sl],
+                                                  s=prob["s"][sl], h=prob["h"], p=self.params, w=prob["w"][sl],
+                                                  **{k: v[sl] for k, v in data.items()})["f"]))
+        return f0
 
     def _normal_equations(self, prob, x):
         """The banded upper form of ``H`` (``2n − 1`` superdiagonals, ``ab[u + i − j, j] =

@@ -23,6 +23,9 @@ typedef double epahrs_real;
 
 #define EPAHRS_NX 7 /* size of the state: q (4), acceleration (3) */
 #define EPAHRS_NS 23 /* size of the signals (states with a rule, not solved for): hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3) */
+#define EPAHRS_NOUT 6 /* size of the outputs (derived from the estimate by their getters): linear (3), gravity (3) */
+/* The outputs as X(name, size), for code that visits each getter. */
+#define EPAHRS_OUTPUTS(X) X(linear, 3) X(gravity, 3)
 
 /* Status codes of the functions below. On any error the state is unchanged. */
 enum {
