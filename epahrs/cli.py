@@ -121,6 +121,10 @@ def build_parser():
         run.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
         run.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
         run.add_argument("--no-mag", action="store_true", help="ignore the log's magnetometer (6D: heading from the gyro)")
+        if name == "smooth":
+            run.add_argument("--window", type=_factor, metavar="N",
+                             help="a moving horizon of N samples (each estimate from a window ending at most N/4 "
+                                  "samples after it) instead of the whole log")
         run.set_defaults(func=func)
     from .evaluation.bench import ESTIMATORS
 

@@ -251,7 +251,7 @@ def run(args, smooth=False):
         from .toolkit.logs import smooth_log
 
         x, signals, outcome, _ = smooth_log(model, log, args.engine, args.real, params, series=csv_series(model),
-                                            lib=lib)
+                                            lib=lib, window=args.window)
     else:
         x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_series(model), lib)
     bar.close()

@@ -113,3 +113,21 @@ def test_estimator_smooth_is_the_c_engine_smoothed():
     xs = smooth_started(c, rec.t[:200], rec.gyr[:200], rec.acc[:200], rec.mag[:200])[0]
     assert np.abs(run.x - xs).max() <= 5e-9
     assert run["linear"].shape == (200, 3) and run["bias"].shape == (200, 3)
+
+
+def test_the_window_is_the_whole_log_at_its_length_and_each_window_is_ipopts():
+    """The moving horizon (``Smoother.solve_windows``): a window of the log's length
+    is the whole-log solution (the same call); with 120 samples each window's problem
+    (the filter's estimate as its arrival cost) solved, and the last window's estimates
+    against IPOPT's on that window: measured 4.6e-14 (bound 1e-8)."""
+    rec = _recording(3.0)
+    smoother, prob, x = _problem(model, {**params_of(preset("default", frame="ENU")), "frame": "ENU"}, rec, 300)
+    whole = smoother.solve(prob, x, tol=1e-12, max_iter=50)[0]
+    assert np.array_equal(smoother.solve_windows(prob, x, 300, tol=1e-12, max_iter=50), whole)
+    moving = smoother.solve_windows(prob, x, 120, tol=1e-12, max_iter=50)
+    last = smoother.window(prob, x, 180, 299)
+    ref = ipopt_reference(smoother, last, x[180:300])
+    worst = np.abs(moving[270:] - _same_sign(moving[270:], ref[90:], slice(0, 4))).max()
+    print(f"window: the last 30 samples against IPOPT {worst:.1e}")
+    assert worst <= 1e-8
+    assert np.abs(moving - whole).max() > 1e-6  # a window sees less than the whole log

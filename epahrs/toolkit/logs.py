@@ -49,25 +49,26 @@ def run_log(model, log, engine="c", real="double", params=None, progress=None, s
 
 
 def smooth_log(model, log, engine="c", real="double", params=None, progress=None, series=(), lib=None, tol=1e-9,
-               max_iter=20):
+               max_iter=20, window=None):
     """The whole ``log`` smoothed by :func:`smooth_started` from the model's estimator
     (:func:`make_estimator`: ``engine``, ``real``, ``params`` over the log's frame,
     ``lib``) started on sample 0."""
     est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
     est.init(acc=log.acc[0], mag=reading(log.mag[0]))
-    return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter)
+    return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter, window)
 
 
-def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20):
+def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20, window=None):
     """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
     engine): the forward pass by the rule of ``epahrs run`` (:func:`run_started`; row 0
-    the start), then ``toolkit.smoother.smooth_pass`` with ``est``'s parameters.
+    the start), then ``toolkit.smoother.smooth_pass`` with ``est``'s parameters (``window``:
+    the moving horizon of that many samples, ``Smoother.solve_windows``).
     Returns ``(x, {name: (N, size)}, outcome, x_filter)``: the smoothed estimates
     (N, nx), the signals of the forward pass and the outputs of the smoothed estimates
     named in ``series``, the forward pass's outcome and estimates."""
     model = est.model
     x, signals, outcome = run_started(est, t, gyr, acc, mag, signals=[g.name for g in model.signals])
-    xs = smooth_pass(model, est.params, t, gyr, acc, mag, x, signals, est.h, outcome, tol, max_iter, progress)
+    xs = smooth_pass(model, est.params, t, gyr, acc, mag, x, signals, est.h, outcome, tol, max_iter, progress, window)
     outputs = [n for n in series if n in {out.name for out in model.outputs}]
     kept = {n: signals[n] for n in series if n not in outputs}
     kept.update(est.output_rows(xs, outputs) if outputs else {})

@@ -66,16 +66,19 @@ def time_constant_factor(model, term):
 
 
 def smooth_pass(model, params, t, gyr, acc, mag, x, signals, h, outcome=None, tol=1e-9, max_iter=20,
-                progress=None):
+                progress=None, window=None):
     """The samples ``0 … N−1`` smoothed from a forward pass of the model's estimator
     with the runtime vector ``params``: its estimates ``x`` (N, nx), signals ``{name:
     (N, size)}`` (every signal), reference field ``h`` and ``outcome`` (the rule of
     ``epahrs run``, ``toolkit.logs.run_started``); :meth:`Smoother.solve` from ``x``
-    (``progress(iteration, cost, largest step)``). Returns the smoothed ``x``."""
+    (``progress(iteration, cost, largest step)``), or with ``window`` the moving
+    horizon of :meth:`Smoother.solve_windows`. Returns the smoothed ``x``."""
     names = [g.name for g in model.signals]
     stacked = np.column_stack([signals[n] for n in names]) if names else np.zeros((len(x), 0))
     smoother = Smoother(model, vector=params)
     prob = smoother.problem(t, gyr, acc, mag, x, stacked, h, outcome)
+    if window is not None:
+        return smoother.solve_windows(prob, x, window, tol, max_iter)
     return smoother.solve(prob, x, tol, max_iter, progress)[0]
 
 
@@ -211,6 +214,36 @@ class Smoother:
             if full < tol:
                 break
         return x, it, cost
+
+    @staticmethod
+    def window(prob, x, first, last):
+        """The problem of the samples ``first … last`` (inclusive) of ``prob``, its
+        arrival cost at the forward pass's estimate ``x[first]``."""
+        return dict(data={k: v[first:last] for k, v in prob["data"].items()}, w=prob["w"][first:last],
+                    s_prev=prob["s_prev"][first:last], s=prob["s"][first:last], x0=np.array(x[first]), h=prob["h"])
+
+    def solve_windows(self, prob, x, window, tol=1e-10, max_iter=20):
+        """The moving-horizon estimate (DESIGN §14): windows of ``window`` samples, each
+        with the forward pass's estimate at its first sample as the arrival cost, ending
+        every ``window // 4`` samples (and at the last); each sample's estimate is that of
+        the first window that ends at or after it, so it uses at most ``window // 4 − 1``
+        samples after it. ``window ≥ N``: the whole log, :meth:`solve`."""
+        n = len(x)
+        if window < 2:
+            raise ValueError(f"window must be at least 2 samples, got {window}")
+        if window >= n:
+            return self.solve(prob, x, tol, max_iter)[0]
+        stride = max(1, window // 4)
+        ends = list(range(window - 1, n, stride))
+        if ends[-1] != n - 1:
+            ends.append(n - 1)
+        out, done = np.array(x, dtype=float), -1
+        for last in ends:
+            first = last - window + 1
+            xs = self.solve(self.window(prob, x, first, last), x[first:last + 1], tol, max_iter)[0]
+            out[done + 1:last + 1] = xs[done + 1 - first:]
+            done = last
+        return out
 
     def cost(self, prob, x):
         """The smoother's cost at ``x`` (N, nx)."""
