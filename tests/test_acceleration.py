@@ -103,7 +103,7 @@ def test_the_estimated_acceleration_is_what_its_attitude_allows():
 
 def test_a_rotation_only_motion_gives_a_zero_estimate():
     """Turning without translation, noise-free: the estimated acceleration is zero to
-    rounding (measured 1.4e-14 m/s²)."""
+    rounding (measured 1.9e-14 m/s²)."""
     rec = simulate(_turning, lambda t: np.zeros(3), 20.0, RATE,
                    noise=Noise(gyr=0, acc=0, mag=0, bias0=(0, 0, 0), bias_drive=0), frame="ENU")
     assert np.abs(_run_c(rec)["acceleration"]).max() <= 1e-12
