@@ -90,6 +90,19 @@ def torque_source_dir():
     return out
 
 
+def cached_source(stem, text):
+    """``text`` written once into the cache's build folder as ``STEM_HASH.c`` (by its
+    content's hash, atomically); returns the path."""
+    folder = os.path.join(cache_dir(), "build")
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, f"{stem}_{hashlib.sha256(text.encode()).hexdigest()[:16]}.c")
+    if not os.path.isfile(path):
+        with open(path + f".{os.getpid()}.tmp", "w") as out:
+            out.write(text)
+        os.replace(path + f".{os.getpid()}.tmp", path)
+    return path
+
+
 def _compile(files, flags, tag, build_dir, headers=()):
     """Compile ``files`` into a shared library named by the sources' hash (cached)."""
     digest = hashlib.sha256(" ".join(flags).encode())

@@ -13,7 +13,7 @@ import os
 import numpy as np
 
 from ..codegen.generate import c_prefixed
-from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir, checkout_folder, package_digest
+from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir, cached_source, checkout_folder, package_digest
 from .codegen import generate, sources
 from .estimator import run_updates
 
@@ -57,13 +57,7 @@ def build(model, real="double", src=None):
     name = model.name
     with open(BATCH_SOURCE) as fh:
         text = c_prefixed(fh.read(), name)
-    folder = os.path.join(cache_dir(), "build")
-    os.makedirs(folder, exist_ok=True)
-    batch = os.path.join(folder, f"{name}_batch_{hashlib.sha256(text.encode()).hexdigest()[:16]}.c")
-    if not os.path.isfile(batch):
-        with open(batch + f".{os.getpid()}.tmp", "w") as out:
-            out.write(text)
-        os.replace(batch + f".{os.getpid()}.tmp", batch)
+    batch = cached_source(f"{name}_batch", text)
     files = [os.path.join(src, "src", f"{name}.c"), os.path.join(src, "src", f"{name}_kernels_{real}.c"), batch]
     flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":

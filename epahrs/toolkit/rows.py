@@ -10,13 +10,11 @@ each input is an (N, size) array, or one row for every sample (stride 0).
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 
 import casadi as ca
 import numpy as np
 
-from ..codegen.loader import _compile, cache_dir
+from ..codegen.loader import _compile, cached_source
 
 _LOOP = """
 int {name}_rows(long n, const casadi_real **in, const long *in_stride, casadi_real **out, const long *out_stride,
@@ -56,13 +54,7 @@ class Rows:
         gen.add(fn)
         text = gen.dump() + _LOOP.format(name=name, sz_arg=max(fn.sz_arg(), 1), sz_res=max(fn.sz_res(), 1),
                                          n_in=fn.n_in(), n_out=fn.n_out())
-        folder = os.path.join(cache_dir(), "build")
-        os.makedirs(folder, exist_ok=True)
-        path = os.path.join(folder, f"{name}_rows_{hashlib.sha256(text.encode()).hexdigest()[:16]}.c")
-        if not os.path.isfile(path):
-            with open(path + f".{os.getpid()}.tmp", "w") as out:
-                out.write(text)
-            os.replace(path + f".{os.getpid()}.tmp", path)
+        path = cached_source(f"{name}_rows", text)
         self._lib = ctypes.CDLL(_compile([path], ["-O2", "-w"], f"{name}_rows", None))
         self._fn = getattr(self._lib, f"{name}_rows")
         self._fn.restype = ctypes.c_int
