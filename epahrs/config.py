@@ -31,6 +31,9 @@ class _ConfigMethods:
         """Raise ``ValueError`` naming the first field out of range."""
         for p in PARAMETERS:
             p.check(getattr(self, p.name))
+        if self.prediction != "gyro" and not self.joint_accel:
+            raise ValueError(f"Config.prediction {self.prediction!r}: the spline predicts the whole state [q, a] "
+                             "of the joint estimate (joint_accel, the paper preset)")
 
     def replace(self, **changes):
         """A copy with some fields changed (validated)."""
@@ -82,7 +85,7 @@ DEFAULT = Config()
 #: The paper's simulated scenarios (``epahrs demo``, NED): the full magnetometer vector
 #: beside the heading-only term, the correction-driven bias observer and no low-pass.
 SCENARIOS = Config(frame="NED", tau_acc=2.5, tau_mag=2.5, w_mag=1.0, start_tau_acc=0.015, bias_gain=0.2,
-                   acc_lowpass_tau=math.inf)
+                   acc_lowpass_tau=math.inf, mag_cal=False)
 
 #: The seed's method: identity weights on the residuals in SI units (W = I, P = I), μ = ½
 #: at the paper's 100 Hz: ``A = μ/(1 − μ) · g² = g²``, so ``τ_acc = Δt / ln(1 + 4 g²)``
@@ -97,7 +100,7 @@ PAPER = Config(
     frame="NED", tau_acc=1 / (PAPER_RATE_HZ * math.log1p(4 * G0**2)), tau_mag=math.inf, w_mag=1 / G0, p_a=G0,
     start_tau_acc=1 / (PAPER_RATE_HZ * math.log1p(4 * G0**2)), start_time=0.0, prediction="gyro", accel_tau=math.inf,
     joint_accel=True, bias_gain=0.1, bias_tau=100.0, rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf,
-    acc_lowpass_tau=math.inf, solve_tol=1e-7,
+    acc_lowpass_tau=math.inf, mag_cal=False, solve_tol=1e-7,
 )
 
 PRESETS = {"default": DEFAULT, "scenarios": SCENARIOS, "paper": PAPER}

@@ -63,7 +63,7 @@ class Estimator(ModelEstimator):
     @property
     def acceleration(self):
         """The inertial acceleration in N, m/s² (block ``acceleration``): the
-        accelerometer less gravity at the predicted attitude, or with ``lin_tau`` inf
+        accelerometer less gravity at the predicted attitude, or with ``joint_accel``
         (the paper) eq. 19's joint estimate."""
         return self.block("acceleration")
 
@@ -82,6 +82,13 @@ class Estimator(ModelEstimator):
     def bias(self):
         """The gyro bias estimate, rad/s (signal ``bias``)."""
         return self.signal("bias")
+
+    @property
+    def mag_offset(self):
+        """The magnetometer's hard-iron offset in use, body frame, in the magnetometer's
+        unit (signal ``mag_offset``: the online calibration, zero until the sensor has
+        turned enough, and with ``mag_cal`` off)."""
+        return self.signal("mag_offset")
 
     @property
     def reference_field(self):

@@ -80,10 +80,11 @@ class Parameter:
         return f"{lo}, {_num(self.hi)}{')' if self.hi_open else ']'}"
 
     @property
-    def c_type(self):
-        """The C config struct's type: ``int`` for enums, flags and counts,
-        ``epahrs_real`` for the rest."""
-        return "epahrs_real" if self.kind == "real" else "int"
+    def whole(self):
+        """An enum, flag or count: the C config struct holds it, as every field, as an
+        ``epahrs_real`` (the struct is the kernels' parameter vector), here a whole
+        number."""
+        return self.kind != "real"
 
     def number(self, value):
         """The value as the runtime vector holds it: the index of an enum, 0/1 for a
@@ -115,7 +116,7 @@ PARAMETERS = (
     _p("start_tau_acc", 0.02, "s", 0, INF, True, False, "tilt time constant right after init, ramped to tau_acc over start_time"),
     _p("start_time", 2.0, "s", 0, INF, False, True, "length of the start-up ramp (0: none)"),
     _p("prediction", "gyro", "", 0, 2, False, False, "gyro: q by the kinematic step, a held and decayed; spline: the whole "
-       "state by the natural spline; gyro+spline: q by the kinematic step, a by the spline",
+       "state by the natural spline; gyro+spline: q by the kinematic step, a by the spline (the spline: with joint_accel only)",
        kind="enum", choices=("gyro", "spline", "gyro+spline")),
     _p("accel_tau", 0.05, "s", 0, INF, False, False, "decay of the held acceleration in gyro prediction (0: predicted as zero, inf: held)"),
     _p("bias_gain", 0.0, "1/s", 0, INF, False, True, "gain of the correction-driven gyro-bias observer (0: off)"),
@@ -133,6 +134,10 @@ PARAMETERS = (
     _p("solve_max_iter", 10, "", 1, 100, False, False, "most Gauss-Newton steps per sample", kind="count"),
     _p("gyr_range", math.radians(2000.0), "rad/s", 0, INF, True, False, "gyro full scale: a reading at or beyond it restarts the start-up ramp"),
     _p("acc_range", 16 * G0, "m/s^2", 0, INF, True, False, "accelerometer full scale: a reading at or beyond it is left out"),
+    _p("mag_cal", True, "", 0, 1, False, False, "estimate the magnetometer's hard-iron offset online, by a sphere fit "
+       "while the sensor turns", kind="flag"),
+    _p("mag_cal_tau", 20.0, "s", 0, INF, True, False, "forgetting time of the offset's sphere fit, in seconds of turning "
+       "(inf: every sample kept)"),
     _p("joint_accel", False, "", 0, 1, False, False, "estimate a jointly with the tilt in eq. 19's accelerometer term "
        "(the paper: a model of its own, epahrs/models/default.py's paper_model); else a is each sample's accelerometer "
        "less gravity in N at the propagated attitude", kind="flag", runtime=False),

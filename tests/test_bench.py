@@ -133,16 +133,16 @@ def test_peer_conventions():
 @needs_data
 def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
     """`epahrs run` on trial 02, scored by the metric, equals what `bench` reports;
-    regression bound from the measured figure (1.16°, docs/benchmarks.md) plus 10 %."""
+    regression bound from the measured figure (1.06°, docs/benchmarks.md) plus 10 %."""
     res = bench.bench([read_broad(TRIAL)], ["epahrs", "vqf"])
     fig = res["trials"]["02_undisturbed_slow_rotation_B"]["epahrs"]
-    assert fig["total_rmse_deg"] <= 1.1 * 1.16
+    assert fig["total_rmse_deg"] <= 1.1 * 1.06
     out = tmp_path / "est.csv"
     run = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", TRIAL, "--output", str(out)],
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     est = np.loadtxt(out, delimiter=",", skiprows=1)
-    assert est.shape == (len(read_broad(TRIAL)), 17)
+    assert est.shape == (len(read_broad(TRIAL)), 20)
     again = bench.score(read_broad(TRIAL), est[:, 1:5])
     assert again["total_rmse_deg"] == pytest.approx(fig["total_rmse_deg"], abs=1e-6)
     assert f"total {fig['total_rmse_deg']:.3f}°" in run.stdout
@@ -152,11 +152,13 @@ def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
 #: on this commit's code at the README's two rates (``epahrs bench --data DIR
 #: [--resample 6]``). A trial may not get worse by more than :data:`TRIAL_MARGIN`: a
 #: change that costs one trial 20 % fails, although it moves the mean by only 1-3 %.
+#: With the magnetometer's online calibration (issue 21) trial 31, the stationary
+#: magnet, measured 3.1255° (2.8425° before) and trial 02 1.0611° (1.1619°).
 TRIAL_TOTALS = {
-    1: {"02": 1.1619, "07": 1.8771, "11": 1.2116, "16": 1.0862, "25": 1.6059, "27": 6.9318, "31": 2.8425,
-        "33": 1.1877},
-    6: {"02": 1.2906, "07": 3.2925, "11": 1.1923, "16": 0.8618, "25": 1.4159, "27": 7.0988, "31": 3.3244,
-        "33": 1.8004},
+    1: {"02": 1.0611, "07": 1.7971, "11": 1.2363, "16": 1.0982, "25": 1.5925, "27": 6.9300, "31": 3.1255,
+        "33": 1.1798},
+    6: {"02": 1.1493, "07": 3.2588, "11": 1.2160, "16": 0.8585, "25": 1.3970, "27": 7.0949, "31": 3.3222,
+        "33": 1.6480},
 }
 TRIAL_MARGIN = 0.05
 ALL_TRIALS = all(os.path.isfile(os.path.join(BROAD, f"{n}.hdf5")) for n in (
@@ -260,6 +262,6 @@ def test_run_reads_a_vendor_csv_as_it_is(tmp_path):
                              cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
     xio, own = (np.loadtxt(tmp_path / f"{n}.est.csv", delimiter=",", skiprows=1) for n in ("xio", "own"))
-    assert xio.shape == (len(log), 17) and np.abs(xio - own).max() < 1e-6
+    assert xio.shape == (len(log), 20) and np.abs(xio - own).max() < 1e-6
     png = (tmp_path / "plots" / "xio.png").read_bytes()  # roll, pitch, yaw and the bias
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000

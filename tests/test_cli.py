@@ -173,7 +173,7 @@ def test_command_runs_with_only_its_required_arguments(command, tmp_path):
         assert (tmp_path / "trial.est.csv").read_text().split("\n", 1)[0] == \
             "t,qw,qx,qy,qz,ax,ay,az,bx,by,bz,lin_x,lin_y,lin_z,grav_x,grav_y,grav_z"
         est = np.loadtxt(tmp_path / "trial.est.csv", delimiter=",", skiprows=1)
-        assert est.shape == (2000, 17)
+        assert est.shape == (2000, 20)
     if command == "generate":
         assert (tmp_path / "generated_c" / "include" / "epahrs.h").is_file()
 

@@ -48,16 +48,19 @@ def _python_runs(est_a, est_b, log, n):
 
 
 @needs_broad
-@pytest.mark.parametrize("prediction", ["gyro", "spline", "gyro+spline"])
-def test_the_model_in_python_is_the_builtin_estimator(prediction):
+@pytest.mark.parametrize("name,prediction", [("default", "gyro"), ("paper", "spline"), ("paper", "gyro+spline")])
+def test_the_model_in_python_is_the_builtin_estimator(name, prediction):
     """The model file's Python estimator against the reference (``tests/reference``, its own
-    kernels), the same prediction, sample and parameters: measured 4.9e-16 (gyro),
-    2.4e-12 (spline: the spline's quaternion normalised once, not twice, and its
-    acceleration, of order 1 m/s², extrapolated) and 4.7e-15."""
+    kernels), the same prediction, sample and parameters: the default model, and the
+    spline's predictions in the joint model (``paper_model``, the only one with the
+    spline's history): measured 3.6e-15 (default, gyro), 1.4e-14 (paper, spline) and
+    1.2e-14 (paper, gyro+spline)."""
     log = _trials()[0]
-    cfg = config_preset("default", frame=log.frame, prediction=prediction)
-    ours = ModelEstimator(model, "embedded", {**_params("default", log), "prediction": prediction})
+    cfg = config_preset(name, frame=log.frame, prediction=prediction)
+    ours = ModelEstimator(model if name == "default" else paper_model, "embedded",
+                          {**_params(name, log), "prediction": prediction} if name == "paper" else _params(name, log))
     worst = _python_runs(Reference(cfg, solver="embedded"), ours, log, 1500)
+    print(f"{name}, {prediction}: {worst:.1e}")
     assert worst <= 1e-11
     assert np.abs(ours.signal("bias") - 0).max() < 1.0  # the signal getter reads a value, in rad/s
 
@@ -86,14 +89,17 @@ def test_the_model_c_is_the_builtin_estimator_on_broad(name):
 @needs_broad
 def test_the_float_c_is_the_double_c_on_broad():
     """The float build against the double build, the 8 BROAD trials whole: measured
-    7.6e-6 per quaternion component and 7.3e-4 m/s² per acceleration component (trial
-    25, whose taps reach 165 m/s²: 4e-6 of it, float's precision)."""
+    8.4e-5 per quaternion component (7.6e-6 before the magnetometer's online
+    calibration, whose moments in float move the offset a sample apart from double's)
+    and 7.3e-4 m/s² per acceleration component (trial 25, whose taps reach 165 m/s²:
+    4e-6 of it, float's precision)."""
     worst_q = worst_a = 0.0
     for log in _trials():
         x = {real: run_ours(log, config_preset("default", frame=log.frame), "c", real)[0] for real in ("double", "float")}
         diff = np.abs(x["double"] - x["float"])
         worst_q, worst_a = max(worst_q, float(diff[:, :4].max())), max(worst_a, float(diff[:, 4:].max()))
-    assert worst_q <= 2e-5 and worst_a <= 1.5e-3
+    print(f"float vs double: q {worst_q:.1e}, a {worst_a:.1e}")
+    assert worst_q <= 1.2e-4 and worst_a <= 1.5e-3
 
 
 def test_the_registered_step_is_the_generic_step():
@@ -190,8 +196,9 @@ def test_a_signal_reaches_c_and_python():
 @needs_broad
 def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
     """``examples/default_with_mag_offset.py`` (the built-in plus a magnetometer offset
-    block and its term) on the 8 BROAD trials: the mean total error within 0.5 % of the
-    built-in's (measured 2.2417° against 2.2381°, +0.16 %; the issue asks for 2 %)."""
+    block and its term, beside the built-in's own online calibration) on the 8 BROAD
+    trials: the mean total error within 1 % of the built-in's (measured 2.2666° against
+    2.2526°, +0.62 %; +0.16 % before that calibration; the issue asks for 2 %)."""
     from epahrs.evaluation.bench import model_quaternions, score
     from epahrs.toolkit.files import load_model
 
@@ -201,7 +208,7 @@ def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
     for log in _trials():
         ours.append(score(log, model_quaternions(extended, log, "c", params={"frame": log.frame}))["total_rmse_deg"])
         theirs.append(score(log, run_ours(log, config_preset("default", frame=log.frame))[0][:, :4])["total_rmse_deg"])
-    assert np.mean(ours) <= 1.005 * np.mean(theirs)
+    assert np.mean(ours) <= 1.01 * np.mean(theirs)
 
 
 @needs_cc

@@ -37,8 +37,8 @@ def test_config_check_accepts_the_presets_and_refuses_each_field(lib):
     for name in PRESETS:
         assert c_est(lib, name).config_check() == 0
     for p in model.parameters:
-        if p.c_type == "int":
-            bads = (int(p.lo) - 1, int(p.hi) + 1)
+        if p.whole:
+            bads = (int(p.lo) - 1, int(p.hi) + 1, p.lo + 0.5, math.nan)
         else:
             bads = [math.nan, p.lo if p.lo_open else p.lo - max(1.0, abs(p.lo))]
             bads += [p.hi] if p.hi_open else ([] if math.isinf(p.hi) else [p.hi + 1])
@@ -173,6 +173,8 @@ def test_long_run_stays_finite_unit_and_bounded():
     assert r["rejected"] == 0 and r["nonfinite"] == 0
     assert r["max_norm_deviation"] <= 1e-6
     assert r["max_abs_bias"] <= preset("scenarios").bias_max
-    # Regression guard: measured 0.842° (scenarios preset, float, 300,000 samples); the
-    # former preset's 1.34° must fail, so the bound is the measured value plus 13 %.
-    assert r["rms_error_deg"] <= 0.95
+    # Regression guard: measured 0.987° (default preset, float, 300,000 samples; 0.842°
+    # before the magnetometer's online calibration, which on this perfectly calibrated
+    # stream follows its fit's noise in steps of 0.5 % of the norm); the former preset's
+    # 1.34° must fail, so the bound is the measured value plus 13 %.
+    assert r["rms_error_deg"] <= 1.12

@@ -149,3 +149,20 @@ def test_a_ros2_bag_without_a_magnetometer_topic_runs_as_6d(tmp_path):
     est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
     _, incl, _ = metrics.error_angles(est[:, 1:5], q)
     assert float(np.abs(incl).max()) <= 0.05  # noise-free and still
+
+
+def test_a_magnetometer_that_starts_late_sets_the_references():
+    """A log that starts without a magnetometer (6D start: the field along N's x axis,
+    dip 0) and has one from 2 s on: the first reading sets the reference norm and dip
+    (measured −0.864, the simulated dip of 60°'s −0.866), so the gates pass the readings
+    and the heading converges from the start's 28.6° error to 0.74° after 60 s."""
+    rec = _turning(60.0)
+    mags = rec.mag.copy()
+    mags[:200] = np.nan
+    est = make_ours(preset("default", frame="NED"), "c", "double").init(acc=rec.acc[0])
+    x, sig, outcome = run_started(est, rec.t, rec.gyr, rec.acc, mags, signals=("mag_dip", "mag_norm"))
+    _, _, head = metrics.error_angles(x[:, :4], rec.q)
+    print(f"dip {sig['mag_dip'][-1, 0]:.4f}, norm {sig['mag_norm'][-1, 0]:.4f}, heading {head[0]:.1f}° → {head[-1]:.2f}°")
+    assert sig["mag_dip"][-1, 0] == pytest.approx(-math.sin(math.radians(60.0)), abs=0.01)
+    assert sig["mag_norm"][-1, 0] == pytest.approx(1.0, abs=0.01)
+    assert head[0] > 25.0 and head[-1] <= 1.0

@@ -49,15 +49,16 @@ def config_declarations(params):
         if p.kind == "enum":
             names = ", ".join(f"{enum_constant(p, c)} = {i}" for i, c in enumerate(p.choices))
             enums.append(f"enum {{ {names} }}; /* epahrs_config.{p.name} */")
-    fields = "\n".join(f"    {p.c_type} {p.name}; /* {_c_doc(p)} */" for p in params)
+    fields = "\n".join(f"    epahrs_real {p.name}; /* {_c_doc(p)} */" for p in params)
     return "\n".join(enums), fields
 
 
 def config_checks(params):
-    """The rows of ``epahrs_config_check``'s range tables: ``(real rows, int rows)``."""
+    """The rows of ``epahrs_config_check``'s range tables: ``(real rows, whole-number
+    rows)``."""
     reals, ints = [], []
     for p in params:
-        if p.c_type == "int":
+        if p.whole:
             ints.append(f"    {{offsetof(epahrs_config, {p.name}), {int(p.lo)}, {int(p.hi)}}},")
         else:
             reals.append(f"    {{offsetof(epahrs_config, {p.name}), R({_literal(p.lo)}), R({_literal(p.hi)}), "

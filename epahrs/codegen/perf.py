@@ -255,7 +255,8 @@ def linked_flash(gen, target, what):
 
 def ram(gen, target="m4f"):
     """``{state, stack}`` in bytes: ``sizeof(epahrs_state)`` (float) and the update's
-    peak stack, its own frame plus the largest kernel's (``-fstack-usage``)."""
+    peak stack, its own frame, the larger of its helpers' (``solve``, ``constants``,
+    where gcc has not inlined them) and the largest kernel's (``-fstack-usage``)."""
     with tempfile.TemporaryDirectory() as tmp:
         _objects(gen, target, tmp, extra=("-fstack-usage",))
         frames = {}
@@ -269,7 +270,8 @@ def ram(gen, target="m4f"):
     wrappers = max(v for k, v in frames.items() if "_kernel_" in k)
     kernels = max([v for k, v in frames.items() if k.startswith("casadi_f")], default=0)
     state = state_bytes(gen, target)
-    return {"state": state, "stack": frames[f"{api}_update"] + wrappers + kernels}
+    helpers = max(frames.get("solve", 0), frames.get("constants", 0))
+    return {"state": state, "stack": frames[f"{api}_update"] + helpers + wrappers + kernels}
 
 
 def state_bytes(gen, target="m4f"):

@@ -44,10 +44,11 @@ class Recording:
     h: np.ndarray  #: unit field in N
     frame: str = "NED"
     noise: Noise = dataclasses.field(default_factory=Noise)
+    mag_offset: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  #: hard iron, body frame
 
 
 def simulate(omega_fn, accel_fn, duration, rate, q0=(1.0, 0.0, 0.0, 0.0), noise=Noise(),
-             frame="NED", dip_deg=60.0, acc_offset_fn=None, seed=0):
+             frame="NED", dip_deg=60.0, acc_offset_fn=None, mag_offset=(0.0, 0.0, 0.0), seed=0):
     """Simulate gyro, accelerometer and magnetometer along a trajectory.
 
     Args:
@@ -56,6 +57,8 @@ def simulate(omega_fn, accel_fn, duration, rate, q0=(1.0, 0.0, 0.0, 0.0), noise=
         duration, rate: s and Hz. ``q0``: true attitude at ``t = 0``.
         acc_offset_fn: optional ``t → offset`` added to the accelerometer channels
             (body frame), as in the paper's experiment.
+        mag_offset: a hard-iron offset added to the magnetometer (body frame, in units
+            of the field's norm; DESIGN §13).
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / rate
@@ -78,6 +81,6 @@ def simulate(omega_fn, accel_fn, duration, rate, q0=(1.0, 0.0, 0.0, 0.0), noise=
     acc = np.einsum("nij,nj->ni", C, a - g) + noise.acc * rng.standard_normal((n, 3))
     if acc_offset_fn is not None:
         acc += np.array([acc_offset_fn(tk) for tk in t])
-    mag = np.einsum("nij,j->ni", C, h) + noise.mag * rng.standard_normal((n, 3))
+    mag = np.einsum("nij,j->ni", C, h) + noise.mag * rng.standard_normal((n, 3)) + np.asarray(mag_offset, float)
     gyr = omega + bias + noise.gyr * rng.standard_normal((n, 3))
-    return Recording(t, dt, q, a, omega, bias, gyr, acc, mag, g, h, frame, noise)
+    return Recording(t, dt, q, a, omega, bias, gyr, acc, mag, g, h, frame, noise, np.asarray(mag_offset, float))

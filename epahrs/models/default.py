@@ -8,12 +8,18 @@ magnetometer vector and the heading-only magnetometer terms, the attitude and
 acceleration priors, with the weights of time constants (``time_weight``). Around the
 solve, the signals (states with a rule, not solved for) the built-in estimator keeps:
 
-- ``hist``: the estimates before the last, for the spline's extrapolation (paper §4);
+- ``hist``: the estimates before the last, for the spline's extrapolation (paper §4;
+  the joint model's only, whose prediction may be the spline's);
 - ``time``: the time since the start (the start-up schedule), restarted by a gyro
   over-range;
 - ``acc_n``: the accelerometer low-passed in N with the propagated attitude
   (``acc_lowpass_tau``; translational acceleration averages out in N, gravity does not);
-- ``mag_norm``: the reference field's norm (the first sample's), for the disturbance gate;
+- ``mag_fit_*``, ``mag_offset``: the magnetometer's hard-iron offset, fitted online
+  while the sensor turns (``toolkit.hard_iron``; DESIGN §13), subtracted from every
+  reading; a move of more than 15 % of the norm re-aligns the heading at that sample;
+- ``mag_norm``, ``mag_dip``: the reference field's norm and dip for the disturbance
+  gates (the first reading's; the norm the fit's when the offset moves, the dip the
+  corrected reading's when it moves by more than 15 %);
 - ``gyr_lp``, ``acc_lp``, ``rest_t``: the rest detector;
 - ``head_w``: the heading weight accumulated since the last magnetometer sample (a
   magnetometer slower than the IMU, or none: DESIGN §13);
@@ -33,20 +39,34 @@ from types import SimpleNamespace
 import casadi as ca
 
 from epahrs.config import PRESETS
-from epahrs.toolkit import (MAX_STEPS_PER_TAU, Model, clamp, closed_form_step, conjugate, decay, history_length,
+from epahrs.toolkit import (MAX_STEPS_PER_TAU, Model, clamp, closed_form_step, conjugate, decay, hard_iron, history_length,
                             inverse_norm, product, propagate, rotate_to_body, rotate_to_nav, rotate_unit_to_body, smax,
                             smin, spline_coefficients, time_weight, unit_or_zero, within_range)
 
 #: The built-in's runtime parameters after the base ones (``epahrs.parameters``).
 PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time", "prediction", "accel_tau",
               "bias_gain", "bias_tau", "rest_bias", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time",
-              "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range")
+              "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range", "mag_cal",
+              "mag_cal_tau")
 SPLINE_N = PRESETS["default"].spline_n
+#: The parameters of the joint model only: the spline's prediction of the whole state.
+JOINT_ONLY = ("prediction",)
+#: The parameters of the magnetometer's online calibration (a model made without it:
+#: :data:`lean_model`).
+CALIBRATION = ("mag_cal", "mag_cal_tau")
 #: The largest heading weight, time_weight's at Δt/τ = MAX_STEPS_PER_TAU.
 HEAD_WEIGHT_CAP = 0.25 * math.expm1(MAX_STEPS_PER_TAU)
+#: The magnetometer's sphere fit is fed while the bias-corrected gyro turns faster than
+#: this, rad/s (``toolkit.calibration``).
+CAL_RATE = 0.05
+#: At a move of the offset by more than 15 % of the norm the heading is re-aligned at
+#: once: the accelerometer and full magnetometer terms get these weights (the prior's
+#: is 1) for that sample, so the tilt holds and the heading turns to the corrected
+#: reading's (the heading-only term would settle at 180° from an error over 90°).
+REALIGN_WEIGHT = (1000.0, 100.0)
 
 
-def make(name="epahrs", closed_form=True, joint=False):
+def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     """The built-in model, a new :class:`~epahrs.toolkit.Model` named ``name`` (the
     prefix of its C names), and its parts by name (``parts.q``, ``parts.y_mag``,
     ``parts.field_ok``, …) for a model that extends it (``docs/toolkit.md``,
@@ -58,35 +78,55 @@ def make(name="epahrs", closed_form=True, joint=False):
     presets)."""
     m = Model(name, doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
     p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
-    p.update({name: m.parameter(name) for name in PARAMETERS})
+    p.update({name: m.parameter(name) for name in PARAMETERS
+              if (joint or name not in JOINT_ONLY) and (calibrate or name not in CALIBRATION)})
 
     q = m.quaternion("q")
     a = m.vector("acceleration", 3, unit="m/s^2", doc="inertial acceleration in N", columns=("ax", "ay", "az"))
 
     # ------------------------------------------------------------------ signals, before the solve
-    older = history_length(SPLINE_N) - 1
-    hist = m.signal("hist", 7 * older, init=ca.repmat(ca.vertcat(q.x, a.x), older, 1),
-                    doc="the estimates [q, a] before the last, oldest first")
+    if joint:  # the spline's extrapolation of the whole state (paper §4)
+        older = history_length(SPLINE_N) - 1
+        hist = m.signal("hist", 7 * older, init=ca.repmat(ca.vertcat(q.x, a.x), older, 1),
+                        doc="the estimates [q, a] before the last, oldest first")
     time = m.signal("time", doc="time since the start (the start-up schedule)", unit="s")
     acc_n = m.signal("acc_n", 3, doc="accelerometer low-passed in N", unit="m/s^2")
-    mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
-                        doc="reference field norm (the first sample's)")
     gyr_lp = m.signal("gyr_lp", 3, doc="low-passed gyro (rest detection)", unit="rad/s")
     acc_lp = m.signal("acc_lp", 3, init=m.acc, doc="low-passed accelerometer (rest detection)", unit="m/s^2")
     rest_t = m.signal("rest_t", doc="time the sensor has been still", unit="s")
     head_w = m.signal("head_w", doc="heading weight since the last magnetometer sample, before this one")
     bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s", columns=("bx", "by", "bz"))
+    # The magnetometer's hard-iron offset, fitted while the sensor turns (DESIGN §13).
+    turning = ca.sumsqr(m.gyr - bias.prev) > CAL_RATE ** 2
+    mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
+                        doc="reference field norm: the first sample's, the fit's once the offset moves")
+    if calibrate:
+        cal = hard_iron(m, p["mag_cal"], p["mag_cal_tau"], p["mag_norm_tol"], mag_norm.prev)
+        cal.feed(turning)
+        offset, jump, realign = cal.offset.now, cal.jump, cal.large
+    else:
+        offset, jump, realign = ca.SX.zeros(3), ca.SX(0), ca.SX(0)
+    mag_dip = m.signal("mag_dip", init=ca.dot(m.field, m.up) / ca.norm_2(m.field),
+                       doc="reference up component of the unit field (sin of the dip): the first reading's, "
+                           "re-learned when the offset moves")
 
     # ------------------------------------------------------------------ prediction (paper §4, eq. 9)
     gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule
     q_prop = propagate(q.prev, m.gyr - bias.prev, gyro_ok * m.dt)
     a_held = decay(m.dt, p["accel_tau"]) * a.prev
-    coef = spline_coefficients(SPLINE_N)[-(older + 1):]
-    spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
-                                              + [ca.vertcat(q.prev, a.prev)]))
-    mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
-    m.predict(q, ca.if_else(mode == 1, spline[0:4], q_prop))  # renormalised by the toolkit
-    a_pred = ca.if_else(mode >= 1, spline[4:7], a_held)
+    if joint:
+        coef = spline_coefficients(SPLINE_N)[-(older + 1):]
+        spline = sum(float(c) * x for c, x in zip(coef, [hist.prev[7 * i:7 * i + 7] for i in range(older)]
+                                                  + [ca.vertcat(q.prev, a.prev)]))
+        mode = p["prediction"]  # 0: gyro, 1: spline, 2: gyro+spline
+        q_base = ca.if_else(mode == 1, spline[0:4], q_prop)
+        a_pred = ca.if_else(mode >= 1, spline[4:7], a_held)
+        m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
+        m.bridge(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
+    else:
+        q_base, a_pred = q_prop, a_held
+    m.predict(q, q_base)  # renormalised by the toolkit
+    m.bridge(q, q_base)
     # The acceleration (docs/estimator.md, "The acceleration"): jointly with the tilt in
     # the accelerometer term (joint, the paper: predicted as above, the prior P = p_a²
     # against the tilt), or apart: predicted as the accelerometer less gravity in N at the
@@ -98,7 +138,6 @@ def make(name="epahrs", closed_form=True, joint=False):
     else:
         m.predict(a, acc_nav + m.gravity)
         m.bridge(a, a_pred)
-    m.update(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
 
     # ------------------------------------------------------------------ measurement, gates, schedule
     t = ca.if_else(gyro_ok, time.prev, 0)
@@ -110,16 +149,26 @@ def make(name="epahrs", closed_form=True, joint=False):
     moved = ca.if_else(acc_ok, acc_n.prev + alpha * (acc_nav - acc_n.prev), acc_n.prev)
     m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
     y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
-    # A sample without a magnetometer (mag_ok 0, mag zero): its terms are gated off, and
-    # the body's x axis stands in for the reading, so that nothing divides by zero.
-    mag = m.mag + ca.vertcat(1 - m.mag_ok, 0, 0)
+    # The reading less the offset in use (zero with mag_cal off). A sample without a
+    # magnetometer (mag_ok 0, mag zero): its terms are gated off, and the body's x axis
+    # stands in for the reading, so that nothing divides by zero.
+    mag = m.mag_ok * (m.mag - offset) + ca.vertcat(1 - m.mag_ok, 0, 0)
     inv_norm = inverse_norm(mag)
     y_mag, norm = mag * inv_norm, ca.sumsqr(mag) * inv_norm
-    m.update(mag_norm, ca.if_else(mag_norm.prev > 0, mag_norm.prev, m.mag_ok * norm))
     up_body = rotate_unit_to_body(q.hat, m.up)
+    # The references: the norm the first reading's (a start at a given attitude or
+    # without a magnetometer: the first it has), the fit's when the offset moves; the dip
+    # the field's at the start, the first reading's after a start without a magnetometer
+    # (whose field is N's x axis, dip 0), the corrected reading's when the offset moves
+    # by more than 15 %.
+    first = ca.logic_and(mag_norm.prev <= 0, m.mag_ok)
+    kept = ca.if_else(first, ca.norm_2(m.mag), mag_norm.prev)
+    m.update(mag_norm, ca.if_else(jump, ca.sqrt(cal.b2), kept) if calibrate else kept)
+    relearn = ca.logic_or(realign, ca.logic_and(first, mag_dip.prev == 0))
+    m.update(mag_dip, ca.if_else(relearn, ca.dot(up_body, y_mag), mag_dip.prev))
     field_ok = ca.logic_and(ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,
-                                         ca.fabs(-ca.dot(up_body, y_mag) + ca.dot(m.field, m.up) / ca.norm_2(m.field))
-                                         < p["mag_dip_tol"]), m.mag_ok)
+                                         ca.fabs(ca.dot(up_body, y_mag) - mag_dip.now) < p["mag_dip_tol"]),
+                            m.mag_ok)
     acc_weight = time_weight(m.dt, p["tau_acc"])
     acc_weight = acc_weight + (time_weight(m.dt, p["start_tau_acc"]) - acc_weight) * ramp
     # The heading correction is that of the time since the last magnetometer sample,
@@ -132,8 +181,10 @@ def make(name="epahrs", closed_form=True, joint=False):
     # ------------------------------------------------------------------ the terms of eq. 19
     g0 = ca.norm_2(m.gravity)
     tilt_a = a.x if joint else ca.SX.zeros(3)
-    m.term("acc", (rotate_to_body(q.x, tilt_a - m.gravity) - y_acc) / g0, weight=acc_weight, gate=acc_ok)
-    m.term("mag", rotate_to_body(q.x, m.field) - y_mag, weight=p["w_mag"] ** 2 * acc_weight,
+    m.term("acc", (rotate_to_body(q.x, tilt_a - m.gravity) - y_acc) / g0,
+           weight=ca.if_else(realign, REALIGN_WEIGHT[0], acc_weight), gate=acc_ok)
+    m.term("mag", rotate_to_body(q.x, m.field) - y_mag,
+           weight=ca.if_else(realign, REALIGN_WEIGHT[1], p["w_mag"] ** 2 * acc_weight),
            gate=ca.logic_and(ca.logic_or(ramp > 0, field_ok), m.mag_ok))
     north = y_mag - ca.dot(y_mag, up_body) * up_body  # the reading made horizontal with the predicted up
     m.term("head", ca.dot(rotate_to_body(q.x, m.east), unit_or_zero(north)),
@@ -152,7 +203,6 @@ def make(name="epahrs", closed_form=True, joint=False):
     # A sample without a usable accelerometer or magnetometer, bridged by the gyro
     # (propagate): the history moves on, the clock runs, rest detection starts again;
     # an over-range gyro cannot bridge.
-    m.bridge(hist, ca.vertcat(hist.prev[7:], q.prev, a.prev))
     m.bridge(time, time.prev + m.dt)
     m.bridge(rest_t, 0)
     m.bridge(head_w, head_weight)  # the time passes without a heading correction
@@ -193,6 +243,10 @@ model, _ = make()
 #: The ``paper`` preset's model: the acceleration jointly with the tilt (eq. 19 as the
 #: paper writes it). Its C is built apart from ``generated_c/`` (``toolkit.loader``).
 paper_model, _ = make("epahrs_paper", joint=True)
+#: The built-in without the magnetometer's online calibration, for a firmware whose
+#: budget is tighter than the calibration's cost (``docs/performance.md``): ``epahrs
+#: generate --model epahrs/models/default.py:lean_model``.
+lean_model, _ = make("epahrs_lean", calibrate=False)
 
 
 def model_of(config):
@@ -204,7 +258,7 @@ def model_of(config):
 def params_of(config):
     """The parameters of a :class:`~epahrs.config.Config` as ``{name: value}``, those
     that differ from the model's defaults."""
-    return {par.name: getattr(config, par.name) for par in model.parameters
+    return {par.name: getattr(config, par.name) for par in model_of(config).parameters
             if getattr(config, par.name) != par.default}
 
 

@@ -16,12 +16,13 @@ from ..symbolic.scalar import (MAX_STEPS_PER_TAU, clamp, inverse_norm, smax, smi
                               within_range)
 from ..symbolic.spline import extrapolation_coefficients as spline_coefficients
 from ..symbolic.spline import history_length
+from .calibration import hard_iron, sphere_fit
 from .derive import ModelError
 from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic
 from .model import Model, decay, propagate
 
 __all__ = ["MAX_STEPS_PER_TAU", "Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "clamp", "closed_form_step", "conjugate",
-           "decay", "history_length", "inverse_norm", "normalize", "product", "propagate", "rotate_to_body",
-           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "spline_coefficients", "time_weight", "unit_or_zero",
+           "decay", "hard_iron", "history_length", "inverse_norm", "normalize", "product", "propagate", "rotate_to_body",
+           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "sphere_fit", "spline_coefficients", "time_weight", "unit_or_zero",
            "within_range"]

@@ -75,13 +75,14 @@ def _propagate_body(built):
         return ("    (void)s, (void)c, (void)gyr, (void)dt;\n"
                 "    return EPAHRS_ERR_GYR; /* the predictions read the accelerometer or magnetometer */")
     return "\n".join([
-        "    epahrs_real p[NP], x[NX], sig[NS_ALLOC], ok;",
+        "    epahrs_real x[NX], sig[NS_ALLOC], ok;",
+        "    const epahrs_real *p;",
         "    const epahrs_real *arg[KERNEL_ARG];",
         "    epahrs_real *res[KERNEL_RES];",
         "    if (!s || !c || !gyr) return EPAHRS_ERR_NULL;",
         "    if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;",
         "    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;",
-        "    pack_params(c, p);",
+        "    p = params_of(c);",
         kernel_call(built["propagate"], C_NAMES["propagate"]),
         "    if (!(ok != 0)) return EPAHRS_ERR_GYR;",
         "    if (!valid_state(x) || !finite_vector(sig, NS)) return EPAHRS_ERR_NUMERIC;",
@@ -108,9 +109,9 @@ def _getters(model):
         decls.append(f"{sig}; /* {out.doc or 'output'}{unit} */")
         call = kernel_call(model.build()[f"output_{out.name}"], {"x": "s->x", "h": "s->h", "p": "p", "out": out.name},
                            checked=False)
-        defs.append(f"{sig.replace('state,', 's,').replace('config,', 'c,')} {{\n    epahrs_real p[NP];\n"
+        defs.append(f"{sig.replace('state,', 's,').replace('config,', 'c,')} {{\n    const epahrs_real *p = params_of(c);\n"
                     f"    const epahrs_real *arg[KERNEL_ARG];\n    epahrs_real *res[KERNEL_RES];\n"
-                    f"    pack_params(c, p);\n{call}\n}}")
+                    f"{call}\n}}")
     return "\n".join(decls), "\n\n".join(defs)
 
 
@@ -192,7 +193,6 @@ def _sources(model):
         preset_definitions="".join(f"\nvoid epahrs_config_{name}(epahrs_config *c) {{\n" + "\n".join(
             f"    c->{p.name} = {c_value(p, values[p.name])};" for p in params) + "\n}\n"
             for name, values in model.presets.items()),
-        pack_values="\n".join(f"    p[{i}] = (epahrs_real)c->{p.name};" for i, p in enumerate(params)),
         inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
         preset_usage=" | ".join(f"--{name}" for name in model.presets) or "no preset",
         preset_options="\n".join(f"        }} else if (!strcmp(argv[i], \"--{name}\")) {{\n"
@@ -207,7 +207,7 @@ def _sources(model):
     files[f"harness/{model.name}_harness.c"] = _render("epahrs_harness.c.in", subst)
     files[f"harness/{model.name}_longrun.c"] = _render("epahrs_longrun.c.in", subst)
     files[f"harness/{model.name}_fuzz.c"] = _render("epahrs_fuzz.c.in", {
-        **subst, "fuzz_fields": "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(p.c_type == 'int')}}},"
+        **subst, "fuzz_fields": "\n".join(f"    {{offsetof(epahrs_config, {p.name}), {int(p.whole)}}},"
                                           for p in params),
         "preset_switch": fuzz_preset_switch(["default", *model.presets]),
         "state_finite": fuzz_state_finite([("x", "EPAHRS_NX")] + ([("s", "EPAHRS_NS")] if built.ns else []))})

@@ -82,7 +82,7 @@ class CModel(CApi):
         nc = self._fn("batch_nc")()  # from the library: no symbolic work on the C engine's path
 
         class Config_(ctypes.Structure):
-            _fields_ = [(p.name, ctypes.c_int if p.c_type == "int" else r) for p in model.parameters]
+            _fields_ = [(p.name, r) for p in model.parameters]
 
         class State_(ctypes.Structure):
             _fields_ = [("x", r * self.nx), ("s", r * max(self.ns, 1)), ("h", r * 3), ("c", r * nc),
@@ -110,7 +110,7 @@ class CModel(CApi):
         self.state, self.c_config = State_(), Config_()
         values = self.params = model.param_vector(params)
         for p, v in zip(model.parameters, values):
-            setattr(self.c_config, p.name, int(v) if p.c_type == "int" else float(v))
+            setattr(self.c_config, p.name, float(v))
         self.samples = 0
 
     def init(self, acc=None, mag=None, x=None, h=None, q=None):

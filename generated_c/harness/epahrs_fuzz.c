@@ -66,7 +66,7 @@ static void take_vector(bytes *b, epahrs_real *v, int n, double scale) {
 /* The config's fields (generated from epahrs.parameters): where each is, and whether an int. */
 typedef struct {
     size_t offset;
-    int is_int;
+    int whole;
 } field;
 
 static const field FIELDS[] = {
@@ -80,7 +80,6 @@ static const field FIELDS[] = {
     {offsetof(epahrs_config, p_a), 0},
     {offsetof(epahrs_config, start_tau_acc), 0},
     {offsetof(epahrs_config, start_time), 0},
-    {offsetof(epahrs_config, prediction), 1},
     {offsetof(epahrs_config, accel_tau), 0},
     {offsetof(epahrs_config, bias_gain), 0},
     {offsetof(epahrs_config, bias_tau), 0},
@@ -95,6 +94,8 @@ static const field FIELDS[] = {
     {offsetof(epahrs_config, acc_lowpass_tau), 0},
     {offsetof(epahrs_config, gyr_range), 0},
     {offsetof(epahrs_config, acc_range), 0},
+    {offsetof(epahrs_config, mag_cal), 1},
+    {offsetof(epahrs_config, mag_cal_tau), 0},
 };
 
 static unsigned long accepted, rejected;
@@ -152,7 +153,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     n_override = take_byte(&b) % 4;
     for (i = 0; i < n_override; ++i) {
         const field *f = &FIELDS[take_byte(&b) % (sizeof FIELDS / sizeof FIELDS[0])];
-        if (f->is_int) *(int *)((char *)&c + f->offset) = (int)take_byte(&b) % 8 - 2; /* in and out of range */
+        if (f->whole) *(epahrs_real *)((char *)&c + f->offset) = (epahrs_real)((int)take_byte(&b) % 8 - 2); /* in and out of range */
         else *(epahrs_real *)((char *)&c + f->offset) = take_real(&b, 10.0);
     }
     memset(&s, 0, sizeof s);

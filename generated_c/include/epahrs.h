@@ -22,7 +22,7 @@ typedef double epahrs_real;
 #endif
 
 #define EPAHRS_NX 7 /* size of the state: q (4), acceleration (3) */
-#define EPAHRS_NS 23 /* size of the signals (states with a rule, not solved for): hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3) */
+#define EPAHRS_NS 34 /* size of the signals (states with a rule, not solved for): time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1) */
 #define EPAHRS_NOUT 6 /* size of the outputs (derived from the estimate by their getters): linear (3), gravity (3) */
 /* The outputs as X(name, size), for code that visits each getter. */
 #define EPAHRS_OUTPUTS(X) X(linear, 3) X(gravity, 3)
@@ -40,25 +40,23 @@ enum {
 };
 
 enum { EPAHRS_FRAME_NED = 0, EPAHRS_FRAME_ENU = 1 }; /* epahrs_config.frame */
-enum { EPAHRS_PREDICTION_GYRO = 0, EPAHRS_PREDICTION_SPLINE = 1, EPAHRS_PREDICTION_GYRO_SPLINE = 2 }; /* epahrs_config.prediction */
 
 /* Settings: the model's parameters, the same names and units as in Python. */
 typedef struct {
-    int frame; /* navigation frame N: NED (x north, z down) or ENU (x east, y north, z up): EPAHRS_FRAME_NED | EPAHRS_FRAME_ENU */
+    epahrs_real frame; /* navigation frame N: NED (x north, z down) or ENU (x east, y north, z up): EPAHRS_FRAME_NED | EPAHRS_FRAME_ENU */
     epahrs_real g0; /* m/s^2, gravity magnitude */
     epahrs_real solve_tol; /* rad, the solve stops once the error it estimates is below this */
-    int solve_max_iter; /* most Gauss-Newton steps per sample */
+    epahrs_real solve_max_iter; /* most Gauss-Newton steps per sample */
     epahrs_real tau_acc; /* s, tilt time constant: how fast the accelerometer corrects the attitude (inf: never) */
     epahrs_real tau_mag; /* s, heading time constant of the heading-only magnetometer term (inf: off) */
     epahrs_real w_mag; /* weight of the full magnetometer vector term, relative to the accelerometer's (0: off) */
     epahrs_real p_a; /* weight of the acceleration prior, relative to the attitude prior, when a is estimated jointly with the tilt (joint_accel) */
     epahrs_real start_tau_acc; /* s, tilt time constant right after init, ramped to tau_acc over start_time */
     epahrs_real start_time; /* s, length of the start-up ramp (0: none) */
-    int prediction; /* gyro: q by the kinematic step, a held and decayed; spline: the whole state by the natural spline; gyro+spline: q by the kinematic step, a by the spline: EPAHRS_PREDICTION_GYRO | EPAHRS_PREDICTION_SPLINE | EPAHRS_PREDICTION_GYRO_SPLINE */
     epahrs_real accel_tau; /* s, decay of the held acceleration in gyro prediction (0: predicted as zero, inf: held) */
     epahrs_real bias_gain; /* 1/s, gain of the correction-driven gyro-bias observer (0: off) */
     epahrs_real bias_tau; /* s, Gauss-Markov decay of the bias estimate (eq. 16; inf: none) */
-    int rest_bias; /* take the gyro bias from rest detection */
+    epahrs_real rest_bias; /* take the gyro bias from rest detection */
     epahrs_real rest_gyr_th; /* rad/s, at rest: the gyro within this of its low-pass */
     epahrs_real rest_acc_th; /* m/s^2, at rest: the accelerometer within this of its low-pass */
     epahrs_real bias_max; /* rad/s, largest plausible gyro bias (clamp; no rest above it) */
@@ -69,14 +67,16 @@ typedef struct {
     epahrs_real acc_lowpass_tau; /* s, low-pass of the accelerometer in N before the solve (inf: the raw sample) */
     epahrs_real gyr_range; /* rad/s, gyro full scale: a reading at or beyond it restarts the start-up ramp */
     epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is left out */
+    epahrs_real mag_cal; /* estimate the magnetometer's hard-iron offset online, by a sphere fit while the sensor turns */
+    epahrs_real mag_cal_tau; /* s, forgetting time of the offset's sphere fit, in seconds of turning (inf: every sample kept) */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
 typedef struct {
     epahrs_real x[EPAHRS_NX]; /* the estimate: q (4), acceleration (3) */
-    epahrs_real s[23];         /* the signals: hist (7), time (1), acc_n (3), mag_norm (1), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3) */
+    epahrs_real s[34];         /* the signals: time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1) */
     epahrs_real h[3];         /* unit reference magnetic field in N */
-    epahrs_real c[26];         /* what depends only on dt, h and the config: 26 values (epahrs.toolkit.staging) */
+    epahrs_real c[25];         /* what depends only on dt, h and the config: 25 values (epahrs.toolkit.staging) */
     epahrs_real c_dt;         /* the dt they were computed for (0: none yet) */
     int iterations;           /* Gauss-Newton steps of the last update */
     unsigned long samples;    /* updates done since init */
@@ -125,15 +125,21 @@ int epahrs_propagate(epahrs_state *state, const epahrs_config *config, const epa
 void epahrs_get_quaternion(const epahrs_state *state, epahrs_real q[4]);
 void epahrs_get_q(const epahrs_state *state, epahrs_real q[4]); /* attitude, body to N */
 void epahrs_get_acceleration(const epahrs_state *state, epahrs_real acceleration[3]); /* inertial acceleration in N, m/s^2 */
-void epahrs_get_hist(const epahrs_state *state, epahrs_real hist[7]); /* the estimates [q, a] before the last, oldest first */
 void epahrs_get_time(const epahrs_state *state, epahrs_real time[1]); /* time since the start (the start-up schedule), s */
 void epahrs_get_acc_n(const epahrs_state *state, epahrs_real acc_n[3]); /* accelerometer low-passed in N, m/s^2 */
-void epahrs_get_mag_norm(const epahrs_state *state, epahrs_real mag_norm[1]); /* reference field norm (the first sample's) */
 void epahrs_get_gyr_lp(const epahrs_state *state, epahrs_real gyr_lp[3]); /* low-passed gyro (rest detection), rad/s */
 void epahrs_get_acc_lp(const epahrs_state *state, epahrs_real acc_lp[3]); /* low-passed accelerometer (rest detection), m/s^2 */
 void epahrs_get_rest_t(const epahrs_state *state, epahrs_real rest_t[1]); /* time the sensor has been still, s */
 void epahrs_get_head_w(const epahrs_state *state, epahrs_real head_w[1]); /* heading weight since the last magnetometer sample, before this one */
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]); /* gyro bias estimate, rad/s */
+void epahrs_get_mag_norm(const epahrs_state *state, epahrs_real mag_norm[1]); /* reference field norm: the first sample's, the fit's once the offset moves */
+void epahrs_get_mag_fit_t(const epahrs_state *state, epahrs_real mag_fit_t[1]); /* time the sphere fit has been fed (turning), s */
+void epahrs_get_mag_fit_mu(const epahrs_state *state, epahrs_real mag_fit_mu[3]); /* sphere fit: mean reading */
+void epahrs_get_mag_fit_cov(const epahrs_state *state, epahrs_real mag_fit_cov[6]); /* sphere fit: covariance of the readings (xx, xy, xz, yy, yz, zz) */
+void epahrs_get_mag_fit_nu(const epahrs_state *state, epahrs_real mag_fit_nu[1]); /* sphere fit: mean squared norm of the readings */
+void epahrs_get_mag_fit_d(const epahrs_state *state, epahrs_real mag_fit_d[3]); /* sphere fit: covariance of the readings with their squared norm */
+void epahrs_get_mag_offset(const epahrs_state *state, epahrs_real mag_offset[3]); /* hard-iron offset in use, body frame (the magnetometer's unit) */
+void epahrs_get_mag_dip(const epahrs_state *state, epahrs_real mag_dip[1]); /* reference up component of the unit field (sin of the dip): the first reading's, re-learned when the offset moves */
 void epahrs_get_linear(const epahrs_state *state, const epahrs_config *config, epahrs_real linear[3]); /* linear acceleration in the body frame, C(q) a, m/s^2 */
 void epahrs_get_gravity(const epahrs_state *state, const epahrs_config *config, epahrs_real gravity[3]); /* gravity as the accelerometer senses it, in the body frame, -C(q) g, m/s^2 */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]); /* ZYX, rad */

@@ -21,10 +21,10 @@
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
 #define NX EPAHRS_NX
 #define NS EPAHRS_NS
-#define NS_ALLOC 23 /* NS, at least 1 (an array has at least one element in C) */
+#define NS_ALLOC 34 /* NS, at least 1 (an array has at least one element in C) */
 #define NK_ALLOC 27 /* what the step and correct read that no step changes (27 at least 1) */
 #define NPOST_ALLOC 3 /* the signals correct writes (at least 1) */
-#define NP 25 /* the runtime parameter vector: the config's fields in order */
+#define NP 26 /* the runtime parameter vector: the config's fields in order */
 #define NW 5 /* the terms' weights at one sample: acc, mag, head, prior, accel_prior */
 #define Q_AT 0 /* where the quaternion block starts in x */
 #define MIN_ITER 1 /* steps before the rule may stop: 2 with a robust loss (IRLS converges linearly) */
@@ -42,7 +42,6 @@ void epahrs_config_default(epahrs_config *c) {
     c->p_a = 1.0;
     c->start_tau_acc = 0.02;
     c->start_time = 2.0;
-    c->prediction = EPAHRS_PREDICTION_GYRO;
     c->accel_tau = 0.05;
     c->bias_gain = 0.0;
     c->bias_tau = INFINITY;
@@ -57,6 +56,8 @@ void epahrs_config_default(epahrs_config *c) {
     c->acc_lowpass_tau = 3.0;
     c->gyr_range = 34.90658503988659;
     c->acc_range = 156.96;
+    c->mag_cal = 1;
+    c->mag_cal_tau = 20.0;
 }
 
 void epahrs_config_scenarios(epahrs_config *c) {
@@ -70,7 +71,6 @@ void epahrs_config_scenarios(epahrs_config *c) {
     c->p_a = 1.0;
     c->start_tau_acc = 0.015;
     c->start_time = 2.0;
-    c->prediction = EPAHRS_PREDICTION_GYRO;
     c->accel_tau = 0.05;
     c->bias_gain = 0.2;
     c->bias_tau = INFINITY;
@@ -85,6 +85,8 @@ void epahrs_config_scenarios(epahrs_config *c) {
     c->acc_lowpass_tau = INFINITY;
     c->gyr_range = 34.90658503988659;
     c->acc_range = 156.96;
+    c->mag_cal = 0;
+    c->mag_cal_tau = 20.0;
 }
 
 /* The range of each real config field (its parameter table): lo < v if
@@ -117,9 +119,11 @@ static const real_range REAL_RANGES[] = {
     {offsetof(epahrs_config, acc_lowpass_tau), R(0.0), R(INFINITY), 1, 0},
     {offsetof(epahrs_config, gyr_range), R(0.0), R(INFINITY), 1, 0},
     {offsetof(epahrs_config, acc_range), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, mag_cal_tau), R(0.0), R(INFINITY), 1, 0},
 };
 
-/* The range lo <= v <= hi of each integer field (enums, flags, counts). */
+/* The range lo <= v <= hi of each field that holds a whole number (enums, flags,
+ * counts), which it must be. */
 typedef struct {
     size_t offset;
     int lo, hi;
@@ -128,8 +132,8 @@ typedef struct {
 static const int_range INT_RANGES[] = {
     {offsetof(epahrs_config, frame), 0, 1},
     {offsetof(epahrs_config, solve_max_iter), 1, 100},
-    {offsetof(epahrs_config, prediction), 0, 2},
     {offsetof(epahrs_config, rest_bias), 0, 1},
+    {offsetof(epahrs_config, mag_cal), 0, 1},
 };
 
 int epahrs_config_check(const epahrs_config *c) {
@@ -142,38 +146,18 @@ int epahrs_config_check(const epahrs_config *c) {
             return EPAHRS_ERR_CONFIG;
     }
     for (i = 0; i < sizeof INT_RANGES / sizeof INT_RANGES[0]; ++i) {
-        int v = *(const int *)((const char *)c + INT_RANGES[i].offset);
-        if (v < INT_RANGES[i].lo || v > INT_RANGES[i].hi) return EPAHRS_ERR_CONFIG;
+        epahrs_real v = *(const epahrs_real *)((const char *)c + INT_RANGES[i].offset);
+        if (!(v >= INT_RANGES[i].lo && v <= INT_RANGES[i].hi) || v != (epahrs_real)(int)v) return EPAHRS_ERR_CONFIG;
     }
     return EPAHRS_OK;
 }
 
-static void pack_params(const epahrs_config *c, epahrs_real p[NP]) {
-    p[0] = (epahrs_real)c->frame;
-    p[1] = (epahrs_real)c->g0;
-    p[2] = (epahrs_real)c->solve_tol;
-    p[3] = (epahrs_real)c->solve_max_iter;
-    p[4] = (epahrs_real)c->tau_acc;
-    p[5] = (epahrs_real)c->tau_mag;
-    p[6] = (epahrs_real)c->w_mag;
-    p[7] = (epahrs_real)c->p_a;
-    p[8] = (epahrs_real)c->start_tau_acc;
-    p[9] = (epahrs_real)c->start_time;
-    p[10] = (epahrs_real)c->prediction;
-    p[11] = (epahrs_real)c->accel_tau;
-    p[12] = (epahrs_real)c->bias_gain;
-    p[13] = (epahrs_real)c->bias_tau;
-    p[14] = (epahrs_real)c->rest_bias;
-    p[15] = (epahrs_real)c->rest_gyr_th;
-    p[16] = (epahrs_real)c->rest_acc_th;
-    p[17] = (epahrs_real)c->bias_max;
-    p[18] = (epahrs_real)c->rest_time;
-    p[19] = (epahrs_real)c->rest_lp_tau;
-    p[20] = (epahrs_real)c->mag_norm_tol;
-    p[21] = (epahrs_real)c->mag_dip_tol;
-    p[22] = (epahrs_real)c->acc_lowpass_tau;
-    p[23] = (epahrs_real)c->gyr_range;
-    p[24] = (epahrs_real)c->acc_range;
+/* The config is the kernels' parameter vector: NP values of epahrs_real, in the order
+ * of its fields (a compile-time check), read in place. */
+typedef char config_is_the_parameter_vector[sizeof(epahrs_config) == NP * sizeof(epahrs_real) ? 1 : -1];
+
+static const epahrs_real *params_of(const epahrs_config *c) {
+    return (const epahrs_real *)(const void *)c;
 }
 
 /* Every v[i] finite: its exponent bits are not all ones (IEEE 754 binary32 or binary64).
@@ -239,7 +223,8 @@ static void start(epahrs_state *s, const epahrs_real x[NX], const epahrs_real h[
 static const epahrs_real NO_MAG[3] = {0, 0, 0};
 
 int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3], const epahrs_real mag[3]) {
-    epahrs_real p[NP], x[NX], h[3], sig[NS_ALLOC] = {0}, mag_ok = mag ? R(1) : R(0);
+    epahrs_real x[NX], h[3], sig[NS_ALLOC] = {0}, mag_ok = mag ? R(1) : R(0);
+    const epahrs_real *p;
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int status;
@@ -248,7 +233,7 @@ int epahrs_init(epahrs_state *s, const epahrs_config *c, const epahrs_real acc[3
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if (mag && (status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     if (!mag) mag = NO_MAG;
-    pack_params(c, p);
+    p = params_of(c);
     arg[0] = acc;
     arg[1] = mag;
     arg[2] = &mag_ok;
@@ -283,7 +268,8 @@ static int unit_copy(const epahrs_real *v, int n, epahrs_real *out) {
 }
 
 int epahrs_init_state(epahrs_state *s, const epahrs_config *c, const epahrs_real x[NX], const epahrs_real h[3]) {
-    epahrs_real p[NP], xu[NX], hu[3], sig[NS_ALLOC] = {0};
+    epahrs_real xu[NX], hu[3], sig[NS_ALLOC] = {0};
+    const epahrs_real *p;
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int status;
@@ -293,7 +279,7 @@ int epahrs_init_state(epahrs_state *s, const epahrs_config *c, const epahrs_real
     memcpy(xu, x, sizeof xu);
     if (!unit_copy(x + Q_AT, 4, xu + Q_AT)) return EPAHRS_ERR_NUMERIC;
     if (!unit_copy(h, 3, hu)) return EPAHRS_ERR_MAG;
-    pack_params(c, p);
+    p = params_of(c);
     arg[0] = xu;
     arg[1] = hu;
     arg[2] = p;
@@ -305,7 +291,8 @@ int epahrs_init_state(epahrs_state *s, const epahrs_config *c, const epahrs_real
 }
 
 int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_real q[4], const epahrs_real h[3]) {
-    epahrs_real p[NP], qu[4], hu[3], x[NX], sig[NS_ALLOC] = {0};
+    epahrs_real qu[4], hu[3], x[NX], sig[NS_ALLOC] = {0};
+    const epahrs_real *p;
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int status;
@@ -313,7 +300,7 @@ int epahrs_init_attitude(epahrs_state *s, const epahrs_config *c, const epahrs_r
     if ((status = epahrs_config_check(c)) != EPAHRS_OK) return status;
     if (!unit_copy(q, 4, qu)) return EPAHRS_ERR_NUMERIC;
     if (!unit_copy(h, 3, hu)) return EPAHRS_ERR_MAG;
-    pack_params(c, p);
+    p = params_of(c);
     arg[0] = qu;
     arg[1] = hu;
     arg[2] = p;
@@ -380,7 +367,7 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     tol2 = c->solve_tol * c->solve_tol;
     inv_prev2 = R(16.0);
     rate2 = 0;
-    max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? c->solve_max_iter : 1;
+    max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? (int)c->solve_max_iter : 1;
     for (it = 1; it <= max_iter; ++it) {
         arg[0] = x;
         arg[1] = k;
@@ -404,7 +391,7 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     arg[4] = p;
     res[0] = s_post;
     if (epahrs_kernel_correct(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
-    memcpy(sig + 20, s_post + 0, 3 * sizeof *sig);
+    memcpy(sig + 12, s_post + 0, 3 * sizeof *sig);
     if (!valid_state(x) || !finite_vector(sig, NS)) return EPAHRS_ERR_NUMERIC;
     memcpy(s->x, x, sizeof s->x);
     memcpy(s->s, sig, NS * sizeof *sig);
@@ -415,7 +402,8 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
 
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    epahrs_real p[NP], kept_dt, mag_ok = mag ? R(1) : R(0);
+    const epahrs_real *p;
+    epahrs_real kept_dt, mag_ok = mag ? R(1) : R(0);
     int status;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
@@ -423,7 +411,7 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
     if (mag && (status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
     if (!mag) mag = NO_MAG;
     if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
-    pack_params(c, p);
+    p = params_of(c);
     kept_dt = s->c_dt;
     /* The constants again only when dt changes, computed in place; a refused sample
      * computes those of the last dt back, so the state is as it was. */
@@ -434,13 +422,14 @@ int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr
 }
 
 int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], epahrs_real dt) {
-    epahrs_real p[NP], x[NX], sig[NS_ALLOC], ok;
+    epahrs_real x[NX], sig[NS_ALLOC], ok;
+    const epahrs_real *p;
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
-    pack_params(c, p);
+    p = params_of(c);
     arg[0] = s->x;
     arg[1] = s->s;
     arg[2] = gyr;
@@ -468,47 +457,70 @@ void epahrs_get_acceleration(const epahrs_state *s, epahrs_real acceleration[3])
     memcpy(acceleration, s->x + 4, 3 * sizeof *acceleration);
 }
 
-void epahrs_get_hist(const epahrs_state *s, epahrs_real hist[7]) {
-    memcpy(hist, s->s + 0, 7 * sizeof *hist);
-}
-
 void epahrs_get_time(const epahrs_state *s, epahrs_real time[1]) {
-    memcpy(time, s->s + 7, 1 * sizeof *time);
+    memcpy(time, s->s + 0, 1 * sizeof *time);
 }
 
 void epahrs_get_acc_n(const epahrs_state *s, epahrs_real acc_n[3]) {
-    memcpy(acc_n, s->s + 8, 3 * sizeof *acc_n);
-}
-
-void epahrs_get_mag_norm(const epahrs_state *s, epahrs_real mag_norm[1]) {
-    memcpy(mag_norm, s->s + 11, 1 * sizeof *mag_norm);
+    memcpy(acc_n, s->s + 1, 3 * sizeof *acc_n);
 }
 
 void epahrs_get_gyr_lp(const epahrs_state *s, epahrs_real gyr_lp[3]) {
-    memcpy(gyr_lp, s->s + 12, 3 * sizeof *gyr_lp);
+    memcpy(gyr_lp, s->s + 4, 3 * sizeof *gyr_lp);
 }
 
 void epahrs_get_acc_lp(const epahrs_state *s, epahrs_real acc_lp[3]) {
-    memcpy(acc_lp, s->s + 15, 3 * sizeof *acc_lp);
+    memcpy(acc_lp, s->s + 7, 3 * sizeof *acc_lp);
 }
 
 void epahrs_get_rest_t(const epahrs_state *s, epahrs_real rest_t[1]) {
-    memcpy(rest_t, s->s + 18, 1 * sizeof *rest_t);
+    memcpy(rest_t, s->s + 10, 1 * sizeof *rest_t);
 }
 
 void epahrs_get_head_w(const epahrs_state *s, epahrs_real head_w[1]) {
-    memcpy(head_w, s->s + 19, 1 * sizeof *head_w);
+    memcpy(head_w, s->s + 11, 1 * sizeof *head_w);
 }
 
 void epahrs_get_bias(const epahrs_state *s, epahrs_real bias[3]) {
-    memcpy(bias, s->s + 20, 3 * sizeof *bias);
+    memcpy(bias, s->s + 12, 3 * sizeof *bias);
+}
+
+void epahrs_get_mag_norm(const epahrs_state *s, epahrs_real mag_norm[1]) {
+    memcpy(mag_norm, s->s + 15, 1 * sizeof *mag_norm);
+}
+
+void epahrs_get_mag_fit_t(const epahrs_state *s, epahrs_real mag_fit_t[1]) {
+    memcpy(mag_fit_t, s->s + 16, 1 * sizeof *mag_fit_t);
+}
+
+void epahrs_get_mag_fit_mu(const epahrs_state *s, epahrs_real mag_fit_mu[3]) {
+    memcpy(mag_fit_mu, s->s + 17, 3 * sizeof *mag_fit_mu);
+}
+
+void epahrs_get_mag_fit_cov(const epahrs_state *s, epahrs_real mag_fit_cov[6]) {
+    memcpy(mag_fit_cov, s->s + 20, 6 * sizeof *mag_fit_cov);
+}
+
+void epahrs_get_mag_fit_nu(const epahrs_state *s, epahrs_real mag_fit_nu[1]) {
+    memcpy(mag_fit_nu, s->s + 26, 1 * sizeof *mag_fit_nu);
+}
+
+void epahrs_get_mag_fit_d(const epahrs_state *s, epahrs_real mag_fit_d[3]) {
+    memcpy(mag_fit_d, s->s + 27, 3 * sizeof *mag_fit_d);
+}
+
+void epahrs_get_mag_offset(const epahrs_state *s, epahrs_real mag_offset[3]) {
+    memcpy(mag_offset, s->s + 30, 3 * sizeof *mag_offset);
+}
+
+void epahrs_get_mag_dip(const epahrs_state *s, epahrs_real mag_dip[1]) {
+    memcpy(mag_dip, s->s + 33, 1 * sizeof *mag_dip);
 }
 
 void epahrs_get_linear(const epahrs_state *s, const epahrs_config *c, epahrs_real linear[3]) {
-    epahrs_real p[NP];
+    const epahrs_real *p = params_of(c);
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    pack_params(c, p);
     arg[0] = s->x;
     arg[1] = s->h;
     arg[2] = p;
@@ -517,10 +529,9 @@ void epahrs_get_linear(const epahrs_state *s, const epahrs_config *c, epahrs_rea
 }
 
 void epahrs_get_gravity(const epahrs_state *s, const epahrs_config *c, epahrs_real gravity[3]) {
-    epahrs_real p[NP];
+    const epahrs_real *p = params_of(c);
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
-    pack_params(c, p);
     arg[0] = s->x;
     arg[1] = s->h;
     arg[2] = p;
