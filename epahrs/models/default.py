@@ -230,8 +230,11 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
         m.register_step(closed_form)
     # The smoother holds the signals of a forward pass: the low-pass in N carries that
     # pass's attitude, so it takes the accelerometer as sampled; its time constants, the
-    # best of a grid on BROAD (docs/smoothing.md).
-    m.smoothing({"acc_lowpass_tau": math.inf, "tau_acc": 3.2, "tau_mag": 30.0})
+    # best of a grid on BROAD (docs/smoothing.md). The magnetometer's offset and the
+    # references that follow it are held at the forward pass's end, over the whole log
+    # (the offset the whole log makes; no move, no re-alignment inside the log).
+    final = [s.name for s in m.signals if s.name.startswith("mag_fit_")] + ["mag_offset", "mag_norm", "mag_dip"]
+    m.smoothing({"acc_lowpass_tau": math.inf, "tau_acc": 3.2, "tau_mag": 30.0}, final if calibrate else ())
     for preset_name, config in PRESETS.items():  # the defaults are the default preset
         if preset_name != "default" and config.joint_accel == joint:
             m.preset(preset_name, {par.name: getattr(config, par.name) for par in m.parameters})

@@ -181,6 +181,10 @@ class Smoother:
         data = dict(gyr=np.asarray(gyr, dtype=float)[1:], acc=np.asarray(acc, dtype=float)[1:], mag=mag[1:],
                     mag_ok=mag_ok[1:], dt=dt)
         h = np.asarray(h, dtype=float)
+        signals = np.array(signals, dtype=float)
+        for name in self.model.smoothing_final:  # held at the forward pass's last value
+            sl = self.model.slices("signals")[name]
+            signals[:, sl] = signals[-1, sl]
         common = dict(h=h, p=self.params, x_prev=x[:-1], s_prev=signals[:-1], **data)
         xhat = self._rows["predict"](**{k: common[k] for k in self.built["predict"].name_in()})["xhat"]
         out = self._rows["weights"](xhat=xhat, **{k: common[k] for k in self.built["weights"].name_in() if k != "xhat"})
