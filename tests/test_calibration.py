@@ -95,3 +95,4 @@ def test_at_rest_the_offset_is_not_estimated():
     x_lean, _, _ = run_started(lean, rec.t, rec.gyr, rec.acc, rec.mag)
     assert not np.any(sig["mag_offset"])
     assert np.abs(x - x_lean).max() == 0.0
+
