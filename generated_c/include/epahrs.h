@@ -41,7 +41,9 @@ enum {
 
 enum { EPAHRS_FRAME_NED = 0, EPAHRS_FRAME_ENU = 1 }; /* epahrs_config.frame */
 
-/* Settings: the model's parameters, the same names and units as in Python. */
+/* Settings: the model's parameters, the same names and units as in Python. Every field
+ * is an epahrs_real (the struct is the kernels' parameter vector, read in place); the
+ * enums, flags (0 or 1) and counts hold whole numbers (epahrs_config_check). */
 typedef struct {
     epahrs_real frame; /* navigation frame N: NED (x north, z down) or ENU (x east, y north, z up): EPAHRS_FRAME_NED | EPAHRS_FRAME_ENU */
     epahrs_real g0; /* m/s^2, gravity magnitude */
