@@ -169,9 +169,9 @@ def test_command_runs_with_only_its_required_arguments(command, tmp_path):
     assert expected in res.stdout, res.stdout[-2000:]
     if command in CHECKS:
         CHECKS[command](res.stdout)
-    if command == "run":  # the built-in model's blocks, its bias signal and its outputs, by their declared columns
+    if command == "run":  # the built-in model's blocks, its bias and offset signals and its outputs, by their columns
         assert (tmp_path / "trial.est.csv").read_text().split("\n", 1)[0] == \
-            "t,qw,qx,qy,qz,ax,ay,az,bx,by,bz,lin_x,lin_y,lin_z,grav_x,grav_y,grav_z"
+            "t,qw,qx,qy,qz,ax,ay,az,bx,by,bz,off_x,off_y,off_z,lin_x,lin_y,lin_z,grav_x,grav_y,grav_z"
         est = np.loadtxt(tmp_path / "trial.est.csv", delimiter=",", skiprows=1)
         assert est.shape == (2000, 20)
     if command == "generate":
