@@ -126,7 +126,6 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     else:
         q_base, a_pred = q_prop, a_held
     m.predict(q, q_base)  # renormalised by the toolkit
-    m.bridge(q, q_base)
     # The acceleration (docs/estimator.md, "The acceleration"): jointly with the tilt in
     # the accelerometer term (joint, the paper: predicted as above, the prior P = p_a²
     # against the tilt), or apart: predicted as the accelerometer less gravity in N at the
