@@ -85,7 +85,7 @@ DEFAULT = Config()
 #: The paper's simulated scenarios (``epahrs demo``, NED): the full magnetometer vector
 #: beside the heading-only term, the correction-driven bias observer and no low-pass.
 SCENARIOS = Config(frame="NED", tau_acc=2.5, tau_mag=2.5, w_mag=1.0, start_tau_acc=0.015, bias_gain=0.2,
-                   acc_lowpass_tau=math.inf, mag_cal=False)
+                   acc_lowpass_tau=math.inf, mag_cal=False, reading_lag=0.0)
 
 #: The seed's method: identity weights on the residuals in SI units (W = I, P = I), μ = ½
 #: at the paper's 100 Hz: ``A = μ/(1 − μ) · g² = g²``, so ``τ_acc = Δt / ln(1 + 4 g²)``
@@ -100,7 +100,7 @@ PAPER = Config(
     frame="NED", tau_acc=1 / (PAPER_RATE_HZ * math.log1p(4 * G0**2)), tau_mag=math.inf, w_mag=1 / G0, p_a=G0,
     start_tau_acc=1 / (PAPER_RATE_HZ * math.log1p(4 * G0**2)), start_time=0.0, prediction="gyro", accel_tau=math.inf,
     joint_accel=True, bias_gain=0.1, bias_tau=100.0, rest_bias=False, mag_norm_tol=math.inf, mag_dip_tol=math.inf,
-    acc_lowpass_tau=math.inf, mag_cal=False, solve_tol=1e-7,
+    acc_lowpass_tau=math.inf, mag_cal=False, solve_tol=1e-7, reading_lag=0.0,
 )
 
 PRESETS = {"default": DEFAULT, "scenarios": SCENARIOS, "paper": PAPER}

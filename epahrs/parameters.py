@@ -138,6 +138,9 @@ PARAMETERS = (
        "while the sensor turns", kind="flag"),
     _p("mag_cal_tau", 20.0, "s", 0, INF, True, False, "forgetting time of the offset's sphere fit, in seconds of turning "
        "(inf: every sample kept)"),
+    _p("reading_lag", 0.5, "", 0, 1, False, False, "the accelerometer and magnetometer samples describe the instant this "
+       "fraction of the sample interval before the sample's time (0.5: the interval's mean, as a sensor's decimation "
+       "filter or a resampled log gives; 0: the instant, as the simulator gives)"),
     _p("joint_accel", False, "", 0, 1, False, False, "estimate a jointly with the tilt in eq. 19's accelerometer term "
        "(the paper: a model of its own, epahrs/models/default.py's paper_model); else a is each sample's accelerometer "
        "less gravity in N at the propagated attitude", kind="flag", runtime=False),

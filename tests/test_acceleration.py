@@ -10,8 +10,9 @@ import pytest
 
 from epahrs import Estimator
 from epahrs.config import preset
-from epahrs.evaluation import acceleration
+from epahrs.evaluation import acceleration, metrics
 from epahrs.evaluation.bench import acceleration_bench
+from epahrs.evaluation.data import resample
 from epahrs.evaluation.log import Log
 from epahrs.evaluation.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
@@ -77,15 +78,20 @@ def _turning(t):
     return np.array([0.4 * math.sin(0.7 * t), 0.3 * math.cos(0.5 * t), 0.5])
 
 
-def _run_c(rec, name="default"):
-    est = make_estimator(model, "c", "double", params_of(preset(name, frame=rec.frame)))
+#: The simulator's samples are instants: its accelerometer and magnetometer describe
+#: the sample's time (``reading_lag`` 0).
+INSTANTS = {"reading_lag": 0.0}
+
+
+def _run_c(rec, name="default", **changes):
+    est = make_estimator(model, "c", "double", params_of(preset(name, frame=rec.frame, **{**INSTANTS, **changes})))
     est.init(acc=rec.acc[0], mag=rec.mag[0])
-    return est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
+    return est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], np.diff(rec.t))
 
 
 def test_the_estimated_acceleration_is_what_its_attitude_allows():
     """The simulator's known acceleration (1.25 m/s² RMS, turning, sensor noise without
-    bias), after 5 s: the default preset's ``a`` errs by 0.2734 m/s² RMS (measured), as
+    bias; its samples instants), after 5 s: the default preset's ``a`` errs by 0.2734 m/s² RMS (measured), as
     ``C(q̃)ᵀ f + g`` with its own attitude does (0.2733: the two differ by the last
     correction, ``a`` being taken at the predicted attitude). The bounds: 0.1 % of that
     ratio, and the measured error + 10 %; ``a`` held at zero (the former default) errs by
@@ -109,6 +115,31 @@ def test_a_rotation_only_motion_gives_a_zero_estimate():
     assert np.abs(_run_c(rec)["acceleration"]).max() <= 1e-12
 
 
+def test_readings_of_the_interval_are_turned_to_the_sample():
+    """Turning (up to 1.7 rad/s) without translation, noise-free, the readings means over
+    their interval (the simulator at 2 kHz averaged by blocks of 10 to 200 Hz, as
+    ``--resample`` averages; the truth at each block's last sample): after 5 s, with
+    ``reading_lag`` 0.5 (the default) the acceleration is 0.0013 m/s² RMS and the
+    attitude errs by 0.080° RMS (measured), against 0.0119 and 0.223° with
+    ``reading_lag`` 0, and 0.0274 for ``C(q)ᵀ f + g`` with the true attitude. Bounds: the
+    measured values + 50 %, and a quarter of the others."""
+    fast = 10
+    rec = simulate(lambda t: 3 * _turning(t), lambda t: np.zeros(3), 30.0, RATE * fast,
+                   noise=Noise(gyr=0, acc=0, mag=0, bias0=(0, 0, 0), bias_drive=0), frame="ENU")
+    log = resample(Log("mean", rec.t, rec.gyr, rec.acc, rec.mag, rec.q, frame="ENU"), fast)
+    late = slice(int(5 * RATE), None)
+
+    def rms(v):
+        return float(np.sqrt(np.mean(np.sum(np.reshape(v, (len(v), -1))[late] ** 2, axis=1))))
+
+    runs = {lag: _run_c(log, reading_lag=lag) for lag in (0.5, 0.0)}
+    acc = {lag: rms(r["acceleration"]) for lag, r in runs.items()}
+    att = {lag: rms(metrics.error_angles(r["q"], log.q_ref[1:])[0]) for lag, r in runs.items()}
+    true_attitude = rms(acceleration.from_attitude(log.q_ref[1:], log.acc[1:]))
+    assert acc[0.5] <= 0.002 and 4 * acc[0.5] <= min(acc[0.0], true_attitude), (acc, true_attitude)
+    assert att[0.5] <= 0.12 and 2.5 * att[0.5] <= att[0.0], att
+
+
 def test_linear_acceleration_and_gravity_in_c_and_python():
     """The outputs ``linear`` (``C(q) a``) and ``gravity`` (``−C(q) g``): the C getters
     equal the Python outputs, each the rotation of the estimate it is defined from (to
@@ -116,7 +147,7 @@ def test_linear_acceleration_and_gravity_in_c_and_python():
     within the last tilt correction (measured 1.8e-3 m/s²)."""
     rec = simulate(_turning, _accelerating, 4.0, RATE, noise=Noise(bias0=(0, 0, 0), bias_drive=0), frame="ENU")
     c = _run_c(rec)
-    py = Estimator(preset("default", frame="ENU")).init(acc=rec.acc[0], mag=rec.mag[0])
+    py = Estimator(preset("default", frame="ENU", **INSTANTS)).init(acc=rec.acc[0], mag=rec.mag[0])
     run = py.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt)
     for name in ("linear", "gravity"):
         assert np.abs(c[name] - run[name]).max() <= 1e-12

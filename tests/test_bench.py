@@ -153,12 +153,15 @@ def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
 #: [--resample 6]``). A trial may not get worse by more than :data:`TRIAL_MARGIN`: a
 #: change that costs one trial 20 % fails, although it moves the mean by only 1-3 %.
 #: With the magnetometer's online calibration (issue 21) trial 31, the stationary
-#: magnet, measured 3.1255° (2.8425° before) and trial 02 1.0611° (1.1619°).
+#: magnet, measured 3.1255° (2.8425° before) and trial 02 1.0611° (1.1619°). With the
+#: readings turned to the sample (``reading_lag`` 0.5) trial 16, fast translation, at
+#: 47.6 Hz 0.9967° (0.8585° before) and trial 31 at 285.7 Hz 3.2346° (3.1255°), while 07,
+#: 31 and 33 at 47.6 Hz gained 1.18°, 0.73° and 0.50° (docs/estimator.md).
 TRIAL_TOTALS = {
-    1: {"02": 1.0611, "07": 1.7971, "11": 1.2363, "16": 1.0982, "25": 1.5925, "27": 6.9300, "31": 3.1255,
-        "33": 1.1798},
-    6: {"02": 1.1493, "07": 3.2588, "11": 1.2160, "16": 0.8585, "25": 1.3970, "27": 7.0949, "31": 3.3222,
-        "33": 1.6480},
+    1: {"02": 1.0551, "07": 1.6633, "11": 1.2417, "16": 1.0635, "25": 1.5989, "27": 6.9372, "31": 3.2346,
+        "33": 1.1498},
+    6: {"02": 1.0710, "07": 2.0751, "11": 1.2479, "16": 0.9967, "25": 1.4318, "27": 7.1381, "31": 2.5914,
+        "33": 1.1448},
 }
 TRIAL_MARGIN = 0.05
 ALL_TRIALS = all(os.path.isfile(os.path.join(BROAD, f"{n}.hdf5")) for n in (

@@ -93,16 +93,17 @@ def _after(text, marker):
 
 
 def _check_run(out):
-    # Noise-free synthetic trial: measured 0.088° (default preset, C double), 0.096°
-    # smoothed. A frame or sign error costs degrees; 0.11° is the measured values plus
-    # 25 % and 15 %.
-    assert "total " in out and _after(out, "total ") <= 0.11
+    # Noise-free synthetic trial: measured 0.104° (default preset, C double), 0.127°
+    # smoothed (its readings are instants, which the default preset takes for means over
+    # the interval: 0.088° and 0.096° with reading_lag 0). A frame or sign error costs
+    # degrees; 0.15° is the measured values plus 45 % and 18 %.
+    assert "total " in out and _after(out, "total ") <= 0.15
 
 
 def _check_bench(out):
     # The epahrs cell of the mean: the same trial as `run`'s, so the same bound.
     line = next(l for l in out.splitlines() if l.startswith("mean all"))
-    assert float(line.split()[2].split("/")[0]) <= 0.11
+    assert float(line.split()[2].split("/")[0]) <= 0.15
 
 
 def _check_tune(out):

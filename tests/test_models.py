@@ -31,8 +31,13 @@ def _trials():
     return [read_broad(path) for path in broad_trials(BROAD)]
 
 
+#: The reference takes the accelerometer and magnetometer as instants: the model is held
+#: against it with ``reading_lag`` 0 (the turn of the readings: ``test_acceleration.py``).
+AS_REFERENCE = {"reading_lag": 0.0}
+
+
 def _params(name, log):
-    return {**preset(name), "frame": log.frame}
+    return {**preset(name), "frame": log.frame, **AS_REFERENCE}
 
 
 def _python_runs(est_a, est_b, log, n):
@@ -76,7 +81,7 @@ def test_the_model_c_is_the_builtin_estimator_on_broad(name):
     worst = 0.0
     for log in _trials():
         n = 3000
-        c = make_ours(config_preset(name, frame=log.frame)).init(acc=log.acc[0], mag=log.mag[0])
+        c = make_ours(config_preset(name, frame=log.frame, **AS_REFERENCE)).init(acc=log.acc[0], mag=log.mag[0])
         x, _, outcome = c.run_log(log.t[:n], log.gyr[:n], log.acc[:n], log.mag[:n])
         assert not outcome.any()
         ref, _, _ = run_started(Reference(config_preset(name, frame=log.frame), solver="embedded")
@@ -150,11 +155,12 @@ def test_signals_are_checked_by_name():
         m.term("prior", q.hat - q.x)
         return m, q
 
-    m, q = base()
-    first, second = m.signal("first"), m.signal("second")
-    m.update(first, second.now + 1)
-    with pytest.raises(ModelError, match="signal 'first'.*now of signals declared before it"):
-        m.build()
+    for size in (1, 3):  # a later vector signal too (the message names its elements)
+        m, q = base()
+        first, second = m.signal("first", size), m.signal("second", size)
+        m.update(first, second.now + 1)
+        with pytest.raises(ModelError, match="signal 'first'.*now of signals declared before it"):
+            m.build()
     m, q = base()
     after = m.signal("after", 4)
     m.update(after, q.x)  # reads the solution: runs after the solve
@@ -226,7 +232,7 @@ def test_the_model_bridges_as_the_builtin():
     acc[np.arange(n) % 10 == 5] = np.nan
     gyr = log.gyr[:n].copy()
     gyr[1234] = np.nan
-    cfg = config_preset("default", frame=log.frame, tau_mag=math.inf)
+    cfg = config_preset("default", frame=log.frame, tau_mag=math.inf, **AS_REFERENCE)
     ref_x, _, ref_outcome = run_started(Reference(cfg, solver="embedded").init(acc=acc[0], mag=log.mag[0]),
                                         log.t[:n], gyr, acc, log.mag[:n])
     est = make_ours(cfg).init(acc=acc[0], mag=log.mag[0])

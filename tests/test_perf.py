@@ -22,9 +22,9 @@ GEN = os.path.join(ROOT, "generated_c")
 #: build without it (``lean_model``), x86 / M4F / M0 instructions per update, M4F with a
 #: new dt at every update, update flash and state + stack, bytes. Before the calibration
 #: the built-in measured 1,990 / 1,989 / 58,706, 2,385, 7,490 B and 1,008 B.
-MEASURED = {"generated_c": {"x86_double": 2429, "m4f": 2511, "m0": 78111, "new_dt": 2902, "flash": 9236,
-                            "ram": 1152},
-            "lean": {"x86_double": 1849, "m4f": 1884, "m0": 58989, "new_dt": 2238, "flash": 7124, "ram": 892}}
+MEASURED = {"generated_c": {"x86_double": 2518, "m4f": 2579, "m0": 81367, "new_dt": 2973, "flash": 9432,
+                            "ram": 1200},
+            "lean": {"x86_double": 1927, "m4f": 1915, "m0": 61779, "new_dt": 2272, "flash": 7268, "ram": 932}}
 #: The limits. The lean build keeps the budgets the built-in had before the calibration
 #: (issue "One path"'s x86, M0 and RAM, M4F 2,200 and 2,600 with a jittery clock, the
 #: update's flash within 8 KB); the calibration's build is held to the Sensors issue's

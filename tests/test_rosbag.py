@@ -78,8 +78,10 @@ def test_bag_is_read_as_it_is(tmp_path, ros1):
 def test_run_on_a_ros2_bag_writes_csv_and_a_bag(tmp_path):
     t, _, _, _, q_true = write_imu_bag(tmp_path / "imu", ros1=False)
     for out in ("est.csv", "est_bag"):
-        res = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", "imu", "--output", out],
-                             cwd=tmp_path, capture_output=True, text=True)
+        # The bag's samples are instants: reading_lag 0 (the default takes them for means
+        # over the interval, and turns them by half a sample's rotation, 0.057° here).
+        res = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", "imu", "--output", out,
+                              "--param", "reading_lag=0"], cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
     est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
     assert est.shape == (len(t), 20)

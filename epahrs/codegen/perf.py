@@ -421,18 +421,27 @@ def measure(model, broad_dir=None, progress=None):
 
 def synthetic_log_csv(path, samples=1_000_000, rate=1000.0, seed=0):
     """A CSV log of ``samples`` at ``rate`` with ±5 % jitter and 1 % of the samples
-    dropped (a slow rotation, noisy sensors); returns the number of rows written."""
+    dropped, of a sensor that turns slowly (roll ``−0.6 cos 0.5t``, pitch
+    ``0.67 sin 0.3t``, heading ``−cos 0.1t``, rad; ENU): the gyro the mean rate over
+    each interval plus a bias and noise, the accelerometer and magnetometer gravity and
+    the field turned into the body frame, with noise. Returns the number of rows."""
+    from scipy.spatial.transform import Rotation
+
     from ..outputs import atomic_open
 
     rng = np.random.default_rng(seed)
     t = np.cumsum(np.full(samples, 1 / rate) * (1 + rng.uniform(-0.05, 0.05, samples)))[rng.random(samples) >= 0.01]
     n = len(t)
-    cols = np.column_stack([t, 0.3 * np.sin(0.5 * t), 0.2 * np.cos(0.3 * t), 0.1 * np.sin(0.1 * t),
-                            0.05 * rng.standard_normal((n, 3)) + [0.0, 0.0, 9.81],
-                            0.2 * rng.standard_normal((n, 3)) + [0.0, 20.0, -40.0]])
+    body_to_n = Rotation.from_euler("ZYX", np.column_stack([-np.cos(0.1 * t), 0.67 * np.sin(0.3 * t),
+                                                            -0.6 * np.cos(0.5 * t)]))
+    step = (body_to_n[:-1].inv() * body_to_n[1:]).as_rotvec() / np.diff(t)[:, None]  # q_k = q_k-1 ⊗ exp(½ω Δt)
+    gyr = np.vstack([step[:1], step]) + [0.01, -0.005, 0.003] + 0.003 * rng.standard_normal((n, 3))
+    to_body = body_to_n.inv()
+    acc = to_body.apply([0.0, 0.0, 9.81]) + 0.05 * rng.standard_normal((n, 3))
+    mag = to_body.apply([0.0, 20.0, -40.0]) + 0.2 * rng.standard_normal((n, 3))
     with atomic_open(path) as fh:
         fh.write("t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z\n")
-        np.savetxt(fh, cols, delimiter=",", fmt="%.6f")
+        np.savetxt(fh, np.column_stack([t, gyr, acc, mag]), delimiter=",", fmt="%.6f")
     return n
 
 

@@ -14,6 +14,10 @@ solve, the signals (states with a rule, not solved for) the built-in estimator k
   over-range;
 - ``acc_n``: the accelerometer low-passed in N with the propagated attitude
   (``acc_lowpass_tau``; translational acceleration averages out in N, gravity does not);
+- ``acc_free``: the previous sample's accelerometer less gravity in N, from which the
+  acceleration is extrapolated over the readings' lag (``reading_lag``: a reading
+  averaged over its interval describes its middle; the readings are turned to the
+  sample, ``toolkit.at_sample``; the model apart from the tilt's only);
 - ``mag_fit_*``, ``mag_offset``: the magnetometer's hard-iron offset, fitted online
   while the sensor turns (``toolkit.hard_iron``; DESIGN §13), subtracted from every
   reading; a move of more than 15 % of the norm re-aligns the heading at that sample;
@@ -39,15 +43,15 @@ from types import SimpleNamespace
 import casadi as ca
 
 from epahrs.config import PRESETS
-from epahrs.toolkit import (MAX_STEPS_PER_TAU, Model, clamp, closed_form_step, conjugate, decay, hard_iron, history_length,
-                            inverse_norm, product, propagate, rotate_to_body, rotate_to_nav, rotate_unit_to_body, smax,
-                            smin, spline_coefficients, time_weight, unit_or_zero, within_range)
+from epahrs.toolkit import (MAX_STEPS_PER_TAU, Model, at_sample, clamp, closed_form_step, conjugate, decay, hard_iron,
+                            history_length, inverse_norm, product, propagate, rotate_to_body, rotate_to_nav,
+                            rotate_unit_to_body, smax, smin, spline_coefficients, time_weight, unit_or_zero, within_range)
 
 #: The built-in's runtime parameters after the base ones (``epahrs.parameters``).
 PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time", "prediction", "accel_tau",
               "bias_gain", "bias_tau", "rest_bias", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time",
               "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range", "mag_cal",
-              "mag_cal_tau")
+              "mag_cal_tau", "reading_lag")
 SPLINE_N = PRESETS["default"].spline_n
 #: The parameters of the joint model only: the spline's prediction of the whole state.
 JOINT_ONLY = ("prediction",)
@@ -103,7 +107,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     if calibrate:
         cal = hard_iron(m, p["mag_cal"], p["mag_cal_tau"], p["mag_norm_tol"], mag_norm.prev)
         cal.feed(turning)
-        offset, jump, realign = cal.offset.now, cal.jump, cal.large
+        offset, jump, realign = cal.in_use, cal.jump, cal.large
     else:
         offset, jump, realign = ca.SX.zeros(3), ca.SX(0), ca.SX(0)
     mag_dip = m.signal("mag_dip", init=ca.dot(m.field, m.up) / ca.norm_2(m.field),
@@ -131,15 +135,25 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     # against the tilt), or apart: predicted as the accelerometer less gravity in N at the
     # propagated attitude and held there by its prior, the tilt term not seeing it (a
     # sample bridged by the gyro predicts it as above).
-    acc_nav = rotate_to_nav(q_prop, m.acc)  # the accelerometer in N at the propagated attitude
+    # The readings describe the instant reading_lag·Δt before the sample (the interval's
+    # middle for a mean over it): turned into the body frame at the sample (at_sample).
+    lag = gyro_ok * (p["reading_lag"] * m.dt)
+    acc = at_sample(m.acc, m.gyr - bias.prev, lag)
+    acc_nav = rotate_to_nav(q_prop, acc)  # the accelerometer in N at the propagated attitude
+    t = ca.if_else(gyro_ok, time.prev, 0)
     if joint:
         m.predict(a, a_pred)
     else:
-        m.predict(a, acc_nav + m.gravity)
+        # The acceleration at the sample: the reading's, extrapolated over its lag from
+        # the previous sample's (none at the start: the first is its own previous).
+        free = acc_nav + m.gravity
+        acc_free = m.signal("acc_free", 3, init=rotate_to_nav(q.x, m.acc) + m.gravity, unit="m/s^2",
+                            doc="the previous sample's accelerometer less gravity in N, at its reading's instant")
+        m.update(acc_free, free)
+        m.predict(a, free + p["reading_lag"] * (free - acc_free.prev))
         m.bridge(a, a_pred)
 
     # ------------------------------------------------------------------ measurement, gates, schedule
-    t = ca.if_else(gyro_ok, time.prev, 0)
     m.update(time, t + m.dt)
     ramp = ca.if_else(p["start_time"] > 0, smax(0, 1 - t * (1 / smax(p["start_time"], 1e-12))), 0)
     acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
@@ -147,21 +161,21 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     alpha = ca.if_else(ca.logic_or(ramp > 0, t <= 0), 1, 1 - decay(m.dt, p["acc_lowpass_tau"]))
     moved = ca.if_else(acc_ok, acc_n.prev + alpha * (acc_nav - acc_n.prev), acc_n.prev)
     m.update(acc_n, ca.if_else(lowpass, moved, acc_n.prev))
-    y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), m.acc)
+    y_acc = ca.if_else(lowpass, rotate_to_body(q_prop, acc_n.now), acc)
     # The reading less the offset in use (zero with mag_cal off). A sample without a
     # magnetometer (mag_ok 0, mag zero): its terms are gated off, and the body's x axis
     # stands in for the reading, so that nothing divides by zero.
-    mag = m.mag_ok * (m.mag - offset) + ca.vertcat(1 - m.mag_ok, 0, 0)
+    mag = m.mag_ok * at_sample(m.mag - offset, m.gyr - bias.prev, lag) + ca.vertcat(1 - m.mag_ok, 0, 0)
     inv_norm = inverse_norm(mag)
     y_mag, norm = mag * inv_norm, ca.sumsqr(mag) * inv_norm
     up_body = rotate_unit_to_body(q.hat, m.up)
-    # The references: the norm the first reading's (a start at a given attitude or
-    # without a magnetometer: the first it has), the fit's when the offset moves; the dip
-    # the field's at the start, the first reading's after a start without a magnetometer
-    # (whose field is N's x axis, dip 0), the corrected reading's when the offset moves
-    # by more than 15 %.
+    # The references: the norm the first corrected reading's (a start at a given attitude
+    # or without a magnetometer: the first it has), the fit's when the offset moves; the
+    # dip the field's at the start, the first reading's after a start without a
+    # magnetometer (whose field is N's x axis, dip 0), the corrected reading's when the
+    # offset moves by more than 15 %.
     first = ca.logic_and(mag_norm.prev <= 0, m.mag_ok)
-    kept = ca.if_else(first, ca.norm_2(m.mag), mag_norm.prev)
+    kept = ca.if_else(first, norm, mag_norm.prev)
     m.update(mag_norm, ca.if_else(jump, ca.sqrt(cal.b2), kept) if calibrate else kept)
     relearn = ca.logic_or(realign, ca.logic_and(first, mag_dip.prev == 0))
     m.update(mag_dip, ca.if_else(relearn, ca.dot(up_body, y_mag), mag_dip.prev))

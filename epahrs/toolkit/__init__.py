@@ -20,9 +20,9 @@ from .calibration import hard_iron, sphere_fit
 from .derive import ModelError
 from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic
-from .model import Model, decay, propagate
+from .model import Model, at_sample, decay, propagate
 
-__all__ = ["MAX_STEPS_PER_TAU", "Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "clamp", "closed_form_step", "conjugate",
+__all__ = ["MAX_STEPS_PER_TAU", "Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "at_sample", "clamp", "closed_form_step", "conjugate",
            "decay", "hard_iron", "history_length", "inverse_norm", "normalize", "product", "propagate", "rotate_to_body",
            "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "sphere_fit", "spline_coefficients", "time_weight", "unit_or_zero",
            "within_range"]

@@ -70,7 +70,9 @@ class HardIron:
     ``offset`` (the signal of the offset in use, body frame, the magnetometer's unit;
     columns ``off_x..z``), ``jump`` (the offset moves at this sample), ``large`` (by more
     than ``realign`` of the norm: the model re-aligns its heading), ``fit`` and ``b2``
-    (the fit and its squared norm, from the moments before this sample)."""
+    (the fit and its squared norm, from the moments before this sample), ``in_use``
+    (the offset at this sample: ``offset``'s rule, an expression of the values before
+    this sample, so that the rules of signals declared before ``offset`` may read it)."""
 
     def __init__(self, model, on, tau, tol, norm, step, excitation, ridge, realign, name):
         m = self.model = model
@@ -95,7 +97,8 @@ class HardIron:
         self.jump = ca.logic_and(ca.logic_and(self.usable, self.agrees),
                                  ca.logic_or(ca.logic_and(plane, large), ca.logic_and(sphere, moved > step ** 2 * b2)))
         self.large = ca.logic_and(self.jump, large)
-        m.update(offset, ca.if_else(self.jump, self.fit, offset.prev))
+        self.in_use = ca.if_else(self.jump, self.fit, offset.prev)
+        m.update(offset, self.in_use)
 
     def feed(self, turning):
         """The moments' rules: fed while ``turning`` and, once the offset has moved, only

@@ -173,7 +173,7 @@ def _check_signals(model, name, x, hat, prev, inputs):
                 raise ModelError(f"{what}: the {label} has shape {expr.shape}, the signal ({sig.size}, 1)")
             foreign = _free_names(expr, ok)
             if foreign:
-                later = {s.now.name() for s in model.signals[model.signals.index(sig):]}
+                later = {e.name() for s in model.signals[model.signals.index(sig):] for e in ca.vertsplit(s.now)}
                 raise ModelError(f"{what}: the {label} uses {foreign[0]!r}" + (
                     ": a rule reads the now of signals declared before it" if foreign[0] in later else
                     ", not a symbol it may read" + (" (an init reads the first acc, mag, the field, the parameters "

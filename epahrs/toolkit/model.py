@@ -49,6 +49,15 @@ def propagate(q, omega, dt):
     return product(q, exp(omega, 0.5 * dt))
 
 
+def at_sample(v, omega, lag):
+    """A reading of the instant ``lag`` seconds before its sample (an accelerometer's or
+    a magnetometer's averaged over the sample interval ``Δt``: ``lag = Δt/2``) in the
+    body frame at the sample, where the gyro's step (:func:`propagate`) leaves the
+    attitude: ``v`` turned by ``−ω lag``, to first order, ``v − (ω lag)×v``
+    (``docs/estimator.md``, "Readings of the interval")."""
+    return v - ca.cross(lag * omega, v)
+
+
 def decay(dt, tau):
     """``e^(−Δt/τ)``, a first-order decay over one sample (1 for ``τ = inf``), as the
     built-in estimator computes it (``scalar.exp_neg``)."""

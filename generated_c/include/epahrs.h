@@ -22,7 +22,7 @@ typedef double epahrs_real;
 #endif
 
 #define EPAHRS_NX 7 /* size of the state: q (4), acceleration (3) */
-#define EPAHRS_NS 34 /* size of the signals (states with a rule, not solved for): time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1) */
+#define EPAHRS_NS 37 /* size of the signals (states with a rule, not solved for): time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1), acc_free (3) */
 #define EPAHRS_NOUT 6 /* size of the outputs (derived from the estimate by their getters): linear (3), gravity (3) */
 /* The outputs as X(name, size), for code that visits each getter. */
 #define EPAHRS_OUTPUTS(X) X(linear, 3) X(gravity, 3)
@@ -71,14 +71,15 @@ typedef struct {
     epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is left out */
     epahrs_real mag_cal; /* estimate the magnetometer's hard-iron offset online, by a sphere fit while the sensor turns */
     epahrs_real mag_cal_tau; /* s, forgetting time of the offset's sphere fit, in seconds of turning (inf: every sample kept) */
+    epahrs_real reading_lag; /* the accelerometer and magnetometer samples describe the instant this fraction of the sample interval before the sample's time (0.5: the interval's mean, as a sensor's decimation filter or a resampled log gives; 0: the instant, as the simulator gives) */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
 typedef struct {
     epahrs_real x[EPAHRS_NX]; /* the estimate: q (4), acceleration (3) */
-    epahrs_real s[34];         /* the signals: time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1) */
+    epahrs_real s[37];         /* the signals: time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1), acc_free (3) */
     epahrs_real h[3];         /* unit reference magnetic field in N */
-    epahrs_real c[25];         /* what depends only on dt, h and the config: 25 values (epahrs.toolkit.staging) */
+    epahrs_real c[26];         /* what depends only on dt, h and the config: 26 values (epahrs.toolkit.staging) */
     epahrs_real c_dt;         /* the dt they were computed for (0: none yet) */
     int iterations;           /* Gauss-Newton steps of the last update */
     unsigned long samples;    /* updates done since init */
@@ -142,6 +143,7 @@ void epahrs_get_mag_fit_nu(const epahrs_state *state, epahrs_real mag_fit_nu[1])
 void epahrs_get_mag_fit_d(const epahrs_state *state, epahrs_real mag_fit_d[3]); /* sphere fit: covariance of the readings with their squared norm */
 void epahrs_get_mag_offset(const epahrs_state *state, epahrs_real mag_offset[3]); /* hard-iron offset in use, body frame (the magnetometer's unit) */
 void epahrs_get_mag_dip(const epahrs_state *state, epahrs_real mag_dip[1]); /* reference up component of the unit field (sin of the dip): the first reading's, re-learned when the offset moves */
+void epahrs_get_acc_free(const epahrs_state *state, epahrs_real acc_free[3]); /* the previous sample's accelerometer less gravity in N, at its reading's instant, m/s^2 */
 void epahrs_get_linear(const epahrs_state *state, const epahrs_config *config, epahrs_real linear[3]); /* linear acceleration in the body frame, C(q) a, m/s^2 */
 void epahrs_get_gravity(const epahrs_state *state, const epahrs_config *config, epahrs_real gravity[3]); /* gravity as the accelerometer senses it, in the body frame, -C(q) g, m/s^2 */
 void epahrs_get_euler(const epahrs_state *state, epahrs_real rpy[3]); /* ZYX, rad */

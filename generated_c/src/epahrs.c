@@ -21,10 +21,10 @@
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
 #define NX EPAHRS_NX
 #define NS EPAHRS_NS
-#define NS_ALLOC 34 /* NS, at least 1 (an array has at least one element in C) */
+#define NS_ALLOC 37 /* NS, at least 1 (an array has at least one element in C) */
 #define NK_ALLOC 27 /* what the step and correct read that no step changes (27 at least 1) */
 #define NPOST_ALLOC 3 /* the signals correct writes (at least 1) */
-#define NP 26 /* the runtime parameter vector: the config's fields in order */
+#define NP 27 /* the runtime parameter vector: the config's fields in order */
 #define NW 5 /* the terms' weights at one sample: acc, mag, head, prior, accel_prior */
 #define Q_AT 0 /* where the quaternion block starts in x */
 #define MIN_ITER 1 /* steps before the rule may stop: 2 with a robust loss (IRLS converges linearly) */
@@ -58,6 +58,7 @@ void epahrs_config_default(epahrs_config *c) {
     c->acc_range = 156.96;
     c->mag_cal = 1;
     c->mag_cal_tau = 20.0;
+    c->reading_lag = 0.5;
 }
 
 void epahrs_config_scenarios(epahrs_config *c) {
@@ -87,6 +88,7 @@ void epahrs_config_scenarios(epahrs_config *c) {
     c->acc_range = 156.96;
     c->mag_cal = 0;
     c->mag_cal_tau = 20.0;
+    c->reading_lag = 0.0;
 }
 
 /* The range of each real config field (its parameter table): lo < v if
@@ -120,6 +122,7 @@ static const real_range REAL_RANGES[] = {
     {offsetof(epahrs_config, gyr_range), R(0.0), R(INFINITY), 1, 0},
     {offsetof(epahrs_config, acc_range), R(0.0), R(INFINITY), 1, 0},
     {offsetof(epahrs_config, mag_cal_tau), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, reading_lag), R(0.0), R(1.0), 0, 0},
 };
 
 /* The range lo <= v <= hi of each field that holds a whole number (enums, flags,
@@ -338,8 +341,10 @@ static int constants(epahrs_state *s, const epahrs_real p[NP], epahrs_real dt) {
  * valid. */
 static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP], const epahrs_real gyr[3],
                  const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real mag_ok, epahrs_real dt) {
-    epahrs_real xhat[NX], w[NW], x[NX], x_next[NX], sig[NS_ALLOC], s_post[NPOST_ALLOC], k[NK_ALLOC], step2,
-        inv_prev2, ratio2, rate2, tol2;
+    epahrs_real xhat[NX], w[NW], steps[2][NX], sig[NS_ALLOC], s_post[NPOST_ALLOC], k[NK_ALLOC], step2, inv_prev2,
+        ratio2, rate2, tol2;
+    const epahrs_real *x = xhat; /* the iterate: the prediction, then each step's result in turn */
+    epahrs_real *x_next = steps[0];
     const epahrs_real *arg[KERNEL_ARG];
     epahrs_real *res[KERNEL_RES];
     int it, max_iter;
@@ -363,7 +368,6 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     if (epahrs_kernel_measure(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
     /* Gauss-Newton steps on the manifold from the prediction until the estimated error
      * left, rate * |d_k|, is below solve_tol (epahrs.symbolic.problem.iterate). */
-    memcpy(x, xhat, sizeof x);
     tol2 = c->solve_tol * c->solve_tol;
     inv_prev2 = R(16.0);
     rate2 = 0;
@@ -377,7 +381,8 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
         res[0] = x_next;
         res[1] = &step2;
         if (epahrs_kernel_step(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
-        memcpy(x, x_next, sizeof x);
+        x = x_next; /* no copy: the next step writes the other buffer */
+        x_next = x_next == steps[0] ? steps[1] : steps[0];
         ratio2 = step2 * inv_prev2;
         if (ratio2 > rate2) rate2 = ratio2;
         if (it >= MIN_ITER && step2 * rate2 < tol2) break;
@@ -515,6 +520,10 @@ void epahrs_get_mag_offset(const epahrs_state *s, epahrs_real mag_offset[3]) {
 
 void epahrs_get_mag_dip(const epahrs_state *s, epahrs_real mag_dip[1]) {
     memcpy(mag_dip, s->s + 33, 1 * sizeof *mag_dip);
+}
+
+void epahrs_get_acc_free(const epahrs_state *s, epahrs_real acc_free[3]) {
+    memcpy(acc_free, s->s + 34, 3 * sizeof *acc_free);
 }
 
 void epahrs_get_linear(const epahrs_state *s, const epahrs_config *c, epahrs_real linear[3]) {
