@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from epahrs.codegen.loader import c_compiler_available
-from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, rotate_to_body, time_weight
+from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, at_sample, rotate_to_body, time_weight
 from epahrs.toolkit.codegen import sources
 from epahrs.toolkit.compare import compare_model, runs
 from epahrs.toolkit.files import load_model
@@ -112,6 +112,28 @@ def test_model_outside_the_package_end_to_end(tmp_path):
     make = subprocess.run(["make", "-s", "-C", str(out)], capture_output=True, text=True)
     assert make.returncode == 0, make.stderr
     assert compare_model(model, samples=100)["ok"]
+
+
+def test_at_sample_turns_a_reading_as_the_body_turns():
+    """``at_sample(v, ω, lag)``: a vector fixed in N, seen in the body frame ``lag``
+    before the sample, in the body frame at the sample, against the exact rotation by
+    ``−ω lag`` (scipy): first order, so off by ``½ |ω lag|² |v|`` at most, where ``v``
+    is perpendicular to ``ω`` (random ω and v, ``|ω lag|`` = 0.02 rad: measured 0.99998
+    of that bound at most); the opposite turn would be off by up to ``2 |ω lag| |v|``,
+    200 times the bound."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    w, v, lag = ca.SX.sym("w", 3), ca.SX.sym("v", 3), ca.SX.sym("lag")
+    turn = ca.Function("turn", [v, w, lag], [at_sample(v, w, lag)])
+    worst = 0.0
+    for _ in range(200):
+        omega, vec = rng.normal(size=3), rng.normal(size=3) * 10
+        omega *= 4.0 / np.linalg.norm(omega)  # 4 rad/s over 5 ms: 0.02 rad
+        exact = Rotation.from_rotvec(-omega * 0.005).apply(vec)
+        err = np.linalg.norm(np.array(turn(vec, omega, 0.005)).ravel() - exact)
+        worst = max(worst, err / (0.5 * 0.02 ** 2 * np.linalg.norm(vec)))
+    assert worst <= 1.001, worst
 
 
 def _base():

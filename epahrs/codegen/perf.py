@@ -421,8 +421,9 @@ def measure(model, broad_dir=None, progress=None):
 
 def synthetic_log_csv(path, samples=1_000_000, rate=1000.0, seed=0):
     """A CSV log of ``samples`` at ``rate`` with ±5 % jitter and 1 % of the samples
-    dropped, of a sensor that turns slowly (roll ``−0.6 cos 0.5t``, pitch
-    ``0.67 sin 0.3t``, heading ``−cos 0.1t``, rad; ENU): the gyro the mean rate over
+    dropped, of a sensor still for 5 s (its gyro bias learnt there, as a real log's
+    start gives it), then turning slowly (roll ``−0.6 cos 0.5t``, pitch ``0.67 sin 0.3t``,
+    heading ``−cos 0.1t``, rad, ENU, faded in over 5 s): the gyro the mean rate over
     each interval plus a bias and noise, the accelerometer and magnetometer gravity and
     the field turned into the body frame, with noise. Returns the number of rows."""
     from scipy.spatial.transform import Rotation
@@ -432,8 +433,9 @@ def synthetic_log_csv(path, samples=1_000_000, rate=1000.0, seed=0):
     rng = np.random.default_rng(seed)
     t = np.cumsum(np.full(samples, 1 / rate) * (1 + rng.uniform(-0.05, 0.05, samples)))[rng.random(samples) >= 0.01]
     n = len(t)
-    body_to_n = Rotation.from_euler("ZYX", np.column_stack([-np.cos(0.1 * t), 0.67 * np.sin(0.3 * t),
-                                                            -0.6 * np.cos(0.5 * t)]))
+    fade = np.clip((t - 5.0) / 5.0, 0.0, 1.0)[:, None]
+    body_to_n = Rotation.from_euler("ZYX", fade * np.column_stack([-np.cos(0.1 * t), 0.67 * np.sin(0.3 * t),
+                                                                   -0.6 * np.cos(0.5 * t)]))
     step = (body_to_n[:-1].inv() * body_to_n[1:]).as_rotvec() / np.diff(t)[:, None]  # q_k = q_k-1 ⊗ exp(½ω Δt)
     gyr = np.vstack([step[:1], step]) + [0.01, -0.005, 0.003] + 0.003 * rng.standard_normal((n, 3))
     to_body = body_to_n.inv()
