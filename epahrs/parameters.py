@@ -136,7 +136,7 @@ PARAMETERS = (
     _p("acc_range", 16 * G0, "m/s^2", 0, INF, True, False, "accelerometer full scale: a reading at or beyond it is left out"),
     _p("mag_cal", True, "", 0, 1, False, False, "estimate the magnetometer's hard-iron offset online, by a sphere fit "
        "while the sensor turns", kind="flag"),
-    _p("mag_cal_tau", 20.0, "s", 0, INF, True, False, "forgetting time of the offset's sphere fit, in seconds of turning "
+    _p("mag_cal_tau", 14.0, "s", 0, INF, True, False, "forgetting time of the offset's sphere fit, in seconds of turning "
        "(inf: every sample kept)"),
     _p("reading_lag", 0.5, "", 0, 1, False, False, "the accelerometer and magnetometer samples describe the instant this "
        "fraction of the sample interval before the sample's time (0.5: the interval's mean, as a sensor's decimation "

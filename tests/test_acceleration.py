@@ -86,7 +86,7 @@ INSTANTS = {"reading_lag": 0.0}
 def _run_c(rec, name="default", **changes):
     est = make_estimator(model, "c", "double", params_of(preset(name, frame=rec.frame, **{**INSTANTS, **changes})))
     est.init(acc=rec.acc[0], mag=rec.mag[0])
-    return est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], np.diff(rec.t))
+    return est.run(rec.gyr[1:], rec.acc[1:], rec.mag[1:], rec.dt if hasattr(rec, "dt") else np.diff(rec.t))
 
 
 def test_the_estimated_acceleration_is_what_its_attitude_allows():

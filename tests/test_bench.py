@@ -154,14 +154,15 @@ def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
 #: change that costs one trial 20 % fails, although it moves the mean by only 1-3 %.
 #: With the magnetometer's online calibration (issue 21) trial 31, the stationary
 #: magnet, measured 3.1255° (2.8425° before) and trial 02 1.0611° (1.1619°). With the
-#: readings turned to the sample (``reading_lag`` 0.5) trial 16, fast translation, at
-#: 47.6 Hz 0.9967° (0.8585° before) and trial 31 at 285.7 Hz 3.2346° (3.1255°), while 07,
-#: 31 and 33 at 47.6 Hz gained 1.18°, 0.73° and 0.50° (docs/estimator.md).
+#: readings turned to the sample (``reading_lag`` 0.5) and the fit's forgetting time 14 s
+#: (20 s before) trial 16, fast translation, at 47.6 Hz 0.9967° (0.8585° before) and
+#: trial 31 at 285.7 Hz 3.2834° (3.1255°), while 07, 31 and 33 at 47.6 Hz gained 1.17°,
+#: 0.83° and 0.54° (docs/estimator.md, "Readings of the interval").
 TRIAL_TOTALS = {
-    1: {"02": 1.0551, "07": 1.6633, "11": 1.2417, "16": 1.0635, "25": 1.5989, "27": 6.9372, "31": 3.2346,
-        "33": 1.1498},
-    6: {"02": 1.0710, "07": 2.0751, "11": 1.2479, "16": 0.9967, "25": 1.4318, "27": 7.1381, "31": 2.5914,
-        "33": 1.1448},
+    1: {"02": 1.0286, "07": 1.6647, "11": 1.2417, "16": 1.0635, "25": 1.5989, "27": 6.9372, "31": 3.2834,
+        "33": 1.1293},
+    6: {"02": 1.0561, "07": 2.0931, "11": 1.2479, "16": 0.9967, "25": 1.4318, "27": 7.1381, "31": 2.4899,
+        "33": 1.1119},
 }
 TRIAL_MARGIN = 0.05
 ALL_TRIALS = all(os.path.isfile(os.path.join(BROAD, f"{n}.hdf5")) for n in (

@@ -69,7 +69,8 @@ def test_the_simulator_offset_is_recovered(every):
     mags[np.arange(len(mags)) % every != 0] = np.nan
     out = {}
     for cal in (True, False):
-        est = make_ours(preset("default", frame="NED", mag_cal=cal), "c", "double")
+        # reading_lag 0: the simulator's samples are instants
+        est = make_ours(preset("default", frame="NED", mag_cal=cal, reading_lag=0.0), "c", "double")
         est.init(acc=rec.acc[0], mag=rec.mag[0])
         x, sig, outcome = run_started(est, rec.t, rec.gyr, rec.acc, mags, signals=("mag_offset",))
         assert not outcome.any()
