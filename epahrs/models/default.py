@@ -101,7 +101,8 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     head_w = m.signal("head_w", doc="heading weight since the last magnetometer sample, before this one")
     bias = m.signal("bias", 3, doc="gyro bias estimate", unit="rad/s", columns=("bx", "by", "bz"))
     # The magnetometer's hard-iron offset, fitted while the sensor turns (DESIGN §13).
-    turning = ca.sumsqr(m.gyr - bias.prev) > CAL_RATE ** 2
+    omega = m.gyr - bias.prev  # the bias-corrected gyro
+    turning = ca.sumsqr(omega) > CAL_RATE ** 2
     mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
                         doc="reference field norm: the first sample's, the fit's once the offset moves")
     if calibrate:
@@ -116,7 +117,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
 
     # ------------------------------------------------------------------ prediction (paper §4, eq. 9)
     gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule
-    q_prop = propagate(q.prev, m.gyr - bias.prev, gyro_ok * m.dt)
+    q_prop = propagate(q.prev, omega, gyro_ok * m.dt)
     a_held = decay(m.dt, p["accel_tau"]) * a.prev
     if joint:
         coef = spline_coefficients(SPLINE_N)[-(older + 1):]
@@ -138,9 +139,8 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     # The readings describe the instant reading_lag·Δt before the sample (the interval's
     # middle for a mean over it): turned into the body frame at the sample (at_sample).
     lag = gyro_ok * (p["reading_lag"] * m.dt)
-    acc = at_sample(m.acc, m.gyr - bias.prev, lag)
+    acc = at_sample(m.acc, omega, lag)
     acc_nav = rotate_to_nav(q_prop, acc)  # the accelerometer in N at the propagated attitude
-    t = ca.if_else(gyro_ok, time.prev, 0)
     if joint:
         m.predict(a, a_pred)
     else:
@@ -154,6 +154,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
         m.bridge(a, a_pred)
 
     # ------------------------------------------------------------------ measurement, gates, schedule
+    t = ca.if_else(gyro_ok, time.prev, 0)
     m.update(time, t + m.dt)
     ramp = ca.if_else(p["start_time"] > 0, smax(0, 1 - t * (1 / smax(p["start_time"], 1e-12))), 0)
     acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
@@ -165,7 +166,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     # The reading less the offset in use (zero with mag_cal off). A sample without a
     # magnetometer (mag_ok 0, mag zero): its terms are gated off, and the body's x axis
     # stands in for the reading, so that nothing divides by zero.
-    mag = m.mag_ok * at_sample(m.mag - offset, m.gyr - bias.prev, lag) + ca.vertcat(1 - m.mag_ok, 0, 0)
+    mag = m.mag_ok * at_sample(m.mag - offset, omega, lag) + ca.vertcat(1 - m.mag_ok, 0, 0)
     inv_norm = inverse_norm(mag)
     y_mag, norm = mag * inv_norm, ca.sumsqr(mag) * inv_norm
     up_body = rotate_unit_to_body(q.hat, m.up)
