@@ -18,7 +18,7 @@ from epahrs.evaluation import metrics, scenarios
 from epahrs.evaluation.methods import make_ours, run_c, run_epahrs, scenario_config
 from epahrs.models.default import model, params_of
 from epahrs.toolkit import ModelEstimator
-from epahrs.toolkit.codegen import KERNELS, generate
+from epahrs.toolkit.codegen import KERNELS, PER_SAMPLE, generate
 from epahrs.toolkit.loader import build as build_model
 from epahrs.toolkit.staging import stage
 
@@ -101,12 +101,15 @@ def test_kernels_equal_their_casadi_functions(name):
     against the CasADi Function it was generated from (``toolkit.staging``, ``derive``),
     on every sample's inputs of the model's Python run (every third sample without a
     magnetometer reading): the update's chain (constants, measure, each Gauss-Newton
-    step, correct), the gyro bridge, and at every 97th sample init (with and without a
+    step, correct; at a sample without a magnetometer reading also the kernels written
+    for it, against the same Functions), the gyro bridge, and at every 97th sample init (with and without a
     magnetometer), init_state, init_attitude and the Euler angles."""
     lib = build_kernels_for_casadi(GEN)
     staged, built = stage(model), model.build()
     fns = {k: staged[k] if k in staged.functions else built[k] for k in (*KERNELS, "propagate")}
     pairs = {k: (f, external_kernel(f.name(), lib)) for k, f in fns.items()}
+    for k in PER_SAMPLE:  # the kernels written for mag_ok 0, against the 9D Functions
+        pairs[k + "_imu"] = (fns[k], external_kernel(fns[k + "_imu"].name(), lib))
     scn = scenario(name)
     rec = scn.recording
     est = ModelEstimator(model, params=params_of(scenario_config("scenarios", rec))).init(q=scn.q0_est, h=rec.h)
@@ -127,11 +130,12 @@ def test_kernels_equal_their_casadi_functions(name):
                  mag_ok=float(mag is not None), dt=rec.dt, h=est.h, p=est.params)
         check("propagate", v)
         v.update(check("constants", v))
-        v.update(check("measure", v))
-        v["x"] = v["xhat"]
-        for _ in range(int(est.params[[p.name for p in model.parameters].index("solve_max_iter")])):
-            v["x"] = check("step", v)["x_next"]
-        check("correct", v)
+        for imu in ("", "_imu") if mag is None else ("",):
+            u = {**v, **check("measure" + imu, v)}
+            u["x"] = u["xhat"]
+            for _ in range(int(est.params[[p.name for p in model.parameters].index("solve_max_iter")])):
+                u["x"] = check("step" + imu, u)["x_next"]
+            check("correct" + imu, u)
         est.update(rec.gyr[k], rec.acc[k], mag, rec.dt)
     for k in range(0, len(rec.t), 97):
         v = dict(acc=rec.acc[k], mag=rec.mag[k] if k % 2 else np.zeros(3), mag_ok=float(k % 2), x=est.x, q=rec.q[k],

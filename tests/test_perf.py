@@ -20,18 +20,22 @@ GEN = os.path.join(ROOT, "generated_c")
 #: Measured by `epahrs perf` (docs/performance.md): ``generated_c/`` (the built-in with
 #: the magnetometer's online calibration, issue "Sensors as they come") and the lean
 #: build without it (``lean_model``), x86 / M4F / M0 instructions per update, M4F with a
-#: new dt at every update, update flash and state + stack, bytes. Before the calibration
-#: the built-in measured 1,990 / 1,989 / 58,706, 2,385, 7,490 B and 1,008 B.
-MEASURED = {"generated_c": {"x86_double": 2518, "m4f": 2579, "m0": 81367, "new_dt": 2973, "flash": 9432,
-                            "ram": 1200},
-            "lean": {"x86_double": 1927, "m4f": 1915, "m0": 61779, "new_dt": 2272, "flash": 7268, "ram": 932}}
+#: new dt at every update, update flash and state + stack, bytes, and M4F instructions of
+#: ``epahrs_update_imu`` (a sample without a magnetometer reading). Before the
+#: calibration the built-in measured 1,990 / 1,989 / 58,706, 2,385, 7,490 B and 1,008 B.
+MEASURED = {"generated_c": {"x86_double": 2520, "m4f": 2576, "m0": 81365, "new_dt": 2970, "flash": 9434,
+                            "ram": 1200, "imu": 1705},
+            "lean": {"x86_double": 1929, "m4f": 1912, "m0": 61777, "new_dt": 2269, "flash": 7270, "ram": 932,
+                     "imu": 1531}}
 #: The limits. The lean build keeps the budgets the built-in had before the calibration
 #: (issue "One path"'s x86, M0 and RAM, M4F 2,200 and 2,600 with a jittery clock, the
 #: update's flash within 8 KB); the calibration's build is held to the Sensors issue's
-#: M4F 2,600 and the project's x86 2,800, the rest its measured cost plus 10 %.
+#: M4F 2,600 and the project's x86 2,800, the rest its measured cost plus 10 %. The 6D
+#: update: its measured cost plus 10 %, below the 9D one's (the issue's must).
 LIMIT = {"generated_c": {"x86_double": 2800, "m4f": 2600, "m0": 86000, "new_dt": 3200, "flash": 10 * 1024,
-                         "ram": 1280},
-         "lean": {"x86_double": 2200, "m4f": 2200, "m0": 66000, "new_dt": 2600, "flash": 8 * 1024, "ram": 1024}}
+                         "ram": 1280, "imu": 1880},
+         "lean": {"x86_double": 2200, "m4f": 2200, "m0": 66000, "new_dt": 2600, "flash": 8 * 1024, "ram": 1024,
+                  "imu": 1690}}
 BUILDS = list(MEASURED)
 
 
@@ -74,6 +78,18 @@ def test_m4f_update_with_a_new_dt_every_sample_within_budget(gen):
     count = perf.arm_instructions(folder, "m4f", new_dt=True)
     print(f"{build}, m4f, a new dt every update: {count:,.0f} instructions (measured {MEASURED[build]['new_dt']:,})")
     assert count <= LIMIT[build]["new_dt"]
+
+
+@pytest.mark.skipif(not (shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")),
+                    reason="needs arm-none-eabi-gcc and qemu-system-arm")
+def test_m4f_update_without_a_magnetometer_is_cheaper(gen):
+    """``epahrs_update_imu`` (6D, or a sample between a slow magnetometer's) on the same
+    samples: within its budget and below the 9D update's count on the same build."""
+    build, folder = gen
+    imu, nine = perf.arm_instructions(folder, "m4f", imu=True), perf.arm_instructions(folder, "m4f")
+    print(f"{build}, m4f, update_imu: {imu:,.0f} instructions (measured {MEASURED[build]['imu']:,}), "
+          f"update: {nine:,.0f}")
+    assert imu <= LIMIT[build]["imu"] and imu < nine
 
 
 @pytest.mark.skipif(not shutil.which("arm-none-eabi-gcc"), reason="needs arm-none-eabi-gcc")

@@ -30,23 +30,40 @@ def _turning(seconds=30.0, rate=100.0, seed=1):
                     noise=Noise(bias0=(0.0, 0.0, 0.0)), seed=seed)
 
 
+def _update_with_mag_null(est, gyr, acc, dt):
+    """``epahrs_update`` with ``mag`` NULL (the 9D kernels at ``mag_ok`` 0), where the
+    ctypes driver's ``update(..., None)`` calls ``epahrs_update_imu``."""
+    est._check(est._fn("update")(est.state, est.c_config, est._vec(gyr, 3), est._vec(acc, 3), None,
+                                 est.c_real(dt)), "update")
+    return est.estimate
+
+
 @pytest.mark.parametrize("pattern", ["every 7th", "none after 200"])
 def test_c_without_a_magnetometer_equals_python(pattern):
-    """``update(..., mag=None)`` in Python and ``mag == NULL`` in C: the same estimates to
-    1e-12 (double), the magnetometer at every 7th sample or stopping after 200."""
+    """``update(..., mag=None)`` in Python (the model's Functions at ``mag_ok`` 0),
+    ``epahrs_update_imu`` in C (its kernels written for that case) and ``epahrs_update``
+    with ``mag == NULL`` (the 9D kernels): the same estimates to 1e-12 (double), the
+    magnetometer at every 7th sample or stopping after 200."""
     rec = _turning(8.0)
     cfg = preset("default", frame="NED")
     py = Estimator(cfg).init(acc=rec.acc[0], mag=rec.mag[0])
     c = make_ours(cfg, "c", "double").init(acc=rec.acc[0], mag=rec.mag[0])
-    worst = 0.0
+    nine = make_ours(cfg, "c", "double").init(acc=rec.acc[0], mag=rec.mag[0])
+    worst = worst_nine = 0.0
     for k in range(1, len(rec.t)):
         keep = k % 7 == 0 if pattern == "every 7th" else k <= 200
         mag = rec.mag[k] if keep else None
-        worst = max(worst, float(np.abs(py.update(rec.gyr[k], rec.acc[k], mag, rec.dt)
-                                        - c.update(rec.gyr[k], rec.acc[k], mag, rec.dt)).max()))
+        x_py = py.update(rec.gyr[k], rec.acc[k], mag, rec.dt)
+        x_imu = c.update(rec.gyr[k], rec.acc[k], mag, rec.dt)
+        x_nine = nine.update(rec.gyr[k], rec.acc[k], mag, rec.dt) if keep else \
+            _update_with_mag_null(nine, rec.gyr[k], rec.acc[k], rec.dt)
+        worst = max(worst, float(np.abs(x_py - x_imu).max()))
+        worst_nine = max(worst_nine, float(np.abs(x_py - x_nine).max()))
         assert np.abs(py.signal("head_w") - c.signal("head_w")).max() <= 1e-12 * max(1.0, py.signal("head_w")[0])
-    print(f"{pattern}: C vs Python {worst:.1e}")
-    assert worst <= 1e-12
+        assert np.abs(np.array(c.state.s[:]) - np.array(nine.state.s[:])).max() <= 1e-12 * max(
+            1.0, np.abs(np.array(nine.state.s[:])).max())
+    print(f"{pattern}: C vs Python {worst:.1e} (update_imu), {worst_nine:.1e} (update, mag NULL)")
+    assert worst <= 1e-12 and worst_nine <= 1e-12
 
 
 def test_a_start_without_a_magnetometer_is_level_at_heading_zero():

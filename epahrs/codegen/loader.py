@@ -153,8 +153,8 @@ def external_kernel(name, lib):
 class CApi:
     """What the ctypes drivers of a generated library share (``lib``, ``state``,
     ``c_config``, ``c_real`` and ``samples`` theirs): vectors in the build's precision,
-    a status code as a ``ValueError`` naming it, ``PREFIX_update``, ``PREFIX_propagate``; ``prefix`` the
-    library's C names' (``codegen.generate.c_prefixed``)."""
+    a status code as a ``ValueError`` naming it, ``PREFIX_update`` (``PREFIX_update_imu``),
+    ``PREFIX_propagate``; ``prefix`` the library's C names' (``codegen.generate.c_prefixed``)."""
 
     prefix = "epahrs"
 
@@ -171,8 +171,13 @@ class CApi:
             raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
 
     def update(self, gyr, acc, mag, dt):
-        status = self._fn("update")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
-                                    self._vec(mag, 3), self.c_real(dt))
+        """``PREFIX_update``; ``mag`` None: ``PREFIX_update_imu``, the same estimate."""
+        if mag is None:
+            status = self._fn("update_imu")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                            self.c_real(dt))
+        else:
+            status = self._fn("update")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                        self._vec(mag, 3), self.c_real(dt))
         self._check(status, f"sample {self.samples}")
         self.samples += 1
         return self.estimate

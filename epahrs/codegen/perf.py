@@ -7,7 +7,8 @@ whose ``dt`` changes every time (a jittery clock).
 
 - x86-64 instructions: ``valgrind --tool=callgrind --toggle-collect=epahrs_update`` on
   the host build of ``examples/cortex-m/bench.c`` (gcc -O2, double and float), the
-  difference of two runs (20 and 10 updates after the first).
+  difference of two runs (20 and 10 updates after the first); the same of
+  ``epahrs_update_imu`` (a sample without a magnetometer reading, 6D).
 - x86-64 wall time: the median over several runs of a long batch (``paper-sim``, from
   the true attitude, no start-up ramp, as ``bench.c``) through the compiled library
   (``timing.c``, gcc -O2, double); in the same run VQF's compiled ``updateBatch`` on
@@ -69,41 +70,49 @@ def kernels_source(gen, real):
     return found[0]
 
 
-def _callgrind_update(gen, real, updates):
-    """Instructions in all ``epahrs_update`` calls of ``bench.c`` (``updates`` + 1)."""
+#: The variants of ``bench.c`` besides the plain one: ``{name: its -D flag}``.
+VARIANTS = {"new_dt": "-DBENCH_NEW_DT", "imu": "-DBENCH_IMU"}
+
+
+def _callgrind_update(gen, real, updates, imu=False):
+    """Instructions in all ``epahrs_update`` calls of ``bench.c`` (``updates`` + 1; with
+    ``imu``, its ``epahrs_update_imu`` calls)."""
     ex = os.path.join(gen, "examples", "cortex-m")
-    exe = os.path.join(ex, "build", f"bench_host_{real}_{updates}")
+    exe = os.path.join(ex, "build", f"bench_host_{real}_{updates}{'_imu' if imu else ''}")
     os.makedirs(os.path.dirname(exe), exist_ok=True)
     api = api_prefix(gen)
-    flags = [f"-D{api.upper()}_FLOAT"] if real == "float" else []
+    flags = ([f"-D{api.upper()}_FLOAT"] if real == "float" else []) + ([VARIANTS["imu"]] if imu else [])
     run_tool(["cc", "-std=c99", "-O2", *flags, f"-DBENCH_UPDATES={updates}", "-I" + os.path.join(gen, "include"),
           "-I" + os.path.join(gen, "src"), "-I" + ex, os.path.join(ex, "bench.c"),
           os.path.join(gen, "src", f"{api}.c"), kernels_source(gen, real), "-lm", "-o", exe])
     out = exe + ".callgrind"
-    run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", f"--toggle-collect={api}_update", exe])
+    run_tool(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+              f"--toggle-collect={api}_update{'_imu' if imu else ''}", exe])
     with open(out) as fh:
         return int(re.search(r"^(?:summary|totals): (\d+)", fh.read(), re.M).group(1))
 
 
-def x86_instructions(gen, real, updates=10):
+def x86_instructions(gen, real, updates=10, imu=False):
     """Steady instructions per update: the difference between ``2·updates`` and
-    ``updates`` tracking updates after the first (which also computes its ``dt``'s constants)."""
-    return (_callgrind_update(gen, real, 2 * updates) - _callgrind_update(gen, real, updates)) / updates
+    ``updates`` tracking updates after the first (which also computes its ``dt``'s
+    constants); with ``imu``, per ``epahrs_update_imu``."""
+    return (_callgrind_update(gen, real, 2 * updates, imu) - _callgrind_update(gen, real, updates, imu)) / updates
 
 
-def _bench_elf(gen, target, new_dt=False):
-    """``bench.c`` for ``target``; with ``new_dt`` (``-DBENCH_NEW_DT``) a ``dt`` that
-    changes at every update, built apart (``bench_TARGET_new_dt.elf``)."""
+def _bench_elf(gen, target, variant=None):
+    """``bench.c`` for ``target``; a ``variant`` of :data:`VARIANTS` (``new_dt``: a
+    ``dt`` that changes at every update; ``imu``: ``epahrs_update_imu``) built apart
+    (``bench_TARGET_VARIANT.elf``)."""
     ex = os.path.join(gen, "examples", "cortex-m")
     elf = os.path.join(ex, "build", f"bench_{target}.elf")
     flags = f"-Os -ffunction-sections -fdata-sections -D{api_prefix(gen).upper()}_FLOAT -DBENCH_UPDATES={UPDATES[target]}"
-    if not new_dt:
+    if not variant:
         run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS={flags}"], cwd=ex)
         return elf
     if os.path.exists(elf):
         os.remove(elf)  # make would keep it: it was built without the flag
-    run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS={flags} -DBENCH_NEW_DT"], cwd=ex)
-    out = os.path.join(ex, "build", f"bench_{target}_new_dt.elf")
+    run_tool(["make", "-s", f"build/bench_{target}.elf", f"ARMFLAGS={flags} {VARIANTS[variant]}"], cwd=ex)
+    out = os.path.join(ex, "build", f"bench_{target}_{variant}.elf")
     os.replace(elf, out)
     return out
 
@@ -119,12 +128,13 @@ def _trace(elf, target, tmp):
     return trace, addr
 
 
-def arm_instructions(gen, target, first=False, new_dt=False):
+def arm_instructions(gen, target, first=False, new_dt=False, imu=False):
     """Instructions per tracking update on ``target`` (the ``UPDATES`` after the first,
     between the last two marks of ``bench.c``); with ``first``, ``(steady, first)``:
     also the first update's, which computes the constants of its ``dt``. With
-    ``new_dt``, every update has a ``dt`` of its own (a jittery clock)."""
-    elf = _bench_elf(gen, target, new_dt)
+    ``new_dt``, every update has a ``dt`` of its own (a jittery clock); with ``imu``,
+    ``epahrs_update_imu`` on the samples without their magnetometer reading."""
+    elf = _bench_elf(gen, target, "new_dt" if new_dt else "imu" if imu else None)
     with tempfile.TemporaryDirectory() as tmp:
         trace, addr = _trace(elf, target, tmp)
         lines = run_tool(["grep", "-n", "-m3", f"/{addr:08x}/", trace]).stdout.splitlines()
@@ -219,6 +229,8 @@ def library_flash(gen, target):
 FLASH_MAINS = {
     "update": "static epahrs_state s; static epahrs_config c; static const epahrs_real v[3] = {0, 0, 1};\n"
               "int main(void) { return epahrs_update(&s, &c, v, v, v, (epahrs_real)0.01); }\n",
+    "update_imu": "static epahrs_state s; static epahrs_config c; static const epahrs_real v[3] = {0, 0, 1};\n"
+                  "int main(void) { return epahrs_update_imu(&s, &c, v, v, (epahrs_real)0.01); }\n",
     "init_update": "int main(void) { epahrs_config c; epahrs_state s; static const epahrs_real q[4] = {1, 0, 0, 0};\n"
                    "    static const epahrs_real v[3] = {0, 0, 1};\n    epahrs_config_default(&c);\n"
                    "    return epahrs_init_attitude(&s, &c, q, v) || epahrs_update(&s, &c, v, v, v, (epahrs_real)0.01); }\n",
@@ -227,8 +239,8 @@ FLASH_MAINS = {
 
 def linked_flash(gen, target, what):
     """Bytes of the library's code and constants a program that calls only ``update``
-    (``what="update"``) or ``config_default``, ``init_attitude`` and ``update``
-    (``"init_update"``) links in (``--gc-sections``; libc not counted)."""
+    (``what="update"``), only ``update_imu`` (``"update_imu"``) or ``config_default``,
+    ``init_attitude`` and ``update`` (``"init_update"``) links in (``--gc-sections``; libc not counted)."""
     flags = {"m4f": M4F, "m0": M0}[target]
     ex = os.path.join(gen, "examples", "cortex-m")
     with tempfile.TemporaryDirectory() as tmp:
@@ -395,6 +407,7 @@ def measure(model, broad_dir=None, progress=None):
         if shutil.which("valgrind"):
             out["x86_instructions_per_update"] = x86_instructions(gen, "double")
             out["x86_instructions_per_update_float"] = x86_instructions(gen, "float")
+            out["x86_instructions_imu"] = x86_instructions(gen, "double", imu=True)
         rows, q0, h, _ = timing_rows()
         out["ns_per_update"], out["iterations_per_update"] = ns_per_update(gen, rows, q0, h)
         out["vqf_ns_per_sample"] = vqf_ns_per_sample(rows)
@@ -405,6 +418,7 @@ def measure(model, broad_dir=None, progress=None):
                 out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
             detail = ram(gen)
             out.update({"m4f_update_flash_bytes": linked_flash(gen, "m4f", "update"),
+                        "m4f_update_imu_flash_bytes": linked_flash(gen, "m4f", "update_imu"),
                         "m4f_library_flash_bytes": library_flash(gen, "m4f"), "ram_detail": detail,
                         "ram_bytes": sum(detail.values())})
             if shutil.which("qemu-system-arm"):
@@ -412,6 +426,7 @@ def measure(model, broad_dir=None, progress=None):
                     out[f"{target}_instructions_per_update"], out[f"{target}_instructions_first_update"] = \
                         arm_instructions(gen, target, first=True)
                     out[f"{target}_instructions_new_dt"] = arm_instructions(gen, target, new_dt=True)
+                    out[f"{target}_instructions_imu"] = arm_instructions(gen, target, imu=True)
     if progress:
         progress("instructions, time, sizes")
     out["angle_to_ipopt_deg"] = angle_to_ipopt(model, broad_dir, progress)
@@ -515,10 +530,14 @@ def format_figures(r, title):
         lines += [f"  the first update, or one with a new dt (its constants): M4F "
                   f"{_count(r['m4f_instructions_first_update'])}, M0 {_count(r['m0_instructions_first_update'])}",
                   f"  a new dt at every update (a jittery clock): M4F {_count(r['m4f_instructions_new_dt'])}, "
-                  f"M0 {_count(r['m0_instructions_new_dt'])}"]
+                  f"M0 {_count(r['m0_instructions_new_dt'])}",
+                  f"  without a magnetometer reading (epahrs_update_imu, 6D): x86 double "
+                  f"{_count(r.get('x86_instructions_imu'))}, M4F {_count(r['m4f_instructions_imu'])}, "
+                  f"M0 {_count(r['m0_instructions_imu'])}"]
     lines.append(f"flash, float -Os, config_default + init_attitude + update linked: M4F "
                  f"{_count(r['m4f_flash_bytes'], ' B')}, M0 {_count(r['m0_flash_bytes'], ' B')}; update alone M4F "
-                 f"{_count(r['m4f_update_flash_bytes'], ' B')}; whole library M4F "
+                 f"{_count(r['m4f_update_flash_bytes'], ' B')}, update_imu alone M4F "
+                 f"{_count(r.get('m4f_update_imu_flash_bytes'), ' B')}; whole library M4F "
                  f"{_count(r['m4f_library_flash_bytes'], ' B')}")
     if r.get("ram_detail"):
         d = r["ram_detail"]

@@ -1,9 +1,9 @@
 /* Batch entry point of a model's host library (compiled beside its generated C by
  * epahrs.toolkit.loader, not part of it): the rule of `epahrs run` over n samples with
- * times t (s, double), each through the same epahrs_update / epahrs_propagate as the
- * per-sample path, so the results are the same bit for bit. A sample is updated; if
- * that is refused, bridged by the gyro (epahrs_propagate); if that is refused too,
- * skipped, the estimate carried forward. dt is the time since the last accepted
+ * times t (s, double), each through the same epahrs_update (epahrs_update_imu without a
+ * magnetometer reading) / epahrs_propagate as the per-sample path, so the results are
+ * the same bit for bit. A sample is updated; if that is refused, bridged by the gyro
+ * (epahrs_propagate); if that is refused too, skipped, the estimate carried forward. dt is the time since the last accepted
  * sample, *t_last (in and out, so a log can be processed in pieces). Arrays are
  * row-major: n rows of 3 (gyr, acc, mag; a magnetometer row of three NaN is a sample
  * without one, mag NULL), out x n rows of EPAHRS_NX and sig (unless
@@ -31,7 +31,8 @@ long epahrs_batch_log(epahrs_state *s, const epahrs_config *c, long n, const dou
         const epahrs_real *m = mag + 3 * k;
         if (m[0] != m[0] && m[1] != m[1] && m[2] != m[2]) m = NULL; /* three NaN: no magnetometer reading */
         outcome[k] = 0;
-        if (epahrs_update(s, c, gyr + 3 * k, acc + 3 * k, m, dt) != EPAHRS_OK) {
+        if ((m ? epahrs_update(s, c, gyr + 3 * k, acc + 3 * k, m, dt)
+               : epahrs_update_imu(s, c, gyr + 3 * k, acc + 3 * k, dt)) != EPAHRS_OK) {
             outcome[k] = epahrs_propagate(s, c, gyr + 3 * k, dt) == EPAHRS_OK ? 1 : 2;
             bad++;
         }

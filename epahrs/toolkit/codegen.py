@@ -2,7 +2,8 @@
 
 ``include/NAME.h`` and ``src/NAME.c`` (``NAME_config``, ``NAME_config_default`` and one
 ``NAME_config_<preset>`` per preset, ``NAME_config_check``, ``NAME_init``,
-``NAME_init_state``, ``NAME_init_attitude``, ``NAME_update``, ``NAME_propagate``, one
+``NAME_init_state``, ``NAME_init_attitude``, ``NAME_update``, ``NAME_update_imu``,
+``NAME_propagate``, one
 ``NAME_get_<block>`` per state block and per signal, one ``NAME_get_<output>(state,
 config, out)`` per output, ``NAME_get_quaternion``,
 ``NAME_get_euler``, ``NAME_get_iterations``, ``NAME_strerror``; ``NAME`` the model's
@@ -32,7 +33,13 @@ TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates"
 #: the bit-level checks.
 C_PARTS = ("config_check", "real_bits", "nonzero")
 #: The kernels of the C library, in the order they are written.
-KERNELS = ("init", "init_state", "init_attitude", "constants", "measure", "step", "correct", "euler")
+KERNELS = ("init", "init_state", "init_attitude", "constants", "measure", "step", "correct", "measure_imu", "step_imu",
+           "correct_imu", "euler")
+#: The kernels of one sample's solve (``solve.c.part``: ``solve`` and ``sample``), written
+#: twice: with those of a sample with a magnetometer reading, and (``_imu``) with those
+#: of one without (``toolkit.staging``).
+PER_SAMPLE = ("measure", "step", "correct")
+SOLVES = {"": "One sample with a magnetometer reading", "_imu": "One sample without one (its own kernels)"}
 
 #: Where each kernel input and output lives in the C API's functions: the names the
 #: Functions of ``toolkit.derive`` use, and the C expression of each.
@@ -166,7 +173,8 @@ def _sources(model):
     real_ranges, int_ranges = config_checks(params)
     getter_decls, getter_defs = _getters(model)
     indent = {"step": " " * 8}
-    calls = {f"call_{k}": kernel_call(fn_of[k], C_NAMES[k], indent.get(k, "    "), k != "euler") for k in KERNELS}
+    calls = {f"call_{k}": kernel_call(fn_of[k], C_NAMES[k], indent.get(k, "    "), k != "euler")
+             for k in KERNELS if k not in PER_SAMPLE and not k.endswith("_imu")}
     calls["propagate_body"] = _propagate_body(built)
     n_post = sum(size for _, size in staged.post)
     scatter, at = [], 0
@@ -176,14 +184,22 @@ def _sources(model):
     signals = ", ".join(f"{g.name} ({g.size})" for g in model.signals) or "none"
     outputs = ", ".join(f"{o.name} ({o.size})" for o in model.outputs) or "none"
     output_list = " ".join(f"X({o.name}, {o.size})" for o in model.outputs)
+    with open(os.path.join(TEMPLATES, "solve.c.part")) as fh:
+        solve_part = string.Template(fh.read())
+    solves = [solve_part.substitute(
+        solve=f"solve{suffix}", solve_doc=doc, solve_indent=" " * len(f"static int solve{suffix}("),
+        sample=f"sample{suffix}", sample_doc=doc, sample_indent=" " * len(f"static int sample{suffix}("),
+        inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), scatter_post="\n".join(scatter),
+        **{f"call_{k}": kernel_call(fn_of[k + suffix], C_NAMES[k], indent.get(k, "    ")) for k in PER_SAMPLE})
+        .rstrip("\n") for suffix, doc in SOLVES.items()]
     subst = dict(
-        libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
+        solve_definitions="\n\n".join(solves), libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
         blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
         ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals, outputs=outputs, output_list=output_list,
         nout=sum(o.size for o in model.outputs), nc_alloc=max(staged.nc, 1), nc=staged.nc,
         bench_settings="    config.start_time = 0; /* tracking: no start-up ramp */" if any(
             par.name == "start_time" for par in params) else "",
-        nk_alloc=max(staged.nk, 1), npost_alloc=max(n_post, 1), scatter_post="\n".join(scatter),
+        nk_alloc=max(staged.nk, 1), npost_alloc=max(n_post, 1),
         getter_declarations=getter_decls, getter_definitions=getter_defs, n_params=len(params), n_w=built.nw,
         terms=", ".join(t.name for t in model.terms), q_at=model.slices()[model.quaternion_block.name].start,
         kernel_arg=largest[0], kernel_res=largest[1], real_ranges=real_ranges, int_ranges=int_ranges,
@@ -193,7 +209,7 @@ def _sources(model):
         preset_definitions="".join(f"\nvoid epahrs_config_{name}(epahrs_config *c) {{\n" + "\n".join(
             f"    c->{p.name} = {c_value(p, values[p.name])};" for p in params) + "\n}\n"
             for name, values in model.presets.items()),
-        inv_first_step_prior2=repr(1 / FIRST_STEP_PRIOR2), min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
+        min_iter=built.min_iterations, max_turn2=repr(MAX_TURN**2), **calls,
         preset_usage=" | ".join(f"--{name}" for name in model.presets) or "no preset",
         preset_options="\n".join(f"        }} else if (!strcmp(argv[i], \"--{name}\")) {{\n"
                                  f"            epahrs_config_{name}(&config);" for name in model.presets),

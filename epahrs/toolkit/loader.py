@@ -91,7 +91,8 @@ class CModel(CApi):
         vec, st, cf = ctypes.POINTER(r), ctypes.POINTER(State_), ctypes.POINTER(Config_)
         for fn, args in (("init", [st, cf, vec, vec]), ("init_state", [st, cf, vec, vec]),
                          ("init_attitude", [st, cf, vec, vec]),
-                         ("update", [st, cf, vec, vec, vec, r]), ("propagate", [st, cf, vec, r]), ("config_check", [cf]), ("config_default", [cf])):
+                         ("update", [st, cf, vec, vec, vec, r]), ("update_imu", [st, cf, vec, vec, r]),
+                         ("propagate", [st, cf, vec, r]), ("config_check", [cf]), ("config_default", [cf])):
             self._fn(fn).argtypes = args
             self._fn(fn).restype = None if fn == "config_default" else ctypes.c_int
         arr = np.ctypeslib.ndpointer(self.dtype, flags="C_CONTIGUOUS")

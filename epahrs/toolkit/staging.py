@@ -16,6 +16,13 @@ to the earliest kernel that has its inputs (``casadi.extract_parametric``):
 - ``correct(x, k, …) → s_post``: the signals whose rules read the solution
   (``derive.post_solve``), stacked.
 
+A weight or a value of ``k`` that ``measure`` always gives as the same number (a
+prior's weight 1) is written into ``step`` and ``correct`` as that number
+(:func:`_folded`). ``measure_imu``, ``step_imu`` and ``correct_imu`` are the same
+three for a sample without a magnetometer reading (``mag_ok`` 0, ``mag`` 0 written in):
+the magnetometer's rules and terms drop out, so the 6D update is cheaper than the 9D
+one. Each keeps the inputs of its 9D kernel, so the C calls either set alike.
+
 ``sample`` is ``gyr, acc, mag, mag_ok, dt, h, p``: a kernel keeps the inputs its
 expressions still read.
 """
@@ -123,19 +130,37 @@ def _stage(model):
     name, inputs = model.name, dict(x=x, k=k, xhat=hat, x_prev=prev, s_prev=s_prev, s=s_now, w=w, c=c,
                                     **dict(zip(SAMPLE, sample)))
 
-    def kernel(what, outputs, names_out):
-        """The kernel with the inputs its outputs read, in the order of ``inputs``."""
-        used = [n for n, v in inputs.items() if any(_depends(o, [v]) for o in outputs)]
-        return ca.Function(f"{name}_kernel_{what}", [inputs[n] for n in used], outputs, used, names_out,
-                           {"cse": True})
-
-    fns = {
-        "constants": ca.Function(f"{name}_kernel_constants", [model.dt, model.field, model.p], [c_values],
-                                 ["dt", "h", "p"], ["c"], {"cse": True}),
-        # xhat and k first: fewer values live at once (the built-in's measure kernel
-        # takes 200 B of M4F stack so, 224 B with w and s before k).
-        "measure": kernel("measure", [xhat, k_values, w_expr, s_mid], ["xhat", "k", "w", "s"]),
-        "step": kernel("step", [x_next, step2], ["x_next", "step2"]),
-        "correct": kernel("correct", [s_post], ["s_post"]),
-    }
+    fns = {"constants": ca.Function(f"{name}_kernel_constants", [model.dt, model.field, model.p], [c_values],
+                                    ["dt", "h", "p"], ["c"], {"cse": True})}
+    # xhat and k first: fewer values live at once (the built-in's measure kernel takes
+    # 200 B of M4F stack so, 224 B with w and s before k).
+    per_sample = dict(measure=([xhat, k_values, w_expr, s_mid], ["xhat", "k", "w", "s"]),
+                      step=([x_next, step2], ["x_next", "step2"]), correct=([s_post], ["s_post"]))
+    used = {what: [n for n, v in inputs.items() if any(_depends(o, [v]) for o in outs)]
+            for what, (outs, _) in per_sample.items()}
+    no_mag = {"mag": ca.DM.zeros(model.mag.numel()), "mag_ok": ca.DM(0)}
+    for suffix, fixed in (("", {}), ("_imu", no_mag)):
+        for what, outs in _folded(per_sample, inputs, fixed).items():
+            fns[what + suffix] = ca.Function(f"{name}_kernel_{what}{suffix}", [inputs[n] for n in used[what]], outs,
+                                             used[what], per_sample[what][1], {"cse": True})
     return Staged(fns, c.numel(), k.numel(), runs)
+
+
+def _folded(per_sample, inputs, fixed):
+    """``{kernel: outputs}`` of ``measure``, ``step`` and ``correct`` with the inputs
+    ``fixed`` (``{name: value}``) written in, and each weight ``w`` and value of ``k``
+    that ``measure`` then gives as a number written into ``step`` and ``correct``."""
+    at = [inputs[n] for n in fixed]
+    by = [ca.SX(v) for v in fixed.values()]
+
+    def put(exprs):
+        return [ca.substitute(e, ca.vertcat(*at), ca.vertcat(*by)) if at else e for e in exprs]
+
+    measure = put(per_sample["measure"][0])
+    values = dict(zip(per_sample["measure"][1], measure))
+    for name in ("k", "w"):
+        for i in range(values[name].numel()):
+            if values[name][i].is_constant():
+                at.append(inputs[name][i])
+                by.append(values[name][i])
+    return {"measure": measure, "step": put(per_sample["step"][0]), "correct": put(per_sample["correct"][0])}

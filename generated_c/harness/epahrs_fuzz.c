@@ -179,10 +179,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
         v[9] = take_real(&b, 0.05);         /* dt, s */
         if (!b.wild && v[9] < 0) v[9] = -v[9];
         before = s;
-        last_call = mode == 0 ? "epahrs_propagate" : mode == 1 ? "epahrs_update (mag NULL)" : "epahrs_update";
+        last_call = mode == 0   ? "epahrs_propagate"
+                    : mode == 1 ? "epahrs_update (mag NULL)"
+                    : mode == 2 ? "epahrs_update_imu"
+                                : "epahrs_update";
         memcpy(last_args, v, sizeof v);
-        status = mode == 0 ? epahrs_propagate(&s, &c, v, v[9])
-                           : epahrs_update(&s, &c, v, v + 3, mode == 1 ? NULL : v + 6, v[9]);
+        status = mode == 0   ? epahrs_propagate(&s, &c, v, v[9])
+                 : mode == 2 ? epahrs_update_imu(&s, &c, v, v + 3, v[9])
+                             : epahrs_update(&s, &c, v, v + 3, mode == 1 ? NULL : v + 6, v[9]);
         if (status == EPAHRS_OK) check_accepted(&s);
         else check_rejected(&before, &s, status);
     }

@@ -78,7 +78,8 @@ int main(int argc, char **argv) {
             }
             started = 1;
         } else {
-            status = epahrs_update(&state, &config, v, v + 3, mag, v[9]);
+            status = mag ? epahrs_update(&state, &config, v, v + 3, mag, v[9])
+                         : epahrs_update_imu(&state, &config, v, v + 3, v[9]);
         }
         print_row(&state, status);
     }

@@ -111,9 +111,17 @@ int epahrs_init_attitude(epahrs_state *state, const epahrs_config *config,
 /* One sample: the prediction, the signals' rules that run before the solve and the
  * terms' weights, Gauss-Newton steps on the model's terms until the estimated error is
  * below solve_tol (at most solve_max_iter), the rules that read the solution. mag NULL:
- * a sample without a magnetometer reading (the model's mag_ok is 0). */
+ * a sample without a magnetometer reading (the model's mag_ok is 0), the estimate of
+ * epahrs_update_imu. */
 int epahrs_update(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt);
+
+/* One sample without a magnetometer reading (6D, or a magnetometer slower than the IMU):
+ * the estimate of epahrs_update with mag NULL, from kernels written for it, cheaper by
+ * the magnetometer's rules and terms. Its kernels are linked only into a program that
+ * calls it. */
+int epahrs_update_imu(epahrs_state *state, const epahrs_config *config, const epahrs_real gyr[3],
+                      const epahrs_real acc[3], epahrs_real dt);
 
 /* A sample whose accelerometer or magnetometer is unusable, bridged by the gyro alone:
  * every block takes its prediction, each signal its bridge rule (kept by default).

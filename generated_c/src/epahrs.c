@@ -337,8 +337,8 @@ static int constants(epahrs_state *s, const epahrs_real p[NP], epahrs_real dt) {
     return EPAHRS_OK;
 }
 
-/* One sample with the state's constants: the estimate and the signals written only if
- * valid. */
+/* One sample with a magnetometer reading, with the state's constants: the estimate
+ * and the signals written only if valid. */
 static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP], const epahrs_real gyr[3],
                  const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real mag_ok, epahrs_real dt) {
     epahrs_real xhat[NX], w[NW], steps[2][NX], sig[NS_ALLOC], s_post[NPOST_ALLOC], k[NK_ALLOC], step2, inv_prev2,
@@ -405,25 +405,117 @@ static int solve(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP
     return EPAHRS_OK;
 }
 
+/* One sample with a magnetometer reading, checked: the constants again only when dt changes, computed in place;
+ * a refused sample computes those of the last dt back, so the state is as it was. */
+static int sample(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], const epahrs_real acc[3],
+                  const epahrs_real mag[3], epahrs_real mag_ok, epahrs_real dt) {
+    const epahrs_real *p = params_of(c);
+    epahrs_real kept_dt = s->c_dt;
+    int status = dt != kept_dt ? constants(s, p, dt) : EPAHRS_OK;
+    if (status == EPAHRS_OK) status = solve(s, c, p, gyr, acc, mag, mag_ok, dt);
+    if (status != EPAHRS_OK && dt != kept_dt) (void)constants(s, p, kept_dt);
+    return status;
+}
+
+/* One sample without one (its own kernels), with the state's constants: the estimate
+ * and the signals written only if valid. */
+static int solve_imu(epahrs_state *s, const epahrs_config *c, const epahrs_real p[NP], const epahrs_real gyr[3],
+                     const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real mag_ok, epahrs_real dt) {
+    epahrs_real xhat[NX], w[NW], steps[2][NX], sig[NS_ALLOC], s_post[NPOST_ALLOC], k[NK_ALLOC], step2, inv_prev2,
+        ratio2, rate2, tol2;
+    const epahrs_real *x = xhat; /* the iterate: the prediction, then each step's result in turn */
+    epahrs_real *x_next = steps[0];
+    const epahrs_real *arg[KERNEL_ARG];
+    epahrs_real *res[KERNEL_RES];
+    int it, max_iter;
+    (void)gyr, (void)acc, (void)mag, (void)mag_ok, (void)dt, (void)p; /* a model's kernels need not read them all */
+    /* The prediction of every block, each term's weight at this sample, the signals
+     * whose rules run before the solve, and what the step reads that no step changes. */
+    arg[0] = s->x;
+    arg[1] = s->s;
+    arg[2] = s->c;
+    arg[3] = gyr;
+    arg[4] = acc;
+    arg[5] = mag;
+    arg[6] = &mag_ok;
+    arg[7] = &dt;
+    arg[8] = s->h;
+    arg[9] = p;
+    res[0] = xhat;
+    res[1] = k;
+    res[2] = w;
+    res[3] = sig;
+    if (epahrs_kernel_measure_imu(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    /* Gauss-Newton steps on the manifold from the prediction until the estimated error
+     * left, rate * |d_k|, is below solve_tol (epahrs.symbolic.problem.iterate). */
+    tol2 = c->solve_tol * c->solve_tol;
+    inv_prev2 = R(16.0);
+    rate2 = 0;
+    max_iter = c->solve_max_iter >= 1 && c->solve_max_iter <= 100 ? (int)c->solve_max_iter : 1;
+    for (it = 1; it <= max_iter; ++it) {
+        arg[0] = x;
+        arg[1] = k;
+        arg[2] = xhat;
+        arg[3] = w;
+        arg[4] = s->c;
+        res[0] = x_next;
+        res[1] = &step2;
+        if (epahrs_kernel_step_imu(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+        x = x_next; /* no copy: the next step writes the other buffer */
+        x_next = x_next == steps[0] ? steps[1] : steps[0];
+        ratio2 = step2 * inv_prev2;
+        if (ratio2 > rate2) rate2 = ratio2;
+        if (it >= MIN_ITER && step2 * rate2 < tol2) break;
+        inv_prev2 = 1 / step2;
+    }
+    /* The signals whose rules read the solution. */
+    arg[0] = x;
+    arg[1] = k;
+    arg[2] = sig;
+    arg[3] = s->c;
+    arg[4] = p;
+    res[0] = s_post;
+    if (epahrs_kernel_correct_imu(arg, res, 0, 0, 0) != 0) return EPAHRS_ERR_NUMERIC;
+    memcpy(sig + 12, s_post + 0, 3 * sizeof *sig);
+    if (!valid_state(x) || !finite_vector(sig, NS)) return EPAHRS_ERR_NUMERIC;
+    memcpy(s->x, x, sizeof s->x);
+    memcpy(s->s, sig, NS * sizeof *sig);
+    s->iterations = it > max_iter ? max_iter : it;
+    s->samples++;
+    return EPAHRS_OK;
+}
+
+/* One sample without one (its own kernels), checked: the constants again only when dt changes, computed in place;
+ * a refused sample computes those of the last dt back, so the state is as it was. */
+static int sample_imu(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], const epahrs_real acc[3],
+                      const epahrs_real mag[3], epahrs_real mag_ok, epahrs_real dt) {
+    const epahrs_real *p = params_of(c);
+    epahrs_real kept_dt = s->c_dt;
+    int status = dt != kept_dt ? constants(s, p, dt) : EPAHRS_OK;
+    if (status == EPAHRS_OK) status = solve_imu(s, c, p, gyr, acc, mag, mag_ok, dt);
+    if (status != EPAHRS_OK && dt != kept_dt) (void)constants(s, p, kept_dt);
+    return status;
+}
+
 int epahrs_update(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3],
                   const epahrs_real acc[3], const epahrs_real mag[3], epahrs_real dt) {
-    const epahrs_real *p;
-    epahrs_real kept_dt, mag_ok = mag ? R(1) : R(0);
     int status;
     if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
     if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
     if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
     if (mag && (status = check_vector3(mag, EPAHRS_ERR_MAG)) != EPAHRS_OK) return status;
-    if (!mag) mag = NO_MAG;
     if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
-    p = params_of(c);
-    kept_dt = s->c_dt;
-    /* The constants again only when dt changes, computed in place; a refused sample
-     * computes those of the last dt back, so the state is as it was. */
-    status = dt != kept_dt ? constants(s, p, dt) : EPAHRS_OK;
-    if (status == EPAHRS_OK) status = solve(s, c, p, gyr, acc, mag, mag_ok, dt);
-    if (status != EPAHRS_OK && dt != kept_dt) (void)constants(s, p, kept_dt);
-    return status;
+    return sample(s, c, gyr, acc, mag ? mag : NO_MAG, mag ? R(1) : R(0), dt);
+}
+
+int epahrs_update_imu(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], const epahrs_real acc[3],
+                      epahrs_real dt) {
+    int status;
+    if (!s || !c || !gyr) return EPAHRS_ERR_NULL;
+    if (!finite_vector(gyr, 3)) return EPAHRS_ERR_GYR;
+    if ((status = check_vector3(acc, EPAHRS_ERR_ACC)) != EPAHRS_OK) return status;
+    if (!valid_dt(dt, gyr)) return EPAHRS_ERR_DT;
+    return sample_imu(s, c, gyr, acc, NO_MAG, R(0), dt);
 }
 
 int epahrs_propagate(epahrs_state *s, const epahrs_config *c, const epahrs_real gyr[3], epahrs_real dt) {

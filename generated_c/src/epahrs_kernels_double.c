@@ -32,6 +32,9 @@ extern "C" {
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f10 CASADI_PREFIX(f10)
+#define casadi_f11 CASADI_PREFIX(f11)
+#define casadi_f12 CASADI_PREFIX(f12)
+#define casadi_f13 CASADI_PREFIX(f13)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
@@ -2901,8 +2904,1035 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, ca
   return 0;
 }
 
-/* epahrs_kernel_euler:(q[4])->(rpy[3]) */
+/* epahrs_kernel_measure_imu:(x_prev[7],s_prev[37],c[26],gyr[3],acc[3],mag[3],mag_ok,dt,h[3],p[27])->(xhat[7],k[27],w[5],s[37]) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49;
+  a00=arg[0][0];
+  a01=1.;
+  a02=1.2500000000000000e-01;
+  a03=arg[3][0];
+  a04=casadi_fabs(a03);
+  a05=arg[3][1];
+  a06=casadi_fabs(a05);
+  a04=casadi_fmax(a04,a06);
+  a06=arg[3][2];
+  a07=casadi_fabs(a06);
+  a04=casadi_fmax(a04,a07);
+  a07=arg[9][22];
+  a04=(a04<a07);
+  a07=arg[7][0];
+  a08=(a04*a07);
+  a02=(a02*a08);
+  a08=arg[1][12];
+  a09=(a03-a08);
+  a10=(a02*a09);
+  a11=casadi_sq(a10);
+  a12=arg[1][13];
+  a13=(a05-a12);
+  a14=(a02*a13);
+  a15=casadi_sq(a14);
+  a11=(a11+a15);
+  a15=arg[1][14];
+  a16=(a06-a15);
+  a02=(a02*a16);
+  a17=casadi_sq(a02);
+  a11=(a11+a17);
+  a17=-5.0000000000000000e-01;
+  a18=4.1666666666666664e-02;
+  a19=-1.3888888888888889e-03;
+  a20=2.4801587301587302e-05;
+  a21=-2.7557319223985888e-07;
+  a22=2.0876756987868100e-09;
+  a22=(a22*a11);
+  a21=(a21+a22);
+  a21=(a11*a21);
+  a20=(a20+a21);
+  a20=(a11*a20);
+  a19=(a19+a20);
+  a19=(a11*a19);
+  a18=(a18+a19);
+  a18=(a11*a18);
+  a17=(a17+a18);
+  a17=(a11*a17);
+  a17=(a01+a17);
+  a18=casadi_sq(a17);
+  a19=-1.6666666666666666e-01;
+  a20=8.3333333333333332e-03;
+  a21=-1.9841269841269841e-04;
+  a22=2.7557319223985893e-06;
+  a23=-2.5052108385441720e-08;
+  a24=1.6059043836821613e-10;
+  a24=(a24*a11);
+  a23=(a23+a24);
+  a23=(a11*a23);
+  a22=(a22+a23);
+  a22=(a11*a22);
+  a21=(a21+a22);
+  a21=(a11*a21);
+  a20=(a20+a21);
+  a20=(a11*a20);
+  a19=(a19+a20);
+  a19=(a11*a19);
+  a19=(a01+a19);
+  a20=casadi_sq(a19);
+  a20=(a20*a11);
+  a18=(a18-a20);
+  a20=casadi_sq(a18);
+  a17=(2.*a17);
+  a17=(a17*a19);
+  a19=casadi_sq(a17);
+  a19=(a19*a11);
+  a20=(a20-a19);
+  a19=(a00*a20);
+  a11=arg[0][1];
+  a18=(2.*a18);
+  a18=(a18*a17);
+  a10=(a18*a10);
+  a17=(a11*a10);
+  a21=arg[0][2];
+  a14=(a18*a14);
+  a22=(a21*a14);
+  a17=(a17+a22);
+  a22=arg[0][3];
+  a18=(a18*a02);
+  a02=(a22*a18);
+  a17=(a17+a02);
+  a19=(a19-a17);
+  a17=casadi_sq(a19);
+  a02=(a00*a10);
+  a23=(a20*a11);
+  a02=(a02+a23);
+  a23=(a21*a18);
+  a24=(a22*a14);
+  a23=(a23-a24);
+  a02=(a02+a23);
+  a23=casadi_sq(a02);
+  a24=(a17+a23);
+  a25=(a00*a14);
+  a26=(a20*a21);
+  a25=(a25+a26);
+  a26=(a22*a10);
+  a27=(a11*a18);
+  a26=(a26-a27);
+  a25=(a25+a26);
+  a26=casadi_sq(a25);
+  a24=(a24+a26);
+  a00=(a00*a18);
+  a20=(a20*a22);
+  a00=(a00+a20);
+  a11=(a11*a14);
+  a21=(a21*a10);
+  a11=(a11-a21);
+  a00=(a00+a11);
+  a11=casadi_sq(a00);
+  a24=(a24+a11);
+  a24=(1./a24);
+  a24=sqrt(a24);
+  a21=(a19*a24);
+  res[0][0]=a21;
+  a10=(a02*a24);
+  res[0][1]=a10;
+  a14=(a25*a24);
+  res[0][2]=a14;
+  a24=(a00*a24);
+  res[0][3]=a24;
+  a20=(a23+a26);
+  a20=(a20+a11);
+  a17=(a17-a20);
+  a23=(2.*a23);
+  a23=(a17+a23);
+  a20=arg[4][0];
+  a22=arg[2][0];
+  a22=(a04*a22);
+  a13=(a22*a13);
+  a18=arg[4][2];
+  a27=(a13*a18);
+  a16=(a22*a16);
+  a28=arg[4][1];
+  a29=(a16*a28);
+  a27=(a27-a29);
+  a27=(a20-a27);
+  a29=(a23*a27);
+  a30=(a25*a02);
+  a30=(2.*a30);
+  a31=(2.*a19);
+  a32=(a31*a00);
+  a30=(a30-a32);
+  a16=(a16*a20);
+  a22=(a22*a09);
+  a09=(a22*a18);
+  a16=(a16-a09);
+  a16=(a28-a16);
+  a09=(a30*a16);
+  a29=(a29+a09);
+  a09=(a00*a02);
+  a09=(2.*a09);
+  a33=(a31*a25);
+  a09=(a09+a33);
+  a22=(a22*a28);
+  a13=(a13*a20);
+  a22=(a22-a13);
+  a22=(a18-a22);
+  a13=(a09*a22);
+  a29=(a29+a13);
+  a13=arg[9][26];
+  a34=arg[1][34];
+  a34=(a29-a34);
+  a34=(a13*a34);
+  a34=(a29+a34);
+  res[0][4]=a34;
+  a34=(a02*a25);
+  a34=(2.*a34);
+  a34=(a34+a32);
+  a32=(a34*a27);
+  a26=(2.*a26);
+  a26=(a17+a26);
+  a35=(a26*a16);
+  a32=(a32+a35);
+  a35=(a00*a25);
+  a35=(2.*a35);
+  a31=(a31*a02);
+  a35=(a35-a31);
+  a36=(a35*a22);
+  a32=(a32+a36);
+  a36=arg[1][35];
+  a36=(a32-a36);
+  a36=(a13*a36);
+  a36=(a32+a36);
+  res[0][5]=a36;
+  a36=(a02*a00);
+  a36=(2.*a36);
+  a36=(a36-a33);
+  a33=(a36*a27);
+  a37=(a25*a00);
+  a37=(2.*a37);
+  a37=(a37+a31);
+  a31=(a37*a16);
+  a33=(a33+a31);
+  a11=(2.*a11);
+  a17=(a17+a11);
+  a11=(a17*a22);
+  a33=(a33+a11);
+  a11=arg[2][1];
+  a31=(a33+a11);
+  a38=arg[1][36];
+  a38=(a31-a38);
+  a13=(a13*a38);
+  a13=(a31+a13);
+  res[0][6]=a13;
+  a13=arg[2][12];
+  a38=casadi_fabs(a20);
+  a39=casadi_fabs(a28);
+  a38=casadi_fmax(a38,a39);
+  a39=casadi_fabs(a18);
+  a38=casadi_fmax(a38,a39);
+  a39=arg[9][23];
+  a38=(a38<a39);
+  a39=arg[1][1];
+  a40=0.;
+  a41=arg[2][5];
+  a42=arg[1][0];
+  a43=arg[2][3];
+  a43=(a42*a43);
+  a43=(a04?a43:0);
+  a43=(a01-a43);
+  a43=casadi_fmax(a40,a43);
+  a44=(a41?a43:0);
+  a44=(a40<a44);
+  a04=(a04?a42:0);
+  a42=(a04<=a40);
+  a42=(a44||a42);
+  a45=(a42?a01:0);
+  a42=(!a42);
+  a46=arg[2][11];
+  a42=(a42?a46:0);
+  a45=(a45+a42);
+  a42=(a29-a39);
+  a42=(a45*a42);
+  a42=(a39+a42);
+  a42=(a38?a42:0);
+  a46=(!a38);
+  a47=(a46?a39:0);
+  a42=(a42+a47);
+  a42=(a13?a42:0);
+  a47=arg[2][13];
+  a39=(a47?a39:0);
+  a42=(a42+a39);
+  a23=(a23*a42);
+  a39=arg[1][2];
+  a48=(a32-a39);
+  a48=(a45*a48);
+  a48=(a39+a48);
+  a48=(a38?a48:0);
+  a49=(a46?a39:0);
+  a48=(a48+a49);
+  a48=(a13?a48:0);
+  a39=(a47?a39:0);
+  a48=(a48+a39);
+  a34=(a34*a48);
+  a23=(a23+a34);
+  a34=arg[1][3];
+  a33=(a33-a34);
+  a45=(a45*a33);
+  a45=(a34+a45);
+  a45=(a38?a45:0);
+  a46=(a46?a34:0);
+  a45=(a45+a46);
+  a45=(a13?a45:0);
+  a34=(a47?a34:0);
+  a45=(a45+a34);
+  a36=(a36*a45);
+  a23=(a23+a36);
+  a23=(a13?a23:0);
+  a27=(a47?a27:0);
+  a23=(a23+a27);
+  res[1][0]=a23;
+  a30=(a30*a42);
+  a26=(a26*a48);
+  a30=(a30+a26);
+  a37=(a37*a45);
+  a30=(a30+a37);
+  a30=(a13?a30:0);
+  a16=(a47?a16:0);
+  a30=(a30+a16);
+  res[1][1]=a30;
+  a09=(a09*a42);
+  a35=(a35*a48);
+  a09=(a09+a35);
+  a17=(a17*a45);
+  a09=(a09+a17);
+  a13=(a13?a09:0);
+  a47=(a47?a22:0);
+  a13=(a13+a47);
+  res[1][2]=a13;
+  a13=arg[2][6];
+  a47=arg[2][4];
+  a47=(a47*a43);
+  a41=(a41?a47:0);
+  a13=(a13+a41);
+  a41=arg[2][19];
+  a41=(a13*a41);
+  a41=(a41*a11);
+  a47=(a38?a41:0);
+  res[1][3]=a47;
+  res[1][4]=a01;
+  res[1][5]=a40;
+  res[1][6]=a40;
+  res[1][7]=a40;
+  res[1][8]=a40;
+  a47=arg[2][7];
+  a43=(a14*a47);
+  a43=(2.*a43);
+  a22=(a21*a43);
+  a09=(a10*a47);
+  a09=(-a09);
+  a09=(2.*a09);
+  a17=(a24*a09);
+  a22=(a22+a17);
+  a17=casadi_sq(a22);
+  a17=(a01-a17);
+  a35=casadi_sq(a17);
+  a24=(a24*a43);
+  a21=(a21*a09);
+  a24=(a24-a21);
+  a24=(a22*a24);
+  a21=casadi_sq(a24);
+  a35=(a35+a21);
+  a10=(a10*a09);
+  a14=(a14*a43);
+  a10=(a10-a14);
+  a47=(a47+a10);
+  a22=(a22*a47);
+  a47=casadi_sq(a22);
+  a35=(a35+a47);
+  a47=1.0000000000000001e-30;
+  a35=casadi_fmax(a35,a47);
+  a35=(1./a35);
+  a35=sqrt(a35);
+  a17=(a17*a35);
+  res[1][9]=a17;
+  a24=(a24*a35);
+  res[1][10]=a24;
+  a22=(a22*a35);
+  res[1][11]=a22;
+  a41=(a41*a11);
+  a41=(a38?a41:0);
+  res[1][12]=a41;
+  res[1][13]=a40;
+  res[1][14]=a40;
+  res[1][15]=a41;
+  res[1][16]=a40;
+  res[1][17]=a40;
+  res[1][18]=a40;
+  res[1][19]=a19;
+  res[1][20]=a02;
+  res[1][21]=a25;
+  res[1][22]=a00;
+  a44=(!a44);
+  a00=arg[2][23];
+  a44=(a44?a00:0);
+  res[1][23]=a44;
+  a44=arg[2][24];
+  a00=(a08*a44);
+  res[1][24]=a00;
+  a00=(a12*a44);
+  res[1][25]=a00;
+  a44=(a15*a44);
+  res[1][26]=a44;
+  a38=(a38?a13:0);
+  res[2][0]=a38;
+  res[2][1]=a40;
+  res[2][2]=a40;
+  res[2][3]=a01;
+  res[2][4]=a01;
+  a04=(a04+a07);
+  res[3][0]=a04;
+  res[3][1]=a42;
+  res[3][2]=a48;
+  res[3][3]=a45;
+  a45=arg[1][4];
+  a48=arg[2][14];
+  a42=(a03-a45);
+  a42=(a48*a42);
+  a45=(a45+a42);
+  res[3][4]=a45;
+  a42=arg[1][5];
+  a04=(a05-a42);
+  a04=(a48*a04);
+  a42=(a42+a04);
+  res[3][5]=a42;
+  a04=arg[1][6];
+  a01=(a06-a04);
+  a01=(a48*a01);
+  a04=(a04+a01);
+  res[3][6]=a04;
+  a01=arg[1][7];
+  a40=(a20-a01);
+  a40=(a48*a40);
+  a01=(a01+a40);
+  res[3][7]=a01;
+  a40=arg[1][8];
+  a38=(a28-a40);
+  a38=(a48*a38);
+  a40=(a40+a38);
+  res[3][8]=a40;
+  a38=arg[1][9];
+  a13=(a18-a38);
+  a48=(a48*a13);
+  a38=(a38+a48);
+  res[3][9]=a38;
+  a03=(a03-a45);
+  a03=casadi_sq(a03);
+  a05=(a05-a42);
+  a05=casadi_sq(a05);
+  a03=(a03+a05);
+  a06=(a06-a04);
+  a06=casadi_sq(a06);
+  a03=(a03+a06);
+  a06=arg[2][15];
+  a03=(a03<a06);
+  a20=(a20-a01);
+  a20=casadi_sq(a20);
+  a28=(a28-a40);
+  a28=casadi_sq(a28);
+  a20=(a20+a28);
+  a18=(a18-a38);
+  a18=casadi_sq(a18);
+  a20=(a20+a18);
+  a18=arg[2][16];
+  a20=(a20<a18);
+  a03=(a03&&a20);
+  a45=casadi_sq(a45);
+  a42=casadi_sq(a42);
+  a45=(a45+a42);
+  a04=casadi_sq(a04);
+  a45=(a45+a04);
+  a04=arg[2][17];
+  a45=(a45<a04);
+  a03=(a03&&a45);
+  a45=arg[1][10];
+  a45=(a45+a07);
+  a03=(a03?a45:0);
+  res[3][10]=a03;
+  a03=arg[1][11];
+  a45=arg[2][9];
+  a03=(a03*a45);
+  a45=arg[2][10];
+  a03=(a03+a45);
+  a45=2.2215273801269680e+06;
+  a03=casadi_fmin(a03,a45);
+  res[3][11]=a03;
+  res[3][12]=a08;
+  res[3][13]=a12;
+  res[3][14]=a15;
+  a15=arg[1][15];
+  res[3][15]=a15;
+  a15=arg[1][16];
+  res[3][16]=a15;
+  a15=arg[1][17];
+  res[3][17]=a15;
+  a15=arg[1][18];
+  res[3][18]=a15;
+  a15=arg[1][19];
+  res[3][19]=a15;
+  a15=arg[1][20];
+  res[3][20]=a15;
+  a15=arg[1][21];
+  res[3][21]=a15;
+  a15=arg[1][22];
+  res[3][22]=a15;
+  a15=arg[1][23];
+  res[3][23]=a15;
+  a15=arg[1][24];
+  res[3][24]=a15;
+  a15=arg[1][25];
+  res[3][25]=a15;
+  a15=arg[1][26];
+  res[3][26]=a15;
+  a15=arg[1][27];
+  res[3][27]=a15;
+  a15=arg[1][28];
+  res[3][28]=a15;
+  a15=arg[1][29];
+  res[3][29]=a15;
+  a15=arg[1][30];
+  res[3][30]=a15;
+  a15=arg[1][31];
+  res[3][31]=a15;
+  a15=arg[1][32];
+  res[3][32]=a15;
+  a15=arg[1][33];
+  res[3][33]=a15;
+  res[3][34]=a29;
+  res[3][35]=a32;
+  res[3][36]=a31;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f7(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_imu_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_imu_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_imu_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_measure_imu_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_imu_n_in(void) { return 10;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_measure_imu_n_out(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_measure_imu_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_imu_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x_prev";
+    case 1: return "s_prev";
+    case 2: return "c";
+    case 3: return "gyr";
+    case 4: return "acc";
+    case 5: return "mag";
+    case 6: return "mag_ok";
+    case 7: return "dt";
+    case 8: return "h";
+    case 9: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_measure_imu_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "xhat";
+    case 1: return "k";
+    case 2: return "w";
+    case 3: return "s";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_imu_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s4;
+    case 2: return casadi_s6;
+    case 3: return casadi_s0;
+    case 4: return casadi_s0;
+    case 5: return casadi_s0;
+    case 6: return casadi_s1;
+    case 7: return casadi_s1;
+    case 8: return casadi_s0;
+    case 9: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_measure_imu_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s7;
+    case 3: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 10;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_measure_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 10*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 4*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_step_imu:(x[7],k[27],xhat[7],w[5],c[26])->(x_next[7],step2) */
+static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24;
+  a00=arg[0][0];
+  a01=5.0000000000000000e-01;
+  a02=arg[1][3];
+  a03=arg[0][1];
+  a04=arg[0][2];
+  a05=(2.*a04);
+  a06=(a03*a05);
+  a07=arg[0][3];
+  a08=(2.*a07);
+  a09=(a00*a08);
+  a10=(a06+a09);
+  a11=arg[1][0];
+  a10=(a10*a11);
+  a12=1.;
+  a13=(2.*a03);
+  a14=(a03*a13);
+  a14=(a12-a14);
+  a15=(a07*a08);
+  a14=(a14-a15);
+  a16=arg[1][1];
+  a14=(a14*a16);
+  a10=(a10+a14);
+  a14=(a04*a08);
+  a13=(a00*a13);
+  a14=(a14-a13);
+  a13=arg[1][2];
+  a14=(a14*a13);
+  a10=(a10+a14);
+  a10=(a02*a10);
+  a14=arg[2][1];
+  a14=(a14-a03);
+  a17=(a00*a14);
+  a18=arg[2][0];
+  a18=(a18-a00);
+  a19=(a03*a18);
+  a17=(a17-a19);
+  a19=arg[2][2];
+  a19=(a19-a04);
+  a20=(a07*a19);
+  a17=(a17-a20);
+  a20=arg[2][3];
+  a20=(a20-a07);
+  a21=(a04*a20);
+  a17=(a17+a21);
+  a17=(a01*a17);
+  a10=(a10-a17);
+  a17=-1.;
+  a21=arg[1][12];
+  a22=2.5000000000000000e-01;
+  a21=(a21+a22);
+  a21=(a17/a21);
+  a10=(a10*a21);
+  a21=(a01*a10);
+  a23=(a21*a03);
+  a24=(a04*a05);
+  a12=(a12-a24);
+  a12=(a12-a15);
+  a12=(a12*a11);
+  a06=(a06-a09);
+  a06=(a06*a16);
+  a12=(a12+a06);
+  a08=(a03*a08);
+  a05=(a00*a05);
+  a08=(a08+a05);
+  a08=(a08*a13);
+  a12=(a12+a08);
+  a02=(a02*a12);
+  a12=(a07*a14);
+  a08=(a04*a18);
+  a12=(a12-a08);
+  a08=(a00*a19);
+  a12=(a12+a08);
+  a08=(a03*a20);
+  a12=(a12-a08);
+  a12=(a01*a12);
+  a02=(a02+a12);
+  a12=arg[1][15];
+  a12=(a12+a22);
+  a17=(a17/a12);
+  a02=(a02*a17);
+  a01=(a01*a02);
+  a17=(a01*a04);
+  a23=(a23-a17);
+  a19=(a03*a19);
+  a18=(a07*a18);
+  a14=(a04*a14);
+  a18=(a18+a14);
+  a19=(a19-a18);
+  a20=(a00*a20);
+  a19=(a19+a20);
+  a20=(a19*a07);
+  a23=(a23+a20);
+  a23=(a00-a23);
+  a20=casadi_sq(a23);
+  a18=(a00*a21);
+  a18=(a03+a18);
+  a14=(a01*a07);
+  a17=(a19*a04);
+  a14=(a14+a17);
+  a18=(a18-a14);
+  a14=casadi_sq(a18);
+  a20=(a20+a14);
+  a14=(a00*a01);
+  a14=(a04-a14);
+  a17=(a21*a07);
+  a12=(a19*a03);
+  a17=(a17-a12);
+  a14=(a14-a17);
+  a17=casadi_sq(a14);
+  a20=(a20+a17);
+  a00=(a00*a19);
+  a07=(a07+a00);
+  a21=(a21*a04);
+  a01=(a01*a03);
+  a21=(a21+a01);
+  a07=(a07+a21);
+  a21=casadi_sq(a07);
+  a20=(a20+a21);
+  a20=(1./a20);
+  a20=sqrt(a20);
+  a23=(a23*a20);
+  res[0][0]=a23;
+  a18=(a18*a20);
+  res[0][1]=a18;
+  a14=(a14*a20);
+  res[0][2]=a14;
+  a07=(a07*a20);
+  res[0][3]=a07;
+  a07=arg[2][4];
+  res[0][4]=a07;
+  a07=arg[2][5];
+  res[0][5]=a07;
+  a07=arg[2][6];
+  res[0][6]=a07;
+  a10=casadi_sq(a10);
+  a02=casadi_sq(a02);
+  a10=(a10+a02);
+  a02=-2.;
+  a02=(a02*a19);
+  a02=casadi_sq(a02);
+  a10=(a10+a02);
+  res[1][0]=a10;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f8(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_imu_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_step_imu_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_step_imu_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_step_imu_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_step_imu_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_step_imu_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_step_imu_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_step_imu_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "k";
+    case 2: return "xhat";
+    case 3: return "w";
+    case 4: return "c";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_step_imu_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x_next";
+    case 1: return "step2";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_imu_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    case 3: return casadi_s7;
+    case 4: return casadi_s6;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_step_imu_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s1;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_step_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_correct_imu:(x[7],k[27],s[37],c[26],p[27])->(s_post[3]) */
+static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17;
+  a00=arg[3][22];
+  a01=arg[4][17];
+  a02=arg[2][10];
+  a01=(a01<=a02);
+  a00=(a00&&a01);
+  a01=arg[2][4];
+  a01=(a00?a01:0);
+  a02=(!a00);
+  a03=arg[1][24];
+  a04=arg[1][23];
+  a05=arg[1][19];
+  a06=arg[0][0];
+  a07=(a05*a06);
+  a08=arg[1][20];
+  a09=arg[0][1];
+  a10=(a08*a09);
+  a11=arg[1][21];
+  a12=arg[0][2];
+  a13=(a11*a12);
+  a10=(a10+a13);
+  a13=arg[1][22];
+  a14=arg[0][3];
+  a15=(a13*a14);
+  a10=(a10+a15);
+  a07=(a07+a10);
+  a04=copysign(a04,a07);
+  a07=(a05*a09);
+  a10=(a06*a08);
+  a07=(a07-a10);
+  a10=(a13*a12);
+  a15=(a11*a14);
+  a10=(a10-a15);
+  a07=(a07+a10);
+  a07=(a04*a07);
+  a03=(a03-a07);
+  a03=(a02?a03:0);
+  a01=(a01+a03);
+  a03=arg[3][25];
+  a01=casadi_fmax(a01,a03);
+  a07=arg[4][16];
+  a01=casadi_fmin(a01,a07);
+  res[0][0]=a01;
+  a01=arg[2][5];
+  a01=(a00?a01:0);
+  a10=arg[1][25];
+  a15=(a05*a12);
+  a16=(a06*a11);
+  a15=(a15-a16);
+  a16=(a08*a14);
+  a17=(a13*a09);
+  a16=(a16-a17);
+  a15=(a15+a16);
+  a15=(a04*a15);
+  a10=(a10-a15);
+  a10=(a02?a10:0);
+  a01=(a01+a10);
+  a01=casadi_fmax(a01,a03);
+  a01=casadi_fmin(a01,a07);
+  res[0][1]=a01;
+  a01=arg[2][6];
+  a00=(a00?a01:0);
+  a01=arg[1][26];
+  a05=(a05*a14);
+  a06=(a06*a13);
+  a05=(a05-a06);
+  a11=(a11*a09);
+  a08=(a08*a12);
+  a11=(a11-a08);
+  a05=(a05+a11);
+  a04=(a04*a05);
+  a01=(a01-a04);
+  a02=(a02?a01:0);
+  a00=(a00+a02);
+  a00=casadi_fmax(a00,a03);
+  a00=casadi_fmin(a00,a07);
+  res[0][2]=a00;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  (void)arg; (void)res; (void)iw; (void)w; (void)mem;
+  return casadi_f9(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_imu_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_imu_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_imu_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void epahrs_kernel_correct_imu_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_correct_imu_n_in(void) { return 5;}
+
+CASADI_SYMBOL_EXPORT casadi_int epahrs_kernel_correct_imu_n_out(void) { return 1;}
+
+CASADI_SYMBOL_EXPORT casadi_real epahrs_kernel_correct_imu_default_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_imu_name_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "x";
+    case 1: return "k";
+    case 2: return "s";
+    case 3: return "c";
+    case 4: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* epahrs_kernel_correct_imu_name_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return "s_post";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_imu_sparsity_in(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s4;
+    case 3: return casadi_s6;
+    case 4: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* epahrs_kernel_correct_imu_sparsity_out(casadi_int i) {
+  (void)i;
+  switch (i) {
+    case 0: return casadi_s0;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 1;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int epahrs_kernel_correct_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  (void)sz_arg; (void)sz_res; (void)sz_iw; (void)sz_w;
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 1*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* epahrs_kernel_euler:(q[4])->(rpy[3]) */
+static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
@@ -3218,7 +4248,7 @@ static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f7(arg, res, iw, w, mem);
+  return casadi_f10(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_checkout(void) {
@@ -3297,7 +4327,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_euler_work_bytes(casadi_int *sz_arg, casa
 }
 
 /* epahrs_kernel_propagate:(x_prev[7],s_prev[37],gyr[3],dt,h[3],p[27])->(x[7],s[37],ok) */
-static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f11(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
@@ -3593,7 +4623,7 @@ static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f8(arg, res, iw, w, mem);
+  return casadi_f11(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_checkout(void) {
@@ -3686,7 +4716,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_propagate_work_bytes(casadi_int *sz_arg, 
 }
 
 /* epahrs_kernel_output_linear:(x[7],h[3],p[27])->(out[3]) */
-static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f12(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
@@ -3755,7 +4785,7 @@ static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_output_linear(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f9(arg, res, iw, w, mem);
+  return casadi_f12(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_output_linear_checkout(void) {
@@ -3838,7 +4868,7 @@ CASADI_SYMBOL_EXPORT int epahrs_kernel_output_linear_work_bytes(casadi_int *sz_a
 }
 
 /* epahrs_kernel_output_gravity:(x[7],h[3],p[27])->(out[3]) */
-static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f13(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a0, a1, a2, a3, a4, a5, a6, a7, a8;
   a0=arg[0][1];
@@ -3883,7 +4913,7 @@ static int casadi_f10(const casadi_real** arg, casadi_real** res, casadi_int* iw
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_output_gravity(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
-  return casadi_f10(arg, res, iw, w, mem);
+  return casadi_f13(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int epahrs_kernel_output_gravity_checkout(void) {

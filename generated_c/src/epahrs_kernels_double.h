@@ -143,6 +143,60 @@ int epahrs_kernel_correct_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, cas
 #define epahrs_kernel_correct_SZ_RES 1
 #define epahrs_kernel_correct_SZ_IW 0
 #define epahrs_kernel_correct_SZ_W 0
+int epahrs_kernel_measure_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_measure_imu_checkout(void);
+void epahrs_kernel_measure_imu_release(int mem);
+void epahrs_kernel_measure_imu_incref(void);
+void epahrs_kernel_measure_imu_decref(void);
+casadi_int epahrs_kernel_measure_imu_n_in(void);
+casadi_int epahrs_kernel_measure_imu_n_out(void);
+casadi_real epahrs_kernel_measure_imu_default_in(casadi_int i);
+const char* epahrs_kernel_measure_imu_name_in(casadi_int i);
+const char* epahrs_kernel_measure_imu_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_measure_imu_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_measure_imu_sparsity_out(casadi_int i);
+int epahrs_kernel_measure_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_measure_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_measure_imu_SZ_ARG 10
+#define epahrs_kernel_measure_imu_SZ_RES 4
+#define epahrs_kernel_measure_imu_SZ_IW 0
+#define epahrs_kernel_measure_imu_SZ_W 0
+int epahrs_kernel_step_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_step_imu_checkout(void);
+void epahrs_kernel_step_imu_release(int mem);
+void epahrs_kernel_step_imu_incref(void);
+void epahrs_kernel_step_imu_decref(void);
+casadi_int epahrs_kernel_step_imu_n_in(void);
+casadi_int epahrs_kernel_step_imu_n_out(void);
+casadi_real epahrs_kernel_step_imu_default_in(casadi_int i);
+const char* epahrs_kernel_step_imu_name_in(casadi_int i);
+const char* epahrs_kernel_step_imu_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_step_imu_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_step_imu_sparsity_out(casadi_int i);
+int epahrs_kernel_step_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_step_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_step_imu_SZ_ARG 5
+#define epahrs_kernel_step_imu_SZ_RES 2
+#define epahrs_kernel_step_imu_SZ_IW 0
+#define epahrs_kernel_step_imu_SZ_W 0
+int epahrs_kernel_correct_imu(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int epahrs_kernel_correct_imu_checkout(void);
+void epahrs_kernel_correct_imu_release(int mem);
+void epahrs_kernel_correct_imu_incref(void);
+void epahrs_kernel_correct_imu_decref(void);
+casadi_int epahrs_kernel_correct_imu_n_in(void);
+casadi_int epahrs_kernel_correct_imu_n_out(void);
+casadi_real epahrs_kernel_correct_imu_default_in(casadi_int i);
+const char* epahrs_kernel_correct_imu_name_in(casadi_int i);
+const char* epahrs_kernel_correct_imu_name_out(casadi_int i);
+const casadi_int* epahrs_kernel_correct_imu_sparsity_in(casadi_int i);
+const casadi_int* epahrs_kernel_correct_imu_sparsity_out(casadi_int i);
+int epahrs_kernel_correct_imu_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+int epahrs_kernel_correct_imu_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w);
+#define epahrs_kernel_correct_imu_SZ_ARG 5
+#define epahrs_kernel_correct_imu_SZ_RES 1
+#define epahrs_kernel_correct_imu_SZ_IW 0
+#define epahrs_kernel_correct_imu_SZ_W 0
 int epahrs_kernel_euler(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int epahrs_kernel_euler_checkout(void);
 void epahrs_kernel_euler_release(int mem);

@@ -1,8 +1,9 @@
 /* Instruction-count benchmark of the model's library: BENCH_UPDATES calls of
  * epahrs_update on the embedded samples (the first samples of paper-sim), bracketed by
  * calls of epahrs_bench_mark() (found by address in a QEMU execution trace) and
- * countable by callgrind (--toggle-collect=epahrs_update). The estimator starts at the
- * true attitude, every other block at 0, without a start-up ramp (a start_time
+ * countable by callgrind (--toggle-collect=epahrs_update); with -DBENCH_IMU, calls of
+ * epahrs_update_imu (the samples without their magnetometer reading). The estimator
+ * starts at the true attitude, every other block at 0, without a start-up ramp (a start_time
  * parameter set to 0): the updates counted are those of tracking. The first update,
  * between the first two marks, also computes what depends only on dt (again only when
  * dt changes): the BENCH_UPDATES after it, between the last two marks, are the steady
@@ -40,7 +41,11 @@ int main(void) {
 #else
         epahrs_real dt = s[9];
 #endif
+#ifdef BENCH_IMU /* no magnetometer (6D): epahrs_update_imu */
+        failures += epahrs_update_imu(&state, &config, s, s + 3, dt) != EPAHRS_OK;
+#else
         failures += epahrs_update(&state, &config, s, s + 3, s + 6, dt) != EPAHRS_OK;
+#endif
         if (i == 1) epahrs_bench_mark();
     }
     epahrs_bench_mark();
