@@ -15,7 +15,7 @@ from epahrs.config import preset
 from epahrs.evaluation.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
-from epahrs.toolkit.logs import make_estimator, smooth_started
+from epahrs.toolkit.logs import make_estimator, run_started, smooth_started
 from epahrs.toolkit.smoother import Smoother, ipopt_reference
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -45,8 +45,6 @@ def _example(name):
 def _problem(m, params, rec, n):
     est = make_estimator(m, "python", params=params)
     est.init(acc=rec.acc[0], mag=rec.mag[0])
-    from epahrs.toolkit.logs import run_started
-
     names = [g.name for g in m.signals]
     x, signals, outcome = run_started(est, rec.t[:n], rec.gyr[:n], rec.acc[:n], rec.mag[:n], signals=names)
     stacked = np.column_stack([signals[k] for k in names]) if names else np.zeros((n, 0))
@@ -99,6 +97,35 @@ def test_the_smoother_beats_the_filter_on_the_simulator():
     filt, smooth = rms(x[:, :4]), rms(xs[:, :4])
     print(f"filter {filt:.3f}°, smoother {smooth:.3f}°")
     assert smooth <= 0.45 * filt, (filt, smooth)
+
+
+def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
+    """A hard-iron offset of half the field's norm, the sensor still for 10 s and then
+    turning (60 s, 100 Hz, the default preset): the filter's heading keeps the
+    uncalibrated start's error until the offset is seen; the smoother's second forward
+    pass starts from the fit's last moments, re-aligns at its first update, and its
+    smoothed attitude is right from the start. RMS over the whole log, measured: filter
+    25.20°, smoother 0.46° (its second forward pass 0.39°)."""
+    def omega(t):
+        return np.zeros(3) if t < 10.0 else _turning(t)
+
+    rec = simulate(omega, lambda t: np.zeros(3), 60.0, RATE, q0=quat.from_euler(0.2, -0.1, 0.5),
+                   noise=Noise(bias0=(0, 0, 0), bias_drive=0), frame="ENU", mag_offset=0.5 * np.array([0.6, -0.48, 0.64]),
+                   seed=2)
+    est = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
+    est.init(acc=rec.acc[0], mag=rec.mag[0])
+    xs, _, _, x = smooth_started(est, rec.t, rec.gyr, rec.acc, rec.mag)
+    filt = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
+    filt.init(acc=rec.acc[0], mag=rec.mag[0])
+    xf = run_started(filt, rec.t, rec.gyr, rec.acc, rec.mag)[0]
+
+    def rms(qs):
+        err = [quat.angle(quat.error(a, b)) for a, b in zip(qs, rec.q)]
+        return math.degrees(float(np.sqrt(np.mean(np.square(err)))))
+
+    print(f"filter {rms(xf[:, :4]):.2f}°, smoother {rms(xs[:, :4]):.2f}°, its forward pass {rms(x[:, :4]):.2f}°")
+    assert rms(xf[:, :4]) >= 10.0  # the case: the filter cannot know the offset at the start
+    assert rms(xs[:, :4]) <= 0.6
 
 
 def test_estimator_smooth_is_the_c_engine_smoothed():

@@ -124,6 +124,23 @@ def run_rule(est, t, gyr, acc, mag, progress=None, signals=()):
 
 
 
+def forward_pass(est, t, gyr, acc, mag, restart=True):
+    """The forward pass the smoother starts from (DESIGN §14): :func:`run_rule` from the
+    started estimator ``est`` (either engine) with every signal kept; with ``restart``,
+    for a model whose ``smoothing`` names ``restart`` signals, a second pass from the
+    same start with those signals at the first pass's last values (what the log taught
+    the filter), the estimate of its first update taken as its start (the arrival cost).
+    Returns ``(x, signals, outcome)`` of the pass the smoother holds."""
+    names = [g.name for g in est.model.signals]
+    start = est.snapshot()
+    x, signals, outcome = run_rule(est, t, gyr, acc, mag, signals=names)
+    if restart and est.model.smoothing_restart and len(x) > 1:
+        est.restart(start, {name: signals[name][-1] for name in est.model.smoothing_restart})
+        x, signals, outcome = run_rule(est, t, gyr, acc, mag, signals=names)
+        x[0] = x[1]
+    return x, signals, outcome
+
+
 class ModelEstimator:
     """A model's estimator. ``solver``: ``"ipopt"`` (reference) or ``"embedded"`` (the
     solver of its C); ``params``: ``{name: value}`` over the model's defaults.
@@ -145,6 +162,19 @@ class ModelEstimator:
         self.x = self.h = self.s = None
         self.samples = self.iterations = self.ipopt_failures = 0
         self.max_embedded_diff = 0.0
+
+    def snapshot(self):
+        """The state, for :meth:`restart`."""
+        return self.x.copy(), self.h.copy(), self.s.copy()
+
+    def restart(self, snapshot, signals):
+        """Start again from a :meth:`snapshot`, the ``signals`` (``{name: value}``) set."""
+        self.x, self.h, self.s = (v.copy() for v in snapshot)
+        for name, value in signals.items():
+            self.s[self.signal_slices[name]] = value
+        self.samples = self.iterations = 0
+        self.prediction = self.x.copy()
+        return self
 
     def init(self, acc=None, mag=None, x=None, h=None, q=None):
         """Start from one accelerometer and magnetometer sample (the ``init`` Function:
@@ -263,7 +293,7 @@ class ModelEstimator:
         (``init`` on it): a :class:`Run` of the smoothed estimates, the signals of the
         forward pass and the outputs of the smoothed estimates. ``mag`` rows of three NaN:
         no magnetometer."""
-        x, signals, outcome = run_rule(self, t, gyr, acc, mag, signals=[g.name for g in self.model.signals])
+        x, signals, outcome = forward_pass(self, t, gyr, acc, mag)
         xs = smooth_pass(self.model, self.params, t, gyr, acc, mag, x, signals, self.h, outcome, progress=progress)
         blocks = {name: xs[:, sl] for name, sl in self.slices.items()}
         return Run(xs, blocks, signals, None, np.zeros(len(xs), dtype=int), self.output_rows(xs))

@@ -114,6 +114,19 @@ class CModel(CApi):
             setattr(self.c_config, p.name, float(v))
         self.samples = 0
 
+    def snapshot(self):
+        """The state, for :meth:`restart`."""
+        return bytes(self.state)
+
+    def restart(self, snapshot, signals):
+        """Start again from a :meth:`snapshot`, the ``signals`` (``{name: value}``) set."""
+        ctypes.memmove(ctypes.addressof(self.state), snapshot, len(snapshot))
+        slices = self.model.slices("signals")
+        for name, value in signals.items():
+            self.state.s[slices[name]] = [float(v) for v in np.ravel(value)]
+        self.samples = 0
+        return self
+
     def init(self, acc=None, mag=None, x=None, h=None, q=None):
         """``NAME_init`` from a sample (``mag=None``: ``NULL``, no magnetometer),
         ``NAME_init_state`` from ``x`` and ``h``, or ``NAME_init_attitude`` from ``q`` and

@@ -155,6 +155,7 @@ class Model:
         self.bridges = {}  #: ``{block or signal name: rule}`` of :meth:`bridge`
         self.smoothing_params = {}  #: of :meth:`smoothing`
         self.smoothing_final = ()  #: of :meth:`smoothing`
+        self.smoothing_restart = ()  #: of :meth:`smoothing`
         self._presets = {}  #: ``{name: {parameter: value}}`` as given to :meth:`preset`
         self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
@@ -260,22 +261,27 @@ class Model:
             self.bridge_gate = ca.SX(gate)
         self.derived.clear()
 
-    def smoothing(self, values, final=()):
+    def smoothing(self, values, final=(), restart=()):
         """Parameters the smoother (``toolkit.smoother``) takes over the filter's, as
         ``{name: value}``: for a signal that carries the filter's own estimate (the
         built-in's accelerometer low-passed in N with the filter's attitude), held by the
         smoother it would hold the filter's error. ``final``: signals the smoother holds
         at the forward pass's last value over the whole log, an estimate the whole log
         makes better than its start (the built-in's magnetometer offset and the
-        references that follow it)."""
+        references that follow it). ``restart``: signals whose last values start a
+        second forward pass, what the log has taught the filter (the built-in's sphere
+        fit of the offset: that pass moves the offset and re-aligns the heading at its
+        first update, where the first started from the uncalibrated reading); the
+        smoother starts from that pass (``toolkit.estimator.forward_pass``)."""
         unknown = sorted(set(values) - {par.name for par in self.parameters})
         if unknown:
             raise ModelError(f"smoothing: model {self.name!r} has no parameter {unknown[0]!r}")
         names = {sig.name for sig in self.signals}
-        missing = [name for name in final if name not in names]
+        missing = [name for name in (*final, *restart) if name not in names]
         if missing:
             raise ModelError(f"smoothing: model {self.name!r} has no signal {missing[0]!r}")
         self.smoothing_params, self.smoothing_final = dict(values), tuple(final)
+        self.smoothing_restart = tuple(restart)
 
     def register_step(self, step):
         """A hand-derived Gauss-Newton step for this model, used in place of the
