@@ -103,9 +103,9 @@ def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
     """A hard-iron offset of half the field's norm, the sensor still for 10 s and then
     turning (60 s, 100 Hz, the default preset): the filter's heading keeps the
     uncalibrated start's error until the offset is seen; the smoother's second forward
-    pass starts from the fit's last moments, re-aligns at its first update, and its
-    smoothed attitude is right from the start. RMS over the whole log, measured: filter
-    25.20°, smoother 0.46° (its second forward pass 0.39°)."""
+    pass starts from the fit's last moments, re-aligns as it re-reads the first sample,
+    and its smoothed attitude is right from the start. RMS over the whole log, measured:
+    filter 25.20°, smoother 0.47° (its second forward pass 0.38°)."""
     def omega(t):
         return np.zeros(3) if t < 10.0 else _turning(t)
 

@@ -247,8 +247,8 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     # best of a grid on BROAD (docs/smoothing.md). The magnetometer's offset and the
     # references that follow it are held at the forward pass's end, over the whole log
     # (the offset the whole log makes; no move, no re-alignment inside the log), and the
-    # fit's moments start a second forward pass, which re-aligns the heading at its first
-    # update (an uncalibrated start's heading is corrected from the first sample).
+    # fit's moments start a second forward pass, which re-aligns the heading as it re-reads
+    # the first sample (an uncalibrated start's heading is corrected from the first sample).
     fit = [s.name for s in m.signals if s.name.startswith("mag_fit_")]
     m.smoothing({"acc_lowpass_tau": math.inf, "tau_acc": 3.2, "tau_mag": 30.0},
                 fit + ["mag_offset", "mag_norm", "mag_dip"] if calibrate else (), fit if calibrate else ())

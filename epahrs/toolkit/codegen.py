@@ -193,7 +193,8 @@ def _sources(model):
         **{f"call_{k}": kernel_call(fn_of[k + suffix], C_NAMES[k], indent.get(k, "    ")) for k in PER_SAMPLE})
         .rstrip("\n") for suffix, doc in SOLVES.items()]
     subst = dict(
-        solve_definitions="\n\n".join(solves), libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
+        solve_definitions="\n\n".join(solves),
+        libm=", ".join(f"{f}/{f}f" for f in libm), model_name=model.name, model_doc=f": {model.doc}" if model.doc else "", nx=built.nx,
         blocks=", ".join(f"{b.name} ({b.size})" for b in model.blocks), config_enums=enums, config_fields=fields,
         ns=built.ns, ns_alloc=max(built.ns, 1), signals=signals, outputs=outputs, output_list=output_list,
         nout=sum(o.size for o in model.outputs), nc_alloc=max(staged.nc, 1), nc=staged.nc,

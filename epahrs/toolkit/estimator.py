@@ -124,20 +124,30 @@ def run_rule(est, t, gyr, acc, mag, progress=None, signals=()):
 
 
 
+#: The length of the update that re-reads a restarted pass's first sample, in its
+#: sample intervals: a measurement without a time step.
+REREAD_DT = 1e-6
+
+
 def forward_pass(est, t, gyr, acc, mag, restart=True):
     """The forward pass the smoother starts from (DESIGN §14): :func:`run_rule` from the
     started estimator ``est`` (either engine) with every signal kept; with ``restart``,
     for a model whose ``smoothing`` names ``restart`` signals, a second pass from the
     same start with those signals at the first pass's last values (what the log taught
-    the filter), the estimate of its first update taken as its start (the arrival cost).
-    Returns ``(x, signals, outcome)`` of the pass the smoother holds."""
+    the filter), which first re-reads sample 0 (an update of :data:`REREAD_DT` of a
+    sample interval: the built-in re-aligns its heading there), so that its start, the
+    smoother's arrival cost, is made with them. Returns ``(x, signals, outcome)`` of the
+    pass the smoother holds."""
     names = [g.name for g in est.model.signals]
     start = est.snapshot()
     x, signals, outcome = run_rule(est, t, gyr, acc, mag, signals=names)
     if restart and est.model.smoothing_restart and len(x) > 1:
         est.restart(start, {name: signals[name][-1] for name in est.model.smoothing_restart})
+        try:
+            est.update(gyr[0], acc[0], reading(mag[0]), REREAD_DT * (t[1] - t[0]))
+        except ValueError:  # a start sample the update refuses: the restart as it is
+            est.restart(start, {name: signals[name][-1] for name in est.model.smoothing_restart})
         x, signals, outcome = run_rule(est, t, gyr, acc, mag, signals=names)
-        x[0] = x[1]
     return x, signals, outcome
 
 

@@ -270,9 +270,10 @@ class Model:
         makes better than its start (the built-in's magnetometer offset and the
         references that follow it). ``restart``: signals whose last values start a
         second forward pass, what the log has taught the filter (the built-in's sphere
-        fit of the offset: that pass moves the offset and re-aligns the heading at its
-        first update, where the first started from the uncalibrated reading); the
-        smoother starts from that pass (``toolkit.estimator.forward_pass``)."""
+        fit of the offset: that pass moves the offset and re-aligns the heading as it
+        re-reads the first sample, where the first started from the uncalibrated
+        reading); the smoother starts from that pass
+        (``toolkit.estimator.forward_pass``)."""
         unknown = sorted(set(values) - {par.name for par in self.parameters})
         if unknown:
             raise ModelError(f"smoothing: model {self.name!r} has no parameter {unknown[0]!r}")
