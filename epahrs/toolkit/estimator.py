@@ -142,11 +142,12 @@ def forward_pass(est, t, gyr, acc, mag, restart=True):
     start = est.snapshot()
     x, signals, outcome = run_rule(est, t, gyr, acc, mag, signals=names)
     if restart and est.model.smoothing_restart and len(x) > 1:
-        est.restart(start, {name: signals[name][-1] for name in est.model.smoothing_restart})
+        learned = {name: signals[name][-1] for name in est.model.smoothing_restart}
+        est.restart(start, learned)
         try:
             est.update(gyr[0], acc[0], reading(mag[0]), REREAD_DT * (t[1] - t[0]))
         except ValueError:  # a start sample the update refuses: the restart as it is
-            est.restart(start, {name: signals[name][-1] for name in est.model.smoothing_restart})
+            est.restart(start, learned)
         x, signals, outcome = run_rule(est, t, gyr, acc, mag, signals=names)
     return x, signals, outcome
 
