@@ -113,6 +113,8 @@ def test_the_registered_step_is_the_generic_step():
     apart (``model``) and jointly with the tilt (``paper_model``): measured 6e-15."""
     rng = np.random.default_rng(1)
     worst = 0.0
+    generic = make("no_closed_form", closed_form=False)[0].build()  # epahrs generate --step generic
+    assert generic["step"] is generic["generic_step"]
     for m in (model, paper_model):
         built = m.build()
         assert built["step"] is not built["generic_step"]

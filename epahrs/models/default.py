@@ -233,7 +233,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     m.output("gravity", rotate_to_body(q.x, -m.gravity), unit="m/s^2", columns=("grav_x", "grav_y", "grav_z"),
              doc="gravity as the accelerometer senses it, in the body frame, -C(q) g")
 
-    def closed_form(w):
+    def hand_step(w):
         """The Gauss-Newton step of these terms derived by hand (``docs/estimator.md``,
         "Solvers"): the acceleration eliminated by a Schur complement, a 3×3 solve.
         ``w``: the terms' weights (acc, mag, head, prior, accel_prior)."""
@@ -241,7 +241,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
                                 w[4], int(joint), m.gravity, m.east, m.up, m.field)
 
     if closed_form:
-        m.register_step(closed_form)
+        m.register_step(hand_step)
     # The smoother holds the signals of a forward pass: the low-pass in N carries that
     # pass's attitude, so it takes the accelerometer as sampled; its time constants, the
     # best of a grid on BROAD (docs/smoothing.md). The magnetometer's offset and the
@@ -256,7 +256,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
         if preset_name != "default" and config.joint_accel == joint:
             m.preset(preset_name, {par.name: getattr(config, par.name) for par in m.parameters})
     return m, SimpleNamespace(**{k: v for k, v in locals().items()
-                                 if k not in ("m", "name", "closed_form", "preset_name", "config")})
+                                 if k not in ("m", "name", "closed_form", "hand_step", "preset_name", "config")})
 
 
 model, _ = make()
