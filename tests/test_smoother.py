@@ -12,11 +12,14 @@ import pytest
 
 from epahrs import Estimator
 from epahrs.config import preset
+from epahrs.evaluation import metrics
 from epahrs.evaluation.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
 from epahrs.toolkit.logs import make_estimator, run_started, smooth_started
-from epahrs.toolkit.smoother import Smoother, ipopt_reference
+from epahrs.toolkit.estimator import forward_pass
+from epahrs.toolkit.model import ModelError
+from epahrs.toolkit.smoother import Smoother, extended, ipopt_reference, smooth_pass, tridiagonal_solve
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RATE = 100.0
@@ -81,10 +84,100 @@ def test_gauss_newton_is_ipopt_on_a_short_log(which):
     assert worst <= 1e-8
 
 
+def _velocity_problem(rec, n):
+    """The built-in's smoothing model (with the velocity) on ``n`` samples of ``rec``:
+    the forward pass of the built-in, its smoother's solution, and the extended
+    problem (the velocity started at zero, the arrival cost on ``q`` and ``a``)."""
+    est = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
+    est.init(acc=rec.acc[0], mag=rec.mag[0])
+    sensors = (rec.t[:n], rec.gyr[:n], rec.acc[:n], rec.mag[:n])
+    x, signals, outcome = forward_pass(est, *sensors)
+    stacked = np.column_stack([signals[g.name] for g in model.signals])
+    base = Smoother(model, vector=est.params)
+    xs = base.solve(base.problem(*sensors, x, stacked, est.h, outcome), x, tol=1e-12, max_iter=50)[0]
+    rich = model.smoothing_model()
+    smoother = Smoother(rich, vector=np.concatenate([est.params, rich.defaults()[len(model.parameters):]]),
+                        arrival=["q", "acceleration"])
+    added = np.zeros((n, 3))
+    prob = smoother.problem(*sensors, np.hstack([x, added]), stacked, est.h, outcome)
+    return est, sensors, (x, stacked, outcome), xs, smoother, prob
+
+
+def test_the_block_tridiagonal_solve_is_numpys_dense_solve():
+    """``tridiagonal_solve`` (the block Cholesky in C the Gauss-Newton solves with)
+    against ``numpy.linalg.solve`` of the same matrix written out dense: 50 blocks of
+    9, a random positive definite block-tridiagonal matrix, measured 5e-16 relative;
+    and a block that is not positive definite is named."""
+    rng = np.random.default_rng(4)
+    N, n = 50, 9
+    H = np.zeros((N * n, N * n))
+    for k in range(N):  # random blocks on the three block diagonals, made diagonally dominant
+        A = rng.normal(size=(n, n))
+        H[k * n:(k + 1) * n, k * n:(k + 1) * n] = A @ A.T + 4 * n * np.eye(n)
+        if k + 1 < N:
+            B = rng.normal(size=(n, n))
+            H[k * n:(k + 1) * n, (k + 1) * n:(k + 2) * n] = B
+            H[(k + 1) * n:(k + 2) * n, k * n:(k + 1) * n] = B.T
+    b = rng.normal(size=(N, n))
+    D = np.array([H[k * n:(k + 1) * n, k * n:(k + 1) * n].ravel(order="F") for k in range(N)])
+    O = np.array([H[k * n:(k + 1) * n, (k + 1) * n:(k + 2) * n].ravel(order="F") for k in range(N - 1)])
+    mine = tridiagonal_solve(D, O, b)
+    ref = np.linalg.solve(H, b.ravel()).reshape(N, n)
+    rel = np.abs(mine - ref).max() / np.abs(ref).max()
+    print(f"block tridiagonal against dense: {rel:.1e}")
+    assert rel <= 1e-13
+    D[7, 0] = -1.0
+    with pytest.raises(np.linalg.LinAlgError, match="sample 7"):
+        tridiagonal_solve(D, O, b)
+
+
+def test_the_velocity_smoother_is_ipopt():
+    """The built-in's smoothing model (``make(velocity=True)``, ``model.smoothing``) on
+    300 samples, from the built-in's smoothed solution with the velocity at zero:
+    :func:`extended`'s solution against IPOPT's on the same problem (the arrival cost on
+    ``q`` and ``a`` only), measured 1.6e-14 (bound 1e-8)."""
+    rec = _recording(3.0)
+    est, sensors, (x, stacked, outcome), xs, smoother, prob = _velocity_problem(rec, 300)
+    mine = extended(model, est.params, sensors, x, stacked, est.h, outcome, xs, tol=1e-12, max_iter=50)
+    ref = ipopt_reference(smoother, prob, np.hstack([xs, np.zeros((300, 3))]))[:, :7]
+    worst = np.abs(mine - _same_sign(mine, ref, slice(0, 4))).max()
+    print(f"velocity smoother against IPOPT {worst:.1e}")
+    assert worst <= 1e-8
+
+
+def test_the_velocity_lowers_the_smoothed_inclination_on_the_simulator():
+    """60 s of turning and accelerating (a bounded velocity), the default preset: the
+    smoother with the velocity (``smooth_pass``) against the built-in's own smoother,
+    inclination RMS after 5 s: measured 0.310° → 0.285° (0.92×; bound 0.95×)."""
+    rec = _recording(60.0, seed=3)
+    est, sensors, (x, stacked, outcome), xs, smoother, prob = _velocity_problem(rec, len(rec.t))
+    signals = {g.name: stacked[:, sl] for g, sl in zip(model.signals, model.slices("signals").values())}
+    with_velocity = smooth_pass(model, est.params, *sensors, x, signals, est.h, outcome)
+    k = int(5 * RATE)
+
+    def inclination(q):
+        return float(np.sqrt(np.mean(np.square(metrics.error_angles(q[k:, :4], rec.q[k:])[1]))))
+
+    own, velocity = inclination(xs), inclination(with_velocity)
+    print(f"inclination: own smoother {own:.3f}°, with the velocity {velocity:.3f}°")
+    assert velocity <= 0.95 * own
+
+
+def test_a_smoothing_model_must_extend_the_model():
+    """``model.smoothing(..., model=f)``: a model whose blocks do not begin with this
+    one's is refused when the smoother asks for it, naming both."""
+    from epahrs.models.default import make
+
+    m = make("plain")[0]
+    m.smoothing(m.smoothing_params, model=lambda: make("other", calibrate=False)[0])
+    with pytest.raises(ModelError, match="does not extend 'plain'"):
+        m.smoothing_model()
+
+
 def test_the_smoother_beats_the_filter_on_the_simulator():
     """60 s of turning and accelerating with sensor noise (no bias), the default preset:
-    the filter's attitude errs by 0.827° RMS after 5 s, the smoother's by 0.310°
-    (measured, 0.37×); the bound is 0.45 × the filter's."""
+    the filter's attitude errs by 0.841° RMS after 5 s, the smoother's by 0.327°
+    (measured, 0.39×; 0.310° without the velocity); the bound is 0.45 × the filter's."""
     rec = _recording(60.0, seed=3)
     est = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
     est.init(acc=rec.acc[0], mag=rec.mag[0])
@@ -105,7 +198,7 @@ def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
     uncalibrated start's error until the offset is seen; the smoother's second forward
     pass starts from the fit's last moments, re-aligns as it re-reads the first sample,
     and its smoothed attitude is right from the start. RMS over the whole log, measured:
-    filter 25.20°, smoother 0.47° (its second forward pass 0.38°)."""
+    filter 25.20°, smoother 0.48° (its second forward pass 0.38°)."""
     def omega(t):
         return np.zeros(3) if t < 10.0 else _turning(t)
 

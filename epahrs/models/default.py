@@ -68,9 +68,18 @@ CAL_RATE = 0.05
 #: is 1) for that sample, so the tilt holds and the heading turns to the corrected
 #: reading's (the heading-only term would settle at 180° from an error over 90°).
 REALIGN_WEIGHT = (1000.0, 100.0)
+#: The parameters of the smoother's velocity (``make(velocity=True)``, after the
+#: others; ``docs/smoothing.md``, "The velocity"): name, default (s), meaning.
+VELOCITY_PARAMETERS = (
+    ("vel_leak_tau", 30.0, "the velocity forgets the accelerometer over this time (an accelerometer bias "
+     "integrates to a bounded velocity)"),
+    ("vel_noise_time", 0.11, "the velocity's process noise per sample: gravity acting for this time"),
+    ("vel_bound_tau", 12.0, "time constant of the velocity's bound to zero (its weight Δt/τ, as a filter's "
+     "measurement)"),
+)
 
 
-def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
+def make(name="epahrs", closed_form=True, joint=False, calibrate=True, velocity=False):
     """The built-in model, a new :class:`~epahrs.toolkit.Model` named ``name`` (the
     prefix of its C names), and its parts by name (``parts.q``, ``parts.y_mag``,
     ``parts.field_ok``, …) for a model that extends it (``docs/toolkit.md``,
@@ -79,7 +88,8 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     generic step takes its place. ``joint``: the acceleration estimated jointly with
     the tilt, in the accelerometer term (eq. 19 as the paper writes it: the ``paper``
     preset's model, :data:`paper_model`); else apart (the ``default`` and ``scenarios``
-    presets)."""
+    presets). ``velocity``: with the smoother's velocity block (the model the smoother
+    solves last, ``model.smoothing``; ``docs/smoothing.md``, "The velocity")."""
     m = Model(name, doc="the estimation-prediction AHRS of Salmeron-Quiroz et al. (the built-in)")
     p = {name: m.symbol(name) for name in ("frame", "g0", "solve_tol", "solve_max_iter")}
     p.update({name: m.parameter(name) for name in PARAMETERS
@@ -158,6 +168,12 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     m.update(time, t + m.dt)
     ramp = ca.if_else(p["start_time"] > 0, smax(0, 1 - t * (1 / smax(p["start_time"], 1e-12))), 0)
     acc_ok = within_range(m.acc, p["acc_range"])  # a saturated accelerometer is left out
+    if velocity:  # the accelerometer less gravity in N integrated (a saturated one: the last acceleration)
+        v = m.vector("velocity", 3, unit="m/s", doc="velocity in N (the smoother's)", columns=("vx", "vy", "vz"))
+        vel = {name: m.parameter(name, default, "s", 0, math.inf, lo_open=True, doc=doc)
+               for name, default, doc in VELOCITY_PARAMETERS}
+        m.predict(v, decay(m.dt, vel["vel_leak_tau"]) * v.prev
+                  + ca.if_else(acc_ok, acc_nav + m.gravity, a.prev) * m.dt)
     lowpass = p["acc_lowpass_tau"] < ca.inf
     alpha = ca.if_else(ca.logic_or(ramp > 0, t <= 0), 1, 1 - decay(m.dt, p["acc_lowpass_tau"]))
     moved = ca.if_else(acc_ok, acc_n.prev + alpha * (acc_nav - acc_n.prev), acc_n.prev)
@@ -205,6 +221,9 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
            weight=head_weight, gate=ca.logic_and(ramp <= 0, field_ok))
     m.term("prior", q.hat - q.x)
     m.term("accel_prior", (a.hat - a.x) / g0, weight=p["p_a"] ** 2 if joint else 1)
+    if velocity:  # its process, and its bound (docs/smoothing.md, "The velocity")
+        m.term("velocity_prior", (v.hat - v.x) / (g0 * vel["vel_noise_time"]))
+        m.term("velocity_bound", v.x / g0, weight=m.dt / vel["vel_bound_tau"])
 
     # ------------------------------------------------------------------ rest detector, bias observer
     alpha_rest = 1 - decay(m.dt, p["rest_lp_tau"])
@@ -249,14 +268,20 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True):
     # (the offset the whole log makes; no move, no re-alignment inside the log), and the
     # fit's moments start a second forward pass, which re-aligns the heading as it re-reads
     # the first sample (an uncalibrated start's heading is corrected from the first sample).
+    # The smoother then solves the whole log again with a velocity (make(velocity=True)).
     fit = [s.name for s in m.signals if s.name.startswith("mag_fit_")]
+    with_velocity = None if velocity else \
+        (lambda: make(f"{name}_velocity", closed_form=False, joint=joint, calibrate=calibrate, velocity=True)[0])
     m.smoothing({"acc_lowpass_tau": math.inf, "tau_acc": 3.2, "tau_mag": 30.0},
-                fit + ["mag_offset", "mag_norm", "mag_dip"] if calibrate else (), fit if calibrate else ())
+                fit + ["mag_offset", "mag_norm", "mag_dip"] if calibrate else (), fit if calibrate else (),
+                with_velocity)
     for preset_name, config in PRESETS.items():  # the defaults are the default preset
         if preset_name != "default" and config.joint_accel == joint:
-            m.preset(preset_name, {par.name: getattr(config, par.name) for par in m.parameters})
+            m.preset(preset_name, {par.name: getattr(config, par.name) for par in m.parameters
+                                   if par.name not in {v[0] for v in VELOCITY_PARAMETERS}})
     return m, SimpleNamespace(**{k: v for k, v in locals().items()
-                                 if k not in ("m", "name", "closed_form", "hand_step", "preset_name", "config")})
+                                 if k not in ("m", "name", "closed_form", "hand_step", "with_velocity", "preset_name",
+                                              "config")})
 
 
 model, _ = make()

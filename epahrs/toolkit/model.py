@@ -156,6 +156,7 @@ class Model:
         self.smoothing_params = {}  #: of :meth:`smoothing`
         self.smoothing_final = ()  #: of :meth:`smoothing`
         self.smoothing_restart = ()  #: of :meth:`smoothing`
+        self._smoothing_model = None  #: of :meth:`smoothing`: a function that makes it
         self._presets = {}  #: ``{name: {parameter: value}}`` as given to :meth:`preset`
         self.bridge_gate = None  #: where ``propagate`` may bridge (:meth:`bridge`); None: always
         self._symbols = {}
@@ -261,7 +262,7 @@ class Model:
             self.bridge_gate = ca.SX(gate)
         self.derived.clear()
 
-    def smoothing(self, values, final=(), restart=()):
+    def smoothing(self, values, final=(), restart=(), model=None):
         """Parameters the smoother (``toolkit.smoother``) takes over the filter's, as
         ``{name: value}``: for a signal that carries the filter's own estimate (the
         built-in's accelerometer low-passed in N with the filter's attitude), held by the
@@ -273,7 +274,12 @@ class Model:
         fit of the offset: that pass moves the offset and re-aligns the heading as it
         re-reads the first sample, where the first started from the uncalibrated
         reading); the smoother starts from that pass
-        (``toolkit.estimator.forward_pass``)."""
+        (``toolkit.estimator.forward_pass``). ``model``: a function of no arguments
+        that makes the model the smoother solves last, this one with blocks after its
+        own (their predictions, terms and parameters), the same signals: states a
+        filter would not pay for, only the whole log determines (the built-in's
+        velocity, whose bound makes the accelerometer's mean in N gravity;
+        :meth:`smoothing_model`)."""
         unknown = sorted(set(values) - {par.name for par in self.parameters})
         if unknown:
             raise ModelError(f"smoothing: model {self.name!r} has no parameter {unknown[0]!r}")
@@ -281,8 +287,35 @@ class Model:
         missing = [name for name in (*final, *restart) if name not in names]
         if missing:
             raise ModelError(f"smoothing: model {self.name!r} has no signal {missing[0]!r}")
+        if model is not None and not callable(model):
+            raise ModelError(f"smoothing: model must be a function that makes the smoother's model, got {model!r}")
         self.smoothing_params, self.smoothing_final = dict(values), tuple(final)
-        self.smoothing_restart = tuple(restart)
+        self.smoothing_restart, self._smoothing_model = tuple(restart), model
+        self.derived.pop("smoothing_model", None)
+
+    def smoothing_model(self):
+        """The model of :meth:`smoothing`'s ``model`` (made once), checked to extend
+        this one: its first blocks, its first parameters and its signals this model's,
+        by name, kind and size; ``None`` if none was given."""
+        if self._smoothing_model is None:
+            return None
+        if "smoothing_model" not in self.derived:
+            rich = self._smoothing_model()
+            if not isinstance(rich, Model):
+                raise ModelError(f"smoothing: the model function of {self.name!r} gave {rich!r}, not a Model")
+
+            def same(what, mine, its):
+                ours = [(i.name, getattr(i, "kind", None), getattr(i, "size", None)) for i in mine]
+                theirs = [(i.name, getattr(i, "kind", None), getattr(i, "size", None)) for i in its]
+                if theirs[:len(ours)] != ours or (what == "signals" and len(theirs) != len(ours)):
+                    raise ModelError(f"smoothing: model {rich.name!r} does not extend {self.name!r}: its {what} "
+                                     f"{[t[0] for t in theirs]} do not begin with {[o[0] for o in ours]}")
+
+            same("blocks", self.blocks, rich.blocks)
+            same("parameters", self.parameters, rich.parameters)
+            same("signals", self.signals, rich.signals)
+            self.derived["smoothing_model"] = rich
+        return self.derived["smoothing_model"]
 
     def register_step(self, step):
         """A hand-derived Gauss-Newton step for this model, used in place of the

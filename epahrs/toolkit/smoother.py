@@ -22,25 +22,37 @@ block, keep their weight.
 Gauss-Newton on the manifold (IRLS for robust losses, ``ρ'`` at the current iterate),
 started from the forward pass: each sample's terms read ``x_k`` and ``x_{k−1}`` only, so
 the normal equations are block tridiagonal (block size the model's tangent size ``n``,
-6 for the built-in) and solved banded (``scipy.linalg.solveh_banded``, ``2n − 1``
-superdiagonals) in O(N n³). :func:`ipopt_reference` poses the same problem to IPOPT.
+6 for the built-in, 9 with its velocity) and solved by their block Cholesky
+factorisation in C (:func:`tridiagonal_solve`) in O(N n³). :func:`ipopt_reference`
+poses the same problem to IPOPT. A model may name a richer model for the smoother
+(``Model.smoothing``): :func:`extended` solves it last.
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import os
+
 import casadi as ca
 import numpy as np
-import scipy.linalg
 
+from ..codegen.loader import _compile
 from ..symbolic.problem import IPOPT_OPTIONS
 from .derive import SAMPLE, _depends
 from .rows import Rows
 from .solvers import retract, tangent_size
 
-#: Samples per evaluation of the per-sample terms (a bound on the memory of one pass).
+#: Samples per evaluation of the per-sample terms (a bound on the memory of one pass),
+#: for a tangent of 6 (the built-in's; a larger one takes fewer).
 CHUNK = 200_000
 #: Most halvings of a Gauss-Newton step that does not lower the cost.
 HALVINGS = 12
+#: The largest step at which a model's own smoother stops when its smoothing model's
+#: (``Model.smoothing``) follows: a start for that one, which converges from it.
+START_TOL = 1e-3
+#: The block-tridiagonal solve (:func:`tridiagonal_solve`), in C.
+TRIDIAGONAL_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tridiagonal.c")
 
 
 def is_prior(model, term):
@@ -71,15 +83,39 @@ def smooth_pass(model, params, t, gyr, acc, mag, x, signals, h, outcome=None, to
     with the runtime vector ``params``: its estimates ``x`` (N, nx), signals ``{name:
     (N, size)}`` (every signal), reference field ``h`` and ``outcome`` (the rule of
     ``epahrs run``, ``toolkit.logs.run_started``); :meth:`Smoother.solve` from ``x``
-    (``progress(iteration, cost, largest step)``), or with ``window`` the moving
-    horizon of :meth:`Smoother.solve_windows`. Returns the smoothed ``x``."""
+    (``progress(iteration, cost, largest step)``), or with ``window`` below ``N`` the
+    moving horizon of :meth:`Smoother.solve_windows`. The whole log of a model with a
+    smoothing model (``Model.smoothing``) is solved to :data:`START_TOL`, then again as
+    that model's (:func:`extended`). Returns the smoothed ``x``."""
     names = [g.name for g in model.signals]
     stacked = np.column_stack([signals[n] for n in names]) if names else np.zeros((len(x), 0))
     smoother = Smoother(model, vector=params)
     prob = smoother.problem(t, gyr, acc, mag, x, stacked, h, outcome)
-    if window is not None:
+    if window is not None and window < len(x):
         return smoother.solve_windows(prob, x, window, tol, max_iter)
-    return smoother.solve(prob, x, tol, max_iter, progress)[0]
+    richer = model.smoothing_model() is not None
+    xs = smoother.solve(prob, x, max(tol, START_TOL) if richer else tol, max_iter, progress)[0]
+    if not richer:
+        return xs
+    del prob, smoother  # their memory, before the larger problem's
+    return extended(model, params, (t, gyr, acc, mag), x, stacked, h, outcome, xs, tol, max_iter, progress)
+
+
+def extended(model, params, sensors, x, signals, h, outcome, xs, tol=1e-9, max_iter=20, progress=None):
+    """The whole log as the problem of ``model``'s smoothing model (``Model.smoothing``:
+    ``model`` with more blocks), from ``xs``, the solution of ``model``'s own
+    (:func:`smooth_pass`): the terms' weights those of the forward pass ``x`` (its
+    ``signals`` stacked, ``h``, ``outcome``); the added blocks started at zero (the
+    problem is linear in the built-in's velocity: the first step finds it; a first step
+    in the velocity alone, the rest held, took as many iterations); the arrival cost on ``model``'s blocks only (an added block's start is not
+    the filter's). The added parameters take their defaults. Returns ``x`` (N, nx) of
+    ``model``'s blocks."""
+    rich = model.smoothing_model()
+    vector = np.concatenate([np.asarray(params, dtype=float), rich.defaults()[len(model.parameters):]])
+    smoother = Smoother(rich, vector=vector, arrival=[b.name for b in model.blocks])
+    added = np.zeros((len(x), rich.nx - model.nx))
+    prob = smoother.problem(*sensors, np.hstack([x, added]), signals, h, outcome)
+    return smoother.solve(prob, np.hstack([xs, added]), tol, max_iter, progress)[0][:, :model.nx]
 
 
 class Smoother:
@@ -88,8 +124,10 @@ class Smoother:
     them: :meth:`problem` from a forward pass, then :meth:`solve` (:func:`smooth_pass`
     runs both)."""
 
-    def __init__(self, model, params=None, vector=None):
+    def __init__(self, model, params=None, vector=None, arrival=None):
         self.model, self.built = model, model.build()
+        #: The blocks the arrival cost holds at the filter's start (default every one).
+        self.arrival = [b.name for b in model.blocks] if arrival is None else list(arrival)
         if vector is not None:  # a runtime vector (an estimator's), as given
             vector = np.array(vector, dtype=float)
             for i, par in enumerate(model.parameters):
@@ -136,7 +174,7 @@ class Smoother:
                             ["x", "x_prev", "s_prev", "s", *SAMPLE, "w"], ["f", "Dc", "Dp", "O", "gc", "gp"],
                             {"cse": True})
         start = ca.SX.sym("x0", x.numel())
-        r = ca.vertcat(*[start[sl] - x_c[sl] for sl in model.slices().values()])
+        r = ca.vertcat(*[start[sl] - x_c[sl] for name, sl in model.slices().items() if name in self.arrival])
         J0 = ca.substitute(ca.jacobian(r, d_cur), d_cur, ca.DM.zeros(self.n))
         r0 = ca.substitute(r, d_cur, ca.DM.zeros(self.n))
         arrival = ca.Function("smooth_arrival", [x, start], [0.5 * ca.sumsqr(r0), J0.T @ J0, J0.T @ r0],
@@ -171,9 +209,10 @@ class Smoother:
 
     def problem(self, t, gyr, acc, mag, x, signals, h, outcome=None):
         """The held data of a forward pass: the filter's estimates ``x`` (N, nx), its
-        signals (N, ns) and reference field ``h`` on the samples (a magnetometer row of
-        three NaN: none), and ``outcome`` (``toolkit.logs.run_started``'s); returns the
-        problem :meth:`solve` takes."""
+        signals (N, ns; the model's ``final`` signals are written there, each its last
+        row's, which leaves such an array as it is) and reference field ``h`` on the
+        samples (a magnetometer row of three NaN: none), and ``outcome``
+        (``toolkit.logs.run_started``'s); returns the problem :meth:`solve` takes."""
         mag = np.asarray(mag, dtype=float)
         mag_ok = (~np.all(np.isnan(mag), axis=1)).astype(float)
         mag = np.where(mag_ok[:, None] > 0, mag, 0.0)
@@ -181,8 +220,8 @@ class Smoother:
         data = dict(gyr=np.asarray(gyr, dtype=float)[1:], acc=np.asarray(acc, dtype=float)[1:], mag=mag[1:],
                     mag_ok=mag_ok[1:], dt=dt)
         h = np.asarray(h, dtype=float)
-        signals = np.array(signals, dtype=float)
-        for name in self.model.smoothing_final:  # held at the forward pass's last value
+        signals = np.asarray(signals, dtype=float)
+        for name in self.model.smoothing_final:  # held at the forward pass's last value, in place
             sl = self.model.slices("signals")[name]
             signals[:, sl] = signals[-1, sl]
         common = dict(h=h, p=self.params, x_prev=x[:-1], s_prev=signals[:-1], **data)
@@ -202,9 +241,9 @@ class Smoother:
         x = np.array(x_init, dtype=float)
         cost = np.inf
         for it in range(1, max_iter + 1):
-            ab, g, cost = self._normal_equations(prob, x)
-            d = scipy.linalg.solveh_banded(ab, -g, overwrite_ab=True, overwrite_b=True, lower=False,
-                                           check_finite=False).reshape(len(x), self.n)
+            D, O, g, cost = self._normal_equations(prob, x)
+            d = tridiagonal_solve(D, O, -g)
+            del D, O, g  # before the next iteration's
             full = float(np.abs(d).max())
             for _ in range(HALVINGS):
                 x_new = self._retract_rows(x, d)
@@ -262,40 +301,58 @@ class Smoother:
         return f0
 
     def _normal_equations(self, prob, x):
-        """The banded upper form of ``H`` (``2n − 1`` superdiagonals, ``ab[u + i − j, j] =
-        H[i, j]`` for ``i ≤ j``), ``g`` and the cost, written a chunk of samples at a
-        time: the diagonal blocks, then the blocks ``(k, k + 1)``."""
+        """The blocks of ``H`` (block tridiagonal: its diagonal blocks ``D`` (N, n²) and
+        the blocks ``(k, k + 1)`` ``O`` (N − 1, n²), each flattened column by column), ``g``
+        (N, n) and the cost, a chunk of samples at a time: sample ``k``'s terms give the
+        blocks ``(k, k)`` (``Dc``), ``(k − 1, k − 1)`` (``Dp``) and ``(k − 1, k)`` (``O``)."""
         N, n = len(x), self.n
-        u = 2 * n - 1
-        ab = np.zeros((u + 1, N * n))
+        D = np.zeros((N, n * n))
+        O = np.empty((N - 1, n * n))
         g = np.zeros((N, n))
         f0, D0, g0 = self._arrival(x[0], prob["x0"])
-        D0 = np.array(D0)
-        for a in range(n):
-            for b in range(a, n):
-                ab[u + a - b, b] += D0[a, b]
+        D[0] += np.array(D0).ravel(order="F")
         g[0] += np.array(g0).ravel()
         cost = float(f0)
         data = prob["data"]
-        for start in range(0, N - 1, CHUNK):
-            sl = slice(start, min(N - 1, start + CHUNK))
+        chunk = max(1, CHUNK * 36 // (n * n))  # the same memory for any block size
+        for start in range(0, N - 1, chunk):
+            sl = slice(start, min(N - 1, start + chunk))
             out = self._rows["local"](x=x[sl.start + 1:sl.stop + 1], x_prev=x[sl], s_prev=prob["s_prev"][sl],
                                       s=prob["s"][sl], h=prob["h"], p=self.params, w=prob["w"][sl],
                                       **{k: v[sl] for k, v in data.items()})
             cost += float(np.sum(out["f"]))
-            # Flattened column by column: entry (a, b) of sample j's block is column b·n + a.
-            dc, dp, o = out["Dc"], out["Dp"], out["O"]
-            for a in range(n):
-                for b in range(n):
-                    if b >= a:
-                        row = ab[u + a - b]  # block (k, k) of sample k: Dc of k, Dp of k + 1
-                        row[(sl.start + 1) * n + b:(sl.stop + 1) * n:n] += dc[:, b * n + a]
-                        row[sl.start * n + b:sl.stop * n:n] += dp[:, b * n + a]
-                    # block (k, k + 1) = O of sample k + 1, at row u + a − b − n
-                    ab[u + a - b - n, (sl.start + 1) * n + b:(sl.stop + 1) * n:n] = o[:, b * n + a]
+            D[sl.start + 1:sl.stop + 1] += out["Dc"]
+            D[sl] += out["Dp"]
+            O[sl] = out["O"]
             g[sl.start + 1:sl.stop + 1] += out["gc"]
             g[sl] += out["gp"]
-        return ab, g.ravel(), cost
+        return D, O, g, cost
+
+
+@functools.lru_cache(maxsize=None)
+def _tridiagonal_library():
+    lib = ctypes.CDLL(_compile([TRIDIAGONAL_SOURCE], ["-O2", "-std=c99"], "epahrs_tridiagonal", None))
+    lib.tridiagonal_solve.restype = ctypes.c_long
+    lib.tridiagonal_solve.argtypes = [ctypes.c_long, ctypes.c_int] + [ctypes.c_void_p] * 3
+    return lib
+
+
+def tridiagonal_solve(D, O, b):
+    """``H d = b`` for a symmetric positive definite block-tridiagonal ``H`` of diagonal
+    blocks ``D`` (N, n²) and blocks ``(k, k + 1)`` ``O`` (N − 1, n²), each flattened
+    column by column: its block Cholesky factorisation in C (``tridiagonal.c``),
+    O(N n³), in place of ``D`` and ``O``. ``b``: (N, n); returns ``d`` (N, n). A block
+    that is not positive definite: ``numpy.linalg.LinAlgError`` naming it."""
+    N, n = b.shape
+    D, O = np.ascontiguousarray(D, dtype=float), np.ascontiguousarray(O, dtype=float)
+    d = np.array(b, dtype=float, order="C")
+    if D.shape != (N, n * n) or O.shape != (max(N - 1, 0), n * n):
+        raise ValueError(f"tridiagonal_solve: blocks of shapes {D.shape}, {O.shape} for a right-hand side {b.shape}")
+    status = _tridiagonal_library().tridiagonal_solve(N, n, D.ctypes.data, O.ctypes.data, d.ctypes.data)
+    if status:
+        raise np.linalg.LinAlgError(f"the smoother's normal equations are not positive definite at sample "
+                                    f"{status - 1}")
+    return d
 
 
 def ipopt_reference(smoother, prob, x_init):
@@ -311,7 +368,8 @@ def ipopt_reference(smoother, prob, x_init):
                                  w=prob["w"].T, **{k: np.atleast_2d(v.T) for k, v in data.items()})["f"]
     q = model.slices()[model.quaternion_block.name]
     start = prob["x0"]
-    f = ca.sum2(cost) + 0.5 * ca.sumsqr(X[:, 0] - start)
+    held = [sl for name, sl in model.slices().items() if name in smoother.arrival]
+    f = ca.sum2(cost) + 0.5 * sum(ca.sumsqr(X[sl, 0] - start[sl]) for sl in held)
     g = ca.sum1(X[q, :] ** 2).T - 1
     solver = ca.nlpsol("smooth_ipopt", "ipopt", {"x": ca.vec(X), "f": f, "g": g},
                        {**IPOPT_OPTIONS, "ipopt.tol": 1e-12, "ipopt.acceptable_tol": 1e-12})
