@@ -93,10 +93,11 @@ def _after(text, marker):
 
 
 def _check_run(out):
-    # Noise-free synthetic trial: measured 0.104° (default preset, C double), 0.127°
+    # Noise-free synthetic trial: measured 0.104° (default preset, C double), 0.121°
     # smoothed (its readings are instants, which the default preset takes for means over
-    # the interval: 0.088° and 0.096° with reading_lag 0). A frame or sign error costs
-    # degrees; 0.15° is the measured values plus 45 % and 18 %.
+    # the interval: 0.088° and 0.096° with reading_lag 0, before the smoother's
+    # velocity). A frame or sign error costs degrees; 0.15° is the measured values plus
+    # 45 % and 24 %.
     assert "total " in out and _after(out, "total ") <= 0.15
 
 
