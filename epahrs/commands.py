@@ -250,8 +250,11 @@ def run(args, smooth=False):
     if smooth:
         from .toolkit.logs import smooth_log
 
-        x, signals, outcome, _ = smooth_log(model, log, args.engine, args.real, params, series=csv_series(model),
-                                            lib=lib, window=args.window)
+        def iteration(it, cost, step):  # the smoother's Gauss-Newton (its own problem, then its richer model's)
+            bar.set_postfix_str(f"Gauss-Newton step {it}, largest {step:.1e}")
+
+        x, signals, outcome, _ = smooth_log(model, log, args.engine, args.real, params, iteration,
+                                            series=csv_series(model), lib=lib, window=args.window)
     else:
         x, signals, outcome = run_log(model, log, args.engine, args.real, params, progress, csv_series(model), lib)
     bar.close()

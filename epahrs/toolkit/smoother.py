@@ -107,9 +107,9 @@ def extended(model, params, sensors, x, signals, h, outcome, xs, tol=1e-9, max_i
     (:func:`smooth_pass`): the terms' weights those of the forward pass ``x`` (its
     ``signals`` stacked, ``h``, ``outcome``); the added blocks started at zero (the
     problem is linear in the built-in's velocity: the first step finds it; a first step
-    in the velocity alone, the rest held, took as many iterations); the arrival cost on ``model``'s blocks only (an added block's start is not
-    the filter's). The added parameters take their defaults. Returns ``x`` (N, nx) of
-    ``model``'s blocks."""
+    in the velocity alone, the rest held, took as many iterations); the arrival cost on
+    ``model``'s blocks only (an added block's start is not the filter's). The added
+    parameters take their defaults. Returns ``x`` (N, nx) of ``model``'s blocks."""
     rich = model.smoothing_model()
     vector = np.concatenate([np.asarray(params, dtype=float), rich.defaults()[len(model.parameters):]])
     smoother = Smoother(rich, vector=vector, arrival=[b.name for b in model.blocks])
@@ -331,7 +331,8 @@ class Smoother:
 
 @functools.lru_cache(maxsize=None)
 def _tridiagonal_library():
-    lib = ctypes.CDLL(_compile([TRIDIAGONAL_SOURCE], ["-O2", "-std=c99"], "epahrs_tridiagonal", None))
+    lib = ctypes.CDLL(_compile([TRIDIAGONAL_SOURCE], ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror"],
+                               "epahrs_tridiagonal", None))
     lib.tridiagonal_solve.restype = ctypes.c_long
     lib.tridiagonal_solve.argtypes = [ctypes.c_long, ctypes.c_int] + [ctypes.c_void_p] * 3
     return lib
