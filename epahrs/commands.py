@@ -238,7 +238,8 @@ def run(args, smooth=False):
         check_writable(output)
     elif os.path.exists(output):
         raise ValueError(f"{output}: exists; a bag is written only to a new path")
-    bar = tqdm(total=len(log), unit="sample", desc=log.name, leave=False, delay=1.0)
+    bar = tqdm(total=None if smooth else len(log), unit="step" if smooth else "sample", desc=log.name, leave=False,
+               delay=1.0)
     last = [0]
 
     def progress(k):
@@ -251,6 +252,7 @@ def run(args, smooth=False):
         from .toolkit.logs import smooth_log
 
         def iteration(it, cost, step):  # the smoother's Gauss-Newton (its own problem, then its richer model's)
+            bar.update(1)
             bar.set_postfix_str(f"Gauss-Newton step {it}, largest {step:.1e}")
 
         x, signals, outcome, _ = smooth_log(model, log, args.engine, args.real, params, iteration,
