@@ -16,8 +16,8 @@ from epahrs.evaluation import metrics
 from epahrs.evaluation.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
-from epahrs.toolkit.logs import make_estimator, run_started, smooth_started
-from epahrs.toolkit.estimator import forward_pass
+from epahrs.toolkit.estimator import forward_pass, smooth_started
+from epahrs.toolkit.logs import make_estimator, run_started
 from epahrs.toolkit.model import ModelError
 from epahrs.toolkit.smoother import Smoother, extended, ipopt_reference, smooth_pass, tridiagonal_solve
 

@@ -152,6 +152,21 @@ def forward_pass(est, t, gyr, acc, mag, restart=True):
     return x, signals, outcome
 
 
+def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20, window=None):
+    """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
+    engine): :func:`forward_pass` (one pass with ``window``), then
+    ``toolkit.smoother.smooth_pass`` with ``est``'s parameters (``window``: the moving
+    horizon of that many samples, ``Smoother.solve_windows``: a window sees no further
+    than its lag). Returns ``(x, {name: (N, size)}, outcome, x_filter)``: the smoothed
+    estimates (N, nx), every signal of the forward pass and the outputs of the smoothed
+    estimates named in ``series``, the forward pass's outcome and estimates."""
+    model = est.model
+    x, signals, outcome = forward_pass(est, t, gyr, acc, mag, restart=window is None or window >= len(t))
+    xs = smooth_pass(model, est.params, t, gyr, acc, mag, x, signals, est.h, outcome, tol, max_iter, progress, window)
+    outputs = [n for n in series if n in {out.name for out in model.outputs}]
+    return xs, {**signals, **(est.output_rows(xs, outputs) if outputs else {})}, outcome, x
+
+
 class ModelEstimator:
     """A model's estimator. ``solver``: ``"ipopt"`` (reference) or ``"embedded"`` (the
     solver of its C); ``params``: ``{name: value}`` over the model's defaults.
@@ -304,8 +319,7 @@ class ModelEstimator:
         (``init`` on it): a :class:`Run` of the smoothed estimates, the signals of the
         forward pass and the outputs of the smoothed estimates. ``mag`` rows of three NaN:
         no magnetometer."""
-        x, signals, outcome = forward_pass(self, t, gyr, acc, mag)
-        xs = smooth_pass(self.model, self.params, t, gyr, acc, mag, x, signals, self.h, outcome, progress=progress)
+        xs, signals, _, _ = smooth_started(self, t, gyr, acc, mag, progress=progress)
         blocks = {name: xs[:, sl] for name, sl in self.slices.items()}
         return Run(xs, blocks, signals, None, np.zeros(len(xs), dtype=int), self.output_rows(xs))
 

@@ -6,9 +6,8 @@ import numpy as np
 
 from ..checks import reading
 from ..outputs import atomic_open
-from .estimator import ModelEstimator, forward_pass, run_rule
+from .estimator import ModelEstimator, run_rule, smooth_started
 from .loader import CModel
-from .smoother import smooth_pass
 
 
 def make_estimator(model, engine="c", real="double", params=None, lib=None):
@@ -56,25 +55,6 @@ def smooth_log(model, log, engine="c", real="double", params=None, progress=None
     est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
     est.init(acc=log.acc[0], mag=reading(log.mag[0]))
     return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter, window)
-
-
-def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20, window=None):
-    """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
-    engine): the forward pass by the rule of ``epahrs run`` (:func:`run_started`; row 0
-    the start; ``toolkit.estimator.forward_pass``), then ``toolkit.smoother.smooth_pass``
-    with ``est``'s parameters (``window``: the moving horizon of that many samples,
-    ``Smoother.solve_windows``, from one forward pass: a window sees no further than its
-    lag). Returns ``(x, {name: (N, size)}, outcome, x_filter)``:
-    the smoothed estimates (N, nx), the signals of the forward pass and the outputs of
-    the smoothed estimates named in ``series``, the forward pass's outcome and
-    estimates."""
-    model = est.model
-    x, signals, outcome = forward_pass(est, t, gyr, acc, mag, restart=window is None or window >= len(t))
-    xs = smooth_pass(model, est.params, t, gyr, acc, mag, x, signals, est.h, outcome, tol, max_iter, progress, window)
-    outputs = [n for n in series if n in {out.name for out in model.outputs}]
-    kept = {n: signals[n] for n in series if n not in outputs}
-    kept.update(est.output_rows(xs, outputs) if outputs else {})
-    return xs, kept, outcome, x
 
 
 def refusal(model, log, x, k, params=None):
