@@ -235,6 +235,17 @@ def test_estimator_smooth_is_the_c_engine_smoothed():
     assert run["linear"].shape == (200, 3) and run["bias"].shape == (200, 3)
 
 
+def test_a_one_sample_log_smooths_to_its_start():
+    """One sample: no sample links anything, so the smoother's velocity (which only the
+    samples after the first determine) is left out and the estimate is the start
+    (it was refused as a singular system)."""
+    rec = _recording(1.0)
+    est = Estimator(preset("default", frame="ENU")).init(acc=rec.acc[0], mag=rec.mag[0])
+    start = est.estimate
+    run = est.smooth(rec.t[:1], rec.gyr[:1], rec.acc[:1], rec.mag[:1])
+    assert run.x.shape == (1, 7) and np.abs(run.x[0] - start).max() <= 1e-15
+
+
 def test_the_window_is_the_whole_log_at_its_length_and_each_window_is_ipopts():
     """The moving horizon (``Smoother.solve_windows``): a window of the log's length
     is the whole-log solution (the same call); with 120 samples each window's problem

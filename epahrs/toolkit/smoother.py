@@ -93,7 +93,7 @@ def smooth_pass(model, params, t, gyr, acc, mag, x, signals, h, outcome=None, to
     prob = smoother.problem(t, gyr, acc, mag, x, stacked, h, outcome)
     if window is not None and window < len(x):
         return smoother.solve_windows(prob, x, window, tol, max_iter)
-    richer = model.smoothing_model() is not None
+    richer = model.smoothing_model() is not None and len(x) > 1  # one sample: nothing determines an added block
     xs = smoother.solve(prob, x, max(tol, START_TOL) if richer else tol, max_iter, progress)[0]
     if not richer:
         return xs
