@@ -19,7 +19,8 @@ from epahrs.symbolic import quaternion as quat
 from epahrs.toolkit.estimator import forward_pass, smooth_started
 from epahrs.toolkit.logs import make_estimator, run_started
 from epahrs.toolkit.model import ModelError
-from epahrs.toolkit.smoother import Smoother, extended, ipopt_reference, smooth_pass, tridiagonal_solve
+from epahrs.toolkit.smoother import (Smoother, extended, extended_problem, ipopt_reference, smooth_pass,
+                                     tridiagonal_solve)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RATE = 100.0
@@ -95,11 +96,8 @@ def _velocity_problem(rec, n):
     stacked = np.column_stack([signals[g.name] for g in model.signals])
     base = Smoother(model, vector=est.params)
     xs = base.solve(base.problem(*sensors, x, stacked, est.h, outcome), x, tol=1e-12, max_iter=50)[0]
-    rich = model.smoothing_model()
-    smoother = Smoother(rich, vector=np.concatenate([est.params, rich.defaults()[len(model.parameters):]]),
-                        arrival=["q", "acceleration"])
-    added = np.zeros((n, 3))
-    prob = smoother.problem(*sensors, np.hstack([x, added]), stacked, est.h, outcome)
+    smoother, prob = extended_problem(model, est.params, sensors, x, stacked, est.h, outcome)
+    assert smoother.arrival == ["q", "acceleration"]  # the velocity's start is not the filter's
     return est, sensors, (x, stacked, outcome), xs, smoother, prob
 
 

@@ -110,12 +110,21 @@ def extended(model, params, sensors, x, signals, h, outcome, xs, tol=1e-9, max_i
     in the velocity alone, the rest held, took as many iterations); the arrival cost on
     ``model``'s blocks only (an added block's start is not the filter's). The added
     parameters take their defaults. Returns ``x`` (N, nx) of ``model``'s blocks."""
+    smoother, prob = extended_problem(model, params, sensors, x, signals, h, outcome)
+    added = np.zeros((len(xs), smoother.model.nx - model.nx))
+    return smoother.solve(prob, np.hstack([xs, added]), tol, max_iter, progress)[0][:, :model.nx]
+
+
+def extended_problem(model, params, sensors, x, signals, h, outcome):
+    """The :class:`Smoother` of ``model``'s smoothing model and its problem, as
+    :func:`extended` solves it: ``params`` with the added parameters' defaults, the
+    arrival cost on ``model``'s blocks only, the weights those of the forward pass ``x``
+    (the added blocks at zero there). Returns ``(smoother, problem)``."""
     rich = model.smoothing_model()
     vector = np.concatenate([np.asarray(params, dtype=float), rich.defaults()[len(model.parameters):]])
     smoother = Smoother(rich, vector=vector, arrival=[b.name for b in model.blocks])
     added = np.zeros((len(x), rich.nx - model.nx))
-    prob = smoother.problem(*sensors, np.hstack([x, added]), signals, h, outcome)
-    return smoother.solve(prob, np.hstack([xs, added]), tol, max_iter, progress)[0][:, :model.nx]
+    return smoother, smoother.problem(*sensors, np.hstack([x, added]), signals, h, outcome)
 
 
 class Smoother:
