@@ -29,7 +29,7 @@ PARAM_HELP = ("parameters over their defaults (e.g. tau_acc=2,rest_bias=false): 
 
 def build_parser():
     from .config import PRESETS
-    from .evaluation.data import PERTURBATIONS
+    from .evaluation.data import MAGNETIC_CASES, PERTURBATIONS
 
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -146,8 +146,10 @@ def build_parser():
                             "beside the filters epahrs and vqf")
     bench.add_argument("--acceleration", action="store_true",
                        help="score the inertial acceleration against the trials' optical positions instead")
-    bench.add_argument("--perturb", metavar="CASE", help="make a case from each trial (after --resample): "
-                       + "; ".join(f"{k}: {v}" for k, v in PERTURBATIONS.items()))
+    bench.add_argument("--perturb", metavar="CASE[,CASE...]",
+                       help="make a case from each trial (after --resample), several separated by commas, cases "
+                            "joined by + applied in turn: " + "; ".join(f"{k}: {v}" for k, v in PERTURBATIONS.items())
+                            + "; magnetic: " + ",".join(MAGNETIC_CASES))
     bench.set_defaults(func=commands.bench)
     tune_ = sub.add_parser("tune", help="the search behind the default preset, on a folder of BROAD trials at "
                                         "several rates")

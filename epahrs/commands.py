@@ -296,8 +296,8 @@ def output_kind(path):
 
 def bench(args):
     from .evaluation import plots
-    from .evaluation.bench import KNOWN, SMOOTHERS, bench, format_bench
-    from .evaluation.data import broad_trials, read_broad
+    from .evaluation.bench import KNOWN, SMOOTHERS, bench, format_bench, format_cases
+    from .evaluation.data import broad_trials, perturbation_cases, read_broad
     from .outputs import write_json
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
@@ -314,18 +314,25 @@ def bench(args):
     model = _model(args)
     if args.no_mag and args.perturb not in (None, "nomag"):
         raise ValueError(f"--no-mag and --perturb {args.perturb}: choose one")
-    res = bench(logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
-                perturbation="nomag" if args.no_mag else args.perturb,
-                model_params={model.name: _model_params(args, model)} if model else None,
-                changes=None if model else _model_params(args, None),
-                progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
-    print(format_bench(res))
+    cases = perturbation_cases("nomag" if args.no_mag else args.perturb)
+    results = {}
+    for case in cases:
+        results[case] = res = bench(
+            logs, names, args.engine, args.real, resample=args.resample, models=(model,) if model else (),
+            perturbation=case, model_params={model.name: _model_params(args, model)} if model else None,
+            changes=None if model else _model_params(args, None),
+            progress=None if args.quiet else (lambda t, n: print(f"  {t}: {n}", file=sys.stderr)))
+        print(format_bench(res) + ("\n" if len(cases) > 1 else ""))
+    if len(cases) > 1:
+        print(format_cases(results))
     if args.json:
-        write_json(res, args.json)
+        write_json(res if len(cases) == 1 else {str(c): r for c, r in results.items()}, args.json)
         print(f"json: {args.json}")
     if args.plot:
         os.makedirs(args.plot, exist_ok=True)
-        print(f"plot: {plots.bench_figure(res, os.path.join(args.plot, 'bench.png'))}")
+        for case, res in results.items():
+            name = "bench.png" if len(cases) == 1 else f"bench_{str(case).replace(':', '').replace('+', '_')}.png"
+            print(f"plot: {plots.bench_figure(res, os.path.join(args.plot, name))}")
     return 0
 
 

@@ -134,7 +134,7 @@ PARAMETERS = (
     _p("solve_max_iter", 10, "", 1, 100, False, False, "most Gauss-Newton steps per sample", kind="count"),
     _p("gyr_range", math.radians(2000.0), "rad/s", 0, INF, True, False, "gyro full scale: a reading at or beyond it restarts the start-up ramp"),
     _p("acc_range", 16 * G0, "m/s^2", 0, INF, True, False, "accelerometer full scale: a reading at or beyond it is left out"),
-    _p("mag_cal", True, "", 0, 1, False, False, "estimate the magnetometer's hard-iron offset online, by a sphere fit "
+    _p("mag_cal", False, "", 0, 1, False, False, "estimate the magnetometer's hard-iron offset online, by a sphere fit "
        "while the sensor turns", kind="flag"),
     _p("mag_cal_tau", 14.0, "s", 0, INF, True, False, "forgetting time of the offset's sphere fit, in seconds of turning "
        "(inf: every sample kept)"),

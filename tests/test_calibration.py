@@ -60,7 +60,7 @@ def test_the_sphere_fit_is_the_least_squares_sphere():
 
 @pytest.mark.parametrize("every", [1, 10])
 def test_the_simulator_offset_is_recovered(every):
-    """An offset of half the field's norm, the default preset, the magnetometer at every
+    """An offset of half the field's norm, the default preset with the calibration on, the magnetometer at every
     sample or at every 10th: the offset within 2 % of the norm after 10.4 s and 10.6 s
     of turning and 0.21 %, 0.19 % at the end (90 s); the heading over the last 30 s
     0.080° and 0.039° RMS, against 4.7° with the calibration off."""
@@ -86,11 +86,11 @@ def test_the_simulator_offset_is_recovered(every):
 
 
 def test_at_rest_the_offset_is_not_estimated():
-    """At rest the offset is unobservable: it stays zero, and the estimates are those of
-    the lean build, which has no calibration (C, double; measured equal to the last
-    bit)."""
+    """At rest the offset is unobservable: with the calibration on it stays zero, and
+    the estimates are those of the lean build, which has no calibration (C, double;
+    measured equal to the last bit)."""
     rec = _turning(20.0, still=True)
-    est = make_ours(preset("default", frame="NED"), "c", "double").init(acc=rec.acc[0], mag=rec.mag[0])
+    est = make_ours(preset("default", frame="NED", mag_cal=True), "c", "double").init(acc=rec.acc[0], mag=rec.mag[0])
     x, sig, _ = run_started(est, rec.t, rec.gyr, rec.acc, rec.mag, signals=("mag_offset",))
     lean = CModel(lean_model, "double", {"frame": "NED"}).init(acc=rec.acc[0], mag=rec.mag[0])
     x_lean, _, _ = run_started(lean, rec.t, rec.gyr, rec.acc, rec.mag)

@@ -3,6 +3,7 @@
 IMU, none at all (6D), and logs without magnetometer columns or topic."""
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -183,3 +184,69 @@ def test_a_magnetometer_that_starts_late_sets_the_references():
     assert sig["mag_dip"][-1, 0] == pytest.approx(-math.sin(math.radians(60.0)), abs=0.01)
     assert sig["mag_norm"][-1, 0] == pytest.approx(1.0, abs=0.01)
     assert head[0] > 25.0 and head[-1] <= 1.0
+
+
+def _moving_log(n=400, seed=4):
+    """A log that moves and turns: positions (m) and attitudes at random, a steady field."""
+    rng = np.random.default_rng(seed)
+    pos = np.cumsum(rng.normal(scale=0.01, size=(n, 3)), axis=0)
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    mag = np.array([quat.rotate_to_body(qi, [0.0, 20.0, -40.0]) for qi in q])
+    movement = np.zeros(n, bool)
+    movement[100:300] = True
+    return data.Log("16_trial", np.arange(n) * 0.05, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) + 9, mag,
+                    q, movement, pos=pos)
+
+
+def test_the_dipole_is_the_gradient_of_its_potential():
+    """``dipole``: the field of a magnet fixed in N, ``(3(m·r̂)r̂ − m)/r³``, is ``−∇(m·r/r³)``:
+    against central differences of the potential (step 1e-6 m), turned into the body frame
+    by ``quaternion.rotate_to_body``, at the distance from the centre of the movement's
+    positions that the case says, its largest norm S times the median field norm
+    (measured 6.9e-11 of its peak)."""
+    log = _moving_log()
+    rng = np.random.default_rng(zlib.crc32(log.name.encode()) + 1)
+    moment = rng.normal(size=3)
+    moment /= np.linalg.norm(moment)
+    azimuth = rng.uniform(0, 2 * np.pi)
+    centre = log.pos[log.movement].mean(axis=0)
+    where = centre + data.DIPOLE_DISTANCE * np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+
+    def potential(p):
+        r = p - where
+        return moment @ r / np.linalg.norm(r) ** 3
+
+    h = 1e-6
+    field_n = np.array([[-(potential(p + h * e) - potential(p - h * e)) / (2 * h) for e in np.eye(3)]
+                        for p in log.pos])
+    field_b = np.array([quat.rotate_to_body(q, f) for q, f in zip(log.q_ref, field_n)])
+    level = 2.0 * np.median(np.linalg.norm(log.mag, axis=1))
+    expected = level * field_b / np.linalg.norm(field_b, axis=1).max()
+    added = perturb(log, "dipole:2").mag - log.mag
+    err = np.abs(added - expected).max() / level
+    print(f"dipole against the potential's gradient: {err:.1e} of its peak")
+    assert err <= 1e-9
+    assert np.linalg.norm(added, axis=1).max() == pytest.approx(level, rel=1e-12)
+
+
+def test_an_attached_magnet_is_a_field_fixed_in_the_body_from_before_to_after_the_movement():
+    """``attach``: a constant body-frame field of S times the median norm, on from 5 s
+    before the first movement sample to 5 s after the last (0.5 s ramps), nothing
+    outside; joined with ``+`` to a dipole, the two fields add."""
+    log = _moving_log()
+    added = perturb(log, "attach:0.5").mag - log.mag
+    on = (log.t >= log.t[100] - data.ATTACH_MARGIN + data.ATTACH_RAMP) & (log.t <= log.t[299] + data.ATTACH_MARGIN)
+    level = 0.5 * np.median(np.linalg.norm(log.mag, axis=1))
+    assert np.allclose(added[on], added[on][0], rtol=0, atol=1e-12)
+    assert np.linalg.norm(added[on][0]) == pytest.approx(level, rel=1e-12)
+    off = (log.t <= log.t[100] - data.ATTACH_MARGIN) | (log.t >= log.t[299] + data.ATTACH_MARGIN + data.ATTACH_RAMP)
+    assert off.any() and not np.any(added[off])
+    both = perturb(log, "dipole:1+attach:0.5").mag
+    assert np.allclose(both - log.mag, (perturb(log, "dipole:1").mag - log.mag) + added, rtol=0, atol=1e-12)
+    for bad in ("dipole:-1", "attach:x", "attach:1+", "dipole"):
+        with pytest.raises(ValueError, match="--perturb"):
+            perturb(log, bad)
+    with pytest.raises(ValueError, match="opt_pos"):
+        perturb(data.Log("x", log.t, log.gyr, log.acc, log.mag, log.q_ref, log.movement), "dipole:1")
+    assert data.perturbation_cases("magnetic,hardiron:0.5") == list(data.MAGNETIC_CASES) + ["hardiron:0.5"]

@@ -192,7 +192,7 @@ def test_the_smoother_beats_the_filter_on_the_simulator():
 
 def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
     """A hard-iron offset of half the field's norm, the sensor still for 10 s and then
-    turning (60 s, 100 Hz, the default preset): the filter's heading keeps the
+    turning (60 s, 100 Hz, the default preset with the calibration on): the filter's heading keeps the
     uncalibrated start's error until the offset is seen; the smoother's second forward
     pass starts from the fit's last moments, re-aligns as it re-reads the first sample,
     and its smoothed attitude is right from the start. RMS over the whole log, measured:
@@ -203,10 +203,11 @@ def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
     rec = simulate(omega, lambda t: np.zeros(3), 60.0, RATE, q0=quat.from_euler(0.2, -0.1, 0.5),
                    noise=Noise(bias0=(0, 0, 0), bias_drive=0), frame="ENU", mag_offset=0.5 * np.array([0.6, -0.48, 0.64]),
                    seed=2)
-    est = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
+    params = {**params_of(preset("default", frame="ENU", mag_cal=True)), "frame": "ENU"}
+    est = make_estimator(model, "c", params=params)
     est.init(acc=rec.acc[0], mag=rec.mag[0])
     xs, _, _, x = smooth_started(est, rec.t, rec.gyr, rec.acc, rec.mag)
-    filt = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
+    filt = make_estimator(model, "c", params=params)
     filt.init(acc=rec.acc[0], mag=rec.mag[0])
     xf = run_started(filt, rec.t, rec.gyr, rec.acc, rec.mag)[0]
 

@@ -25,6 +25,8 @@ ESTIMATORS = OURS + EKFS + PEERS
 SMOOTHERS = ("epahrs-smooth", "vqf-offline")
 KNOWN = ESTIMATORS + SMOOTHERS
 GROUPS = ("all", "undisturbed", "disturbed")
+#: The rows whose calibration's harm ``bench`` reports (:func:`harm`).
+CALIBRATED = ("epahrs", "epahrs-smooth")
 #: Noise settings of the EKFs on real data (per sample): gyro, accelerometer (with
 #: room for motion), unit magnetometer, bias drive, bias decay rate.
 EKF_REAL_NOISE = np.array([0.005, 0.5, 0.05, 1e-6, 0.0])
@@ -106,6 +108,8 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
     out = {"trials": {}, "groups": {}, "skipped": skipped, "seconds": {name: 0.0 for name in estimators},
            "engine": engine, "real": real, "resample": resample, "perturbation": perturbation,
            "rate_hz": float(np.mean([log.rate for log in logs])) if logs else None}
+    calibrated = [name for name in CALIBRATED if name in estimators and calibrates(changes)]
+    out["harm"] = {name: {} for name in calibrated}
     for log in logs:
         row = {}
         for name in estimators:
@@ -116,6 +120,9 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
             out["seconds"][name] += time.perf_counter() - t0
             if progress is not None:
                 progress(log.name, name)
+        for name in calibrated:
+            off = score(log, estimate(name, log, engine, real, {**(changes or {}), "mag_cal": False}))
+            out["harm"][name][log.name] = row[name]["total_rmse_deg"] / off["total_rmse_deg"]
         out["trials"][log.name] = row
     for group in GROUPS:
         members = [t for t in out["trials"] if group == "all" or group_of(t) == group]
@@ -127,6 +134,41 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
             for name in estimators
         }
     return out
+
+
+def calibrates(changes=None):
+    """Whether the ``epahrs`` row's preset with ``changes`` calibrates the magnetometer
+    online (``mag_cal``)."""
+    return bool(preset("default", **(changes or {})).mag_cal)
+
+
+def format_harm(res):
+    """The calibration's harm (``res["harm"]`` of :func:`bench`): per trial the total
+    RMSE over the same row's with ``mag_cal=false``, and the worst trial."""
+    lines = []
+    for name, ratios in res.get("harm", {}).items():
+        if not ratios:
+            continue
+        worst = max(ratios, key=ratios.get)
+        lines.append(f"calibration's harm, {name} / {name} with mag_cal=false (total RMSE): "
+                     + "  ".join(f"{t[:2]} {r:.3f}" for t, r in ratios.items())
+                     + f"; worst {ratios[worst]:.3f} ({worst})")
+    return "\n".join(lines)
+
+
+def format_cases(results):
+    """One line per case of several (``bench --perturb magnetic``): the mean total of
+    each row, and the calibration's worst harm."""
+    names = list(next(iter(next(iter(results.values()))["trials"].values())))
+    w = max(12, max(len(n) for n in names) + 2)
+    lines = ["mean total RMSE in degrees per case (8 trials each), and the calibration's worst harm", "",
+             f"{'case':<24}" + "".join(f"{n:>{w}}" for n in names) + "   worst harm"]
+    for case, res in results.items():
+        harm = [(r, name, t) for name, ratios in res.get("harm", {}).items() for t, r in ratios.items()]
+        worst = f"   {max(harm)[0]:.3f} ({max(harm)[1]}, {max(harm)[2][:2]})" if harm else "   (calibration off)"
+        lines.append(f"{str(case):<24}" + "".join(f"{res['groups']['all'][n]['total_rmse_deg']:>{w}.2f}"
+                                                    for n in names) + worst)
+    return "\n".join(lines)
 
 
 def acceleration_bench(logs, estimators=("epahrs",) + PEERS, engine="c", real="double", progress=None, resample=1):
@@ -196,4 +238,5 @@ def format_bench(res):
     lines.append(f"seconds ({res['engine']} engine, {res['real']}): "
                  + ", ".join(f"{n} {s:.1f}" for n, s in res["seconds"].items()))
     lines += [f"not run: {name} ({why})" for name, why in res.get("skipped", {}).items()]
-    return "\n".join(lines)
+    harm = format_harm(res)
+    return "\n".join(lines + ([harm] if harm else []))

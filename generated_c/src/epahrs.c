@@ -56,7 +56,7 @@ void epahrs_config_default(epahrs_config *c) {
     c->acc_lowpass_tau = 3.0;
     c->gyr_range = 34.90658503988659;
     c->acc_range = 156.96;
-    c->mag_cal = 1;
+    c->mag_cal = 0;
     c->mag_cal_tau = 14.0;
     c->reading_lag = 0.5;
 }
