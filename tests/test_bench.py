@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import bench, peers
+from epahrs.evaluation import bench, data, peers
 from epahrs.evaluation.data import Log, broad_trials, read_broad, read_csv
 from epahrs.models.default import model
 from epahrs.toolkit.logs import report
@@ -131,12 +131,30 @@ def test_peer_conventions():
 
 
 @needs_data
+def test_bench_reports_the_calibrations_harm_per_trial():
+    """With the calibration on (``--param mag_cal=true``) ``bench`` gives per trial its
+    total over that of the same row with it off, each run scored on its own; with the
+    default preset (calibration off) there is nothing to report. Trial 02 with an
+    attached magnet of twice the norm (``attach:2``): measured 18.7x, the harm the
+    calibration does there (docs/benchmarks.md)."""
+    log = read_broad(TRIAL)
+    res = bench.bench([log], ["epahrs"], changes={"mag_cal": True}, perturbation="attach:2")
+    case = data.perturb(log, "attach:2")
+    on, off = (bench.score(case, bench.estimate("epahrs", case, changes={"mag_cal": cal}))["total_rmse_deg"]
+               for cal in (True, False))
+    ratio = res["harm"]["epahrs"][log.name]
+    assert ratio == pytest.approx(on / off, rel=1e-12) and ratio >= 10.0
+    assert f"worst {ratio:.3f} ({log.name})" in bench.format_bench(res)
+    assert bench.bench([log], ["epahrs"])["harm"] == {}
+
+
+@needs_data
 def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
     """`epahrs run` on trial 02, scored by the metric, equals what `bench` reports;
-    regression bound from the measured figure (1.06°, docs/benchmarks.md) plus 10 %."""
+    regression bound from the measured figure (1.15°, docs/benchmarks.md) plus 10 %."""
     res = bench.bench([read_broad(TRIAL)], ["epahrs", "vqf"])
     fig = res["trials"]["02_undisturbed_slow_rotation_B"]["epahrs"]
-    assert fig["total_rmse_deg"] <= 1.1 * 1.06
+    assert fig["total_rmse_deg"] <= 1.1 * 1.15
     out = tmp_path / "est.csv"
     run = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", TRIAL, "--output", str(out)],
                          capture_output=True, text=True)
@@ -152,17 +170,16 @@ def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
 #: on this commit's code at the README's two rates (``epahrs bench --data DIR
 #: [--resample 6]``). A trial may not get worse by more than :data:`TRIAL_MARGIN`: a
 #: change that costs one trial 20 % fails, although it moves the mean by only 1-3 %.
-#: With the magnetometer's online calibration (issue 21) trial 31, the stationary
-#: magnet, measured 3.1255° (2.8425° before) and trial 02 1.0611° (1.1619°). With the
-#: readings turned to the sample (``reading_lag`` 0.5) and the fit's forgetting time 14 s
-#: (20 s before) trial 16, fast translation, at 47.6 Hz 0.9967° (0.8585° before) and
-#: trial 31 at 285.7 Hz 3.2834° (3.1255°), while 07, 31 and 33 at 47.6 Hz gained 1.17°,
-#: 0.83° and 0.54° (docs/estimator.md, "Readings of the interval").
+#: With the magnetometer's online calibration on (issues 21 and 22) trial 31, the
+#: stationary magnet, measured 3.2834° and trial 02 1.0286°; the calibration is off in the
+#: default preset since issue 35 (it harmed the disturbed logs the team cannot see,
+#: docs/benchmarks.md, "Calibration that does no harm"), and these are the figures
+#: without it (``--param mag_cal=false`` before).
 TRIAL_TOTALS = {
-    1: {"02": 1.0286, "07": 1.6647, "11": 1.2417, "16": 1.0635, "25": 1.5989, "27": 6.9372, "31": 3.2834,
-        "33": 1.1293},
-    6: {"02": 1.0561, "07": 2.0931, "11": 1.2479, "16": 0.9967, "25": 1.4318, "27": 7.1381, "31": 2.4899,
-        "33": 1.1119},
+    1: {"02": 1.1475, "07": 1.7500, "11": 1.2417, "16": 1.0635, "25": 1.5989, "27": 6.9372, "31": 2.9244,
+        "33": 1.1359},
+    6: {"02": 1.1699, "07": 1.9664, "11": 1.2479, "16": 0.9967, "25": 1.4318, "27": 7.1381, "31": 2.1582,
+        "33": 1.3146},
 }
 TRIAL_MARGIN = 0.05
 ALL_TRIALS = all(os.path.isfile(os.path.join(BROAD, f"{n}.hdf5")) for n in (

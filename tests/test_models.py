@@ -93,18 +93,18 @@ def test_the_model_c_is_the_builtin_estimator_on_broad(name):
 @needs_cc
 @needs_broad
 def test_the_float_c_is_the_double_c_on_broad():
-    """The float build against the double build, the 8 BROAD trials whole: measured
-    8.4e-5 per quaternion component (7.6e-6 before the magnetometer's online
-    calibration, whose moments in float move the offset a sample apart from double's)
-    and 7.3e-4 m/s² per acceleration component (trial 25, whose taps reach 165 m/s²:
-    4e-6 of it, float's precision)."""
+    """The float build against the double build, the 8 BROAD trials whole, the default
+    preset: measured 5.5e-6 per quaternion component (8.4e-5 with the magnetometer's online
+    calibration on, whose moments in float move the offset a sample apart from double's)
+    and 1.47e-3 m/s² per acceleration component (trial 25, whose taps reach 165 m/s²:
+    9e-6 of it, float's precision)."""
     worst_q = worst_a = 0.0
     for log in _trials():
         x = {real: run_ours(log, config_preset("default", frame=log.frame), "c", real)[0] for real in ("double", "float")}
         diff = np.abs(x["double"] - x["float"])
         worst_q, worst_a = max(worst_q, float(diff[:, :4].max())), max(worst_a, float(diff[:, 4:].max()))
     print(f"float vs double: q {worst_q:.1e}, a {worst_a:.1e}")
-    assert worst_q <= 1.2e-4 and worst_a <= 1.5e-3
+    assert worst_q <= 1e-5 and worst_a <= 1.5e-3
 
 
 def test_the_registered_step_is_the_generic_step():
@@ -204,9 +204,10 @@ def test_a_signal_reaches_c_and_python():
 @needs_broad
 def test_the_example_that_extends_the_builtin_scores_as_the_builtin():
     """``examples/default_with_mag_offset.py`` (the built-in plus a magnetometer offset
-    block and its term, beside the built-in's own online calibration) on the 8 BROAD
-    trials: the mean total error within 1 % of the built-in's (measured 2.2666° against
-    2.2526°, +0.62 %; +0.16 % before that calibration; the issue asks for 2 %)."""
+    block and its term, beside the built-in's own online calibration, off in the default
+    preset) on the 8 BROAD trials: the mean total error within 1 % of the built-in's
+    (measured 2.2283° against 2.2249°, +0.16 %; +0.62 % with the calibration on; the issue
+    asks for 2 %)."""
     from epahrs.evaluation.bench import model_quaternions, score
     from epahrs.toolkit.files import load_model
 

@@ -173,8 +173,8 @@ def test_long_run_stays_finite_unit_and_bounded():
     assert r["rejected"] == 0 and r["nonfinite"] == 0
     assert r["max_norm_deviation"] <= 1e-6
     assert r["max_abs_bias"] <= preset("scenarios").bias_max
-    # Regression guard: measured 0.987° (default preset, float, 300,000 samples; 0.842°
-    # before the magnetometer's online calibration, which on this perfectly calibrated
+    # Regression guard: measured 0.852° (default preset, float, 300,000 samples; 0.987°
+    # with the magnetometer's online calibration on, which on this perfectly calibrated
     # stream follows its fit's noise in steps of 0.5 % of the norm); the former preset's
     # 1.34° must fail, so the bound is the measured value plus 13 %.
-    assert r["rms_error_deg"] <= 1.12
+    assert r["rms_error_deg"] <= 0.96
