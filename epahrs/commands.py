@@ -280,7 +280,7 @@ def run(args, smooth=False):
         from .evaluation import plots
 
         png = plots.run_figure(log.name, log.t, q, signals.get("bias"),
-                               os.path.join(args.plot, f"{log.name}.png"), log.q_ref)
+                               os.path.join(args.plot, f"{log.name}.png"), log.q_ref, signals.get("mag_cal_state"))
         print(f"  plot: {os.path.abspath(png)}")
     return 0
 

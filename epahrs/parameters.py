@@ -138,6 +138,12 @@ PARAMETERS = (
        "while the sensor turns", kind="flag"),
     _p("mag_cal_tau", 14.0, "s", 0, INF, True, False, "forgetting time of the offset's sphere fit, in seconds of turning "
        "(inf: every sample kept)"),
+    _p("mag_cal_norm_tol", 0.05, "", 0, INF, True, False, "a fit moves the offset only while its sphere's radius is "
+       "within this fraction of the reference norm (or it explains the first reading's norm)"),
+    _p("mag_cal_residual", 0.025, "", 0, INF, True, False, "a fit moves the offset only while the readings it fits are "
+       "within this fraction of its radius of its sphere (RMS)"),
+    _p("mag_cal_revert", 2.0, "s", 0, INF, False, False, "the offset returns to the one a large move left after the "
+       "readings have agreed with that one, and not with the offset in use, for this long"),
     _p("reading_lag", 0.5, "", 0, 1, False, False, "the accelerometer and magnetometer samples describe the instant this "
        "fraction of the sample interval before the sample's time (0.5: the interval's mean, as a sensor's decimation "
        "filter or a resampled log gives; 0: the instant, as the simulator gives)"),

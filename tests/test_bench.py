@@ -160,7 +160,7 @@ def test_one_trial_end_to_end_and_run_equals_bench(tmp_path):
                          capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     est = np.loadtxt(out, delimiter=",", skiprows=1)
-    assert est.shape == (len(read_broad(TRIAL)), 20)
+    assert est.shape == (len(read_broad(TRIAL)), 21)
     again = bench.score(read_broad(TRIAL), est[:, 1:5])
     assert again["total_rmse_deg"] == pytest.approx(fig["total_rmse_deg"], abs=1e-6)
     assert f"total {fig['total_rmse_deg']:.3f}°" in run.stdout
@@ -283,6 +283,6 @@ def test_run_reads_a_vendor_csv_as_it_is(tmp_path):
                              cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
     xio, own = (np.loadtxt(tmp_path / f"{n}.est.csv", delimiter=",", skiprows=1) for n in ("xio", "own"))
-    assert xio.shape == (len(log), 20) and np.abs(xio - own).max() < 1e-6
+    assert xio.shape == (len(log), 21) and np.abs(xio - own).max() < 1e-6
     png = (tmp_path / "plots" / "xio.png").read_bytes()  # roll, pitch, yaw and the bias
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000

@@ -173,9 +173,9 @@ def test_command_runs_with_only_its_required_arguments(command, tmp_path):
         CHECKS[command](res.stdout)
     if command == "run":  # the built-in model's blocks, its bias and offset signals and its outputs, by their columns
         assert (tmp_path / "trial.est.csv").read_text().split("\n", 1)[0] == \
-            "t,qw,qx,qy,qz,ax,ay,az,bx,by,bz,off_x,off_y,off_z,lin_x,lin_y,lin_z,grav_x,grav_y,grav_z"
+            "t,qw,qx,qy,qz,ax,ay,az,bx,by,bz,off_x,off_y,off_z,cal_state,lin_x,lin_y,lin_z,grav_x,grav_y,grav_z"
         est = np.loadtxt(tmp_path / "trial.est.csv", delimiter=",", skiprows=1)
-        assert est.shape == (2000, 20)
+        assert est.shape == (2000, 21)
     if command == "generate":
         assert (tmp_path / "generated_c" / "include" / "epahrs.h").is_file()
 

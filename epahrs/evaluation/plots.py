@@ -121,10 +121,25 @@ def euler_deg(q):
     return np.degrees(np.column_stack([roll, pitch, yaw]))
 
 
-def run_figure(name, t, q, bias, path, q_ref=None):
+def _shade_calibration(ax, t, state):
+    """The calibration's decisions on ``ax``: refused fits shaded, moves and returns as
+    vertical lines (``toolkit.calibration.STATES``: 2 accepted, 3 rejected, 4 reverted)."""
+    refused = state == 3
+    ax.fill_between(t, 0, 1, where=refused, transform=ax.get_xaxis_transform(), color="C3", alpha=0.15, lw=0,
+                    label="fit refused (disturbance)")
+    for code, color, label in ((2, "C2", "offset moved"), (4, "C1", "offset returned")):
+        for i, k in enumerate(np.flatnonzero(state == code)):
+            ax.axvline(t[k], color=color, lw=0.6, label=label if i == 0 else None)
+    ax.legend(fontsize=8, loc="upper right")
+
+
+def run_figure(name, t, q, bias, path, q_ref=None, cal_state=None):
     """One PNG of a run (``epahrs run --plot``): roll, pitch and yaw over time (and the
     reference's, when the log has one), and the estimated gyro bias (unless ``bias`` is
-    ``None``: a model without one)."""
+    ``None``: a model without one); with ``cal_state`` (the magnetometer calibration's
+    state per sample, ``toolkit.calibration.STATES``, when it runs) the yaw panel shades
+    the samples where a fit was refused as a disturbance and marks the offset's moves
+    and returns."""
     rows = 3 if bias is None else 4
     fig, axes = plt.subplots(rows, 1, figsize=(11, 2.5 * rows), sharex=True, constrained_layout=True)
     rpy = euler_deg(q)
@@ -137,6 +152,8 @@ def run_figure(name, t, q, bias, path, q_ref=None):
         ax.set_ylabel(f"{label} [deg]")
         if i == 0:
             ax.legend(fontsize=8, loc="upper right")
+    if cal_state is not None and np.any(cal_state):
+        _shade_calibration(axes[2], t, np.asarray(cal_state).ravel())
     if bias is not None:
         for i, axis in enumerate("xyz"):
             axes[3].plot(t, np.degrees(bias[:, i]), f"C{i}", lw=0.9, label=f"b_{axis}")

@@ -18,12 +18,17 @@ solve, the signals (states with a rule, not solved for) the built-in estimator k
   acceleration is extrapolated over the readings' lag (``reading_lag``: a reading
   averaged over its interval describes its middle; the readings are turned to the
   sample, ``toolkit.at_sample``; the model apart from the tilt's only);
-- ``mag_fit_*``, ``mag_offset``: the magnetometer's hard-iron offset, fitted online
-  while the sensor turns (``toolkit.hard_iron``; DESIGN §13), subtracted from every
-  reading; a move of more than 15 % of the norm re-aligns the heading at that sample;
+- ``mag_fit_*``, ``mag_offset``, ``mag_first``, ``mag_held``, ``mag_miss_t``,
+  ``mag_cal_state``: the magnetometer's hard-iron offset (``mag_cal``, off in the
+  default preset), fitted online while the sensor turns and used only where the fit is
+  the Earth's field seen through an offset (``toolkit.hard_iron``; DESIGN §13),
+  subtracted from every reading; a move through the first reading of more than 15 % of
+  the norm re-aligns the heading at that sample, and the offset returns to the one it
+  left when the readings agree with that one again;
 - ``mag_norm``, ``mag_dip``: the reference field's norm and dip for the disturbance
-  gates (the first reading's; the norm the fit's when the offset moves, the dip the
-  corrected reading's when it moves by more than 15 %);
+  gates (the first reading's; the norm the fit's when a move through the first reading
+  re-learns it, the held offset's on a return, the dip the corrected reading's after
+  such a move of more than 15 %);
 - ``gyr_lp``, ``acc_lp``, ``rest_t``: the rest detector;
 - ``head_w``: the heading weight accumulated since the last magnetometer sample (a
   magnetometer slower than the IMU, or none: DESIGN §13);
@@ -51,13 +56,13 @@ from epahrs.toolkit import (MAX_STEPS_PER_TAU, Model, at_sample, clamp, closed_f
 PARAMETERS = ("tau_acc", "tau_mag", "w_mag", "p_a", "start_tau_acc", "start_time", "prediction", "accel_tau",
               "bias_gain", "bias_tau", "rest_bias", "rest_gyr_th", "rest_acc_th", "bias_max", "rest_time",
               "rest_lp_tau", "mag_norm_tol", "mag_dip_tol", "acc_lowpass_tau", "gyr_range", "acc_range", "mag_cal",
-              "mag_cal_tau", "reading_lag")
+              "mag_cal_tau", "mag_cal_norm_tol", "mag_cal_residual", "mag_cal_revert", "reading_lag")
 SPLINE_N = PRESETS["default"].spline_n
 #: The parameters of the joint model only: the spline's prediction of the whole state.
 JOINT_ONLY = ("prediction",)
 #: The parameters of the magnetometer's online calibration (a model made without it:
 #: :data:`lean_model`).
-CALIBRATION = ("mag_cal", "mag_cal_tau")
+CALIBRATION = ("mag_cal", "mag_cal_tau", "mag_cal_norm_tol", "mag_cal_residual", "mag_cal_revert")
 #: The largest heading weight, time_weight's at Δt/τ = MAX_STEPS_PER_TAU.
 HEAD_WEIGHT_CAP = 0.25 * math.expm1(MAX_STEPS_PER_TAU)
 #: The magnetometer's sphere fit is fed while the bias-corrected gyro turns faster than
@@ -114,16 +119,18 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True, velocity=
     omega = m.gyr - bias.prev  # the bias-corrected gyro
     turning = ca.sumsqr(omega) > CAL_RATE ** 2
     mag_norm = m.signal("mag_norm", init=ca.norm_2(m.mag), start=0,  # 0: the next sample's
-                        doc="reference field norm: the first sample's, the fit's once the offset moves")
-    if calibrate:
-        cal = hard_iron(m, p["mag_cal"], p["mag_cal_tau"], p["mag_norm_tol"], mag_norm.prev)
-        cal.feed(turning)
-        offset, jump, realign = cal.in_use, cal.jump, cal.large
-    else:
-        offset, jump, realign = ca.SX.zeros(3), ca.SX(0), ca.SX(0)
+                        doc="reference field norm: the first sample's, the fit's when a move re-learns it")
     mag_dip = m.signal("mag_dip", init=ca.dot(m.field, m.up) / ca.norm_2(m.field),
                        doc="reference up component of the unit field (sin of the dip): the first reading's, "
                            "re-learned when the offset moves")
+    up_body = rotate_unit_to_body(q.hat, m.up)
+    if calibrate:
+        cal = hard_iron(m, p["mag_cal"], p["mag_cal_tau"], p["mag_norm_tol"], mag_norm.prev, mag_dip.prev, up_body,
+                        p["mag_dip_tol"], p["mag_cal_norm_tol"], p["mag_cal_residual"], p["mag_cal_revert"])
+        cal.feed(turning)
+        offset, relearn_norm, realign = cal.in_use, cal.relearn, cal.large
+    else:
+        offset, relearn_norm, realign = ca.SX.zeros(3), ca.SX(0), ca.SX(0)
 
     # ------------------------------------------------------------------ prediction (paper §4, eq. 9)
     gyro_ok = within_range(m.gyr, p["gyr_range"])  # an over-range gyro is left out and restarts the schedule
@@ -185,7 +192,6 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True, velocity=
     mag = m.mag_ok * at_sample(m.mag - offset, omega, lag) + ca.vertcat(1 - m.mag_ok, 0, 0)
     inv_norm = inverse_norm(mag)
     y_mag, norm = mag * inv_norm, ca.sumsqr(mag) * inv_norm
-    up_body = rotate_unit_to_body(q.hat, m.up)
     # The references: the norm the first corrected reading's (a start at a given attitude
     # or without a magnetometer: the first it has), the fit's when the offset moves; the
     # dip the field's at the start, the first reading's after a start without a
@@ -193,7 +199,8 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True, velocity=
     # offset moves by more than 15 %.
     first = ca.logic_and(mag_norm.prev <= 0, m.mag_ok)
     kept = ca.if_else(first, norm, mag_norm.prev)
-    m.update(mag_norm, ca.if_else(jump, ca.sqrt(cal.b2), kept) if calibrate else kept)
+    m.update(mag_norm, ca.if_else(relearn_norm, ca.sqrt(cal.b2), ca.if_else(cal.reverted, cal.held_norm, kept))
+             if calibrate else kept)
     relearn = ca.logic_or(realign, ca.logic_and(first, mag_dip.prev == 0))
     m.update(mag_dip, ca.if_else(relearn, ca.dot(up_body, y_mag), mag_dip.prev))
     field_ok = ca.logic_and(ca.logic_and(ca.fabs(norm - mag_norm.now) < p["mag_norm_tol"] * mag_norm.now,

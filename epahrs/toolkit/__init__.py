@@ -16,7 +16,7 @@ from ..symbolic.scalar import (MAX_STEPS_PER_TAU, clamp, inverse_norm, smax, smi
                               within_range)
 from ..symbolic.spline import extrapolation_coefficients as spline_coefficients
 from ..symbolic.spline import history_length
-from .calibration import hard_iron, sphere_fit
+from .calibration import hard_iron, sphere_fit, sphere_spread
 from .derive import ModelError
 from .estimator import ModelEstimator
 from .losses import Cauchy, Huber, Loss, Quadratic
@@ -24,5 +24,5 @@ from .model import Model, at_sample, decay, propagate
 
 __all__ = ["MAX_STEPS_PER_TAU", "Cauchy", "Huber", "Loss", "Model", "ModelError", "ModelEstimator", "Quadratic", "at_sample", "clamp", "closed_form_step", "conjugate",
            "decay", "hard_iron", "history_length", "inverse_norm", "normalize", "product", "propagate", "rotate_to_body",
-           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "sphere_fit", "spline_coefficients", "time_weight", "unit_or_zero",
-           "within_range"]
+           "rotate_to_nav", "rotate_unit_to_body", "smax", "smin", "sphere_fit", "sphere_spread", "spline_coefficients",
+           "time_weight", "unit_or_zero", "within_range"]

@@ -96,6 +96,9 @@ static const field FIELDS[] = {
     {offsetof(epahrs_config, acc_range), 0},
     {offsetof(epahrs_config, mag_cal), 1},
     {offsetof(epahrs_config, mag_cal_tau), 0},
+    {offsetof(epahrs_config, mag_cal_norm_tol), 0},
+    {offsetof(epahrs_config, mag_cal_residual), 0},
+    {offsetof(epahrs_config, mag_cal_revert), 0},
     {offsetof(epahrs_config, reading_lag), 0},
 };
 

@@ -7,7 +7,7 @@
  * that does not start with a number is skipped; mag_x..z all nan: no magnetometer). The config is the model's defaults,
  * or one of its presets. Row 0 starts the estimator (epahrs_init from its acc/mag, or
  * epahrs_init_attitude from the given --q0/--h); every later row is one update.
- * Output: one row per input row: the state (q (4), acceleration (3)), the signals (time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1), acc_free (3)), the
+ * Output: one row per input row: the state (q (4), acceleration (3)), the signals (time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_dip (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_fit_e (1), mag_first (6), mag_held (4), mag_miss_t (1), mag_offset (3), mag_cal_state (1), acc_free (3)), the
  * status.
  */
 #include <stdio.h>

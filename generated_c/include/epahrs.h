@@ -22,7 +22,7 @@ typedef double epahrs_real;
 #endif
 
 #define EPAHRS_NX 7 /* size of the state: q (4), acceleration (3) */
-#define EPAHRS_NS 37 /* size of the signals (states with a rule, not solved for): time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1), acc_free (3) */
+#define EPAHRS_NS 50 /* size of the signals (states with a rule, not solved for): time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_dip (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_fit_e (1), mag_first (6), mag_held (4), mag_miss_t (1), mag_offset (3), mag_cal_state (1), acc_free (3) */
 #define EPAHRS_NOUT 6 /* size of the outputs (derived from the estimate by their getters): linear (3), gravity (3) */
 /* The outputs as X(name, size), for code that visits each getter. */
 #define EPAHRS_OUTPUTS(X) X(linear, 3) X(gravity, 3)
@@ -71,15 +71,18 @@ typedef struct {
     epahrs_real acc_range; /* m/s^2, accelerometer full scale: a reading at or beyond it is left out */
     epahrs_real mag_cal; /* estimate the magnetometer's hard-iron offset online, by a sphere fit while the sensor turns */
     epahrs_real mag_cal_tau; /* s, forgetting time of the offset's sphere fit, in seconds of turning (inf: every sample kept) */
+    epahrs_real mag_cal_norm_tol; /* a fit moves the offset only while its sphere's radius is within this fraction of the reference norm (or it explains the first reading's norm) */
+    epahrs_real mag_cal_residual; /* a fit moves the offset only while the readings it fits are within this fraction of its radius of its sphere (RMS) */
+    epahrs_real mag_cal_revert; /* s, the offset returns to the one a large move left after the readings have agreed with that one, and not with the offset in use, for this long */
     epahrs_real reading_lag; /* the accelerometer and magnetometer samples describe the instant this fraction of the sample interval before the sample's time (0.5: the interval's mean, as a sensor's decimation filter or a resampled log gives; 0: the instant, as the simulator gives) */
 } epahrs_config;
 
 /* The estimator's state: treat as opaque, read it with the getters. */
 typedef struct {
     epahrs_real x[EPAHRS_NX]; /* the estimate: q (4), acceleration (3) */
-    epahrs_real s[37];         /* the signals: time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_offset (3), mag_dip (1), acc_free (3) */
+    epahrs_real s[50];         /* the signals: time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_dip (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_fit_e (1), mag_first (6), mag_held (4), mag_miss_t (1), mag_offset (3), mag_cal_state (1), acc_free (3) */
     epahrs_real h[3];         /* unit reference magnetic field in N */
-    epahrs_real c[26];         /* what depends only on dt, h and the config: 26 values (epahrs.toolkit.staging) */
+    epahrs_real c[29];         /* what depends only on dt, h and the config: 29 values (epahrs.toolkit.staging) */
     epahrs_real c_dt;         /* the dt they were computed for (0: none yet) */
     int iterations;           /* Gauss-Newton steps of the last update */
     unsigned long samples;    /* updates done since init */
@@ -143,14 +146,19 @@ void epahrs_get_acc_lp(const epahrs_state *state, epahrs_real acc_lp[3]); /* low
 void epahrs_get_rest_t(const epahrs_state *state, epahrs_real rest_t[1]); /* time the sensor has been still, s */
 void epahrs_get_head_w(const epahrs_state *state, epahrs_real head_w[1]); /* heading weight since the last magnetometer sample, before this one */
 void epahrs_get_bias(const epahrs_state *state, epahrs_real bias[3]); /* gyro bias estimate, rad/s */
-void epahrs_get_mag_norm(const epahrs_state *state, epahrs_real mag_norm[1]); /* reference field norm: the first sample's, the fit's once the offset moves */
+void epahrs_get_mag_norm(const epahrs_state *state, epahrs_real mag_norm[1]); /* reference field norm: the first sample's, the fit's when a move re-learns it */
+void epahrs_get_mag_dip(const epahrs_state *state, epahrs_real mag_dip[1]); /* reference up component of the unit field (sin of the dip): the first reading's, re-learned when the offset moves */
 void epahrs_get_mag_fit_t(const epahrs_state *state, epahrs_real mag_fit_t[1]); /* time the sphere fit has been fed (turning), s */
 void epahrs_get_mag_fit_mu(const epahrs_state *state, epahrs_real mag_fit_mu[3]); /* sphere fit: mean reading */
 void epahrs_get_mag_fit_cov(const epahrs_state *state, epahrs_real mag_fit_cov[6]); /* sphere fit: covariance of the readings (xx, xy, xz, yy, yz, zz) */
 void epahrs_get_mag_fit_nu(const epahrs_state *state, epahrs_real mag_fit_nu[1]); /* sphere fit: mean squared norm of the readings */
 void epahrs_get_mag_fit_d(const epahrs_state *state, epahrs_real mag_fit_d[3]); /* sphere fit: covariance of the readings with their squared norm */
+void epahrs_get_mag_fit_e(const epahrs_state *state, epahrs_real mag_fit_e[1]); /* sphere fit: variance of the readings' squared norm */
+void epahrs_get_mag_first(const epahrs_state *state, epahrs_real mag_first[6]); /* the first reading and the up direction then, body frame */
+void epahrs_get_mag_held(const epahrs_state *state, epahrs_real mag_held[4]); /* the offset a large move left and its reference norm (the revert's target) */
+void epahrs_get_mag_miss_t(const epahrs_state *state, epahrs_real mag_miss_t[1]); /* time the readings have agreed with the held offset and not with the one in use, s */
 void epahrs_get_mag_offset(const epahrs_state *state, epahrs_real mag_offset[3]); /* hard-iron offset in use, body frame (the magnetometer's unit) */
-void epahrs_get_mag_dip(const epahrs_state *state, epahrs_real mag_dip[1]); /* reference up component of the unit field (sin of the dip): the first reading's, re-learned when the offset moves */
+void epahrs_get_mag_cal_state(const epahrs_state *state, epahrs_real mag_cal_state[1]); /* what the calibration did at this sample: 0 off, 1 fitting, 2 accepted, 3 rejected, 4 reverted */
 void epahrs_get_acc_free(const epahrs_state *state, epahrs_real acc_free[3]); /* the previous sample's accelerometer less gravity in N, at its reading's instant, m/s^2 */
 void epahrs_get_linear(const epahrs_state *state, const epahrs_config *config, epahrs_real linear[3]); /* linear acceleration in the body frame, C(q) a, m/s^2 */
 void epahrs_get_gravity(const epahrs_state *state, const epahrs_config *config, epahrs_real gravity[3]); /* gravity as the accelerometer senses it, in the body frame, -C(q) g, m/s^2 */

@@ -21,10 +21,10 @@
 #define R(v) ((epahrs_real)(v)) /* a literal in the build's precision */
 #define NX EPAHRS_NX
 #define NS EPAHRS_NS
-#define NS_ALLOC 37 /* NS, at least 1 (an array has at least one element in C) */
+#define NS_ALLOC 50 /* NS, at least 1 (an array has at least one element in C) */
 #define NK_ALLOC 27 /* what the step and correct read that no step changes (27 at least 1) */
 #define NPOST_ALLOC 3 /* the signals correct writes (at least 1) */
-#define NP 27 /* the runtime parameter vector: the config's fields in order */
+#define NP 30 /* the runtime parameter vector: the config's fields in order */
 #define NW 5 /* the terms' weights at one sample: acc, mag, head, prior, accel_prior */
 #define Q_AT 0 /* where the quaternion block starts in x */
 #define MIN_ITER 1 /* steps before the rule may stop: 2 with a robust loss (IRLS converges linearly) */
@@ -58,6 +58,9 @@ void epahrs_config_default(epahrs_config *c) {
     c->acc_range = 156.96;
     c->mag_cal = 0;
     c->mag_cal_tau = 14.0;
+    c->mag_cal_norm_tol = 0.05;
+    c->mag_cal_residual = 0.025;
+    c->mag_cal_revert = 2.0;
     c->reading_lag = 0.5;
 }
 
@@ -88,6 +91,9 @@ void epahrs_config_scenarios(epahrs_config *c) {
     c->acc_range = 156.96;
     c->mag_cal = 0;
     c->mag_cal_tau = 14.0;
+    c->mag_cal_norm_tol = 0.05;
+    c->mag_cal_residual = 0.025;
+    c->mag_cal_revert = 2.0;
     c->reading_lag = 0.0;
 }
 
@@ -122,6 +128,9 @@ static const real_range REAL_RANGES[] = {
     {offsetof(epahrs_config, gyr_range), R(0.0), R(INFINITY), 1, 0},
     {offsetof(epahrs_config, acc_range), R(0.0), R(INFINITY), 1, 0},
     {offsetof(epahrs_config, mag_cal_tau), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, mag_cal_norm_tol), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, mag_cal_residual), R(0.0), R(INFINITY), 1, 0},
+    {offsetof(epahrs_config, mag_cal_revert), R(0.0), R(INFINITY), 0, 0},
     {offsetof(epahrs_config, reading_lag), R(0.0), R(1.0), 0, 0},
 };
 
@@ -586,36 +595,56 @@ void epahrs_get_mag_norm(const epahrs_state *s, epahrs_real mag_norm[1]) {
     memcpy(mag_norm, s->s + 15, 1 * sizeof *mag_norm);
 }
 
+void epahrs_get_mag_dip(const epahrs_state *s, epahrs_real mag_dip[1]) {
+    memcpy(mag_dip, s->s + 16, 1 * sizeof *mag_dip);
+}
+
 void epahrs_get_mag_fit_t(const epahrs_state *s, epahrs_real mag_fit_t[1]) {
-    memcpy(mag_fit_t, s->s + 16, 1 * sizeof *mag_fit_t);
+    memcpy(mag_fit_t, s->s + 17, 1 * sizeof *mag_fit_t);
 }
 
 void epahrs_get_mag_fit_mu(const epahrs_state *s, epahrs_real mag_fit_mu[3]) {
-    memcpy(mag_fit_mu, s->s + 17, 3 * sizeof *mag_fit_mu);
+    memcpy(mag_fit_mu, s->s + 18, 3 * sizeof *mag_fit_mu);
 }
 
 void epahrs_get_mag_fit_cov(const epahrs_state *s, epahrs_real mag_fit_cov[6]) {
-    memcpy(mag_fit_cov, s->s + 20, 6 * sizeof *mag_fit_cov);
+    memcpy(mag_fit_cov, s->s + 21, 6 * sizeof *mag_fit_cov);
 }
 
 void epahrs_get_mag_fit_nu(const epahrs_state *s, epahrs_real mag_fit_nu[1]) {
-    memcpy(mag_fit_nu, s->s + 26, 1 * sizeof *mag_fit_nu);
+    memcpy(mag_fit_nu, s->s + 27, 1 * sizeof *mag_fit_nu);
 }
 
 void epahrs_get_mag_fit_d(const epahrs_state *s, epahrs_real mag_fit_d[3]) {
-    memcpy(mag_fit_d, s->s + 27, 3 * sizeof *mag_fit_d);
+    memcpy(mag_fit_d, s->s + 28, 3 * sizeof *mag_fit_d);
+}
+
+void epahrs_get_mag_fit_e(const epahrs_state *s, epahrs_real mag_fit_e[1]) {
+    memcpy(mag_fit_e, s->s + 31, 1 * sizeof *mag_fit_e);
+}
+
+void epahrs_get_mag_first(const epahrs_state *s, epahrs_real mag_first[6]) {
+    memcpy(mag_first, s->s + 32, 6 * sizeof *mag_first);
+}
+
+void epahrs_get_mag_held(const epahrs_state *s, epahrs_real mag_held[4]) {
+    memcpy(mag_held, s->s + 38, 4 * sizeof *mag_held);
+}
+
+void epahrs_get_mag_miss_t(const epahrs_state *s, epahrs_real mag_miss_t[1]) {
+    memcpy(mag_miss_t, s->s + 42, 1 * sizeof *mag_miss_t);
 }
 
 void epahrs_get_mag_offset(const epahrs_state *s, epahrs_real mag_offset[3]) {
-    memcpy(mag_offset, s->s + 30, 3 * sizeof *mag_offset);
+    memcpy(mag_offset, s->s + 43, 3 * sizeof *mag_offset);
 }
 
-void epahrs_get_mag_dip(const epahrs_state *s, epahrs_real mag_dip[1]) {
-    memcpy(mag_dip, s->s + 33, 1 * sizeof *mag_dip);
+void epahrs_get_mag_cal_state(const epahrs_state *s, epahrs_real mag_cal_state[1]) {
+    memcpy(mag_cal_state, s->s + 46, 1 * sizeof *mag_cal_state);
 }
 
 void epahrs_get_acc_free(const epahrs_state *s, epahrs_real acc_free[3]) {
-    memcpy(acc_free, s->s + 34, 3 * sizeof *acc_free);
+    memcpy(acc_free, s->s + 47, 3 * sizeof *acc_free);
 }
 
 void epahrs_get_linear(const epahrs_state *s, const epahrs_config *c, epahrs_real linear[3]) {
