@@ -21,6 +21,7 @@ from .config import PRESETS, Config, preset
 from .models.default import model_of, params_of
 from .symbolic import initial
 from .toolkit import ModelEstimator
+from .toolkit.calibration import STATES
 
 
 class Estimator(ModelEstimator):
@@ -89,6 +90,13 @@ class Estimator(ModelEstimator):
         unit (signal ``mag_offset``: the online calibration, zero until the sensor has
         turned enough, and with ``mag_cal`` off)."""
         return self.signal("mag_offset")
+
+    @property
+    def mag_cal_state(self):
+        """What the magnetometer's online calibration decided at the last update, by name
+        (``toolkit.calibration.STATES``: ``off``, ``fitting``, ``accepted``, ``rejected``
+        as a disturbance, ``reverted`` to the offset before; signal ``mag_cal_state``)."""
+        return STATES[int(self.signal("mag_cal_state")[0])]
 
     @property
     def reference_field(self):

@@ -26,7 +26,7 @@ GEN = os.path.join(ROOT, "generated_c")
 #: calibration the built-in measured 1,990 / 1,989 / 58,706, 2,385, 7,490 B and 1,008 B;
 #: with the calibration before its physics tests 2,520 / 2,576 / 81,365, 2,970, 9,434 B,
 #: 1,200 B and 1,705.
-MEASURED = {"generated_c": {"x86_double": 3015, "m4f": 3144, "m0": 87955, "new_dt": 3553, "flash": 11562,
+MEASURED = {"generated_c": {"x86_double": 3012, "m4f": 3144, "m0": 87955, "new_dt": 3553, "flash": 11564,
                             "ram": 1392, "imu": 1842},
             "lean": {"x86_double": 1929, "m4f": 1912, "m0": 61777, "new_dt": 2269, "flash": 7270, "ram": 932,
                      "imu": 1531}}
