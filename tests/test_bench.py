@@ -134,16 +134,16 @@ def test_peer_conventions():
 def test_bench_reports_the_calibrations_harm_per_trial():
     """With the calibration on (``--param mag_cal=true``) ``bench`` gives per trial its
     total over that of the same row with it off, each run scored on its own; with the
-    default preset (calibration off) there is nothing to report. Trial 02 with an
-    attached magnet of twice the norm (``attach:2``): measured 18.7x, the harm the
-    calibration does there (docs/benchmarks.md)."""
-    log = read_broad(TRIAL)
-    res = bench.bench([log], ["epahrs"], changes={"mag_cal": True}, perturbation="attach:2")
-    case = data.perturb(log, "attach:2")
+    default preset (calibration off) there is nothing to report. Trial 07 with a magnet
+    beside its path (``dipole:0.3``): measured 1.297x, the worst harm of the calibration
+    on the 80 cases of ``--perturb magnetic`` (docs/benchmarks.md)."""
+    log = read_broad(os.path.join(BROAD, "07_undisturbed_fast_rotation_B.hdf5"))
+    res = bench.bench([log], ["epahrs"], changes={"mag_cal": True}, perturbation="dipole:0.3")
+    case = data.perturb(log, "dipole:0.3")
     on, off = (bench.score(case, bench.estimate("epahrs", case, changes={"mag_cal": cal}))["total_rmse_deg"]
                for cal in (True, False))
     ratio = res["harm"]["epahrs"][log.name]
-    assert ratio == pytest.approx(on / off, rel=1e-12) and ratio >= 10.0
+    assert ratio == pytest.approx(on / off, rel=1e-12) and 1.2 <= ratio <= 1.4
     assert f"worst {ratio:.3f} ({log.name})" in bench.format_bench(res)
     assert bench.bench([log], ["epahrs"])["harm"] == {}
 

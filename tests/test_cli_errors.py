@@ -91,7 +91,7 @@ def test_run_writes_estimates_for_a_good_log(tmp_path):
         res = run_cli("run", "--input", "log.csv", "--output", f"{frame}.csv", "--frame", frame, cwd=tmp_path)
         assert res.returncode == 0, res.stderr
         est[frame] = np.loadtxt(tmp_path / f"{frame}.csv", delimiter=",", skiprows=1)
-        assert est[frame].shape == (50, 20)
+        assert est[frame].shape == (50, 21)
     from epahrs.symbolic import quaternion as quat
 
     s = np.sqrt(0.5)

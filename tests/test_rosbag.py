@@ -84,7 +84,7 @@ def test_run_on_a_ros2_bag_writes_csv_and_a_bag(tmp_path):
                               "--param", "reading_lag=0"], cwd=tmp_path, capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
     est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
-    assert est.shape == (len(t), 20)
+    assert est.shape == (len(t), 21)
     err = [quat.angle(quat.error(est[k, 1:5], q_true[k])) for k in range(300, len(t))]
     # TRIAD start, then tracking of noise-free samples (the heading's frame is the bag's
     # field): measured 3.6e-4°. The bound is 3× that; a frame or interpolation error in

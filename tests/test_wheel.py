@@ -57,7 +57,7 @@ def test_run_with_the_c_engine_from_the_installed_package(installed):
     assert "c engine" in res.stdout
     est = np.loadtxt(work / "est.csv", delimiter=",", skiprows=1)
     # still and level in ENU, the field's horizontal part along body y: the identity
-    assert est.shape == (n, 20) and np.abs(est[:, 1:5] - [1, 0, 0, 0]).max() <= 1e-9
+    assert est.shape == (n, 21) and np.abs(est[:, 1:5] - [1, 0, 0, 0]).max() <= 1e-9
 
 
 @pytest.mark.skipif(not (shutil.which("cmake") and shutil.which("make")), reason="needs cmake and make")
