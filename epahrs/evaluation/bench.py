@@ -25,7 +25,7 @@ ESTIMATORS = OURS + EKFS + PEERS
 SMOOTHERS = ("epahrs-smooth", "vqf-offline")
 KNOWN = ESTIMATORS + SMOOTHERS
 GROUPS = ("all", "undisturbed", "disturbed")
-#: The rows whose calibration's harm ``bench`` reports (:func:`harm`).
+#: The rows whose calibration's harm ``bench`` reports (:func:`format_harm`).
 CALIBRATED = ("epahrs", "epahrs-smooth")
 #: Noise settings of the EKFs on real data (per sample): gyro, accelerometer (with
 #: room for motion), unit magnetometer, bias drive, bias decay rate.
