@@ -33,9 +33,10 @@ seen through an offset (DESIGN §13; each condition's reason in ``docs/estimator
   moments ``√(e − 4 o*ᵀd + 4 o*ᵀΣo*) / 2B*²``, is below ``residual`` of the norm;
 - the reading at hand agrees with it (``| |m − o*|² − B*² | < 2 tol B*²``);
 - it has the Earth's norm and dip: ``|B*² − B_ref²| < 2 norm_tol B_ref²`` and the
-  corrected reading's up component within ``dip_tol`` of the reference dip; or, while no
-  offset has moved yet (the references may be those of a reading with an offset), it
-  explains the first reading, twice as well as no offset does, with the same dip;
+  corrected reading's up component within ``dip_tol`` of the reference dip; or (the
+  references may be those of a reading with an offset: an uncalibrated start) it
+  explains the first reading's norm, at least twice as well as the offset in use does,
+  and its dip;
 - the readings span the sphere and it is more than ``step · B*`` away, or they span
   an arc about the vertical (the unknown axis component then leaves the heading alone)
   and it is more than ``realign · B*`` away.
