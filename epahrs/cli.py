@@ -29,7 +29,7 @@ PARAM_HELP = ("parameters over their defaults (e.g. tau_acc=2,rest_bias=false): 
 
 def build_parser():
     from .config import PRESETS
-    from .evaluation.data import MAGNETIC_CASES, PERTURBATIONS
+    from .data.perturb import MAGNETIC_CASES, PERTURBATIONS
 
     parser = argparse.ArgumentParser(prog="epahrs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)

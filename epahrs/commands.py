@@ -50,7 +50,7 @@ def _model_or_builtin(args):
 
 
 def generate(args):
-    from .toolkit.codegen import generate
+    from .codegen.generate import generate
 
     model = _model_or_builtin(args)
     files = generate(model, args.out)
@@ -67,11 +67,11 @@ def _compare_model(args, model):
     """``epahrs compare``: the model's C (the built-in's, ``generated_c/``, without
     ``--model``) against its IPOPT reference and its Python run."""
     from .outputs import write_json
-    from .toolkit.compare import compare_model, format_comparison
+    from .evaluation.compare import compare_model, format_comparison
 
     log = None
     if args.input:
-        from .evaluation.data import read_log
+        from .data.readers import read_log
 
         log = read_log(args.input, frame=args.frame)
     r = compare_model(model, args.scenario, args.real, args.config, args.samples, params=_model_params(args, model),
@@ -88,7 +88,7 @@ def compare(args):
 
 
 def perf(args):
-    from .codegen.perf import format_figures, measure
+    from .evaluation.perf import format_figures, measure
     from .outputs import write_json
 
     if args.profile:
@@ -103,14 +103,14 @@ def perf(args):
 
     step = "" if args.model else f", {args.step.replace('_', ' ')} step"
     print(format_figures(r, f"one {model.name}_update of the model {model.name} (tracking, paper-sim samples{step}; "
-                            "see epahrs/codegen/perf.py):"))
+                            "see epahrs/evaluation/perf.py):"))
     if args.json:
         write_json(r, args.json)
     return 0
 
 
 def perf_batch(args):
-    from .codegen.perf import batch_figures, format_batch
+    from .evaluation.perf import batch_figures, format_batch
     from .outputs import write_json
 
     r = batch_figures(args.batch, progress=None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr)))
@@ -121,7 +121,7 @@ def perf_batch(args):
 
 
 def perf_profile(args):
-    from .codegen.perf import arm_profile, format_profile, fresh_generated_c
+    from .evaluation.perf import arm_profile, format_profile, fresh_generated_c
     from .outputs import write_json
 
     model = _model_or_builtin(args)
@@ -139,7 +139,7 @@ def _library(args, tmp):
     model = _model(args)
     if model is None:
         return None
-    from .toolkit.codegen import generate
+    from .codegen.generate import generate
 
     gen = os.path.join(tmp, model.name)
     generate(model, gen, examples=False)
@@ -149,7 +149,7 @@ def _library(args, tmp):
 def fuzz(args):
     import tempfile
 
-    from .codegen import robustness
+    from .evaluation import robustness
     from .outputs import write_json
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -167,7 +167,7 @@ def fuzz(args):
 def longrun(args):
     import tempfile
 
-    from .codegen import robustness
+    from .evaluation import robustness
     from .outputs import write_json
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -179,7 +179,7 @@ def longrun(args):
 
 
 def torque(args):
-    from .codegen.loader import c_compiler_available
+    from .codegen.build import c_compiler_available
     from .evaluation import plots
     from .evaluation.torque import evaluate, format_figures
     from .outputs import write_json
@@ -188,7 +188,7 @@ def torque(args):
     baked = default_estimator()
     c_runs = None
     if (args.m in (None, baked.m)) and args.p == baked.p and c_compiler_available():
-        from .codegen.loader import CTorqueEstimator
+        from .engines.clib import CTorqueEstimator
 
         c_runs = {r: (lambda glz, gm, r=r: CTorqueEstimator(r).run(glz, gm)) for r in ("double", "float")}
     figures, series = evaluate(m=args.m, p=args.p, c_runs=c_runs)
@@ -209,11 +209,13 @@ def run(args, smooth=False):
     from tqdm import tqdm
 
     from .evaluation.bench import score
-    from .evaluation.columns import parse_mapping
-    from .evaluation.data import magnetometer_mode, perturb, read_log
+    from .data.columns import parse_mapping
+    from .data.readers import magnetometer_mode, read_log
+    from .data.perturb import perturb
     from .outputs import check_writable
-    from .toolkit.loader import build, default_source_dir
-    from .toolkit.logs import csv_series, report, run_log, write_csv
+    from .codegen.build import build, default_source_dir
+    from .data.writers import csv_series, write_csv
+    from .engines.runs import report, run_log
 
     topics = None
     if args.topics:
@@ -249,7 +251,7 @@ def run(args, smooth=False):
     lib = build(model, args.real, default_source_dir()) if args.model is None and not paper and args.engine == "c" \
         else None
     if smooth:
-        from .toolkit.logs import smooth_log
+        from .engines.runs import smooth_log
 
         def iteration(it, cost, step):  # the smoother's Gauss-Newton (its own problem, then its richer model's)
             bar.update(1)
@@ -264,7 +266,7 @@ def run(args, smooth=False):
     if kind == "csv":
         write_csv(output, model, log.t, x, signals)
     else:
-        from .evaluation.rosbag import write_bag
+        from .data.rosbag import write_bag
 
         write_bag(output, log.t, q, log.gyr, log.acc)
     what = f"{args.preset} preset" if args.model is None else f"model {model.name}"
@@ -297,7 +299,8 @@ def output_kind(path):
 def bench(args):
     from .evaluation import plots
     from .evaluation.bench import KNOWN, SMOOTHERS, bench, format_bench, format_cases
-    from .evaluation.data import broad_trials, perturbation_cases, read_broad
+    from .data.readers import broad_trials, read_broad
+    from .data.perturb import perturbation_cases
     from .outputs import write_json
 
     names = [n.strip() for n in args.estimators.split(",") if n.strip()]
@@ -354,7 +357,7 @@ def _bench_acceleration(args, logs, names):
 
 
 def tune(args):
-    from .evaluation.data import broad_trials, read_broad
+    from .data.readers import broad_trials, read_broad
     from .outputs import write_json
     from .evaluation.tuning import FACTORS, GRID, sensitivity, tune
 

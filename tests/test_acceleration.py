@@ -12,12 +12,12 @@ from epahrs import Estimator
 from epahrs.config import preset
 from epahrs.evaluation import acceleration, metrics
 from epahrs.evaluation.bench import acceleration_bench
-from epahrs.evaluation.data import resample
-from epahrs.evaluation.log import Log
-from epahrs.evaluation.simulator import Noise, simulate
+from epahrs.data.readers import resample
+from epahrs.data.log import Log
+from epahrs.data.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
-from epahrs.toolkit.logs import make_estimator
+from epahrs.engines.runs import make_estimator
 
 RATE = 200.0
 

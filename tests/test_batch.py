@@ -7,8 +7,8 @@ import pytest
 from epahrs import preset
 from epahrs.evaluation.methods import make_ours
 from epahrs.models.default import model
-from epahrs.toolkit.loader import build
-from epahrs.toolkit.logs import run_started
+from epahrs.codegen.build import build
+from epahrs.engines.runs import run_started
 
 
 class PerSample:

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import bench, data, peers
-from epahrs.evaluation.data import Log, broad_trials, read_broad, read_csv
+from epahrs.data.perturb import perturb
+from epahrs.evaluation import bench, peers
+from epahrs.data.log import Log
+from epahrs.data.readers import broad_trials, read_broad, read_csv
 from epahrs.models.default import model
-from epahrs.toolkit.logs import report
+from epahrs.engines.runs import report
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BROAD = os.environ.get("EPAHRS_BROAD", os.path.join(ROOT, "..", "shared", "data", "broad"))
@@ -139,7 +141,7 @@ def test_bench_reports_the_calibrations_harm_per_trial():
     on the 80 cases of ``--perturb magnetic`` (docs/benchmarks.md)."""
     log = read_broad(os.path.join(BROAD, "07_undisturbed_fast_rotation_B.hdf5"))
     res = bench.bench([log], ["epahrs"], changes={"mag_cal": True}, perturbation="dipole:0.3")
-    case = data.perturb(log, "dipole:0.3")
+    case = perturb(log, "dipole:0.3")
     on, off = (bench.score(case, bench.estimate("epahrs", case, changes={"mag_cal": cal}))["total_rmse_deg"]
                for cal in (True, False))
     ratio = res["harm"]["epahrs"][log.name]

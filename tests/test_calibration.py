@@ -9,14 +9,16 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import data, metrics
+from epahrs.data.log import Log
+from epahrs.data.perturb import perturb
+from epahrs.evaluation import metrics
 from epahrs.evaluation.methods import make_ours
-from epahrs.evaluation.simulator import Noise, simulate
+from epahrs.data.simulator import Noise, simulate
 from epahrs.models.default import lean_model
 from epahrs.symbolic import quaternion as quat
 from epahrs.toolkit import sphere_fit, sphere_spread
-from epahrs.toolkit.loader import CModel
-from epahrs.toolkit.logs import run_started
+from epahrs.engines.clib import CModel
+from epahrs.engines.runs import run_started
 
 #: The offset of the simulated magnetometer, half the field's norm.
 OFFSET = 0.5 * np.array([0.6, -0.48, 0.64])
@@ -115,7 +117,7 @@ def test_at_rest_the_offset_is_not_estimated():
 def _moving(case, seconds=100.0):
     """A simulated log (NED, 100 Hz, calibrated magnetometer): still for 10 s, turning
     until 80 s, still again, carried along N's x axis from -1 m to 1 m while it turns,
-    then perturbed by ``case`` (``evaluation.data.perturb``: the attached magnet on from
+    then perturbed by ``case`` (``data.perturb.perturb``: the attached magnet on from
     5 s to 85 s, the dipole 0.3 m beside the path's centre); its ``(log, added field)``."""
     def omega(t):
         return np.zeros(3) if t < 10.0 or t > 80.0 else _turning_rate(t)
@@ -124,8 +126,8 @@ def _moving(case, seconds=100.0):
                    noise=Noise(bias0=(0.0, 0.0, 0.0)), seed=1)
     pos = np.zeros((len(rec.t), 3))
     pos[:, 0] = np.clip((rec.t - 45.0) / 35.0, -1.0, 1.0)
-    log = data.Log("sim", rec.t, rec.gyr, rec.acc, rec.mag, rec.q, (rec.t >= 10.0) & (rec.t <= 80.0), "NED", pos)
-    moved = data.perturb(log, case)
+    log = Log("sim", rec.t, rec.gyr, rec.acc, rec.mag, rec.q, (rec.t >= 10.0) & (rec.t <= 80.0), "NED", pos)
+    moved = perturb(log, case)
     return moved, moved.mag - log.mag
 
 

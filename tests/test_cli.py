@@ -224,7 +224,7 @@ def test_param_sets_the_built_in_model_on_run_and_bench(tmp_path):
     them in Python; a name not in the table, or a flag given a number, refused by name."""
     from epahrs import preset
     from epahrs.evaluation.bench import run_ours
-    from epahrs.evaluation.data import read_broad
+    from epahrs.data.readers import read_broad
 
     synthetic_trial(tmp_path / "trial.hdf5")
     res = run_cli("run", "--input", "trial.hdf5", "--output", "p.csv", "--param", "tau_acc=3,rest_bias=false",

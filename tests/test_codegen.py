@@ -13,14 +13,16 @@ import pytest
 
 from epahrs import Estimator, preset
 from epahrs.codegen.torque import generate_torque
-from epahrs.codegen.loader import build_kernels_for_casadi, external_kernel
-from epahrs.evaluation import metrics, scenarios
+from epahrs.codegen.build import build_kernels_for_casadi
+from epahrs.engines.clib import external_kernel
+from epahrs.evaluation import metrics
+from epahrs.data import scenarios
 from epahrs.evaluation.methods import make_ours, run_c, run_epahrs, scenario_config
 from epahrs.models.default import model, params_of
-from epahrs.toolkit import ModelEstimator
-from epahrs.toolkit.codegen import KERNELS, PER_SAMPLE, generate
-from epahrs.toolkit.loader import build as build_model
-from epahrs.toolkit.staging import stage
+from epahrs.engines import ModelEstimator
+from epahrs.codegen.generate import KERNELS, PER_SAMPLE, generate
+from epahrs.codegen.build import build as build_model
+from epahrs.codegen.staging import stage
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")
@@ -98,7 +100,7 @@ def test_compiles_strict(cc, real, tmp_path):
 @pytest.mark.parametrize("name", ["paper-sim", "paper-exp"])
 def test_kernels_equal_their_casadi_functions(name):
     """Each kernel of ``generated_c/`` (double), loaded back with casadi.external,
-    against the CasADi Function it was generated from (``toolkit.staging``, ``derive``),
+    against the CasADi Function it was generated from (``codegen.staging``, ``derive``),
     on every sample's inputs of the model's Python run (every third sample without a
     magnetometer reading): the update's chain (constants, measure, each Gauss-Newton
     step, correct; at a sample without a magnetometer reading also the kernels written

@@ -7,9 +7,10 @@ import pytest
 
 from epahrs import Config, Estimator, preset
 from epahrs.parameters import PARAMETERS
-from epahrs.evaluation import metrics, scenarios
+from epahrs.evaluation import metrics
+from epahrs.data import scenarios
 from epahrs.evaluation.methods import run_epahrs
-from epahrs.evaluation.simulator import Noise, simulate
+from epahrs.data.simulator import Noise, simulate
 from epahrs.symbolic import quaternion as quat
 
 GOOD = dict(gyr=[0.01, -0.02, 0.03], acc=[0.1, 0.2, -9.8], mag=[0.5, 0.0, 0.86], dt=0.01)

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from epahrs.codegen.loader import c_compiler_available
+from epahrs.codegen.build import c_compiler_available
 
 EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
 MODELS = ("huber_accelerometer.py", "bias_state.py", "cauchy_magnetometer.py", "default_with_mag_offset.py")

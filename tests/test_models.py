@@ -11,15 +11,16 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from epahrs.codegen.loader import c_compiler_available
+from epahrs.codegen.build import c_compiler_available
 from epahrs.config import preset as config_preset
 from epahrs.evaluation.bench import run_ours
-from epahrs.evaluation.data import broad_trials, read_broad
+from epahrs.data.readers import broad_trials, read_broad
 from epahrs.evaluation.methods import make_ours
 from epahrs.models.default import make, model, paper_model, preset
-from epahrs.toolkit import Model, ModelError, ModelEstimator, rotate_to_body, time_weight
+from epahrs.engines import ModelEstimator
+from epahrs.toolkit import Model, ModelError, rotate_to_body, time_weight
 from epahrs.toolkit.derive import _random_point
-from epahrs.toolkit.logs import run_started
+from epahrs.engines.runs import run_started
 from reference.estimator import Estimator as Reference
 
 BROAD = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "data", "broad")
@@ -179,7 +180,7 @@ def test_signals_are_checked_by_name():
 def test_a_signal_reaches_c_and_python():
     """A low-pass of the accelerometer as a signal, read by the accelerometer term:
     its C getter and its Python value agree, and it follows its rule."""
-    from epahrs.toolkit.loader import CModel
+    from epahrs.engines.clib import CModel
 
     m = Model("lowpass_acc")
     q = m.quaternion("q")
@@ -259,7 +260,7 @@ def test_the_presets_are_the_models_parameter_sets_in_c_and_python():
     ``model.presets`` does in Python."""
     import ctypes
 
-    from epahrs.toolkit.loader import CModel
+    from epahrs.engines.clib import CModel
 
     for m, name in ((model, "scenarios"), (paper_model, "paper")):
         c = CModel(m, "double")
@@ -280,7 +281,7 @@ def test_init_attitude_is_the_builtins():
     block at its init, the signals at their start), the model's C and Python run as the
     built-in Python estimator started alike, 2,000 samples of BROAD trial 02 (measured
     8.6e-15)."""
-    from epahrs.toolkit.loader import CModel
+    from epahrs.engines.clib import CModel
 
     log = _trials()[0]
     q0, h0 = np.array([0.9, 0.1, -0.2, 0.3]), np.array([0.0, 0.5, -0.8])
@@ -306,8 +307,8 @@ def test_the_fuzz_harness_runs_on_a_models_library(tmp_path, real):
     config fields, its state's blocks and signals), under ASan/UBSan: the built-in
     model and ``bias_state`` (no signals). A rejected call leaves the state byte for
     byte; an accepted one leaves it finite with a unit quaternion."""
-    from epahrs.codegen import robustness
-    from epahrs.toolkit.codegen import generate
+    from epahrs.evaluation import robustness
+    from epahrs.codegen.generate import generate
     from epahrs.toolkit.files import load_model
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -10,9 +10,9 @@ import shutil
 
 import pytest
 
-from epahrs.codegen import perf
+from epahrs.evaluation import perf
 from epahrs.models.default import lean_model
-from epahrs.toolkit.codegen import generate
+from epahrs.codegen.generate import generate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GEN = os.path.join(ROOT, "generated_c")

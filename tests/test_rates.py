@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import data, metrics
+from epahrs.data.log import Log
+from epahrs.data import readers
+from epahrs.evaluation import metrics
 from epahrs.evaluation.methods import make_ours
 from epahrs.symbolic import quaternion as quat
 from epahrs.symbolic.scalar import MAX_STEPS_PER_TAU
@@ -139,12 +141,12 @@ def test_per_sample_weight_gives_the_decay():
 def test_resample_averages_blocks():
     t = np.arange(12) * 0.01
     rng = np.random.default_rng(1)
-    log = data.Log("x", t, rng.standard_normal((12, 3)), rng.standard_normal((12, 3)) + [0, 0, 9.81],
+    log = Log("x", t, rng.standard_normal((12, 3)), rng.standard_normal((12, 3)) + [0, 0, 9.81],
                    rng.standard_normal((12, 3)), q_ref=rng.standard_normal((12, 4)), movement=np.arange(12) % 2 == 0)
-    low = data.resample(log, 3)
+    low = readers.resample(log, 3)
     assert len(low) == 4 and np.allclose(low.t, t[2::3])
     assert np.allclose(low.gyr[1], log.gyr[3:6].mean(axis=0)) and np.allclose(low.q_ref, log.q_ref[2::3])
     assert np.array_equal(low.movement, log.movement[2::3])
-    assert data.resample(log, 1) is log
+    assert readers.resample(log, 1) is log
     with pytest.raises(ValueError, match="integer >= 1"):
-        data.resample(log, 0)
+        readers.resample(log, 0)

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from epahrs.cli import main
-from epahrs.evaluation.data import read_log
+from epahrs.data.readers import read_log
 from test_cli import synthetic_trial
 from test_cli_errors import good_csv
 from test_rosbag import write_imu_bag

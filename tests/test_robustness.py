@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from epahrs import Estimator, preset
-from epahrs.codegen import robustness
+from epahrs.evaluation import robustness
 from epahrs.models.default import model
-from epahrs.toolkit.loader import build
+from epahrs.codegen.build import build
 from epahrs.config import PRESETS
-from epahrs.evaluation import recovery, scenarios
+from epahrs.evaluation import recovery
+from epahrs.data import scenarios
 from epahrs.evaluation.methods import make_ours
 from epahrs.symbolic import initial
 from epahrs.symbolic import quaternion as quat

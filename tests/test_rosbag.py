@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from epahrs.evaluation import rosbag
+from epahrs.data import rosbag
 from epahrs.symbolic import quaternion as quat
 
 

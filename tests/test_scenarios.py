@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from epahrs import preset
-from epahrs.evaluation import metrics, scenarios
+from epahrs.evaluation import metrics
+from epahrs.data import scenarios
 from epahrs.evaluation.methods import run_ekf, run_epahrs
 
 SCENARIOS = {"paper-sim": scenarios.paper_sim(), "paper-exp": scenarios.paper_exp()}

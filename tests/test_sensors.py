@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from epahrs import Estimator, preset
-from epahrs.evaluation import data, metrics
-from epahrs.evaluation.data import perturb
+from epahrs.data.log import Log
+from epahrs.data import readers
+from epahrs.evaluation import metrics
+from epahrs.data.perturb import ATTACH_MARGIN, ATTACH_RAMP, DIPOLE_DISTANCE, MAGNETIC_CASES, perturb, perturbation_cases
 from epahrs.evaluation.methods import make_ours
-from epahrs.evaluation.simulator import Noise, simulate
+from epahrs.data.simulator import Noise, simulate
 from epahrs.symbolic import quaternion as quat
-from epahrs.toolkit.logs import run_started
+from epahrs.engines.runs import run_started
 from test_batch import PerSample
 from test_cli import run_cli, synthetic_trial
 from test_rosbag import write_imu_bag
@@ -123,7 +125,7 @@ def test_perturbations_of_a_trial():
     """``--perturb``: no magnetometer, every M-th sample, a hard-iron offset of FRAC of
     the median field norm in a direction fixed by the trial's name."""
     rng = np.random.default_rng(0)
-    log = data.Log("02_trial", np.arange(100) * 0.01, rng.normal(size=(100, 3)), rng.normal(size=(100, 3)) + 9,
+    log = Log("02_trial", np.arange(100) * 0.01, rng.normal(size=(100, 3)), rng.normal(size=(100, 3)) + 9,
                    rng.normal(size=(100, 3)) + [20, 0, -40])
     assert np.isnan(perturb(log, "nomag").mag).all()
     every = perturb(log, "magrate:10").mag
@@ -133,7 +135,7 @@ def test_perturbations_of_a_trial():
     norm = np.median(np.linalg.norm(log.mag, axis=1))
     assert np.allclose(offset, offset[0]) and np.linalg.norm(offset[0]) == pytest.approx(0.5 * norm, rel=1e-12)
     assert np.array_equal(perturb(log, "hardiron:0.5").mag, perturb(log, "hardiron:0.5").mag)
-    other = perturb(data.Log("07_other", log.t, log.gyr, log.acc, log.mag), "hardiron:0.5").mag - log.mag
+    other = perturb(Log("07_other", log.t, log.gyr, log.acc, log.mag), "hardiron:0.5").mag - log.mag
     assert not np.allclose(other[0], offset[0])
     for bad in ("nomag:2", "magrate:0", "magrate:x", "hardiron:-1", "hardiron:nan", "softiron:1"):
         with pytest.raises(ValueError, match="--perturb"):
@@ -144,7 +146,7 @@ def test_a_csv_without_magnetometer_columns_runs_as_6d(tmp_path):
     """A CSV with only t, gyro and accelerometer runs with no flag, as 6D; ``--no-mag``
     on a full log gives the same estimates."""
     synthetic_trial(tmp_path / "trial.hdf5")
-    log = data.read_broad(str(tmp_path / "trial.hdf5"))
+    log = readers.read_broad(str(tmp_path / "trial.hdf5"))
     names = ["t"] + [f"{s}_{a}" for s in ("gyr", "acc") for a in "xyz"]
     np.savetxt(tmp_path / "imu.csv", np.column_stack([log.t, log.gyr, log.acc]), delimiter=",",
                header=",".join(names), comments="")
@@ -195,7 +197,7 @@ def _moving_log(n=400, seed=4):
     mag = np.array([quat.rotate_to_body(qi, [0.0, 20.0, -40.0]) for qi in q])
     movement = np.zeros(n, bool)
     movement[100:300] = True
-    return data.Log("16_trial", np.arange(n) * 0.05, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) + 9, mag,
+    return Log("16_trial", np.arange(n) * 0.05, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) + 9, mag,
                     q, movement, pos=pos)
 
 
@@ -211,7 +213,7 @@ def test_the_dipole_is_the_gradient_of_its_potential():
     moment /= np.linalg.norm(moment)
     azimuth = rng.uniform(0, 2 * np.pi)
     centre = log.pos[log.movement].mean(axis=0)
-    where = centre + data.DIPOLE_DISTANCE * np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+    where = centre + DIPOLE_DISTANCE * np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
 
     def potential(p):
         r = p - where
@@ -236,11 +238,11 @@ def test_an_attached_magnet_is_a_field_fixed_in_the_body_from_before_to_after_th
     outside; joined with ``+`` to a dipole, the two fields add."""
     log = _moving_log()
     added = perturb(log, "attach:0.5").mag - log.mag
-    on = (log.t >= log.t[100] - data.ATTACH_MARGIN + data.ATTACH_RAMP) & (log.t <= log.t[299] + data.ATTACH_MARGIN)
+    on = (log.t >= log.t[100] - ATTACH_MARGIN + ATTACH_RAMP) & (log.t <= log.t[299] + ATTACH_MARGIN)
     level = 0.5 * np.median(np.linalg.norm(log.mag, axis=1))
     assert np.allclose(added[on], added[on][0], rtol=0, atol=1e-12)
     assert np.linalg.norm(added[on][0]) == pytest.approx(level, rel=1e-12)
-    off = (log.t <= log.t[100] - data.ATTACH_MARGIN) | (log.t >= log.t[299] + data.ATTACH_MARGIN + data.ATTACH_RAMP)
+    off = (log.t <= log.t[100] - ATTACH_MARGIN) | (log.t >= log.t[299] + ATTACH_MARGIN + ATTACH_RAMP)
     assert off.any() and not np.any(added[off])
     both = perturb(log, "dipole:1+attach:0.5").mag
     assert np.allclose(both - log.mag, (perturb(log, "dipole:1").mag - log.mag) + added, rtol=0, atol=1e-12)
@@ -248,5 +250,5 @@ def test_an_attached_magnet_is_a_field_fixed_in_the_body_from_before_to_after_th
         with pytest.raises(ValueError, match="--perturb"):
             perturb(log, bad)
     with pytest.raises(ValueError, match="opt_pos"):
-        perturb(data.Log("x", log.t, log.gyr, log.acc, log.mag, log.q_ref, log.movement), "dipole:1")
-    assert data.perturbation_cases("magnetic,hardiron:0.5") == list(data.MAGNETIC_CASES) + ["hardiron:0.5"]
+        perturb(Log("x", log.t, log.gyr, log.acc, log.mag, log.q_ref, log.movement), "dipole:1")
+    assert perturbation_cases("magnetic,hardiron:0.5") == list(MAGNETIC_CASES) + ["hardiron:0.5"]

@@ -1,4 +1,4 @@
-"""The smoother (``toolkit.smoother``, DESIGN §14): its Gauss-Newton solution against
+"""The smoother (``engines.smoother``, DESIGN §14): its Gauss-Newton solution against
 IPOPT on the same whole-log problem, for the built-in model and for a toolkit model
 file with a robust loss (no declaration of its own); and on the simulator, with known
 truth, it beats the filter."""
@@ -13,13 +13,13 @@ import pytest
 from epahrs import Estimator
 from epahrs.config import preset
 from epahrs.evaluation import metrics
-from epahrs.evaluation.simulator import Noise, simulate
+from epahrs.data.simulator import Noise, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
-from epahrs.toolkit.estimator import forward_pass, smooth_started
-from epahrs.toolkit.logs import make_estimator, run_started
+from epahrs.engines.estimator import forward_pass, smooth_started
+from epahrs.engines.runs import make_estimator, run_started
 from epahrs.toolkit.model import ModelError
-from epahrs.toolkit.smoother import (Smoother, extended, extended_problem, ipopt_reference, smooth_pass,
+from epahrs.engines.smoother import (Smoother, extended, extended_problem, ipopt_reference, smooth_pass,
                                      tridiagonal_solve)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -16,10 +16,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from epahrs.codegen.loader import c_compiler_available
-from epahrs.toolkit import Cauchy, Huber, Loss, Model, ModelError, ModelEstimator, at_sample, rotate_to_body, time_weight
-from epahrs.toolkit.codegen import sources
-from epahrs.toolkit.compare import compare_model, runs
+from epahrs.codegen.build import c_compiler_available
+from epahrs.toolkit import (Cauchy, Huber, Loss, Model, ModelError, at_sample, rotate_to_body,
+                            time_weight)
+from epahrs.codegen.generate import sources
+from epahrs.evaluation.compare import compare_model, runs
 from epahrs.toolkit.files import load_model
 from reference import problem
 from reference.dynamics import nominal_problem_function, runtime_vector
@@ -93,7 +94,7 @@ def test_model_outside_the_package_end_to_end(tmp_path):
     assert np.abs(res["c_double"] - res["python"]).max() <= 1e-10
     assert metrics.error_angles(res["python"][:, q], res["ipopt"][:, q])[0].max() <= 0.01
     # The estimate converges from the scenario's 90° start toward the truth.
-    from epahrs.evaluation import scenarios
+    from epahrs.data import scenarios
 
     truth = scenarios.scenario("paper-sim").recording.q[1:301]
     err = metrics.error_angles(res["c_double"][:, q], truth)[0]
@@ -292,7 +293,7 @@ def test_a_term_added_in_one_place_reaches_every_engine():
 def test_c_getters_and_errors_match_python():
     """One getter per block, the status codes of bad input, and the parameters' ranges
     in C as in Python."""
-    from epahrs.toolkit.loader import CModel
+    from epahrs.engines.clib import CModel
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
     c, py = CModel(model, "double"), ModelEstimator(model, "embedded")
@@ -383,7 +384,7 @@ def test_model_c_refuses_bad_input_and_keeps_its_state(real):
     """Seeded garbage (NaN, inf, zero, huge) into a model's C: every refusal has the
     status the inputs call for and leaves the state bit for bit; every accepted update
     leaves a finite state with a unit quaternion."""
-    from epahrs.toolkit.loader import CModel
+    from epahrs.engines.clib import CModel
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "cauchy_magnetometer.py") + ":model")
     c = CModel(model, real)
@@ -452,7 +453,7 @@ def test_model_batch_log_is_the_per_sample_rule(real):
     ``update`` calls with the same rule: equal bit for bit, a refused sample bridged by
     the gyro (``propagate``), one without a gyro skipped, and the next ``dt`` from the
     last accepted one."""
-    from epahrs.toolkit.loader import CModel
+    from epahrs.engines.clib import CModel
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "huber_accelerometer.py") + ":model")
     rng = np.random.default_rng(2)
@@ -554,7 +555,7 @@ def test_compare_a_model_on_the_users_own_log(tmp_path):
     """`compare --model M --input LOG`: the C and the Python run against IPOPT on a CSV
     log of the user's (a slow turn with noise, one sample with a NaN gyro that every
     engine skips alike), the figures as on a scenario."""
-    from epahrs.evaluation.simulator import simulate
+    from epahrs.data.simulator import simulate
 
     rec = simulate(lambda t: np.array([0.2, -0.1, 0.3 * np.sin(t)]), lambda t: np.zeros(3), 4.0, 100.0,
                    frame="ENU", seed=5)
@@ -685,7 +686,7 @@ def test_two_models_link_into_one_program(tmp_path):
 def test_cmake_builds_a_model_library(single, tmp_path):
     """A model's library has the CMakeLists.txt a firmware project would
     add_subdirectory(), with its own names (``BIAS_STATE_FLOAT``, ``libbias_state.a``)."""
-    from epahrs.toolkit.codegen import generate
+    from epahrs.codegen.generate import generate
 
     model = load_model(os.path.join(os.path.dirname(__file__), "..", "examples", "bias_state.py") + ":model")
     src = tmp_path / "src"

@@ -6,7 +6,8 @@ import control as ct
 import numpy as np
 import pytest
 
-from epahrs.codegen.loader import CTorqueEstimator, build_torque
+from epahrs.engines.clib import CTorqueEstimator
+from epahrs.codegen.build import build_torque
 from epahrs.evaluation.torque import evaluate, run_control, run_symbolic, simulate
 from epahrs.symbolic.torque import ColumnModel, balanced_realization, default_estimator, design
 

@@ -1,10 +1,10 @@
 """The embedded sample sequence of a library's bare-metal example
 (``examples/cortex-m/samples.h``: the first samples of ``paper-sim``); the example's
-other files are templates of ``toolkit.codegen``."""
+other files are templates of ``codegen.generate``."""
 
 from __future__ import annotations
 
-from ..evaluation import scenarios
+from ..data import scenarios
 
 EXAMPLE_SAMPLES = 101
 

@@ -7,7 +7,7 @@ import os
 import string
 
 from ..symbolic.torque import default_estimator, step_function
-from .generate import write_tree
+from .text import write_tree
 from .kernels import c_sources
 
 TEMPLATES = os.path.join(os.path.dirname(__file__), "templates")
@@ -40,7 +40,7 @@ def torque_sources():
 
 def generate_torque(out_dir):
     """Write the torque estimator's library into ``out_dir`` (as
-    :func:`~epahrs.codegen.generate.write_tree`); returns the paths."""
+    :func:`~epahrs.codegen.text.write_tree`); returns the paths."""
     files = torque_sources()
     write_tree(out_dir, files)
     return sorted(files)

@@ -11,9 +11,11 @@ from ..checks import reading
 from ..config import preset
 from ..symbolic import initial
 from ..models.default import model_of, params_of
-from ..toolkit.logs import run_log, run_started, smooth_log
-from . import acceleration, data, metrics
-from .data import group_of
+from ..engines.runs import run_log, run_started, smooth_log
+from ..data import readers
+from ..data.perturb import perturb
+from ..data.readers import group_of
+from . import acceleration, metrics
 from .methods import ekf_run, make_ours
 from .peers import PEERS, run_peer
 
@@ -21,7 +23,7 @@ OURS = ("epahrs", "epahrs-paper")
 EKFS = ("mekf", "aekf")
 ESTIMATORS = OURS + EKFS + PEERS
 #: The acausal estimates (``epahrs bench --smooth``): epahrs's smoother
-#: (``toolkit.smoother``) and VQF's ``offlineVQF``.
+#: (``engines.smoother``) and VQF's ``offlineVQF``.
 SMOOTHERS = ("epahrs-smooth", "vqf-offline")
 KNOWN = ESTIMATORS + SMOOTHERS
 GROUPS = ("all", "undisturbed", "disturbed")
@@ -43,7 +45,7 @@ def config_for(name, log, changes=None):
 def run_ours(log, config, engine="c", real="double", progress=None, signals=("bias",)):
     """The built-in model with the parameters of ``config`` (``methods.make_ours``) on
     ``log``: started on sample 0, then the rule of ``epahrs run``
-    (``toolkit.logs.run_started``). Returns ``(x (N, 7), {signal: rows}, outcome)``."""
+    (``engines.runs.run_started``). Returns ``(x (N, 7), {signal: rows}, outcome)``."""
     est = make_ours(config, engine, real).init(acc=log.acc[0], mag=reading(log.mag[0]))
     return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
 
@@ -71,7 +73,7 @@ def estimate(name, log, engine="c", real="double", changes=None):
 
 
 def model_quaternions(model, log, engine="c", real="double", params=None):
-    """Quaternions (N, 4) of a toolkit model on ``log`` (``toolkit.logs.run_log``)."""
+    """Quaternions (N, 4) of a toolkit model on ``log`` (``engines.runs.run_log``)."""
     return run_log(model, log, engine, real, params)[0][:, model.slices()[model.quaternion_block.name]]
 
 
@@ -88,8 +90,8 @@ def score(log, q):
 def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None, resample=1, models=(),
           model_params=None, changes=None, perturbation=None):
     """``{"trials": {TRIAL: {EST: FIGURES}}, "groups": {...}, "seconds": {EST: s}}``;
-    each log first taken at ``1/resample`` of its rate (:func:`data.resample`), then
-    perturbed (``perturbation``: :func:`data.perturb`);
+    each log first taken at ``1/resample`` of its rate (:func:`~epahrs.data.readers.resample`), then
+    perturbed (``perturbation``: :func:`~epahrs.data.perturb.perturb`);
     ``models``: toolkit models run beside the estimators, each under its name (``NAME
     (model)`` where an estimator has that name: the built-in model file is
     ``epahrs``), with ``model_params[name]`` over its defaults; ``changes``: fields of
@@ -101,7 +103,7 @@ def bench(logs, estimators=ESTIMATORS, engine="c", real="double", progress=None,
     by_name = {(f"{m.name} (model)" if m.name in estimators else m.name): m for m in models}
     model_params = {label: model_params.get(m.name) for label, m in by_name.items()}
     estimators = list(estimators) + list(by_name)
-    logs = [data.perturb(data.resample(log, resample), perturbation) for log in logs]
+    logs = [perturb(readers.resample(log, resample), perturbation) for log in logs]
     gaps = any(np.isnan(log.mag).any() for log in logs)
     skipped = {name: "needs a magnetometer at every sample" for name in estimators if gaps and name in EKFS}
     estimators = [name for name in estimators if name not in skipped]
@@ -178,7 +180,7 @@ def acceleration_bench(logs, estimators=("epahrs",) + PEERS, engine="c", real="d
     block ``acceleration``, in N) and ``NAME C(q)f+g`` the one each estimator's attitude
     implies, ``reference C(q)f+g`` the optical attitude's; ``truth`` the truth's own
     RMS. ``{"trials": {TRIAL: {ROW: m/s²}}, "mean": {ROW: m/s²}}``."""
-    logs = [data.resample(log, resample) for log in logs if log.pos is not None]
+    logs = [readers.resample(log, resample) for log in logs if log.pos is not None]
     if not logs:
         raise ValueError("no trial has reference positions (opt_pos) to score the acceleration against")
     out = {"trials": {}, "resample": resample, "engine": engine, "real": real,

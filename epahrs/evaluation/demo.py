@@ -10,11 +10,12 @@ import numpy as np
 from tqdm import tqdm
 
 from ..config import preset
-from ..codegen.loader import c_compiler_available
+from ..codegen.build import c_compiler_available
 from ..symbolic.sensors import G0
-from . import metrics, plots, scenarios
+from . import metrics, plots
+from ..data import scenarios
 from .methods import run_c, run_ekf, run_epahrs
-from .simulator import Noise
+from ..data.simulator import Noise
 
 #: (label, preset, solver) of the project's estimator; the EKFs are added by name.
 EPAHRS_METHODS = (

@@ -8,12 +8,12 @@ import math
 import numpy as np
 
 from ..config import preset
-from ..estimator import Estimator
+from ..engines.builtin import Estimator
 from ..models.default import model as builtin
 from ..models.default import model_of, params_of
 from ..symbolic.baselines import aekf_function, mekf_function
-from ..toolkit.loader import build, default_source_dir
-from ..toolkit.logs import make_estimator
+from ..codegen.build import build, default_source_dir
+from ..engines.runs import make_estimator
 
 
 @dataclasses.dataclass
@@ -54,7 +54,7 @@ def run_epahrs(scn, config="scenarios", solver="ipopt", progress=None, **kwargs)
 
 def make_ours(config, engine="c", real="double", lib=None):
     """The built-in model (``epahrs/models/default.py``) with the parameters of
-    ``config`` (a :class:`~epahrs.config.Config`) as ``toolkit.logs.make_estimator``
+    ``config`` (a :class:`~epahrs.config.Config`) as ``engines.runs.make_estimator``
     makes it (the ``paper`` preset: its ``paper_model``); the C engine is the library of
     ``generated_c/`` (compiled unless ``lib`` is a library built from it), the paper
     model's generated into the cache."""

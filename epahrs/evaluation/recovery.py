@@ -2,7 +2,7 @@
 
 The scenario runs twice from the true attitude: clean, and with a burst of bad samples
 (0.5 s from t = 40 s, the rotation going on underneath). Each sample goes through the
-batch rule of ``epahrs run`` (``toolkit.logs.run_started``): ``update``; if refused, ``propagate``
+batch rule of ``epahrs run`` (``engines.runs.run_started``): ``update``; if refused, ``propagate``
 (the gyro alone); if that is refused too, the sample is skipped (and the next accepted
 one gets the time since the last accepted one). Recovered: from then on the error against the truth, as
 a 1-s running RMS, is within :data:`WITHIN_DEG` of the clean run's; the figure is the
@@ -21,8 +21,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import preset
-from . import metrics, scenarios
-from ..toolkit.logs import run_started
+from . import metrics
+from ..data import scenarios
+from ..engines.runs import run_started
 from .methods import make_ours
 
 AT_S, BURST_S = 40.0, 0.5

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..config import preset
 from .bench import run_ours, score
-from .data import resample
+from ..data.readers import resample
 
 #: The resampling factors of the search (BROAD's 285.7 Hz down to 47.6 Hz).
 FACTORS = (1, 2, 3, 6)

@@ -293,7 +293,7 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True, velocity=
 
 model, _ = make()
 #: The ``paper`` preset's model: the acceleration jointly with the tilt (eq. 19 as the
-#: paper writes it). Its C is built apart from ``generated_c/`` (``toolkit.loader``).
+#: paper writes it). Its C is built apart from ``generated_c/`` (``codegen.build``).
 paper_model, _ = make("epahrs_paper", joint=True)
 #: The built-in without the magnetometer's online calibration, for a firmware whose
 #: budget is tighter than the calibration's cost (``docs/performance.md``): ``epahrs

@@ -263,7 +263,7 @@ class Model:
         self.derived.clear()
 
     def smoothing(self, values, final=(), restart=(), model=None):
-        """Parameters the smoother (``toolkit.smoother``) takes over the filter's, as
+        """Parameters the smoother (``engines.smoother``) takes over the filter's, as
         ``{name: value}``: for a signal that carries the filter's own estimate (the
         built-in's accelerometer low-passed in N with the filter's attitude), held by the
         smoother it would hold the filter's error. ``final``: signals the smoother holds
@@ -274,7 +274,7 @@ class Model:
         fit of the offset: that pass moves the offset and re-aligns the heading as it
         re-reads the first sample, where the first started from the uncalibrated
         reading); the smoother starts from that pass
-        (``toolkit.estimator.forward_pass``). ``model``: a function of no arguments
+        (``engines.estimator.forward_pass``). ``model``: a function of no arguments
         that makes the model the smoother solves last, this one with blocks after its
         own (their predictions, terms and parameters), the same signals: states a
         filter would not pay for, only the whole log determines (the built-in's

@@ -82,7 +82,7 @@ typedef struct {
     epahrs_real x[EPAHRS_NX]; /* the estimate: q (4), acceleration (3) */
     epahrs_real s[50];         /* the signals: time (1), acc_n (3), gyr_lp (3), acc_lp (3), rest_t (1), head_w (1), bias (3), mag_norm (1), mag_dip (1), mag_fit_t (1), mag_fit_mu (3), mag_fit_cov (6), mag_fit_nu (1), mag_fit_d (3), mag_fit_e (1), mag_first (6), mag_held (4), mag_miss_t (1), mag_offset (3), mag_cal_state (1), acc_free (3) */
     epahrs_real h[3];         /* unit reference magnetic field in N */
-    epahrs_real c[29];         /* what depends only on dt, h and the config: 29 values (epahrs.toolkit.staging) */
+    epahrs_real c[29];         /* what depends only on dt, h and the config: 29 values (epahrs.codegen.staging) */
     epahrs_real c_dt;         /* the dt they were computed for (0: none yet) */
     int iterations;           /* Gauss-Newton steps of the last update */
     unsigned long samples;    /* updates done since init */

@@ -1,29 +1,23 @@
-"""Build generated C with the system compiler and load it back into Python.
+"""Generated C built into shared libraries with the system compiler.
 
-What every ctypes driver shares (:class:`CApi`, the compiler, the cache, a checkout's
-folders), the torque estimator's library (``generated_torque/``) and driver
-(:class:`CTorqueEstimator`), and :func:`external_kernel`,
-a generated kernel loaded as a CasADi Function (``casadi.external``) to compare it
-output by output with its source. A model's library (the built-in's ``generated_c/``
-included) is driven by ``toolkit.loader.CModel``.
+The compiler and the warning flags of every build, the per-user cache (sources and
+libraries named by their content's hash, so each is built once), a checkout's
+committed folders (``generated_c/``, ``generated_torque/``), and the libraries: a
+model's (its generated C and the batch entry ``batch.c``), the torque estimator's, and
+the kernels alone for ``casadi.external``. ``engines.clib`` loads them.
 """
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 
-import casadi as ca
-import numpy as np
+from .generate import generate, sources
+from .text import c_prefixed
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
-STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite (or over range, in propagate)",
-          -3: "accelerometer sample not finite or zero", -4: "magnetometer sample not finite or zero",
-          -5: "dt not finite, <= 0, or so long the gyro turns more than 2 pi", -6: "non-finite or invalid result",
-          -7: "config field out of range"}
 
 
 def run_tool(cmd, **kw):
@@ -103,7 +97,7 @@ def cached_source(stem, text):
     return path
 
 
-def _compile(files, flags, tag, build_dir, headers=()):
+def compile_library(files, flags, tag, build_dir, headers=()):
     """Compile ``files`` into a shared library named by the sources' hash (cached)."""
     digest = hashlib.sha256(" ".join(flags).encode())
     for path in [*files, *headers]:
@@ -132,7 +126,7 @@ def build_torque(real="double", source_dir=None, build_dir=None):
     flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
     if real == "float":
         flags += ["-DEPAHRS_FLOAT", "-Wdouble-promotion"]
-    return _compile(files, flags, f"epahrs_torque_{real}", build_dir,
+    return compile_library(files, flags, f"epahrs_torque_{real}", build_dir,
                     headers=[os.path.join(src, "include", "epahrs_torque.h")])
 
 
@@ -140,80 +134,52 @@ def build_kernels_for_casadi(source_dir, build_dir=None):
     """The double kernels of the library in ``source_dir`` (``generated_c/``) alone, with
     ``casadi_int`` as CasADi's own ``long long``, so that ``casadi.external`` can load
     them (same arithmetic as the product build)."""
-    return _compile([os.path.join(source_dir, "src", "epahrs_kernels_double.c")],
+    return compile_library([os.path.join(source_dir, "src", "epahrs_kernels_double.c")],
                     ["-O2", "-Dcasadi_int=long long"], "epahrs_kernels_casadi", build_dir)
 
 
-def external_kernel(name, lib):
-    """A generated double kernel as a CasADi Function (``lib`` from
-    :func:`build_kernels_for_casadi`)."""
-    return ca.external(name, lib)
+def default_source_dir():
+    """The built-in model's library: the committed ``generated_c/`` next to the package
+    in a checkout, else the one generated from the installed package into the cache
+    (once per version of the package's files)."""
+    here = checkout_folder("generated_c")
+    if here:
+        return here
+    out = os.path.join(cache_dir(), f"generated_c_{package_digest()}")
+    if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
+        from ..models.default import model  # the model and its generator, only when it runs
+
+        generate(model, out)
+    return out
 
 
-class CApi:
-    """What the ctypes drivers of a generated library share (``lib``, ``state``,
-    ``c_config``, ``c_real`` and ``samples`` theirs): vectors in the build's precision,
-    a status code as a ``ValueError`` naming it, ``PREFIX_update`` (``PREFIX_update_imu``),
-    ``PREFIX_propagate``; ``prefix`` the library's C names' (``codegen.generate.c_prefixed``)."""
-
-    prefix = "epahrs"
-
-    def _fn(self, name):
-        """The library's function ``PREFIX_name``."""
-        return getattr(self.lib, f"{self.prefix}_{name}")
-
-    def _vec(self, v, n):
-        """``v`` as a C array of ``n`` reals; ``None`` as ``NULL``."""
-        return None if v is None else (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
-
-    def _check(self, status, what):
-        if status != 0:
-            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
-
-    def update(self, gyr, acc, mag, dt):
-        """``PREFIX_update``; ``mag`` None: ``PREFIX_update_imu``, the same estimate."""
-        if mag is None:
-            status = self._fn("update_imu")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
-                                            self.c_real(dt))
-        else:
-            status = self._fn("update")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
-                                        self._vec(mag, 3), self.c_real(dt))
-        self._check(status, f"sample {self.samples}")
-        self.samples += 1
-        return self.estimate
-
-    def propagate(self, gyr, dt):
-        """``PREFIX_propagate``: the sample bridged by the gyro alone."""
-        status = self._fn("propagate")(self.state, self.c_config, self._vec(gyr, 3), self.c_real(dt))
-        self._check(status, f"sample {self.samples}")
-        self.samples += 1
-        return self.estimate
+def source_dir(model):
+    """The model's C library (without the bare-metal example) generated into the
+    cache, once per content."""
+    files = sources(model, examples=False)
+    digest = hashlib.sha256("".join(k + v for k, v in sorted(files.items())).encode()).hexdigest()[:16]
+    out = os.path.join(cache_dir(), f"model_{model.name}_{digest}")
+    if not os.path.isfile(os.path.join(out, "include", f"{model.name}.h")):
+        generate(model, out, examples=False)
+    return out
 
 
-class CTorqueEstimator:
-    """The generated torque estimator (``epahrs_torque_*``) through ctypes."""
+#: The batch entry point compiled beside a model's generated C (not part of it).
+BATCH_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch.c")
 
-    def __init__(self, real="double", lib=None, order=None):
-        from ..symbolic.torque import default_estimator
 
-        self.order = order or default_estimator().order
-        r = ctypes.c_double if real == "double" else ctypes.c_float
-        self.c_real = r
-
-        class State_(ctypes.Structure):
-            _fields_ = [("s", r * self.order)]
-
-        self.lib = ctypes.CDLL(lib or build_torque(real))
-        self.lib.epahrs_torque_init.argtypes = [ctypes.POINTER(State_)]
-        self.lib.epahrs_torque_init.restype = None
-        self.lib.epahrs_torque_step.argtypes = [ctypes.POINTER(State_), r, r]
-        self.lib.epahrs_torque_step.restype = r
-        self.state = State_()
-        self.lib.epahrs_torque_init(self.state)
-
-    def step(self, gamma_lz, gamma_mot):
-        return float(self.lib.epahrs_torque_step(self.state, self.c_real(gamma_lz), self.c_real(gamma_mot)))
-
-    def run(self, gamma_lz, gamma_mot):
-        self.lib.epahrs_torque_init(self.state)
-        return np.array([self.step(a, b) for a, b in zip(gamma_lz, gamma_mot)])
+def build(model, real="double", src=None):
+    """Compile the model's C library (``real``: double or float; ``src`` a folder it
+    was generated into, else the cache's) and the batch entry point (``batch.c`` with
+    the model's C names, written into the cache, never into ``src``) into a shared
+    library with the project's warning flags; returns its path (cached)."""
+    src = src or source_dir(model)
+    name = model.name
+    with open(BATCH_SOURCE) as fh:
+        text = c_prefixed(fh.read(), name)
+    batch = cached_source(f"{name}_batch", text)
+    files = [os.path.join(src, "src", f"{name}.c"), os.path.join(src, "src", f"{name}_kernels_{real}.c"), batch]
+    flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
+    if real == "float":
+        flags += [f"-D{name.upper()}_FLOAT", "-Wdouble-promotion"]
+    return compile_library(files, flags, f"model_{name}_{real}", None, headers=[os.path.join(src, "include", f"{name}.h")])

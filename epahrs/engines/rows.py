@@ -1,9 +1,9 @@
 """A CasADi Function evaluated over many rows in compiled C: the smoother's passes over
-a whole log (``toolkit.smoother``), a million samples in seconds where CasADi's
+a whole log (``engines.smoother``), a million samples in seconds where CasADi's
 ``map`` from Python spends most of its time converting arrays.
 
 The Function's C (``casadi.CodeGenerator``) and a loop over the rows are compiled into
-a shared library (cached by content, as the model libraries are: ``codegen.loader``);
+a shared library (cached by content, as the model libraries are: ``codegen.build``);
 each input is an (N, size) array, or one row for every sample (stride 0).
 """
 
@@ -14,7 +14,7 @@ import ctypes
 import casadi as ca
 import numpy as np
 
-from ..codegen.loader import _compile, cached_source
+from ..codegen.build import cached_source, compile_library
 
 _LOOP = """
 int {name}_rows(long n, const casadi_real **in, const long *in_stride, casadi_real **out, const long *out_stride,
@@ -55,7 +55,7 @@ class Rows:
         text = gen.dump() + _LOOP.format(name=name, sz_arg=max(fn.sz_arg(), 1), sz_res=max(fn.sz_res(), 1),
                                          n_in=fn.n_in(), n_out=fn.n_out())
         path = cached_source(f"{name}_rows", text)
-        self._lib = ctypes.CDLL(_compile([path], ["-O2", "-w"], f"{name}_rows", None))
+        self._lib = ctypes.CDLL(compile_library([path], ["-O2", "-w"], f"{name}_rows", None))
         self._fn = getattr(self._lib, f"{name}_rows")
         self._fn.restype = ctypes.c_int
         self._iw = np.zeros(max(fn.sz_iw(), 1), dtype=np.int64)

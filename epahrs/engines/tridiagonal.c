@@ -1,4 +1,4 @@
-/* The smoother's normal equations (toolkit/smoother.py): a symmetric positive definite
+/* The smoother's normal equations (engines/smoother.py): a symmetric positive definite
  * block-tridiagonal system H d = b of N blocks of size n, solved in place by its block
  * Cholesky factorisation H = L L^T, L block lower bidiagonal, O(N n^3).
  *

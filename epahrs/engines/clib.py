@@ -1,73 +1,108 @@
-"""A model's generated C, compiled and driven through ctypes.
+"""The generated C, compiled and driven through ctypes: a model's library
+(:class:`CModel`, the built-in's ``generated_c/`` included), the torque estimator's
+(:class:`CTorqueEstimator`), what their drivers share (:class:`CApi`), and
+:func:`external_kernel`, a generated kernel loaded as a CasADi Function
+(``casadi.external``) to compare it output by output with its source.
 
 The structs and signatures come from the model's declaration (its parameters, its
-blocks): the same that ``toolkit.codegen`` writes into ``NAME.h``.
+blocks): the same that ``codegen.generate`` writes into ``NAME.h``; the libraries are
+built by ``codegen.build``.
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 
+import casadi as ca
 import numpy as np
 
-from ..codegen.generate import c_prefixed
-from ..codegen.loader import WARNINGS, CApi, _compile, cache_dir, cached_source, checkout_folder, package_digest
-from .codegen import generate, sources
+from ..codegen.build import build, build_torque
 from .estimator import run_updates
 
-
-def default_source_dir():
-    """The built-in model's library: the committed ``generated_c/`` next to the package
-    in a checkout, else the one generated from the installed package into the cache
-    (once per version of the package's files)."""
-    here = checkout_folder("generated_c")
-    if here:
-        return here
-    out = os.path.join(cache_dir(), f"generated_c_{package_digest()}")
-    if not os.path.isfile(os.path.join(out, "include", "epahrs.h")):
-        from ..models.default import model  # the model and its generator, only when it runs
-
-        generate(model, out)
-    return out
+STATUS = {0: "ok", -1: "NULL argument", -2: "gyro sample not finite (or over range, in propagate)",
+          -3: "accelerometer sample not finite or zero", -4: "magnetometer sample not finite or zero",
+          -5: "dt not finite, <= 0, or so long the gyro turns more than 2 pi", -6: "non-finite or invalid result",
+          -7: "config field out of range"}
 
 
-def source_dir(model):
-    """The model's C library (without the bare-metal example) generated into the
-    cache, once per content."""
-    files = sources(model, examples=False)
-    digest = hashlib.sha256("".join(k + v for k, v in sorted(files.items())).encode()).hexdigest()[:16]
-    out = os.path.join(cache_dir(), f"model_{model.name}_{digest}")
-    if not os.path.isfile(os.path.join(out, "include", f"{model.name}.h")):
-        generate(model, out, examples=False)
-    return out
+def external_kernel(name, lib):
+    """A generated double kernel as a CasADi Function (``lib`` from
+    :func:`build_kernels_for_casadi`)."""
+    return ca.external(name, lib)
 
 
-#: The batch entry point compiled beside a model's generated C (not part of it).
-BATCH_SOURCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "batch.c")
+class CApi:
+    """What the ctypes drivers of a generated library share (``lib``, ``state``,
+    ``c_config``, ``c_real`` and ``samples`` theirs): vectors in the build's precision,
+    a status code as a ``ValueError`` naming it, ``PREFIX_update`` (``PREFIX_update_imu``),
+    ``PREFIX_propagate``; ``prefix`` the library's C names' (``codegen.text.c_prefixed``)."""
+
+    prefix = "epahrs"
+
+    def _fn(self, name):
+        """The library's function ``PREFIX_name``."""
+        return getattr(self.lib, f"{self.prefix}_{name}")
+
+    def _vec(self, v, n):
+        """``v`` as a C array of ``n`` reals; ``None`` as ``NULL``."""
+        return None if v is None else (self.c_real * n)(*np.asarray(v, dtype=float).ravel()[:n])
+
+    def _check(self, status, what):
+        if status != 0:
+            raise ValueError(f"{what}: {STATUS.get(status, status)} (C status {status})")
+
+    def update(self, gyr, acc, mag, dt):
+        """``PREFIX_update``; ``mag`` None: ``PREFIX_update_imu``, the same estimate."""
+        if mag is None:
+            status = self._fn("update_imu")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                            self.c_real(dt))
+        else:
+            status = self._fn("update")(self.state, self.c_config, self._vec(gyr, 3), self._vec(acc, 3),
+                                        self._vec(mag, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
+
+    def propagate(self, gyr, dt):
+        """``PREFIX_propagate``: the sample bridged by the gyro alone."""
+        status = self._fn("propagate")(self.state, self.c_config, self._vec(gyr, 3), self.c_real(dt))
+        self._check(status, f"sample {self.samples}")
+        self.samples += 1
+        return self.estimate
 
 
-def build(model, real="double", src=None):
-    """Compile the model's C library (``real``: double or float; ``src`` a folder it
-    was generated into, else the cache's) and the batch entry point (``batch.c`` with
-    the model's C names, written into the cache, never into ``src``) into a shared
-    library with the project's warning flags; returns its path (cached)."""
-    src = src or source_dir(model)
-    name = model.name
-    with open(BATCH_SOURCE) as fh:
-        text = c_prefixed(fh.read(), name)
-    batch = cached_source(f"{name}_batch", text)
-    files = [os.path.join(src, "src", f"{name}.c"), os.path.join(src, "src", f"{name}_kernels_{real}.c"), batch]
-    flags = WARNINGS + ["-O2", "-I" + os.path.join(src, "include"), "-I" + os.path.join(src, "src")]
-    if real == "float":
-        flags += [f"-D{name.upper()}_FLOAT", "-Wdouble-promotion"]
-    return _compile(files, flags, f"model_{name}_{real}", None, headers=[os.path.join(src, "include", f"{name}.h")])
+class CTorqueEstimator:
+    """The generated torque estimator (``epahrs_torque_*``) through ctypes."""
+
+    def __init__(self, real="double", lib=None, order=None):
+        from ..symbolic.torque import default_estimator
+
+        self.order = order or default_estimator().order
+        r = ctypes.c_double if real == "double" else ctypes.c_float
+        self.c_real = r
+
+        class State_(ctypes.Structure):
+            _fields_ = [("s", r * self.order)]
+
+        self.lib = ctypes.CDLL(lib or build_torque(real))
+        self.lib.epahrs_torque_init.argtypes = [ctypes.POINTER(State_)]
+        self.lib.epahrs_torque_init.restype = None
+        self.lib.epahrs_torque_step.argtypes = [ctypes.POINTER(State_), r, r]
+        self.lib.epahrs_torque_step.restype = r
+        self.state = State_()
+        self.lib.epahrs_torque_init(self.state)
+
+    def step(self, gamma_lz, gamma_mot):
+        return float(self.lib.epahrs_torque_step(self.state, self.c_real(gamma_lz), self.c_real(gamma_mot)))
+
+    def run(self, gamma_lz, gamma_mot):
+        self.lib.epahrs_torque_init(self.state)
+        return np.array([self.step(a, b) for a, b in zip(gamma_lz, gamma_mot)])
 
 
 class CModel(CApi):
     """The model's generated C (``NAME_init``, ``NAME_update``, the getters) with the
-    methods of :class:`~epahrs.toolkit.ModelEstimator`; ``params``: ``{name: value}``
+    methods of :class:`~epahrs.engines.ModelEstimator`; ``params``: ``{name: value}``
     over the defaults."""
 
     def __init__(self, model, real="double", params=None, lib=None):
@@ -144,7 +179,7 @@ class CModel(CApi):
         return self
 
     def run(self, gyr, acc, mag, dt, progress=None):
-        """N updates (``dt`` a scalar or N values): a :class:`~epahrs.toolkit.estimator.Run`."""
+        """N updates (``dt`` a scalar or N values): a :class:`~epahrs.engines.estimator.Run`."""
         return run_updates(self, gyr, acc, mag, dt, progress)
 
     #: Samples per call of the batch entry point: the progress callback's step.

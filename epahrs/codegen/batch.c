@@ -1,5 +1,5 @@
 /* Batch entry point of a model's host library (compiled beside its generated C by
- * epahrs.toolkit.loader, not part of it): the rule of `epahrs run` over n samples with
+ * epahrs.codegen.build, not part of it): the rule of `epahrs run` over n samples with
  * times t (s, double), each through the same epahrs_update (epahrs_update_imu without a
  * magnetometer reading) / epahrs_propagate as the per-sample path, so the results are
  * the same bit for bit. A sample is updated; if that is refused, bridged by the gyro

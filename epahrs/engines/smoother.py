@@ -37,11 +37,11 @@ import os
 import casadi as ca
 import numpy as np
 
-from ..codegen.loader import _compile
+from ..codegen.build import compile_library
 from ..symbolic.problem import IPOPT_OPTIONS
-from .derive import SAMPLE, _depends
+from ..toolkit.derive import SAMPLE, _depends
 from .rows import Rows
-from .solvers import retract, tangent_size
+from ..toolkit.solvers import retract, tangent_size
 
 #: Samples per evaluation of the per-sample terms (a bound on the memory of one pass),
 #: for a tangent of 6 (the built-in's; a larger one takes fewer).
@@ -82,7 +82,7 @@ def smooth_pass(model, params, t, gyr, acc, mag, x, signals, h, outcome=None, to
     """The samples ``0 … N−1`` smoothed from a forward pass of the model's estimator
     with the runtime vector ``params``: its estimates ``x`` (N, nx), signals ``{name:
     (N, size)}`` (every signal), reference field ``h`` and ``outcome`` (the rule of
-    ``epahrs run``, ``toolkit.logs.run_started``); :meth:`Smoother.solve` from ``x``
+    ``epahrs run``, ``engines.runs.run_started``); :meth:`Smoother.solve` from ``x``
     (``progress(iteration, cost, largest step)``), or with ``window`` below ``N`` the
     moving horizon of :meth:`Smoother.solve_windows`. The whole log of a model with a
     smoothing model (``Model.smoothing``) is solved to :data:`START_TOL`, then again as
@@ -221,7 +221,7 @@ class Smoother:
         signals (N, ns; the model's ``final`` signals are written there, each its last
         row's, which leaves such an array as it is) and reference field ``h`` on the
         samples (a magnetometer row of three NaN: none), and ``outcome``
-        (``toolkit.logs.run_started``'s); returns the problem :meth:`solve` takes."""
+        (``engines.runs.run_started``'s); returns the problem :meth:`solve` takes."""
         mag = np.asarray(mag, dtype=float)
         mag_ok = (~np.all(np.isnan(mag), axis=1)).astype(float)
         mag = np.where(mag_ok[:, None] > 0, mag, 0.0)
@@ -340,7 +340,7 @@ class Smoother:
 
 @functools.lru_cache(maxsize=None)
 def _tridiagonal_library():
-    lib = ctypes.CDLL(_compile([TRIDIAGONAL_SOURCE], ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror"],
+    lib = ctypes.CDLL(compile_library([TRIDIAGONAL_SOURCE], ["-O2", "-std=c99", "-Wall", "-Wextra", "-Werror"],
                                "epahrs_tridiagonal", None))
     lib.tridiagonal_solve.restype = ctypes.c_long
     lib.tridiagonal_solve.argtypes = [ctypes.c_long, ctypes.c_int] + [ctypes.c_void_p] * 3

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .derive import SAMPLE, _depends, _stack, post_solve
+from ..toolkit.derive import SAMPLE, _depends, _stack, post_solve
 
 
 class Staged:

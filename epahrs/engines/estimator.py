@@ -21,7 +21,7 @@ import numpy as np
 
 from ..checks import check_dt, check_sample, check_vector, finite_with_unit, reading
 from ..symbolic.problem import IPOPT_OPTIONS, iterate
-from .derive import why_singular
+from ..toolkit.derive import why_singular
 from .smoother import smooth_pass
 
 SOLVERS = ("ipopt", "embedded")
@@ -92,7 +92,7 @@ def run_updates(est, gyr, acc, mag, dt, progress=None):
 
 def run_rule(est, t, gyr, acc, mag, progress=None, signals=()):
     """Samples 1… of a stream through a started estimator by the rule of ``epahrs run``
-    (``toolkit.logs.run_started``, which adds the outputs): updated, else bridged by
+    (``engines.runs.run_started``, which adds the outputs): updated, else bridged by
     the gyro, else skipped; in C where the estimator has it (``CModel.run_log``).
     Returns ``(x, {signal: (N, size)}, outcome)``."""
     if hasattr(est, "run_log"):
@@ -155,7 +155,7 @@ def forward_pass(est, t, gyr, acc, mag, restart=True):
 def smooth_started(est, t, gyr, acc, mag, series=(), progress=None, tol=1e-9, max_iter=20, window=None):
     """Samples 0… of a stream smoothed from a started estimator ``est`` (of any
     engine): :func:`forward_pass` (one pass with ``window``), then
-    ``toolkit.smoother.smooth_pass`` with ``est``'s parameters (``window``: the moving
+    ``engines.smoother.smooth_pass`` with ``est``'s parameters (``window``: the moving
     horizon of that many samples, ``Smoother.solve_windows``: a window sees no further
     than its lag). Returns ``(x, {name: (N, size)}, outcome, x_filter)``: the smoothed
     estimates (N, nx), every signal of the forward pass and the outputs of the smoothed
@@ -314,7 +314,7 @@ class ModelEstimator:
         return run_updates(self, gyr, acc, mag, dt, progress)
 
     def smooth(self, t, gyr, acc, mag, progress=None):
-        """The samples ``0 … N−1`` at times ``t`` smoothed (``toolkit.smoother``: the
+        """The samples ``0 … N−1`` at times ``t`` smoothed (``engines.smoother``: the
         whole log as one problem) from this started estimator, whose state is sample 0's
         (``init`` on it): a :class:`Run` of the smoothed estimates, the signals of the
         forward pass and the outputs of the smoothed estimates. ``mag`` rows of three NaN:

@@ -50,8 +50,8 @@ import time
 
 import numpy as np
 
-from .generate import api_prefix, c_prefixed
-from .loader import run_tool
+from ..codegen.text import api_prefix, c_prefixed
+from ..codegen.build import run_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 M0 = ["-mcpu=cortex-m0", "-mthumb"]
@@ -302,7 +302,7 @@ def state_bytes(gen, target="m4f"):
 
 def timing_rows(samples=None):
     """``(rows (N, 10), q0, h)``: ``paper-sim`` from the true attitude, as ``bench.c``."""
-    from ..evaluation import scenarios
+    from ..data import scenarios
 
     rec = scenarios.paper_sim().recording
     n = len(rec.t) if samples is None else samples
@@ -360,8 +360,9 @@ def angle_to_ipopt(model, broad_dir=None, progress=None):
     IPOPT run on both scenarios (scenarios preset, ``epahrs compare``) and, with
     ``broad_dir``, of the built-in model's on the BROAD trials (default preset; against
     the built-in Python estimator with IPOPT)."""
-    from ..evaluation import bench, data, metrics
-    from ..toolkit.compare import compare_model
+    from ..data.readers import broad_trials, read_broad
+    from . import bench, metrics
+    from .compare import compare_model
 
     out = {}
     for name in ("paper-sim", "paper-exp"):
@@ -369,8 +370,8 @@ def angle_to_ipopt(model, broad_dir=None, progress=None):
         if progress:
             progress(name)
     if broad_dir:
-        for path in data.broad_trials(broad_dir):
-            log = data.read_broad(path)
+        for path in broad_trials(broad_dir):
+            log = read_broad(path)
             cfg = bench.config_for("epahrs", log)
             ref = bench.run_ours(log, cfg, "ipopt")[0]
             ours = bench.run_ours(log, cfg, "c")[0]
@@ -385,7 +386,7 @@ def fresh_generated_c(model):
     """The library ``epahrs generate`` writes today for ``model`` (for the built-in one,
     ``generated_c/``), in a temporary folder removed afterwards (the measurements build
     into it)."""
-    from ..toolkit.codegen import generate
+    from ..codegen.generate import generate
 
     with tempfile.TemporaryDirectory(prefix="epahrs_perf_") as tmp:
         gen = os.path.join(tmp, "generated_c")
@@ -470,8 +471,8 @@ def batch_figures(samples=1_000_000, progress=None):
     import sys
 
     from ..config import preset
-    from ..evaluation.data import read_csv
-    from ..evaluation.methods import make_ours
+    from ..data.readers import read_csv
+    from .methods import make_ours
 
     out = {}
     with tempfile.TemporaryDirectory(prefix="epahrs_batch_") as tmp:

@@ -8,10 +8,11 @@ import dataclasses
 import numpy as np
 
 from ..config import preset
-from ..evaluation import metrics, scenarios
-from .estimator import ModelEstimator
-from .loader import CModel
-from .logs import run_log
+from . import metrics
+from ..data import scenarios
+from ..engines.estimator import ModelEstimator
+from ..engines.clib import CModel
+from ..engines.runs import run_log
 
 #: Worst attitude difference of the C to the IPOPT run, degrees.
 TOLERANCE_DEG = {"double": 0.01, "float": 0.05}
@@ -55,8 +56,8 @@ def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("
 
 def log_runs(model, log, samples=None, reals=("double", "float"), progress=None, params=None):
     """``{engine: (N, nx) estimates}`` as :func:`runs`, on ``log`` (a
-    :class:`~epahrs.evaluation.data.Log`) by the rule of ``epahrs run --model``
-    (``toolkit.logs.run_log``: started on sample 0, a refused sample bridged by
+    :class:`~epahrs.data.log.Log`) by the rule of ``epahrs run --model``
+    (``engines.runs.run_log``: started on sample 0, a refused sample bridged by
     the gyro, else skipped); its
     first ``samples + 1`` samples (all when ``None``)."""
     n = len(log) if samples is None else min(len(log), samples + 1)

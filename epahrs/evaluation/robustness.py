@@ -16,15 +16,15 @@ import re
 import shutil
 import tempfile
 
-from .generate import api_prefix
-from ..toolkit.loader import default_source_dir
-from .loader import compiler, run_tool
+from ..codegen.text import api_prefix
+from ..codegen.build import default_source_dir
+from ..codegen.build import compiler, run_tool
 
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
 WARN = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 
 
-def _compile(gen, harness, real, flags, out, cc=None):
+def compile_library(gen, harness, real, flags, out, cc=None):
     """Build ``harness`` (``fuzz`` or ``longrun``) of the library in ``gen`` (the
     built-in's or a model's: its C names' prefix read from its header); ``flags`` may
     name ``-DEPAHRS_...`` macros, given the library's prefix."""
@@ -52,7 +52,7 @@ def fuzz(executions=100_000, seed=1, real="double", gen=None, timeout=3600):
         raise ValueError(f"executions must be >= 1, got {executions}")
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_fuzz")
-        _compile(gen, "fuzz", real, SANITIZE + ["-DEPAHRS_FUZZ_MAIN"], exe)
+        compile_library(gen, "fuzz", real, SANITIZE + ["-DEPAHRS_FUZZ_MAIN"], exe)
         out = run_tool([exe, executions, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed, "driver": "seeded"}
 
@@ -64,7 +64,7 @@ def libfuzzer(seconds=600, real="double", gen=None, corpus=None):
         raise RuntimeError("libFuzzer needs clang")
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_fuzz")
-        _compile(gen, "fuzz", real, SANITIZE + ["-fsanitize=fuzzer"], exe, cc="clang")
+        compile_library(gen, "fuzz", real, SANITIZE + ["-fsanitize=fuzzer"], exe, cc="clang")
         corpus = corpus or os.path.join(tmp, "corpus")
         os.makedirs(corpus, exist_ok=True)
         res = run_tool([exe, f"-max_total_time={int(seconds)}", "-print_final_stats=1", corpus], timeout=seconds + 600)
@@ -82,7 +82,7 @@ def longrun(updates=10_000_000, real="float", seed=0, gen=None, timeout=7200):
         raise ValueError(f"updates must be >= 1, got {updates}")
     with tempfile.TemporaryDirectory() as tmp:
         exe = os.path.join(tmp, "epahrs_longrun")
-        _compile(gen, "longrun", real, ["-O2"], exe)
+        compile_library(gen, "longrun", real, ["-O2"], exe)
         out = run_tool([exe, updates, seed], timeout=timeout).stdout
     return {**_parse(out.strip().splitlines()[-1]), "real": real, "seed": seed}
 

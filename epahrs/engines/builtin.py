@@ -6,7 +6,7 @@
 >>> q = est.update(gyr, acc, mag, dt)[0:4]                    # doctest: +SKIP
 
 The built-in estimator is the model file ``epahrs/models/default.py``; this is its
-:class:`~epahrs.toolkit.ModelEstimator` (one update for every model, DESIGN §12), made
+:class:`~epahrs.engines.ModelEstimator` (one update for every model, DESIGN §12), made
 from a :class:`~epahrs.config.Config` or a preset name (the ``paper`` preset: its
 ``paper_model``, the acceleration jointly with the tilt). ``solver="embedded"`` runs the
 solver of the generated C (Gauss-Newton on the manifold until its estimated error is
@@ -16,12 +16,12 @@ reference).
 
 from __future__ import annotations
 
-from .checks import check_vector
-from .config import PRESETS, Config, preset
-from .models.default import model_of, params_of
-from .symbolic import initial
-from .toolkit import ModelEstimator
-from .toolkit.calibration import STATES
+from ..checks import check_vector
+from ..config import Config, PRESETS, preset
+from ..models.default import model_of, params_of
+from ..symbolic import initial
+from ..toolkit.calibration import STATES
+from .estimator import ModelEstimator
 
 
 class Estimator(ModelEstimator):
@@ -33,7 +33,7 @@ class Estimator(ModelEstimator):
         solver: ``"embedded"`` (the solver of the C code) or ``"ipopt"`` (reference).
         model: an ``epahrs.toolkit.Model`` of your own instead of the built-in one.
         params: ``{name: value}`` over the config's (or the model preset's) parameters.
-        check_embedded: see :class:`~epahrs.toolkit.ModelEstimator`.
+        check_embedded: see :class:`~epahrs.engines.ModelEstimator`.
     """
 
     def __init__(self, config="default", solver="embedded", model=None, params=None, check_embedded=False):
