@@ -39,6 +39,33 @@ def test_the_truth_is_the_positions_second_derivative():
         assert err <= bound, err
 
 
+def test_the_score_is_the_rms_of_a_known_error():
+    """``score_log`` on positions of known acceleration (0.5 and 0.25 Hz oscillations,
+    scored over 32 s, whole periods of both): the exact acceleration scores 1.7e-4 m/s²
+    (measured: the low-pass and the differences), the exact one plus a constant ``c``
+    scores ``|c|`` (measured 8.9e-9 relative), the exact one ``k`` samples late the
+    analytic ``√(Σ 2 A² sin²(ω k Δt / 2))`` (4.0e-5 relative), zero the truth's RMS."""
+    t = np.arange(int(40 * RATE)) / RATE
+    w1, w2 = 2 * math.pi * 0.5, 2 * math.pi * 0.25
+    a1, a2 = 0.3 * w1**2, 0.5 * w2**2
+    pos = np.column_stack([0.3 * np.sin(w1 * t), 0.5 * np.cos(w2 * t), 0.1 * t])
+
+    def exact(at):
+        return np.column_stack([-a1 * np.sin(w1 * at), -a2 * np.cos(w2 * at), 0 * at])
+
+    move = (t >= 4) & (t < 36)
+    log = Log("oscillation", t, np.zeros((len(t), 3)), np.zeros((len(t), 3)), np.ones((len(t), 3)), None, move, pos=pos)
+    c, k = np.array([0.3, -0.4, 1.2]), 10
+    tau = k / RATE
+    scored = acceleration.score_log(log, {"exact": exact(t), "offset": exact(t) + c, "late": exact(t - tau),
+                                          "zero": 0 * t[:, None] + np.zeros(3)})
+    late = math.sqrt(2 * a1**2 * math.sin(w1 * tau / 2) ** 2 + 2 * a2**2 * math.sin(w2 * tau / 2) ** 2)
+    assert scored["exact"] <= 3e-4, scored
+    assert abs(scored["offset"] - np.linalg.norm(c)) <= 1e-7 * np.linalg.norm(c), scored
+    assert abs(scored["late"] - late) <= 1e-4 * late, (scored, late)
+    assert abs(scored["zero"] - math.sqrt((a1**2 + a2**2) / 2)) <= 1e-3 and scored["zero"] == scored["truth_rms"]
+
+
 def test_the_acceleration_an_attitude_implies_is_an_identity():
     """``C(q)ᵀ f + g`` with the true attitude and a noise-free specific force ``f =
     C(q)(a − g)`` is ``a`` (to rounding), for random attitudes."""

@@ -1,8 +1,10 @@
 """The magnetometer's online hard-iron calibration (DESIGN §13, ``toolkit.calibration``):
-the sphere fit against numpy's least squares, and the built-in model on the simulator
-with a known offset."""
+the sphere fit against numpy's least squares, the built-in model on the simulator with a
+known offset, an attached magnet and a passed dipole, and on the whole BROAD trials, as
+recorded and with a known offset added."""
 
 import math
+import os
 
 import casadi as ca
 import numpy as np
@@ -41,8 +43,9 @@ def _turning(seconds=90.0, offset=OFFSET, still=False):
 
 def test_the_sphere_fit_is_the_least_squares_sphere():
     """The fit of the moments (ridge 1e-12 of the norm²) equals the least-squares
-    solution of ``|m|² = 2 mᵀo + c`` by numpy (measured 4.2e-12 of the norm), for readings
-    that span only part of the sphere."""
+    solution of ``|m|² = 2 mᵀo + c`` by numpy (measured 4.2e-12 of the norm, its ``b²`` 4.3e-12
+    relative), for readings that span only part of the sphere; the invariants of ``Σ``
+    against numpy's eigenvalues (measured 4.4e-16 relative)."""
     rng = np.random.default_rng(3)
     u = rng.normal(size=(500, 3)) * [1.0, 0.6, 0.2] + [0.3, 0.0, 0.9]
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -57,18 +60,18 @@ def test_the_sphere_fit_is_the_least_squares_sphere():
         ca.DM(mu), upper, float(y.mean()), ca.DM(d), ca.DM([1.0, 2.0, 3.0]), 1e-12 * b * b))
     eig = np.linalg.eigvalsh(cov)
     print(f"fit vs least squares: {np.abs(fit - theta[:3]).max() / b:.1e} of the norm")
-    assert np.abs(fit - theta[:3]).max() <= 1e-10 * b
-    assert float(b2[0]) == pytest.approx(theta[3] + theta[:3] @ theta[:3], rel=1e-9)
+    assert np.abs(fit - theta[:3]).max() <= 2e-11 * b
+    assert float(b2[0]) == pytest.approx(theta[3] + theta[:3] @ theta[:3], rel=2e-11)
     # The invariants the excitation is read from: tr Σ, tr adj Σ, det Σ.
     assert [float(trace[0]), float(minors[0]), float(det[0])] == pytest.approx(
-        [eig.sum(), eig[0] * eig[1] + eig[0] * eig[2] + eig[1] * eig[2], eig.prod()], rel=1e-12)
+        [eig.sum(), eig[0] * eig[1] + eig[0] * eig[2] + eig[1] * eig[2], eig.prod()], rel=1e-14)
     # The residual's variance from the moments, against numpy's residual of the same fit
     # (measured 2.4e-12 relative): what the physics test reads (DESIGN §13).
     e = float(np.mean((y - y.mean()) ** 2))
     spread = float(np.array(ca.DM(sphere_spread(e, ca.DM(d), upper, ca.DM(theta[:3])))).ravel()[0])
     residual = y - 2 * m @ theta[:3] - theta[3]
     print(f"spread vs numpy: {abs(spread / np.var(residual) - 1):.1e}")
-    assert spread == pytest.approx(np.var(residual), rel=1e-9)
+    assert spread == pytest.approx(np.var(residual), rel=2e-11)
     assert np.sqrt(spread) / (2 * b * b) == pytest.approx(0.2 / b, rel=0.1)  # the readings' noise, 0.2 of 48
 
 
@@ -183,3 +186,50 @@ def test_a_magnet_passed_by_moves_the_offset_little_and_is_left_behind():
     assert worst <= 0.17
     assert len(back) == 1 and back[0] <= 45.0 and not np.any(offset[log.t > back[0]])
     assert head <= 1.05 * runs[False][2]
+
+
+BROAD = os.environ.get("EPAHRS_BROAD", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                                    "..", "shared", "data", "broad"))
+#: The BROAD trials whose movement turns enough for a fit (the rotation trials and 31,
+#: rotation and translation): with an added offset of half the norm the fit is used.
+TURNING = ("02", "07", "31")
+
+
+@pytest.mark.skipif(not os.path.isdir(BROAD), reason="needs ../shared/data/broad")
+def test_the_calibration_on_whole_broad_trials():
+    """The 8 BROAD trials whole, the default preset with the calibration on and off (C,
+    double), scored against the optical truth. As recorded (a calibrated magnetometer):
+    the calibration costs at most 3.2 % of a trial's error (measured 0.80× to 1.032×,
+    bound 1.05×), the offset it uses stays within 2.8 % of the norm, except on trial 33,
+    whose real magnet it takes up (0.62 of the norm) and drops (none at the end). With a
+    hard-iron offset of half the norm added (``--perturb hardiron:0.5``, the truth known):
+    on the turning trials the offset at the end is within 2.1 % of the added one (bound
+    3 %) and the error falls to 0.15×-0.40× (bound 0.45×); on the others no fit is used
+    and the run is the uncalibrated one, equal to the last bit."""
+    from epahrs.data.readers import broad_trials, read_broad
+    from epahrs.evaluation.bench import config_for, run_ours, score
+
+    for path in broad_trials(BROAD):
+        log = read_broad(path)
+        norm = float(np.nanmedian(np.linalg.norm(log.mag, axis=1)))
+        for case in (None, "hardiron:0.5"):
+            moved = perturb(log, case)
+            runs = {cal: run_ours(moved, config_for("epahrs", moved, {"mag_cal": cal}),
+                                  signals=("mag_offset", "mag_cal_state")) for cal in (False, True)}
+            totals = {cal: score(moved, x[:, :4])["total_rmse_deg"] for cal, (x, _, _) in runs.items()}
+            offset = runs[True][1]["mag_offset"] / norm
+            ratio = totals[True] / totals[False]
+            trial = log.name[:2]
+            print(f"{trial} {case}: {totals[False]:.3f}° off, {totals[True]:.3f}° on ({ratio:.3f}x), "
+                  f"largest offset {np.linalg.norm(offset, axis=1).max():.3f}")
+            if case is None:
+                assert ratio <= 1.05, trial
+                if trial == "33":
+                    assert np.linalg.norm(offset, axis=1).max() >= 0.5 and not np.any(offset[-1])
+                else:
+                    assert np.linalg.norm(offset, axis=1).max() <= 0.03, trial
+            elif trial in TURNING:
+                added = (moved.mag[-1] - log.mag[-1]) / norm
+                assert np.linalg.norm(offset[-1] - added) <= 0.03 and ratio <= 0.45, trial
+            else:
+                assert not np.any(offset) and np.array_equal(runs[True][0], runs[False][0]), trial

@@ -95,17 +95,18 @@ def test_the_model_c_is_the_builtin_estimator_on_broad(name):
 @needs_broad
 def test_the_float_c_is_the_double_c_on_broad():
     """The float build against the double build, the 8 BROAD trials whole, the default
-    preset: measured 5.5e-6 per quaternion component (8.4e-5 with the magnetometer's online
-    calibration on, whose moments in float move the offset a sample apart from double's)
-    and 1.47e-3 m/s² per acceleration component (trial 25, whose taps reach 165 m/s²:
-    9e-6 of it, float's precision)."""
+    preset: measured 5.5e-6 per quaternion component (bound 1e-5), and per acceleration
+    component 3.8e-6 to 1.28e-5 of the trial's largest acceleration (bound 3e-5 of it:
+    float's 6e-8 carried over a trial; trial 25's taps reach 289 m/s², 1.47e-3 m/s² apart,
+    5.1e-6 of it)."""
     worst_q = worst_a = 0.0
     for log in _trials():
         x = {real: run_ours(log, config_preset("default", frame=log.frame), "c", real)[0] for real in ("double", "float")}
         diff = np.abs(x["double"] - x["float"])
-        worst_q, worst_a = max(worst_q, float(diff[:, :4].max())), max(worst_a, float(diff[:, 4:].max()))
-    print(f"float vs double: q {worst_q:.1e}, a {worst_a:.1e}")
-    assert worst_q <= 1e-5 and worst_a <= 1.5e-3
+        worst_q = max(worst_q, float(diff[:, :4].max()))
+        worst_a = max(worst_a, float(diff[:, 4:].max() / np.abs(x["double"][:, 4:]).max()))
+    print(f"float vs double: q {worst_q:.1e}, a {worst_a:.1e} of the trial's largest")
+    assert worst_q <= 1e-5 and worst_a <= 3e-5
 
 
 def test_the_registered_step_is_the_generic_step():

@@ -68,7 +68,8 @@ def _same_sign(x, ref, q):
 def test_gauss_newton_is_ipopt_on_a_short_log(which):
     """300 samples of a turning, accelerating motion: the banded Gauss-Newton solution
     (IRLS for the Huber loss) against IPOPT's on the same problem, every state component:
-    measured 2.5e-14 (built-in) and 1.4e-13 (Huber). A model file smooths with no
+    measured 2.5e-14 (built-in) and 1.4e-13 (Huber), bound 1e-11 (the solver stopped at 1e-6
+    is 4e-10 to 1e-8 off). A model file smooths with no
     declaration of its own."""
     rec = _recording(3.0)
     if which == "builtin":
@@ -82,7 +83,7 @@ def test_gauss_newton_is_ipopt_on_a_short_log(which):
     q = m.slices()[m.quaternion_block.name]
     worst = np.abs(xs - _same_sign(xs, ref, q)).max()
     print(f"{which}: Gauss-Newton against IPOPT {worst:.1e}")
-    assert worst <= 1e-8
+    assert worst <= 1e-11
 
 
 def _velocity_problem(rec, n):
@@ -133,14 +134,14 @@ def test_the_velocity_smoother_is_ipopt():
     """The built-in's smoothing model (``make(velocity=True)``, ``model.smoothing``) on
     300 samples, from the built-in's smoothed solution with the velocity at zero:
     :func:`extended`'s solution against IPOPT's on the same problem (the arrival cost on
-    ``q`` and ``a`` only), measured 1.6e-14 (bound 1e-8)."""
+    ``q`` and ``a`` only), measured 1.6e-14 (bound 1e-11: the solver stopped at 1e-6 is 4e-10 to 1e-8 off)."""
     rec = _recording(3.0)
     est, sensors, (x, stacked, outcome), xs, smoother, prob = _velocity_problem(rec, 300)
     mine = extended(model, est.params, sensors, x, stacked, est.h, outcome, xs, tol=1e-12, max_iter=50)
     ref = ipopt_reference(smoother, prob, np.hstack([xs, np.zeros((300, 3))]))[:, :7]
     worst = np.abs(mine - _same_sign(mine, ref, slice(0, 4))).max()
     print(f"velocity smoother against IPOPT {worst:.1e}")
-    assert worst <= 1e-8
+    assert worst <= 1e-11
 
 
 def test_the_velocity_lowers_the_smoothed_inclination_on_the_simulator():
@@ -220,17 +221,25 @@ def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
     assert rms(xs[:, :4]) <= 0.6
 
 
-def test_estimator_smooth_is_the_c_engine_smoothed():
-    """``Estimator.smooth`` (its Python forward pass) and the smoother from the C
-    engine's forward pass: the same smoothed estimates, each converged to 1e-9
-    (measured 6.8e-10)."""
-    rec = _recording(3.0)
+def test_estimator_smooth_is_ipopt_on_the_whole_problem():
+    """``Estimator.smooth`` (its Python forward passes, the smoother, the velocity
+    model) against IPOPT on the problem it ends with, built from the C engine's forward
+    passes (the velocity model's whole log, the arrival cost on ``q`` and ``a``): measured
+    1.8e-11 (the smoother stops at 1e-9; bound 1e-10, which the smoother stopped at 1e-6
+    or a different problem exceeds)."""
+    rec, n = _recording(3.0), 200
+    sensors = (rec.t[:n], rec.gyr[:n], rec.acc[:n], rec.mag[:n])
     py = Estimator(preset("default", frame="ENU")).init(acc=rec.acc[0], mag=rec.mag[0])
-    run = py.smooth(rec.t[:200], rec.gyr[:200], rec.acc[:200], rec.mag[:200])
+    run = py.smooth(*sensors)
     c = make_estimator(model, "c", params={**params_of(preset("default", frame="ENU")), "frame": "ENU"})
     c.init(acc=rec.acc[0], mag=rec.mag[0])
-    xs = smooth_started(c, rec.t[:200], rec.gyr[:200], rec.acc[:200], rec.mag[:200])[0]
-    assert np.abs(run.x - xs).max() <= 5e-9
+    x, signals, outcome = forward_pass(c, *sensors)
+    stacked = np.column_stack([signals[g.name] for g in model.signals])
+    smoother, prob = extended_problem(model, c.params, sensors, x, stacked, c.h, outcome)
+    ref = ipopt_reference(smoother, prob, np.hstack([x, np.zeros((n, 3))]))[:, :7]
+    worst = np.abs(run.x - _same_sign(run.x, ref, slice(0, 4))).max()
+    print(f"Estimator.smooth against IPOPT {worst:.1e}")
+    assert worst <= 1e-10
     assert run["linear"].shape == (200, 3) and run["bias"].shape == (200, 3)
 
 
@@ -249,7 +258,7 @@ def test_the_window_is_the_whole_log_at_its_length_and_each_window_is_ipopts():
     """The moving horizon (``Smoother.solve_windows``): a window of the log's length
     is the whole-log solution (the same call); with 120 samples each window's problem
     (the filter's estimate as its arrival cost) solved, and the last window's estimates
-    against IPOPT's on that window: measured 4.6e-14 (bound 1e-8)."""
+    against IPOPT's on that window: measured 4.6e-14 (bound 1e-11: the solver stopped at 1e-6 is 4e-10 to 1e-8 off)."""
     rec = _recording(3.0)
     smoother, prob, x = _problem(model, {**params_of(preset("default", frame="ENU")), "frame": "ENU"}, rec, 300)
     whole = smoother.solve(prob, x, tol=1e-12, max_iter=50)[0]
@@ -259,5 +268,5 @@ def test_the_window_is_the_whole_log_at_its_length_and_each_window_is_ipopts():
     ref = ipopt_reference(smoother, last, x[180:300])
     worst = np.abs(moving[270:] - _same_sign(moving[270:], ref[90:], slice(0, 4))).max()
     print(f"window: the last 30 samples against IPOPT {worst:.1e}")
-    assert worst <= 1e-8
+    assert worst <= 1e-11
     assert np.abs(moving - whole).max() > 1e-6  # a window sees less than the whole log
