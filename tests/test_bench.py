@@ -89,6 +89,25 @@ def test_batch_run_bridges_and_skips_isolated_bad_samples(engine):
     assert np.array_equal(x[300], x[299]) and np.all(np.isfinite(x))
 
 
+@pytest.mark.parametrize("engine", ["python", "c"])
+def test_a_log_whose_first_samples_cannot_start_starts_on_the_first_that_can(engine):
+    """The first accelerometer reading missing, the second's magnetometer half missing:
+    the run starts on sample 2, as the log from there does (the same estimates), and the
+    two samples before are its start, skipped, and said so."""
+    log = synthetic_log()
+    log.acc[0] = np.nan
+    log.mag[1, 2] = np.nan
+    cfg = preset("default", frame="ENU")
+    x, signals, outcome = bench.run_ours(log, cfg, engine=engine)
+    later = Log(log.name, log.t[2:], log.gyr[2:], log.acc[2:], log.mag[2:], frame=log.frame)
+    x2, _, outcome2 = bench.run_ours(later, cfg, engine=engine)
+    assert np.array_equal(x[2:], x2) and np.array_equal(outcome[2:], outcome2)
+    assert outcome[:2].tolist() == [2, 2] and np.array_equal(x[0], x[2]) and np.array_equal(x[1], x[2])
+    assert signals["bias"].shape == (len(log), 3)
+    text = report(model, log, x, outcome)
+    assert text.startswith("2 refused and skipped; the first, sample 0: before sample 2, the first the run can start on"), text
+
+
 @needs_data
 @pytest.mark.parametrize("corrupt,message", [
     ("truncate", "cannot read as HDF5"),

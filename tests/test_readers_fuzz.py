@@ -1,14 +1,17 @@
 """The readers under bad input, fuzzed with hypothesis: a CSV, a BROAD HDF5 trial and a
-ROS 2 bag, truncated, with bytes changed or that are not UTF-8, and a CSV with NaN,
-huge values and fields of the wrong type. Each either reads or raises ``ValueError``
-naming the file (a line where there is one); ``epahrs run`` on them exits with one line
-on stderr and leaves no output file, partial or temporary."""
+ROS 2 bag, truncated, with bytes changed or that are not UTF-8; a CSV with NaN, huge
+values and fields of the wrong type; and files that open and are wrong inside: a BROAD
+trial with one dataset or its rate bad, a bag whose database opens with messages,
+stamps or types damaged. Each either reads or raises ``ValueError`` naming the file (a
+line where there is one); ``epahrs run`` on it exits 0 exactly when it reads, else with
+one line on stderr, and leaves no output file, partial or temporary."""
 
 import contextlib
 import functools
 import io
 import os
 import shutil
+import sqlite3
 import tempfile
 import uuid
 from pathlib import Path
@@ -102,7 +105,8 @@ def test_a_csv_with_one_bad_field_is_read_or_refused_by_line(tmp_path, row, col,
     got = _read(path)
     if isinstance(got, str):  # the file, or the log's name and the row (the checks of every reader)
         assert got.startswith(("log.csv:", "log:")), got
-    _run(path, tmp_path)
+    code, err = _run(path, tmp_path)
+    assert (code == 0) == (not isinstance(got, str)), err
 
 
 @FUZZ
@@ -118,4 +122,115 @@ def test_a_damaged_ros2_bag_is_read_or_refused(tmp_path, cut, flips, seed):
     got = _read(bag)
     if isinstance(got, str):
         assert got.startswith(("bag:", "bag.db3:")), got
-    _run(bag, tmp_path)
+    code, err = _run(bag, tmp_path)
+    assert (code == 0) == (not isinstance(got, str)), err
+
+
+def _arrays(data):
+    """The datasets and attributes of an HDF5 file given as bytes."""
+    import h5py
+
+    with h5py.File(io.BytesIO(data), "r") as f:
+        return {k: np.asarray(f[k]) for k in f}, dict(f.attrs)
+
+
+#: What is done to one dataset (or to the rate attribute) of a good BROAD trial.
+H5_EDITS = ("nan", "inf", "huge", "zero", "drop", "truncate", "widen", "text")
+
+
+def _edited(value, edit, start, length):
+    """``value`` (an array) with ``edit`` over the rows from ``start`` (a fraction of its
+    length) for ``length`` (a fraction); ``None``: the dataset dropped."""
+    value = np.array(value, dtype=float)
+    n = len(value) if value.ndim else 1
+    a = int(start * n)
+    rows = slice(a, a + max(1, int(length * n)))
+    if edit == "drop":
+        return None
+    if edit == "truncate":
+        return value[:a] if value.ndim else np.array([])
+    if edit == "widen":
+        return np.column_stack([value, value]) if value.ndim else np.array([value, value])
+    if edit == "text":
+        return np.array(["fast"] * n, dtype="S4")
+    out = np.atleast_1d(value).copy()
+    out[rows] = {"nan": np.nan, "inf": np.inf, "huge": 1e300, "zero": 0.0}[edit]
+    return out if value.ndim else out[0]
+
+
+@FUZZ
+@given(key=st.sampled_from(["imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement", "sampling_rate"]),
+       edit=st.sampled_from(H5_EDITS), start=st.floats(0.0, 1.0), length=st.floats(0.0, 1.0))
+def test_a_broad_trial_that_opens_and_is_wrong_inside_is_read_or_refused(tmp_path, key, edit, start, length):
+    """A good trial written again with one dataset, or its ``sampling_rate``, changed:
+    every example opens in h5py, so each answer is the reader's own."""
+    import h5py
+
+    datasets, attrs = _arrays(originals()["hdf5"])
+    path = tmp_path / "trial.hdf5"
+    with h5py.File(path, "w") as f:
+        for name, value in datasets.items():
+            value = _edited(value, edit, start, length) if name == key else value
+            if value is not None:
+                f[name] = value
+        rate = _edited(attrs["sampling_rate"], edit, start, length) if key == "sampling_rate" else attrs["sampling_rate"]
+        if rate is not None:
+            f.attrs["sampling_rate"] = rate
+    got = _read(path)
+    if isinstance(got, str):
+        assert got.startswith(("trial.hdf5:", "trial:")) and "cannot read as HDF5" not in got, got
+    code, err = _run(path, tmp_path)
+    assert (code == 0) == (not isinstance(got, str)), err
+
+
+#: What is done inside a good bag's database (``messages``, ``topics``), which still opens.
+BAG_EDITS = ("flip", "truncate", "delete", "stamp", "type")
+
+
+def _damage_database(db, edit, topic, start, length, seed):
+    """One ``edit`` of the messages of ``topic`` (1 the IMU, 2 the magnetometer) from
+    ``start`` for ``length`` (fractions of their count): bytes of their payloads
+    replaced, payloads cut, rows deleted, header stamps overwritten (a seeded value:
+    zero, negative, huge or the previous message's), or the topic's type changed."""
+    rng = np.random.default_rng(seed)
+    with contextlib.closing(sqlite3.connect(db)) as con, con:
+        rows = con.execute("SELECT id, data FROM messages WHERE topic_id = ? ORDER BY id", (topic,)).fetchall()
+        a = int(start * len(rows))
+        chosen = rows[a:a + max(1, int(length * len(rows)))]
+        if edit == "type":
+            other = {1: "sensor_msgs/msg/MagneticField", 2: "sensor_msgs/msg/Imu"}[topic]
+            con.execute("UPDATE topics SET type = ? WHERE id = ?", (other, topic))
+        for k, (row, data) in enumerate(chosen):
+            data = bytearray(data)
+            if edit == "flip":
+                for _ in range(1 + int(rng.integers(8))):
+                    data[int(rng.integers(len(data)))] = int(rng.integers(256))
+            elif edit == "truncate":
+                data = data[:int(rng.integers(len(data)))]
+            elif edit == "stamp":  # after the 4-byte CDR header: sec (int32), nanosec (uint32)
+                sec = {0: 0, 1: -5, 2: 2**31 - 1, 3: int.from_bytes(chosen[k - 1][1][4:8], "little", signed=True)}[
+                    int(rng.integers(4))]
+                data[4:8] = sec.to_bytes(4, "little", signed=True)
+            if edit == "delete":
+                con.execute("DELETE FROM messages WHERE id = ?", (row,))
+            elif edit != "type":
+                con.execute("UPDATE messages SET data = ? WHERE id = ?", (bytes(data), row))
+
+
+@FUZZ
+@given(edit=st.sampled_from(BAG_EDITS), topic=st.sampled_from([1, 2]), start=st.floats(0.0, 1.0),
+       length=st.floats(0.0, 1.0), seed=st.integers(0, 2**32 - 1))
+def test_a_bag_that_opens_and_is_wrong_inside_is_read_or_refused(tmp_path, edit, topic, start, length, seed):
+    """A good ROS 2 bag whose database is changed inside (it still opens): each answer
+    is the reader's own, or rosbags' on a message it cannot decode, named by the bag."""
+    folder, db3 = originals()["bag"]
+    bag = tmp_path / "bag"
+    if bag.exists():
+        shutil.rmtree(bag)
+    shutil.copytree(folder, bag)
+    _damage_database(bag / db3, edit, topic, start, length, seed)
+    got = _read(bag)
+    if isinstance(got, str):
+        assert got.startswith("bag:"), got
+    code, err = _run(bag, tmp_path)
+    assert (code == 0) == (not isinstance(got, str)), err

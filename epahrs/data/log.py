@@ -54,6 +54,12 @@ def check_log(log):
         bad = np.all(np.isnan(arr), axis=0)
         if np.any(bad):
             raise ValueError(f"{where}{name} axis {'xyz'[int(np.argmax(bad))]} is all NaN")
+    for name, width in (("q_ref", 4), ("pos", 3)):
+        arr = getattr(log, name)
+        if arr is not None and arr.shape != (n, width):
+            raise ValueError(f"{where}the reference {name} has shape {arr.shape}, expected ({n}, {width})")
+    if log.movement is not None and np.shape(log.movement) != (n,):
+        raise ValueError(f"{where}the movement mask has shape {np.shape(log.movement)}, expected ({n},)")
     if not np.all(np.isfinite(log.t)):
         raise ValueError(f"{where}time has non-finite values (first at row {int(np.argmax(~np.isfinite(log.t)))})")
     dt = np.diff(log.t)

@@ -32,17 +32,27 @@ def read_broad(path):
     name = os.path.splitext(os.path.basename(path))[0]
     fname = os.path.basename(path)
     try:
-        with h5py.File(path, "r") as f:
-            missing = [k for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement") if k not in f]
-            if missing:
-                raise ValueError(f"{fname}: not a BROAD trial, missing {', '.join(missing)}")
-            rate = float(np.asarray(f.attrs.get("sampling_rate", np.nan)).ravel()[0])
-            gyr, acc, mag = (np.asarray(f[k], dtype=float) for k in ("imu_gyr", "imu_acc", "imu_mag"))
-            q_ref = np.asarray(f["opt_quat"], dtype=float)
-            movement = np.asarray(f["movement"]).astype(bool).ravel()
-            pos = np.asarray(f["opt_pos"], dtype=float) if "opt_pos" in f else None
+        f = h5py.File(path, "r")
     except OSError as exc:
         raise ValueError(f"{fname}: cannot read as HDF5 ({exc})") from None
+    with f:
+        missing = [k for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement") if k not in f]
+        if missing:
+            raise ValueError(f"{fname}: not a BROAD trial, missing {', '.join(missing)}")
+
+        def numbers(key):
+            try:
+                return np.asarray(f[key], dtype=float)
+            except (OSError, TypeError, ValueError) as exc:
+                raise ValueError(f"{fname}: {key} is not numeric ({exc})") from None
+
+        try:
+            rate = float(np.asarray(f.attrs.get("sampling_rate", np.nan), dtype=float).ravel()[0])
+        except (TypeError, ValueError, IndexError):
+            rate = math.nan
+        gyr, acc, mag, q_ref = (numbers(k) for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat"))
+        movement = numbers("movement").astype(bool).ravel()
+        pos = numbers("opt_pos") if "opt_pos" in f else None
     if not math.isfinite(rate) or rate <= 0:
         raise ValueError(f"{fname}: missing or bad sampling_rate attribute")
     t = np.arange(len(gyr)) / rate

@@ -37,31 +37,73 @@ def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
     return x, kept, outcome
 
 
+def start_sample(est, log):
+    """``est`` started (``init``) on the first sample of ``log`` it accepts: a finite gyro,
+    a finite, non-zero accelerometer reading, a magnetometer reading that is finite and
+    non-zero or none (a row of three NaN), and a start the estimator does not refuse.
+    Returns that sample's index; ``ValueError`` if there is none."""
+    def good(v):
+        return np.all(np.isfinite(v), axis=1) & np.any(v != 0, axis=1)
+
+    ok = good(log.acc) & np.all(np.isfinite(log.gyr), axis=1) & (good(log.mag) | np.all(np.isnan(log.mag), axis=1))
+    for k in np.flatnonzero(ok):
+        try:
+            est.init(acc=log.acc[k], mag=reading(log.mag[k]))
+            return int(k)
+        except ValueError:
+            continue
+    raise ValueError(f"{log.name}: no sample to start on (a finite gyro, a finite non-zero accelerometer reading, "
+                     "a finite non-zero magnetometer reading or none, that the estimator accepts)")
+
+
+def run_from_start(est, log, progress=None, signals=(), run=None):
+    """``est`` started by :func:`start_sample` on ``log``, then ``run(est, t, gyr, acc,
+    mag)`` (default :func:`run_started`) over the samples from there; the rows before it
+    are the start's, skipped (outcome 2). Returns ``run``'s tuple, each array of the
+    log's length."""
+    k = start_sample(est, log)
+    if run is None:
+        out = run_started(est, log.t[k:], log.gyr[k:], log.acc[k:], log.mag[k:], progress, signals)
+    else:
+        out = run(est, log.t[k:], log.gyr[k:], log.acc[k:], log.mag[k:])
+    if k == 0:
+        return out
+
+    def padded(rows, fill=None):
+        return np.concatenate([np.repeat(rows[:1], k, axis=0) if fill is None else np.full(k, fill, rows.dtype), rows])
+
+    x, kept, outcome, *rest = out
+    return (padded(x), {name: padded(v) for name, v in kept.items()}, padded(outcome, 2),
+            *(padded(v) for v in rest))
+
+
 def run_log(model, log, engine="c", real="double", params=None, progress=None, signals=(), lib=None):
-    """The model on ``log`` (:func:`make_estimator`): started by ``init`` on sample 0
-    (``params`` over the log's frame), then :func:`run_started`. Returns its ``(x,
-    signals, outcome)``."""
+    """The model on ``log`` (:func:`make_estimator`, ``params`` over the log's frame),
+    by :func:`run_from_start`. Returns its ``(x, signals, outcome)``."""
     est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
-    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
-    return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
+    return run_from_start(est, log, progress, signals)
 
 
 def smooth_log(model, log, engine="c", real="double", params=None, progress=None, series=(), lib=None, tol=1e-9,
                max_iter=20, window=None):
     """The whole ``log`` smoothed by :func:`smooth_started` from the model's estimator
     (:func:`make_estimator`: ``engine``, ``real``, ``params`` over the log's frame,
-    ``lib``) started on sample 0."""
+    ``lib``) started by :func:`run_from_start`. Returns ``(x, signals, outcome,
+    x_filter)``."""
     est = make_estimator(model, engine, real, {"frame": log.frame, **(params or {})}, lib)
-    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
-    return smooth_started(est, log.t, log.gyr, log.acc, log.mag, series, progress, tol, max_iter, window)
+    return run_from_start(est, log, run=lambda e, *sensors: smooth_started(e, *sensors, series, progress, tol,
+                                                                             max_iter, window))
 
 
 def refusal(model, log, x, k, params=None):
     """Why sample ``k`` of ``log`` was refused after the estimates ``x`` (of
     :func:`run_log`): the sample replayed in Python from ``x[k − 1]``, whose
-    message names the field, or the term or block that gave no step."""
+    message names the field, or the term or block that gave no step; before the
+    :func:`start_sample`, that it is the start's."""
     est = ModelEstimator(model, "embedded", {"frame": log.frame, **(params or {})})
-    est.init(acc=log.acc[0], mag=reading(log.mag[0]))
+    start = start_sample(est, log)
+    if k < start:
+        return f"sample {k}: before sample {start}, the first the run can start on (its estimate there)"
     est.init(x=x[k - 1], h=est.h)
     est.samples = k
     try:

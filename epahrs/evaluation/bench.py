@@ -7,11 +7,10 @@ import time
 
 import numpy as np
 
-from ..checks import reading
 from ..config import preset
 from ..symbolic import initial
 from ..models.default import model_of, params_of
-from ..engines.runs import run_log, run_started, smooth_log
+from ..engines.runs import run_from_start, run_log, smooth_log
 from ..data import readers
 from ..data.perturb import perturb
 from ..data.readers import group_of
@@ -44,10 +43,9 @@ def config_for(name, log, changes=None):
 
 def run_ours(log, config, engine="c", real="double", progress=None, signals=("bias",)):
     """The built-in model with the parameters of ``config`` (``methods.make_ours``) on
-    ``log``: started on sample 0, then the rule of ``epahrs run``
-    (``engines.runs.run_started``). Returns ``(x (N, 7), {signal: rows}, outcome)``."""
-    est = make_ours(config, engine, real).init(acc=log.acc[0], mag=reading(log.mag[0]))
-    return run_started(est, log.t, log.gyr, log.acc, log.mag, progress, signals)
+    ``log``: started and run by the rule of ``epahrs run``
+    (``engines.runs.run_from_start``). Returns ``(x (N, 7), {signal: rows}, outcome)``."""
+    return run_from_start(make_ours(config, engine, real), log, progress, signals)
 
 
 def run_ekf_log(log, kind):
