@@ -527,22 +527,32 @@ def test_float_c_of_a_model_does_float_arithmetic_only(tmp_path):
 
 
 def test_a_model_sets_its_own_solver_settings(tmp_path):
-    """The dip model's full-field residual is nonlinear in the dip: with the default
-    rule (one step may stop) its C lands 0.058° from IPOPT on paper-sim (measured). With
-    ``model.solver(min_steps=2)`` the rate is measured before stopping: 2.8e-4° in
-    double and float (bound 1e-3°). The settings are the defaults of its config."""
-    path = tmp_path / "dip.py"
-    path.write_text(DIP_MODEL + "model.solver(tol=1e-6, min_steps=2, max_steps=8)\n")
-    model = load_model(f"{path}:model")
-    defaults = dict(zip([p.name for p in model.parameters], model.defaults()))
-    assert defaults["solve_tol"] == 1e-6 and defaults["solve_max_iter"] == 8 and model.build().min_iterations == 2
-    assert "MIN_ITER 2 " in sources(model, examples=False)["src/dip_state.c"]
-    path.write_text(DIP_MODEL + "model.solver(min_steps=2)\n")
-    res = runs(load_model(f"{path}:model"))
+    """The dip model's full-field residual is nonlinear in the dip. At the defaults (two
+    steps before the stopping rule may stop: the rate measured) its C is 2.8e-4° (double)
+    and 3.2e-4° (float) from IPOPT on paper-sim (measured; bound 1e-3°). With
+    ``model.solver(min_steps=1)`` one step may stop, rated as quadratic convergence: it
+    lands 0.058° away, and ``compare`` says that the loop stops early and what to try.
+    The settings are the defaults of its config."""
     from epahrs.evaluation import metrics
+    from epahrs.evaluation.compare import compare_model, format_comparison
 
+    path = tmp_path / "dip.py"
+    path.write_text(DIP_MODEL)
+    model = load_model(f"{path}:model")
+    assert model.build().min_iterations == 2 and "MIN_ITER 2 " in sources(model, examples=False)["src/dip_state.c"]
+    res = runs(model)
     for real in ("c_double", "c_float"):
         assert metrics.error_angles(res[real][:, :4], res["ipopt"][:, :4])[0].max() <= 1e-3, real
+    path.write_text(DIP_MODEL + "model.solver(min_steps=1)\n")
+    failed = compare_model(load_model(f"{path}:model"), samples=1500)
+    assert not failed["ok"] and failed["max_angle_diff_deg"] >= 0.05
+    assert "FAIL: largest part: the Gauss-Newton loop stops early" in format_comparison(failed, "paper-sim")
+    assert "model.solver(min_steps=2)" in failed["diagnosis"]
+    path.write_text(DIP_MODEL + "model.solver(tol=1e-6, min_steps=3, max_steps=8)\n")
+    model = load_model(f"{path}:model")
+    defaults = dict(zip([p.name for p in model.parameters], model.defaults()))
+    assert defaults["solve_tol"] == 1e-6 and defaults["solve_max_iter"] == 8 and model.build().min_iterations == 3
+    assert "MIN_ITER 3 " in sources(model, examples=False)["src/dip_state.c"]
     for call, words in (("model.solver(tol=-1)", "solve_tol"), ("model.solver(min_steps=0)", "min_steps"),
                         ("model.solver(min_steps=20)", "min_steps")):
         path.write_text(DIP_MODEL + call + "\n")

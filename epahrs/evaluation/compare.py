@@ -36,15 +36,16 @@ def start(model, scn):
 
 
 def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("double", "float"), progress=None,
-         params=None):
+         params=None, solvers=("ipopt", "python")):
     """``{engine: (N, nx) estimates}`` for ``ipopt``, ``python`` (the Gauss-Newton
-    solver) and the C in each of ``reals``, all from the same start; the first
-    ``samples`` updates (all when ``None``); ``params`` over :func:`scenario_params`."""
+    solver; those of ``solvers``) and the C in each of ``reals``, all from the same
+    start; the first ``samples`` updates (all when ``None``); ``params`` over
+    :func:`scenario_params`."""
     scn = scenarios.scenario(scenario)
     rec = scn.recording
     n = len(rec.t) if samples is None else min(len(rec.t), samples + 1)
     params = {**scenario_params(model, config, rec.frame), **(params or {})}
-    engines = {"ipopt": ModelEstimator(model, "ipopt", params), "python": ModelEstimator(model, "embedded", params)}
+    engines = {name: ModelEstimator(model, "embedded" if name == "python" else "ipopt", params) for name in solvers}
     engines.update({f"c_{real}": CModel(model, real, params) for real in reals})
     out = {}
     for name, est in engines.items():
@@ -71,18 +72,67 @@ def log_runs(model, log, samples=None, reals=("double", "float"), progress=None,
     return out
 
 
+#: The solver settings of the diagnosis's converged Python run (:func:`diagnosis`).
+CONVERGED = {"solve_tol": 1e-12, "solve_max_iter": 50}
+
+
+def diagnosis(model, res, real, rerun):
+    """Why the C of a failed comparison is far from IPOPT, and what to try: the larger of
+    its two parts, the C against the Python run of the same solver and that run against
+    IPOPT; for the second, the Python run again converged (:data:`CONVERGED`, ``rerun(params)``
+    returns its estimates): if that closes most of the gap, the stopping rule stops
+    early; if not, the runs part at a discontinuity, named by the sample where the
+    difference grows most."""
+    q = model.slices()[model.quaternion_block.name]
+
+    def angle(a, b):
+        return metrics.error_angles(a[:, q], b[:, q])[0]
+
+    c_py, py_ip = angle(res[f"c_{real}"], res["python"]).max(), angle(res["python"], res["ipopt"]).max()
+    if c_py > py_ip:
+        if real == "float":
+            return (f"largest part: the float C against the Python run of the same solver ({c_py:.3g} deg; the "
+                    f"Python run is {py_ip:.3g} deg from IPOPT): float's precision; try the double build")
+        return (f"largest part: the C against the Python run of the same solver ({c_py:.3g} deg; the Python run "
+                f"is {py_ip:.3g} deg from IPOPT): the generated C does not compute what the model says; "
+                "please report it with the model file")
+    converged = angle(rerun(CONVERGED), res["ipopt"])
+    if converged.max() <= 0.5 * py_ip:
+        return (f"largest part: the Gauss-Newton loop stops early ({py_ip:.3g} deg from IPOPT; converged to "
+                f"solve_tol 1e-12 it is {converged.max():.3g} deg): try model.solver(min_steps=2) if the model "
+                "sets min_steps=1 (a robust loss or a residual strongly nonlinear in a block converges linearly), "
+                "else a smaller solve_tol or more solve_max_iter")
+    err = angle(res["python"], res["ipopt"])
+    k = int(np.argmax(np.diff(err))) + 1 if len(err) > 1 else 0
+    return (f"largest part: the solution itself ({py_ip:.3g} deg from IPOPT, {converged.max():.3g} deg converged): "
+            f"the runs part most at sample {k} ({err[k - 1] if k else 0:.3g} -> {err[k]:.3g} deg), where a gate, "
+            "a clamp or an if_else of the model may fall on either side for the two solutions; make it smooth "
+            "(smax, smin, a ramp) or look at the signals there")
+
+
 def compare_model(model, scenario="paper-sim", real="double", config="scenarios", samples=None, progress=None,
                   params=None, log=None):
     """The figures of ``epahrs compare --model``: ``max_angle_diff_deg`` (the C against
     IPOPT), ``max_quat_diff_vs_python`` (the C against the Python run of the same
     solver), ``ok`` within :data:`TOLERANCE_DEG` (and, in double,
-    :data:`TOLERANCE_VS_PYTHON`); on ``log`` (:func:`log_runs`) if given, else on
-    ``scenario`` with the parameters of preset ``config``."""
+    :data:`TOLERANCE_VS_PYTHON`), and when not, ``diagnosis`` (:func:`diagnosis`); on
+    ``log`` (:func:`log_runs`) if given, else on ``scenario`` with the parameters of
+    preset ``config``."""
     if log is None:
         res = runs(model, scenario, config, samples, (real,), progress, params)
+
+        def rerun(solver):
+            return runs(model, scenario, config, samples, (), params={**(params or {}), **solver},
+                        solvers=("python",))["python"]
     else:
         res = log_runs(model, log, samples, (real,), progress, params)
         scenario, config = log.name, None
+
+        def rerun(solver):
+            n = len(log) if samples is None else min(len(log), samples + 1)
+            head = dataclasses.replace(log, **{f: getattr(log, f)[:n] for f in ("t", "gyr", "acc", "mag")},
+                                       q_ref=None, movement=None)
+            return run_log(model, head, "python", "double", {**(params or {}), **solver})[0][1:]
     c, q = res[f"c_{real}"], model.slices()[model.quaternion_block.name]
     out = {"model": model.name, "scenario": scenario, "real": real, "config": config, "samples": len(c),
            "reference": "ipopt",
@@ -94,6 +144,8 @@ def compare_model(model, scenario="paper-sim", real="double", config="scenarios"
            "tolerance_deg": TOLERANCE_DEG[real]}
     out["ok"] = out["max_angle_diff_deg"] <= TOLERANCE_DEG[real] and (
         real == "float" or out["max_state_diff_vs_python"] <= TOLERANCE_VS_PYTHON)
+    if not out["ok"]:
+        out["diagnosis"] = diagnosis(model, res, real, rerun)
     return out
 
 
@@ -109,4 +161,4 @@ def format_comparison(r, where):
         f"(tolerance {r['tolerance_deg']:g})",
         f"  worst attitude difference, Python vs IPOPT  {r['max_angle_diff_python_vs_ipopt_deg']:.3e} deg",
         f"  largest quaternion difference, C vs Python  {r['max_quat_diff_vs_python']:.3e}{state}",
-        f"  {'OK' if r['ok'] else 'FAIL'}"])
+        "  OK" if r["ok"] else f"  FAIL: {r['diagnosis']}"])

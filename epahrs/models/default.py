@@ -268,6 +268,10 @@ def make(name="epahrs", closed_form=True, joint=False, calibrate=True, velocity=
 
     if closed_form:
         m.register_step(hand_step)
+    # One step may stop: near the prediction the step is in the quadratic regime, which
+    # the stopping rule assumes of a lone first step (problem.FIRST_STEP_PRIOR2); shown
+    # against IPOPT on the scenarios and the BROAD trials (epahrs perf, tests/test_models.py).
+    m.solver(min_steps=1)
     # The smoother holds the signals of a forward pass: the low-pass in N carries that
     # pass's attitude, so it takes the accelerometer as sampled; its time constants, the
     # best of a grid on BROAD (docs/smoothing.md). The magnetometer's offset and the

@@ -205,8 +205,9 @@ def iterate(step, x0, tol, max_iter, min_iter=1):
     the rate, so ``ρ |δ_k|`` is the error left, and the largest one guards against rates
     that alternate between the tilt and the heading; near the prediction (one short
     step) it is ``4 |δ₁|``, the quadratic regime. In squares: stop when
-    ``|δ_k|² · ρ² < tol²``, and not before ``min_iter`` steps (2 for a robust loss,
-    whose iteratively reweighted steps converge linearly: the rate must be measured,
+    ``|δ_k|² · ρ² < tol²``, and not before ``min_iter`` steps (a model's default 2:
+    the rate measured, as a robust loss or a strongly nonlinear residual needs; 1 for the
+    built-in, whose step near the prediction is quadratic,
     ``toolkit.derive.Built.min_iterations``). Returns ``(x̃, iterations)``."""
     tol2 = float(tol) ** 2
     x = np.asarray(x0, dtype=float).ravel()

@@ -58,10 +58,11 @@ class Built:
         self.functions = functions
         self.nx, self.nw, self.ns = model.nx, len(model.terms), model.ns
         #: Gauss-Newton steps before the stopping rule may stop: the model's own
-        #: (``Model.solver``), else 1 for least squares (the first step is rated as
-        #: quadratic convergence, ``problem.FIRST_STEP_PRIOR2``), 2 with a robust loss
-        #: (IRLS converges linearly: its rate must be measured).
-        self.min_iterations = model.min_steps or (1 if all(t.loss.quadratic for t in model.terms) else 2)
+        #: (``Model.solver``), else 2, so that the rate of convergence is measured, not
+        #: assumed: a lone first step can only be rated as quadratic convergence
+        #: (``problem.FIRST_STEP_PRIOR2``), which a robust loss (IRLS) or a residual
+        #: strongly nonlinear in a block does not have.
+        self.min_iterations = model.min_steps or 2
         #: ``propagate`` can bridge a sample: the predictions read neither acc nor mag.
         self.bridges = "propagate" in functions
 

@@ -201,10 +201,11 @@ class Model:
         """The model's own solver settings: the defaults of its ``solve_tol`` (the
         estimated error left at which the Gauss-Newton loop stops, rad) and
         ``solve_max_iter`` (most steps per sample) parameters, and the least steps per
-        sample before the stopping rule may stop, ``min_steps`` (default 1 for least
-        squares, 2 with a robust loss: ``problem.iterate``). A model whose residual is
-        strongly nonlinear in a block sets ``min_steps=2``, so that the rate of
-        convergence is measured rather than assumed from one step."""
+        sample before the stopping rule may stop, ``min_steps`` (default 2: the rate of
+        convergence measured from two steps, ``problem.iterate``, which is sound for a
+        robust loss and a strongly nonlinear residual alike). ``min_steps=1`` lets one
+        step stop, rated as quadratic convergence: for a model whose step is exact near
+        the prediction, as the built-in's is, shown against IPOPT."""
         for name, value in (("solve_tol", tol), ("solve_max_iter", max_steps)):
             if value is None:
                 continue
