@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(BIN)/epahrs demo --json out/demo.json
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -rs
+	$(BIN)/python -m pytest -q -rs -n auto --dist loadgroup
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

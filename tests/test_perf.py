@@ -15,6 +15,9 @@ from epahrs.models.default import lean_model
 from epahrs.codegen.generate import generate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: One worker runs these (``make test`` runs the suite in parallel): the module's fixture
+#: is built once.
+pytestmark = pytest.mark.xdist_group("perf")
 GEN = os.path.join(ROOT, "generated_c")
 
 #: Measured by `epahrs perf` (docs/performance.md): ``generated_c/`` (the built-in with

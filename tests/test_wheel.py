@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: One worker runs these (``make test`` runs the suite in parallel): the module's fixture
+#: is built once.
+pytestmark = pytest.mark.xdist_group("wheel")
 
 
 def run(cmd, **kw):

@@ -12,6 +12,8 @@ import zlib
 
 import numpy as np
 
+from .simulator import dcms
+
 #: ``--perturb`` cases (``perturb``): what each does to a log's magnetometer. Cases
 #: joined by ``+`` are applied in turn (``dipole:1+attach:0.5``).
 PERTURBATIONS = {"nomag": "no magnetometer (NaN everywhere)",
@@ -115,16 +117,8 @@ def dipole_field(log, moment, azimuth, distance=DIPOLE_DISTANCE):
     dist = np.linalg.norm(r, axis=1, keepdims=True)
     unit = r / dist
     field_n = (3 * (unit @ moment)[:, None] * unit - moment) / dist ** 3
-    field_b = np.einsum("nji,nj->ni", _matrices(q / np.linalg.norm(q, axis=1, keepdims=True)), field_n)
+    field_b = np.einsum("nij,nj->ni", dcms(q / np.linalg.norm(q, axis=1, keepdims=True)), field_n)
     return field_b / np.max(np.linalg.norm(field_b, axis=1))
-
-
-def _matrices(q):
-    """(N, 3, 3) rotation matrices body → N of unit quaternions (N, 4), ``C(q)ᵀ``."""
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
 def attach_profile(log):

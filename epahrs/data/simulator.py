@@ -11,8 +11,28 @@ import dataclasses
 
 import numpy as np
 
-from ..symbolic import kinematics, quaternion as quat
+from ..symbolic import quaternion as quat
 from ..symbolic.sensors import gauss_markov, gravity, magnetic_field
+
+
+def step(q, omega, dt):
+    """The exact step of eq. 9 for a constant body rate, in numpy: ``q ⊗ exp(½ ω Δt)``,
+    renormalised (``symbolic.kinematics.step``, whose ``exp`` is a series; this one
+    ``cos`` and ``sin``)."""
+    v = 0.5 * dt * np.asarray(omega, dtype=float)
+    angle = float(np.linalg.norm(v))
+    e0, ev = np.cos(angle), (np.sin(angle) / angle * v if angle > 0 else v)
+    q0, qv = q[0], q[1:]
+    out = np.concatenate([[q0 * e0 - qv @ ev], q0 * ev + e0 * qv + np.cross(qv, ev)])
+    return out / np.linalg.norm(out)
+
+
+def dcms(q):
+    """(N, 3, 3) ``C(q)`` (N → body, eqs. 5, 14) of quaternions (N, 4), in numpy."""
+    w, x, y, z = np.asarray(q, dtype=float).T
+    return np.stack([np.stack([w * w + x * x - y * y - z * z, 2 * (x * y + w * z), 2 * (x * z - w * y)], -1),
+                     np.stack([2 * (x * y - w * z), w * w - x * x + y * y - z * z, 2 * (y * z + w * x)], -1),
+                     np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), w * w - x * x - y * y + z * z], -1)], 1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,10 +94,10 @@ def simulate(omega_fn, accel_fn, duration, rate, q0=(1.0, 0.0, 0.0, 0.0), noise=
     bias[0] = noise.bias0
     for k in range(1, n):
         omega[k] = omega_fn(t[k] - dt / 2)
-        q[k] = kinematics.step(q[k - 1], omega[k], dt)
+        q[k] = step(q[k - 1], omega[k], dt)
         bias[k] = phi * bias[k - 1] + sigma_b * rng.standard_normal(3)
     a = np.array([accel_fn(tk) for tk in t])
-    C = np.array([quat.dcm(qk) for qk in q])
+    C = dcms(q)
     acc = np.einsum("nij,nj->ni", C, a - g) + noise.acc * rng.standard_normal((n, 3))
     if acc_offset_fn is not None:
         acc += np.array([acc_offset_fn(tk) for tk in t])
