@@ -37,6 +37,8 @@ def build_parser():
     demo.add_argument("--out", default="out", help="folder for the PNG plots (default: out)")
     demo.add_argument("--json", metavar="FILE", help="also write the table's figures as JSON")
     demo.add_argument("--quiet", action="store_true", help="no progress bars")
+    demo.add_argument("--seconds", type=float, metavar="S",
+                      help="each scenario cut to its first S >= 1 seconds: a quick look (default: whole, the README's)")
     demo.set_defaults(func=commands.demo)
     gen = sub.add_parser("generate", help="write a model's C library (kernels, API, harnesses, build files, "
                                           "examples): the built-in's into generated_c/")

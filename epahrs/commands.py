@@ -11,7 +11,7 @@ def demo(args):
     from .evaluation.demo import format_tables, run_demo
     from .outputs import write_json
 
-    results = run_demo(args.out, show_progress=not args.quiet)
+    results = run_demo(args.out, show_progress=not args.quiet, seconds=args.seconds)
     print(format_tables(results))
     print(f"\nplots: {', '.join(e['plot'] for e in results['scenarios'].values())}")
     if args.json:

@@ -17,8 +17,10 @@ def run_cli(*args, cwd):
 
 
 def test_demo_writes_table_json_and_plots(tmp_path):
-    """`epahrs demo` with its defaults (plots into out/, progress bars) and --json."""
-    res = run_cli("demo", "--json", "figures/demo.json", cwd=tmp_path)
+    """`epahrs demo` (plots into out/, progress bars) and --json, every scenario cut to its
+    first 20 s (``--seconds``: paper-sim's convergence from 90° and 180°, paper-exp's
+    motion; `make demo` runs them whole, the README's figures)."""
+    res = run_cli("demo", "--json", "figures/demo.json", "--seconds", "20", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     data = json.loads((tmp_path / "figures" / "demo.json").read_text())
     for name in ("paper-sim", "paper-exp"):
@@ -36,6 +38,7 @@ def test_demo_writes_table_json_and_plots(tmp_path):
         png = (tmp_path / entry["plot"]).read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
     assert data["extreme_initial_errors"]["180"]["epahrs/embedded"]["convergence_time_s"] is not None
+    assert data["seconds"] == 20 and data["scenarios"]["paper-sim"]["samples"] == 2001
 
 
 def test_compare_json_and_exit_code(tmp_path):

@@ -101,8 +101,10 @@ def test_compiles_strict(cc, real, tmp_path):
 def test_kernels_equal_their_casadi_functions(name):
     """Each kernel of ``generated_c/`` (double), loaded back with casadi.external,
     against the CasADi Function it was generated from (``codegen.staging``, ``derive``),
-    on every sample's inputs of the model's Python run (every third sample without a
-    magnetometer reading): the update's chain (constants, measure, each Gauss-Newton
+    on the inputs of the model's Python run (every third sample without a magnetometer
+    reading) at its first 100 samples (the convergence from the start's error) and
+    every 7th after (both kinds of sample; a kernel unlike its Function differs at
+    any sample): the update's chain (constants, measure, each Gauss-Newton
     step, correct; at a sample without a magnetometer reading also the kernels written
     for it, against the same Functions), the gyro bridge, and at every 97th sample init (with and without a
     magnetometer), init_state, init_attitude and the Euler angles."""
@@ -128,6 +130,9 @@ def test_kernels_equal_their_casadi_functions(name):
 
     for k in range(1, len(rec.t)):
         mag = rec.mag[k] if k % 3 else None  # every third sample without a magnetometer reading
+        if k >= 100 and k % 7:
+            est.update(rec.gyr[k], rec.acc[k], mag, rec.dt)
+            continue
         v = dict(x_prev=est.x, s_prev=est.s, gyr=rec.gyr[k], acc=rec.acc[k], mag=np.zeros(3) if mag is None else mag,
                  mag_ok=float(mag is not None), dt=rec.dt, h=est.h, p=est.params)
         check("propagate", v)

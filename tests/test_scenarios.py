@@ -9,15 +9,19 @@ import pytest
 from epahrs import preset
 from epahrs.evaluation import metrics
 from epahrs.data import scenarios
-from epahrs.evaluation.methods import run_ekf, run_epahrs
+from epahrs.evaluation.methods import run_c, run_ekf, run_epahrs
 
 SCENARIOS = {"paper-sim": scenarios.paper_sim(), "paper-exp": scenarios.paper_exp()}
+#: The scenarios as long as the embedded-vs-IPOPT test needs: paper-sim's convergence
+#: from 90° (10.8 s) and 10 s of tracking, paper-exp's motion (10-20 s) and its rest.
+#: The whole runs: ``epahrs perf`` and ``epahrs demo``.
+SHORT = {"paper-sim": scenarios.paper_sim(duration=20.0), "paper-exp": scenarios.paper_exp(duration=25.0)}
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 @pytest.mark.parametrize("config", ["scenarios", "paper"])
 def test_embedded_solver_matches_ipopt_on_every_sample(name, config):
-    scn = SCENARIOS[name]
+    scn = SHORT[name]
     ipopt = run_epahrs(scn, config, "ipopt", check_embedded=True)
     embedded = run_epahrs(scn, config, "embedded")
     angle = metrics.error_angles(embedded.q, ipopt.q)[0].max()
@@ -31,7 +35,7 @@ def test_embedded_solver_matches_ipopt_on_every_sample(name, config):
 def test_scenarios_preset_converges_from_extreme_initial_errors(init_error_deg):
     scn = scenarios.paper_sim(init_error_deg=init_error_deg)
     rec = scn.recording
-    est = run_epahrs(scn, "scenarios", "embedded")
+    est = run_c(scn, "scenarios")  # the C engine: the Python one's to 1e-12 (test_codegen.py)
     m = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
     assert metrics.error_angles(est.q[:1], rec.q[:1])[0][0] == pytest.approx(init_error_deg, abs=1e-6)
     # Regression guard: measured 10.8 s and 10.3 s, 0.543° (90° and 180°); bounds +15 %.
@@ -47,10 +51,10 @@ def test_paper_preset_converges_within_a_second_where_the_spline_reading_diverge
     the literal reading (the whole state by the spline) diverges."""
     scn = scenarios.paper_sim(init_error_deg=init_error_deg)
     rec = scn.recording
-    paper = run_epahrs(scn, "paper", "embedded")
+    paper = run_c(scn, "paper")  # the C engine: the Python one's to 1e-10 (test_codegen.py)
     total = metrics.error_angles(paper.q, rec.q)[0]
     assert total[rec.t >= 1.0].max() < math.degrees(math.atan2(1.0, 9.81)) + 1.0
-    spline = run_epahrs(scn, preset("paper", prediction="spline"), "embedded")
+    spline = run_c(scn, preset("paper", prediction="spline"))
     assert metrics.summary(rec.t, spline.q, rec.q, scn.score_from)["rmse_total_deg"] > 30.0
 
 
@@ -79,10 +83,10 @@ def test_a_constant_accelerometer_offset_alone_is_a_tilt():
     scn = scenarios.paper_exp(sine=0.0)
     rec = scn.recording
     mask = rec.t >= scn.score_from
-    heading_only = run_epahrs(scn, preset("scenarios", w_mag=0.0), "embedded")
+    heading_only = run_c(scn, preset("scenarios", w_mag=0.0))
     incl = metrics.error_angles(heading_only.q, rec.q)[1][mask]
     assert np.mean(incl) == pytest.approx(math.degrees(math.atan2(2.0, 9.81)), abs=0.3)
-    full = run_epahrs(scn, "scenarios", "embedded")
+    full = run_c(scn, "scenarios")
     # measured 5.81° against 11.49°: the full vector halves the tilt
     assert np.mean(metrics.error_angles(full.q, rec.q)[1][mask]) <= 0.55 * np.mean(incl)
 

@@ -82,7 +82,7 @@ def paper_exp(duration=40.0, seed=2, noise=Noise(), offset=2.0, sine=1.0):
         acc_offset_fn=lambda t: np.array([offset, sine * math.sin(2 * math.pi * F_A_HZ * t), 0.0]),
     )
     return Scenario(
-        "paper-exp", rec, rec.q[0].copy(), score_from=25.0,
+        "paper-exp", rec, rec.q[0].copy(), score_from=min(25.0, 0.625 * duration),
         description=f"still, 60° away and back, [{offset:g}, {sine:g} sin(2π·{F_A_HZ:g} t), 0] m/s² "
                     "on the accelerometer",
     )

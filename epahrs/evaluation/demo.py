@@ -63,13 +63,18 @@ def embedded_ipopt_angle(estimates, preset_label):
     return float(metrics.error_angles(em.q, ip.q)[0].max())
 
 
-def run_demo(outdir="out", show_progress=True):
-    """Run everything; returns the results dict (also what ``--json`` writes)."""
+def run_demo(outdir="out", show_progress=True, seconds=None):
+    """Run everything; returns the results dict (also what ``--json`` writes).
+    ``seconds``: every scenario cut to its first ``seconds`` (a quick look; the README's
+    figures are those of the whole scenarios)."""
+    if seconds is not None and not (math.isfinite(seconds) and seconds >= 1.0):
+        raise ValueError(f"--seconds must be a number of seconds >= 1, got {seconds!r}")
     os.makedirs(outdir, exist_ok=True)
-    results = {"scenarios": {}, "extreme_initial_errors": {}}
+    results = {"scenarios": {}, "extreme_initial_errors": {}, "seconds": seconds}
     figures = {"paper-sim": "fig2_paper_sim.png", "paper-exp": "fig4_paper_exp.png"}
+    cut = {} if seconds is None else {"duration": float(seconds)}
     for name in ("paper-sim", "paper-exp"):
-        scn = scenarios.scenario(name)
+        scn = scenarios.scenario(name, **cut)
         rec = scn.recording
         t0 = time.perf_counter()
         est = run_methods(scn, show_progress=show_progress)
@@ -96,11 +101,11 @@ def run_demo(outdir="out", show_progress=True):
         }
         entry["plot"] = plots.scenario_figure(scn, est, "epahrs/ipopt", os.path.join(outdir, figures[name]))
         results["scenarios"][name] = entry
-    results["paper_readings"] = paper_readings()
-    results["non_weak_acceleration"] = non_weak_acceleration()
-    results["constant_bias"] = constant_bias()
+    results["paper_readings"] = paper_readings(cut)
+    results["non_weak_acceleration"] = non_weak_acceleration(cut)
+    results["constant_bias"] = constant_bias(cut)
     for err in EXTREME_ERRORS_DEG:
-        scn = scenarios.paper_sim(init_error_deg=err)
+        scn = scenarios.paper_sim(init_error_deg=err, **cut)
         est = run_methods(scn, ipopt=False, show_progress=False)
         rec = scn.recording
         results["extreme_initial_errors"][f"{err:g}"] = {
@@ -126,16 +131,18 @@ PAPER_READINGS = {
 READING_SETTLE_DEG = 10.0
 
 
-def paper_readings():
+def paper_readings(cut=None):
     """The paper's method under each reading of its prediction (:data:`PAPER_READINGS`)
-    on both scenarios and from 180°: the figures of :func:`metrics.summary`, and the
-    time after which the error stays below :data:`READING_SETTLE_DEG`."""
+    on both scenarios and from 180° (``cut``: the scenarios' ``duration``): the figures
+    of :func:`metrics.summary`, and the time after which the error stays below
+    :data:`READING_SETTLE_DEG`."""
+    cut = cut or {}
     out = {}
     for label, changes in PAPER_READINGS.items():
         cfg = preset("paper", **changes)
         out[label] = {}
-        for name, scn in (("paper-sim", scenarios.paper_sim()), ("paper-exp", scenarios.paper_exp()),
-                          ("paper-sim 180°", scenarios.paper_sim(init_error_deg=180.0))):
+        for name, scn in (("paper-sim", scenarios.paper_sim(**cut)), ("paper-exp", scenarios.paper_exp(**cut)),
+                          ("paper-sim 180°", scenarios.paper_sim(init_error_deg=180.0, **cut))):
             rec = scn.recording
             est = run_epahrs(scn, cfg, "embedded")
             fig = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
@@ -145,10 +152,10 @@ def paper_readings():
     return out
 
 
-def non_weak_acceleration():
+def non_weak_acceleration(cut=None):
     """paper-exp with the constant 2 m/s² offset alone: mean inclination error after
     the return, per method, against the 11.52° tilt that explains the offset."""
-    scn = scenarios.paper_exp(sine=0.0)
+    scn = scenarios.paper_exp(sine=0.0, **(cut or {}))
     rec = scn.recording
     mask = rec.t >= scn.score_from
     runs = {
@@ -164,11 +171,11 @@ def non_weak_acceleration():
     return out
 
 
-def constant_bias():
+def constant_bias(cut=None):
     """paper-sim without acceleration and with a constant gyro bias: the bias error
-    of each method after 60 s."""
+    of each method after 60 s (or the scenario's ``duration`` in ``cut``)."""
     noise = Noise(bias_tau=math.inf, bias_drive=0.0)
-    scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise)
+    scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise, **(cut or {}))
     rec = scn.recording
     est = {"epahrs": run_epahrs(scn, "scenarios", "embedded"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
     return {
