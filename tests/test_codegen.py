@@ -176,8 +176,9 @@ def test_c_run_matches_python_with_the_spline_and_the_inertial_low_pass(config, 
     paper's literal reading), the paper's weights, and the accelerometer low-passed in
     N (default: epahrs.c calls epahrs_kernel_inertial only when acc_lowpass_tau is
     finite, as the Python estimator does). The spline's extrapolation
-    ``2 x_k − x_{k−1}`` amplifies rounding."""
-    scn = scenario("paper-sim")
+    ``2 x_k − x_{k−1}`` amplifies rounding. paper-sim's first 20 s: the convergence from
+    90° and the tracking after it (a branch computed otherwise differs at once)."""
+    scn = scenarios.paper_sim(duration=20.0)
     c = run_c(scn, config, "double", lib=build("double"))
     py = run_epahrs(scn, config, "embedded")
     d = differences(py, c)

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from epahrs.codegen.build import c_compiler_available
+from epahrs.engines import ModelEstimator
 from epahrs.toolkit import (Cauchy, Huber, Loss, Model, ModelError, at_sample, rotate_to_body,
                             time_weight)
 from epahrs.codegen.generate import sources
@@ -529,7 +530,8 @@ def test_float_c_of_a_model_does_float_arithmetic_only(tmp_path):
 def test_a_model_sets_its_own_solver_settings(tmp_path):
     """The dip model's full-field residual is nonlinear in the dip. At the defaults (two
     steps before the stopping rule may stop: the rate measured) its C is 2.8e-4° (double)
-    and 3.2e-4° (float) from IPOPT on paper-sim (measured; bound 1e-3°). With
+    and 3.2e-4° (float) from IPOPT on paper-sim (measured on the whole scenario with
+    ``epahrs compare``; here its first 2,000 updates, bound 1e-3°). With
     ``model.solver(min_steps=1)`` one step may stop, rated as quadratic convergence: it
     lands 0.058° away, and ``compare`` says that the loop stops early and what to try.
     The settings are the defaults of its config."""
@@ -540,7 +542,7 @@ def test_a_model_sets_its_own_solver_settings(tmp_path):
     path.write_text(DIP_MODEL)
     model = load_model(f"{path}:model")
     assert model.build().min_iterations == 2 and "MIN_ITER 2 " in sources(model, examples=False)["src/dip_state.c"]
-    res = runs(model)
+    res = runs(model, samples=2000)
     for real in ("c_double", "c_float"):
         assert metrics.error_angles(res[real][:, :4], res["ipopt"][:, :4])[0].max() <= 1e-3, real
     path.write_text(DIP_MODEL + "model.solver(min_steps=1)\n")

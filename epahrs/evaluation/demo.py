@@ -39,6 +39,12 @@ def _progress(label, total):
     return bar, step
 
 
+def _embedded(scn, config):
+    """The embedded solver on a scenario: its C (equal to the Python run to 1e-12,
+    ``tests/test_codegen.py``) where a compiler is, else the Python run."""
+    return run_c(scn, config) if c_compiler_available() else run_epahrs(scn, config, "embedded")
+
+
 def run_methods(scn, ipopt=True, show_progress=True):
     """All methods on one scenario: ``{label: Estimates}``."""
     out = {}
@@ -144,7 +150,7 @@ def paper_readings(cut=None):
         for name, scn in (("paper-sim", scenarios.paper_sim(**cut)), ("paper-exp", scenarios.paper_exp(**cut)),
                           ("paper-sim 180°", scenarios.paper_sim(init_error_deg=180.0, **cut))):
             rec = scn.recording
-            est = run_epahrs(scn, cfg, "embedded")
+            est = _embedded(scn, cfg)
             fig = metrics.summary(rec.t, est.q, rec.q, scn.score_from)
             settle = metrics.convergence_time(rec.t, metrics.error_angles(est.q, rec.q)[0], READING_SETTLE_DEG)
             fig["settle_time_s"] = None if settle is None else settle - float(rec.t[0])
@@ -159,9 +165,9 @@ def non_weak_acceleration(cut=None):
     rec = scn.recording
     mask = rec.t >= scn.score_from
     runs = {
-        "epahrs": lambda: run_epahrs(scn, "scenarios", "embedded"),
-        "epahrs (heading-only mag)": lambda: run_epahrs(scn, preset("scenarios", w_mag=0.0), "embedded"),
-        "epahrs-paper": lambda: run_epahrs(scn, "paper", "embedded"),
+        "epahrs": lambda: _embedded(scn, "scenarios"),
+        "epahrs (heading-only mag)": lambda: _embedded(scn, preset("scenarios", w_mag=0.0)),
+        "epahrs-paper": lambda: _embedded(scn, "paper"),
         "mekf": lambda: run_ekf(scn, "mekf"),
         "aekf": lambda: run_ekf(scn, "aekf"),
     }
@@ -177,7 +183,7 @@ def constant_bias(cut=None):
     noise = Noise(bias_tau=math.inf, bias_drive=0.0)
     scn = scenarios.paper_sim(init_error_deg=0.0, accel=False, noise=noise, **(cut or {}))
     rec = scn.recording
-    est = {"epahrs": run_epahrs(scn, "scenarios", "embedded"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
+    est = {"epahrs": _embedded(scn, "scenarios"), "mekf": run_ekf(scn, "mekf"), "aekf": run_ekf(scn, "aekf")}
     return {
         "initial_bias_rad_s": float(np.linalg.norm(rec.bias[0])),
         "bias_error_after_60s_rad_s": {k: float(np.linalg.norm(e.bias[-1] - rec.bias[-1])) for k, e in est.items()},

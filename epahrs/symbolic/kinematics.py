@@ -10,6 +10,8 @@ so that body coordinates of a fixed N vector obey d/dt (C(q) r) = −ω × C(q) 
 
 from __future__ import annotations
 
+import numpy as np
+
 from .quaternion import exp, normalize, numeric, product, xi
 
 
@@ -26,13 +28,19 @@ def step(q, omega, dt):
 
 
 def rk4(q, omega, dt, substeps):
-    """Reference RK4 integration of eq. 9 with ``substeps`` steps (numeric, for tests)."""
-    h = dt / substeps
+    """Reference RK4 integration of eq. 9 with ``substeps`` steps, in numpy (for tests:
+    ``q̇ = ½ q ⊗ [0, ω]`` written out, apart from :func:`qdot`'s ``Ξ``)."""
+    w = np.asarray(omega, dtype=float)
+
+    def f(p):
+        return 0.5 * np.concatenate([[-p[1:] @ w], p[0] * w + np.cross(p[1:], w)])
+
+    q, h = np.asarray(q, dtype=float), dt / substeps
     for _ in range(substeps):
-        k1 = qdot(q, omega)
-        k2 = qdot(q + 0.5 * h * k1, omega)
-        k3 = qdot(q + 0.5 * h * k2, omega)
-        k4 = qdot(q + h * k3, omega)
+        k1 = f(q)
+        k2 = f(q + 0.5 * h * k1)
+        k3 = f(q + 0.5 * h * k2)
+        k4 = f(q + h * k3)
         q = q + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return q
 
