@@ -68,6 +68,8 @@ def build_parser():
     perf.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     perf.add_argument("--data", metavar="DIR", help="also compare with IPOPT on the BROAD trials in DIR (slow)")
     perf.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    perf.add_argument("--samples", type=int, metavar="N",
+                      help="the distance to IPOPT over each scenario's first N updates only (default: all)")
     perf.add_argument("--profile", choices=("m0", "m4f"), help="only where an update's instructions go on the target")
     perf.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     perf.add_argument("--step", choices=("closed_form", "generic"), default="closed_form",

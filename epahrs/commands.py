@@ -99,7 +99,7 @@ def perf(args):
         raise ValueError("--data compares the built-in model with IPOPT on BROAD; leave out --model")
     model = _model_or_builtin(args)
     progress = None if args.quiet else (lambda what: print(f"  {what}", file=sys.stderr))
-    r = measure(model, broad_dir=args.data, progress=progress)
+    r = measure(model, broad_dir=args.data, progress=progress, samples=args.samples)
 
     step = "" if args.model else f", {args.step.replace('_', ' ')} step"
     print(format_figures(r, f"one {model.name}_update of the model {model.name} (tracking, paper-sim samples{step}; "

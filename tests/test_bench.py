@@ -1,5 +1,6 @@
 """Real data: readers and their errors, peers' conventions, the BROAD bench, `epahrs run`."""
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -136,13 +137,16 @@ def test_broad_reader_refuses_corrupted_copies(tmp_path, corrupt, message):
 
 @needs_data
 def test_peer_conventions():
-    """Each peer, converted, is as close to the reference on trial 02 as measured
-    (VQF 1.38°, Fusion 1.71°, Madgwick 1.72°, Mahony 1.67°) plus 15 %; a frame error of
-    a degree or two in the conversion fails, and left in its own frame a peer is
-    90-180° off."""
-    log = read_broad(TRIAL)
-    measured = {"vqf": 1.38, "fusion": 1.71, "madgwick": 1.72, "mahony": 1.67}
-    assert set(measured) == set(peers.PEERS)
+    """Each peer, converted, is as close to the reference on trial 02's first 15,000
+    samples (52 s: the rest before the movement and its first 12 s; the ahrs package's
+    filters run in Python) as measured (VQF 0.669°, Fusion 1.200°, Madgwick 1.084°,
+    Mahony 1.156°) plus 15 %; a frame error of a degree in the conversion fails, and
+    left in its own frame a peer is 90° off."""
+    whole = read_broad(TRIAL)
+    log = dataclasses.replace(whole, **{f: getattr(whole, f)[:15000] for f in ("t", "gyr", "acc", "mag", "q_ref",
+                                                                                "movement", "pos")})
+    measured = {"vqf": 0.669, "fusion": 1.200, "madgwick": 1.084, "mahony": 1.156}
+    assert set(measured) == set(peers.PEERS) and log.movement.sum() > 3000
     for name in peers.PEERS:
         q = peers.run_peer(name, log)
         assert bench.score(log, q)["total_rmse_deg"] <= 1.15 * measured[name], name

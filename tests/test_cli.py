@@ -128,7 +128,8 @@ def _check_torque(out):
 
 
 def _check_perf(out):
-    # the C against IPOPT: measured 1.3e-3° and 2.2e-3°, the product's tolerance 0.01°
+    # the C against IPOPT: measured 1.3e-3° and 2.2e-3° (whole scenarios; the largest in
+    # paper-sim's convergence from 90°, within its first 2,000 updates), the product's 0.01°
     lines = out.splitlines()
     k = next(i for i, l in enumerate(lines) if l.startswith("worst attitude difference"))
     worst = [float(lines[i].split()[1]) for i in (k + 1, k + 2)]
@@ -139,22 +140,25 @@ def _check_compare(out):
     assert _after(out, "C vs IPOPT ") <= 5e-3  # measured 1.3e-3°, as perf's
 
 
-#: Each command with only its required arguments, what its output must show, and what
-#: must hold of the figures it prints. (``demo`` runs in
-#: test_demo_writes_table_json_and_plots with --json alone.)
+#: Each command with only its required arguments (and, for the four long ones, a small
+#: size: the first 2,000 updates of each scenario against IPOPT, 2,000 fuzz executions,
+#: 100,000 updates of the long run; their full sizes are the benchmarks', and their
+#: figures are tested in test_robustness.py and test_perf.py), what its output must show,
+#: and what must hold of the figures it prints. (``demo`` runs in
+#: test_demo_writes_table_json_and_plots.)
 CHECKS = {"run": _check_run, "smooth": _check_run, "bench": _check_bench, "tune": _check_tune, "torque": _check_torque,
           "perf": _check_perf, "compare": _check_compare}
 REQUIRED_ONLY = {
     "generate": ([], "wrote"),
-    "compare": ([], "worst attitude difference, C vs IPOPT"),
+    "compare": (["--samples", "2000"], "worst attitude difference, C vs IPOPT"),
     "torque": ([], "max |symbolic - python-control|"),
     "run": (["--input", "trial.hdf5"], "against the reference"),
     "smooth": (["--input", "trial.hdf5"], "smoothed (the whole log)"),
     "bench": (["--data", "trials"], "mean all"),
     "tune": (["--data", "trials"], "best (lowest mean over the rates)"),
-    "fuzz": ([], "no violation"),
-    "longrun": ([], "rejected 0"),
-    "perf": ([], "worst attitude difference, generated C (double) vs IPOPT run"),
+    "fuzz": (["--execs", "2000"], "no violation"),
+    "longrun": (["--updates", "100000"], "rejected 0"),
+    "perf": (["--samples", "2000"], "worst attitude difference, generated C (double) vs IPOPT run (first 2000"),
 }
 
 

@@ -355,9 +355,10 @@ def vqf_ns_per_sample(rows, repeats=TIMING_REPEATS):
     return statistics.median(times)
 
 
-def angle_to_ipopt(model, broad_dir=None, progress=None):
+def angle_to_ipopt(model, broad_dir=None, progress=None, samples=None):
     """``{run: worst attitude difference (deg)}`` of the model's C (double) against its
-    IPOPT run on both scenarios (scenarios preset, ``epahrs compare``) and, with
+    IPOPT run on both scenarios (scenarios preset, ``epahrs compare``; their first
+    ``samples`` updates, all when ``None``) and, with
     ``broad_dir``, of the built-in model's on the BROAD trials (default preset; against
     the built-in Python estimator with IPOPT)."""
     from ..data.readers import broad_trials, read_broad
@@ -366,7 +367,7 @@ def angle_to_ipopt(model, broad_dir=None, progress=None):
 
     out = {}
     for name in ("paper-sim", "paper-exp"):
-        out[name] = compare_model(model, name)["max_angle_diff_deg"]
+        out[name] = compare_model(model, name, samples=samples)["max_angle_diff_deg"]
         if progress:
             progress(name)
     if broad_dir:
@@ -394,11 +395,11 @@ def fresh_generated_c(model):
         yield gen
 
 
-def measure(model, broad_dir=None, progress=None):
+def measure(model, broad_dir=None, progress=None, samples=None):
     """All figures of ``model``'s library (tools that are not installed give ``None``):
     instructions per tracking update (x86 double and float, M4F, M0; the first update
     and a new ``dt`` at every update), wall time beside VQF's, flash, RAM, and the
-    distance to IPOPT (:func:`angle_to_ipopt`)."""
+    distance to IPOPT (:func:`angle_to_ipopt`, over ``samples`` updates of each scenario)."""
     out = {key: None for key in ("x86_instructions_per_update", "x86_instructions_per_update_float",
                                  "m4f_instructions_per_update", "m0_instructions_per_update",
                                  "m4f_flash_bytes", "m4f_update_flash_bytes", "m4f_library_flash_bytes", "m0_flash_bytes",
@@ -430,7 +431,8 @@ def measure(model, broad_dir=None, progress=None):
                     out[f"{target}_instructions_imu"] = arm_instructions(gen, target, imu=True)
     if progress:
         progress("instructions, time, sizes")
-    out["angle_to_ipopt_deg"] = angle_to_ipopt(model, broad_dir, progress)
+    out["angle_to_ipopt_deg"] = angle_to_ipopt(model, broad_dir, progress, samples)
+    out["ipopt_samples"] = samples
     out["max_angle_diff_to_ipopt_deg"] = max(out["angle_to_ipopt_deg"].values())
     return out
 
@@ -544,7 +546,8 @@ def format_figures(r, title):
         d = r["ram_detail"]
         lines.append(f"RAM (float, M4F): state {d['state']} B + peak stack of the update {d['stack']} B = "
                      f"{r['ram_bytes']} B")
-    lines.append("worst attitude difference, generated C (double) vs IPOPT run:")
+    lines.append("worst attitude difference, generated C (double) vs IPOPT run"
+                 + (f" (first {r['ipopt_samples']} updates):" if r.get("ipopt_samples") else ":"))
     lines += [f"  {name:<40} {deg:.1e} deg" for name, deg in r["angle_to_ipopt_deg"].items()]
     return "\n".join(lines)
 
