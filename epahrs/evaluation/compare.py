@@ -55,16 +55,17 @@ def runs(model, scenario="paper-sim", config="scenarios", samples=None, reals=("
     return out
 
 
-def log_runs(model, log, samples=None, reals=("double", "float"), progress=None, params=None):
+def log_runs(model, log, samples=None, reals=("double", "float"), progress=None, params=None,
+             solvers=("ipopt", "python")):
     """``{engine: (N, nx) estimates}`` as :func:`runs`, on ``log`` (a
     :class:`~epahrs.data.log.Log`) by the rule of ``epahrs run --model``
-    (``engines.runs.run_log``: started on sample 0, a refused sample bridged by
-    the gyro, else skipped); its
-    first ``samples + 1`` samples (all when ``None``)."""
+    (``engines.runs.run_log``: started on the first sample it can start on, a refused
+    sample bridged by the gyro, else skipped); its first ``samples + 1`` samples (all
+    when ``None``)."""
     n = len(log) if samples is None else min(len(log), samples + 1)
     head = dataclasses.replace(log, **{f: getattr(log, f)[:n] for f in ("t", "gyr", "acc", "mag")},
                                q_ref=None, movement=None)
-    engines = [("ipopt", "ipopt", None), ("python", "python", None)] + [(f"c_{r}", "c", r) for r in reals]
+    engines = [(name, name, None) for name in solvers] + [(f"c_{r}", "c", r) for r in reals]
     out = {}
     for name, engine, real in engines:
         out[name] = run_log(model, head, engine, real or "double", params,
@@ -129,10 +130,8 @@ def compare_model(model, scenario="paper-sim", real="double", config="scenarios"
         scenario, config = log.name, None
 
         def rerun(solver):
-            n = len(log) if samples is None else min(len(log), samples + 1)
-            head = dataclasses.replace(log, **{f: getattr(log, f)[:n] for f in ("t", "gyr", "acc", "mag")},
-                                       q_ref=None, movement=None)
-            return run_log(model, head, "python", "double", {**(params or {}), **solver})[0][1:]
+            return log_runs(model, log, samples, (), params={**(params or {}), **solver},
+                            solvers=("python",))["python"]
     c, q = res[f"c_{real}"], model.slices()[model.quaternion_block.name]
     out = {"model": model.name, "scenario": scenario, "real": real, "config": config, "samples": len(c),
            "reference": "ipopt",
