@@ -8,6 +8,7 @@ motion since the previous one (up to bias and noise). Everything is seeded.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -16,15 +17,23 @@ from ..symbolic.sensors import gauss_markov, gravity, magnetic_field
 
 
 def step(q, omega, dt):
-    """The exact step of eq. 9 for a constant body rate, in numpy: ``q ⊗ exp(½ ω Δt)``,
+    """The exact step of eq. 9 for a constant body rate: ``q ⊗ exp(½ ω Δt)``,
     renormalised (``symbolic.kinematics.step``, whose ``exp`` is a series; this one
-    ``cos`` and ``sin``)."""
-    v = 0.5 * dt * np.asarray(omega, dtype=float)
-    angle = float(np.linalg.norm(v))
-    e0, ev = np.cos(angle), (np.sin(angle) / angle * v if angle > 0 else v)
-    q0, qv = q[0], q[1:]
-    out = np.concatenate([[q0 * e0 - qv @ ev], q0 * ev + e0 * qv + np.cross(qv, ev)])
-    return out / np.linalg.norm(out)
+    ``cos`` and ``sin``), on Python floats (numpy's calls cost more than the arithmetic
+    on four numbers)."""
+    vx, vy, vz = (0.5 * dt * float(w) for w in omega)
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    e0 = math.cos(angle)
+    if angle > 0:
+        k = math.sin(angle) / angle
+        vx, vy, vz = k * vx, k * vy, k * vz
+    w, x, y, z = (float(c) for c in q)
+    out = (w * e0 - (x * vx + y * vy + z * vz),
+           w * vx + e0 * x + (y * vz - z * vy),
+           w * vy + e0 * y + (z * vx - x * vz),
+           w * vz + e0 * z + (x * vy - y * vx))
+    norm = math.sqrt(sum(c * c for c in out))
+    return np.array(out) / norm
 
 
 def dcms(q):

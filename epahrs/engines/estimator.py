@@ -212,7 +212,7 @@ class ModelEstimator:
             q = check_vector(q, "q", size=4, nonzero=True)
             h = check_vector(h, "h", nonzero=True)
             h = h / np.linalg.norm(h)
-            out = self.built["init_attitude"](q=q / np.linalg.norm(q), h=h, p=self.params)
+            out = self.built.numeric("init_attitude")(q=q / np.linalg.norm(q), h=h, p=self.params)
             self.x, self.h, self.s = np.array(out["x"]).ravel(), h, np.array(out["s"]).ravel()
         elif x is not None and h is not None:
             x = check_vector(x, "x", size=self.built.nx).copy()
@@ -221,12 +221,12 @@ class ModelEstimator:
                 raise ValueError(f"x: the quaternion block {self.model.quaternion_block.name!r} is zero")
             x[self._q] /= np.linalg.norm(x[self._q])
             self.x, self.h = x, h / np.linalg.norm(h)
-            self.s = np.array(self.built["init_state"](x=self.x, h=self.h, p=self.params)["s"]).ravel()
+            self.s = np.array(self.built.numeric("init_state")(x=self.x, h=self.h, p=self.params)["s"]).ravel()
         elif acc is not None:
             acc = check_vector(acc, "acc", nonzero=True)
             mag_ok = mag is not None
             mag = check_vector(mag, "mag", nonzero=True) if mag_ok else np.zeros(3)
-            out = self.built["init"](acc=acc, mag=mag, mag_ok=float(mag_ok), p=self.params)
+            out = self.built.numeric("init")(acc=acc, mag=mag, mag_ok=float(mag_ok), p=self.params)
             self.x, self.h, self.s = (np.array(out[k]).ravel() for k in ("x", "h", "s"))
         else:
             raise ValueError("init needs an acc sample (and mag, unless there is none), x and h, or q and h")
@@ -247,8 +247,8 @@ class ModelEstimator:
         # Every Function is called by its inputs' names (derive.SAMPLE and the state).
         sample = dict(gyr=gyr, acc=acc, mag=np.zeros(3) if mag is None else mag, mag_ok=mag_ok, dt=dt, h=self.h,
                       p=self.params, x_prev=self.x, s_prev=self.s)
-        xhat = np.array(self.built["predict"](**sample)["xhat"]).ravel()
-        measured = self.built["weights"](xhat=xhat, **sample)
+        xhat = np.array(self.built.numeric("predict")(**sample)["xhat"]).ravel()
+        measured = self.built.numeric("weights")(xhat=xhat, **sample)
         w, s = (np.array(measured[k]).ravel() for k in ("w", "s"))
         sample.update(xhat=xhat, s=s)
         if self.solver == "embedded":
@@ -264,9 +264,9 @@ class ModelEstimator:
             if self.check_embedded:
                 diff = float(np.abs(self._embedded(w, xhat, sample)[0] - x).max())
                 self.max_embedded_diff = max(self.max_embedded_diff, diff)
-        s_next = np.array(self.built["correct"](x=x, **sample)["s_next"]).ravel()
+        s_next = np.array(self.built.numeric("correct")(x=x, **sample)["s_next"]).ravel()
         if not finite_with_unit(x, self._q) or not np.all(np.isfinite(s_next)):
-            H = np.array(self.built["normal"](**{**sample, "x": xhat}, w=w)["H"])
+            H = np.array(self.built.numeric("normal")(**{**sample, "x": xhat}, w=w)["H"])
             reason = why_singular(self.model, H, w)
             raise ValueError(f"sample {k}: " + (f"no Gauss-Newton step: {reason}" if reason else
                                                 "non-finite or invalid result") + "; the state is unchanged")
@@ -277,7 +277,7 @@ class ModelEstimator:
     def _embedded(self, w, xhat, sample):
         """The embedded solve of one sample's problem: ``(x, steps)`` (the loop and
         stopping rule of ``problem.iterate``)."""
-        step = self.built["step"]
+        step = self.built.numeric("step")
 
         def one_step(x):
             out = step(x=x, w=w, **sample)
@@ -298,7 +298,7 @@ class ModelEstimator:
                              "magnetometer, so cannot bridge a sample without them")
         gyr = check_vector(gyr, "gyr", k)
         dt = check_dt(dt, k, gyr)
-        out = self.built["propagate"](x_prev=self.x, s_prev=self.s, gyr=gyr, dt=dt, h=self.h, p=self.params)
+        out = self.built.numeric("propagate")(x_prev=self.x, s_prev=self.s, gyr=gyr, dt=dt, h=self.h, p=self.params)
         x, s = np.array(out["x"]).ravel(), np.array(out["s"]).ravel()
         if not float(out["ok"]):
             raise ValueError(f"sample {k}: the gyro cannot bridge this sample (model {self.model.name!r}'s bridge "

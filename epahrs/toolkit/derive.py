@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from ..symbolic.initial import field_from_sample, level_axis, triad
+from ..symbolic.numeric import Numeric
 from ..symbolic.quaternion import normalize, rotate_to_body, to_euler
 from ..symbolic.scalar import inverse_norm
 from .solvers import gauss_newton_step, normal_equations
@@ -65,9 +66,17 @@ class Built:
         self.min_iterations = model.min_steps or 2
         #: ``propagate`` can bridge a sample: the predictions read neither acc nor mag.
         self.bridges = "propagate" in functions
+        self._numeric = {}
 
     def __getitem__(self, name):
         return self.functions[name]
+
+    def numeric(self, name):
+        """Function ``name`` for numpy arrays (:class:`~epahrs.symbolic.numeric.Numeric`,
+        made once): what the Python engines call on every sample."""
+        if name not in self._numeric:
+            self._numeric[name] = Numeric(self.functions[name])
+        return self._numeric[name]
 
 
 def _sample_symbols(model):
