@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from epahrs.cli import build_parser
+from epahrs.data import simulator
 from epahrs.symbolic import quaternion as quat
 
 
@@ -77,13 +78,14 @@ def synthetic_trial(path, seconds=20.0, rate=100.0):
     omega = np.column_stack([0.2 * np.sin(0.5 * t), 0.1 * np.cos(0.3 * t), 0.3 * np.ones_like(t)])
     q = [quat.from_euler(0.1, -0.2, 0.3)]
     for k in range(1, len(t)):
-        q.append(quat.normalize(quat.product(q[-1], quat.exp(0.5 * omega[k - 1] / rate))))
+        q.append(simulator.step(q[-1], omega[k - 1], 1 / rate))  # q ⊗ exp(½ ω Δt)
     q = np.array(q)
     g, h = np.array([0.0, 0.0, -9.81]), np.array([0.0, math.cos(1.0), -math.sin(1.0)])  # ENU, dip 57°
+    to_body = simulator.dcms(q)
     with h5py.File(path, "w") as f:
         f["imu_gyr"] = omega
-        f["imu_acc"] = np.array([quat.rotate_to_body(qk, -g) for qk in q])
-        f["imu_mag"] = 50 * np.array([quat.rotate_to_body(qk, h) for qk in q])
+        f["imu_acc"] = to_body @ -g
+        f["imu_mag"] = 50 * to_body @ h
         f["opt_quat"] = q
         f["movement"] = np.ones(len(t), dtype=int)
         f.attrs["sampling_rate"] = rate
@@ -167,7 +169,10 @@ def test_every_command_is_covered():
     assert commands == set(REQUIRED_ONLY) | {"demo"}
 
 
-@pytest.mark.parametrize("command", sorted(REQUIRED_ONLY))
+#: ``perf`` on the worker of tests/test_perf.py: the counts of the same library are
+#: measured once (``perf.counted``).
+@pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.xdist_group("perf")) if c == "perf" else c
+                                     for c in sorted(REQUIRED_ONLY)])
 def test_command_runs_with_only_its_required_arguments(command, tmp_path):
     (tmp_path / "trials").mkdir()
     synthetic_trial(tmp_path / "trials" / "01_undisturbed_synthetic.hdf5")

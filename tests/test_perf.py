@@ -105,7 +105,6 @@ def test_update_memory_within_budget(gen):
     """The limits on Cortex-M4F (float): state + peak stack of the update, the update's
     code and constants (:data:`LIMIT`; the lean build: 1 KB and 8 KB)."""
     build, folder = gen
-    perf._bench_elf(folder, "m4f")
     ram = perf.ram(folder)
     flash = perf.linked_flash(folder, "m4f", "update")
     print(f"{build}, M4F float: state {ram['state']} B + stack {ram['stack']} B; update code {flash} B")
@@ -136,3 +135,28 @@ def test_m0_profile_accounts_for_every_instruction(gen):
         charged = sum(ops.get(routine, 0) for ops in prof["operations"].values())
         assert charged == pytest.approx(prof["calls"][routine])
     assert next(iter(prof["operations"])) == "epahrs_kernel_measure"  # the measurement makes the most
+
+
+def test_a_count_is_measured_once_for_each_content(tmp_path, monkeypatch):
+    """`perf.counted`: the second call with the same folder content, arguments, package
+    and tools reads the figure kept; a changed file, argument or tool version measures
+    again."""
+    monkeypatch.setenv("EPAHRS_CACHE", str(tmp_path / "cache"))
+    calls = []
+
+    @perf.counted("cc")
+    def figure(gen, what, first=False):
+        calls.append((what, first))
+        return (len(calls), 7) if first else len(calls)
+
+    gen = tmp_path / "gen"
+    (gen / "src").mkdir(parents=True)
+    (gen / "src" / "a.c").write_text("int a;\n")
+    (gen / "build").mkdir()
+    assert figure(str(gen), "x") == 1 and figure(str(gen), "x") == 1
+    (gen / "build" / "out.o").write_text("built")  # what the measurement builds is not its input
+    assert figure(str(gen), "x") == 1 and figure(str(gen), "x", first=True) == (2, 7) == figure(str(gen), "x", first=True)
+    (gen / "src" / "a.c").write_text("int a = 1;\n")
+    assert figure(str(gen), "x") == 3
+    monkeypatch.setattr(perf, "tool_version", lambda tool: "cc 99")
+    assert figure(str(gen), "x") == 4 and len(calls) == 4

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from epahrs.data import rosbag
+from epahrs.data import rosbag, simulator
 from epahrs.symbolic import quaternion as quat
 
 
@@ -24,9 +24,9 @@ def write_imu_bag(path, ros1, n=600, rate=100.0, mag_every=4, extra_imu=False):
     gyr = np.tile([0.0, 0.0, 0.2], (n, 1))
     q = [quat.from_euler(0.1, -0.05, 0.0)]
     for k in range(1, n):
-        q.append(quat.normalize(quat.product(q[-1], quat.exp(0.5 * gyr[k - 1] / rate))))
-    acc = np.array([quat.rotate_to_body(qk, [0.0, 0.0, 9.81]) for qk in q])
-    mag = np.array([quat.rotate_to_body(qk, [0.0, 2e-5, -4e-5]) for qk in q])
+        q.append(simulator.step(q[-1], gyr[k - 1], 1 / rate))  # q ⊗ exp(½ ω Δt)
+    to_body = simulator.dcms(np.array(q))
+    acc, mag = to_body @ [0.0, 0.0, 9.81], to_body @ [0.0, 2e-5, -4e-5]
 
     def header(tk):
         ns = int(round(tk * 1e9))

@@ -28,6 +28,10 @@ whose ``dt`` changes every time (a jittery clock).
 - Attitude: the generated C (double) against the IPOPT-reference run on both
   scenarios (and on BROAD trials with ``data``).
 
+Instruction counts and sizes are repeatable: the same sources built by the same tools
+give the same numbers. Each is kept in the per-user cache by the hash of what decides
+it (:func:`counted`), so a library is measured once; wall times are measured every time.
+
 ``bench.c`` starts at the true attitude, every other block at 0, ``timing.c`` at the
 true attitude (``init_attitude``). The same measurements run on the built-in library
 generated with the generic step (``epahrs perf --step generic``) and on any model's
@@ -40,7 +44,11 @@ import bisect
 import collections
 import contextlib
 import ctypes
+import functools
 import glob
+import hashlib
+import inspect
+import json
 import os
 import re
 import shutil
@@ -51,7 +59,7 @@ import time
 import numpy as np
 
 from ..codegen.text import api_prefix, c_prefixed
-from ..codegen.build import run_tool
+from ..codegen.build import cache_dir, package_digest, run_tool
 
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
 M0 = ["-mcpu=cortex-m0", "-mthumb"]
@@ -59,6 +67,56 @@ UPDATES = {"m4f": 10, "m0": 3}
 MACHINES = {"m4f": "mps2-an386", "m0": "microbit"}
 TIMING_REPEATS = 7
 HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def folder_digest(folder):
+    """A hash of the files under ``folder`` by their paths in it and contents (what the
+    measurements build into, ``build/`` folders, left out)."""
+    digest = hashlib.sha256()
+    for where, dirs, names in os.walk(folder):
+        dirs[:] = sorted(d for d in dirs if d != "build")
+        for name in sorted(names):
+            path = os.path.join(where, name)
+            with open(path, "rb") as fh:
+                digest.update(os.path.relpath(path, folder).encode() + b"\0" + fh.read())
+    return digest.hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def tool_version(tool):
+    """The first line of ``tool --version``."""
+    return run_tool([tool, "--version"]).stdout.splitlines()[0]
+
+
+def counted(*tools):
+    """A repeatable figure of a generated library (``fn(gen, ...)``: instructions under
+    callgrind or QEMU, bytes): computed once for each content of ``gen``, arguments,
+    package (:func:`~epahrs.codegen.build.package_digest`, which holds these
+    measurements' flags) and ``tools``' versions, and kept in the cache's
+    ``measurements/`` under the hash of them all."""
+    def wrap(fn):
+        signature = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def measured(gen, *args, **kw):
+            bound = signature.bind(gen, *args, **kw)
+            bound.apply_defaults()
+            given = {k: v for k, v in bound.arguments.items() if k != "gen"}
+            key = json.dumps([fn.__name__, given, folder_digest(gen), package_digest(),
+                              [tool_version(t) for t in tools]])
+            path = os.path.join(cache_dir(), "measurements", hashlib.sha256(key.encode()).hexdigest()[:24] + ".json")
+            if os.path.isfile(path):
+                with open(path) as fh:
+                    value = json.load(fh)
+                return tuple(value) if isinstance(value, list) else value
+            value = fn(gen, *args, **kw)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path + f".{os.getpid()}.tmp", "w") as fh:
+                json.dump(value, fh)
+            os.replace(path + f".{os.getpid()}.tmp", path)
+            return value
+        return measured
+    return wrap
 
 
 def kernels_source(gen, real):
@@ -92,6 +150,7 @@ def _callgrind_update(gen, real, updates, imu=False):
         return int(re.search(r"^(?:summary|totals): (\d+)", fh.read(), re.M).group(1))
 
 
+@counted("cc", "valgrind")
 def x86_instructions(gen, real, updates=10, imu=False):
     """Steady instructions per update: the difference between ``2·updates`` and
     ``updates`` tracking updates after the first (which also computes its ``dt``'s
@@ -134,13 +193,20 @@ def arm_instructions(gen, target, first=False, new_dt=False, imu=False):
     also the first update's, which computes the constants of its ``dt``. With
     ``new_dt``, every update has a ``dt`` of its own (a jittery clock); with ``imu``,
     ``epahrs_update_imu`` on the samples without their magnetometer reading."""
-    elf = _bench_elf(gen, target, "new_dt" if new_dt else "imu" if imu else None)
+    steady, first_update = _arm_counts(gen, target, "new_dt" if new_dt else "imu" if imu else None)
+    return (steady, first_update) if first else steady
+
+
+@counted("arm-none-eabi-gcc", "qemu-system-arm")
+def _arm_counts(gen, target, variant):
+    """``(steady, first)`` instructions of :func:`arm_instructions` for ``bench.c``'s
+    ``variant``."""
+    elf = _bench_elf(gen, target, variant)
     with tempfile.TemporaryDirectory() as tmp:
         trace, addr = _trace(elf, target, tmp)
         lines = run_tool(["grep", "-n", "-m3", f"/{addr:08x}/", trace]).stdout.splitlines()
     marks = [int(line.split(":")[0]) for line in lines[:3]]
-    steady = (marks[2] - marks[1] - 1) / UPDATES[target]
-    return (steady, marks[1] - marks[0] - 1) if first else steady
+    return (marks[2] - marks[1] - 1) / UPDATES[target], marks[1] - marks[0] - 1
 
 
 #: The soft-float arithmetic routines of libgcc (and libm's square root) whose calls
@@ -219,6 +285,7 @@ def _objects(gen, target, tmp, extra=()):
     return objs
 
 
+@counted("arm-none-eabi-gcc")
 def library_flash(gen, target):
     """``.text`` of the whole library (every entry point and kernel), bytes."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -237,12 +304,16 @@ FLASH_MAINS = {
 }
 
 
+@counted("arm-none-eabi-gcc")
 def linked_flash(gen, target, what):
     """Bytes of the library's code and constants a program that calls only ``update``
     (``what="update"``), only ``update_imu`` (``"update_imu"``) or ``config_default``,
     ``init_attitude`` and ``update`` (``"init_update"``) links in (``--gc-sections``; libc not counted)."""
     flags = {"m4f": M4F, "m0": M0}[target]
     ex = os.path.join(gen, "examples", "cortex-m")
+    startup = os.path.join(ex, "build", f"startup_{target}.o")
+    if not os.path.isfile(startup):
+        _bench_elf(gen, target)  # its make builds the startup object
     with tempfile.TemporaryDirectory() as tmp:
         own = set()
         for obj in _objects(gen, target, tmp):
@@ -257,7 +328,7 @@ def linked_flash(gen, target, what):
         elf = os.path.join(tmp, "flash.elf")
         run_tool(["arm-none-eabi-gcc", *flags, "-Os", "-ffunction-sections", "-fdata-sections", f"-D{api.upper()}_FLOAT",
               "-I" + os.path.join(gen, "include"), main, os.path.join(gen, "src", f"{api}.c"),
-              kernels_source(gen, "float"), os.path.join(ex, "build", f"startup_{target}.o"),
+              kernels_source(gen, "float"), startup,
               "-T", os.path.join(ex, "link.ld"), "-nostartfiles", "--specs=rdimon.specs", "-Wl,--gc-sections",
               "-lm", "-o", elf])
         sizes = run_tool(["arm-none-eabi-nm", "-S", "--defined-only", elf]).stdout.splitlines()
@@ -265,6 +336,7 @@ def linked_flash(gen, target, what):
                if len(parts) == 4 and parts[2].lower() in "tr" and parts[3] in own)
 
 
+@counted("arm-none-eabi-gcc")
 def ram(gen, target="m4f"):
     """``{state, stack}`` in bytes: ``sizeof(epahrs_state)`` (float) and the update's
     peak stack, its own frame, the larger of its helpers' (``solve``, ``constants``,
@@ -416,7 +488,6 @@ def measure(model, broad_dir=None, progress=None, samples=None):
         out["timing_samples"] = len(rows)
         if shutil.which("arm-none-eabi-gcc"):
             for target in ("m4f", "m0"):
-                _bench_elf(gen, target)  # also builds the startup object the flash builds link
                 out[f"{target}_flash_bytes"] = linked_flash(gen, target, "init_update")
             detail = ram(gen)
             out.update({"m4f_update_flash_bytes": linked_flash(gen, "m4f", "update"),
