@@ -14,7 +14,7 @@ from epahrs.evaluation import acceleration, metrics
 from epahrs.evaluation.bench import acceleration_bench
 from epahrs.data.readers import resample
 from epahrs.data.log import Log
-from epahrs.data.simulator import Noise, simulate
+from epahrs.data.simulator import Noise, dcms, simulate
 from epahrs.models.default import model, params_of
 from epahrs.symbolic import quaternion as quat
 from epahrs.engines.runs import make_estimator
@@ -179,8 +179,9 @@ def test_linear_acceleration_and_gravity_in_c_and_python():
     for name in ("linear", "gravity"):
         assert np.abs(c[name] - run[name]).max() <= 1e-12
     g = np.array([0.0, 0.0, -acceleration.G0])
-    assert np.abs(run["linear"] - [quat.rotate_to_body(q, a) for q, a in zip(run["q"], run["acceleration"])]).max() <= 1e-12
-    assert np.abs(run["gravity"] + [quat.rotate_to_body(q, g) for q in run["q"]]).max() <= 1e-12
+    to_body = dcms(run["q"])
+    assert np.abs(run["linear"] - np.einsum("nij,nj->ni", to_body, run["acceleration"])).max() <= 1e-12
+    assert np.abs(run["gravity"] + to_body @ g).max() <= 1e-12
     after = slice(int(2.5 * RATE), None)
     assert np.abs(run["linear"] + run["gravity"] - rec.acc[1:])[after].max() <= 5e-3
     assert np.allclose(py.linear_acceleration, run["linear"][-1]) and np.allclose(py.gravity, run["gravity"][-1])

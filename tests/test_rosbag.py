@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from epahrs.data import rosbag, simulator
+from epahrs.evaluation import metrics
 from epahrs.symbolic import quaternion as quat
 
 
@@ -85,7 +86,7 @@ def test_run_on_a_ros2_bag_writes_csv_and_a_bag(tmp_path):
         assert res.returncode == 0, res.stderr
     est = np.loadtxt(tmp_path / "est.csv", delimiter=",", skiprows=1)
     assert est.shape == (len(t), 21)
-    err = [quat.angle(quat.error(est[k, 1:5], q_true[k])) for k in range(300, len(t))]
+    err = np.radians(metrics.error_angles(est[300:, 1:5], q_true[300:])[0])
     # TRIAD start, then tracking of noise-free samples (the heading's frame is the bag's
     # field): measured 3.6e-4°. The bound is 3× that; a frame or interpolation error in
     # the reader of even 0.1° exceeds it.

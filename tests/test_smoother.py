@@ -183,8 +183,8 @@ def test_the_smoother_beats_the_filter_on_the_simulator():
     xs, _, _, x = smooth_started(est, rec.t, rec.gyr, rec.acc, rec.mag)
 
     def rms(qs):
-        err = [quat.angle(quat.error(a, b)) for a, b in zip(qs[int(5 * RATE):], rec.q[int(5 * RATE):])]
-        return math.degrees(float(np.sqrt(np.mean(np.square(err)))))
+        err = metrics.error_angles(qs[int(5 * RATE):], rec.q[int(5 * RATE):])[0]
+        return float(np.sqrt(np.mean(np.square(err))))
 
     filt, smooth = rms(x[:, :4]), rms(xs[:, :4])
     print(f"filter {filt:.3f}°, smoother {smooth:.3f}°")
@@ -213,8 +213,8 @@ def test_an_uncalibrated_magnetometer_is_smoothed_from_the_first_sample():
     xf = run_started(filt, rec.t, rec.gyr, rec.acc, rec.mag)[0]
 
     def rms(qs):
-        err = [quat.angle(quat.error(a, b)) for a, b in zip(qs, rec.q)]
-        return math.degrees(float(np.sqrt(np.mean(np.square(err)))))
+        err = metrics.error_angles(qs, rec.q)[0]
+        return float(np.sqrt(np.mean(np.square(err))))
 
     print(f"filter {rms(xf[:, :4]):.2f}°, smoother {rms(xs[:, :4]):.2f}°, its forward pass {rms(x[:, :4]):.2f}°")
     assert rms(xf[:, :4]) >= 10.0  # the case: the filter cannot know the offset at the start

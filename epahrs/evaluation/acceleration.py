@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 LOWPASS_HZ = 5.0  #: the low-pass of truth and estimates alike
 ORDER = 4  #: of the Butterworth, run forwards and backwards (zero phase, order 8 in all)
@@ -27,6 +26,8 @@ def lowpass(t, v):
     rate = 1.0 / float(np.median(np.diff(t)))
     if LOWPASS_HZ >= rate / 2:
         raise ValueError(f"the {LOWPASS_HZ:g} Hz low-pass needs more than {2 * LOWPASS_HZ:g} Hz, the log has {rate:.1f}")
+    from scipy import signal  # imported here: 2 s that every command would pay at start
+
     sos = signal.butter(ORDER, LOWPASS_HZ, fs=rate, output="sos")
     return signal.sosfiltfilt(sos, np.asarray(v, dtype=float), axis=0)
 
