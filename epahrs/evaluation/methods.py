@@ -12,6 +12,7 @@ from ..engines.builtin import Estimator
 from ..models.default import model as builtin
 from ..models.default import model_of, params_of
 from ..symbolic.baselines import aekf_function, mekf_function
+from ..symbolic.numeric import Numeric
 from ..codegen.build import build, default_source_dir
 from ..engines.runs import make_estimator
 
@@ -88,14 +89,14 @@ def ekf_noise(rec):
 def ekf_run(kind, q0, P0, gyr, acc, mag, dts, g, h, noise):
     """MEKF (``kind="mekf"``) or AEKF (``"aekf"``) from ``(q0, zero bias, P0)``, one
     update per row after the first; returns ``(q (N, 4), bias (N, 3))``."""
-    f = {"mekf": mekf_function, "aekf": aekf_function}[kind]()
+    f = Numeric({"mekf": mekf_function, "aekf": aekf_function}[kind]())
     q, b, P = q0, np.zeros(3), P0
     n = len(gyr)
     qs, bs = np.empty((n, 4)), np.empty((n, 3))
     qs[0], bs[0] = q, b
     for k in range(1, n):
-        q, b, P = f(q, b, P, gyr[k], acc[k], mag[k], dts[k - 1], g, h, noise)
-        qs[k], bs[k] = np.array(q).ravel(), np.array(b).ravel()
+        q, b, P = f(q, b, P, gyr[k], acc[k], mag[k], dts[k - 1], g, h, noise).values()
+        qs[k], bs[k] = q, b
     return qs, bs
 
 

@@ -15,10 +15,11 @@ import numpy as np
 
 
 class Numeric:
-    """``f`` called on numpy arrays: ``Numeric(f)(name=value, ...)`` is ``{output name:
-    array}``, the values of ``f(name=value, ...)`` (dense; a scalar as a 0-d array, a
-    column as 1-D, a matrix as 2-D). An input not given is ``f``'s default for it, as in a call of ``f``;
-    an unknown name or a value of another size raises ``TypeError`` naming the input."""
+    """``f`` called on numpy arrays: ``Numeric(f)(name=value, ...)`` (or its inputs in
+    order) is ``{output name: array}``, the values of ``f(name=value, ...)`` (dense; a
+    scalar as a 0-d array, a column as 1-D, a matrix as 2-D). An input not given is
+    ``f``'s default for it, as in a call of ``f``; an unknown name or a value of another
+    size raises ``TypeError`` naming the input."""
 
     def __init__(self, f):
         self._default = {f.name_in(i): f.default_in(i) for i in range(f.n_in())}
@@ -37,21 +38,28 @@ class Numeric:
         for i, arr in enumerate(self._out.values()):
             self._buffer.set_res(i, memoryview(arr))
 
-    def __call__(self, **given):
-        unknown = set(given) - set(self._in)
+    def __call__(self, *args, **given):
+        if len(args) > len(self._in):
+            raise TypeError(f"{self.function.name()} takes {len(self._in)} inputs, got {len(args)}")
+        given.update(zip(self._in, args))
+        unknown = given.keys() - self._in.keys()
         if unknown:
             raise TypeError(f"{self.function.name()} has no input {sorted(unknown)}: {list(self._in)}")
         for name, arr in self._in.items():
-            if name not in given:
+            value = given.get(name, _MISSING)
+            if value is _MISSING:
                 arr[:] = self._default[name]
                 continue
-            value = np.asarray(given[name], dtype=float)
-            if value.size == arr.size:
+            try:  # a vector of its size, a row, or a scalar for every entry
+                arr[:] = value
+            except (ValueError, TypeError):  # a column or a matrix: its entries column by column
+                value = np.asarray(value, dtype=float)
+                if value.size != arr.size:
+                    raise TypeError(f"{self.function.name()}: input {name!r} has {arr.size} values, got shape "
+                                    f"{value.shape}") from None
                 arr[:] = value.ravel(order="F")
-            elif value.size == 1:
-                arr[:] = value.ravel()[0]
-            else:
-                raise TypeError(f"{self.function.name()}: input {name!r} has {arr.size} values, got shape "
-                                f"{value.shape}")
         self._eval()
         return {name: arr.reshape(self._shape[name], order="F").copy() for name, arr in self._out.items()}
+
+
+_MISSING = object()
