@@ -110,6 +110,9 @@ def build_parser():
         run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
                                           "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv)")
         run.add_argument("--topics", metavar="IMU,MAG", help="the bag's topics (default: the only one of each type)")
+        run.add_argument("--strict-time", action="store_true",
+                         help="refuse a log with a repeated time stamp or one that goes back (default: rows with "
+                              "one stamp are fused, rows going back skipped, and run says how many)")
         run.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="navigation frame (default: ENU)")
         run.add_argument("--columns", metavar="NAME=HEADER,...",
                          help="CSV columns the header does not name, e.g. t=Time,gyr_x=GX (names: t, gyr_x..z, "

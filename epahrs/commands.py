@@ -223,7 +223,7 @@ def run(args, smooth=False):
         if len(topics) != 2:
             raise ValueError(f"--topics: expected IMU,MAG, got {args.topics!r}")
     log = read_log(args.input, args.format, args.frame, parse_mapping(args.columns, "--columns"),
-                   parse_mapping(args.units, "--units"), topics)
+                   parse_mapping(args.units, "--units"), topics, args.strict_time)
     if args.no_mag:
         log = perturb(log, "nomag")
     model = _model_or_builtin(args)
@@ -273,6 +273,9 @@ def run(args, smooth=False):
     what += ", smoothed (the whole log)" if smooth else ""
     print(f"{log.name}: {len(log)} samples, {magnetometer_mode(log)}, {what}, {args.engine} engine"
           f"{' (' + args.real + ')' if args.engine == 'c' else ''}; {report(model, log, x, outcome, params)}")
+    if log.time_report is not None and (log.time_report.fused or log.time_report.identical or log.time_report.back
+                                        or log.time_report.gaps):
+        print(f"  time stamps: {log.time_report}")
     if log.q_ref is not None:
         fig = score(log, q)
         print(f"  against the reference: total {fig['total_rmse_deg']:.3f}°, heading "

@@ -51,7 +51,7 @@ def test_csv_reader_any_column_order(tmp_path):
     (lambda log: setattr(log, "gyr", np.degrees(log.gyr) * 100), "looks like °/s"),
     (lambda log: setattr(log, "acc", log.acc / 9.81), "looks like g"),
     (lambda log: setattr(log, "t", log.t[::-1].copy()), "not increasing"),
-    (lambda log: log.t.__setitem__(5, log.t[4]), "duplicated time at row 5"),
+    (lambda log: log.t.__setitem__(5, log.t[4]), "duplicated time at row 5"),  # refused with --strict-time
     (lambda log: setattr(log, "acc", np.full_like(log.acc, np.nan)), "acc channel is all NaN"),
     (lambda log: log.mag.__setitem__((slice(None), 2), np.nan), "mag axis z is all NaN"),
 ])
@@ -60,7 +60,7 @@ def test_csv_reader_refuses_bad_logs(tmp_path, corrupt, message):
     corrupt(log)
     write_csv(tmp_path / "bad.csv", log)
     with pytest.raises(ValueError, match=message):
-        read_csv(str(tmp_path / "bad.csv"))
+        read_csv(str(tmp_path / "bad.csv"), strict_time="duplicated" in message)
 
 
 def test_csv_reader_names_missing_columns(tmp_path):

@@ -6,6 +6,12 @@ import dataclasses
 
 import numpy as np
 
+#: A log with more of its rows going back than this fraction is refused: its clock, or
+#: the column read as time, is wrong (a few rows re-sent late are skipped).
+MAX_BACK_FRACTION = 0.01
+#: An interval longer than this many median intervals is a gap: bridged by the gyro as
+#: any other interval, and counted in :class:`TimeReport`.
+GAP_INTERVALS = 5
 GYRO_MAX_RAD_S = 35.0  #: 2000 °/s: larger readings are a gyro in °/s
 ACC_REST_RANGE = (5.0, 15.0)  #: m/s², plausible median |acc|; near 1 is an accelerometer in g
 
@@ -23,6 +29,7 @@ class Log:
     movement: np.ndarray | None = None  #: (N,) bool, samples to score
     frame: str = "ENU"
     pos: np.ndarray | None = None  #: (N, 3) reference position in N, m (NaN where missing)
+    time_report: TimeReport | None = None  #: what :func:`tidy_time` did to the stamps as read
 
     @property
     def rate(self):
@@ -37,8 +44,90 @@ class Log:
         return ~np.all(np.isnan(self.mag), axis=1)
 
 
-def check_log(log):
-    """Raise ``ValueError`` for a log no estimator should be given."""
+@dataclasses.dataclass(frozen=True)
+class TimeReport:
+    """What :func:`tidy_time` did: rows fused into the sample of a repeated stamp (their
+    readings differed), rows dropped as copies of the row before, rows dropped as their
+    stamp went back, and the gaps (:data:`GAP_INTERVALS`)."""
+
+    fused: int = 0
+    identical: int = 0
+    back: int = 0
+    gaps: int = 0
+    longest_gap: float = 0.0  #: s, the longest interval
+    gap_threshold: float = 0.0  #: s
+
+    def __str__(self):
+        return (f"{self.fused} repeated stamps fused, {self.identical} identical rows dropped, {self.back} going "
+                f"back, {self.gaps} gaps over {1e3 * self.gap_threshold:.3g} ms, the longest interval "
+                f"{self.longest_gap:.3g} s")
+
+
+def tidy_time(log):
+    """``log`` on stamps that increase (docs/logs.md, "Time stamps"):
+    a row whose stamp is before one already read is dropped (``back``); rows with the same
+    stamp become one sample, dropped when they repeat the row before exactly
+    (``identical``), else fused into the mean of their readings (a magnetometer reading's
+    mean over the rows that have one; the references of the last row); the gaps are
+    counted. Returns the log with its :class:`TimeReport`; a log whose stamps are not
+    finite is returned as it is, for :func:`check_log` to refuse; ``ValueError`` when more
+    than :data:`MAX_BACK_FRACTION` of the rows go back."""
+    t = np.asarray(log.t, dtype=float)
+    if len(t) < 2 or not np.all(np.isfinite(t)):
+        return log
+    back = t < np.maximum.accumulate(t)
+    if back.sum() > MAX_BACK_FRACTION * len(t):
+        raise ValueError(f"{log.name}: time is not increasing: {int(back.sum())} of {len(t)} rows go back (the "
+                         f"first at row {int(np.argmax(back))}), more than {MAX_BACK_FRACTION:.0%}; is the time "
+                         "column the time, and the rows in the order recorded?")
+    rows = {name: getattr(log, name) for name in ("gyr", "acc", "mag", "q_ref", "movement", "pos")}
+    if back.any():  # copies: a clean log's arrays are kept as they are
+        rows = {name: (None if v is None else np.asarray(v)[~back]) for name, v in rows.items()}
+        t = t[~back]
+    starts = np.flatnonzero(np.r_[True, np.diff(t) > 0])
+    fused = identical = 0
+    if len(starts) < len(t):
+        rows = {name: (None if v is None else np.array(v)) for name, v in rows.items()}
+        sizes = np.diff(np.r_[starts, len(t)])
+        for start, size in zip(starts[sizes > 1], sizes[sizes > 1]):
+            block = slice(start, start + size)
+            same = all(v is None or all(np.array_equal(v[start], v[k], equal_nan=True) for k in
+                                       range(start + 1, start + size)) for v in rows.values())
+            if same:
+                identical += size - 1
+                continue
+            fused += size - 1
+            for name in ("gyr", "acc"):
+                rows[name][start] = rows[name][block].mean(axis=0)
+            mag = rows["mag"][block]
+            present = ~np.all(np.isnan(mag), axis=1)
+            if present.any():
+                rows["mag"][start] = mag[present].mean(axis=0)
+            for name in ("q_ref", "movement", "pos"):
+                if rows[name] is not None:
+                    rows[name][start] = rows[name][start + size - 1]
+        rows = {name: (None if v is None else v[starts]) for name, v in rows.items()}
+        t = t[starts]
+    dt = np.diff(t)
+    threshold = GAP_INTERVALS * float(np.median(dt)) if len(dt) else 0.0
+    after = np.flatnonzero(dt > threshold) + 1
+    if len(after):  # the rate over a gap: the trapezoid of the readings at its two ends
+        gyr = np.array(rows["gyr"], dtype=float)
+        ends = gyr[after - 1] + gyr[after]
+        bridged = np.all(np.isfinite(ends), axis=1)
+        gyr[after[bridged]] = 0.5 * ends[bridged]
+        rows["gyr"] = gyr
+    report = TimeReport(fused, identical, int(back.sum()), len(after), float(dt.max()) if len(dt) else 0.0,
+                        threshold)
+    return dataclasses.replace(log, t=t, time_report=report, **rows)
+
+
+def check_log(log, strict_time=False):
+    """Raise ``ValueError`` for a log no estimator should be given. Its stamps are first
+    tidied (:func:`tidy_time`) unless ``strict_time``: then a repeated stamp or one that
+    goes back refuses the log."""
+    if not strict_time:
+        log = tidy_time(log)
     n = len(log.t)
     where = f"{log.name}: "
     if n < 2:

@@ -59,13 +59,13 @@ def read_broad(path):
     return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU", pos=pos))
 
 
-def read_csv(path, frame="ENU", columns=None, units=None):
+def read_csv(path, frame="ENU", columns=None, units=None, strict_time=False):
     """A CSV log: a header row, then one row per sample. The columns are found from the
     header (``columns.resolve``: the project's names or a vendor's such as ``Gyroscope X
     (deg/s)``, units from their suffixes), ``columns`` and ``units`` override it; the
-    values are converted to s, rad/s and m/s²."""
+    values are converted to s, rad/s and m/s². ``strict_time`` as in ``log.check_log``."""
     try:
-        return _read_csv(path, frame, columns, units)
+        return _read_csv(path, frame, columns, units, strict_time)
     except UnicodeDecodeError:
         raise ValueError(f"{os.path.basename(path)}: line {_first_line_not_utf8(path)} is not UTF-8 text") from None
 
@@ -81,7 +81,7 @@ def _first_line_not_utf8(path):
     return None
 
 
-def _read_csv(path, frame, columns, units):
+def _read_csv(path, frame, columns, units, strict_time):
     name = os.path.splitext(os.path.basename(path))[0]
     fname = os.path.basename(path)
     with open(path, newline="", encoding="utf-8") as fh:
@@ -117,7 +117,8 @@ def _read_csv(path, frame, columns, units):
     movement = data[:, index["movement"]].astype(bool) if "movement" in index else None
     mag = cols([f"mag{a}" for a in axes]) if "mag_x" in index else np.full((len(data), 3), np.nan)  # none: 6D
     return check_log(Log(name, data[:, index["t"]] * factors["t"], cols([f"gyr{a}" for a in axes], factors["gyr"]),
-                         cols([f"acc{a}" for a in axes], factors["acc"]), mag, q_ref, movement, frame=frame))
+                         cols([f"acc{a}" for a in axes], factors["acc"]), mag, q_ref, movement, frame=frame),
+                     strict_time)
 
 
 def _read_rows(path, width, fname):
@@ -139,10 +140,11 @@ def _read_rows(path, width, fname):
     return np.array(rows, dtype=float)
 
 
-def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None):
+def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None, strict_time=False):
     """Read ``path`` as ``fmt`` (``"broad"``, ``"csv"`` or ``"bag"``, a ROS 1 or ROS 2 bag;
     default: by extension); ``columns`` and ``units`` as in :func:`read_csv`, ``topics``
-    as in ``rosbag.read_bag``."""
+    as in ``rosbag.read_bag``; ``strict_time``: refuse a repeated stamp or one that goes
+    back (``log.check_log``) rather than tidy them."""
     if not os.path.exists(path):
         raise ValueError(f"{path}: no such file")
     if fmt is None:
@@ -152,13 +154,13 @@ def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None)
             raise ValueError(f"{path}: cannot tell the format from the extension {ext or '(none)'}; "
                              "give --format broad, csv or bag")
     if fmt == "bag":
-        return rosbag.read_bag(path, topics, frame)
+        return rosbag.read_bag(path, topics, frame, strict_time)
     if not os.path.isfile(path):
         raise ValueError(f"{path}: not a file")
     if fmt == "broad":
         return read_broad(path)
     if fmt == "csv":
-        return read_csv(path, frame, columns, units)
+        return read_csv(path, frame, columns, units, strict_time)
     raise ValueError(f"unknown format {fmt!r}: use broad, csv or bag")
 
 

@@ -56,9 +56,9 @@ def _choose(connections, msgtype, wanted, what, fname):
     return found[0]
 
 
-def read_bag(path, topics=None, frame="ENU"):
+def read_bag(path, topics=None, frame="ENU", strict_time=False):
     """A bag as a :class:`~.log.Log`; ``topics`` = ``(imu, mag)`` names, either ``None``
-    to take the only topic of its type."""
+    to take the only topic of its type; ``strict_time`` as in ``log.check_log``."""
     from rosbags.highlevel import AnyReader
 
     fname = os.path.basename(os.path.normpath(path))
@@ -98,7 +98,7 @@ def read_bag(path, topics=None, frame="ENU"):
         mag = np.array(sorted(mag))
         mag_at = np.column_stack([np.interp(t, mag[:, 0], mag[:, 1 + i]) for i in range(3)])
     name = Path(fname).stem
-    return check_log(Log(name, t, imu[:, 1:4], imu[:, 4:7], mag_at, frame=frame))
+    return check_log(Log(name, t, imu[:, 1:4], imu[:, 4:7], mag_at, frame=frame), strict_time)
 
 
 def write_bag(path, t, q, gyr=None, acc=None, frame_id="epahrs", topic="/epahrs/attitude", imu_topic="/epahrs/imu"):

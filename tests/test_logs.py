@@ -1,0 +1,117 @@
+"""Logs as they are recorded (docs/logs.md): repeated stamps, stamps that go back, gaps."""
+
+import math
+
+import numpy as np
+import pytest
+
+from epahrs.data.log import Log, TimeReport, check_log, tidy_time
+from epahrs.data.readers import read_csv
+from epahrs.data.simulator import Noise, dcms, simulate
+from epahrs.engines.runs import run_log
+from epahrs.evaluation import metrics
+from epahrs.models.default import model
+from epahrs.symbolic import quaternion as quat
+from test_cli import run_cli
+
+HEADER = "t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z"
+
+
+def _motion(seconds=20.0, rate=100.0, seed=5):
+    """A still start, then turning (ENU, noise, no bias): the truth and its readings."""
+    def omega(t):
+        return np.zeros(3) if t < 3 else np.array([0.3 * math.sin(0.4 * t), 0.25 * math.cos(0.25 * t),
+                                                   0.4 * math.sin(0.15 * t)])
+
+    return simulate(omega, lambda t: np.zeros(3), seconds, rate, q0=quat.from_euler(0.2, -0.1, 0.5),
+                    noise=Noise(bias0=(0.0, 0.0, 0.0)), frame="ENU", seed=seed)
+
+
+def _write(path, rows):
+    np.savetxt(path, rows, delimiter=",", header=HEADER, comments="", fmt="%.10g")
+    return path
+
+
+def _messy(rec, rng):
+    """``rec``'s rows as a logger writes them: 5 rows written twice, 4 rows followed by a
+    second reading at the same stamp (the same instant, its own noise), 2 rows re-sent
+    late (their stamps go back) and 2 gaps of 0.11 s (10 rows lost). Returns the rows and
+    the counts of each."""
+    rows = np.column_stack([rec.t, rec.gyr, rec.acc, rec.mag])
+    out, fused, identical, back = [], 0, 0, 0
+    twice, again, late = {310, 520, 777, 1200, 1641}, {400, 901, 1333, 1777}, {650, 1500}
+    lost = set(range(700, 710)) | set(range(1100, 1110))
+    for k, row in enumerate(rows):
+        if k in lost:
+            continue
+        out.append(row)
+        if k in twice:
+            out.append(row.copy())
+            identical += 1
+        if k in again:
+            to_body = dcms(rec.q[k:k + 1])[0]  # the same instant, the readings' own noise
+            out.append(np.concatenate([[rec.t[k]], rec.omega[k] + 0.003 * rng.standard_normal(3),
+                                       to_body @ -rec.g + 0.05 * rng.standard_normal(3),
+                                       to_body @ rec.h + 0.005 * rng.standard_normal(3)]))
+            fused += 1
+        if k in late:
+            out.append(rows[k - 3].copy())
+            back += 1
+    return np.array(out), fused, identical, back
+
+
+def test_stamps_as_they_come_are_tidied_and_counted():
+    """`tidy_time` on a log with each case: the counts, the stamps increasing, the copies
+    dropped, the fused sample's readings the means of its rows (a magnetometer reading
+    from the rows that have one), the references of its last row."""
+    t = np.array([0.0, 0.01, 0.01, 0.02, 0.02, 0.015, 0.03, 0.2, 0.21])
+    gyr = np.arange(27.0).reshape(9, 3)
+    gyr[2] = gyr[1]  # row 2 repeats row 1 exactly
+    acc = gyr + 9.0
+    mag = gyr + 1.0
+    mag[4] = np.nan  # the second row at 0.02 has no magnetometer reading
+    q_ref = np.tile([1.0, 0.0, 0.0, 0.0], (9, 1))
+    q_ref[4] = [0.0, 1.0, 0.0, 0.0]
+    movement = np.ones(9, bool)
+    movement[3] = False  # the first row at 0.02
+    log = Log("x", t, gyr, acc.copy(), mag, q_ref=q_ref, movement=movement)
+    out = tidy_time(log)
+    assert out.time_report == TimeReport(fused=1, identical=1, back=1, gaps=1, longest_gap=pytest.approx(0.17),
+                                         gap_threshold=pytest.approx(0.05))
+    assert out.t.tolist() == [0.0, 0.01, 0.02, 0.03, 0.2, 0.21]
+    assert out.gyr[1].tolist() == gyr[1].tolist() and out.gyr[2].tolist() == ((gyr[3] + gyr[4]) / 2).tolist()
+    assert out.acc[2].tolist() == ((acc[3] + acc[4]) / 2).tolist() and out.mag[2].tolist() == mag[3].tolist()
+    assert out.q_ref[2].tolist() == [0.0, 1.0, 0.0, 0.0] and bool(out.movement[2]) is True
+    assert out.gyr[3].tolist() == gyr[6].tolist()  # the row going back is gone
+    assert np.isnan(log.mag[4]).all() and log.t[5] == 0.015  # the log read is not changed
+    with pytest.raises(ValueError, match="duplicated time at row 2"):
+        check_log(log, strict_time=True)
+
+
+def test_a_log_as_a_logger_writes_it_runs_as_the_clean_one(tmp_path):
+    """Repeated stamps (copies and new readings), stamps going back and gaps: `run` takes
+    the log with no flag and says what it did; the estimates at the clean log's stamps
+    are within 0.05° RMS of the clean log's (measured 0.032°, nearly all the gaps': 0.051°
+    with the gyro reading after a gap taken for the whole gap, not the trapezoid of the
+    readings at both ends; the fused readings' own noise 0.0011°); `--strict-time`
+    refuses it as before."""
+    rec = _motion()
+    rows, fused, identical, back = _messy(rec, np.random.default_rng(2))
+    _write(tmp_path / "clean.csv", np.column_stack([rec.t, rec.gyr, rec.acc, rec.mag]))
+    _write(tmp_path / "messy.csv", rows)
+    clean, messy = read_csv(str(tmp_path / "clean.csv")), read_csv(str(tmp_path / "messy.csv"))
+    assert messy.time_report == TimeReport(fused, identical, back, 2, pytest.approx(0.11), pytest.approx(0.05))
+    x_clean = run_log(model, clean)[0]
+    x_messy = run_log(model, messy)[0]
+    at = np.searchsorted(clean.t, messy.t)
+    assert np.allclose(clean.t[at], messy.t, rtol=0, atol=1e-9)
+    err = metrics.error_angles(x_messy[:, :4], x_clean[at, :4])[0]
+    rms = float(np.sqrt(np.mean(err ** 2)))
+    print(f"messy against clean: RMS {rms:.4f}°, worst {err.max():.4f}°")
+    assert rms <= 0.05
+    res = run_cli("run", "--input", "messy.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert (f"time stamps: {fused} repeated stamps fused, {identical} identical rows dropped, {back} going back, "
+            "2 gaps over 50 ms, the longest interval 0.11 s") in res.stdout
+    strict = run_cli("run", "--input", "messy.csv", "--strict-time", "--output", "s.csv", cwd=tmp_path)
+    assert strict.returncode == 2 and "duplicated time at row" in strict.stderr and not (tmp_path / "s.csv").exists()
