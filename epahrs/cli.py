@@ -61,7 +61,7 @@ def build_parser():
     cmp_.add_argument("--model", metavar="FILE.py:NAME", help=MODEL_HELP)
     cmp_.add_argument("--param", metavar="NAME=VALUE,...", help=PARAM_HELP)
     cmp_.add_argument("--samples", type=int, metavar="N", help="the first N updates only (default: all)")
-    cmp_.add_argument("--input", metavar="LOG", help="your own log (CSV, bag, BROAD HDF5) in place of --scenario")
+    cmp_.add_argument("--input", metavar="LOG", help="your own log (CSV, bag, BROAD HDF5 or MAT) in place of --scenario")
     cmp_.add_argument("--frame", choices=["ENU", "NED"], default="ENU", help="with --input: its navigation frame")
     cmp_.set_defaults(func=commands.compare)
     perf = sub.add_parser("perf", help="instructions per update (x86, Cortex-M4F, M0) and code size")
@@ -104,7 +104,7 @@ def build_parser():
                               ("smooth", "smooth a recorded log (the whole log as one optimisation, any model), "
                                          "write its estimates as run does", commands.smooth)):
         run = sub.add_parser(name, help=help_)
-        run.add_argument("--input", required=True, help="a CSV log, a BROAD .hdf5 trial, or a ROS 1 (.bag) or ROS 2 "
+        run.add_argument("--input", required=True, help="a CSV log, a BROAD .hdf5 or .mat trial, or a ROS 1 (.bag) or ROS 2 "
                                                       "(folder) bag with sensor_msgs/Imu and MagneticField")
         run.add_argument("--format", choices=["broad", "csv", "bag"], help="default: from the name")
         run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
@@ -136,7 +136,7 @@ def build_parser():
     from .evaluation.bench import ESTIMATORS
 
     bench = sub.add_parser("bench", help="BROAD benchmark: every estimator on every trial of a folder")
-    bench.add_argument("--data", required=True, help="folder of BROAD .hdf5 trials")
+    bench.add_argument("--data", required=True, help="folder of BROAD trials (.hdf5, .mat)")
     bench.add_argument("--estimators", default=",".join(ESTIMATORS), help="comma-separated, default: all")
     bench.add_argument("--engine", choices=["c", "python"], default="c")
     bench.add_argument("--real", choices=["double", "float"], default="double")

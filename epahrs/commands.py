@@ -302,7 +302,7 @@ def output_kind(path):
 def bench(args):
     from .evaluation import plots
     from .evaluation.bench import KNOWN, SMOOTHERS, bench, format_bench, format_cases
-    from .data.readers import broad_trials, read_broad
+    from .data.readers import broad_trials, read_broad, trial_formats
     from .data.perturb import perturbation_cases
     from .outputs import write_json
 
@@ -314,7 +314,9 @@ def bench(args):
     unknown = [n for n in names if n not in KNOWN]
     if unknown or not names:
         raise ValueError(f"unknown estimator(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(KNOWN)}")
-    logs = [read_broad(p) for p in broad_trials(args.data)]
+    paths = broad_trials(args.data)
+    print(f"{args.data}: {len(paths)} trials, {trial_formats(paths)}")
+    logs = [read_broad(p) for p in paths]
     if args.acceleration:
         return _bench_acceleration(args, logs, names)
     model = _model(args)

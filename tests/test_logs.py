@@ -1,17 +1,19 @@
 """Logs as they are recorded (docs/logs.md): repeated stamps, stamps that go back, gaps."""
 
 import math
+import os
 
 import numpy as np
 import pytest
 
 from epahrs.data.log import Log, TimeReport, check_log, tidy_time
-from epahrs.data.readers import read_csv
+from epahrs.data.readers import broad_trials, read_broad, read_csv
 from epahrs.data.simulator import Noise, dcms, simulate
 from epahrs.engines.runs import run_log
-from epahrs.evaluation import metrics
+from epahrs.evaluation import bench, metrics
 from epahrs.models.default import model
 from epahrs.symbolic import quaternion as quat
+from test_bench import BROAD, needs_data
 from test_cli import run_cli
 
 HEADER = "t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,mag_x,mag_y,mag_z"
@@ -115,3 +117,57 @@ def test_a_log_as_a_logger_writes_it_runs_as_the_clean_one(tmp_path):
             "2 gaps over 50 ms, the longest interval 0.11 s") in res.stdout
     strict = run_cli("run", "--input", "messy.csv", "--strict-time", "--output", "s.csv", cwd=tmp_path)
     assert strict.returncode == 2 and "duplicated time at row" in strict.stderr and not (tmp_path / "s.csv").exists()
+
+
+def write_mat(path, hdf5, version):
+    """BROAD's HDF5 trial ``hdf5`` as the dataset's MAT file: the same arrays under the
+    same names, ``movement`` N×1 uint8 and ``sampling_rate`` 1×1; version 5 by scipy.io,
+    7.3 as MATLAB writes it (HDF5 behind a 512-byte text header, each array transposed)."""
+    import h5py
+    import scipy.io
+
+    with h5py.File(hdf5, "r") as f:
+        arrays = {k: np.asarray(f[k]) for k in f}
+        rate = float(f.attrs["sampling_rate"])
+    arrays["movement"] = arrays["movement"].astype(np.uint8).reshape(-1, 1)
+    arrays["sampling_rate"] = np.array([[rate]])
+    if version == 5:
+        scipy.io.savemat(path, arrays)
+        return path
+    with h5py.File(path, "w", userblock_size=512) as f:
+        for k, v in arrays.items():
+            f[k] = v.T
+    with open(path, "r+b") as fh:
+        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Tue Dec 22 2026 HDF5 schema 1.00 .".ljust(116))
+    return path
+
+
+@needs_data
+def test_broad_mat_files_read_as_their_hdf5(tmp_path):
+    """The 8 dev trials as MAT files (version 5 and 7.3): every array the same as the
+    HDF5's, bit for bit, so every estimate and figure is the same; `run` on a MAT file
+    gives the HDF5's estimates (≤ 1e-12: equal); `bench --data` on a folder of MAT files
+    says what it read and scores the trial as the HDF5's."""
+    trials = broad_trials(BROAD)
+    assert len(trials) == 8
+    for path in trials:
+        ref = read_broad(path)
+        for version in (5, 7.3):
+            got = read_broad(write_mat(str(tmp_path / f"{ref.name}.mat"), path, version))
+            for field in ("t", "gyr", "acc", "mag", "q_ref", "movement", "pos"):
+                assert np.array_equal(getattr(got, field), getattr(ref, field), equal_nan=True), (path, field)
+            assert got.name == ref.name and got.frame == ref.frame
+    (tmp_path / "mat").mkdir()
+    one = trials[0]
+    mat = write_mat(str(tmp_path / "mat" / os.path.basename(one).replace(".hdf5", ".mat")), one, 5)
+    head = read_broad(one)
+    res = run_cli("run", "--input", mat, "--output", "m.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    res = run_cli("run", "--input", one, "--output", "h.csv", cwd=tmp_path)
+    est_mat, est_h5 = (np.loadtxt(tmp_path / n, delimiter=",", skiprows=1) for n in ("m.csv", "h.csv"))
+    assert np.abs(est_mat - est_h5).max() <= 1e-12
+    bench_mat = run_cli("bench", "--data", "mat", "--estimators", "epahrs", cwd=tmp_path)
+    assert bench_mat.returncode == 0, bench_mat.stderr
+    assert "mat: 1 trials, 1 MAT" in bench_mat.stdout
+    figure = bench.bench([head], ["epahrs"])["trials"][head.name]["epahrs"]["total_rmse_deg"]
+    assert f"{figure:.2f}" in bench_mat.stdout.split(head.name, 1)[1].splitlines()[0]

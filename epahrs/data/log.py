@@ -6,8 +6,9 @@ import dataclasses
 
 import numpy as np
 
-#: A log with more of its rows going back than this fraction is refused: its clock, or
-#: the column read as time, is wrong (a few rows re-sent late are skipped).
+#: A log with more of its rows going back than this fraction (and more than one) is
+#: refused: its clock, or the column read as time, is wrong (a few rows re-sent late
+#: are skipped).
 MAX_BACK_FRACTION = 0.01
 #: An interval longer than this many median intervals is a gap: bridged by the gyro as
 #: any other interval, and counted in :class:`TimeReport`.
@@ -76,7 +77,7 @@ def tidy_time(log):
     if len(t) < 2 or not np.all(np.isfinite(t)):
         return log
     back = t < np.maximum.accumulate(t)
-    if back.sum() > MAX_BACK_FRACTION * len(t):
+    if back.sum() > max(1, MAX_BACK_FRACTION * len(t)):
         raise ValueError(f"{log.name}: time is not increasing: {int(back.sum())} of {len(t)} rows go back (the "
                          f"first at row {int(np.argmax(back))}), more than {MAX_BACK_FRACTION:.0%}; is the time "
                          "column the time, and the rows in the order recorded?")

@@ -1,4 +1,4 @@
-"""Recorded IMU logs: the BROAD benchmark's HDF5 trials and CSV logs.
+"""Recorded IMU logs: the BROAD benchmark's trials (HDF5 or MAT) and CSV logs.
 
 CSV format: a header row naming the columns ``t,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,
 mag_x,mag_y,mag_z`` in any order (time in s, gyro in rad/s, accelerometer in m/s²,
@@ -25,38 +25,92 @@ from .log import Log, check_log
 REF_COLUMNS = tuple(REFERENCE)  #: the reference quaternion's columns, qw, qx, qy, qz
 
 
+#: The arrays of a BROAD trial, and the optional one.
+BROAD_ARRAYS = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement")
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def broad_format(path):
+    """``"hdf5"`` (BROAD's HDF5, or a MAT file of version 7.3, which is HDF5 behind a
+    512-byte header), ``"mat"`` (MAT version 5, scipy.io) or ``None``, by the file's
+    first bytes."""
+    with open(path, "rb") as fh:
+        head = fh.read(520)
+    if head.startswith(HDF5_SIGNATURE) or head[512:520] == HDF5_SIGNATURE:
+        return "hdf5"
+    if head.startswith(b"MATLAB 5.0 MAT-file"):
+        return "mat"
+    return None
+
+
 def read_broad(path):
-    """A BROAD trial (HDF5): IMU data, the optical reference and the movement mask."""
+    """A BROAD trial: IMU data, the optical reference and the movement mask, from the
+    dataset's HDF5 file or its MAT file (the same arrays under the same names; version 5
+    through ``scipy.io.loadmat``, version 7.3 through h5py, where MATLAB's arrays are
+    stored transposed)."""
+    fname = os.path.basename(path)
+    kind = broad_format(path)
+    if kind is None:
+        raise ValueError(f"{fname}: cannot read as a BROAD trial (neither HDF5 nor a MAT file)")
+    arrays, rate = (_broad_hdf5 if kind == "hdf5" else _broad_mat)(path, fname)
+    try:
+        rate = float(np.asarray(rate, dtype=float).ravel()[0])
+    except (TypeError, ValueError, IndexError):
+        rate = math.nan
+    if not math.isfinite(rate) or rate <= 0:
+        raise ValueError(f"{fname}: missing or bad sampling_rate")
+    gyr, acc, mag, q_ref = (arrays[k] for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat"))
+    movement = arrays["movement"].astype(bool).ravel()
+    t = np.arange(len(gyr)) / rate
+    name = os.path.splitext(fname)[0]
+    return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU", pos=arrays.get("opt_pos")))
+
+
+def _numbers(fname, key, value):
+    try:
+        return np.asarray(value, dtype=float)
+    except (OSError, TypeError, ValueError) as exc:
+        raise ValueError(f"{fname}: {key} is not numeric ({exc})") from None
+
+
+def _missing(fname, found):
+    missing = [k for k in BROAD_ARRAYS if k not in found]
+    if missing:
+        raise ValueError(f"{fname}: not a BROAD trial, missing {', '.join(missing)}")
+
+
+def _broad_hdf5(path, fname):
+    """``({name: array}, sampling rate)`` of an HDF5 file (BROAD's, or MAT 7.3: its
+    arrays transposed back, the rate a dataset of its own)."""
     import h5py
 
-    name = os.path.splitext(os.path.basename(path))[0]
-    fname = os.path.basename(path)
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
         raise ValueError(f"{fname}: cannot read as HDF5 ({exc})") from None
     with f:
-        missing = [k for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement") if k not in f]
-        if missing:
-            raise ValueError(f"{fname}: not a BROAD trial, missing {', '.join(missing)}")
+        _missing(fname, f)
+        mat = "sampling_rate" in f and "sampling_rate" not in f.attrs
+        arrays = {}
+        for key in BROAD_ARRAYS + ("opt_pos",):
+            if key in f:
+                arr = _numbers(fname, key, f[key])
+                arrays[key] = arr.T if mat and arr.ndim == 2 else arr
+        rate = f["sampling_rate"] if mat else f.attrs.get("sampling_rate", np.nan)
+        return arrays, _numbers(fname, "sampling_rate", rate)
 
-        def numbers(key):
-            try:
-                return np.asarray(f[key], dtype=float)
-            except (OSError, TypeError, ValueError) as exc:
-                raise ValueError(f"{fname}: {key} is not numeric ({exc})") from None
 
-        try:
-            rate = float(np.asarray(f.attrs.get("sampling_rate", np.nan), dtype=float).ravel()[0])
-        except (TypeError, ValueError, IndexError):
-            rate = math.nan
-        gyr, acc, mag, q_ref = (numbers(k) for k in ("imu_gyr", "imu_acc", "imu_mag", "opt_quat"))
-        movement = numbers("movement").astype(bool).ravel()
-        pos = numbers("opt_pos") if "opt_pos" in f else None
-    if not math.isfinite(rate) or rate <= 0:
-        raise ValueError(f"{fname}: missing or bad sampling_rate attribute")
-    t = np.arange(len(gyr)) / rate
-    return check_log(Log(name, t, gyr, acc, mag, q_ref, movement, frame="ENU", pos=pos))
+def _broad_mat(path, fname):
+    """``({name: array}, sampling rate)`` of a MAT file of version 5."""
+    import scipy.io
+
+    try:
+        data = scipy.io.loadmat(path)
+    except Exception as exc:  # scipy's readers raise many types for a damaged file
+        raise ValueError(f"{fname}: cannot read as a MAT file ({type(exc).__name__}: {exc})") from None
+    _missing(fname, data)
+    arrays = {key: _numbers(fname, key, data[key]) for key in BROAD_ARRAYS + ("opt_pos",) if key in data}
+    return arrays, data.get("sampling_rate", np.nan)
 
 
 def read_csv(path, frame="ENU", columns=None, units=None, strict_time=False):
@@ -149,7 +203,8 @@ def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None,
         raise ValueError(f"{path}: no such file")
     if fmt is None:
         ext = os.path.splitext(os.path.normpath(path))[1].lower()
-        fmt = "bag" if rosbag.is_bag(path) else {".hdf5": "broad", ".h5": "broad", ".csv": "csv"}.get(ext)
+        fmt = "bag" if rosbag.is_bag(path) else {".hdf5": "broad", ".h5": "broad", ".mat": "broad",
+                                                 ".csv": "csv"}.get(ext)
         if fmt is None:
             raise ValueError(f"{path}: cannot tell the format from the extension {ext or '(none)'}; "
                              "give --format broad, csv or bag")
@@ -200,13 +255,23 @@ def magnetometer_mode(log):
 
 
 def broad_trials(directory):
-    """The BROAD trial files in ``directory``, sorted."""
+    """The BROAD trial files in ``directory``, sorted: its ``.hdf5`` files and its
+    ``.mat`` files (a trial in both read from its HDF5: the same arrays)."""
     if not os.path.isdir(directory):
         raise ValueError(f"{directory}: no such folder")
-    files = sorted(os.path.join(directory, f) for f in os.listdir(directory) if f.endswith(".hdf5"))
+    names = os.listdir(directory)
+    hdf5 = {os.path.splitext(f)[0] for f in names if f.endswith(".hdf5")}
+    files = sorted(os.path.join(directory, f) for f in names
+                   if f.endswith(".hdf5") or (f.endswith(".mat") and os.path.splitext(f)[0] not in hdf5))
     if not files:
-        raise ValueError(f"{directory}: no .hdf5 trials")
+        raise ValueError(f"{directory}: no .hdf5 or .mat trials")
     return files
+
+
+def trial_formats(paths):
+    """What :func:`broad_trials` found, for a user: ``"8 HDF5"``, ``"5 HDF5, 3 MAT"``."""
+    mat = sum(p.endswith(".mat") for p in paths)
+    return ", ".join(f"{n} {kind}" for n, kind in ((len(paths) - mat, "HDF5"), (mat, "MAT")) if n)
 
 
 def group_of(name):
