@@ -104,11 +104,13 @@ def build_parser():
                               ("smooth", "smooth a recorded log (the whole log as one optimisation, any model), "
                                          "write its estimates as run does", commands.smooth)):
         run = sub.add_parser(name, help=help_)
-        run.add_argument("--input", required=True, help="a CSV log, a BROAD .hdf5 or .mat trial, or a ROS 1 (.bag) or ROS 2 "
-                                                      "(folder) bag with sensor_msgs/Imu and MagneticField")
+        run.add_argument("--input", required=True, help="a CSV log (-: CSV lines from standard input, run live), a "
+                                                      "BROAD .hdf5 or .mat trial, or a ROS 1 (.bag) or ROS 2 (folder) "
+                                                      "bag with sensor_msgs/Imu and MagneticField")
         run.add_argument("--format", choices=["broad", "csv", "bag"], help="default: from the name")
         run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
-                                          "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv)")
+                                          "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv; with --input -, "
+                                          "standard output, or -)")
         run.add_argument("--topics", metavar="IMU,MAG", help="the bag's topics (default: the only one of each type)")
         run.add_argument("--strict-time", action="store_true",
                          help="refuse a log with a repeated time stamp or one that goes back (default: rows with "

@@ -217,6 +217,10 @@ def run(args, smooth=False):
     from .data.writers import csv_series, write_csv
     from .engines.runs import report, run_log
 
+    if args.input == "-":
+        if smooth:
+            raise ValueError("--input -: a live stream is run, not smoothed (smooth needs the whole log)")
+        return run_live(args)
     topics = None
     if args.topics:
         topics = tuple(p.strip() or None for p in args.topics.split(","))
@@ -226,14 +230,7 @@ def run(args, smooth=False):
                    parse_mapping(args.units, "--units"), topics, args.strict_time)
     if args.no_mag:
         log = perturb(log, "nomag")
-    model = _model_or_builtin(args)
-    paper = args.model is None and args.preset == "paper"
-    if paper:  # the paper's joint estimate of tilt and acceleration: a model of its own
-        from .models.default import paper_model as model
-    if args.preset != "default" and args.preset not in model.presets:
-        raise ValueError(f"--preset {args.preset}: model {model.name!r} has the presets "
-                         f"{sorted(['default', *model.presets])}")
-    params = {**model.presets.get(args.preset, {}), "frame": args.frame, **_model_params(args, model)}
+    model, params, paper = _run_model(args)
     output = args.output or f"{log.name}.est.csv"
     kind = output_kind(output)
     if kind == "csv":
@@ -287,6 +284,70 @@ def run(args, smooth=False):
         png = plots.run_figure(log.name, log.t, q, signals.get("bias"),
                                os.path.join(args.plot, f"{log.name}.png"), log.q_ref, signals.get("mag_cal_state"))
         print(f"  plot: {os.path.abspath(png)}")
+    return 0
+
+
+def _run_model(args):
+    """``(model, params, paper)`` of ``run`` and ``smooth``: ``--model`` or the built-in
+    (the paper preset's own model), the preset's and ``--param``'s values."""
+    model = _model_or_builtin(args)
+    paper = args.model is None and args.preset == "paper"
+    if paper:  # the paper's joint estimate of tilt and acceleration: a model of its own
+        from .models.default import paper_model as model
+    if args.preset != "default" and args.preset not in model.presets:
+        raise ValueError(f"--preset {args.preset}: model {model.name!r} has the presets "
+                         f"{sorted(['default', *model.presets])}")
+    params = {**model.presets.get(args.preset, {}), "frame": args.frame, **_model_params(args, model)}
+    return model, params, paper
+
+
+def run_live(args):
+    """``run --input -``: CSV rows from standard input, each estimate row written (to
+    ``--output``, standard output by default or ``-``) and flushed as soon as its sample
+    is in; a bad row is one line on standard error, and skipped; what was done, on
+    standard error at the end."""
+    import functools
+
+    import numpy as np
+
+    from .codegen.build import build, default_source_dir
+    from .data.columns import parse_mapping
+    from .data.readers import stream_csv
+    from .data.writers import csv_header, csv_series
+    from .engines.runs import make_estimator, run_stream
+
+    model, params, paper = _run_model(args)
+    lib = build(model, args.real, default_source_dir()) if args.model is None and not paper and args.engine == "c" \
+        else None
+    est = make_estimator(model, args.engine, args.real, {"frame": args.frame, **params}, lib)
+    series = csv_series(model)
+    out = sys.stdout if args.output in (None, "-") else open(args.output, "w")
+    row = ",".join(["%.10g"] * len(csv_header(model))) + "\n"
+    try:
+        out.write(",".join(csv_header(model)) + "\n")
+        out.flush()
+
+        def emit(t, x, rows):
+            block = np.column_stack([t, x] + [rows[name] for name in series])
+            out.write((row * len(block)) % tuple(block.ravel().tolist()))
+            out.flush()
+
+        def arrived():  # what standard input has now, as soon as it has any
+            while True:
+                data = os.read(sys.stdin.fileno(), 1 << 16)
+                if not data:
+                    return
+                yield data.decode("utf-8", errors="replace")
+
+        warn = functools.partial(print, file=sys.stderr, flush=True)
+        batches = stream_csv(arrived(), "stdin", parse_mapping(args.columns, "--columns"),
+                             parse_mapping(args.units, "--units"), warn)
+        counts = run_stream(est, batches, emit, series)
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    print(f"stdin: {counts['updated']} updated, {counts['bridged']} bridged, {counts['skipped']} skipped, "
+          f"{counts['before_start']} rows before the start", file=sys.stderr)
     return 0
 
 

@@ -2,6 +2,9 @@
 
 import math
 import os
+import select
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -171,3 +174,46 @@ def test_broad_mat_files_read_as_their_hdf5(tmp_path):
     assert "mat: 1 trials, 1 MAT" in bench_mat.stdout
     figure = bench.bench([head], ["epahrs"])["trials"][head.name]["epahrs"]["total_rmse_deg"]
     assert f"{figure:.2f}" in bench_mat.stdout.split(head.name, 1)[1].splitlines()[0]
+
+
+def _line_within(stream, seconds):
+    """The next line of ``stream``, or ``None`` if none comes within ``seconds``."""
+    ready, _, _ = select.select([stream], [], [], seconds)
+    return stream.readline() if ready else None
+
+
+def test_a_live_stream_gives_each_estimate_before_the_next_sample(tmp_path):
+    """`run --input - --output -` through a pipe: the estimate of each of the first 30
+    samples is read before the next is written; the rest written at once with a bad line
+    among them, which is one line on standard error and skipped; the estimates are those
+    of `run` on the same rows as a file (equal: the same C, the same rule)."""
+    rec = _motion(seconds=5.0)
+    rows = np.column_stack([rec.t, rec.gyr, rec.acc, rec.mag])
+    _write(tmp_path / "log.csv", rows)
+    lines = (tmp_path / "log.csv").read_text().splitlines(keepends=True)
+    proc = subprocess.Popen([sys.executable, "-m", "epahrs.cli", "run", "--input", "-", "--output", "-"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
+    try:
+        proc.stdin.write(lines[0])
+        proc.stdin.flush()
+        out = [_line_within(proc.stdout, 60)]
+        for k, line in enumerate(lines[1:31]):
+            proc.stdin.write(line)
+            proc.stdin.flush()
+            got = _line_within(proc.stdout, 60)
+            assert got is not None and float(got.split(",")[0]) == pytest.approx(rec.t[k], abs=1e-9), (k, got)
+            out.append(got)
+        proc.stdin.writelines(lines[31:100] + ["0.99,not,a,number,0,0,0,0,0,0\n"] + lines[100:])
+        proc.stdin.close()
+        out += proc.stdout.readlines()
+        err = proc.stderr.read()
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and "stdin: line 101: a field that is not a number; skipped" in err, err
+    live = np.loadtxt(out, delimiter=",", skiprows=1)
+    res = run_cli("run", "--input", "log.csv", "--output", "file.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert np.array_equal(live, np.loadtxt(tmp_path / "file.csv", delimiter=",", skiprows=1))

@@ -175,6 +175,57 @@ def _read_csv(path, frame, columns, units, strict_time):
                      strict_time)
 
 
+def stream_csv(chunks, name="stdin", columns=None, units=None, warn=None):
+    """A CSV stream as it comes (``epahrs run --input -``): ``chunks`` an iterator of text
+    as it arrives, cut anywhere (a header line first, as in a file: :func:`read_csv`'s
+    columns and units; then one sample a line). Yields, for each chunk's whole lines,
+    ``(t, gyr, acc, mag)``: (m,) and (m, 3) arrays in s, rad/s and m/s² (``mag`` three
+    NaN where the row has none, or no magnetometer columns). A line of the wrong width,
+    with a field that is not a number, or a time that is not finite is given to
+    ``warn("NAME: line N: ...")`` and skipped."""
+    warn = warn or print
+    index = factors = header = None
+    tail, number = "", 0
+    for chunk in chunks:
+        lines = (tail + chunk).split("\n")
+        tail = lines.pop()
+        if header is None:
+            if not lines:
+                continue
+            number += 1
+            header = [h.strip() for h in next(csv.reader([lines.pop(0)]))]
+            index, factors = resolve(header, columns, units, name)
+        rows = []
+        for line in lines:
+            number += 1
+            fields = line.strip().split(",")
+            if fields == [""]:
+                continue
+            if len(fields) != len(header):
+                warn(f"{name}: line {number}: {len(fields)} fields, the header {len(header)}; skipped")
+                continue
+            try:
+                row = [float(v) if v.strip() else math.nan for v in fields]
+            except ValueError:
+                warn(f"{name}: line {number}: a field that is not a number; skipped")
+                continue
+            if not math.isfinite(row[index["t"]]):
+                warn(f"{name}: line {number}: the time is not a number; skipped")
+                continue
+            rows.append(row)
+        if rows:
+            data = np.array(rows)
+            axes = ("x", "y", "z")
+            gyr, acc = (data[:, [index[f"{s}_{a}"] for a in axes]] * factors[s] for s in ("gyr", "acc"))
+            mag = data[:, [index[f"mag_{a}"] for a in axes]] if "mag_x" in index else np.full((len(data), 3), np.nan)
+            yield data[:, index["t"]] * factors["t"], gyr, acc, mag
+    if header is None:
+        raise ValueError(f"{name}: no header line (the first line names the columns, as in a CSV file)")
+    if tail.strip():
+        yield from stream_csv(["\n".join([",".join(header), tail, ""])], name, columns, units,
+                              lambda message: warn(message.replace("line 2:", f"line {number + 1}:")))
+
+
 def _read_rows(path, width, fname):
     """The rows after the header, field by field: an empty field is NaN; a line of the
     wrong width or with a field that is not a number is refused by its number."""

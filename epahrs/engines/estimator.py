@@ -90,6 +90,20 @@ def run_updates(est, gyr, acc, mag, dt, progress=None):
     return Run(x, blocks, signals, prediction, iterations, est.output_rows(x))
 
 
+def rule_step(est, gyr, acc, mag, dt):
+    """One sample by the rule of ``epahrs run``: ``(x, outcome)``, updated (0; ``mag`` a
+    row of three NaN: without a magnetometer reading), else bridged by the gyro (1),
+    else skipped (2: the estimate as it was; the next ``dt`` is from the last sample
+    accepted)."""
+    try:
+        return est.update(gyr, acc, reading(mag), dt), 0
+    except ValueError:
+        try:
+            return est.propagate(gyr, dt), 1
+        except ValueError:
+            return est.estimate, 2
+
+
 def run_rule(est, t, gyr, acc, mag, progress=None, signals=()):
     """Samples 1… of a stream through a started estimator by the rule of ``epahrs run``
     (``engines.runs.run_started``, which adds the outputs): updated, else bridged by
@@ -106,16 +120,9 @@ def run_rule(est, t, gyr, acc, mag, progress=None, signals=()):
         kept[name][0] = est.signal(name)
     last = 0  # the last sample accepted: dt is the time since it
     for k in range(1, n):
-        dt = t[k] - t[last]
-        try:
-            x[k] = est.update(gyr[k], acc[k], reading(mag[k]), dt)
+        x[k], outcome[k] = rule_step(est, gyr[k], acc[k], mag[k], t[k] - t[last])
+        if outcome[k] < 2:
             last = k
-        except ValueError:
-            try:
-                x[k] = est.propagate(gyr[k], dt)
-                outcome[k], last = 1, k
-            except ValueError:
-                x[k], outcome[k] = x[k - 1], 2
         for name in signals:
             kept[name][k] = est.signal(name)
         if progress is not None and k % 5000 == 0:

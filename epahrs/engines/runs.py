@@ -37,21 +37,32 @@ def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
     return x, kept, outcome
 
 
-def start_sample(est, log):
-    """``est`` started (``init``) on the first sample of ``log`` it accepts: a finite gyro,
-    a finite, non-zero accelerometer reading, a magnetometer reading that is finite and
-    non-zero or none (a row of three NaN), and a start the estimator does not refuse.
-    Returns that sample's index; ``ValueError`` if there is none."""
+def startable(gyr, acc, mag):
+    """(N,) bool: the samples a run may start on: a finite gyro, a finite, non-zero
+    accelerometer reading, a magnetometer reading that is finite and non-zero or none (a
+    row of three NaN). Rows of (N, 3) arrays."""
     def good(v):
         return np.all(np.isfinite(v), axis=1) & np.any(v != 0, axis=1)
 
-    ok = good(log.acc) & np.all(np.isfinite(log.gyr), axis=1) & (good(log.mag) | np.all(np.isnan(log.mag), axis=1))
-    for k in np.flatnonzero(ok):
-        try:
-            est.init(acc=log.acc[k], mag=reading(log.mag[k]))
+    return good(acc) & np.all(np.isfinite(gyr), axis=1) & (good(mag) | np.all(np.isnan(mag), axis=1))
+
+
+def start_on(est, acc, mag):
+    """``est.init`` on one sample; ``False`` if the estimator refuses it."""
+    try:
+        est.init(acc=acc, mag=reading(mag))
+        return True
+    except ValueError:
+        return False
+
+
+def start_sample(est, log):
+    """``est`` started (``init``) on the first sample of ``log`` it accepts
+    (:func:`startable`, and a start the estimator does not refuse). Returns that
+    sample's index; ``ValueError`` if there is none."""
+    for k in np.flatnonzero(startable(log.gyr, log.acc, log.mag)):
+        if start_on(est, log.acc[k], log.mag[k]):
             return int(k)
-        except ValueError:
-            continue
     raise ValueError(f"{log.name}: no sample to start on (a finite gyro, a finite non-zero accelerometer reading, "
                      "a finite non-zero magnetometer reading or none, that the estimator accepts)")
 
@@ -75,6 +86,48 @@ def run_from_start(est, log, progress=None, signals=(), run=None):
     x, kept, outcome, *rest = out
     return (padded(x), {name: padded(v) for name, v in kept.items()}, padded(outcome, 2),
             *(padded(v) for v in rest))
+
+
+def run_stream(est, batches, emit, series=()):
+    """A live stream through ``est`` by the rule of ``epahrs run``, each batch's
+    estimates given to ``emit(t, x, {name: rows})`` as soon as the batch is in.
+    ``batches`` yields ``(t, gyr, acc, mag)`` arrays of the samples that have arrived
+    (``mag`` rows of three NaN: none). The run starts on the first sample it can start
+    on (:func:`startable`, :func:`start_on`; the samples before it are not emitted);
+    each later sample is updated, bridged or skipped as in a log (the estimator's
+    ``run_rule``, in C for the C engine, from the last sample accepted). ``series``:
+    the signals and outputs to emit. Returns the counts ``{before_start, updated,
+    bridged, skipped}``."""
+    outputs = {out.name for out in est.model.outputs}
+    kept = [name for name in series if name not in outputs]
+    counts = dict.fromkeys(("before_start", "updated", "bridged", "skipped"), 0)
+    last = None  # the time of the last sample accepted
+    for t, gyr, acc, mag in batches:
+        if last is None:
+            k = next((k for k in np.flatnonzero(startable(gyr, acc, mag)) if start_on(est, acc[k], mag[k])), None)
+            counts["before_start"] += len(t) if k is None else int(k)
+            if k is None:
+                continue
+            t, gyr, acc, mag = (v[k:] for v in (t, gyr, acc, mag))
+            if len(t) > 1:  # row 0 the start
+                x, rows, outcome = run_rule(est, t, gyr, acc, mag, signals=kept)
+            else:
+                x, rows, outcome = est.estimate[None], {n: est.signal(n)[None] for n in kept}, np.zeros(1, np.int8)
+            counts["updated"] -= 1  # the start is not an update
+        else:
+            pad = (lambda v: np.vstack([v[:1], v]))
+            x, rows, outcome = run_rule(est, np.r_[last, t], pad(gyr), pad(acc), pad(mag), signals=kept)
+            x, outcome, rows = x[1:], outcome[1:], {name: v[1:] for name, v in rows.items()}
+        accepted = np.flatnonzero(outcome < 2)
+        if len(accepted):
+            last = t[accepted[-1]]
+        for code, key in enumerate(("updated", "bridged", "skipped")):
+            counts[key] += int(np.sum(outcome == code))
+        at = [name for name in series if name in outputs]
+        if at:
+            rows.update(est.output_rows(x, at))
+        emit(t, x, rows)
+    return counts
 
 
 def run_log(model, log, engine="c", real="double", params=None, progress=None, signals=(), lib=None):

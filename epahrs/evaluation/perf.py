@@ -574,6 +574,9 @@ def batch_figures(samples=1_000_000, progress=None):
             out[f"{command}_peak_mb"] = int(res.stderr.rsplit("peak_kib", 1)[1].split()[0]) * 1024 / 1e6
             if progress:
                 progress(f"epahrs {command}")
+        out.update(live_figures(path))
+        if progress:
+            progress("epahrs run --input -")
         log = read_csv(path)
     est = make_ours(preset("default"))
     rates = []
@@ -623,6 +626,52 @@ def format_figures(r, title):
     return "\n".join(lines)
 
 
+#: Rows of :func:`live_figures`: through the pipe at once, and one at a time.
+LIVE_ROWS, LIVE_PROBES = 20_000, 300
+
+
+def live_figures(path, rows=LIVE_ROWS, probes=LIVE_PROBES):
+    """``epahrs run --input - --output -`` with the CSV ``path`` piped in, as a serial
+    port would: its throughput (the first ``rows`` samples written at once, rows/s from
+    its first estimate row to its last) and its latency (``probes`` samples written one
+    at a time, each after the estimate of the one before has come: the median and the
+    99th percentile from writing a row to reading its estimate)."""
+    import subprocess
+    import sys
+    import threading
+
+    with open(path) as fh:
+        lines = [next(fh) for _ in range(rows + 1)]
+    cmd = [sys.executable, "-m", "epahrs.cli", "run", "--input", "-", "--output", "-"]
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    writer = threading.Thread(target=lambda: (proc.stdin.writelines(lines), proc.stdin.close()))
+    writer.start()
+    proc.stdout.readline()  # the header
+    proc.stdout.readline()  # the start
+    t0, n = time.perf_counter(), 0
+    for _ in proc.stdout:
+        n += 1
+    seconds = time.perf_counter() - t0
+    writer.join()
+    proc.wait()
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc.stdin.write(lines[0])
+    proc.stdin.flush()
+    proc.stdout.readline()
+    latency = []
+    for line in lines[1:probes + 2]:
+        t1 = time.perf_counter()
+        proc.stdin.write(line)
+        proc.stdin.flush()
+        proc.stdout.readline()
+        latency.append(time.perf_counter() - t1)
+    proc.stdin.close()
+    proc.wait()
+    latency = np.array(latency[1:])  # the first is the start, with its library loading
+    return {"live_rows": n, "live_rows_per_s": n / seconds, "live_latency_ms_median": 1e3 * float(np.median(latency)),
+            "live_latency_ms_p99": 1e3 * float(np.percentile(latency, 99))}
+
+
 def format_batch(r):
     """What ``epahrs perf --batch`` prints of :func:`batch_figures`' ``r``."""
     return "\n".join([
@@ -631,7 +680,10 @@ def format_batch(r):
         f"({r['run_peak_mb'] / r['file_mb']:.1f}x the file)",
         f"  epahrs smooth (the whole log as one problem, C engine): {r['smooth_seconds']:.2f} s wall, peak memory "
         f"{r['smooth_peak_mb']:.0f} MB",
-        f"  CModel.run_log (the rule of epahrs run, in C): {r['run_log_samples_per_s']:,.0f} samples/s"])
+        f"  CModel.run_log (the rule of epahrs run, in C): {r['run_log_samples_per_s']:,.0f} samples/s",
+        f"  epahrs run --input - --output - (a live stream through a pipe): {r['live_rows_per_s']:,.0f} rows/s "
+        f"({r['live_rows']:,} rows written at once); a row written to its estimate read: median "
+        f"{r['live_latency_ms_median']:.2f} ms, 99th percentile {r['live_latency_ms_p99']:.2f} ms"])
 
 
 def format_profile(r, target, name="epahrs"):
