@@ -201,6 +201,9 @@ def test_perf_batch_prints_the_cost_of_a_long_log(tmp_path):
     assert data["smooth_seconds"] > 0 and data["smooth_peak_mb"] > 0
     assert f"{data['run_log_samples_per_s']:,.0f} samples/s" in res.stdout
     assert f"{data['smooth_seconds']:.2f} s wall, peak memory {data['smooth_peak_mb']:.0f} MB" in res.stdout
+    assert 19_000 < data["live_rows"] < 20_000 and data["live_rows_per_s"] > 0
+    assert f"{data['live_rows_per_s']:,.0f} rows/s" in res.stdout
+    assert f"median {data['live_latency_ms_median']:.2f} ms" in res.stdout
 
 
 def test_run_and_bench_take_a_model(tmp_path):

@@ -48,6 +48,7 @@ import functools
 import glob
 import hashlib
 import inspect
+import itertools
 import json
 import os
 import re
@@ -641,7 +642,7 @@ def live_figures(path, rows=LIVE_ROWS, probes=LIVE_PROBES):
     import threading
 
     with open(path) as fh:
-        lines = [next(fh) for _ in range(rows + 1)]
+        lines = list(itertools.islice(fh, rows + 1))
     cmd = [sys.executable, "-m", "epahrs.cli", "run", "--input", "-", "--output", "-"]
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     writer = threading.Thread(target=lambda: (proc.stdin.writelines(lines), proc.stdin.close()))
