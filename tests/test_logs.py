@@ -217,3 +217,24 @@ def test_a_live_stream_gives_each_estimate_before_the_next_sample(tmp_path):
     res = run_cli("run", "--input", "log.csv", "--output", "file.csv", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert np.array_equal(live, np.loadtxt(tmp_path / "file.csv", delimiter=",", skiprows=1))
+
+
+def test_csv_dialects_a_semicolon_decimal_commas_and_a_units_row(tmp_path):
+    """A log written by a European spreadsheet (``;`` between fields, ``,`` as the decimal
+    point) with a row of units under the header (ms, deg/s, g, µT; a reference column
+    with ``-``): the same log as the project's CSV of the same values in s, rad/s and
+    m/s² (to rounding of the unit factors)."""
+    rec = _motion(seconds=3.0)
+    _write(tmp_path / "plain.csv", np.column_stack([rec.t, rec.gyr, rec.acc, rec.mag]))
+    units = ["ms"] + ["deg/s"] * 3 + ["g"] * 3 + ["uT"] * 3 + ["-"]
+    body = np.column_stack([1e3 * rec.t, np.degrees(rec.gyr), rec.acc / 9.80665, rec.mag, np.ones(len(rec.t))])
+    lines = [";".join(HEADER.split(",") + ["movement"]), ";".join(units)]
+    lines += [";".join(f"{v:.12g}".replace(".", ",") for v in row) for row in body]
+    (tmp_path / "sheet.csv").write_text("\n".join(lines) + "\n")
+    plain, sheet = read_csv(str(tmp_path / "plain.csv")), read_csv(str(tmp_path / "sheet.csv"))
+    for field in ("t", "gyr", "acc", "mag"):
+        assert np.allclose(getattr(sheet, field), getattr(plain, field), rtol=1e-9, atol=1e-12), field
+    assert sheet.movement.all()
+    res = run_cli("run", "--input", "sheet.csv", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert np.loadtxt(tmp_path / "sheet.est.csv", delimiter=",", skiprows=1).shape == (len(rec.t), 21)

@@ -13,13 +13,14 @@ reason.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 
 import numpy as np
 
 from . import rosbag
-from .columns import REFERENCE, resolve
+from .columns import REFERENCE, resolve, split_unit
 from .log import Log, check_log
 
 REF_COLUMNS = tuple(REFERENCE)  #: the reference quaternion's columns, qw, qx, qy, qz
@@ -135,21 +136,51 @@ def _first_line_not_utf8(path):
     return None
 
 
+def _number(text):
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def csv_dialect(first, second, third=""):
+    """``(delimiter, decimal comma, units row)`` of a CSV log from its first lines: a
+    header with ``;`` and no ``,`` is ``;``-separated, and then a ``,`` in the first row
+    of numbers is its decimal point; a second line with a field and no number in any is
+    a row of units under the header (``s;deg/s;...``)."""
+    delimiter = ";" if ";" in first and "," not in first else ","
+    fields = [f.strip() for f in second.split(delimiter)]
+    unit_row = any(fields) and not any(f and _number(f.replace(",", ".")) for f in fields)
+    comma = delimiter == ";" and "," in (third if unit_row else second)
+    return delimiter, comma, unit_row
+
+
 def _read_csv(path, frame, columns, units, strict_time):
     name = os.path.splitext(os.path.basename(path))[0]
     fname = os.path.basename(path)
     with open(path, newline="", encoding="utf-8") as fh:
-        try:
-            header = [h.strip() for h in next(csv.reader(fh))]
-        except StopIteration:
-            raise ValueError(f"{fname}: empty file") from None
+        first, second, third = fh.readline(), fh.readline(), fh.readline()
+        if not first.strip():
+            raise ValueError(f"{fname}: empty file")
+        delimiter, comma, unit_row = csv_dialect(first, second, third)
+        header = [h.strip() for h in next(csv.reader([first], delimiter=delimiter))]
+        if unit_row:  # a units row: each column's unit as if in its name, "gyr_x (deg/s)"
+            row = [u.strip() for u in next(csv.reader([second], delimiter=delimiter))]
+            header = [f"{h} ({u})" if u and h and split_unit(h)[1] is None else h
+                      for h, u in zip(header, row + [""] * (len(header) - len(row)))]
         index, factors = resolve(header, columns, units, fname)
+        skip = 2 if unit_row else 1
+        fh.seek(0)
+        for _ in range(skip):
+            fh.readline()
+        text = fh.read().replace(",", ".") if comma else None
         try:  # numpy's C parser; empty fields or a bad line fall back to the checks below
-            data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=float)
+            data = np.loadtxt(io.StringIO(text) if comma else fh, delimiter=delimiter, ndmin=2, dtype=float)
         except ValueError:
             data = None
     if data is None:
-        data = _read_rows(path, len(header), fname)
+        data = _read_rows(path, len(header), fname, delimiter, comma, skip)
     elif data.size and data.shape[1] != len(header):
         raise ValueError(f"{fname}: the rows have {data.shape[1]} fields, the header {len(header)}")
     data = data.reshape(-1, len(header))
@@ -226,20 +257,22 @@ def stream_csv(chunks, name="stdin", columns=None, units=None, warn=None):
                               lambda message: warn(message.replace("line 2:", f"line {number + 1}:")))
 
 
-def _read_rows(path, width, fname):
-    """The rows after the header, field by field: an empty field is NaN; a line of the
-    wrong width or with a field that is not a number is refused by its number."""
+def _read_rows(path, width, fname, delimiter=",", comma=False, skip=1):
+    """The rows after the header (and a units row: ``skip`` lines), field by field: an
+    empty field is NaN; a line of the wrong width or with a field that is not a number
+    is refused by its number."""
     rows = []
     with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.reader(fh)
-        next(reader)
-        for i, row in enumerate(reader, start=2):
+        reader = csv.reader(fh, delimiter=delimiter)
+        for _ in range(skip):
+            next(reader)
+        for i, row in enumerate(reader, start=skip + 1):
             if not row:
                 continue
             if len(row) != width:
                 raise ValueError(f"{fname}: line {i} has {len(row)} fields, the header {width}")
             try:
-                rows.append([float(v) if v.strip() else math.nan for v in row])
+                rows.append([float(v.replace(",", ".") if comma else v) if v.strip() else math.nan for v in row])
             except ValueError:
                 raise ValueError(f"{fname}: line {i} has a field that is not a number") from None
     return np.array(rows, dtype=float)
