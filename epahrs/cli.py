@@ -107,7 +107,8 @@ def build_parser():
         run.add_argument("--input", required=True, help="a CSV log (-: CSV lines from standard input, run live), a "
                                                       "BROAD .hdf5 or .mat trial, or a ROS 1 (.bag) or ROS 2 (folder) "
                                                       "bag with sensor_msgs/Imu and MagneticField")
-        run.add_argument("--format", choices=["broad", "csv", "bag"], help="default: from the name")
+        run.add_argument("--format", choices=["broad", "csv", "bag", "streams"],
+                         help="default: from the name (streams: a folder of one CSV file per sensor)")
         run.add_argument("--output", help="NAME.csv, NAME.bag (ROS 1) or NAME (a ROS 2 bag folder) with a "
                                           "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv; with --input -, "
                                           "standard output, or -)")

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from epahrs.data.log import Log, TimeReport, check_log, tidy_time
-from epahrs.data.readers import broad_trials, read_broad, read_csv
+from epahrs.data import simulator
+from epahrs.data.readers import broad_trials, read_broad, read_csv, read_log
 from epahrs.data.simulator import Noise, dcms, simulate
 from epahrs.engines.runs import run_log
 from epahrs.evaluation import bench, metrics
@@ -238,3 +239,78 @@ def test_csv_dialects_a_semicolon_decimal_commas_and_a_units_row(tmp_path):
     res = run_cli("run", "--input", "sheet.csv", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert np.loadtxt(tmp_path / "sheet.est.csv", delimiter=",", skiprows=1).shape == (len(rec.t), 21)
+
+
+def _streams_of_a_motion(seconds=30.0, fine=4000.0, seed=3):
+    """A turning motion on a fine clock (``fine`` Hz) and readers of it: ``gyro(stamps)``
+    the mean rate over each interval between stamps (fine-clock indices), ``reading(stamps,
+    v, sigma)`` the body-frame view of ``v`` (N) at each stamp, with noise; the truth at
+    a stamp. Stamps at ``rate`` with ``jitter`` (relative) from ``stamps``."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * fine) + 1) / fine
+    mid = t[:-1] + 0.5 / fine
+    omega = np.clip((mid - 2) / 2, 0, 1)[:, None] * np.column_stack(
+        [0.6 * np.sin(0.9 * mid), 0.4 * np.cos(0.7 * mid), 0.8 * np.sin(0.3 * mid)])
+    q = [quat.from_euler(0.2, -0.1, 0.5)]
+    for w in omega:
+        q.append(simulator.step(q[-1], w, 1 / fine))
+    q = np.array(q)
+    rot = Rotation.from_quat(q[:, [1, 2, 3, 0]])  # body → N
+
+    def stamps(rate, jitter):
+        dt = (1 / rate) * (1 + rng.uniform(-jitter, jitter, int(seconds * rate)))
+        return np.round(np.cumsum(dt)[np.cumsum(dt) < seconds - 0.05] * fine).astype(int)
+
+    def gyro(idx):
+        prev = np.r_[0, idx[:-1]]
+        return (rot[prev].inv() * rot[idx]).as_rotvec() / ((idx - prev) / fine)[:, None] + \
+            0.003 * rng.standard_normal((len(idx), 3))
+
+    def reading(idx, v, sigma):
+        return rot[idx].inv().apply(v) + sigma * rng.standard_normal((len(idx), 3))
+
+    return stamps, gyro, reading, (lambda idx: q[idx]), fine
+
+
+def test_three_streams_on_their_own_clocks_run_as_one_clock(tmp_path):
+    """A gyro at 400 Hz, an accelerometer at 100 Hz and a magnetometer at 25 Hz, each
+    with ±5 % jitter on its own stamps, as a folder of one file per sensor and as one
+    CSV of one sensor a row: both read to the same log on the gyro's clock, and its
+    attitude error (RMS after 10 s) is within 1.1× of the same motion sampled on one
+    400 Hz clock (measured 0.60° against 1.26°: the slower accelerometer is trusted
+    less, and this gyro is unbiased); `run` takes the folder and the CSV with no flag
+    (it starts on the first sample with both readings, 0.4 s in)."""
+    stamps, gyro, reading, truth, fine = _streams_of_a_motion()
+    g, h = np.array([0.0, 0.0, 9.81]), 50 * np.array([0.0, math.cos(1.0), -math.sin(1.0)])
+    one = stamps(400, 0.0)
+    clock = Log("one", one / fine, gyro(one), reading(one, g, 0.05), reading(one, h, 0.25), frame="ENU")
+    ig, ia, im = stamps(400, 0.05), stamps(100, 0.05), stamps(25, 0.05)
+    streams = {"Gyroscope": (ig, gyro(ig)), "Accelerometer": (ia, reading(ia, g, 0.05)),
+               "Magnetometer": (im, reading(im, h, 0.25))}
+    (tmp_path / "phone").mkdir()
+    rows = []
+    for sensor, (idx, v) in streams.items():
+        np.savetxt(tmp_path / "phone" / f"{sensor}.csv", np.column_stack([idx / fine, v]), delimiter=",",
+                   header="time,x,y,z", comments="", fmt="%.10g")
+        rows += [f"{k / fine:.10g},{sensor},{x:.10g},{y:.10g},{z:.10g}" for k, (x, y, z) in zip(idx, v)]
+    rows.sort(key=lambda line: float(line.split(",")[0]))
+    (tmp_path / "long.csv").write_text("\n".join(["t,sensor,x,y,z"] + rows) + "\n")
+    folder, long = read_log(str(tmp_path / "phone")), read_log(str(tmp_path / "long.csv"))
+    for field in ("t", "gyr", "acc", "mag"):
+        assert np.array_equal(getattr(folder, field), getattr(long, field), equal_nan=True), field
+    assert np.isfinite(folder.acc[:, 0]).mean() == pytest.approx(0.25, abs=0.01)
+    assert np.isfinite(folder.mag[:, 0]).mean() == pytest.approx(1 / 16, abs=0.005)
+
+    def rms(log):
+        x = run_log(model, log)[0]
+        err = metrics.error_angles(x[:, :4], truth(np.round(log.t * fine).astype(int)))[0]
+        return float(np.sqrt(np.mean(err[log.t > 10] ** 2)))
+
+    merged, single = rms(folder), rms(check_log(clock))
+    print(f"three streams {merged:.3f}°, one clock {single:.3f}°")
+    assert merged <= 1.1 * single
+    for path in ("phone", "long.csv"):
+        res = run_cli("run", "--input", path, "--output", f"{path}.est.csv", cwd=tmp_path)
+        assert res.returncode == 0 and "9D, magnetometer at 6.2" in res.stdout, res.stdout + res.stderr

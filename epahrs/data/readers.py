@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 
-from . import rosbag
+from . import rosbag, streams
 from .columns import REFERENCE, resolve, split_unit
 from .log import Log, check_log
 
@@ -279,8 +279,10 @@ def _read_rows(path, width, fname, delimiter=",", comma=False, skip=1):
 
 
 def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None, strict_time=False):
-    """Read ``path`` as ``fmt`` (``"broad"``, ``"csv"`` or ``"bag"``, a ROS 1 or ROS 2 bag;
-    default: by extension); ``columns`` and ``units`` as in :func:`read_csv`, ``topics``
+    """Read ``path`` as ``fmt`` (``"broad"``, ``"csv"`` (of one sample a row, or of one
+    sensor a row: ``data.streams``), ``"bag"``, a ROS 1 or ROS 2 bag, or ``"streams"``, a
+    folder of one CSV file per sensor; default: by extension, a folder that is not a
+    bag is ``streams``); ``columns`` and ``units`` as in :func:`read_csv`, ``topics``
     as in ``rosbag.read_bag``; ``strict_time``: refuse a repeated stamp or one that goes
     back (``log.check_log``) rather than tidy them."""
     if not os.path.exists(path):
@@ -289,6 +291,16 @@ def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None,
         ext = os.path.splitext(os.path.normpath(path))[1].lower()
         fmt = "bag" if rosbag.is_bag(path) else {".hdf5": "broad", ".h5": "broad", ".mat": "broad",
                                                  ".csv": "csv"}.get(ext)
+        if fmt is None and os.path.isdir(path):
+            fmt = "streams"
+    if fmt == "streams":  # a folder of one CSV file per sensor
+        if not os.path.isdir(path):
+            raise ValueError(f"{path}: --format streams reads a folder of one CSV file per sensor")
+        return streams.merge_streams(os.path.basename(os.path.normpath(path)), streams.read_sensor_folder(path, units),
+                                     frame, strict_time)
+    if fmt == "csv" and os.path.isfile(path) and _has_sensor_column(path):  # one sensor a row
+        name = os.path.splitext(os.path.basename(path))[0]
+        return streams.merge_streams(name, streams.read_sensor_rows(path, units), frame, strict_time)
         if fmt is None:
             raise ValueError(f"{path}: cannot tell the format from the extension {ext or '(none)'}; "
                              "give --format broad, csv or bag")
@@ -300,7 +312,16 @@ def read_log(path, fmt=None, frame="ENU", columns=None, units=None, topics=None,
         return read_broad(path)
     if fmt == "csv":
         return read_csv(path, frame, columns, units, strict_time)
-    raise ValueError(f"unknown format {fmt!r}: use broad, csv or bag")
+    raise ValueError(f"unknown format {fmt!r}: use broad, csv, bag or streams")
+
+
+def _has_sensor_column(path):
+    """The CSV's header names a ``sensor`` column (a log of one sensor a row)."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            return "sensor" in [h.strip().lower() for h in next(csv.reader(fh), [])]
+    except UnicodeDecodeError:
+        return False
 
 
 def resample(log, k):

@@ -39,12 +39,16 @@ def run_started(est, t, gyr, acc, mag, progress=None, signals=()):
 
 def startable(gyr, acc, mag):
     """(N,) bool: the samples a run may start on: a finite gyro, a finite, non-zero
-    accelerometer reading, a magnetometer reading that is finite and non-zero or none (a
-    row of three NaN). Rows of (N, 3) arrays."""
+    accelerometer reading, and a magnetometer reading that is finite and non-zero, or
+    none (a row of three NaN) where no row of ``mag`` has one: a log with a
+    magnetometer starts where it has a reading, so that the start has a heading (a
+    slower magnetometer's first reading may come some samples in). Rows of (N, 3)
+    arrays."""
     def good(v):
         return np.all(np.isfinite(v), axis=1) & np.any(v != 0, axis=1)
 
-    return good(acc) & np.all(np.isfinite(gyr), axis=1) & (good(mag) | np.all(np.isnan(mag), axis=1))
+    none = np.all(np.isnan(mag), axis=1)
+    return good(acc) & np.all(np.isfinite(gyr), axis=1) & (good(mag) | (none & none.all()))
 
 
 def start_on(est, acc, mag):
