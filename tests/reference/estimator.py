@@ -26,6 +26,7 @@ from epahrs.checks import check_dt, check_sample, check_vector, finite_with_unit
 from epahrs.config import PRESETS, Config, preset
 from epahrs.symbolic import initial
 from epahrs.symbolic import quaternion as quat
+from epahrs.symbolic.numeric import Numeric
 from epahrs.symbolic.spline import history_length
 
 from .problem import NX, embedded_solve, ipopt_solver
@@ -34,6 +35,17 @@ from .dynamics import (FIELD_NAMES, VECTOR_INDEX, constants_function, correct_fu
                        uses_spline)
 
 SOLVERS = ("ipopt", "embedded")
+
+
+def _numeric(f):
+    """``f`` called on numpy arrays as ``f(*args)`` is (its output, or a tuple of its
+    outputs), through CasADi's buffers (``epahrs.symbolic.numeric``, which
+    ``tests/test_numeric.py`` holds to CasADi's own call): the same values, without the
+    0.5 ms of conversions a call."""
+    num = Numeric(f)
+    if f.n_out() == 1:
+        return lambda *args: next(iter(num(*args).values()))
+    return lambda *args: tuple(num(*args).values())
 
 
 @dataclasses.dataclass
@@ -69,13 +81,13 @@ class Estimator:
         self.config = config
         self.solver = solver
         self.layout, self.state_size = state_layout(config.spline_n)
-        self._predict = predict_function(config.spline_n)
-        self._spline = spline_function(config.spline_n)
-        self._measure = measure_function(config.spline_n)
-        self._correct = correct_function(config.spline_n)
-        self._constants = constants_function()
-        self._inertial = inertial_function(config.spline_n)
-        self._propagate = propagate_function(config.spline_n)
+        self._predict = _numeric(predict_function(config.spline_n))
+        self._spline = _numeric(spline_function(config.spline_n))
+        self._measure = _numeric(measure_function(config.spline_n))
+        self._correct = _numeric(correct_function(config.spline_n))
+        self._constants = _numeric(constants_function())
+        self._inertial = _numeric(inertial_function(config.spline_n))
+        self._propagate = _numeric(propagate_function(config.spline_n))
         self._ipopt = ipopt_solver() if solver == "ipopt" else None
         self._check_embedded = bool(check_embedded and self._ipopt)
         self.state = None
