@@ -1,5 +1,6 @@
 """The readers under bad input, fuzzed with hypothesis: a CSV, a BROAD HDF5 trial and a
-ROS 2 bag, truncated, with bytes changed or that are not UTF-8; a CSV with NaN, huge
+ROS 2 bag (and the logs as recorded: a BROAD MAT trial, a CSV of one sensor a row, a
+``;`` CSV with a units row), truncated, with bytes changed or that are not UTF-8; a CSV with NaN, huge
 values and fields of the wrong type; and files that open and are wrong inside: a BROAD
 trial with one dataset or its rate bad, a bag whose database opens with messages,
 stamps or types damaged. Each either reads or raises ``ValueError`` naming the file (a
@@ -83,6 +84,55 @@ def test_damaged_files_are_read_or_refused_by_name(tmp_path, kind, cut, flips, s
     got = _read(path)
     if isinstance(got, str):
         assert got.startswith((f"{path.name}:", f"{path.stem}:")), got
+    code, err = _run(path, tmp_path)
+    assert (code == 0) == (not isinstance(got, str)), err
+
+
+@functools.lru_cache(maxsize=None)
+def recorded_originals():
+    """Logs as recorded (docs/logs.md), as bytes: the trial as a MAT file (version 5), a
+    CSV of one sensor a row, and a ``;``-separated CSV with decimal commas and a units
+    row."""
+    import scipy.io
+
+    from test_logs import write_mat
+
+    folder = tempfile.mkdtemp(prefix="epahrs_fuzz_")
+    write_mat(os.path.join(folder, "trial.mat"), _trial_path(), 5)
+    n = 200
+    t = np.arange(n) * 0.01
+    rows = ["t,sensor,x,y,z"]
+    for k in range(n):
+        rows += [f"{t[k]:.4f},gyr,0,0,0.1", f"{t[k] + 0.003:.4f},acc,0,0,9.81"]
+        if k % 4 == 0:
+            rows.append(f"{t[k] + 0.005:.4f},mag,0,20,-40")
+    sheet = ["t;gyr_x;gyr_y;gyr_z;acc_x;acc_y;acc_z;mag_x;mag_y;mag_z", "ms;deg/s;deg/s;deg/s;g;g;g;uT;uT;uT"]
+    sheet += [f"{10 * k};0;0;5,5;0;0;1;0;20,5;-40" for k in range(n)]
+    with open(os.path.join(folder, "trial.mat"), "rb") as fh:
+        mat = fh.read()
+    assert scipy.io.loadmat(os.path.join(folder, "trial.mat"))["imu_gyr"].shape[1] == 3
+    return {"mat": mat, "sensors": ("\n".join(rows) + "\n").encode(), "sheet": ("\n".join(sheet) + "\n").encode()}
+
+
+def _trial_path():
+    """The fuzzed HDF5 trial of :func:`originals`, written to a file (for the MAT copy)."""
+    path = os.path.join(tempfile.mkdtemp(prefix="epahrs_fuzz_"), "trial.hdf5")
+    with open(path, "wb") as fh:
+        fh.write(originals()["hdf5"])
+    return path
+
+
+@FUZZ
+@given(kind=st.sampled_from(["mat", "sensors", "sheet"]), cut=st.floats(0.0, 1.0), flips=st.integers(0, 8),
+       seed=st.integers(0, 2**32 - 1))
+def test_damaged_recorded_logs_are_read_or_refused_by_name(tmp_path, kind, cut, flips, seed):
+    """The readers of logs as recorded, under the same damage: a MAT trial, a CSV of one
+    sensor a row, a ``;`` CSV with a units row."""
+    path = tmp_path / ("log.mat" if kind == "mat" else "log.csv")
+    path.write_bytes(_damaged(recorded_originals()[kind], cut, flips, seed))
+    got = _read(path)
+    if isinstance(got, str):
+        assert got.startswith((f"{path.name}:", f"{path.stem}:", f"{path}:")), got
     code, err = _run(path, tmp_path)
     assert (code == 0) == (not isinstance(got, str)), err
 
