@@ -68,7 +68,7 @@ def start_sample(est, log):
         if start_on(est, log.acc[k], log.mag[k]):
             return int(k)
     raise ValueError(f"{log.name}: no sample to start on (a finite gyro, a finite non-zero accelerometer reading, "
-                     "a finite non-zero magnetometer reading or none, that the estimator accepts)")
+                     "a finite non-zero magnetometer reading if the log has any, that the estimator accepts)")
 
 
 def run_from_start(est, log, progress=None, signals=(), run=None):
