@@ -113,6 +113,9 @@ def build_parser():
                                           "geometry_msgs/QuaternionStamped topic (default: NAME.est.csv; with --input -, "
                                           "standard output, or -)")
         run.add_argument("--topics", metavar="IMU,MAG", help="the bag's topics (default: the only one of each type)")
+        run.add_argument("--write", metavar="GROUP,...",
+                         help="the CSV's columns after t, by group (the built-in's: q, acceleration, bias, "
+                              "mag_offset, mag_cal_state, linear, gravity; default: all)")
         run.add_argument("--strict-time", action="store_true",
                          help="refuse a log with a repeated time stamp or one that goes back (default: rows with "
                               "one stamp are fused, rows going back skipped, and run says how many)")

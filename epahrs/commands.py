@@ -214,7 +214,7 @@ def run(args, smooth=False):
     from .data.perturb import perturb
     from .outputs import check_writable
     from .codegen.build import build, default_source_dir
-    from .data.writers import csv_series, write_csv
+    from .data.writers import csv_groups, csv_series, write_csv
     from .engines.runs import report, run_log
 
     if args.input == "-":
@@ -233,6 +233,10 @@ def run(args, smooth=False):
     model, params, paper = _run_model(args)
     output = args.output or f"{log.name}.est.csv"
     kind = output_kind(output)
+    if _write(args) is not None:
+        if kind != "csv":
+            raise ValueError("--write chooses a CSV's columns; a bag gets the quaternion topic")
+        csv_groups(model, _write(args))  # an unknown group refused before the run
     if kind == "csv":
         check_writable(output)
     elif os.path.exists(output):
@@ -261,7 +265,7 @@ def run(args, smooth=False):
     bar.close()
     q = x[:, model.slices()[model.quaternion_block.name]]
     if kind == "csv":
-        write_csv(output, model, log.t, x, signals)
+        write_csv(output, model, log.t, x, signals, _write(args))
     else:
         from .data.rosbag import write_bag
 
@@ -285,6 +289,12 @@ def run(args, smooth=False):
                                os.path.join(args.plot, f"{log.name}.png"), log.q_ref, signals.get("mag_cal_state"))
         print(f"  plot: {os.path.abspath(png)}")
     return 0
+
+
+def _write(args):
+    """``--write``'s groups, or ``None`` (all)."""
+    text = getattr(args, "write", None)
+    return None if text is None else [n.strip() for n in text.split(",") if n.strip()]
 
 
 def _run_model(args):
@@ -313,22 +323,23 @@ def run_live(args):
     from .codegen.build import build, default_source_dir
     from .data.columns import parse_mapping
     from .data.readers import stream_csv
-    from .data.writers import csv_header, csv_series
+    from .data.writers import csv_header, csv_parts, csv_series
     from .engines.runs import make_estimator, run_stream
 
     model, params, paper = _run_model(args)
     lib = build(model, args.real, default_source_dir()) if args.model is None and not paper and args.engine == "c" \
         else None
     est = make_estimator(model, args.engine, args.real, {"frame": args.frame, **params}, lib)
-    series = csv_series(model)
+    series, write = csv_series(model), _write(args)
+    header = csv_header(model, write)
     out = sys.stdout if args.output in (None, "-") else open(args.output, "w")
-    row = ",".join(["%.10g"] * len(csv_header(model))) + "\n"
+    row = ",".join(["%.10g"] * len(header)) + "\n"
     try:
-        out.write(",".join(csv_header(model)) + "\n")
+        out.write(",".join(header) + "\n")
         out.flush()
 
         def emit(t, x, rows):
-            block = np.column_stack([t, x] + [rows[name] for name in series])
+            block = np.column_stack([t] + csv_parts(model, x, rows, write))
             out.write((row * len(block)) % tuple(block.ravel().tolist()))
             out.flush()
 

@@ -314,3 +314,25 @@ def test_three_streams_on_their_own_clocks_run_as_one_clock(tmp_path):
     for path in ("phone", "long.csv"):
         res = run_cli("run", "--input", path, "--output", f"{path}.est.csv", cwd=tmp_path)
         assert res.returncode == 0 and "9D, magnetometer at 6.2" in res.stdout, res.stdout + res.stderr
+
+
+def test_write_chooses_the_columns_of_run_and_of_the_live_stream(tmp_path):
+    """`--write q,gravity`: `t`, the quaternion and the gravity columns, the values of
+    the full run's same columns; the live stream writes the same; an unknown group is
+    refused before the run, naming the known ones."""
+    rec = _motion(seconds=2.0)
+    _write(tmp_path / "log.csv", np.column_stack([rec.t, rec.gyr, rec.acc, rec.mag]))
+    for args in ((), ("--write", "q,gravity")):
+        res = run_cli("run", "--input", "log.csv", "--output", f"o{len(args)}.csv", *args, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+    full = np.genfromtxt(tmp_path / "o0.csv", delimiter=",", names=True)
+    some = np.genfromtxt(tmp_path / "o2.csv", delimiter=",", names=True)
+    assert some.dtype.names == ("t", "qw", "qx", "qy", "qz", "grav_x", "grav_y", "grav_z")
+    for name in some.dtype.names:
+        assert np.array_equal(some[name], full[name]), name
+    live = subprocess.run([sys.executable, "-m", "epahrs.cli", "run", "--input", "-", "--write", "q,gravity"],
+                          input=(tmp_path / "log.csv").read_text(), capture_output=True, text=True, cwd=tmp_path)
+    assert live.returncode == 0 and live.stdout == (tmp_path / "o2.csv").read_text(), live.stderr
+    bad = run_cli("run", "--input", "log.csv", "--output", "bad.csv", "--write", "q,foo", cwd=tmp_path)
+    assert bad.returncode == 2 and "unknown column group(s) foo" in bad.stderr and "gravity" in bad.stderr
+    assert not (tmp_path / "bad.csv").exists()
