@@ -122,13 +122,20 @@ def resolve(header, columns=None, units=None, fname="log"):
         raise ValueError(f"{fname}: missing column(s) {', '.join(missing)} (header: {','.join(header)}); "
                          "name them with --columns, e.g. --columns gyr_x=GX")
     factors = {}
-    for sensor, table in UNITS.items():
+    for sensor in UNITS:
         unit, where = (units[sensor], "--units") if sensor in units else found_units.get(sensor, (None, None))
-        if unit is None:
-            factors[sensor] = 1.0
-            continue
-        key = unit.strip().lower().replace(" ", "")
-        if key not in table:
-            raise ValueError(f"{fname}: unknown unit {unit!r} for {sensor} ({where}); known: {', '.join(table)}")
-        factors[sensor] = table[key]
+        factors[sensor] = unit_factor(sensor, unit, fname, where)
     return index, factors
+
+
+def unit_factor(sensor, unit, fname, where=None):
+    """The factor from ``unit`` to the project's unit of ``sensor`` (1 for none);
+    ``ValueError`` naming an unknown one (and ``where`` it was given)."""
+    if unit is None:
+        return 1.0
+    table = UNITS[sensor]
+    key = unit.strip().lower().replace(" ", "")
+    if key not in table:
+        raise ValueError(f"{fname}: unknown unit {unit!r} for {sensor}{f' ({where})' if where else ''}; "
+                         f"known: {', '.join(table)}")
+    return table[key]

@@ -215,17 +215,12 @@ def stream_csv(chunks, name="stdin", columns=None, units=None, warn=None):
     with a field that is not a number, or a time that is not finite is given to
     ``warn("NAME: line N: ...")`` and skipped."""
     warn = warn or print
-    index = factors = header = None
-    tail, number = "", 0
-    for chunk in chunks:
-        lines = (tail + chunk).split("\n")
-        tail = lines.pop()
-        if header is None:
-            if not lines:
-                continue
-            number += 1
-            header = [h.strip() for h in next(csv.reader([lines.pop(0)]))]
-            index, factors = resolve(header, columns, units, name)
+    header, number = None, 0
+    axes = ("x", "y", "z")
+
+    def batch(lines):
+        """The samples of whole ``lines`` (each bad one warned of and skipped), or None."""
+        nonlocal number
         rows = []
         for line in lines:
             number += 1
@@ -244,17 +239,31 @@ def stream_csv(chunks, name="stdin", columns=None, units=None, warn=None):
                 warn(f"{name}: line {number}: the time is not a number; skipped")
                 continue
             rows.append(row)
-        if rows:
-            data = np.array(rows)
-            axes = ("x", "y", "z")
-            gyr, acc = (data[:, [index[f"{s}_{a}"] for a in axes]] * factors[s] for s in ("gyr", "acc"))
-            mag = data[:, [index[f"mag_{a}"] for a in axes]] if "mag_x" in index else np.full((len(data), 3), np.nan)
-            yield data[:, index["t"]] * factors["t"], gyr, acc, mag
+        if not rows:
+            return None
+        data = np.array(rows)
+        gyr, acc = (data[:, [index[f"{s}_{a}"] for a in axes]] * factors[s] for s in ("gyr", "acc"))
+        mag = data[:, [index[f"mag_{a}"] for a in axes]] if "mag_x" in index else np.full((len(data), 3), np.nan)
+        return data[:, index["t"]] * factors["t"], gyr, acc, mag
+
+    tail = ""
+    for chunk in chunks:
+        lines = (tail + chunk).split("\n")
+        tail = lines.pop()
+        if header is None:
+            if not lines:
+                continue
+            number += 1
+            header = [h.strip() for h in next(csv.reader([lines.pop(0)]))]
+            index, factors = resolve(header, columns, units, name)
+        samples = batch(lines)
+        if samples is not None:
+            yield samples
     if header is None:
         raise ValueError(f"{name}: no header line (the first line names the columns, as in a CSV file)")
-    if tail.strip():
-        yield from stream_csv(["\n".join([",".join(header), tail, ""])], name, columns, units,
-                              lambda message: warn(message.replace("line 2:", f"line {number + 1}:")))
+    samples = batch([tail]) if tail.strip() else None  # a last line without its newline
+    if samples is not None:
+        yield samples
 
 
 def _read_rows(path, width, fname, delimiter=",", comma=False, skip=1):

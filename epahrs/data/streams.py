@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 
-from .columns import SENSORS, UNITS, _key, canonical, split_unit
+from .columns import SENSORS, _key, canonical, split_unit, unit_factor
 from .log import Log, check_log
 
 #: The sensor a file or a row's ``sensor`` field is, by its name's aliases.
@@ -24,14 +24,9 @@ def sensor_of(name):
 
 
 def _unit_factor(sensor, unit, units, fname):
-    unit = units.get(sensor, unit)
-    if unit is None:
-        return 1.0
-    table = UNITS[sensor]
-    key = unit.strip().lower().replace(" ", "")
-    if key not in table:
-        raise ValueError(f"{fname}: unknown unit {unit!r} for {sensor}; known: {', '.join(table)}")
-    return table[key]
+    """``columns.unit_factor`` of ``units[sensor]`` (``--units``), else of ``unit``."""
+    return unit_factor(sensor, units[sensor], fname, "--units") if sensor in units else \
+        unit_factor(sensor, unit, fname)
 
 
 def read_sensor_csv(path, sensor, units=None):
